@@ -1,0 +1,2 @@
+//! Differential-arc wheel odometry (work in progress).
+#![forbid(unsafe_code)]
