@@ -1,0 +1,162 @@
+//! The exact constant-curvature step of a differential axle, in chord form, with its Jacobians.
+//!
+//! Between two samples each wheel rolls `d_l`, `d_r` metres. If the curvature is constant over
+//! the step, the axle centre moves along an arc of length `Δs = (d_l + d_r)/2` while the heading
+//! turns by `Δψ = (d_r − d_l)/W`. The chord of that arc has length `Δs · sinc(Δψ/2)` and points
+//! along the mean heading `ψ + Δψ/2`:
+//!
+//! ```text
+//! Δx = Δs · sinc(Δψ/2) · cos(ψ + Δψ/2)
+//! Δy = Δs · sinc(Δψ/2) · sin(ψ + Δψ/2)
+//! ```
+//!
+//! This equals the paper's `R_c`-form eqs. (29)–(30) — with eq. (30)'s sign corrected — for
+//! every `Δψ ≠ 0`, and stays exact and finite at `Δψ = 0` (straight motion, `R_c → ∞`).
+//! See `docs/wheel-odom.md` for the derivation.
+
+use nalgebra::{Matrix3, Matrix3x2, RealField, Vector2};
+
+use crate::scalar::to_scalar;
+
+/// `sin(u)/u`, with `sinc(0) = 1`, accurate to rounding for every finite `u`.
+pub fn sinc<T: RealField + Copy>(u: T) -> T {
+    // Below ε^¼ the two-term series is exact to rounding (its error is u⁶/5040).
+    let threshold = T::default_epsilon().sqrt().sqrt();
+    if u.abs() < threshold {
+        let u2 = u * u;
+        T::one() - u2 / to_scalar(6.0) + u2 * u2 / to_scalar(120.0)
+    } else {
+        u.sin() / u
+    }
+}
+
+/// `d sinc(u) / du = (u cos u − sin u)/u²`, with the series used near zero where the closed form
+/// cancels.
+pub fn sinc_derivative<T: RealField + Copy>(u: T) -> T {
+    if u.abs() < to_scalar(0.1) {
+        let u2 = u * u;
+        // −u/3 + u³/30 − u⁵/840 + u⁷/45360; truncation error below u⁹/4·10⁶.
+        u * (-T::one() / to_scalar(3.0)
+            + u2 * (T::one() / to_scalar(30.0)
+                + u2 * (-T::one() / to_scalar(840.0) + u2 / to_scalar(45_360.0))))
+    } else {
+        (u * u.cos() - u.sin()) / (u * u)
+    }
+}
+
+/// The motion of the axle centre over one step, in the vehicle's own terms.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ArcStep<T: RealField + Copy = f64> {
+    /// Arc length travelled by the axle centre, m (negative when reversing).
+    pub ds: T,
+    /// Change of heading, rad (positive counter-clockwise, REP-103).
+    pub dyaw: T,
+    /// Track width the step was computed with, m.
+    pub track_width: T,
+}
+
+/// The world-frame displacement of one step and its Jacobians.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepDisplacement<T: RealField + Copy = f64> {
+    /// World-frame displacement `(Δx, Δy)`, m.
+    pub delta: Vector2<T>,
+    /// `∂(x', y', ψ')/∂(x, y, ψ)`.
+    pub jacobian_pose: Matrix3<T>,
+    /// `∂(x', y', ψ')/∂(d_l, d_r)`, the Jacobian with respect to the two wheel distances.
+    pub jacobian_wheels: Matrix3x2<T>,
+}
+
+impl<T: RealField + Copy> ArcStep<T> {
+    /// The step for wheel distances `d_left`, `d_right` (m) on an axle of `track_width` (m).
+    pub fn from_wheels(d_left: T, d_right: T, track_width: T) -> Self {
+        Self {
+            ds: (d_left + d_right) / to_scalar(2.0),
+            dyaw: (d_right - d_left) / track_width,
+            track_width,
+        }
+    }
+
+    /// The displacement in the world frame from heading `yaw` (rad, at the start of the step),
+    /// with the Jacobians used to propagate the covariance.
+    pub fn displace(&self, yaw: T) -> StepDisplacement<T> {
+        let half = self.dyaw / to_scalar(2.0);
+        let c = sinc(half);
+        let dc = sinc_derivative(half);
+        let (sm, cm) = (yaw + half).sin_cos();
+        let chord = self.ds * c;
+        let delta = Vector2::new(chord * cm, chord * sm);
+
+        let mut jacobian_pose = Matrix3::identity();
+        jacobian_pose[(0, 2)] = -delta.y;
+        jacobian_pose[(1, 2)] = delta.x;
+
+        // ∂(Δx, Δy)/∂Δs and ∂(Δx, Δy)/∂Δψ.
+        let d_ds = Vector2::new(c * cm, c * sm);
+        let halfc = c / to_scalar(2.0);
+        let halfdc = dc / to_scalar(2.0);
+        let d_dyaw = Vector2::new(
+            self.ds * (halfdc * cm - halfc * sm),
+            self.ds * (halfdc * sm + halfc * cm),
+        );
+        let half_one: T = to_scalar(0.5);
+        let inv_w = T::one() / self.track_width;
+        let left = d_ds * half_one - d_dyaw * inv_w;
+        let right = d_ds * half_one + d_dyaw * inv_w;
+        let jacobian_wheels = Matrix3x2::new(
+            left.x, right.x, //
+            left.y, right.y, //
+            -inv_w, inv_w,
+        );
+        StepDisplacement {
+            delta,
+            jacobian_pose,
+            jacobian_wheels,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+
+    #[test]
+    fn sinc_matches_closed_form_across_the_series_threshold() {
+        for &u in &[1e-6_f64, 1e-4, 1.3e-4, 0.01, 0.099, 0.101, 1.0, 3.0] {
+            assert_relative_eq!(sinc(u), u.sin() / u, max_relative = 1e-15);
+        }
+        assert_eq!(sinc(0.0_f64), 1.0);
+    }
+
+    #[test]
+    fn sinc_derivative_matches_a_central_difference() {
+        for &u in &[1e-3_f64, 0.05, 0.0999, 0.1001, 0.5, 2.0] {
+            let h = 1e-6;
+            let numeric = (sinc(u + h) - sinc(u - h)) / (2.0 * h);
+            assert_relative_eq!(sinc_derivative(u), numeric, max_relative = 1e-7);
+        }
+        assert_eq!(sinc_derivative(0.0_f64), 0.0);
+    }
+
+    #[test]
+    fn jacobians_match_central_differences() {
+        let w = 0.975;
+        let (dl, dr, yaw) = (0.13, 0.31, 0.7);
+        let d = ArcStep::from_wheels(dl, dr, w).displace(yaw);
+        let h = 1e-6;
+        let pose = |dl: f64, dr: f64, yaw: f64| {
+            let s = ArcStep::from_wheels(dl, dr, w);
+            let m = s.displace(yaw);
+            nalgebra::Vector3::new(m.delta.x, m.delta.y, yaw + s.dyaw)
+        };
+        let num_l = (pose(dl + h, dr, yaw) - pose(dl - h, dr, yaw)) / (2.0 * h);
+        let num_r = (pose(dl, dr + h, yaw) - pose(dl, dr - h, yaw)) / (2.0 * h);
+        let num_yaw = (pose(dl, dr, yaw + h) - pose(dl, dr, yaw - h)) / (2.0 * h);
+        for i in 0..3 {
+            assert_relative_eq!(d.jacobian_wheels[(i, 0)], num_l[i], epsilon = 1e-8);
+            assert_relative_eq!(d.jacobian_wheels[(i, 1)], num_r[i], epsilon = 1e-8);
+            let expected = if i == 2 { 1.0 } else { num_yaw[i] };
+            assert_relative_eq!(d.jacobian_pose[(i, 2)], expected, epsilon = 1e-8);
+        }
+    }
+}

@@ -1,0 +1,119 @@
+//! Encoder counters of a fixed bit width and their wraparound.
+
+use crate::{OdometryError, Wheel};
+
+/// The width of the hardware counter that produces the cumulative counts.
+///
+/// An `n`-bit counter wraps modulo 2ⁿ. The delta between two readings is taken modulo 2ⁿ and
+/// read as a signed number in `[-2ⁿ⁻¹, 2ⁿ⁻¹)`, so a counter that wraps forwards or backwards
+/// between two samples gives the true small delta. This is correct as long as a wheel moves
+/// fewer than 2ⁿ⁻¹ ticks between two samples (32 767 ticks ≈ 556 m on the paper's vehicle
+/// for a 16-bit counter).
+///
+/// Raw counts may be given as the counter's unsigned value (`0..2ⁿ`) or as its two's-complement
+/// signed value (`-2ⁿ⁻¹..2ⁿ⁻¹`); both denote the same residue.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct CounterWidth {
+    bits: u32,
+}
+
+impl CounterWidth {
+    /// A 16-bit counter (e.g. an AVR timer or a `uint16_t` in firmware).
+    pub const BITS_16: Self = Self { bits: 16 };
+    /// A 32-bit counter (e.g. an `int32_t` in firmware).
+    pub const BITS_32: Self = Self { bits: 32 };
+    /// A 64-bit counter: in practice never wraps.
+    pub const BITS_64: Self = Self { bits: 64 };
+
+    /// A counter of `bits` bits, 1 to 64.
+    ///
+    /// # Errors
+    /// [`OdometryError::InvalidCounterWidth`] outside 1..=64.
+    pub fn new(bits: u32) -> Result<Self, OdometryError> {
+        if (1..=64).contains(&bits) {
+            Ok(Self { bits })
+        } else {
+            Err(OdometryError::InvalidCounterWidth { bits })
+        }
+    }
+
+    /// The width in bits.
+    pub fn bits(&self) -> u32 {
+        self.bits
+    }
+
+    /// Checks that `count` can be a reading of this counter (unsigned or signed form).
+    ///
+    /// # Errors
+    /// [`OdometryError::CountOutOfRange`] when it cannot.
+    pub fn check(&self, wheel: Wheel, count: i64) -> Result<(), OdometryError> {
+        if self.bits == 64 {
+            return Ok(());
+        }
+        let c = i128::from(count);
+        let low = -(1i128 << (self.bits - 1));
+        let high = (1i128 << self.bits) - 1;
+        if (low..=high).contains(&c) {
+            Ok(())
+        } else {
+            Err(OdometryError::CountOutOfRange {
+                wheel,
+                count,
+                bits: self.bits,
+            })
+        }
+    }
+
+    /// The signed delta `new − old` modulo 2ⁿ, in `[-2ⁿ⁻¹, 2ⁿ⁻¹)`.
+    ///
+    /// Both readings are assumed to have passed [`CounterWidth::check`].
+    pub fn delta(&self, old: i64, new: i64) -> i64 {
+        let modulus = 1i128 << self.bits;
+        let half = modulus >> 1;
+        let d = (i128::from(new) - i128::from(old)).rem_euclid(modulus);
+        let signed = if d >= half { d - modulus } else { d };
+        // |signed| ≤ 2⁶³, and equals 2⁶³ only as −2⁶³, which fits.
+        signed as i64
+    }
+}
+
+impl Default for CounterWidth {
+    /// 32 bits.
+    fn default() -> Self {
+        Self::BITS_32
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wraps_forward_and_backward_in_16_bits() {
+        let c = CounterWidth::BITS_16;
+        assert_eq!(c.delta(65_530, 4), 10);
+        assert_eq!(c.delta(4, 65_530), -10);
+        // The signed form denotes the same residue as the unsigned one.
+        assert_eq!(c.delta(-6, 4), 10);
+        assert_eq!(c.delta(32_767, -32_768), 1);
+    }
+
+    #[test]
+    fn sixty_four_bits_wrap_like_i64() {
+        let c = CounterWidth::BITS_64;
+        assert_eq!(c.delta(i64::MAX, i64::MIN), 1);
+        assert_eq!(c.delta(i64::MIN, i64::MAX), -1);
+        assert_eq!(c.delta(0, i64::MIN), i64::MIN);
+    }
+
+    #[test]
+    fn rejects_out_of_range_counts_and_widths() {
+        let c = CounterWidth::BITS_16;
+        assert!(c.check(Wheel::Left, 65_535).is_ok());
+        assert!(c.check(Wheel::Left, -32_768).is_ok());
+        assert!(c.check(Wheel::Right, 65_536).is_err());
+        assert!(c.check(Wheel::Right, -32_769).is_err());
+        assert!(CounterWidth::new(0).is_err());
+        assert!(CounterWidth::new(65).is_err());
+    }
+}

@@ -1,0 +1,120 @@
+//! Wheel and encoder geometry.
+
+use nalgebra::RealField;
+
+use crate::OdometryError;
+use crate::scalar::{to_f64, to_scalar};
+
+/// The geometry of two incremental encoders on the two wheels of a differential axle.
+///
+/// | field | unit | meaning |
+/// |---|---|---|
+/// | `left_radius`, `right_radius` | m | rolling radius of each wheel |
+/// | `track_width` | m | distance between the two wheels' contact points |
+/// | `ticks_per_rev` | ticks | counts per revolution of the *encoder* shaft (after quadrature decoding, if any) |
+/// | `gear_ratio` | – | encoder revolutions per wheel revolution (1 when coupled 1:1) |
+///
+/// One tick of the left wheel is `2π · left_radius / (ticks_per_rev · gear_ratio)` metres
+/// (the paper's eqs. 23–24 with the gear ratio added).
+///
+/// Construct with [`Geometry::new`], which refuses zero, negative and non-finite values.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Geometry<T: RealField + Copy = f64> {
+    left_radius: T,
+    right_radius: T,
+    track_width: T,
+    ticks_per_rev: T,
+    gear_ratio: T,
+}
+
+fn positive_finite<T: RealField + Copy>(
+    parameter: &'static str,
+    value: T,
+) -> Result<T, OdometryError> {
+    let v = to_f64(value);
+    if !v.is_finite() {
+        return Err(OdometryError::InvalidParameter {
+            parameter,
+            value: v,
+            reason: "must be finite",
+        });
+    }
+    if v <= 0.0 {
+        return Err(OdometryError::InvalidParameter {
+            parameter,
+            value: v,
+            reason: "must be greater than zero",
+        });
+    }
+    Ok(value)
+}
+
+impl<T: RealField + Copy> Geometry<T> {
+    /// Builds a geometry, refusing any value that is zero, negative, NaN or infinite.
+    ///
+    /// # Errors
+    /// [`OdometryError::InvalidParameter`] naming the first bad value.
+    pub fn new(
+        left_radius: T,
+        right_radius: T,
+        track_width: T,
+        ticks_per_rev: T,
+        gear_ratio: T,
+    ) -> Result<Self, OdometryError> {
+        Ok(Self {
+            left_radius: positive_finite("left_radius", left_radius)?,
+            right_radius: positive_finite("right_radius", right_radius)?,
+            track_width: positive_finite("track_width", track_width)?,
+            ticks_per_rev: positive_finite("ticks_per_rev", ticks_per_rev)?,
+            gear_ratio: positive_finite("gear_ratio", gear_ratio)?,
+        })
+    }
+
+    /// The paper's vehicle: rear wheels of 0.27 m radius, 0.975 m apart, encoders of 100 ticks
+    /// per revolution coupled 1:1.
+    pub fn paper_vehicle() -> Self {
+        Self {
+            left_radius: to_scalar(0.27),
+            right_radius: to_scalar(0.27),
+            track_width: to_scalar(0.975),
+            ticks_per_rev: to_scalar(100.0),
+            gear_ratio: T::one(),
+        }
+    }
+
+    /// Rolling radius of the left wheel, m.
+    pub fn left_radius(&self) -> T {
+        self.left_radius
+    }
+    /// Rolling radius of the right wheel, m.
+    pub fn right_radius(&self) -> T {
+        self.right_radius
+    }
+    /// Distance between the wheels, m.
+    pub fn track_width(&self) -> T {
+        self.track_width
+    }
+    /// Encoder counts per encoder revolution.
+    pub fn ticks_per_rev(&self) -> T {
+        self.ticks_per_rev
+    }
+    /// Encoder revolutions per wheel revolution.
+    pub fn gear_ratio(&self) -> T {
+        self.gear_ratio
+    }
+    /// Distance rolled by the left wheel for one tick, m.
+    pub fn left_metres_per_tick(&self) -> T {
+        T::two_pi() * self.left_radius / (self.ticks_per_rev * self.gear_ratio)
+    }
+    /// Distance rolled by the right wheel for one tick, m.
+    pub fn right_metres_per_tick(&self) -> T {
+        T::two_pi() * self.right_radius / (self.ticks_per_rev * self.gear_ratio)
+    }
+}
+
+impl<T: RealField + Copy> Default for Geometry<T> {
+    /// The paper's vehicle ([`Geometry::paper_vehicle`]).
+    fn default() -> Self {
+        Self::paper_vehicle()
+    }
+}

@@ -1,0 +1,405 @@
+//! The odometer: validated tick samples in, pose, twist and covariance out.
+
+use nalgebra::{Matrix2, Matrix3, RealField, Vector3};
+
+use crate::arc::ArcStep;
+use crate::pose::{Odometry6, Pose2, Twist2, UNOBSERVED_VARIANCE, wrap_angle};
+use crate::scalar::{to_f64, to_scalar};
+use crate::velocity::{VelocityWindow, WindowSample};
+use crate::{CounterWidth, ErrorModel, Geometry, OdometryError, Wheel};
+
+/// One reading of the encoder board: a timestamp and the two cumulative counts.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TickSample {
+    /// Time of the reading, s, on a clock that never goes backwards.
+    pub t: f64,
+    /// Cumulative count of the left encoder, as the counter reports it.
+    pub left: i64,
+    /// Cumulative count of the right encoder, as the counter reports it.
+    pub right: i64,
+}
+
+impl TickSample {
+    /// A reading at `t` seconds with cumulative counts `left`, `right`.
+    pub fn new(t: f64, left: i64, right: i64) -> Self {
+        Self { t, left, right }
+    }
+}
+
+/// Everything an [`Odometer`] is configured with.
+///
+/// [`OdometerConfig::default`] is the paper's vehicle with a 32-bit counter.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OdometerConfig<T: RealField + Copy = f64> {
+    /// Wheel and encoder geometry.
+    pub geometry: Geometry<T>,
+    /// Width of the encoder counters.
+    pub counter: CounterWidth,
+    /// The highest believable wheel speed, m/s; a delta implying more is rejected as a jump.
+    /// `f64::INFINITY` disables the check.
+    pub max_wheel_speed: f64,
+    /// The shortest time baseline for the velocity estimate, s.
+    pub velocity_window: f64,
+    /// How many samples the velocity window can hold (allocated once; ≥ 2). At a 5 ms sample
+    /// period, 0.25 s needs 51.
+    pub velocity_capacity: usize,
+    /// The error model driving the covariance.
+    pub error_model: ErrorModel<T>,
+    /// The pose the odometer starts at.
+    pub initial_pose: Pose2<T>,
+    /// The covariance of `initial_pose`, over (x, y, yaw).
+    pub initial_covariance: Matrix3<T>,
+}
+
+impl<T: RealField + Copy> Default for OdometerConfig<T> {
+    fn default() -> Self {
+        Self {
+            geometry: Geometry::paper_vehicle(),
+            counter: CounterWidth::BITS_32,
+            max_wheel_speed: 5.0,
+            velocity_window: 0.25,
+            velocity_capacity: 256,
+            error_model: ErrorModel::default(),
+            initial_pose: Pose2::default(),
+            initial_covariance: Matrix3::zeros(),
+        }
+    }
+}
+
+/// The last accepted reading, as the counter reported it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct LastReading {
+    t: f64,
+    left: i64,
+    right: i64,
+}
+
+/// A differential-arc odometer for two incremental wheel encoders.
+///
+/// Feed it [`TickSample`]s with [`Odometer::update`]; read [`Odometer::pose`],
+/// [`Odometer::twist`], [`Odometer::covariance`] or the fusion-ready [`Odometer::odometry`].
+/// The first sample only fixes the reference counts. Integration is exact for motion of
+/// constant curvature between samples. Nothing allocates after construction.
+#[derive(Debug, Clone)]
+pub struct Odometer<T: RealField + Copy = f64> {
+    config: OdometerConfig<T>,
+    metres_per_tick: (T, T),
+    last: Option<LastReading>,
+    /// Unwrapped tick totals since the first sample.
+    ticks: (i64, i64),
+    /// Total distance each wheel has rolled, `Σ|d|`, m (drives the error model).
+    rolled: (T, T),
+    x: T,
+    y: T,
+    yaw_total: T,
+    covariance: Matrix3<T>,
+    window: VelocityWindow,
+}
+
+impl<T: RealField + Copy> Odometer<T> {
+    /// An odometer with `config`.
+    ///
+    /// # Errors
+    /// [`OdometryError::InvalidParameter`] for a bad `max_wheel_speed`, `velocity_window`,
+    /// `velocity_capacity`, initial pose or initial covariance (not finite, not symmetric, or not
+    /// positive semi-definite). Geometry and error model are validated by their constructors.
+    pub fn new(config: OdometerConfig<T>) -> Result<Self, OdometryError> {
+        let bad = |parameter, value, reason| {
+            Err(OdometryError::InvalidParameter {
+                parameter,
+                value,
+                reason,
+            })
+        };
+        if config.max_wheel_speed.is_nan() || config.max_wheel_speed <= 0.0 {
+            return bad(
+                "max_wheel_speed",
+                config.max_wheel_speed,
+                "must be greater than zero (infinity disables the check)",
+            );
+        }
+        if !config.velocity_window.is_finite() || config.velocity_window <= 0.0 {
+            return bad(
+                "velocity_window",
+                config.velocity_window,
+                "must be finite and greater than zero",
+            );
+        }
+        if config.velocity_capacity < 2 {
+            return bad(
+                "velocity_capacity",
+                config.velocity_capacity as f64,
+                "must be at least 2",
+            );
+        }
+        let p = config.initial_pose;
+        for (name, v) in [
+            ("initial_pose.x", p.x),
+            ("initial_pose.y", p.y),
+            ("initial_pose.yaw", p.yaw),
+        ] {
+            if !v.is_finite() {
+                return bad(name, to_f64(v), "must be finite");
+            }
+        }
+        let c = config.initial_covariance;
+        if c.iter().any(|v| !v.is_finite()) {
+            return bad("initial_covariance", f64::NAN, "must be finite");
+        }
+        if (c - c.transpose()).amax() > T::default_epsilon().sqrt() * (T::one() + c.amax()) {
+            return bad("initial_covariance", to_f64(c.amax()), "must be symmetric");
+        }
+        if c.symmetric_eigenvalues().min() < -T::default_epsilon().sqrt() * (T::one() + c.amax()) {
+            return bad(
+                "initial_covariance",
+                to_f64(c.symmetric_eigenvalues().min()),
+                "must be positive semi-definite (smallest eigenvalue shown)",
+            );
+        }
+        let g = config.geometry;
+        Ok(Self {
+            metres_per_tick: (g.left_metres_per_tick(), g.right_metres_per_tick()),
+            last: None,
+            ticks: (0, 0),
+            rolled: (T::zero(), T::zero()),
+            x: p.x,
+            y: p.y,
+            yaw_total: p.yaw,
+            covariance: c,
+            window: VelocityWindow::new(config.velocity_window, config.velocity_capacity),
+            config,
+        })
+    }
+
+    /// The configuration this odometer runs with.
+    pub fn config(&self) -> &OdometerConfig<T> {
+        &self.config
+    }
+
+    /// Integrates one reading.
+    ///
+    /// The first reading fixes the reference counts and moves nothing. A reading that repeats
+    /// the last timestamp with the same counts is accepted and changes nothing.
+    ///
+    /// # Errors
+    /// On any error the odometer is left exactly as it was:
+    /// * [`OdometryError::NonFiniteTimestamp`]: `t` is NaN or infinite;
+    /// * [`OdometryError::CountOutOfRange`]: a count cannot come from the configured counter;
+    /// * [`OdometryError::TimeWentBackwards`]: `t` is older than the last accepted reading;
+    /// * [`OdometryError::ConflictingRepeat`]: same timestamp, different counts;
+    /// * [`OdometryError::ImplausibleJump`]: a wheel would have moved faster than
+    ///   `max_wheel_speed`;
+    /// * [`OdometryError::CountOverflow`]: an unwrapped total would overflow `i64`.
+    pub fn update(&mut self, sample: TickSample) -> Result<(), OdometryError> {
+        let t = sample.t;
+        if !t.is_finite() {
+            return Err(OdometryError::NonFiniteTimestamp { t });
+        }
+        let counter = self.config.counter;
+        counter.check(Wheel::Left, sample.left)?;
+        counter.check(Wheel::Right, sample.right)?;
+        let reading = LastReading {
+            t,
+            left: sample.left,
+            right: sample.right,
+        };
+        let Some(last) = self.last else {
+            self.last = Some(reading);
+            self.window.push(WindowSample {
+                t,
+                left: 0,
+                right: 0,
+            });
+            return Ok(());
+        };
+        let dt = t - last.t;
+        if dt < 0.0 {
+            return Err(OdometryError::TimeWentBackwards {
+                previous: last.t,
+                t,
+            });
+        }
+        let same_counts = counter.delta(last.left, sample.left) == 0
+            && counter.delta(last.right, sample.right) == 0;
+        if dt == 0.0 {
+            return if same_counts {
+                Ok(())
+            } else {
+                Err(OdometryError::ConflictingRepeat {
+                    t,
+                    previous_left: last.left,
+                    previous_right: last.right,
+                    left: sample.left,
+                    right: sample.right,
+                })
+            };
+        }
+
+        let dticks_l = counter.delta(last.left, sample.left);
+        let dticks_r = counter.delta(last.right, sample.right);
+        let d_l = to_scalar::<T>(dticks_l as f64) * self.metres_per_tick.0;
+        let d_r = to_scalar::<T>(dticks_r as f64) * self.metres_per_tick.1;
+        for (wheel, ticks, d) in [(Wheel::Left, dticks_l, d_l), (Wheel::Right, dticks_r, d_r)] {
+            let speed = to_f64(d.abs()) / dt;
+            if speed > self.config.max_wheel_speed {
+                return Err(OdometryError::ImplausibleJump {
+                    wheel,
+                    ticks,
+                    dt,
+                    speed,
+                    max_speed: self.config.max_wheel_speed,
+                });
+            }
+        }
+        let ticks_l = self
+            .ticks
+            .0
+            .checked_add(dticks_l)
+            .ok_or(OdometryError::CountOverflow { wheel: Wheel::Left })?;
+        let ticks_r = self
+            .ticks
+            .1
+            .checked_add(dticks_r)
+            .ok_or(OdometryError::CountOverflow {
+                wheel: Wheel::Right,
+            })?;
+
+        // Every check has passed: from here on nothing fails.
+        self.integrate(d_l, d_r, (ticks_l, ticks_r));
+        self.ticks = (ticks_l, ticks_r);
+        self.last = Some(reading);
+        self.window.push(WindowSample {
+            t,
+            left: ticks_l,
+            right: ticks_r,
+        });
+        Ok(())
+    }
+
+    /// Moves the pose along the step's arc and propagates the covariance (infallible).
+    ///
+    /// The heading after the step is computed from the unwrapped tick totals, not summed step by
+    /// step, so it carries no accumulated rounding: `ψ = ψ₀ + (q_r·n_r − q_l·n_l)/W`.
+    fn integrate(&mut self, d_l: T, d_r: T, totals: (i64, i64)) {
+        let step = ArcStep::from_wheels(d_l, d_r, self.config.geometry.track_width());
+        let m = step.displace(self.yaw_total);
+        let (var_l, var_r) =
+            self.config
+                .error_model
+                .step_variances(self.rolled.0, self.rolled.1, d_l, d_r);
+        let g = m.jacobian_wheels;
+        let f = m.jacobian_pose;
+        let noise = Matrix2::new(var_l, T::zero(), T::zero(), var_r);
+        let p = f * self.covariance * f.transpose() + g * noise * g.transpose();
+        // Keep it exactly symmetric.
+        self.covariance = (p + p.transpose()) * to_scalar::<T>(0.5);
+        self.x += m.delta.x;
+        self.y += m.delta.y;
+        let (q_l, q_r) = self.metres_per_tick;
+        self.yaw_total = self.config.initial_pose.yaw
+            + (to_scalar::<T>(totals.1 as f64) * q_r - to_scalar::<T>(totals.0 as f64) * q_l)
+                / self.config.geometry.track_width();
+        self.rolled = (self.rolled.0 + d_l.abs(), self.rolled.1 + d_r.abs());
+    }
+
+    /// The current pose, yaw wrapped to (−π, π].
+    pub fn pose(&self) -> Pose2<T> {
+        Pose2 {
+            x: self.x,
+            y: self.y,
+            yaw: wrap_angle(self.yaw_total),
+        }
+    }
+
+    /// The heading without wrapping, rad: the total angle turned plus the initial heading.
+    pub fn yaw_unwrapped(&self) -> T {
+        self.yaw_total
+    }
+
+    /// The covariance of `(x, y, yaw)`: m², m·rad, rad².
+    pub fn covariance(&self) -> Matrix3<T> {
+        self.covariance
+    }
+
+    /// Total distance each wheel has rolled, `Σ|d|`, m, as `(left, right)`.
+    pub fn distance_rolled(&self) -> (T, T) {
+        self.rolled
+    }
+
+    /// The timestamp of the last accepted reading, s.
+    pub fn time(&self) -> Option<f64> {
+        self.last.map(|l| l.t)
+    }
+
+    /// The pose as a vector `(x, y, yaw)` with yaw unwrapped, for callers that do linear algebra.
+    pub fn state(&self) -> Vector3<T> {
+        Vector3::new(self.x, self.y, self.yaw_total)
+    }
+
+    /// Speed and yaw rate over the velocity window.
+    ///
+    /// The covariance combines the counts' quantisation (each end of the window is off by less
+    /// than a tick: variance `q²/6` per wheel for the difference) with the error model's
+    /// variance for the distance rolled over the window.
+    pub fn twist(&self) -> Twist2<T> {
+        let unobserved: T = to_scalar(UNOBSERVED_VARIANCE);
+        let Some(d) = self.window.delta() else {
+            return Twist2 {
+                v: T::zero(),
+                omega: T::zero(),
+                covariance: Matrix2::from_diagonal_element(unobserved),
+                baseline: 0.0,
+            };
+        };
+        let (q_l, q_r) = self.metres_per_tick;
+        let d_l = to_scalar::<T>(d.left as f64) * q_l;
+        let d_r = to_scalar::<T>(d.right as f64) * q_r;
+        let dt: T = to_scalar(d.dt);
+        let w = self.config.geometry.track_width();
+        let two: T = to_scalar(2.0);
+        let six: T = to_scalar(6.0);
+        let (model_l, model_r) =
+            self.config
+                .error_model
+                .step_variances(T::zero(), T::zero(), d_l, d_r);
+        let s_l = q_l * q_l / six + model_l;
+        let s_r = q_r * q_r / six + model_r;
+        let dt2 = dt * dt;
+        let var_v = (s_l + s_r) / (two * two * dt2);
+        let var_w = (s_l + s_r) / (w * w * dt2);
+        let cov_vw = (s_r - s_l) / (two * w * dt2);
+        Twist2 {
+            v: (d_l + d_r) / (two * dt),
+            omega: (d_r - d_l) / (w * dt),
+            covariance: Matrix2::new(var_v, cov_vw, cov_vw, var_w),
+            baseline: d.dt,
+        }
+    }
+
+    /// Pose and twist with 6×6 covariances, ready for a 6-DoF fusion filter; see
+    /// [`Odometry6`] for the orderings and which axes are marked unobserved.
+    pub fn odometry(&self) -> Odometry6<T> {
+        let lateral = self.config.error_model.lateral_velocity_std();
+        Odometry6::from_planar(
+            self.time().unwrap_or(0.0),
+            self.pose(),
+            &self.covariance,
+            &self.twist(),
+            lateral * lateral,
+        )
+    }
+
+    /// Forgets every reading and returns to the initial pose and covariance; the next reading
+    /// becomes the new reference.
+    pub fn reset(&mut self) {
+        let p = self.config.initial_pose;
+        self.last = None;
+        self.ticks = (0, 0);
+        self.rolled = (T::zero(), T::zero());
+        self.x = p.x;
+        self.y = p.y;
+        self.yaw_total = p.yaw;
+        self.covariance = self.config.initial_covariance;
+        self.window.clear();
+    }
+}

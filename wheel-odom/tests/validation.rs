@@ -1,0 +1,159 @@
+//! Bad input is refused with a typed error and leaves the odometer exactly as it was.
+
+use wheel_odom::{
+    CounterWidth, ErrorModel, Geometry, Odometer, OdometerConfig, OdometryError, TickSample, Wheel,
+};
+
+/// Everything observable about an odometer, for before/after comparisons.
+fn snapshot(o: &Odometer) -> String {
+    format!(
+        "{:?} {:?} {:?} {:?} {:?} {:?}",
+        o.pose(),
+        o.yaw_unwrapped(),
+        o.covariance(),
+        o.twist(),
+        o.time(),
+        o.distance_rolled()
+    )
+}
+
+fn running() -> Odometer {
+    let mut o = Odometer::new(OdometerConfig {
+        counter: CounterWidth::BITS_16,
+        ..OdometerConfig::default()
+    })
+    .unwrap();
+    for k in 0..=100i64 {
+        o.update(TickSample::new(k as f64 * 0.005, k / 3, k / 2))
+            .unwrap();
+    }
+    o
+}
+
+#[test]
+fn geometry_refuses_zero_negative_and_non_finite_values() {
+    let ok = Geometry::new(0.27, 0.27, 0.975, 100.0, 1.0);
+    assert!(ok.is_ok());
+    let cases: [(&str, [f64; 5]); 6] = [
+        ("left_radius", [0.0, 0.27, 0.975, 100.0, 1.0]),
+        ("right_radius", [0.27, -0.27, 0.975, 100.0, 1.0]),
+        ("track_width", [0.27, 0.27, f64::NAN, 100.0, 1.0]),
+        ("ticks_per_rev", [0.27, 0.27, 0.975, f64::INFINITY, 1.0]),
+        ("gear_ratio", [0.27, 0.27, 0.975, 100.0, 0.0]),
+        ("track_width", [0.27, 0.27, -0.0, 100.0, 1.0]),
+    ];
+    for (name, v) in cases {
+        match Geometry::new(v[0], v[1], v[2], v[3], v[4]) {
+            Err(OdometryError::InvalidParameter { parameter, .. }) => assert_eq!(parameter, name),
+            other => panic!("{name}: expected an error, got {other:?}"),
+        }
+    }
+    assert!(ErrorModel::new(1e-4, -1e-4, 0.0, 0.0, 0.0).is_err());
+    assert!(ErrorModel::new(1e-4, 1e-4, f64::NAN, 0.0, 0.0).is_err());
+    for bad in [
+        OdometerConfig {
+            velocity_window: 0.0,
+            ..OdometerConfig::default()
+        },
+        OdometerConfig {
+            max_wheel_speed: f64::NAN,
+            ..OdometerConfig::default()
+        },
+        OdometerConfig {
+            velocity_capacity: 1,
+            ..OdometerConfig::default()
+        },
+        OdometerConfig {
+            initial_covariance: nalgebra::Matrix3::new(1.0, 2.0, 0.0, 2.0, 1.0, 0.0, 0.0, 0.0, 1.0),
+            ..OdometerConfig::default()
+        },
+    ] {
+        assert!(matches!(
+            Odometer::<f64>::new(bad),
+            Err(OdometryError::InvalidParameter { .. })
+        ));
+    }
+}
+
+#[test]
+fn each_bad_sample_is_a_typed_error_that_changes_nothing() {
+    let mut o = running();
+    let before = snapshot(&o);
+    let t = o.time().unwrap();
+    let cases = [
+        (TickSample::new(f64::NAN, 33, 50), "non-finite"),
+        (TickSample::new(f64::INFINITY, 33, 50), "non-finite"),
+        (TickSample::new(t - 0.001, 33, 50), "backwards"),
+        (TickSample::new(t, 34, 50), "repeat"),
+        (TickSample::new(t + 0.005, 33 + 10, 50), "jump"),
+        (TickSample::new(t + 0.005, 33, 70_000), "range"),
+        (TickSample::new(t + 0.005, -40_000, 50), "range"),
+    ];
+    for (sample, what) in cases {
+        let err = o.update(sample).expect_err(what);
+        let ok = match (what, &err) {
+            ("non-finite", OdometryError::NonFiniteTimestamp { .. }) => true,
+            ("backwards", OdometryError::TimeWentBackwards { previous, t: got }) => {
+                *previous == t && *got == t - 0.001
+            }
+            ("repeat", OdometryError::ConflictingRepeat { left, .. }) => *left == 34,
+            ("jump", OdometryError::ImplausibleJump { wheel, ticks, .. }) => {
+                *wheel == Wheel::Left && *ticks == 10
+            }
+            ("range", OdometryError::CountOutOfRange { bits, .. }) => *bits == 16,
+            _ => false,
+        };
+        assert!(ok, "{what}: unexpected {err:?}");
+        assert!(!err.to_string().is_empty());
+        assert_eq!(snapshot(&o), before, "{what} changed the state");
+    }
+    // An exact duplicate is accepted and changes nothing either.
+    o.update(TickSample::new(t, 33, 50)).unwrap();
+    assert_eq!(snapshot(&o), before);
+    // And the odometer carries on normally afterwards.
+    o.update(TickSample::new(t + 0.005, 34, 50)).unwrap();
+    assert_ne!(snapshot(&o), before);
+}
+
+#[test]
+fn the_speed_limit_is_configurable() {
+    // 10 ticks in 5 ms is 34 m/s: rejected by default, accepted with a higher limit.
+    let sample = TickSample::new(0.005, 10, 10);
+    let mut strict: Odometer = Odometer::new(OdometerConfig::default()).unwrap();
+    strict.update(TickSample::new(0.0, 0, 0)).unwrap();
+    assert!(strict.update(sample).is_err());
+    let mut lax: Odometer = Odometer::new(OdometerConfig {
+        max_wheel_speed: 50.0,
+        ..OdometerConfig::default()
+    })
+    .unwrap();
+    lax.update(TickSample::new(0.0, 0, 0)).unwrap();
+    assert!(lax.update(sample).is_ok());
+}
+
+#[test]
+fn reset_returns_to_the_initial_state() {
+    let mut o = running();
+    o.reset();
+    let fresh: Odometer = Odometer::new(*o.config()).unwrap();
+    assert_eq!(snapshot(&o), snapshot(&fresh));
+}
+
+#[test]
+fn fusion_output_marks_unobserved_axes() {
+    let o = running();
+    let f = o.odometry();
+    assert_eq!(f.pose_observed, [true, true, false, false, false, true]);
+    assert_eq!(f.twist_observed, [true, true, false, false, false, true]);
+    for i in [2, 3, 4] {
+        assert_eq!(f.pose_covariance[(i, i)], wheel_odom::UNOBSERVED_VARIANCE);
+        assert_eq!(f.twist_covariance[(i, i)], wheel_odom::UNOBSERVED_VARIANCE);
+    }
+    let p = o.covariance();
+    assert_eq!(f.pose_covariance[(0, 5)], p[(0, 2)]);
+    assert_eq!(f.pose_covariance[(5, 5)], p[(2, 2)]);
+    assert_eq!(f.pose[5], o.pose().yaw);
+    assert_eq!(f.twist[0], o.twist().v);
+    assert_eq!(f.t, o.time().unwrap());
+    assert_eq!(f.pose_covariance, f.pose_covariance.transpose());
+}
