@@ -19,12 +19,20 @@ use nalgebra::{Matrix3, Matrix3x2, RealField, Vector2};
 use crate::scalar::to_scalar;
 
 /// `sin(u)/u`, with `sinc(0) = 1`, accurate to rounding for every finite `u`.
+///
+/// Below |u| = 0.1 (every realistic odometry step) it is the Taylor series to u⁸, whose
+/// truncation error u¹⁰/39 916 800 is under 3·10⁻¹⁸: no trigonometric call on the hot path.
 pub fn sinc<T: RealField + Copy>(u: T) -> T {
-    // Below ε^¼ the two-term series is exact to rounding (its error is u⁶/5040).
-    let threshold = T::default_epsilon().sqrt().sqrt();
-    if u.abs() < threshold {
+    if u.abs() < to_scalar(0.1) {
         let u2 = u * u;
-        T::one() - u2 / to_scalar(6.0) + u2 * u2 / to_scalar(120.0)
+        // Reciprocals as constants: multiplications, not divisions, on the hot path.
+        let (c6, c20, c42, c72): (T, T, T, T) = (
+            to_scalar(1.0 / 6.0),
+            to_scalar(1.0 / 20.0),
+            to_scalar(1.0 / 42.0),
+            to_scalar(1.0 / 72.0),
+        );
+        T::one() - u2 * c6 * (T::one() - u2 * c20 * (T::one() - u2 * c42 * (T::one() - u2 * c72)))
     } else {
         u.sin() / u
     }
@@ -36,9 +44,13 @@ pub fn sinc_derivative<T: RealField + Copy>(u: T) -> T {
     if u.abs() < to_scalar(0.1) {
         let u2 = u * u;
         // −u/3 + u³/30 − u⁵/840 + u⁷/45360; truncation error below u⁹/4·10⁶.
-        u * (-T::one() / to_scalar(3.0)
-            + u2 * (T::one() / to_scalar(30.0)
-                + u2 * (-T::one() / to_scalar(840.0) + u2 / to_scalar(45_360.0))))
+        let (c3, c30, c840, c45360): (T, T, T, T) = (
+            to_scalar(1.0 / 3.0),
+            to_scalar(1.0 / 30.0),
+            to_scalar(1.0 / 840.0),
+            to_scalar(1.0 / 45_360.0),
+        );
+        u * (-c3 + u2 * (c30 + u2 * (-c840 + u2 * c45360)))
     } else {
         (u * u.cos() - u.sin()) / (u * u)
     }
@@ -70,7 +82,7 @@ impl<T: RealField + Copy> ArcStep<T> {
     /// The step for wheel distances `d_left`, `d_right` (m) on an axle of `track_width` (m).
     pub fn from_wheels(d_left: T, d_right: T, track_width: T) -> Self {
         Self {
-            ds: (d_left + d_right) / to_scalar(2.0),
+            ds: (d_left + d_right) * to_scalar(0.5),
             dyaw: (d_right - d_left) / track_width,
             track_width,
         }
@@ -79,7 +91,7 @@ impl<T: RealField + Copy> ArcStep<T> {
     /// The displacement in the world frame from heading `yaw` (rad, at the start of the step),
     /// with the Jacobians used to propagate the covariance.
     pub fn displace(&self, yaw: T) -> StepDisplacement<T> {
-        let half = self.dyaw / to_scalar(2.0);
+        let half = self.dyaw * to_scalar(0.5);
         let c = sinc(half);
         let dc = sinc_derivative(half);
         let (sm, cm) = (yaw + half).sin_cos();
@@ -92,8 +104,8 @@ impl<T: RealField + Copy> ArcStep<T> {
 
         // ∂(Δx, Δy)/∂Δs and ∂(Δx, Δy)/∂Δψ.
         let d_ds = Vector2::new(c * cm, c * sm);
-        let halfc = c / to_scalar(2.0);
-        let halfdc = dc / to_scalar(2.0);
+        let halfc = c * to_scalar(0.5);
+        let halfdc = dc * to_scalar(0.5);
         let d_dyaw = Vector2::new(
             self.ds * (halfdc * cm - halfc * sm),
             self.ds * (halfdc * sm + halfc * cm),
@@ -122,8 +134,10 @@ mod tests {
 
     #[test]
     fn sinc_matches_closed_form_across_the_series_threshold() {
-        for &u in &[1e-6_f64, 1e-4, 1.3e-4, 0.01, 0.099, 0.101, 1.0, 3.0] {
-            assert_relative_eq!(sinc(u), u.sin() / u, max_relative = 1e-15);
+        for &u in &[
+            1e-6_f64, 1e-4, 1.3e-4, 0.01, 0.05, 0.099, 0.0999999, 0.101, 1.0, 3.0,
+        ] {
+            assert_relative_eq!(sinc(u), u.sin() / u, max_relative = 4e-16);
         }
         assert_eq!(sinc(0.0_f64), 1.0);
     }

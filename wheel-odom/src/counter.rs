@@ -15,15 +15,32 @@ use crate::{OdometryError, Wheel};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub struct CounterWidth {
     bits: u32,
+    /// Smallest accepted raw count, −2ⁿ⁻¹.
+    low: i64,
+    /// Largest accepted raw count, 2ⁿ − 1 (capped at `i64::MAX`).
+    high: i64,
 }
 
 impl CounterWidth {
     /// A 16-bit counter (e.g. an AVR timer or a `uint16_t` in firmware).
-    pub const BITS_16: Self = Self { bits: 16 };
+    pub const BITS_16: Self = Self::of(16);
     /// A 32-bit counter (e.g. an `int32_t` in firmware).
-    pub const BITS_32: Self = Self { bits: 32 };
+    pub const BITS_32: Self = Self::of(32);
     /// A 64-bit counter: in practice never wraps.
-    pub const BITS_64: Self = Self { bits: 64 };
+    pub const BITS_64: Self = Self::of(64);
+
+    /// The counter of `bits` ∈ 1..=64 bits (checked by the callers).
+    const fn of(bits: u32) -> Self {
+        Self {
+            bits,
+            low: i64::MIN >> (64 - bits),
+            high: if bits >= 63 {
+                i64::MAX
+            } else {
+                (1i64 << bits) - 1
+            },
+        }
+    }
 
     /// A counter of `bits` bits, 1 to 64.
     ///
@@ -31,7 +48,7 @@ impl CounterWidth {
     /// [`OdometryError::InvalidCounterWidth`] outside 1..=64.
     pub fn new(bits: u32) -> Result<Self, OdometryError> {
         if (1..=64).contains(&bits) {
-            Ok(Self { bits })
+            Ok(Self::of(bits))
         } else {
             Err(OdometryError::InvalidCounterWidth { bits })
         }
@@ -47,13 +64,7 @@ impl CounterWidth {
     /// # Errors
     /// [`OdometryError::CountOutOfRange`] when it cannot.
     pub fn check(&self, wheel: Wheel, count: i64) -> Result<(), OdometryError> {
-        if self.bits == 64 {
-            return Ok(());
-        }
-        let c = i128::from(count);
-        let low = -(1i128 << (self.bits - 1));
-        let high = (1i128 << self.bits) - 1;
-        if (low..=high).contains(&c) {
+        if (self.low..=self.high).contains(&count) {
             Ok(())
         } else {
             Err(OdometryError::CountOutOfRange {
@@ -68,12 +79,10 @@ impl CounterWidth {
     ///
     /// Both readings are assumed to have passed [`CounterWidth::check`].
     pub fn delta(&self, old: i64, new: i64) -> i64 {
-        let modulus = 1i128 << self.bits;
-        let half = modulus >> 1;
-        let d = (i128::from(new) - i128::from(old)).rem_euclid(modulus);
-        let signed = if d >= half { d - modulus } else { d };
-        // |signed| ≤ 2⁶³, and equals 2⁶³ only as −2⁶³, which fits.
-        signed as i64
+        // The difference modulo 2⁶⁴, then its low `bits` bits sign-extended: the residue
+        // modulo 2ⁿ in [-2ⁿ⁻¹, 2ⁿ⁻¹).
+        let shift = 64 - self.bits;
+        (new.wrapping_sub(old) << shift) >> shift
     }
 }
 
@@ -115,5 +124,13 @@ mod tests {
         assert!(c.check(Wheel::Right, -32_769).is_err());
         assert!(CounterWidth::new(0).is_err());
         assert!(CounterWidth::new(65).is_err());
+        let c63 = CounterWidth::new(63).unwrap();
+        assert!(c63.check(Wheel::Left, i64::MAX).is_ok());
+        assert!(c63.check(Wheel::Left, i64::MIN / 2).is_ok());
+        assert!(c63.check(Wheel::Left, i64::MIN / 2 - 1).is_err());
+        let c1 = CounterWidth::new(1).unwrap();
+        assert!(c1.check(Wheel::Left, -1).is_ok() && c1.check(Wheel::Left, 1).is_ok());
+        assert!(c1.check(Wheel::Left, 2).is_err() && c1.check(Wheel::Left, -2).is_err());
+        assert!(CounterWidth::BITS_64.check(Wheel::Left, i64::MIN).is_ok());
     }
 }

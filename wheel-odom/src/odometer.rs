@@ -2,7 +2,7 @@
 
 use nalgebra::{Matrix2, Matrix3, RealField, Vector3};
 
-use crate::arc::ArcStep;
+use crate::arc::{ArcStep, StepDisplacement};
 use crate::pose::{Odometry6, Pose2, Twist2, UNOBSERVED_VARIANCE, wrap_angle};
 use crate::scalar::{to_f64, to_scalar};
 use crate::velocity::{VelocityWindow, WindowSample};
@@ -66,6 +66,29 @@ impl<T: RealField + Copy> Default for OdometerConfig<T> {
     }
 }
 
+/// `P' = F P Fᵀ + G diag(σ_l², σ_r²) Gᵀ`, written out for the shear structure of `F`
+/// (`F = I` but for `F[0][2] = −Δy`, `F[1][2] = Δx`) so that the result is exactly symmetric.
+fn propagate<T: RealField + Copy>(
+    p: &Matrix3<T>,
+    m: &StepDisplacement<T>,
+    var_l: T,
+    var_r: T,
+) -> Matrix3<T> {
+    let (a, b) = (m.jacobian_pose[(0, 2)], m.jacobian_pose[(1, 2)]);
+    let g = &m.jacobian_wheels;
+    let two: T = to_scalar(2.0);
+    let noise = |i: usize, j: usize| var_l * g[(i, 0)] * g[(j, 0)] + var_r * g[(i, 1)] * g[(j, 1)];
+    let (p00, p01, p02) = (p[(0, 0)], p[(0, 1)], p[(0, 2)]);
+    let (p11, p12, p22) = (p[(1, 1)], p[(1, 2)], p[(2, 2)]);
+    let q00 = p00 + two * a * p02 + a * a * p22 + noise(0, 0);
+    let q01 = p01 + a * p12 + b * (p02 + a * p22) + noise(0, 1);
+    let q02 = p02 + a * p22 + noise(0, 2);
+    let q11 = p11 + two * b * p12 + b * b * p22 + noise(1, 1);
+    let q12 = p12 + b * p22 + noise(1, 2);
+    let q22 = p22 + noise(2, 2);
+    Matrix3::new(q00, q01, q02, q01, q11, q12, q02, q12, q22)
+}
+
 /// The last accepted reading, as the counter reported it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct LastReading {
@@ -84,6 +107,8 @@ struct LastReading {
 pub struct Odometer<T: RealField + Copy = f64> {
     config: OdometerConfig<T>,
     metres_per_tick: (T, T),
+    /// Heading change per tick of each wheel, `q/W`, rad.
+    yaw_per_tick: (T, T),
     last: Option<LastReading>,
     /// Unwrapped tick totals since the first sample.
     ticks: (i64, i64),
@@ -159,6 +184,10 @@ impl<T: RealField + Copy> Odometer<T> {
         let g = config.geometry;
         Ok(Self {
             metres_per_tick: (g.left_metres_per_tick(), g.right_metres_per_tick()),
+            yaw_per_tick: (
+                g.left_metres_per_tick() / g.track_width(),
+                g.right_metres_per_tick() / g.track_width(),
+            ),
             last: None,
             ticks: (0, 0),
             rolled: (T::zero(), T::zero()),
@@ -219,10 +248,10 @@ impl<T: RealField + Copy> Odometer<T> {
                 t,
             });
         }
-        let same_counts = counter.delta(last.left, sample.left) == 0
-            && counter.delta(last.right, sample.right) == 0;
+        let dticks_l = counter.delta(last.left, sample.left);
+        let dticks_r = counter.delta(last.right, sample.right);
         if dt == 0.0 {
-            return if same_counts {
+            return if dticks_l == 0 && dticks_r == 0 {
                 Ok(())
             } else {
                 Err(OdometryError::ConflictingRepeat {
@@ -235,8 +264,6 @@ impl<T: RealField + Copy> Odometer<T> {
             };
         }
 
-        let dticks_l = counter.delta(last.left, sample.left);
-        let dticks_r = counter.delta(last.right, sample.right);
         let d_l = to_scalar::<T>(dticks_l as f64) * self.metres_per_tick.0;
         let d_r = to_scalar::<T>(dticks_r as f64) * self.metres_per_tick.1;
         for (wheel, ticks, d) in [(Wheel::Left, dticks_l, d_l), (Wheel::Right, dticks_r, d_r)] {
@@ -264,8 +291,11 @@ impl<T: RealField + Copy> Odometer<T> {
                 wheel: Wheel::Right,
             })?;
 
-        // Every check has passed: from here on nothing fails.
-        self.integrate(d_l, d_r, (ticks_l, ticks_r));
+        // Every check has passed: from here on nothing fails. A sample with no tick on either
+        // wheel (most samples at walking speed and 5 ms) moves nothing and adds no noise.
+        if dticks_l != 0 || dticks_r != 0 {
+            self.integrate(d_l, d_r, (ticks_l, ticks_r));
+        }
         self.ticks = (ticks_l, ticks_r);
         self.last = Some(reading);
         self.window.push(WindowSample {
@@ -287,18 +317,12 @@ impl<T: RealField + Copy> Odometer<T> {
             self.config
                 .error_model
                 .step_variances(self.rolled.0, self.rolled.1, d_l, d_r);
-        let g = m.jacobian_wheels;
-        let f = m.jacobian_pose;
-        let noise = Matrix2::new(var_l, T::zero(), T::zero(), var_r);
-        let p = f * self.covariance * f.transpose() + g * noise * g.transpose();
-        // Keep it exactly symmetric.
-        self.covariance = (p + p.transpose()) * to_scalar::<T>(0.5);
+        self.covariance = propagate(&self.covariance, &m, var_l, var_r);
         self.x += m.delta.x;
         self.y += m.delta.y;
-        let (q_l, q_r) = self.metres_per_tick;
+        let (k_l, k_r) = self.yaw_per_tick;
         self.yaw_total = self.config.initial_pose.yaw
-            + (to_scalar::<T>(totals.1 as f64) * q_r - to_scalar::<T>(totals.0 as f64) * q_l)
-                / self.config.geometry.track_width();
+            + (to_scalar::<T>(totals.1 as f64) * k_r - to_scalar::<T>(totals.0 as f64) * k_l);
         self.rolled = (self.rolled.0 + d_l.abs(), self.rolled.1 + d_r.abs());
     }
 
