@@ -1,1 +1,457 @@
-fn main() {}
+//! Replays a log of cumulative encoder counts through the odometer.
+//!
+//! ```text
+//! cargo run --release -p wheel-odom --example replay -- [geometry flags] < ticks.csv > poses.csv
+//! cargo run --release -p wheel-odom --example replay -- --sample --output poses.csv
+//! ```
+//!
+//! Input: CSV with a header naming the columns `t,left,right` (seconds; cumulative counts as
+//! the counters report them); other columns are ignored. Output: CSV with the header
+//! `t,x,y,yaw,v,omega,cov_xx,cov_xy,cov_xyaw,cov_yy,cov_yyaw,cov_yawyaw`, one row per accepted
+//! input row. A bad row is reported on stderr with its line number and reason; with `--strict`
+//! the run stops there (exit code 1), otherwise the row is skipped.
+
+mod sample;
+
+use std::fs::File;
+use std::io::{self, BufRead, BufReader, BufWriter, Write};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::Parser;
+use wheel_odom::{
+    CounterWidth, ErrorModel, Geometry, Odometer, OdometerConfig, OdometryError, TickSample,
+};
+
+/// Replay cumulative encoder counts (`t,left,right` CSV on stdin) through the differential-arc
+/// odometer; poses go to stdout.
+#[derive(Debug, Parser)]
+#[command(version, about)]
+struct Args {
+    /// Left wheel rolling radius, m.
+    #[arg(long, default_value_t = 0.27)]
+    left_radius: f64,
+    /// Right wheel rolling radius, m.
+    #[arg(long, default_value_t = 0.27)]
+    right_radius: f64,
+    /// Distance between the wheels, m.
+    #[arg(long, default_value_t = 0.975)]
+    track_width: f64,
+    /// Encoder counts per encoder revolution.
+    #[arg(long, default_value_t = 100.0)]
+    ticks_per_rev: f64,
+    /// Encoder revolutions per wheel revolution.
+    #[arg(long, default_value_t = 1.0)]
+    gear_ratio: f64,
+    /// Width of the hardware counters, bits (1–64).
+    #[arg(long, default_value_t = 32)]
+    counter_bits: u32,
+    /// Highest believable wheel speed, m/s; faster jumps are rejected.
+    #[arg(long, default_value_t = 5.0)]
+    max_wheel_speed: f64,
+    /// Shortest baseline of the velocity estimate, s.
+    #[arg(long, default_value_t = 0.25)]
+    velocity_window: f64,
+    /// Random error variance per metre rolled, left wheel, m²/m.
+    #[arg(long, default_value_t = 1e-4)]
+    left_variance_per_metre: f64,
+    /// Random error variance per metre rolled, right wheel, m²/m.
+    #[arg(long, default_value_t = 1e-4)]
+    right_variance_per_metre: f64,
+    /// Systematic relative error of the left wheel's radius (0.002 = 0.2 %).
+    #[arg(long, default_value_t = 0.002)]
+    left_scale_std: f64,
+    /// Systematic relative error of the right wheel's radius.
+    #[arg(long, default_value_t = 0.002)]
+    right_scale_std: f64,
+    /// Stop at the first bad row (exit code 1) instead of skipping it.
+    #[arg(long)]
+    strict: bool,
+    /// Replay the built-in sample drive instead of reading stdin, and compare the end pose with
+    /// the drive's known end.
+    #[arg(long)]
+    sample: bool,
+    /// Write the built-in sample's `t,left,right` rows to this file and exit.
+    #[arg(long, value_name = "FILE")]
+    write_sample_ticks: Option<PathBuf>,
+    /// Write the poses to this file instead of stdout.
+    #[arg(long, short, value_name = "FILE")]
+    output: Option<PathBuf>,
+}
+
+impl Args {
+    fn config(&self) -> Result<OdometerConfig, OdometryError> {
+        let defaults = ErrorModel::<f64>::default();
+        Ok(OdometerConfig {
+            geometry: Geometry::new(
+                self.left_radius,
+                self.right_radius,
+                self.track_width,
+                self.ticks_per_rev,
+                self.gear_ratio,
+            )?,
+            counter: CounterWidth::new(self.counter_bits)?,
+            max_wheel_speed: self.max_wheel_speed,
+            velocity_window: self.velocity_window,
+            error_model: ErrorModel::new(
+                self.left_variance_per_metre,
+                self.right_variance_per_metre,
+                self.left_scale_std,
+                self.right_scale_std,
+                defaults.lateral_velocity_std(),
+            )?,
+            ..OdometerConfig::default()
+        })
+    }
+}
+
+/// Why a row was refused.
+#[derive(Debug, PartialEq)]
+enum RowError {
+    Parse(String),
+    Odometry(OdometryError),
+}
+
+impl std::fmt::Display for RowError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            RowError::Parse(why) => f.write_str(why),
+            RowError::Odometry(e) => write!(f, "{e}"),
+        }
+    }
+}
+
+/// Column positions of `t`, `left`, `right` in the header.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Columns {
+    t: usize,
+    left: usize,
+    right: usize,
+    count: usize,
+}
+
+impl Columns {
+    fn from_header(header: &str) -> Result<Self, String> {
+        let names: Vec<&str> = header.split(',').map(str::trim).collect();
+        let find = |name: &str| {
+            names
+                .iter()
+                .position(|n| *n == name)
+                .ok_or_else(|| format!("the header has no column `{name}` (expected t,left,right)"))
+        };
+        Ok(Self {
+            t: find("t")?,
+            left: find("left")?,
+            right: find("right")?,
+            count: names.len(),
+        })
+    }
+
+    fn parse(&self, line: &str) -> Result<TickSample, String> {
+        let fields: Vec<&str> = line.split(',').map(str::trim).collect();
+        if fields.len() != self.count {
+            return Err(format!(
+                "expected {} fields, found {}",
+                self.count,
+                fields.len()
+            ));
+        }
+        let t: f64 = fields[self.t]
+            .parse()
+            .map_err(|_| format!("t = `{}` is not a number", fields[self.t]))?;
+        let count = |name: &str, i: usize| {
+            fields[i]
+                .parse::<i64>()
+                .map_err(|_| format!("{name} = `{}` is not an integer count", fields[i]))
+        };
+        Ok(TickSample::new(
+            t,
+            count("left", self.left)?,
+            count("right", self.right)?,
+        ))
+    }
+}
+
+/// Writes the output header.
+fn write_header(out: &mut impl Write) -> io::Result<()> {
+    writeln!(
+        out,
+        "t,x,y,yaw,v,omega,cov_xx,cov_xy,cov_xyaw,cov_yy,cov_yyaw,cov_yawyaw"
+    )
+}
+
+/// Writes the odometer's current state as one output row.
+fn write_row(out: &mut impl Write, odom: &Odometer) -> io::Result<()> {
+    let p = odom.pose();
+    let tw = odom.twist();
+    let c = odom.covariance();
+    writeln!(
+        out,
+        "{},{},{},{},{},{},{},{},{},{},{},{}",
+        odom.time().unwrap_or(0.0),
+        p.x,
+        p.y,
+        p.yaw,
+        tw.v,
+        tw.omega,
+        c[(0, 0)],
+        c[(0, 1)],
+        c[(0, 2)],
+        c[(1, 1)],
+        c[(1, 2)],
+        c[(2, 2)]
+    )
+}
+
+/// Counts of what a replay did.
+#[derive(Debug, Default, PartialEq)]
+struct Summary {
+    rows: usize,
+    accepted: usize,
+    skipped: usize,
+}
+
+/// Replays `(line number, line)` pairs; stops at the first bad row when `strict`.
+/// Returns the summary, or the line and reason of the row that stopped a strict run.
+fn replay<'a>(
+    odom: &mut Odometer,
+    columns: Columns,
+    lines: impl Iterator<Item = (usize, &'a str)>,
+    strict: bool,
+    out: &mut impl Write,
+    errors: &mut impl Write,
+) -> io::Result<Result<Summary, (usize, RowError)>> {
+    let mut summary = Summary::default();
+    for (number, line) in lines {
+        if line.trim().is_empty() {
+            continue;
+        }
+        summary.rows += 1;
+        let result = columns
+            .parse(line)
+            .map_err(RowError::Parse)
+            .and_then(|s| odom.update(s).map_err(RowError::Odometry));
+        match result {
+            Ok(()) => {
+                summary.accepted += 1;
+                write_row(out, odom)?;
+            }
+            Err(e) => {
+                writeln!(errors, "line {number}: {e}")?;
+                if strict {
+                    return Ok(Err((number, e)));
+                }
+                summary.skipped += 1;
+            }
+        }
+    }
+    Ok(Ok(summary))
+}
+
+fn run(args: &Args) -> Result<ExitCode, String> {
+    let config = args.config().map_err(|e| e.to_string())?;
+    let g = config.geometry;
+    let ticks = sample::ticks(
+        g.track_width(),
+        (g.left_metres_per_tick(), g.right_metres_per_tick()),
+    );
+    if let Some(path) = &args.write_sample_ticks {
+        let mut w =
+            BufWriter::new(File::create(path).map_err(|e| format!("{}: {e}", path.display()))?);
+        let mut body = String::from("t,left,right\n");
+        for (t, l, r) in &ticks {
+            body.push_str(&format!("{t},{l},{r}\n"));
+        }
+        w.write_all(body.as_bytes()).map_err(|e| e.to_string())?;
+        eprintln!("wrote {} rows to {}", ticks.len(), path.display());
+        return Ok(ExitCode::SUCCESS);
+    }
+
+    let mut odom = Odometer::new(config).map_err(|e| e.to_string())?;
+    let mut out: Box<dyn Write> = match &args.output {
+        Some(path) => Box::new(BufWriter::new(
+            File::create(path).map_err(|e| format!("{}: {e}", path.display()))?,
+        )),
+        None => Box::new(BufWriter::new(io::stdout().lock())),
+    };
+    let mut stderr = io::stderr().lock();
+
+    let outcome = if args.sample {
+        let text: Vec<String> = ticks
+            .iter()
+            .map(|(t, l, r)| format!("{t},{l},{r}"))
+            .collect();
+        let columns = Columns::from_header("t,left,right")?;
+        write_header(&mut out).map_err(|e| e.to_string())?;
+        let lines = text.iter().enumerate().map(|(i, s)| (i + 2, s.as_str()));
+        replay(
+            &mut odom,
+            columns,
+            lines,
+            args.strict,
+            &mut out,
+            &mut stderr,
+        )
+    } else {
+        let input: Vec<String> = BufReader::new(io::stdin().lock())
+            .lines()
+            .collect::<Result<_, _>>()
+            .map_err(|e| format!("reading stdin: {e}"))?;
+        let mut numbered = input.iter().enumerate().map(|(i, s)| (i + 1, s.as_str()));
+        let Some((_, header)) = numbered.by_ref().find(|(_, s)| !s.trim().is_empty()) else {
+            return Err("empty input: expected a header `t,left,right`".into());
+        };
+        let columns = Columns::from_header(header)?;
+        write_header(&mut out).map_err(|e| e.to_string())?;
+        replay(
+            &mut odom,
+            columns,
+            numbered,
+            args.strict,
+            &mut out,
+            &mut stderr,
+        )
+    }
+    .map_err(|e| format!("writing output: {e}"))?;
+    out.flush().map_err(|e| format!("writing output: {e}"))?;
+
+    let summary = match outcome {
+        Ok(s) => s,
+        Err((line, _)) => {
+            eprintln!("stopped at line {line} (--strict)");
+            return Ok(ExitCode::from(1));
+        }
+    };
+    let p = odom.pose();
+    let (dl, dr) = odom.distance_rolled();
+    let c = odom.covariance();
+    eprintln!(
+        "{} rows: {} accepted, {} skipped; end pose x = {:.4} m, y = {:.4} m, yaw = {:.4} rad \
+         (unwrapped {:.4}); wheels rolled {:.2} m / {:.2} m; 1-sigma x {:.3} m, y {:.3} m, yaw {:.4} rad",
+        summary.rows,
+        summary.accepted,
+        summary.skipped,
+        p.x,
+        p.y,
+        p.yaw,
+        odom.yaw_unwrapped(),
+        dl,
+        dr,
+        c[(0, 0)].sqrt(),
+        c[(1, 1)].sqrt(),
+        c[(2, 2)].sqrt(),
+    );
+    if args.sample {
+        let (x, y, _) = sample::EXPECTED_END;
+        let miss = ((p.x - x).powi(2) + (p.y - y).powi(2)).sqrt();
+        eprintln!(
+            "built-in sample: the drive ends at ({x:.3}, {y:.3}) m, heading turned {:.4} rad; \
+             odometry is {miss:.4} m and {:.4} rad off (tick quantisation only)",
+            sample::EXPECTED_YAW_UNWRAPPED,
+            (odom.yaw_unwrapped() - sample::EXPECTED_YAW_UNWRAPPED).abs()
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    match run(&args) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn replay_text(input: &str, strict: bool) -> (String, String, Result<Summary, usize>) {
+        let mut odom: Odometer = Odometer::new(OdometerConfig::default()).unwrap();
+        let mut lines = input.lines().enumerate().map(|(i, s)| (i + 1, s));
+        let (_, header) = lines.next().unwrap();
+        let columns = Columns::from_header(header).unwrap();
+        let (mut out, mut err) = (Vec::new(), Vec::new());
+        write_header(&mut out).unwrap();
+        let r = replay(&mut odom, columns, lines, strict, &mut out, &mut err).unwrap();
+        (
+            String::from_utf8(out).unwrap(),
+            String::from_utf8(err).unwrap(),
+            r.map_err(|(line, _)| line),
+        )
+    }
+
+    const INPUT: &str = "t,left,right\n0,0,0\n0.005,1,1\nbad,1,1\n0.004,1,1\n0.01,2,x\n0.01,2,2\n";
+
+    #[test]
+    fn bad_rows_are_reported_with_line_numbers_and_skipped() {
+        let (out, err, summary) = replay_text(INPUT, false);
+        assert_eq!(
+            summary,
+            Ok(Summary {
+                rows: 6,
+                accepted: 3,
+                skipped: 3
+            })
+        );
+        let lines: Vec<&str> = err.lines().collect();
+        assert_eq!(lines.len(), 3);
+        assert!(lines[0].starts_with("line 4: t = `bad`"), "{}", lines[0]);
+        assert!(
+            lines[1].starts_with("line 5: time went backwards"),
+            "{}",
+            lines[1]
+        );
+        assert!(lines[2].starts_with("line 6: right = `x`"), "{}", lines[2]);
+        let rows: Vec<&str> = out.lines().collect();
+        assert_eq!(
+            rows[0],
+            "t,x,y,yaw,v,omega,cov_xx,cov_xy,cov_xyaw,cov_yy,cov_yyaw,cov_yawyaw"
+        );
+        assert_eq!(rows.len(), 4);
+        // Two ticks straight ahead by the last row.
+        let last: Vec<f64> = rows[3].split(',').map(|v| v.parse().unwrap()).collect();
+        assert_eq!(last.len(), 12);
+        assert!((last[1] - 2.0 * 2.0 * std::f64::consts::PI * 0.27 / 100.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn strict_mode_stops_at_the_first_bad_row() {
+        let (out, err, summary) = replay_text(INPUT, true);
+        assert_eq!(summary, Err(4));
+        assert_eq!(err.lines().count(), 1);
+        assert_eq!(out.lines().count(), 3);
+    }
+
+    #[test]
+    fn columns_are_found_by_name_and_counted() {
+        let c = Columns::from_header("right, t ,extra,left").unwrap();
+        assert_eq!(c.parse("5,0.1,z,7").unwrap(), TickSample::new(0.1, 7, 5));
+        assert!(c.parse("5,0.1,7").is_err());
+        assert!(Columns::from_header("time,left,right").is_err());
+    }
+
+    #[test]
+    fn the_sample_drive_ends_where_it_was_built_to() {
+        let g = Geometry::<f64>::paper_vehicle();
+        let rows = sample::ticks(
+            g.track_width(),
+            (g.left_metres_per_tick(), g.right_metres_per_tick()),
+        );
+        let mut odom: Odometer = Odometer::new(OdometerConfig::default()).unwrap();
+        for &(t, l, r) in &rows {
+            odom.update(TickSample::new(t, l, r)).unwrap();
+        }
+        let p = odom.pose();
+        let (x, y, _) = sample::EXPECTED_END;
+        // Quantisation leaves under a tick per wheel at every sample: centimetres over 50 m.
+        assert!(
+            ((p.x - x).powi(2) + (p.y - y).powi(2)).sqrt() < 0.15,
+            "{p:?}"
+        );
+        assert!((odom.yaw_unwrapped() - sample::EXPECTED_YAW_UNWRAPPED).abs() < 0.04);
+    }
+}
