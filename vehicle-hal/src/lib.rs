@@ -10,3 +10,5 @@ pub mod lifecycle;
 pub mod protocol;
 
 pub use error::{Error, ErrorKind};
+pub mod driver;
+pub mod memory_can;

@@ -1,0 +1,209 @@
+//! The host's driver of the encoder board (protocol 2).
+
+use std::time::Duration;
+
+use super::{Connector, Link, LinkStats};
+use crate::clock::Clock;
+use crate::hardware::{EncoderSample, WheelEncoders};
+use crate::protocol::encoder::{EncoderFrame, SAMPLE_PERIOD_US};
+use crate::protocol::frame::{DecoderStats, RawFrame};
+use crate::{Error, ErrorKind};
+
+/// Configuration of an [`EncoderBoard`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct EncoderBoardConfig {
+    /// Silence after which [`WheelEncoders::read_counts`] fails with [`EncoderError::Stale`]
+    /// (10 board periods by default).
+    pub stale_after: Duration,
+    /// Minimum time between two reconnection attempts.
+    pub reconnect_interval: Duration,
+}
+
+impl Default for EncoderBoardConfig {
+    fn default() -> Self {
+        Self {
+            stale_after: Duration::from_millis(50),
+            reconnect_interval: Duration::from_millis(250),
+        }
+    }
+}
+
+/// Errors of the [`EncoderBoard`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum EncoderError {
+    /// No port is open (the driver keeps trying to reopen it).
+    #[error("encoder board not connected")]
+    Disconnected,
+    /// The board has been silent for `silent_for`.
+    #[error("encoder board silent for {silent_for:?}")]
+    Stale {
+        /// Time since the last valid frame (or since connecting).
+        silent_for: Duration,
+    },
+}
+
+impl Error for EncoderError {
+    fn kind(&self) -> ErrorKind {
+        match self {
+            EncoderError::Disconnected => ErrorKind::Disconnected,
+            EncoderError::Stale { .. } => ErrorKind::LinkLost,
+        }
+    }
+}
+
+/// Counters of the encoder board driver.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct EncoderBoardStats {
+    /// Valid encoder frames received.
+    pub frames: u64,
+    /// Frames missing between received ones (from the board-time gap).
+    pub dropped_frames: u64,
+    /// Duplicated frames ignored (same board time as the previous one).
+    pub duplicates: u64,
+    /// Board resets detected (board time went backwards, e.g. the Uno's auto-reset on DTR).
+    pub resets: u64,
+    /// Intact frames that were not encoder frames.
+    pub message_errors: u64,
+}
+
+#[derive(Debug, Default)]
+struct Unwrapper {
+    last: Option<(EncoderFrame, Duration)>,
+    sample: Option<EncoderSample>,
+    fresh: bool,
+    last_rx: Option<Duration>,
+    stats: EncoderBoardStats,
+}
+
+impl Unwrapper {
+    fn handle(&mut self, frame: RawFrame, now: Duration) {
+        let f = match EncoderFrame::decode(&frame) {
+            Ok(f) => f,
+            Err(_) => {
+                self.stats.message_errors += 1;
+                return;
+            }
+        };
+        self.last_rx = Some(now);
+        let next = match (self.last, self.sample) {
+            (Some((prev, prev_rx)), Some(s)) => {
+                let dt = f.board_time_us.wrapping_sub(prev.board_time_us) as i32;
+                if dt == 0 {
+                    self.stats.duplicates += 1;
+                    return;
+                }
+                if dt < 0 {
+                    // The board restarted: its counts and clock began again at zero. Counts
+                    // between the last frame and the reset are unknowable; keep the cumulative
+                    // totals continuous and continue board time by the host-measured gap.
+                    self.stats.resets += 1;
+                    EncoderSample {
+                        seq: f.seq,
+                        board_time: s.board_time + now.saturating_sub(prev_rx),
+                        received_at: now,
+                        left: s.left,
+                        right: s.right,
+                    }
+                } else {
+                    let periods = (i64::from(dt) + i64::from(SAMPLE_PERIOD_US) / 2)
+                        / i64::from(SAMPLE_PERIOD_US);
+                    self.stats.dropped_frames += u64::try_from(periods - 1).unwrap_or(0);
+                    EncoderSample {
+                        seq: f.seq,
+                        board_time: s.board_time + Duration::from_micros(dt as u64),
+                        received_at: now,
+                        left: s.left + i64::from(f.left.wrapping_sub(prev.left)),
+                        right: s.right + i64::from(f.right.wrapping_sub(prev.right)),
+                    }
+                }
+            }
+            _ => EncoderSample {
+                seq: f.seq,
+                board_time: Duration::from_micros(f.board_time_us.into()),
+                received_at: now,
+                left: f.left.into(),
+                right: f.right.into(),
+            },
+        };
+        self.stats.frames += 1;
+        self.last = Some((f, now));
+        self.sample = Some(next);
+        self.fresh = true;
+    }
+}
+
+/// Reads the encoder board over any byte stream (the board's USB serial port in production).
+///
+/// Board time (`u32` µs) and counts (`i32`) are unwrapped into a monotonic [`Duration`] and
+/// `i64` totals, so they never wrap on the host. Lost frames are counted; a board reset keeps the
+/// totals continuous (see [`EncoderBoardStats::resets`]).
+pub struct EncoderBoard<K: Connector, C: Clock> {
+    link: Link<K>,
+    clock: C,
+    config: EncoderBoardConfig,
+    rx: Unwrapper,
+}
+
+impl<K: Connector, C: Clock> EncoderBoard<K, C> {
+    /// A driver that opens its port through `connector` on the first poll.
+    pub fn new(connector: K, clock: C, config: EncoderBoardConfig) -> Self {
+        Self {
+            link: Link::new(connector, config.reconnect_interval),
+            clock,
+            config,
+            rx: Unwrapper::default(),
+        }
+    }
+
+    /// Reconnects if needed and processes received frames; returns how many arrived.
+    pub fn poll(&mut self) -> u64 {
+        let now = self.clock.now();
+        self.link.maintain(now);
+        let before = self.rx.stats.frames;
+        let rx = &mut self.rx;
+        self.link.receive(|f| rx.handle(f, now));
+        self.rx.stats.frames - before
+    }
+
+    /// The newest sample, whether or not it was returned before.
+    pub fn latest(&self) -> Option<EncoderSample> {
+        self.rx.sample
+    }
+
+    /// Counters of the driver.
+    pub fn stats(&self) -> EncoderBoardStats {
+        self.rx.stats
+    }
+
+    /// Counters of the serial link.
+    pub fn link_stats(&self) -> LinkStats {
+        self.link.stats()
+    }
+
+    /// Counters of the frame decoder (CRC errors, resynchronisations).
+    pub fn decoder_stats(&self) -> DecoderStats {
+        self.link.decoder_stats()
+    }
+}
+
+impl<K: Connector, C: Clock> WheelEncoders for EncoderBoard<K, C> {
+    type Error = EncoderError;
+
+    fn read_counts(&mut self) -> Result<Option<EncoderSample>, EncoderError> {
+        self.poll();
+        if !self.link.is_connected() {
+            return Err(EncoderError::Disconnected);
+        }
+        let now = self.clock.now();
+        let since = self.rx.last_rx.max(self.link.connected_at()).unwrap_or(now);
+        let silent_for = now.saturating_sub(since);
+        if silent_for >= self.config.stale_after {
+            return Err(EncoderError::Stale { silent_for });
+        }
+        Ok(if std::mem::take(&mut self.rx.fresh) {
+            self.rx.sample
+        } else {
+            None
+        })
+    }
+}
