@@ -11,4 +11,6 @@ pub mod protocol;
 
 pub use error::{Error, ErrorKind};
 pub mod driver;
+pub mod emulator;
 pub mod memory_can;
+pub mod sim;

@@ -1,0 +1,238 @@
+//! The PCU emulator: protocol 1 on a byte stream, protocol 3 on a CAN bus.
+
+use std::io::{self, ErrorKind as Io, Read, Write};
+use std::time::Duration;
+
+use super::controller::{ControllerConfig, PcuController};
+use crate::clock::Clock;
+use crate::command::DriveCommand;
+use crate::driver::{CanDevices, CanDevicesError};
+use crate::protocol::MessageError;
+use crate::protocol::frame::{DecoderStats, FrameDecoder, MAX_FRAME, RawFrame};
+use crate::protocol::pcu::{Ack, FaultFlags, HostMessage, PcuMessage, PcuStatus};
+use crate::{Error, ErrorKind};
+
+/// Configuration of a [`PcuEmulator`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PcuEmulatorConfig {
+    /// The decision logic (watchdog, limits).
+    pub controller: ControllerConfig,
+    /// Period of the CAN command frames (10 ms by default).
+    pub can_period: Duration,
+}
+
+impl Default for PcuEmulatorConfig {
+    fn default() -> Self {
+        Self {
+            controller: ControllerConfig::default(),
+            can_period: Duration::from_millis(10),
+        }
+    }
+}
+
+/// Errors of the emulator's I/O.
+#[derive(Debug, thiserror::Error)]
+pub enum EmulatorError<E: embedded_can::Error> {
+    /// The serial port failed.
+    #[error("PCU emulator serial I/O: {0}")]
+    Io(#[from] io::Error),
+    /// A reply could not be encoded.
+    #[error(transparent)]
+    Message(#[from] MessageError),
+    /// The CAN bus failed.
+    #[error(transparent)]
+    Can(#[from] CanDevicesError<E>),
+}
+
+impl<E: embedded_can::Error> Error for EmulatorError<E> {
+    fn kind(&self) -> ErrorKind {
+        match self {
+            EmulatorError::Io(e) => crate::error::io_error_kind(e),
+            EmulatorError::Message(e) => e.kind(),
+            EmulatorError::Can(e) => e.kind(),
+        }
+    }
+}
+
+/// Counters of the emulator.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct EmulatorStats {
+    /// Host messages handled.
+    pub messages: u64,
+    /// Intact frames that were not valid host messages.
+    pub message_errors: u64,
+    /// Replies sent.
+    pub replies: u64,
+    /// CAN set-point cycles sent.
+    pub can_cycles: u64,
+    /// CAN transmissions that failed.
+    pub can_errors: u64,
+}
+
+/// Emulates the platform control unit: answers protocol 1 on `port`, runs
+/// [`PcuController`], and drives the CAN devices every [`PcuEmulatorConfig::can_period`].
+/// Call [`poll`](Self::poll) often (every millisecond or two when real time matters).
+pub struct PcuEmulator<P: Read + Write, B: embedded_can::nb::Can, C: Clock> {
+    port: P,
+    decoder: FrameDecoder,
+    devices: CanDevices<B>,
+    clock: C,
+    config: PcuEmulatorConfig,
+    controller: PcuController,
+    last_can: Option<Duration>,
+    can_failing: bool,
+    seq: u8,
+    stats: EmulatorStats,
+}
+
+impl<P: Read + Write, B: embedded_can::nb::Can, C: Clock> PcuEmulator<P, B, C>
+where
+    B::Error: embedded_can::Error,
+{
+    /// An emulator in standby.
+    pub fn new(port: P, devices: CanDevices<B>, clock: C, config: PcuEmulatorConfig) -> Self {
+        Self {
+            port,
+            decoder: FrameDecoder::new(),
+            devices,
+            clock,
+            config,
+            controller: PcuController::new(config.controller),
+            last_can: None,
+            can_failing: false,
+            seq: 0,
+            stats: EmulatorStats::default(),
+        }
+    }
+
+    /// The PCU's logic.
+    pub fn controller(&self) -> &PcuController {
+        &self.controller
+    }
+
+    /// The remote transceiver takes over with `command`, or releases with `None`.
+    pub fn set_remote_override(&mut self, command: Option<DriveCommand>) {
+        self.controller.set_remote(command);
+    }
+
+    /// The CAN devices.
+    pub fn devices(&self) -> &CanDevices<B> {
+        &self.devices
+    }
+
+    /// Counters.
+    pub fn stats(&self) -> EmulatorStats {
+        self.stats
+    }
+
+    /// Counters of the frame decoder.
+    pub fn decoder_stats(&self) -> DecoderStats {
+        self.decoder.stats()
+    }
+
+    /// The status the emulator reports now.
+    pub fn status(&self) -> PcuStatus {
+        let fb = self.devices.feedback();
+        PcuStatus {
+            mode: self.controller.mode(),
+            flags: self.controller.flags(),
+            speed: fb.asm.map_or(0.0, |m| m.value),
+            steering_angle: fb.eps.map_or(0.0, |m| m.value),
+            brake: fb.brake.map_or(0.0, |m| m.value),
+            faults: self.controller.faults(),
+        }
+    }
+
+    /// Reads and answers the host, runs the watchdog, and sends the CAN set-points when due.
+    /// A serial timeout is not an error; any other serial error is returned (the emulator stays
+    /// usable: a host that reopens its port is served again).
+    pub fn poll(&mut self) -> Result<(), EmulatorError<B::Error>> {
+        let now = self.clock.now();
+        self.devices.poll(now);
+        self.update_faults(now);
+        let mut frames = [None::<RawFrame>; 16];
+        let mut buf = [0u8; 256];
+        let mut result = Ok(());
+        for _ in 0..16 {
+            let n = match self.port.read(&mut buf) {
+                Ok(n) => n,
+                Err(e) if matches!(e.kind(), Io::TimedOut | Io::WouldBlock) => 0,
+                Err(e) if e.kind() == Io::Interrupted => continue,
+                Err(e) => {
+                    result = Err(EmulatorError::Io(e));
+                    0
+                }
+            };
+            if n == 0 {
+                break;
+            }
+            let mut count = 0;
+            self.decoder.decode(&buf[..n], |f| {
+                if count < frames.len() {
+                    frames[count] = Some(f);
+                    count += 1;
+                }
+            });
+            for f in frames.iter_mut().take(count) {
+                if let Some(f) = f.take() {
+                    self.handle(f, now)?;
+                }
+            }
+            if n < buf.len() {
+                break;
+            }
+        }
+        let due = self
+            .last_can
+            .is_none_or(|t| now.saturating_sub(t) >= self.config.can_period);
+        if due {
+            self.last_can = Some(now);
+            if let Some(eps) = self.devices.feedback().eps {
+                self.controller.set_measured_steering(eps.value);
+            }
+            let setpoints = self.controller.tick(now);
+            self.stats.can_cycles += 1;
+            let sent = self.devices.send(setpoints);
+            self.can_failing = sent.is_err();
+            if let Err(e) = sent {
+                self.stats.can_errors += 1;
+                if result.is_ok() {
+                    result = Err(EmulatorError::Can(e));
+                }
+            }
+        }
+        result
+    }
+
+    fn update_faults(&mut self, now: Duration) {
+        let mut faults = self.devices.faults(now);
+        faults.set(FaultFlags::CAN_BUS, self.can_failing);
+        self.controller.set_faults(faults);
+    }
+
+    fn handle(&mut self, frame: RawFrame, now: Duration) -> Result<(), EmulatorError<B::Error>> {
+        let message = match HostMessage::decode(&frame) {
+            Ok(m) => m,
+            Err(_) => {
+                self.stats.message_errors += 1;
+                return Ok(());
+            }
+        };
+        self.stats.messages += 1;
+        let reply = match self.controller.handle(&message, now) {
+            None => PcuMessage::Status(self.status()),
+            Some(result) => PcuMessage::Ack(Ack {
+                kind: frame.kind,
+                seq: frame.seq,
+                result,
+            }),
+        };
+        let mut out = [0u8; MAX_FRAME];
+        let n = reply.encode(self.seq, &mut out)?;
+        self.seq = self.seq.wrapping_add(1);
+        self.port.write_all(&out[..n])?;
+        self.port.flush()?;
+        self.stats.replies += 1;
+        Ok(())
+    }
+}
