@@ -108,6 +108,10 @@ pub struct PcuDriverStats {
     pub refused: u64,
     /// Status replies received.
     pub statuses: u64,
+    /// Acknowledgements received.
+    pub acks: u64,
+    /// Frames sent.
+    pub sent: u64,
 }
 
 /// What the driver has learnt from the PCU's replies.
@@ -129,6 +133,7 @@ impl Replies {
             }
             Ok(PcuMessage::Ack(a)) => {
                 self.last_rx = Some(now);
+                self.stats.acks += 1;
                 if a.result != AckResult::Accepted {
                     self.stats.refused += 1;
                 }
@@ -287,6 +292,7 @@ impl<K: Connector, C: Clock> PcuDriver<K, C> {
         let n = message.encode(seq, &mut buf)?;
         self.link.send(&buf[..n])?;
         self.seq = self.seq.wrapping_add(1);
+        self.rx.stats.sent += 1;
         Ok(seq)
     }
 }
