@@ -7,7 +7,7 @@ use std::sync::mpsc;
 use std::time::Duration;
 
 use common::{FakePcu, PipeEnd, pipe};
-use vehicle_hal::clock::ManualClock;
+use vehicle_hal::clock::{Clock, ManualClock};
 use vehicle_hal::command::DriveCommand;
 use vehicle_hal::driver::{LinkState, PcuConfig, PcuDriver, PcuError};
 use vehicle_hal::hardware::Actuators;
@@ -238,4 +238,36 @@ fn the_driver_reconnects_when_the_device_comes_back() {
     assert_eq!(d.poll(), LinkState::Up);
     assert_eq!(d.link_stats().connects, 2);
     assert_eq!(d.link_stats().disconnects, 1);
+}
+
+#[test]
+fn the_driver_runs_under_the_lifecycle_manager() {
+    use vehicle_hal::lifecycle::{Lifecycle, LifecycleState};
+    let (d, mut pcu, clock) = setup();
+    let mut lc = Lifecycle::new(d);
+    lc.configure().unwrap();
+    assert_eq!(lc.state(), LifecycleState::Inactive);
+    pcu.send(status(Mode::Standby, StatusFlags::default()));
+    lc.read(clock.now(), 10 * MS).unwrap();
+    lc.activate().unwrap();
+    assert!(pcu.receive().iter().any(|(_, m)| *m == HostMessage::Engage));
+    lc.hardware_mut()
+        .unwrap()
+        .set_command(DriveCommand::new(0.4, 0.0, 0.0));
+    lc.write(clock.now(), 10 * MS).unwrap();
+    assert!(
+        pcu.receive()
+            .iter()
+            .any(|(_, m)| matches!(m, HostMessage::Drive(c) if c.speed == 0.4))
+    );
+    // The PCU falls silent: the cyclic read fails, on_error disengages, back to Unconfigured.
+    clock.advance(200 * MS);
+    let err = lc.read(clock.now(), 10 * MS).unwrap_err();
+    assert_eq!(err.kind(), ErrorKind::LinkLost);
+    assert_eq!(lc.state(), LifecycleState::Unconfigured);
+    assert!(
+        pcu.receive()
+            .iter()
+            .any(|(_, m)| *m == HostMessage::Disengage)
+    );
 }

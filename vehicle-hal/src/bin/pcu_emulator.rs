@@ -1,0 +1,180 @@
+//! `pcu-emulator`: the platform control unit, its CAN devices and the vehicle, simulated, on a
+//! serial port or a pseudo-terminal — so the vehicle's own program can be dry-run with no
+//! hardware.
+//!
+//! ```text
+//! cargo run -p vehicle-hal --features cli --bin pcu-emulator -- --link /tmp/pcu --encoder-link /tmp/encoders
+//! ```
+//! then point the vehicle program's PCU port at `/tmp/pcu` and its encoder port at
+//! `/tmp/encoders`.
+#![forbid(unsafe_code)]
+
+use std::io;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use clap::Parser;
+use serialport::{SerialPort, TTYPort};
+use vehicle_hal::clock::{Clock, MonotonicClock};
+use vehicle_hal::driver::{CanDevices, CanDevicesConfig};
+use vehicle_hal::emulator::{
+    ControllerConfig, EncoderBoardEmulator, PcuEmulator, PcuEmulatorConfig,
+};
+use vehicle_hal::memory_can::MemoryCanBus;
+use vehicle_hal::protocol::can_map::CanMap;
+use vehicle_hal::sim::{SimConfig, SimulatedCanDevices, SimulatedVehicle, VehicleParams};
+
+/// Emulates the PCU (protocol 1 on a serial port or pty), the ASM, brake driver and EPS
+/// (protocol 3 on an in-memory CAN bus), the vehicle, and optionally the encoder board
+/// (protocol 2 on a second pty).
+#[derive(Parser, Debug)]
+#[command(version, about)]
+struct Args {
+    /// Serve on this serial device instead of creating a pseudo-terminal.
+    #[arg(long)]
+    port: Option<String>,
+    /// Baud rate of --port.
+    #[arg(long, default_value_t = 115_200)]
+    baud: u32,
+    /// Create a symbolic link at this path to the PCU's pseudo-terminal.
+    #[arg(long)]
+    link: Option<PathBuf>,
+    /// Also emulate the encoder board on a second pseudo-terminal.
+    #[arg(long)]
+    encoder_pty: bool,
+    /// Create a symbolic link at this path to the encoder board's pseudo-terminal
+    /// (implies --encoder-pty).
+    #[arg(long)]
+    encoder_link: Option<PathBuf>,
+    /// PCU command watchdog, ms.
+    #[arg(long, default_value_t = 200)]
+    watchdog_ms: u64,
+    /// Seed of the simulation's noise.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Stop after this many seconds (default: run until killed).
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Print no status line.
+    #[arg(long)]
+    quiet: bool,
+}
+
+fn link(path: &Option<PathBuf>, target: &str) -> io::Result<()> {
+    if let Some(p) = path {
+        let _ = std::fs::remove_file(p);
+        std::os::unix::fs::symlink(target, p)?;
+    }
+    Ok(())
+}
+
+fn pty(
+    name: &str,
+    path: &Option<PathBuf>,
+) -> Result<(TTYPort, TTYPort), Box<dyn std::error::Error>> {
+    let (mut master, slave) = TTYPort::pair()?;
+    master.set_timeout(Duration::from_millis(1))?;
+    let slave_name = slave.name().ok_or("the pseudo-terminal has no name")?;
+    link(path, &slave_name)?;
+    println!(
+        "{name}: {}",
+        path.as_ref()
+            .map_or(slave_name.clone(), |p| p.display().to_string())
+    );
+    Ok((master, slave))
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args = Args::parse();
+    // Keep the slave ends open so the masters do not report EIO before a client connects.
+    let mut keep = Vec::new();
+    let port: Box<dyn SerialPort> = match &args.port {
+        Some(path) => serialport::new(path, args.baud)
+            .timeout(Duration::from_millis(1))
+            .open()?,
+        None => {
+            let (master, slave) = pty("PCU port", &args.link)?;
+            keep.push(slave);
+            Box::new(master)
+        }
+    };
+    let mut encoder = if args.encoder_pty || args.encoder_link.is_some() {
+        let (master, slave) = pty("encoder board port", &args.encoder_link)?;
+        keep.push(slave);
+        Some(EncoderBoardEmulator::new(master))
+    } else {
+        None
+    };
+
+    let clock = MonotonicClock::new();
+    let bus = MemoryCanBus::default();
+    let devices = CanDevices::new(bus.port(), CanDevicesConfig::default())?;
+    let config = PcuEmulatorConfig {
+        controller: ControllerConfig {
+            watchdog_timeout: Duration::from_millis(args.watchdog_ms),
+            ..ControllerConfig::default()
+        },
+        ..PcuEmulatorConfig::default()
+    };
+    let mut emu = PcuEmulator::new(port, devices, clock, config);
+    let mut sim_devices = SimulatedCanDevices::new(bus.port(), CanMap::default())?;
+    let mut car = SimulatedVehicle::new(
+        VehicleParams::default(),
+        SimConfig {
+            seed: args.seed,
+            ..SimConfig::default()
+        },
+    )?;
+
+    let end = args.duration.map(Duration::from_secs_f64);
+    let mut next_encoder = Duration::ZERO;
+    let mut next_print = Duration::ZERO;
+    let mut serial_error_reported = false;
+    loop {
+        let now = clock.now();
+        if end.is_some_and(|e| now >= e) {
+            break;
+        }
+        sim_devices.poll(now, &mut car);
+        match emu.poll() {
+            Ok(()) => serial_error_reported = false,
+            Err(e) => {
+                if !serial_error_reported {
+                    eprintln!("pcu-emulator: {e} (waiting for the host)");
+                    serial_error_reported = true;
+                }
+                std::thread::sleep(Duration::from_millis(1));
+            }
+        }
+        let sim_time = car.state().time;
+        if now > sim_time {
+            car.step(now - sim_time)?;
+        }
+        if let Some(board) = encoder.as_mut()
+            && now >= next_encoder
+        {
+            let (l, r) = car.encoder_counts();
+            let t_us = (now.as_micros() % (1u128 << 32)) as u32;
+            // Like the firmware, the board's counters are 32-bit and wrap.
+            let _ = board.send(t_us, l as i32, r as i32);
+            next_encoder += Duration::from_micros(5000);
+        }
+        if !args.quiet && now >= next_print {
+            let s = car.state();
+            println!(
+                "t={:7.2}s mode={:?} x={:+.3} y={:+.3} yaw={:+.3} v={:.3} delta={:+.3} brake={:.2}",
+                now.as_secs_f64(),
+                emu.controller().mode(),
+                s.x,
+                s.y,
+                s.yaw,
+                s.speed,
+                s.steering_angle,
+                s.brake
+            );
+            next_print += Duration::from_secs(1);
+        }
+    }
+    drop(keep);
+    Ok(())
+}
