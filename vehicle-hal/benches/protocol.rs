@@ -1,0 +1,114 @@
+//! Encode + decode throughput of the three protocols.
+
+use std::hint::black_box;
+
+use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use vehicle_hal::command::DriveCommand;
+use vehicle_hal::protocol::can_map::{CanMap, CanMessage};
+use vehicle_hal::protocol::encoder::EncoderFrame;
+use vehicle_hal::protocol::frame::{FrameDecoder, MAX_FRAME};
+use vehicle_hal::protocol::pcu::{
+    FaultFlags, HostMessage, Mode, PcuMessage, PcuStatus, StatusFlags,
+};
+
+const N: usize = 1000;
+
+fn pcu(c: &mut Criterion) {
+    let mut g = c.benchmark_group("protocol1");
+    g.throughput(Throughput::Elements(N as u64));
+    g.bench_function("drive encode+decode", |b| {
+        let mut buf = [0u8; MAX_FRAME];
+        let mut dec = FrameDecoder::new();
+        b.iter(|| {
+            let mut sum = 0.0;
+            for i in 0..N {
+                let m = HostMessage::Drive(DriveCommand::new(0.5, (i % 100) as f64 * 1e-3, 0.0));
+                let n = m.encode(i as u8, &mut buf).unwrap();
+                dec.decode(black_box(&buf[..n]), |f| {
+                    if let Ok(HostMessage::Drive(c)) = HostMessage::decode(&f) {
+                        sum += c.steering_angle;
+                    }
+                });
+            }
+            black_box(sum)
+        })
+    });
+    g.bench_function("status encode+decode", |b| {
+        let mut buf = [0u8; MAX_FRAME];
+        let mut dec = FrameDecoder::new();
+        let status = PcuMessage::Status(PcuStatus {
+            mode: Mode::Autonomous,
+            flags: StatusFlags::default(),
+            speed: 0.8,
+            steering_angle: 0.1,
+            brake: 0.0,
+            faults: FaultFlags::default(),
+        });
+        b.iter(|| {
+            let mut count = 0u32;
+            for i in 0..N {
+                let n = status.encode(i as u8, &mut buf).unwrap();
+                dec.decode(black_box(&buf[..n]), |f| {
+                    count += PcuMessage::decode(&f).is_ok() as u32
+                });
+            }
+            black_box(count)
+        })
+    });
+    g.finish();
+}
+
+fn encoder(c: &mut Criterion) {
+    let mut g = c.benchmark_group("protocol2");
+    g.throughput(Throughput::Elements(N as u64));
+    g.bench_function("encoder frame encode+decode", |b| {
+        let mut stream = vec![0u8; 20 * N];
+        let mut dec = FrameDecoder::new();
+        b.iter(|| {
+            for i in 0..N {
+                let f = EncoderFrame {
+                    seq: i as u8,
+                    board_time_us: i as u32 * 5000,
+                    left: i as i32,
+                    right: -(i as i32),
+                };
+                f.encode(&mut stream[20 * i..20 * (i + 1)]).unwrap();
+            }
+            let mut sum = 0i64;
+            dec.decode(black_box(&stream), |f| {
+                if let Ok(e) = EncoderFrame::decode(&f) {
+                    sum += i64::from(e.left);
+                }
+            });
+            black_box(sum)
+        })
+    });
+    g.finish();
+}
+
+fn can(c: &mut Criterion) {
+    let mut g = c.benchmark_group("protocol3");
+    g.throughput(Throughput::Elements(3 * N as u64));
+    let map = CanMap::default();
+    g.bench_function("command frames encode+decode", |b| {
+        b.iter(|| {
+            let mut sum = 0.0;
+            for i in 0..N {
+                let v = (i % 500) as f64 * 1e-3;
+                for m in [
+                    CanMessage::AsmCommand,
+                    CanMessage::BrakeCommand,
+                    CanMessage::EpsCommand,
+                ] {
+                    let p = map.encode(m, black_box(v), 1).unwrap();
+                    sum += map.decode(m, p.data()).unwrap().0;
+                }
+            }
+            black_box(sum)
+        })
+    });
+    g.finish();
+}
+
+criterion_group!(benches, pcu, encoder, can);
+criterion_main!(benches);
