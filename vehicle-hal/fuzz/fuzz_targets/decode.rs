@@ -16,12 +16,17 @@ fuzz_target!(|data: &[u8]| {
     let mut controller = PcuController::new(ControllerConfig::default());
     let mut t = Duration::ZERO;
     // Feed in two chunks split at the first byte's value, to exercise partial frames.
-    let split = data.first().map_or(0, |&b| usize::from(b) % (data.len() + 1));
+    let split = data
+        .first()
+        .map_or(0, |&b| usize::from(b) % (data.len() + 1));
     for chunk in [&data[..split], &data[split..]] {
         decoder.decode(chunk, |frame| {
             let mut buf = [0u8; MAX_FRAME];
             let n = frame.encode(&mut buf).expect("a decoded frame re-encodes");
-            assert!(data.windows(n).any(|w| w == &buf[..n]), "frame not in the input");
+            assert!(
+                data.windows(n).any(|w| w == &buf[..n]),
+                "frame not in the input"
+            );
             if let Ok(m) = HostMessage::decode(&frame) {
                 t += Duration::from_millis(7);
                 let _ = controller.handle(&m, t);
