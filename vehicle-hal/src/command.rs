@@ -151,7 +151,12 @@ impl CommandLimits {
 
     /// Rejects non-finite components, then clamps each component into the envelope
     /// (the steering rate is not applied here: it needs time, see [`CommandLimiter`]).
+    ///
+    /// ## Errors
+    /// [`CommandError::NotFinite`] for a NaN or infinite component, [`CommandError::InvalidLimit`]
+    /// if the limits themselves are invalid.
     pub fn clamp(&self, command: DriveCommand) -> Result<DriveCommand, CommandError> {
+        self.validate()?;
         check_finite(command)?;
         Ok(DriveCommand {
             speed: command.speed.clamp(self.min_speed, self.max_speed),

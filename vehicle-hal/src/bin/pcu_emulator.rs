@@ -126,7 +126,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         },
     )?;
 
-    let end = args.duration.map(Duration::from_secs_f64);
+    let end = args
+        .duration
+        .map(Duration::try_from_secs_f64)
+        .transpose()
+        .map_err(|e| format!("--duration: {e}"))?;
     let mut next_encoder = Duration::ZERO;
     let mut next_print = Duration::ZERO;
     let mut serial_error_reported = false;

@@ -99,7 +99,7 @@ impl Unwrapper {
                     self.stats.resets += 1;
                     EncoderSample {
                         seq: f.seq,
-                        board_time: s.board_time + now.saturating_sub(prev_rx),
+                        board_time: s.board_time.saturating_add(now.saturating_sub(prev_rx)),
                         received_at: now,
                         left: s.left,
                         right: s.right,
@@ -110,10 +110,16 @@ impl Unwrapper {
                     self.stats.dropped_frames += u64::try_from(periods - 1).unwrap_or(0);
                     EncoderSample {
                         seq: f.seq,
-                        board_time: s.board_time + Duration::from_micros(dt as u64),
+                        board_time: s
+                            .board_time
+                            .saturating_add(Duration::from_micros(dt as u64)),
                         received_at: now,
-                        left: s.left + i64::from(f.left.wrapping_sub(prev.left)),
-                        right: s.right + i64::from(f.right.wrapping_sub(prev.right)),
+                        left: s
+                            .left
+                            .saturating_add(i64::from(f.left.wrapping_sub(prev.left))),
+                        right: s
+                            .right
+                            .saturating_add(i64::from(f.right.wrapping_sub(prev.right))),
                     }
                 }
             }

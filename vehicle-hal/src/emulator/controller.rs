@@ -201,12 +201,14 @@ impl PcuController {
     pub fn tick(&mut self, now: Duration) -> ActuatorSetpoints {
         self.run_watchdog(now);
         let limits = self.config.limits;
+        // max/min rather than clamp: a misconfigured limit must not panic the PCU.
         let clamp = |c: DriveCommand| ActuatorSetpoints {
-            speed: c.speed.clamp(limits.min_speed, limits.max_speed),
+            speed: c.speed.max(limits.min_speed).min(limits.max_speed),
             steering_angle: c
                 .steering_angle
-                .clamp(-limits.max_steering_angle, limits.max_steering_angle),
-            brake: c.brake.clamp(0.0, limits.max_brake.max(0.0)),
+                .max(-limits.max_steering_angle)
+                .min(limits.max_steering_angle),
+            brake: c.brake.max(0.0).min(limits.max_brake),
             enable: true,
         };
         match self.mode() {

@@ -156,7 +156,14 @@ impl SignalSpec {
         let raw = (((value - self.offset) / self.scale).round() as i64).clamp(lo, hi);
         let n = self.width.bytes();
         let bytes = raw.to_le_bytes();
-        let dst = &mut data[usize::from(self.start)..self.end()];
+        // `validate` guarantees the signal fits; an unvalidated map gets an error, not a panic.
+        let dst =
+            data.get_mut(usize::from(self.start)..self.end())
+                .ok_or(CanMapError::InvalidMap {
+                    message,
+                    signal,
+                    reason: "signal extends past 8 bytes",
+                })?;
         for (i, d) in dst.iter_mut().enumerate() {
             *d = match self.order {
                 ByteOrder::LittleEndian => bytes[i],
@@ -548,5 +555,20 @@ mod tests {
         let mut map = CanMap::default();
         map.asm_status.value.start = 3;
         assert!(map.validate().is_err());
+    }
+
+    #[test]
+    fn an_unvalidated_map_errors_instead_of_panicking() {
+        let mut map = CanMap::default();
+        map.asm_command.value.start = 7;
+        map.asm_command.value.width = Width::I32;
+        assert!(matches!(
+            map.encode(CanMessage::AsmCommand, 0.5, 1),
+            Err(CanMapError::InvalidMap { .. })
+        ));
+        assert!(matches!(
+            map.decode(CanMessage::AsmCommand, &[0; 8]),
+            Err(CanMapError::Truncated { .. })
+        ));
     }
 }

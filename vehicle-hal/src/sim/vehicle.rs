@@ -362,7 +362,11 @@ impl SimulatedVehicle {
         if dt.is_zero() {
             return Err(SimError::InvalidStep(0.0));
         }
-        let end = self.state.time + dt;
+        let end = self
+            .state
+            .time
+            .checked_add(dt)
+            .ok_or(SimError::InvalidStep(dt.as_secs_f64()))?;
         while self.state.time < end {
             let remaining = end - self.state.time;
             let h = remaining.min(Duration::from_secs_f64(self.config.max_substep));
