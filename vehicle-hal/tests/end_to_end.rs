@@ -34,6 +34,8 @@ struct Rig {
     car: SimulatedVehicle,
     /// The same vehicle commanded directly (no host, pty, PCU or CAN in between).
     reference: SimulatedVehicle,
+    /// When set, the encoder board's 5 ms samples (board time µs, left, right) of the last tick.
+    encoder_samples: Option<Vec<(u32, i32, i32)>>,
 }
 
 impl Rig {
@@ -65,6 +67,7 @@ impl Rig {
             devices,
             car,
             reference,
+            encoder_samples: None,
         }
     }
 
@@ -104,7 +107,14 @@ impl Rig {
             });
         }
         self.sync();
-        self.car.step(TICK).unwrap();
+        // Two 5 ms halves, sampled like the encoder board.
+        for _ in 0..2 {
+            self.car.step(TICK / 2).unwrap();
+            if let Some(samples) = self.encoder_samples.as_mut() {
+                let (l, r) = self.car.encoder_counts();
+                samples.push((self.car.state().time.as_micros() as u32, l as i32, r as i32));
+            }
+        }
         self.reference.step(TICK).unwrap();
     }
 
@@ -225,4 +235,91 @@ fn the_remote_transceiver_overrides_autonomy() {
         (rig.car.state().speed - 0.2).abs() < 0.01,
         "the remote's speed, no watchdog stop"
     );
+}
+
+#[test]
+fn the_vehicle_stops_when_the_host_program_dies() {
+    let mut rig = Rig::new();
+    rig.engage();
+    rig.run(3.0, Some(DriveCommand::new(0.8, 0.1, 0.0)));
+    assert!(rig.car.state().speed > 0.7);
+    // The vehicle's program crashes: its port closes, nothing more arrives.
+    let Rig {
+        clock,
+        host,
+        mut emu,
+        mut devices,
+        mut car,
+        ..
+    } = rig;
+    drop(host);
+    for _ in 0..150 {
+        clock.advance(TICK);
+        devices.poll(clock.now(), &mut car);
+        let _ = emu.poll(); // the pty reports the closed peer; the PCU keeps running
+        car.step(TICK).unwrap();
+    }
+    assert_eq!(car.state().speed, 0.0);
+    assert_eq!(emu.controller().mode(), Mode::Standby);
+    assert!(
+        emu.controller()
+            .flags()
+            .contains(StatusFlags::WATCHDOG_TRIPPED)
+    );
+}
+
+#[test]
+fn the_encoder_counts_reach_the_host_over_their_own_pty() {
+    use vehicle_hal::driver::{EncoderBoard, EncoderBoardConfig};
+    use vehicle_hal::emulator::EncoderBoardEmulator;
+    use vehicle_hal::hardware::WheelEncoders;
+
+    let mut rig = Rig::new();
+    let (mut master, mut slave) = TTYPort::pair().expect("pseudo-terminals are available");
+    master.set_timeout(Duration::from_millis(2)).unwrap();
+    slave.set_timeout(Duration::from_millis(2)).unwrap();
+    let mut board = EncoderBoardEmulator::new(master);
+    let mut slot = Some(slave);
+    let connector = move || {
+        slot.take()
+            .ok_or_else(|| std::io::Error::from(std::io::ErrorKind::NotFound))
+    };
+    let mut encoders =
+        EncoderBoard::new(connector, rig.clock.clone(), EncoderBoardConfig::default());
+    encoders.poll();
+
+    rig.engage();
+    let mut sent = 0u64;
+    for _ in 0..300 {
+        rig.encoder_samples = Some(Vec::new());
+        rig.tick(Some(DriveCommand::new(0.8, 0.25, 0.0)));
+        for (t, l, r) in rig.encoder_samples.take().unwrap_or_default() {
+            board.send(t, l, r).unwrap();
+            sent += 1;
+        }
+        let start = Instant::now();
+        while encoders.stats().frames < sent {
+            encoders.poll();
+            assert!(
+                start.elapsed() < WAIT,
+                "encoder frames did not cross the pty"
+            );
+        }
+        let sample = encoders.read_counts().unwrap().unwrap();
+        assert_eq!((sample.left, sample.right), rig.car.encoder_counts());
+    }
+    // Forward and turning left: both wheels count up, the right (outer) one faster, in the ratio
+    // of the rear wheels' radii about the turn centre, (R + t/2) / (R − t/2), R = L / tan δ.
+    let s = encoders.latest().unwrap();
+    let p = VehicleParams::default();
+    let radius = p.wheelbase / 0.25f64.tan();
+    let ratio = (radius + p.track / 2.0) / (radius - p.track / 2.0);
+    assert!(s.left > 0 && s.right > s.left);
+    // The steering ramp (0.6 s at 0.42 rad/s) skews the ratio a little.
+    assert!(
+        (s.right as f64 / s.left as f64 - ratio).abs() < 0.03,
+        "{} vs {ratio}",
+        s.right as f64 / s.left as f64
+    );
+    assert_eq!(encoders.stats().dropped_frames, 0);
 }
