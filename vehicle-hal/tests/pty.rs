@@ -212,3 +212,31 @@ fn the_pcu_driver_reconnects_when_the_serial_device_disappears_and_comes_back() 
     assert_eq!(host.link_stats().connects, 2);
     assert_eq!(host.link_stats().disconnects, 1);
 }
+
+#[test]
+fn a_pcu_that_stops_reading_fills_the_line_without_dropping_the_port() {
+    use vehicle_hal::{Error, ErrorKind};
+    let clock = ManualClock::new();
+    let (mut master, slave) = pty_pair();
+    let mut host = PcuDriver::new(single_use(slave), clock.clone(), PcuConfig::default()).unwrap();
+    host.poll();
+    // Nobody reads the master: the kernel's buffer fills, then writes time out.
+    let mut error = None;
+    for _ in 0..200_000 {
+        if let Err(e) = host.drive(DriveCommand::new(0.1, 0.0, 0.0)) {
+            error = Some(e);
+            break;
+        }
+    }
+    let error = error.expect("the pty buffer is finite");
+    assert_eq!(error.kind(), ErrorKind::Timeout, "{error}");
+    assert_ne!(host.link_state(), LinkState::Disconnected);
+    assert_eq!(host.link_stats().disconnects, 0);
+    // The PCU reads again: the line drains and commands flow.
+    let mut buf = [0u8; 4096];
+    wait_for("the buffer to drain", || {
+        use std::io::Read;
+        !matches!(master.read(&mut buf), Ok(n) if n > 0)
+    });
+    host.drive(DriveCommand::new(0.1, 0.0, 0.0)).unwrap();
+}

@@ -148,6 +148,12 @@ impl<K: Connector> Link<K> {
                 self.stats.tx_bytes += bytes.len() as u64;
                 Ok(())
             }
+            // A full transmit buffer (the peer stopped reading) is not a vanished device: report
+            // it and keep the port. A partly written frame is dropped by the receiver's CRC check.
+            Err(e) if matches!(e.kind(), Io::TimedOut | Io::WouldBlock | Io::Interrupted) => {
+                self.last_error = Some(e.kind());
+                Err(e)
+            }
             Err(e) => {
                 self.disconnect(Some(e.kind()));
                 Err(e)
