@@ -94,3 +94,8 @@ pub mod protocol;
 pub mod sim;
 
 pub use error::{Error, ErrorKind};
+
+/// The README's example, compiled and run as a doc test.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+struct ReadmeDoctests;

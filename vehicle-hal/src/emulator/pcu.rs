@@ -175,7 +175,12 @@ where
             });
             for f in frames.iter_mut().take(count) {
                 if let Some(f) = f.take() {
-                    self.handle(f, now)?;
+                    // A failed reply must not skip the CAN cycle below: keep the first error.
+                    if let Err(e) = self.handle(f, now)
+                        && result.is_ok()
+                    {
+                        result = Err(e);
+                    }
                 }
             }
             if n < buf.len() {
