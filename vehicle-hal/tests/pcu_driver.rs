@@ -271,3 +271,33 @@ fn the_driver_runs_under_the_lifecycle_manager() {
             .any(|(_, m)| *m == HostMessage::Disengage)
     );
 }
+
+#[test]
+fn a_port_that_stays_silent_is_closed_and_reopened() {
+    let clock = ManualClock::new();
+    let (tx, rx) = mpsc::channel::<PipeEnd>();
+    let connector = move || {
+        rx.try_recv()
+            .map_err(|_| std::io::Error::from(std::io::ErrorKind::NotFound))
+    };
+    let mut d = PcuDriver::new(connector, clock.clone(), PcuConfig::default()).unwrap();
+    // The first port opens but nothing ever answers on it (a wedged adapter, no I/O error).
+    let (stale, _silent_pcu) = pipe();
+    tx.send(stale).unwrap();
+    assert_eq!(d.poll(), LinkState::Connecting);
+    let (fresh, pcu_end) = pipe();
+    tx.send(fresh).unwrap();
+    clock.advance(999 * MS);
+    assert_eq!(d.poll(), LinkState::Lost);
+    clock.advance(MS);
+    assert_eq!(
+        d.poll(),
+        LinkState::Disconnected,
+        "closed after 1 s of silence"
+    );
+    assert_eq!(d.poll(), LinkState::Connecting, "reopened");
+    let mut pcu = FakePcu::new(pcu_end);
+    pcu.send(status(Mode::Standby, StatusFlags::default()));
+    assert_eq!(d.poll(), LinkState::Up);
+    assert_eq!(d.link_stats().silent_reopens, 1);
+}

@@ -17,6 +17,9 @@ pub struct EncoderBoardConfig {
     pub stale_after: Duration,
     /// Minimum time between two reconnection attempts.
     pub reconnect_interval: Duration,
+    /// Close and reopen a port that has been silent this long (3 s by default, longer than the
+    /// Uno's boot after the port is opened; `None` never).
+    pub reopen_after: Option<Duration>,
 }
 
 impl Default for EncoderBoardConfig {
@@ -24,6 +27,7 @@ impl Default for EncoderBoardConfig {
         Self {
             stale_after: Duration::from_millis(50),
             reconnect_interval: Duration::from_millis(250),
+            reopen_after: Some(Duration::from_secs(3)),
         }
     }
 }
@@ -168,6 +172,8 @@ impl<K: Connector, C: Clock> EncoderBoard<K, C> {
         let before = self.rx.stats.frames;
         let rx = &mut self.rx;
         self.link.receive(|f| rx.handle(f, now));
+        self.link
+            .reopen_if_silent(now, self.rx.last_rx, self.config.reopen_after);
         self.rx.stats.frames - before
     }
 

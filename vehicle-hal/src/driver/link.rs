@@ -19,6 +19,8 @@ pub struct LinkStats {
     pub rx_bytes: u64,
     /// Bytes sent.
     pub tx_bytes: u64,
+    /// Ports closed and reopened because the device stayed silent (see `reopen_after`).
+    pub silent_reopens: u64,
 }
 
 pub(crate) struct Link<K: Connector> {
@@ -99,6 +101,28 @@ impl<K: Connector> Link<K> {
             .is_none_or(|t| now.saturating_sub(t) >= self.reconnect_interval);
         if due {
             let _ = self.connect_now(now);
+        }
+    }
+
+    /// Drops a port that has been silent for `after` (since `last_rx`, or since connecting), so
+    /// that [`maintain`](Self::maintain) reopens it: a device that re-enumerated behind a stable
+    /// name is picked up even when the old descriptor reports no error.
+    pub(crate) fn reopen_if_silent(
+        &mut self,
+        now: Duration,
+        last_rx: Option<Duration>,
+        after: Option<Duration>,
+    ) -> bool {
+        let (Some(after), Some(connected)) = (after, self.connected_at) else {
+            return false;
+        };
+        let since = last_rx.map_or(connected, |t| t.max(connected));
+        if now.saturating_sub(since) >= after {
+            self.disconnect(None);
+            self.stats.silent_reopens += 1;
+            true
+        } else {
+            false
         }
     }
 

@@ -24,6 +24,8 @@ pub struct PcuConfig {
     pub link_timeout: Duration,
     /// Minimum time between two reconnection attempts.
     pub reconnect_interval: Duration,
+    /// Close and reopen a port that has been silent this long (1 s by default; `None` never).
+    pub reopen_after: Option<Duration>,
     /// Limits every command is clamped to before it is sent.
     pub limits: CommandLimits,
 }
@@ -34,6 +36,7 @@ impl Default for PcuConfig {
             heartbeat_period: Duration::from_millis(100),
             link_timeout: Duration::from_millis(200),
             reconnect_interval: Duration::from_millis(250),
+            reopen_after: Some(Duration::from_secs(1)),
             limits: CommandLimits::default(),
         }
     }
@@ -199,6 +202,9 @@ impl<K: Connector, C: Clock> PcuDriver<K, C> {
         if let (false, Some(s)) = (had_status, self.rx.status) {
             self.limiter.reset(Some(s.steering_angle), now);
         }
+        // Checked after reading, so replies buffered during a long gap between polls count.
+        self.link
+            .reopen_if_silent(now, self.rx.last_rx, self.config.reopen_after);
         if self.link.is_connected()
             && self
                 .last_heartbeat
