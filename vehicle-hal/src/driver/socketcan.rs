@@ -1,6 +1,6 @@
 //! The production CAN transport: a thin adapter over the `socketcan` crate (feature `socketcan`).
 //!
-//! [`CanDevices`](super::CanDevices) is generic over `embedded_can::nb::Can`, which
+//! [`CanDevices`] is generic over `embedded_can::nb::Can`, which
 //! `socketcan::CanSocket` implements directly, so this module only opens the socket in
 //! non-blocking mode. It is compiled by CI (`--all-features`) but cannot be exercised here: the
 //! kernel of this machine (and of CI) has no SocketCAN. Everything above the socket is tested on
