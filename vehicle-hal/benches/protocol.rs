@@ -110,5 +110,28 @@ fn can(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, pcu, encoder, can);
+fn sim(c: &mut Criterion) {
+    use std::time::Duration;
+    use vehicle_hal::driver::ActuatorSetpoints;
+    use vehicle_hal::hardware::Imu;
+    use vehicle_hal::sim::{SimConfig, SimulatedVehicle, VehicleParams};
+    let mut g = c.benchmark_group("sim");
+    g.throughput(Throughput::Elements(1));
+    let mut car = SimulatedVehicle::new(VehicleParams::default(), SimConfig::default()).unwrap();
+    car.set_setpoints(ActuatorSetpoints {
+        speed: 0.8,
+        steering_angle: 0.2,
+        brake: 0.0,
+        enable: true,
+    });
+    g.bench_function("vehicle step 10 ms (10 sub-steps, 1 IMU sample)", |b| {
+        b.iter(|| {
+            car.step(Duration::from_millis(10)).unwrap();
+            black_box(car.read_imu().unwrap())
+        })
+    });
+    g.finish();
+}
+
+criterion_group!(benches, pcu, encoder, can, sim);
 criterion_main!(benches);
