@@ -134,3 +134,44 @@ impl ImuErrors {
         (g, a)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand_core::SeedableRng;
+
+    #[test]
+    fn the_bias_is_a_stationary_gauss_markov_process() {
+        // Bias only, τ = 1 s, sampled at 100 Hz for 2000 τ: the stationary standard deviation is
+        // σ_b and the lag-1 autocorrelation is e^{−Δt/τ}.
+        let noise = ImuNoise {
+            gyro_noise_density: [0.0; 3],
+            accel_noise_density: [0.0; 3],
+            gyro_bias_instability: 1e-3,
+            accel_bias_instability: 0.0,
+            bias_correlation_time: 1.0,
+        };
+        let mut e = ImuErrors::new(noise, 0.01, Xoshiro256PlusPlus::seed_from_u64(3));
+        let n = 200_000;
+        let mut xs = Vec::with_capacity(n);
+        for _ in 0..n {
+            let (g, a) = e.corrupt([0.0; 3], [0.0; 3]);
+            assert_eq!(a, [0.0; 3]);
+            xs.push(g[2]);
+        }
+        let mean = xs.iter().sum::<f64>() / n as f64;
+        let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n as f64;
+        let cov1 = xs
+            .windows(2)
+            .map(|w| (w[0] - mean) * (w[1] - mean))
+            .sum::<f64>()
+            / (n - 1) as f64;
+        // ~1000 independent samples: 5 % on σ, 0.005 on ρ.
+        assert!((var.sqrt() / 1e-3 - 1.0).abs() < 0.05, "σ = {}", var.sqrt());
+        assert!(
+            (cov1 / var - (-0.01f64).exp()).abs() < 0.005,
+            "ρ = {}",
+            cov1 / var
+        );
+    }
+}
