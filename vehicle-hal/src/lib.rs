@@ -8,8 +8,9 @@
 //! * **Traits** ([`hardware`]): [`Actuators`](hardware::Actuators) (drive, engage, disengage,
 //!   emergency stop), [`WheelEncoders`](hardware::WheelEncoders) (cumulative counts with
 //!   timestamps), [`Imu`](hardware::Imu); a ros2_control-style [`lifecycle`]
-//!   (configure → activate → read/write → deactivate, with an error state). Every error maps to
-//!   a portable [`ErrorKind`], in the style of embedded-hal.
+//!   (configure → activate → read/write → deactivate, with an error state), with this vehicle's
+//!   PCU and encoder board composed into one [`VehicleSystem`](system::VehicleSystem). Every
+//!   error maps to a portable [`ErrorKind`], in the style of embedded-hal.
 //! * **Protocols** ([`protocol`], byte layouts in `docs/protocols.md`): 1. computer ↔ PCU,
 //!   2. encoder board → computer (both framed, versioned, CRC-16), 3. PCU ↔ CAN devices
 //!   (a configurable frame map).
@@ -92,6 +93,7 @@ pub mod lifecycle;
 pub mod memory_can;
 pub mod protocol;
 pub mod sim;
+pub mod system;
 
 pub use error::{Error, ErrorKind};
 

@@ -38,6 +38,9 @@ pub enum EncoderError {
     /// No port is open (the driver keeps trying to reopen it).
     #[error("encoder board not connected")]
     Disconnected,
+    /// No frame has arrived since the port was opened (the Uno boots for 1–2 s after opening).
+    #[error("no frame from the encoder board yet")]
+    NoData,
     /// The board has been silent for `silent_for`.
     #[error("encoder board silent for {silent_for:?}")]
     Stale {
@@ -50,7 +53,7 @@ impl Error for EncoderError {
     fn kind(&self) -> ErrorKind {
         match self {
             EncoderError::Disconnected => ErrorKind::Disconnected,
-            EncoderError::Stale { .. } => ErrorKind::LinkLost,
+            EncoderError::Stale { .. } | EncoderError::NoData => ErrorKind::LinkLost,
         }
     }
 }
@@ -175,6 +178,22 @@ impl<K: Connector, C: Clock> EncoderBoard<K, C> {
         self.link
             .reopen_if_silent(now, self.rx.last_rx, self.config.reopen_after);
         self.rx.stats.frames - before
+    }
+
+    /// Opens the port now (regardless of the reconnect interval).
+    pub fn connect(&mut self) -> Result<(), EncoderError> {
+        let now = self.clock.now();
+        if self.link.is_connected() {
+            return Ok(());
+        }
+        self.link
+            .connect_now(now)
+            .map_err(|_| EncoderError::Disconnected)
+    }
+
+    /// Closes the port (it is reopened by the next poll after the reconnect interval).
+    pub fn disconnect(&mut self) {
+        self.link.disconnect(None);
     }
 
     /// The newest sample, whether or not it was returned before.
