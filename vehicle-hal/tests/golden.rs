@@ -243,3 +243,74 @@ fn protocol_3_default_map_matches_the_golden_vectors() {
         assert_eq!(f, flags);
     }
 }
+
+#[test]
+fn out_of_range_and_malformed_messages_are_typed_errors() {
+    use vehicle_hal::protocol::MessageError;
+    use vehicle_hal::protocol::frame::encode_frame;
+    let frame = |kind: u8, payload: &[u8]| {
+        let mut buf = [0u8; MAX_FRAME];
+        let n = encode_frame(kind, 0, payload, &mut buf).unwrap();
+        decode_one(&buf[..n])
+    };
+    // Brake raw 10001 > full brake.
+    let f = frame(0x01, &[0, 0, 0, 0, 0x11, 0x27]);
+    assert!(matches!(
+        HostMessage::decode(&f),
+        Err(MessageError::OutOfRange { field: "brake", .. })
+    ));
+    // Steering raw 15709 > π/2.
+    let f = frame(0x01, &[0, 0, 0x5D, 0x3D, 0, 0]);
+    assert!(matches!(
+        HostMessage::decode(&f),
+        Err(MessageError::OutOfRange {
+            field: "steering_angle",
+            ..
+        })
+    ));
+    // A drive payload of the wrong length, an unknown type.
+    let f = frame(0x01, &[0; 5]);
+    assert!(matches!(
+        HostMessage::decode(&f),
+        Err(MessageError::PayloadLength {
+            expected: 6,
+            actual: 5,
+            ..
+        })
+    ));
+    assert!(matches!(
+        HostMessage::decode(&frame(0x7E, &[])),
+        Err(MessageError::UnknownType { kind: 0x7E })
+    ));
+    // Status: unknown mode, undefined flag bits.
+    let mut status = [0u8; 10];
+    status[0] = 4;
+    assert!(matches!(
+        PcuMessage::decode(&frame(0x81, &status)),
+        Err(MessageError::OutOfRange { field: "mode", .. })
+    ));
+    status[0] = 0;
+    status[1] = 0x80;
+    assert!(matches!(
+        PcuMessage::decode(&frame(0x81, &status)),
+        Err(MessageError::OutOfRange {
+            field: "status.flags",
+            ..
+        })
+    ));
+    // Encoding refuses what the wire cannot carry instead of saturating.
+    let mut buf = [0u8; MAX_FRAME];
+    let too_fast = HostMessage::Drive(DriveCommand::new(40.0, 0.0, 0.0));
+    assert!(matches!(
+        too_fast.encode(0, &mut buf),
+        Err(MessageError::OutOfRange { field: "speed", .. })
+    ));
+    let nan = HostMessage::Drive(DriveCommand::new(0.0, f64::NAN, 0.0));
+    assert!(matches!(
+        nan.encode(0, &mut buf),
+        Err(MessageError::OutOfRange {
+            field: "steering_angle",
+            ..
+        })
+    ));
+}
