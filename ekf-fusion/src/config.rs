@@ -1,0 +1,207 @@
+//! Typed configuration of an [`crate::Estimator`] (a builder with robot_localization's defaults,
+//! except where these are defects — see `docs/ekf-fusion.md`).
+
+use crate::control::ControlConfig;
+use crate::error::{Error, Result};
+use crate::filter::ProcessNoise;
+use crate::frames::{Frames, StaticTransform};
+use crate::sensor::SensorConfig;
+use crate::state::{StateMatrix, StateVector};
+
+/// What to do with a measurement older than the filter's last update.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum LateMeasurements {
+    /// Refuse it with [`Error::OutOfOrder`].
+    Reject,
+    /// `smooth_lagged_data`: roll back to the last saved state before it and replay the saved
+    /// measurements after it, keeping `history_length` seconds (at most `capacity` measurements).
+    Smooth {
+        /// Seconds of history kept (`history_length`).
+        history_length: f64,
+        /// Most measurements kept; the buffer is allocated once, at construction.
+        capacity: usize,
+    },
+}
+
+/// Everything an [`crate::Estimator`] needs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EstimatorConfig {
+    /// `frequency` (Hz): rate of a periodic [`crate::Estimator::advance_to`] call. Informational
+    /// (the estimator processes each measurement as it comes); also the default sensor timeout.
+    pub frequency: f64,
+    /// `sensor_timeout` (s): without measurements for this long, `advance_to` predicts.
+    pub sensor_timeout: f64,
+    /// `two_d_mode`: pin z, roll, pitch and their rates and az to zero.
+    pub two_d_mode: bool,
+    /// Frame names.
+    pub frames: Frames,
+    /// `process_noise_covariance` and `dynamic_process_noise_covariance`.
+    pub process_noise: ProcessNoise,
+    /// `initial_estimate_covariance` (robot_localization's default 1e-9·I, kept for
+    /// compatibility; it makes the filter trust its zero initial state for unmeasured variables).
+    pub initial_covariance: StateMatrix,
+    /// `initial_state`: when set, the filter starts there at the first measurement's time instead
+    /// of being initialised by the first measurement.
+    pub initial_state: Option<StateVector>,
+    /// Handling of out-of-order measurements (`smooth_lagged_data`, `history_length`).
+    pub late_measurements: LateMeasurements,
+    /// `use_control` and its settings.
+    pub control: Option<ControlConfig>,
+    /// `gravitational_acceleration` (m/s²).
+    pub gravity: f64,
+    /// The sensors.
+    pub sensors: Vec<SensorConfig>,
+    /// Static transforms (`base_link → sensor`, `world → reference frame`).
+    pub transforms: Vec<StaticTransform>,
+}
+
+impl Default for EstimatorConfig {
+    fn default() -> Self {
+        Self {
+            frequency: 30.0,
+            sensor_timeout: 1.0 / 30.0,
+            two_d_mode: false,
+            frames: Frames::default(),
+            process_noise: ProcessNoise::robot_localization_default(),
+            initial_covariance: StateMatrix::identity() * 1e-9,
+            initial_state: None,
+            late_measurements: LateMeasurements::Reject,
+            control: None,
+            gravity: 9.80665,
+            sensors: Vec::new(),
+            transforms: Vec::new(),
+        }
+    }
+}
+
+impl EstimatorConfig {
+    /// Adds a sensor.
+    pub fn with_sensor(mut self, sensor: SensorConfig) -> Self {
+        self.sensors.push(sensor);
+        self
+    }
+
+    /// Adds a static transform.
+    pub fn with_transform(mut self, transform: StaticTransform) -> Self {
+        self.transforms.push(transform);
+        self
+    }
+
+    /// Sets `two_d_mode`.
+    pub fn with_two_d_mode(mut self, on: bool) -> Self {
+        self.two_d_mode = on;
+        self
+    }
+
+    /// Sets the process noise.
+    pub fn with_process_noise(mut self, noise: ProcessNoise) -> Self {
+        self.process_noise = noise;
+        self
+    }
+
+    /// Sets the initial covariance.
+    pub fn with_initial_covariance(mut self, p0: StateMatrix) -> Self {
+        self.initial_covariance = p0;
+        self
+    }
+
+    /// Sets the late-measurement policy.
+    pub fn with_late_measurements(mut self, policy: LateMeasurements) -> Self {
+        self.late_measurements = policy;
+        self
+    }
+
+    /// Enables the control input.
+    pub fn with_control(mut self, control: ControlConfig) -> Self {
+        self.control = Some(control);
+        self
+    }
+
+    /// Sets the sensor timeout.
+    pub fn with_sensor_timeout(mut self, seconds: f64) -> Self {
+        self.sensor_timeout = seconds;
+        self
+    }
+
+    /// Checks every value; the error names the parameter.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |key: &str, reason: String| {
+            Err(Error::Config {
+                key: key.into(),
+                reason,
+            })
+        };
+        if !(self.frequency.is_finite() && self.frequency > 0.0) {
+            return bad(
+                "frequency",
+                format!("{} is not a positive rate", self.frequency),
+            );
+        }
+        if !(self.sensor_timeout.is_finite() && self.sensor_timeout >= 0.0) {
+            return bad(
+                "sensor_timeout",
+                format!("{} is not a non-negative time", self.sensor_timeout),
+            );
+        }
+        if !(self.gravity.is_finite()) {
+            return bad(
+                "gravitational_acceleration",
+                format!("{} is not finite", self.gravity),
+            );
+        }
+        self.frames.validate()?;
+        check_psd("process_noise_covariance", &self.process_noise.covariance)?;
+        check_psd("initial_estimate_covariance", &self.initial_covariance)?;
+        if let Some(x) = &self.initial_state {
+            if x.iter().any(|v| !v.is_finite()) {
+                return bad("initial_state", "values must be finite".into());
+            }
+        }
+        if let LateMeasurements::Smooth {
+            history_length,
+            capacity,
+        } = self.late_measurements
+        {
+            if !(history_length.is_finite() && history_length >= 0.0) {
+                return bad(
+                    "history_length",
+                    format!("{history_length} is not a non-negative time"),
+                );
+            }
+            if capacity == 0 {
+                return bad("history_capacity", "must be at least 1".into());
+            }
+        }
+        if let Some(c) = &self.control {
+            c.validate()?;
+        }
+        for (k, s) in self.sensors.iter().enumerate() {
+            s.validate()?;
+            if self.sensors[..k].iter().any(|o| o.name == s.name) {
+                return bad(&s.name, "sensor name used twice".into());
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Symmetric, finite, non-negative diagonal and positive semi-definite.
+fn check_psd(key: &str, m: &StateMatrix) -> Result<()> {
+    let err = |reason: String| Error::Config {
+        key: key.into(),
+        reason,
+    };
+    if m.iter().any(|v| !v.is_finite()) {
+        return Err(err("entries must be finite".into()));
+    }
+    if (m - m.transpose()).abs().max() > 1e-12 * m.abs().max().max(1.0) {
+        return Err(err("matrix is not symmetric".into()));
+    }
+    let min_eig = m.symmetric_eigenvalues().min();
+    if min_eig < -1e-12 * m.abs().max().max(1.0) {
+        return Err(err(format!(
+            "matrix is not positive semi-definite (smallest eigenvalue {min_eig:e})"
+        )));
+    }
+    Ok(())
+}

@@ -1,0 +1,551 @@
+//! The estimator: sensors, time ordering, lagged-data smoothing, control and output around a
+//! [`Filter`] (robot_localization's `RosFilter`, without ROS).
+
+use std::collections::VecDeque;
+
+use crate::config::{EstimatorConfig, LateMeasurements};
+use crate::control::{Command, ControlAcceleration};
+use crate::ekf::Ekf;
+use crate::error::{Error, Result};
+use crate::filter::{Correction, Filter, Outcome};
+use crate::frames::{self, Frames};
+use crate::measurement::Measurement;
+use crate::output::Estimate;
+use crate::sensor::{Context, Input, Sensor};
+use crate::state::{ANGULAR_VELOCITY, StateMask, StateMatrix, StateVector, wrap_state_angles};
+use nalgebra::Vector3;
+
+/// Handle of a configured sensor (see [`Estimator::sensor_id`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct SensorId(usize);
+
+/// What happened to one part (pose, twist or acceleration) of a message.
+#[derive(Debug, Clone, PartialEq)]
+pub enum PartResult {
+    /// The part reached the filter.
+    Processed(Correction),
+    /// The message marked it absent (IMU covariance `(0, 0)` = −1) and it was ignored.
+    Absent,
+    /// The filter refused it; the estimate is as it was before this part.
+    Failed(Error),
+}
+
+/// What [`Estimator::process`] did with one message.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Report {
+    /// Pose part (position/orientation), if the sensor has one configured.
+    pub pose: Option<PartResult>,
+    /// Twist part (velocities; also a differential pose).
+    pub twist: Option<PartResult>,
+    /// Linear-acceleration part.
+    pub acceleration: Option<PartResult>,
+    /// Saved measurements replayed after rolling back for this (late) message.
+    pub replayed: usize,
+}
+
+impl Report {
+    /// The parts that reached the filter.
+    pub fn corrections(&self) -> impl Iterator<Item = &Correction> {
+        [&self.pose, &self.twist, &self.acceleration]
+            .into_iter()
+            .filter_map(|p| match p {
+                Some(PartResult::Processed(c)) => Some(c),
+                _ => None,
+            })
+    }
+
+    /// Number of parts fused into the state (or initialising it).
+    pub fn fused(&self) -> usize {
+        self.corrections()
+            .filter(|c| matches!(c.outcome, Outcome::Fused { .. } | Outcome::Initialised))
+            .count()
+    }
+}
+
+/// Filter state saved for roll-back.
+#[derive(Debug, Clone, Copy)]
+struct Snapshot {
+    state: StateVector,
+    covariance: StateMatrix,
+    time: Option<f64>,
+    initialized: bool,
+}
+
+/// A processed measurement and the filter state after it.
+#[derive(Debug, Clone, Copy)]
+struct Entry {
+    measurement: Measurement,
+    command: Option<Command>,
+    after: Snapshot,
+}
+
+/// The fusion engine: give it sensor messages, read the estimate.
+///
+/// Measurements are processed in timestamp order: each one predicts the filter from the last
+/// update to its stamp, then corrects. A message older than the last update is refused or, with
+/// [`LateMeasurements::Smooth`], fused by rolling back and replaying the saved history.
+#[derive(Debug, Clone)]
+pub struct Estimator<F: Filter = Ekf> {
+    filter: F,
+    config: EstimatorConfig,
+    sensors: Vec<Sensor>,
+    initialized: bool,
+    time: Option<f64>,
+    command: Option<Command>,
+    control_disabled: [bool; 6],
+    history: VecDeque<Entry>,
+    history_capacity: usize,
+    /// State before the oldest history entry.
+    history_base: Snapshot,
+}
+
+impl Estimator<Ekf> {
+    /// An EKF estimator. Validates the configuration and resolves every sensor's transforms.
+    ///
+    /// # Errors
+    /// [`Error::Config`] naming the bad parameter, [`Error::MissingTransform`] for a sensor frame
+    /// with no static transform.
+    pub fn new(config: EstimatorConfig) -> Result<Self> {
+        let ekf = Ekf::new(
+            StateVector::zeros(),
+            config.initial_covariance,
+            config.process_noise,
+        );
+        Self::with_filter(config, ekf)
+    }
+}
+
+impl<F: Filter> Estimator<F> {
+    /// An estimator around any [`Filter`] (its estimate is reset to zero and the configured
+    /// initial covariance).
+    ///
+    /// # Errors
+    /// As [`Estimator::new`].
+    pub fn with_filter(config: EstimatorConfig, mut filter: F) -> Result<Self> {
+        config.validate()?;
+        let mut sensors = Vec::with_capacity(config.sensors.len());
+        for s in &config.sensors {
+            let base = &config.frames.base_link;
+            let mount = match &s.frame {
+                Some(frame) => frames::lookup(&config.transforms, base, frame)?,
+                None => nalgebra::Isometry3::identity(),
+            };
+            let reference = match &s.reference_frame {
+                Some(frame) => frames::lookup(&config.transforms, &config.frames.world, frame)?,
+                None => nalgebra::Isometry3::identity(),
+            };
+            sensors.push(Sensor::new(s.clone(), mount, reference));
+        }
+        let mut control_disabled = [false; 6];
+        for s in &sensors {
+            for (k, on) in s.measured_acceleration_axes().into_iter().enumerate() {
+                control_disabled[k] |= on;
+            }
+        }
+        let capacity = match config.late_measurements {
+            LateMeasurements::Smooth { capacity, .. } => capacity,
+            LateMeasurements::Reject => 0,
+        };
+        filter.set_estimate(StateVector::zeros(), config.initial_covariance);
+        let base = Snapshot {
+            state: StateVector::zeros(),
+            covariance: config.initial_covariance,
+            time: None,
+            initialized: false,
+        };
+        Ok(Self {
+            filter,
+            config,
+            sensors,
+            initialized: false,
+            time: None,
+            command: None,
+            control_disabled,
+            history: VecDeque::with_capacity(capacity),
+            history_capacity: capacity,
+            history_base: base,
+        })
+    }
+
+    /// The id of the sensor named `name`.
+    pub fn sensor_id(&self, name: &str) -> Option<SensorId> {
+        self.sensors
+            .iter()
+            .position(|s| s.config.name == name)
+            .map(SensorId)
+    }
+
+    /// The configuration in use.
+    pub fn config(&self) -> &EstimatorConfig {
+        &self.config
+    }
+
+    /// Frame names (world frame `odom` or `map`).
+    pub fn frames(&self) -> &Frames {
+        &self.config.frames
+    }
+
+    /// The filter.
+    pub fn filter(&self) -> &F {
+        &self.filter
+    }
+
+    /// Whether the first measurement has arrived.
+    pub fn is_initialized(&self) -> bool {
+        self.initialized
+    }
+
+    /// Time of the last update (s), `None` before the first measurement.
+    pub fn time(&self) -> Option<f64> {
+        self.time
+    }
+
+    /// The current estimate, `None` before initialisation.
+    pub fn estimate(&self) -> Option<Estimate> {
+        let stamp = self.time?;
+        self.initialized.then(|| Estimate {
+            stamp,
+            state: *self.filter.state(),
+            covariance: *self.filter.covariance(),
+        })
+    }
+
+    /// Sets the latest velocity command (used only when the control input is configured).
+    ///
+    /// # Errors
+    /// [`Error::NonFiniteTime`] for a bad stamp, [`Error::Config`] for a non-finite velocity.
+    pub fn set_command(&mut self, command: Command) -> Result<()> {
+        if !command.stamp.is_finite() {
+            return Err(Error::NonFiniteTime {
+                value: command.stamp,
+            });
+        }
+        if command.velocity.iter().any(|v| !v.is_finite()) {
+            return Err(Error::Config {
+                key: "cmd_vel".into(),
+                reason: format!("velocity {:?} is not finite", command.velocity),
+            });
+        }
+        self.command = Some(command);
+        Ok(())
+    }
+
+    /// Processes one message of sensor `id` stamped `stamp` (s).
+    ///
+    /// # Errors
+    /// Message-level problems: [`Error::NonFiniteTime`], [`Error::Sensor`] (unknown id, wrong
+    /// input type), [`Error::OutOfOrder`] (late message without smoothing),
+    /// [`Error::DifferentialNotNewer`]. Problems of one part are in its [`PartResult::Failed`].
+    /// On error the estimator is unchanged.
+    pub fn process(&mut self, id: SensorId, stamp: f64, input: &Input) -> Result<Report> {
+        if !stamp.is_finite() {
+            return Err(Error::NonFiniteTime { value: stamp });
+        }
+        if let (Some(t), LateMeasurements::Reject) = (self.time, self.config.late_measurements) {
+            if stamp < t {
+                return Err(Error::OutOfOrder {
+                    stamp,
+                    filter_time: t,
+                });
+            }
+        }
+        let ctx = Context {
+            angular_velocity: Vector3::from(self.filter.state().fixed_rows::<3>(ANGULAR_VELOCITY)),
+            gravity: self.config.gravity,
+            two_d_mode: self.config.two_d_mode,
+        };
+        let sensor = self.sensors.get_mut(id.0).ok_or_else(|| Error::Sensor {
+            sensor: format!("#{}", id.0),
+            reason: "no such sensor in this estimator".into(),
+        })?;
+        let prepared = sensor.prepare(stamp, input, &ctx)?;
+        let mut report = Report::default();
+        let mut results: [Option<PartResult>; 3] = [None, None, None];
+        for (k, part) in prepared.parts.iter().enumerate() {
+            results[k] = match part {
+                Some(m) => Some(match self.fuse(m, &mut report.replayed) {
+                    Ok(c) => PartResult::Processed(c),
+                    Err(e) => PartResult::Failed(e),
+                }),
+                None if prepared.absent[k] => Some(PartResult::Absent),
+                None => None,
+            };
+        }
+        let [pose, twist, acceleration] = results;
+        report.pose = pose;
+        report.twist = twist;
+        report.acceleration = acceleration;
+        Ok(report)
+    }
+
+    /// Processes a measurement already in state space (no sensor preparation).
+    ///
+    /// # Errors
+    /// As the parts of [`Estimator::process`], plus [`Error::NonFiniteTime`].
+    pub fn process_measurement(&mut self, measurement: &Measurement) -> Result<Correction> {
+        if !measurement.stamp.is_finite() {
+            return Err(Error::NonFiniteTime {
+                value: measurement.stamp,
+            });
+        }
+        let mut replayed = 0;
+        self.fuse(measurement, &mut replayed)
+    }
+
+    /// The estimate predicted to time `t` without changing the estimator (`t` before the last
+    /// update returns the current estimate).
+    ///
+    /// # Errors
+    /// [`Error::NonFiniteTime`]; [`Error::Sensor`] before initialisation; a refused prediction.
+    pub fn predict_to(&self, t: f64) -> Result<Estimate>
+    where
+        F: Clone,
+    {
+        if !t.is_finite() {
+            return Err(Error::NonFiniteTime { value: t });
+        }
+        let (Some(now), true) = (self.time, self.initialized) else {
+            return Err(Error::Sensor {
+                sensor: "estimator".into(),
+                reason: "not initialised: no measurement yet".into(),
+            });
+        };
+        let mut f = self.filter.clone();
+        if t > now {
+            let control = self.control_acceleration(self.command.as_ref(), t);
+            f.predict(t - now, &control)?;
+        }
+        Ok(Estimate {
+            stamp: t.max(now),
+            state: *f.state(),
+            covariance: *f.covariance(),
+        })
+    }
+
+    /// Periodic update at time `now`: when no measurement came for `sensor_timeout`, predicts
+    /// the filter to `now` (robot_localization's behaviour). Returns whether it predicted.
+    ///
+    /// # Errors
+    /// [`Error::NonFiniteTime`] or a refused prediction (estimator unchanged).
+    pub fn advance_to(&mut self, now: f64) -> Result<bool> {
+        if !now.is_finite() {
+            return Err(Error::NonFiniteTime { value: now });
+        }
+        let (Some(t), true) = (self.time, self.initialized) else {
+            return Ok(false);
+        };
+        if now - t < self.config.sensor_timeout || now <= t {
+            return Ok(false);
+        }
+        let control = self.control_acceleration(self.command.as_ref(), now);
+        self.filter.predict(now - t, &control)?;
+        self.time = Some(now);
+        Ok(true)
+    }
+
+    /// Names of the sensors that have not sent a message within `sensor_timeout` of `now`
+    /// (including those that never did).
+    pub fn timed_out_sensors(&self, now: f64) -> impl Iterator<Item = &str> {
+        let timeout = self.config.sensor_timeout;
+        self.sensors
+            .iter()
+            .filter(move |s| s.last_stamp.is_none_or(|t| now - t >= timeout))
+            .map(|s| s.config.name.as_str())
+    }
+
+    fn control_acceleration(&self, command: Option<&Command>, now: f64) -> ControlAcceleration {
+        match &self.config.control {
+            Some(c) => c.acceleration(self.filter.state(), command, now, self.control_disabled),
+            None => ControlAcceleration::NONE,
+        }
+    }
+
+    fn snapshot(&self) -> Snapshot {
+        Snapshot {
+            state: *self.filter.state(),
+            covariance: *self.filter.covariance(),
+            time: self.time,
+            initialized: self.initialized,
+        }
+    }
+
+    fn restore(&mut self, s: &Snapshot) {
+        self.filter.set_estimate(s.state, s.covariance);
+        self.time = s.time;
+        self.initialized = s.initialized;
+    }
+
+    /// Fuses one measurement in time order (rolling back when it is late and smoothing is on).
+    fn fuse(&mut self, m: &Measurement, replayed: &mut usize) -> Result<Correction> {
+        let late = self.time.is_some_and(|t| m.stamp < t);
+        match (late, self.config.late_measurements) {
+            (true, LateMeasurements::Reject) => Err(Error::OutOfOrder {
+                stamp: m.stamp,
+                filter_time: self.time.unwrap_or(m.stamp),
+            }),
+            (true, LateMeasurements::Smooth { .. }) => self.fuse_late(m, replayed),
+            (false, _) => {
+                let command = self.command;
+                let c = self.apply(m, command)?;
+                self.record(m, command, self.snapshot(), None);
+                Ok(c)
+            }
+        }
+    }
+
+    /// Roll back to the newest saved state not after `m`, fuse `m`, replay what follows.
+    fn fuse_late(&mut self, m: &Measurement, replayed: &mut usize) -> Result<Correction> {
+        if self.history.len() >= self.history_capacity {
+            self.drop_oldest();
+        }
+        let split = self
+            .history
+            .iter()
+            .rposition(|e| e.measurement.stamp <= m.stamp)
+            .map_or(0, |j| j + 1);
+        let restore_to = if split == 0 {
+            let base = self.history_base;
+            if let Some(oldest) = base.time.filter(|&t| t > m.stamp) {
+                return Err(Error::OlderThanHistory {
+                    stamp: m.stamp,
+                    oldest,
+                });
+            }
+            base
+        } else {
+            self.history[split - 1].after
+        };
+        let current = self.snapshot();
+        self.restore(&restore_to);
+        let command = self.command;
+        let correction = match self.apply(m, command) {
+            Ok(c) => c,
+            Err(e) => {
+                self.restore(&current);
+                return Err(e);
+            }
+        };
+        self.record(m, command, self.snapshot(), Some(split));
+        for k in (split + 1)..self.history.len() {
+            let entry = self.history[k];
+            // A measurement that was fused before is fused again; one that failed fails again
+            // and leaves the state as it was, as the first time.
+            let _ = self.apply(&entry.measurement, entry.command);
+            self.history[k].after = self.snapshot();
+            *replayed += 1;
+        }
+        self.trim();
+        Ok(correction)
+    }
+
+    fn record(
+        &mut self,
+        m: &Measurement,
+        command: Option<Command>,
+        after: Snapshot,
+        at: Option<usize>,
+    ) {
+        if let LateMeasurements::Smooth { .. } = self.config.late_measurements {
+            if at.is_none() && self.history.len() >= self.history_capacity {
+                self.drop_oldest();
+            }
+            let entry = Entry {
+                measurement: *m,
+                command,
+                after,
+            };
+            match at {
+                Some(i) => self.history.insert(i, entry),
+                None => self.history.push_back(entry),
+            }
+            if at.is_none() {
+                self.trim();
+            }
+        }
+    }
+
+    fn drop_oldest(&mut self) {
+        if let Some(e) = self.history.pop_front() {
+            self.history_base = e.after;
+        }
+    }
+
+    /// Drops history older than `history_length` before the last update.
+    fn trim(&mut self) {
+        let (LateMeasurements::Smooth { history_length, .. }, Some(t)) =
+            (self.config.late_measurements, self.time)
+        else {
+            return;
+        };
+        while self
+            .history
+            .front()
+            .is_some_and(|e| e.measurement.stamp < t - history_length)
+            && self.history.len() > 1
+        {
+            self.drop_oldest();
+        }
+    }
+
+    /// Predict to the measurement's stamp, then correct (or initialise). On error the filter is
+    /// exactly as before.
+    fn apply(&mut self, m: &Measurement, command: Option<Command>) -> Result<Correction> {
+        if !self.initialized {
+            match self.config.initial_state {
+                Some(x0) => {
+                    self.filter.set_estimate(x0, self.config.initial_covariance);
+                    self.initialized = true;
+                    self.time = Some(m.stamp);
+                }
+                None => return Ok(self.initialise(m)),
+            }
+        }
+        let before = self.snapshot();
+        let t = self.time.unwrap_or(m.stamp);
+        let dt = m.stamp - t;
+        if dt > 0.0 {
+            let control = self.control_acceleration(command.as_ref(), m.stamp);
+            self.filter.predict(dt, &control)?;
+        }
+        match self.filter.correct(m) {
+            Ok(c) => {
+                self.time = Some(t.max(m.stamp));
+                Ok(c)
+            }
+            Err(e) => {
+                self.restore(&before);
+                Err(e)
+            }
+        }
+    }
+
+    /// First measurement: copy the measured values and their covariance block.
+    fn initialise(&mut self, m: &Measurement) -> Correction {
+        let s = m.sanitize();
+        let mut report = Correction {
+            outcome: Outcome::Empty,
+            fused: StateMask::NONE,
+            dropped_non_finite: s.dropped_non_finite,
+            floored_variance: s.floored_variance,
+        };
+        let idx = s.selection.indices();
+        if idx.is_empty() {
+            return report;
+        }
+        let mut x = *self.filter.state();
+        let mut p = *self.filter.covariance();
+        for (a, &i) in idx.iter().enumerate() {
+            x[i] = s.values[a];
+            for (b, &j) in idx.iter().enumerate() {
+                p[(i, j)] = s.covariance[(a, b)];
+            }
+        }
+        wrap_state_angles(&mut x);
+        self.filter.set_estimate(x, p);
+        self.initialized = true;
+        self.time = Some(m.stamp);
+        report.fused = s.selection.mask();
+        report.outcome = Outcome::Initialised;
+        report
+    }
+}

@@ -1,0 +1,195 @@
+//! A measurement in state space, and its sanitising (shared by every [`crate::Filter`]).
+//!
+//! Sensor inputs ([`crate::sensor`]) are turned into a [`Measurement`]: a 15-D value vector, a
+//! 15×15 covariance and a [`StateMask`] saying which entries are measured, already expressed in
+//! the filter's frames (pose in the world frame, twist and acceleration in `base_link`).
+
+use crate::state::{STATE_SIZE, StateMask, StateMatrix, StateVector};
+
+/// Smallest variance a measured variable may have (robot_localization's floor, `1e-9`).
+pub const VARIANCE_FLOOR: f64 = 1e-9;
+
+/// Which Mahalanobis gate of a sensor a measurement goes through.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum MeasurementKind {
+    /// Position and/or orientation.
+    Pose,
+    /// Linear and/or angular velocity.
+    Twist,
+    /// Linear acceleration.
+    Acceleration,
+}
+
+/// A measurement of some state variables, expressed in state space.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Measurement {
+    /// Time of validity (s).
+    pub stamp: f64,
+    /// Measured values, in state order; entries outside `mask` are ignored.
+    pub values: StateVector,
+    /// Covariance of `values`; rows and columns outside `mask` are ignored.
+    pub covariance: StateMatrix,
+    /// The variables this measurement updates.
+    pub mask: StateMask,
+    /// Which gate of its sensor it went through.
+    pub kind: MeasurementKind,
+    /// Mahalanobis rejection threshold in standard deviations: rejected when
+    /// `νᵀ S⁻¹ ν ≥ threshold²`. `f64::INFINITY` disables the gate.
+    pub mahalanobis_threshold: f64,
+}
+
+impl Measurement {
+    /// A measurement of `mask` with the given values and covariance and no gate.
+    pub fn new(
+        stamp: f64,
+        kind: MeasurementKind,
+        values: StateVector,
+        covariance: StateMatrix,
+        mask: StateMask,
+    ) -> Self {
+        Self {
+            stamp,
+            values,
+            covariance,
+            mask,
+            kind,
+            mahalanobis_threshold: f64::INFINITY,
+        }
+    }
+
+    /// Selects the usable entries: measured, finite value, finite covariance row; floors the
+    /// variances (negative → absolute value, below [`VARIANCE_FLOOR`] → the floor) as
+    /// robot_localization does, and reports what it dropped and floored.
+    pub fn sanitize(&self) -> Sanitized {
+        let mut dropped = StateMask::NONE;
+        let mut candidates = StateMask::NONE;
+        for i in 0..STATE_SIZE {
+            if self.mask.contains(i) {
+                if self.values[i].is_finite() && self.covariance[(i, i)].is_finite() {
+                    candidates.set(i, true);
+                } else {
+                    dropped.set(i, true);
+                }
+            }
+        }
+        // A non-finite cross-covariance with another usable entry drops the entry too.
+        let mut selection = Selection::default();
+        for i in 0..STATE_SIZE {
+            if !candidates.contains(i) {
+                continue;
+            }
+            let row_finite = (0..STATE_SIZE)
+                .filter(|&j| candidates.contains(j))
+                .all(|j| {
+                    self.covariance[(i, j)].is_finite() && self.covariance[(j, i)].is_finite()
+                });
+            if row_finite {
+                selection.push(i);
+            } else {
+                dropped.set(i, true);
+            }
+        }
+        let mut covariance = StateMatrix::zeros();
+        let mut floored = StateMask::NONE;
+        for (a, &i) in selection.indices().iter().enumerate() {
+            for (b, &j) in selection.indices().iter().enumerate() {
+                // Symmetric part of the given block.
+                covariance[(a, b)] = 0.5 * (self.covariance[(i, j)] + self.covariance[(j, i)]);
+            }
+            let v = covariance[(a, a)];
+            let fixed = v.abs().max(VARIANCE_FLOOR);
+            if fixed != v {
+                covariance[(a, a)] = fixed;
+                floored.set(i, true);
+            }
+        }
+        let mut values = StateVector::zeros();
+        for (a, &i) in selection.indices().iter().enumerate() {
+            values[a] = self.values[i];
+        }
+        Sanitized {
+            selection,
+            values,
+            covariance,
+            dropped_non_finite: dropped,
+            floored_variance: floored,
+        }
+    }
+}
+
+/// The ordered list of state indices a measurement updates (at most 15, no allocation).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Selection {
+    idx: [usize; STATE_SIZE],
+    len: usize,
+}
+
+impl Selection {
+    fn push(&mut self, i: usize) {
+        if self.len < STATE_SIZE {
+            self.idx[self.len] = i;
+            self.len += 1;
+        }
+    }
+
+    /// The selected state indices, ascending.
+    pub fn indices(&self) -> &[usize] {
+        &self.idx[..self.len]
+    }
+
+    /// Number of selected entries `m`.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// Whether nothing is selected.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// The selection as a mask.
+    pub fn mask(&self) -> StateMask {
+        let mut m = StateMask::NONE;
+        for &i in self.indices() {
+            m.set(i, true);
+        }
+        m
+    }
+}
+
+/// A measurement reduced to its usable entries (see [`Measurement::sanitize`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sanitized {
+    /// The state indices updated, in order.
+    pub selection: Selection,
+    /// Measured values: entry `k` belongs to state index `selection.indices()[k]`.
+    pub values: StateVector,
+    /// Measurement covariance `R` in its top-left `m×m` block (zeros elsewhere), floored.
+    pub covariance: StateMatrix,
+    /// Measured entries dropped because a value or covariance was NaN or infinite.
+    pub dropped_non_finite: StateMask,
+    /// Measured entries whose variance was zero, negative or below the floor.
+    pub floored_variance: StateMask,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::state::StateIndex;
+
+    #[test]
+    fn sanitize_drops_and_floors() {
+        let mut values = StateVector::zeros();
+        values[StateIndex::Vy as usize] = f64::NAN;
+        let mut cov = StateMatrix::identity();
+        cov[(6, 6)] = -0.5;
+        cov[(11, 11)] = 0.0;
+        let mask = StateMask::of(&[StateIndex::Vx, StateIndex::Vy, StateIndex::Vyaw]);
+        let s = Measurement::new(0.0, MeasurementKind::Twist, values, cov, mask).sanitize();
+        assert_eq!(s.selection.indices(), &[6, 11]);
+        assert!(s.dropped_non_finite.contains(7));
+        assert_eq!(s.covariance[(0, 0)], 0.5);
+        assert_eq!(s.covariance[(1, 1)], VARIANCE_FLOOR);
+        assert!(s.floored_variance.contains(6) && s.floored_variance.contains(11));
+    }
+}
