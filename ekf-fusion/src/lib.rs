@@ -14,8 +14,10 @@ pub mod frames;
 pub mod measurement;
 pub mod model;
 pub mod output;
+pub mod recording;
 pub mod sensor;
 pub mod state;
+pub mod yaml;
 
 pub use config::{EstimatorConfig, LateMeasurements};
 pub use control::{Command, ControlConfig};

@@ -1,0 +1,74 @@
+//! robot_localization's own integration tests (test1: Husky, test2: Jackal), replayed through
+//! the YAML loader with each run's `ekf.yaml` unchanged. The expected final positions and
+//! tolerances are those of robot_localization's pose tester (in the same files); the second bound
+//! is the issue's, at least as close as the independent numpy re-implementation
+//! (`../shared/peers/robot-localization-port`: 0.0105 m and 0.229 m).
+
+use ekf_fusion::recording::{Stream, assign_frames, merged, read_csv};
+use ekf_fusion::{Estimator, StaticTransform, yaml};
+use nalgebra::Vector3;
+use std::path::PathBuf;
+
+fn data(path: &str) -> String {
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/data").join(path);
+    std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
+fn replay(run: &str, odom_csv: &str, mount: Option<StaticTransform>) -> Vector3<f64> {
+    let loaded = yaml::from_ros_yaml(&data(&format!("{run}/ekf.yaml")), None).unwrap();
+    assert!(loaded.warnings.is_empty(), "{:?}", loaded.warnings);
+    let mut config = loaded.config;
+    config.transforms.extend(mount);
+    let streams = [
+        Stream {
+            sensor: "odom0".into(),
+            records: read_csv(odom_csv, &data(&format!("{run}/{odom_csv}"))).unwrap(),
+        },
+        Stream {
+            sensor: "imu0".into(),
+            records: read_csv("imu_data.csv", &data(&format!("{run}/imu_data.csv"))).unwrap(),
+        },
+    ];
+    assign_frames(&mut config, &streams);
+    let mut est = Estimator::new(config.clone()).unwrap();
+    let ids: Vec<_> = streams.iter().map(|s| est.sensor_id(&s.sensor).unwrap()).collect();
+    let kinds: Vec<_> = streams
+        .iter()
+        .map(|s| config.sensors.iter().find(|c| c.name == s.sensor).unwrap().kind)
+        .collect();
+    for (k, r) in merged(&streams) {
+        let input = r.input_for(kinds[k]).unwrap();
+        let report = est.process(ids[k], r.stamp, &input).unwrap();
+        assert!(report.fused() > 0, "{} at {}: {report:?}", streams[k].sensor, r.stamp);
+    }
+    est.estimate().unwrap().position()
+}
+
+#[test]
+fn test2_jackal_final_position() {
+    let got = replay("test2", "jackal_velocity_controller_odom.csv", None);
+    let expected = Vector3::new(1.0206, 3.4292, 0.7419);
+    let err = (got - expected).norm();
+    println!("test2 final {got:?}, error {err:.4} m (tolerance 0.1383, numpy port 0.0105)");
+    assert!(err < 0.1383, "outside robot_localization's tolerance");
+    assert!(err <= 0.02, "further than the issue's bound");
+}
+
+#[test]
+fn test1_husky_final_position() {
+    // ROS 1 test launch file: `static_transform_publisher 0 -0.3 0.52 -1.570796327 0 1.570796327
+    // base_link imu_link` (x y z yaw pitch roll).
+    let mount = StaticTransform::from_xyz_rpy(
+        "base_link",
+        "imu_link",
+        [0.0, -0.3, 0.52],
+        [1.570796327, 0.0, -1.570796327],
+    )
+    .unwrap();
+    let got = replay("test1", "husky_velocity_controller_odom.csv", Some(mount));
+    let expected = Vector3::new(-40.0454, -76.9988, -2.6974);
+    let err = (got - expected).norm();
+    println!("test1 final {got:?}, error {err:.4} m (tolerance 1.0452, numpy port 0.229)");
+    assert!(err < 1.0452, "outside robot_localization's tolerance");
+    assert!(err <= 0.3, "further than the issue's bound");
+}
