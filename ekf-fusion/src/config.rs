@@ -152,10 +152,10 @@ impl EstimatorConfig {
         self.frames.validate()?;
         check_psd("process_noise_covariance", &self.process_noise.covariance)?;
         check_psd("initial_estimate_covariance", &self.initial_covariance)?;
-        if let Some(x) = &self.initial_state {
-            if x.iter().any(|v| !v.is_finite()) {
-                return bad("initial_state", "values must be finite".into());
-            }
+        if let Some(x) = &self.initial_state
+            && x.iter().any(|v| !v.is_finite())
+        {
+            return bad("initial_state", "values must be finite".into());
         }
         if let LateMeasurements::Smooth {
             history_length,

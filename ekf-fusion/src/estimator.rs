@@ -241,13 +241,13 @@ impl<F: Filter> Estimator<F> {
         if !stamp.is_finite() {
             return Err(Error::NonFiniteTime { value: stamp });
         }
-        if let (Some(t), LateMeasurements::Reject) = (self.time, self.config.late_measurements) {
-            if stamp < t {
-                return Err(Error::OutOfOrder {
-                    stamp,
-                    filter_time: t,
-                });
-            }
+        if let (Some(t), LateMeasurements::Reject) = (self.time, self.config.late_measurements)
+            && stamp < t
+        {
+            return Err(Error::OutOfOrder {
+                stamp,
+                filter_time: t,
+            });
         }
         let ctx = Context {
             angular_velocity: Vector3::from(self.filter.state().fixed_rows::<3>(ANGULAR_VELOCITY)),

@@ -29,6 +29,8 @@ pub struct Record {
 }
 
 /// The data of one row.
+// Rows are stored once and handed out by reference; boxing would only add allocations.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum RecordData {
     /// An odometry row.
@@ -54,14 +56,19 @@ impl Record {
 const ODOM: &[&str] = &[
     "stamp", "px", "py", "pz", "qx", "qy", "qz", "qw", "vx", "vy", "vz", "wx", "wy", "wz",
 ];
-const IMU: &[&str] = &["stamp", "qx", "qy", "qz", "qw", "wx", "wy", "wz", "ax", "ay", "az"];
+const IMU: &[&str] = &[
+    "stamp", "qx", "qy", "qz", "qw", "wx", "wy", "wz", "ax", "ay", "az",
+];
 
 /// Reads a recording (odometry or IMU, told apart by the header). `name` is used in errors.
 ///
 /// # Errors
 /// [`Error::Csv`] with the line and the column that is missing or not a number.
 pub fn read_csv(name: &str, text: &str) -> Result<Vec<Record>> {
-    let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
+    let mut lines = text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty());
     let Some((_, header)) = lines.next() else {
         return Err(csv_err(name, 1, "empty file"));
     };
@@ -113,7 +120,8 @@ pub fn read_csv(name: &str, text: &str) -> Result<Vec<Record>> {
             .collect::<Result<_>>()?;
         let text_col = |c: Option<usize>| c.and_then(|c| fields.get(c)).map(|s| s.to_string());
         let data = if is_imu {
-            let d3 = |k: usize| Matrix3::from_diagonal(&Vector3::new(var[k], var[k + 1], var[k + 2]));
+            let d3 =
+                |k: usize| Matrix3::from_diagonal(&Vector3::new(var[k], var[k + 1], var[k + 2]));
             RecordData::Imu(ImuData {
                 orientation: Quaternion::new(v[4], v[1], v[2], v[3]),
                 orientation_covariance: d3(0),
@@ -123,7 +131,9 @@ pub fn read_csv(name: &str, text: &str) -> Result<Vec<Record>> {
                 linear_acceleration_covariance: d3(6),
             })
         } else {
-            let d6 = |k: usize| Matrix6::from_diagonal(&nalgebra::Vector6::from_column_slice(&var[k..k + 6]));
+            let d6 = |k: usize| {
+                Matrix6::from_diagonal(&nalgebra::Vector6::from_column_slice(&var[k..k + 6]))
+            };
             RecordData::Odometry(
                 PoseData {
                     position: Vector3::new(v[1], v[2], v[3]),
@@ -164,7 +174,9 @@ pub fn assign_frames(config: &mut crate::EstimatorConfig, streams: &[Stream]) {
     let world = config.frames.world.clone();
     let useful = |f: &str, skip: &str| (!f.is_empty() && f != skip).then(|| f.to_string());
     for stream in streams {
-        let Some(first) = stream.records.first() else { continue };
+        let Some(first) = stream.records.first() else {
+            continue;
+        };
         let Some(s) = config.sensors.iter_mut().find(|s| s.name == stream.sensor) else {
             continue;
         };
@@ -176,7 +188,10 @@ pub fn assign_frames(config: &mut crate::EstimatorConfig, streams: &[Stream]) {
             }
             RecordData::Odometry(..) => {
                 if s.frame.is_none() {
-                    s.frame = first.child_frame_id.as_deref().and_then(|f| useful(f, &base));
+                    s.frame = first
+                        .child_frame_id
+                        .as_deref()
+                        .and_then(|f| useful(f, &base));
                 }
                 if s.reference_frame.is_none() {
                     s.reference_frame = useful(&first.frame_id, &world);

@@ -197,6 +197,8 @@ pub struct AccelerationData {
 }
 
 /// One sensor message.
+// Passed by reference on the hot path; boxing the large variant would allocate per message.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Input {
     /// For a [`SensorKind::Odometry`] sensor: pose (in the reference frame) and twist (in the

@@ -91,7 +91,10 @@ pub fn from_ros_yaml(text: &str, node: Option<&str>) -> Result<LoadedConfig> {
     let mut extras: Option<&Yaml> = None;
     for doc in &docs {
         let Yaml::Hash(top) = doc else { continue };
-        if top.keys().any(|k| key_str(k).is_some_and(|k| FILTER_KEYS.contains(&k))) {
+        if top
+            .keys()
+            .any(|k| key_str(k).is_some_and(|k| FILTER_KEYS.contains(&k)))
+        {
             nodes.push((String::new(), top));
         }
         for (k, v) in top {
@@ -127,11 +130,11 @@ pub fn apply_extras_from_str(config: &mut EstimatorConfig, text: &str) -> Result
     let docs = YamlLoader::load_from_str(text).map_err(|e| Error::Yaml(e.to_string()))?;
     let mut found = false;
     for doc in &docs {
-        if let Yaml::Hash(top) = doc {
-            if let Some(x) = top.get(&Yaml::String(EXTRAS_SECTION.into())) {
-                apply_extras(config, x)?;
-                found = true;
-            }
+        if let Yaml::Hash(top) = doc
+            && let Some(x) = top.get(&Yaml::String(EXTRAS_SECTION.into()))
+        {
+            apply_extras(config, x)?;
+            found = true;
         }
     }
     if !found {
@@ -147,7 +150,13 @@ fn pick_node<'a>(
     let names = || {
         nodes
             .iter()
-            .map(|(n, _)| if n.is_empty() { "<top level>" } else { n.as_str() })
+            .map(|(n, _)| {
+                if n.is_empty() {
+                    "<top level>"
+                } else {
+                    n.as_str()
+                }
+            })
             .collect::<Vec<_>>()
             .join(", ")
     };
@@ -197,39 +206,52 @@ fn cfg_err(key: &str, reason: impl Into<String>) -> Error {
 
 fn as_f64(key: &str, v: &Yaml) -> Result<f64> {
     match v {
-        Yaml::Real(_) => v
-            .as_f64()
-            .ok_or_else(|| cfg_err(key, "not a number")),
+        Yaml::Real(_) => v.as_f64().ok_or_else(|| cfg_err(key, "not a number")),
         Yaml::Integer(i) => Ok(*i as f64),
-        other => Err(cfg_err(key, format!("expected a number, found {}", kind(other)))),
+        other => Err(cfg_err(
+            key,
+            format!("expected a number, found {}", kind(other)),
+        )),
     }
 }
 
 fn as_bool(key: &str, v: &Yaml) -> Result<bool> {
     match v {
         Yaml::Boolean(b) => Ok(*b),
-        other => Err(cfg_err(key, format!("expected true or false, found {}", kind(other)))),
+        other => Err(cfg_err(
+            key,
+            format!("expected true or false, found {}", kind(other)),
+        )),
     }
 }
 
 fn as_string(key: &str, v: &Yaml) -> Result<String> {
     match v {
         Yaml::String(s) => Ok(s.clone()),
-        other => Err(cfg_err(key, format!("expected a string, found {}", kind(other)))),
+        other => Err(cfg_err(
+            key,
+            format!("expected a string, found {}", kind(other)),
+        )),
     }
 }
 
 fn as_array<'a>(key: &str, v: &'a Yaml) -> Result<&'a [Yaml]> {
     match v {
         Yaml::Array(a) => Ok(a),
-        other => Err(cfg_err(key, format!("expected a list, found {}", kind(other)))),
+        other => Err(cfg_err(
+            key,
+            format!("expected a list, found {}", kind(other)),
+        )),
     }
 }
 
 fn numbers<const N: usize>(key: &str, v: &Yaml) -> Result<[f64; N]> {
     let a = as_array(key, v)?;
     if a.len() != N {
-        return Err(cfg_err(key, format!("expected {N} numbers, found {}", a.len())));
+        return Err(cfg_err(
+            key,
+            format!("expected {N} numbers, found {}", a.len()),
+        ));
     }
     let mut out = [0.0; N];
     for (o, y) in out.iter_mut().zip(a) {
@@ -241,7 +263,10 @@ fn numbers<const N: usize>(key: &str, v: &Yaml) -> Result<[f64; N]> {
 fn bools<const N: usize>(key: &str, v: &Yaml) -> Result<[bool; N]> {
     let a = as_array(key, v)?;
     if a.len() != N {
-        return Err(cfg_err(key, format!("expected {N} booleans, found {}", a.len())));
+        return Err(cfg_err(
+            key,
+            format!("expected {N} booleans, found {}", a.len()),
+        ));
     }
     let mut out = [false; N];
     for (o, y) in out.iter_mut().zip(a) {
@@ -255,7 +280,9 @@ fn matrix15(key: &str, v: &Yaml) -> Result<StateMatrix> {
     let a = as_array(key, v)?;
     let vals: Vec<f64> = a.iter().map(|y| as_f64(key, y)).collect::<Result<_>>()?;
     match vals.len() {
-        15 => Ok(StateMatrix::from_diagonal(&StateVector::from_column_slice(&vals))),
+        15 => Ok(StateMatrix::from_diagonal(&StateVector::from_column_slice(
+            &vals,
+        ))),
         225 => Ok(StateMatrix::from_row_slice(&vals)),
         n => Err(cfg_err(
             key,
@@ -445,7 +472,9 @@ fn apply_extras(config: &mut EstimatorConfig, extras: &Yaml) -> Result<()> {
         match key {
             "static_transforms" => {
                 for (i, t) in as_array(key, v)?.iter().enumerate() {
-                    config.transforms.push(parse_transform(&format!("{key}[{i}]"), t)?);
+                    config
+                        .transforms
+                        .push(parse_transform(&format!("{key}[{i}]"), t)?);
                 }
             }
             "sensor_frames" | "reference_frames" => {
@@ -485,10 +514,16 @@ fn apply_extras(config: &mut EstimatorConfig, extras: &Yaml) -> Result<()> {
 
 fn parse_transform(key: &str, v: &Yaml) -> Result<StaticTransform> {
     let Yaml::Hash(h) = v else {
-        return Err(cfg_err(key, "expected a mapping with parent, child, translation, rpy"));
+        return Err(cfg_err(
+            key,
+            "expected a mapping with parent, child, translation, rpy",
+        ));
     };
     let get = |name: &str| h.get(&Yaml::String(name.into()));
-    let parent = as_string(&format!("{key}.parent"), get("parent").unwrap_or(&Yaml::Null))?;
+    let parent = as_string(
+        &format!("{key}.parent"),
+        get("parent").unwrap_or(&Yaml::Null),
+    )?;
     let child = as_string(&format!("{key}.child"), get("child").unwrap_or(&Yaml::Null))?;
     let xyz = match get("translation") {
         Some(t) => numbers::<3>(&format!("{key}.translation"), t)?,
@@ -503,7 +538,10 @@ fn parse_transform(key: &str, v: &Yaml) -> Result<StaticTransform> {
             let [x, y, z, w] = numbers::<4>(&format!("{key}.quaternion"), q)?;
             let q = Quaternion::new(w, x, y, z);
             if !(q.norm().is_finite() && q.norm() > 1e-9) {
-                return Err(cfg_err(&format!("{key}.quaternion"), "zero or non-finite quaternion"));
+                return Err(cfg_err(
+                    &format!("{key}.quaternion"),
+                    "zero or non-finite quaternion",
+                ));
             }
             UnitQuaternion::from_quaternion(q)
         }
@@ -593,7 +631,10 @@ ekf_fusion:
             Err(Error::Config { key, .. }) => assert_eq!(key, "frequency"),
             other => panic!("{other:?}"),
         }
-        let bad = TWO_NODES.replace("[1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15]", "[1, 2]");
+        let bad = TWO_NODES.replace(
+            "[1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15]",
+            "[1, 2]",
+        );
         match from_ros_yaml(&bad, None) {
             Err(Error::Config { key, reason }) => {
                 assert_eq!(key, "process_noise_covariance");
@@ -606,7 +647,10 @@ ekf_fusion:
             Err(Error::Config { key, .. }) => assert_eq!(key, "odom0_config"),
             other => panic!("{other:?}"),
         }
-        assert!(matches!(from_ros_yaml(TWO_NODES, Some("nobody")), Err(Error::Yaml(_))));
+        assert!(matches!(
+            from_ros_yaml(TWO_NODES, Some("nobody")),
+            Err(Error::Yaml(_))
+        ));
         assert!(matches!(from_ros_yaml("a: [", None), Err(Error::Yaml(_))));
     }
 }

@@ -3,6 +3,8 @@
 //! tolerances are those of robot_localization's pose tester (in the same files); the second bound
 //! is the issue's, at least as close as the independent numpy re-implementation
 //! (`../shared/peers/robot-localization-port`: 0.0105 m and 0.229 m).
+// The references publish rounded constants (1.570796327 for π/2, fuse's 17-digit results).
+#![allow(clippy::approx_constant, clippy::excessive_precision)]
 
 use ekf_fusion::recording::{Stream, assign_frames, merged, read_csv};
 use ekf_fusion::{Estimator, StaticTransform, yaml};
@@ -10,7 +12,9 @@ use nalgebra::Vector3;
 use std::path::PathBuf;
 
 fn data(path: &str) -> String {
-    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/data").join(path);
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data")
+        .join(path);
     std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
 }
 
@@ -31,15 +35,30 @@ fn replay(run: &str, odom_csv: &str, mount: Option<StaticTransform>) -> Vector3<
     ];
     assign_frames(&mut config, &streams);
     let mut est = Estimator::new(config.clone()).unwrap();
-    let ids: Vec<_> = streams.iter().map(|s| est.sensor_id(&s.sensor).unwrap()).collect();
+    let ids: Vec<_> = streams
+        .iter()
+        .map(|s| est.sensor_id(&s.sensor).unwrap())
+        .collect();
     let kinds: Vec<_> = streams
         .iter()
-        .map(|s| config.sensors.iter().find(|c| c.name == s.sensor).unwrap().kind)
+        .map(|s| {
+            config
+                .sensors
+                .iter()
+                .find(|c| c.name == s.sensor)
+                .unwrap()
+                .kind
+        })
         .collect();
     for (k, r) in merged(&streams) {
         let input = r.input_for(kinds[k]).unwrap();
         let report = est.process(ids[k], r.stamp, &input).unwrap();
-        assert!(report.fused() > 0, "{} at {}: {report:?}", streams[k].sensor, r.stamp);
+        assert!(
+            report.fused() > 0,
+            "{} at {}: {report:?}",
+            streams[k].sensor,
+            r.stamp
+        );
     }
     est.estimate().unwrap().position()
 }
