@@ -17,6 +17,7 @@
 use crate::control::ControlAcceleration;
 use crate::error::{Error, Result};
 use crate::filter::{Correction, Filter, Outcome, ProcessNoise};
+use crate::linalg::{back_substitute, cholesky, forward_substitute, is_positive_semidefinite};
 use crate::measurement::Measurement;
 use crate::model;
 use crate::state::{
@@ -100,6 +101,9 @@ impl Filter for Ekf {
                 what: "covariance",
             });
         }
+        if !is_positive_semidefinite(&p, N) {
+            return Err(Error::IndefiniteCovariance { step: "prediction" });
+        }
         self.x = x;
         self.p = p;
         Ok(())
@@ -112,6 +116,7 @@ impl Filter for Ekf {
             fused: StateMask::NONE,
             dropped_non_finite: s.dropped_non_finite,
             floored_variance: s.floored_variance,
+            covariance_repaired: s.covariance_repaired,
         };
         let idx = s.selection.indices();
         let m = idx.len();
@@ -217,6 +222,9 @@ impl Filter for Ekf {
                 what: "covariance",
             });
         }
+        if !is_positive_semidefinite(&p_new, N) {
+            return Err(Error::IndefiniteCovariance { step: "correction" });
+        }
         self.x = x;
         self.p = p_new;
         report.fused = s.selection.mask();
@@ -263,52 +271,6 @@ fn symmetrize(p: &mut StateMatrix) {
             p[(i, j)] = v;
             p[(j, i)] = v;
         }
-    }
-}
-
-/// Lower Cholesky factor of the top-left `m×m` block; `Err(k)` when pivot `k` is not positive.
-fn cholesky(s: &StateMatrix, m: usize) -> std::result::Result<StateMatrix, usize> {
-    let mut l = StateMatrix::zeros();
-    for j in 0..m {
-        let mut d = s[(j, j)];
-        for k in 0..j {
-            d -= l[(j, k)] * l[(j, k)];
-        }
-        if !(d > 0.0 && d.is_finite()) {
-            return Err(j);
-        }
-        let ljj = d.sqrt();
-        l[(j, j)] = ljj;
-        for i in (j + 1)..m {
-            let mut v = s[(i, j)];
-            for k in 0..j {
-                v -= l[(i, k)] * l[(j, k)];
-            }
-            l[(i, j)] = v / ljj;
-        }
-    }
-    Ok(l)
-}
-
-/// Solves `L y = b` in place (first `m` entries).
-fn forward_substitute(l: &StateMatrix, m: usize, b: &mut StateVector) {
-    for i in 0..m {
-        let mut v = b[i];
-        for k in 0..i {
-            v -= l[(i, k)] * b[k];
-        }
-        b[i] = v / l[(i, i)];
-    }
-}
-
-/// Solves `Lᵀ x = y` in place (first `m` entries).
-fn back_substitute(l: &StateMatrix, m: usize, b: &mut StateVector) {
-    for i in (0..m).rev() {
-        let mut v = b[i];
-        for k in (i + 1)..m {
-            v -= l[(k, i)] * b[k];
-        }
-        b[i] = v / l[(i, i)];
     }
 }
 

@@ -63,6 +63,13 @@ pub enum Error {
         /// `"state"` or `"covariance"`.
         what: &'static str,
     },
+    /// A step would have made the covariance indefinite (round-off on extreme inputs); it was
+    /// refused.
+    #[error("{step} refused: the covariance would not be positive semi-definite")]
+    IndefiniteCovariance {
+        /// `"prediction"` or `"correction"`.
+        step: &'static str,
+    },
     /// A quaternion cannot be turned into an orientation (zero or non-finite).
     #[error("quaternion ({x}, {y}, {z}, {w}) is not a usable orientation: {reason}")]
     BadQuaternion {

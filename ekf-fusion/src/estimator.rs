@@ -527,6 +527,7 @@ impl<F: Filter> Estimator<F> {
             fused: StateMask::NONE,
             dropped_non_finite: s.dropped_non_finite,
             floored_variance: s.floored_variance,
+            covariance_repaired: s.covariance_repaired,
         };
         let idx = s.selection.indices();
         if idx.is_empty() {

@@ -53,6 +53,8 @@ pub struct Correction {
     pub dropped_non_finite: StateMask,
     /// Measured variables whose variance was zero, negative or tiny and was floored.
     pub floored_variance: StateMask,
+    /// The measurement covariance was not positive semi-definite; only its diagonal was used.
+    pub covariance_repaired: bool,
 }
 
 /// Outcome of one correction.

@@ -11,6 +11,7 @@ pub mod error;
 pub mod estimator;
 pub mod filter;
 pub mod frames;
+mod linalg;
 pub mod measurement;
 pub mod model;
 pub mod output;

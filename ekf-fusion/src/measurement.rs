@@ -4,6 +4,7 @@
 //! 15×15 covariance and a [`StateMask`] saying which entries are measured, already expressed in
 //! the filter's frames (pose in the world frame, twist and acceleration in `base_link`).
 
+use crate::linalg::is_positive_semidefinite;
 use crate::state::{STATE_SIZE, StateMask, StateMatrix, StateVector};
 
 /// Smallest variance a measured variable may have (robot_localization's floor, `1e-9`).
@@ -103,6 +104,19 @@ impl Measurement {
                 floored.set(i, true);
             }
         }
+        // An indefinite covariance (e.g. a negative variance rotated into other axes) keeps only
+        // its floored diagonal, which is positive definite.
+        let m = selection.len();
+        let covariance_repaired = !is_positive_semidefinite(&covariance, m);
+        if covariance_repaired {
+            for a in 0..m {
+                for b in 0..m {
+                    if a != b {
+                        covariance[(a, b)] = 0.0;
+                    }
+                }
+            }
+        }
         let mut values = StateVector::zeros();
         for (a, &i) in selection.indices().iter().enumerate() {
             values[a] = self.values[i];
@@ -113,6 +127,7 @@ impl Measurement {
             covariance,
             dropped_non_finite: dropped,
             floored_variance: floored,
+            covariance_repaired,
         }
     }
 }
@@ -170,6 +185,8 @@ pub struct Sanitized {
     pub dropped_non_finite: StateMask,
     /// Measured entries whose variance was zero, negative or below the floor.
     pub floored_variance: StateMask,
+    /// The covariance block was not positive semi-definite; its off-diagonal terms were dropped.
+    pub covariance_repaired: bool,
 }
 
 #[cfg(test)]
