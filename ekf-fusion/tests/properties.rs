@@ -140,11 +140,13 @@ fn check(est: &Estimator) -> Result<(), TestCaseError> {
     let p = e.covariance;
     prop_assert!(p.iter().all(|v| v.is_finite()), "covariance not finite");
     prop_assert!(p == p.transpose(), "covariance not symmetric");
+    // PSD up to round-off: nalgebra's Cholesky of the scaled matrix plus 1e-9·I (eigenvalue
+    // solvers lose convergence on the extreme matrices these streams can produce).
     let scale = p.abs().max().max(1.0);
-    let min = p.symmetric_eigenvalues().min();
+    let shifted = p / scale + nalgebra::SMatrix::<f64, 15, 15>::identity() * 1e-9;
     prop_assert!(
-        min >= -1e-9 * scale,
-        "covariance not PSD: min eigenvalue {min:e}, scale {scale:e}"
+        shifted.cholesky().is_some(),
+        "covariance not PSD (scale {scale:e}): {p}"
     );
     Ok(())
 }
