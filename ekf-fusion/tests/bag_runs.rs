@@ -91,3 +91,37 @@ fn test1_husky_final_position() {
     assert!(err < 1.0452, "outside robot_localization's tolerance");
     assert!(err <= 0.3, "further than the issue's bound");
 }
+
+/// The example configurations shipped with the replay tool are the runs' files plus the mount.
+#[test]
+fn example_configs_are_the_runs_plus_the_mount() {
+    let example = |name: &str| {
+        let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+            .join("examples/replay")
+            .join(name);
+        yaml::from_ros_yaml(&std::fs::read_to_string(p).unwrap(), None)
+            .unwrap()
+            .config
+    };
+    let run2 = yaml::from_ros_yaml(&data("test2/ekf.yaml"), None)
+        .unwrap()
+        .config;
+    assert_eq!(example("test2-jackal.yaml"), run2);
+    let ex1 = example("test1-husky.yaml");
+    let mut run1 = yaml::from_ros_yaml(&data("test1/ekf.yaml"), None)
+        .unwrap()
+        .config;
+    run1.transforms.push(
+        StaticTransform::from_xyz_rpy(
+            "base_link",
+            "imu_link",
+            [0.0, -0.3, 0.52],
+            [1.570796327, 0.0, -1.570796327],
+        )
+        .unwrap(),
+    );
+    if let Some(s) = run1.sensors.iter_mut().find(|s| s.name == "imu0") {
+        s.frame = Some("imu_link".into());
+    }
+    assert_eq!(ex1, run1);
+}

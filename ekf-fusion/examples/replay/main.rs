@@ -1,1 +1,187 @@
-fn main() {}
+//! Replays recorded sensor CSVs through the filter configured by a robot_localization YAML file.
+//!
+//! ```text
+//! cargo run --release -p ekf-fusion --example replay -- --config ekf.yaml \
+//!     --input odom0=odom.csv --input imu0=imu.csv [--tum out.tum] > filtered.csv
+//! ```
+//!
+//! Prints one row per fused measurement (a sensor message of which at least one part — pose,
+//! twist, acceleration — was fused; the state after the message):
+//! `t,x,y,z,roll,pitch,yaw,vx,vy,vz,vroll,vpitch,vyaw,ax,ay,az`. Warnings, refused messages and a
+//! summary go to stderr. The CSV formats are described in the crate README.
+
+use clap::Parser;
+use ekf_fusion::recording::{Stream, assign_frames, merged, read_csv};
+use ekf_fusion::{Estimate, Estimator, PartResult, yaml};
+use std::io::{BufWriter, Write};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Parser, Debug)]
+#[command(about = "Replay recorded sensor CSVs through ekf-fusion's EKF")]
+struct Args {
+    /// robot_localization YAML parameter file (ROS 1 or ROS 2 layout).
+    #[arg(long)]
+    config: PathBuf,
+    /// Sensor input as NAME=FILE.csv (NAME as in the YAML: odom0, imu0, …); repeatable.
+    #[arg(long = "input", value_name = "NAME=FILE", required = true)]
+    inputs: Vec<String>,
+    /// Also write the trajectory in TUM format (`t x y z qx qy qz qw`).
+    #[arg(long)]
+    tum: Option<PathBuf>,
+    /// Node of the YAML file to use (default: the one with filter parameters).
+    #[arg(long)]
+    node: Option<String>,
+    /// Another YAML file whose `ekf_fusion` section (static transforms, sensor frames) applies.
+    #[arg(long)]
+    transforms: Option<PathBuf>,
+    /// Write the CSV here instead of stdout.
+    #[arg(long)]
+    output: Option<PathBuf>,
+}
+
+fn main() -> ExitCode {
+    match run(Args::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("replay: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn read(path: &PathBuf) -> Result<String, String> {
+    std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))
+}
+
+fn run(args: Args) -> Result<(), String> {
+    let loaded = yaml::from_ros_yaml(&read(&args.config)?, args.node.as_deref())
+        .map_err(|e| format!("{}: {e}", args.config.display()))?;
+    for w in &loaded.warnings {
+        eprintln!("replay: warning: {}: {w}", args.config.display());
+    }
+    let mut config = loaded.config;
+    if let Some(t) = &args.transforms {
+        yaml::apply_extras_from_str(&mut config, &read(t)?)
+            .map_err(|e| format!("{}: {e}", t.display()))?;
+    }
+    let mut streams = Vec::new();
+    for spec in &args.inputs {
+        let (name, file) = spec
+            .split_once('=')
+            .ok_or_else(|| format!("--input `{spec}`: expected NAME=FILE"))?;
+        if !config.sensors.iter().any(|s| s.name == name) {
+            let known: Vec<_> = config.sensors.iter().map(|s| s.name.as_str()).collect();
+            return Err(format!(
+                "--input `{spec}`: no sensor `{name}` in the configuration (sensors: {})",
+                known.join(", ")
+            ));
+        }
+        let path = PathBuf::from(file);
+        let records = read_csv(file, &read(&path)?).map_err(|e| e.to_string())?;
+        streams.push(Stream {
+            sensor: name.to_string(),
+            records,
+        });
+    }
+    assign_frames(&mut config, &streams);
+    let mut est = Estimator::new(config.clone()).map_err(|e| e.to_string())?;
+    let mut targets = Vec::new();
+    for s in &streams {
+        let id = est
+            .sensor_id(&s.sensor)
+            .ok_or_else(|| format!("no sensor `{}`", s.sensor))?;
+        let kind = config
+            .sensors
+            .iter()
+            .find(|c| c.name == s.sensor)
+            .map(|c| c.kind)
+            .ok_or_else(|| format!("no sensor `{}`", s.sensor))?;
+        targets.push((id, kind));
+    }
+
+    let stdout = std::io::stdout();
+    let mut out: Box<dyn Write> = match &args.output {
+        Some(p) => Box::new(BufWriter::new(
+            std::fs::File::create(p).map_err(|e| format!("{}: {e}", p.display()))?,
+        )),
+        None => Box::new(BufWriter::new(stdout.lock())),
+    };
+    let mut tum = match &args.tum {
+        Some(p) => Some(BufWriter::new(
+            std::fs::File::create(p).map_err(|e| format!("{}: {e}", p.display()))?,
+        )),
+        None => None,
+    };
+    let io = |e: std::io::Error| e.to_string();
+    writeln!(
+        out,
+        "t,x,y,z,roll,pitch,yaw,vx,vy,vz,vroll,vpitch,vyaw,ax,ay,az"
+    )
+    .map_err(io)?;
+
+    let (mut rows, mut refused, mut failed_parts) = (0usize, 0usize, 0usize);
+    for (k, record) in merged(&streams) {
+        let (id, kind) = targets[k];
+        let Some(input) = record.input_for(kind) else {
+            return Err(format!(
+                "{}: its file holds rows that cannot feed a {kind:?} sensor",
+                streams[k].sensor
+            ));
+        };
+        match est.process(id, record.stamp, &input) {
+            Ok(report) => {
+                for part in [&report.pose, &report.twist, &report.acceleration] {
+                    if let Some(PartResult::Failed(e)) = part {
+                        failed_parts += 1;
+                        eprintln!("replay: {} at {}: {e}", streams[k].sensor, record.stamp);
+                    }
+                }
+                if report.fused() > 0
+                    && let Some(e) = est.estimate()
+                {
+                    write_row(&mut out, &e).map_err(io)?;
+                    if let Some(t) = tum.as_mut() {
+                        write_tum(t, &e).map_err(io)?;
+                    }
+                    rows += 1;
+                }
+            }
+            Err(e) => {
+                refused += 1;
+                eprintln!("replay: {} at {}: {e}", streams[k].sensor, record.stamp);
+            }
+        }
+    }
+    out.flush().map_err(io)?;
+    if let Some(t) = tum.as_mut() {
+        t.flush().map_err(io)?;
+    }
+    match est.estimate() {
+        Some(e) => eprintln!(
+            "replay: {rows} fused measurements, {refused} messages refused, {failed_parts} message parts failed; final position ({:.4}, {:.4}, {:.4}) at t = {}",
+            e.state[0], e.state[1], e.state[2], e.stamp
+        ),
+        None => eprintln!("replay: no measurement could initialise the filter"),
+    }
+    Ok(())
+}
+
+fn write_row(out: &mut dyn Write, e: &Estimate) -> std::io::Result<()> {
+    write!(out, "{:.9}", e.stamp)?;
+    for v in e.state.iter() {
+        write!(out, ",{v}")?;
+    }
+    writeln!(out)
+}
+
+fn write_tum(out: &mut dyn Write, e: &Estimate) -> std::io::Result<()> {
+    let pose = e.pose();
+    let t = pose.translation.vector;
+    let q = pose.rotation.coords; // (x, y, z, w)
+    writeln!(
+        out,
+        "{:.9} {} {} {} {} {} {} {}",
+        e.stamp, t.x, t.y, t.z, q.x, q.y, q.z, q.w
+    )
+}
