@@ -1,1 +1,97 @@
-fn main() {}
+//! The two figures of the ekf-fusion issue: one predict + correct with a 6-D twist measurement
+//! (goal ≤ 3 µs), and the replay of robot_localization's whole test2 run (goal ≤ 50 ms).
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use ekf_fusion::control::ControlAcceleration;
+use ekf_fusion::filter::Filter;
+use ekf_fusion::recording::{Stream, assign_frames, merged, read_csv};
+use ekf_fusion::state::{StateIndex as S, StateMask, StateMatrix, StateVector};
+use ekf_fusion::{Ekf, Estimator, Measurement, MeasurementKind, ProcessNoise, yaml};
+use std::hint::black_box;
+use std::path::PathBuf;
+use std::time::Duration;
+
+fn predict_correct(c: &mut Criterion) {
+    // A filter in a generic moving state with a full covariance.
+    let mut x = StateVector::zeros();
+    x[S::Roll as usize] = 0.05;
+    x[S::Pitch as usize] = -0.03;
+    x[S::Yaw as usize] = 0.8;
+    x[S::Vx as usize] = 1.0;
+    x[S::Vyaw as usize] = 0.2;
+    let a = StateMatrix::from_fn(|i, j| ((i * 7 + j * 3) % 11) as f64 * 1e-3);
+    let p0 = a * a.transpose() + StateMatrix::identity() * 1e-3;
+    let mut ekf = Ekf::new(x, p0, ProcessNoise::robot_localization_default());
+    let mut z = StateVector::zeros();
+    z[S::Vx as usize] = 1.0;
+    z[S::Vyaw as usize] = 0.2;
+    let mut r = StateMatrix::zeros();
+    for i in 6..12 {
+        r[(i, i)] = 1e-3;
+    }
+    let twist = StateMask::of(&[S::Vx, S::Vy, S::Vz, S::Vroll, S::Vpitch, S::Vyaw]);
+    let m = Measurement::new(0.0, MeasurementKind::Twist, z, r, twist);
+    c.bench_function("predict + correct (6-D twist)", |b| {
+        b.iter(|| {
+            ekf.predict(black_box(0.02), &ControlAcceleration::NONE)
+                .unwrap();
+            black_box(ekf.correct(black_box(&m)).unwrap());
+        })
+    });
+}
+
+fn replay_test2(c: &mut Criterion) {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/data/test2");
+    let read = |f: &str| {
+        std::fs::read_to_string(dir.join(f))
+            .unwrap_or_else(|e| panic!("{}: {e}", dir.join(f).display()))
+    };
+    let mut config = yaml::from_ros_yaml(&read("ekf.yaml"), None).unwrap().config;
+    let odom = "jackal_velocity_controller_odom.csv";
+    let streams = [
+        Stream {
+            sensor: "odom0".into(),
+            records: read_csv(odom, &read(odom)).unwrap(),
+        },
+        Stream {
+            sensor: "imu0".into(),
+            records: read_csv("imu_data.csv", &read("imu_data.csv")).unwrap(),
+        },
+    ];
+    assign_frames(&mut config, &streams);
+    let order = merged(&streams);
+    let template = Estimator::new(config.clone()).unwrap();
+    let targets: Vec<_> = streams
+        .iter()
+        .map(|s| {
+            let kind = config
+                .sensors
+                .iter()
+                .find(|c| c.name == s.sensor)
+                .unwrap()
+                .kind;
+            (template.sensor_id(&s.sensor).unwrap(), kind)
+        })
+        .collect();
+    let inputs: Vec<_> = order
+        .iter()
+        .map(|(k, r)| (targets[*k].0, r.stamp, r.input_for(targets[*k].1).unwrap()))
+        .collect();
+    let mut group = c.benchmark_group("replay");
+    group
+        .sample_size(20)
+        .measurement_time(Duration::from_secs(8));
+    group.bench_function("test2 run (6121 messages, 12243 corrections)", |b| {
+        b.iter(|| {
+            let mut est = template.clone();
+            for (id, stamp, input) in &inputs {
+                black_box(est.process(*id, *stamp, input).unwrap());
+            }
+            black_box(est.estimate().unwrap().position())
+        })
+    });
+    group.finish();
+}
+
+criterion_group!(benches, predict_correct, replay_test2);
+criterion_main!(benches);
