@@ -1,7 +1,7 @@
 //! The two figures of the ekf-fusion issue: one predict + correct with a 6-D twist measurement
 //! (goal ≤ 3 µs), and the replay of robot_localization's whole test2 run (goal ≤ 50 ms).
 
-use criterion::{Criterion, criterion_group, criterion_main};
+use criterion::{BatchSize, Criterion, criterion_group, criterion_main};
 use ekf_fusion::control::ControlAcceleration;
 use ekf_fusion::filter::Filter;
 use ekf_fusion::recording::{Stream, assign_frames, merged, read_csv};
@@ -21,7 +21,7 @@ fn predict_correct(c: &mut Criterion) {
     x[S::Vyaw as usize] = 0.2;
     let a = StateMatrix::from_fn(|i, j| ((i * 7 + j * 3) % 11) as f64 * 1e-3);
     let p0 = a * a.transpose() + StateMatrix::identity() * 1e-3;
-    let mut ekf = Ekf::new(x, p0, ProcessNoise::robot_localization_default());
+    let ekf = Ekf::new(x, p0, ProcessNoise::robot_localization_default());
     let mut z = StateVector::zeros();
     z[S::Vx as usize] = 1.0;
     z[S::Vyaw as usize] = 0.2;
@@ -31,13 +31,37 @@ fn predict_correct(c: &mut Criterion) {
     }
     let twist = StateMask::of(&[S::Vx, S::Vy, S::Vz, S::Vroll, S::Vpitch, S::Vyaw]);
     let m = Measurement::new(0.0, MeasurementKind::Twist, z, r, twist);
-    c.bench_function("predict + correct (6-D twist)", |b| {
-        b.iter(|| {
-            ekf.predict(black_box(0.02), &ControlAcceleration::NONE)
-                .unwrap();
-            black_box(ekf.correct(black_box(&m)).unwrap());
-        })
+    // Each iteration starts from the same filter (the clone is not timed).
+    let mut group = c.benchmark_group("step");
+    group.bench_function("predict + correct (6-D twist)", |b| {
+        b.iter_batched_ref(
+            || ekf.clone(),
+            |f| {
+                f.predict(black_box(0.02), &ControlAcceleration::NONE)
+                    .unwrap();
+                black_box(f.correct(black_box(&m)).unwrap());
+            },
+            BatchSize::SmallInput,
+        )
     });
+    group.bench_function("predict", |b| {
+        b.iter_batched_ref(
+            || ekf.clone(),
+            |f| {
+                f.predict(black_box(0.02), &ControlAcceleration::NONE)
+                    .unwrap()
+            },
+            BatchSize::SmallInput,
+        )
+    });
+    group.bench_function("correct (6-D twist)", |b| {
+        b.iter_batched_ref(
+            || ekf.clone(),
+            |f| black_box(f.correct(black_box(&m)).unwrap()),
+            BatchSize::SmallInput,
+        )
+    });
+    group.finish();
 }
 
 fn replay_test2(c: &mut Criterion) {
