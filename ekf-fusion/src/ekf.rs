@@ -17,7 +17,7 @@
 use crate::control::ControlAcceleration;
 use crate::error::{Error, Result};
 use crate::filter::{Correction, Filter, Outcome, ProcessNoise};
-use crate::linalg::{back_substitute, cholesky, forward_substitute, is_positive_semidefinite};
+use crate::linalg::{cholesky, has_valid_correlations, is_positive_semidefinite};
 use crate::measurement::Measurement;
 use crate::model;
 use crate::state::{
@@ -26,6 +26,18 @@ use crate::state::{
 };
 
 const N: usize = STATE_SIZE;
+
+/// A step `P' = A P Aᵀ + (PSD term)` is positive semi-definite in exact arithmetic; its round-off
+/// is about `ε·g²·max Pᵢᵢ` with `g = 1 + 15·max|A − I|`. When that can exceed a 10⁻⁶ share of the
+/// tolerance `10⁻¹⁰·max P'ᵢᵢ` of [`is_positive_semidefinite`] (ε ≈ 10⁻¹⁶), the new covariance is
+/// checked with a Cholesky factorisation; otherwise it is positive semi-definite by construction.
+fn round_off_suspect(gain: f64, p_before: &StateMatrix, p_after: &StateMatrix) -> bool {
+    let max_diag = |p: &StateMatrix| (0..N).map(|i| p[(i, i)]).fold(0.0, f64::max);
+    let g = 1.0 + 15.0 * gain;
+    // NaN compares false: treated as suspect.
+    let safe = g * g * max_diag(p_before) <= 1e5 * max_diag(p_after);
+    !safe
+}
 
 /// The 15-state extended Kalman filter.
 #[derive(Debug, Clone, PartialEq)]
@@ -89,19 +101,24 @@ impl Filter for Ekf {
         let mut p = sandwich(&j, &self.p);
         p += q * dt;
         symmetrize(&mut p);
-        if !x.iter().all(|v| v.is_finite()) {
+        if !x.as_slice().iter().all(|v| v.is_finite()) {
             return Err(Error::NonFiniteResult {
                 step: "prediction",
                 what: "state",
             });
         }
-        if !p.iter().all(|v| v.is_finite()) {
+        if !p.as_slice().iter().all(|v| v.is_finite()) {
             return Err(Error::NonFiniteResult {
                 step: "prediction",
                 what: "covariance",
             });
         }
-        if !is_positive_semidefinite(&p, N) {
+        let j_off = JACOBIAN_PATTERN
+            .iter()
+            .map(|&(r, c)| (j[(r, c)] - if r == c { 1.0 } else { 0.0 }).abs())
+            .fold(0.0, f64::max);
+        let suspect = round_off_suspect(j_off, &self.p, &p);
+        if !has_valid_correlations(&p) || (suspect && !is_positive_semidefinite(&p, N)) {
             return Err(Error::IndefiniteCovariance { step: "prediction" });
         }
         self.x = x;
@@ -125,18 +142,14 @@ impl Filter for Ekf {
         }
         let p = &self.p;
         let r = &s.covariance;
-        // H P (rows 0..m) and S = H P Hᵀ + R (top-left m×m).
-        let mut hp = StateMatrix::zeros();
+        // S = H P Hᵀ + R (top-left m×m).
         let mut innovation_cov = StateMatrix::zeros();
-        for a in 0..m {
-            for c in 0..N {
-                hp[(a, c)] = p[(idx[a], c)];
-            }
-            for b in 0..m {
+        for b in 0..m {
+            for a in 0..m {
                 innovation_cov[(a, b)] = p[(idx[a], idx[b])] + r[(a, b)];
             }
         }
-        let l = cholesky(&innovation_cov, m)
+        let chol = cholesky(innovation_cov, m)
             .map_err(|k| Error::InnovationNotPositiveDefinite { index: idx[k] })?;
         // Innovation, angles wrapped.
         let mut nu = StateVector::zeros();
@@ -150,7 +163,7 @@ impl Filter for Ekf {
         }
         // Mahalanobis gate: d² = ‖L⁻¹ ν‖².
         let mut w = nu;
-        forward_substitute(&l, m, &mut w);
+        chol.forward_substitute(&mut w);
         let d2: f64 = (0..m).map(|a| w[a] * w[a]).sum();
         let threshold = measurement.mahalanobis_threshold;
         if d2 >= threshold * threshold {
@@ -160,69 +173,69 @@ impl Filter for Ekf {
             };
             return Ok(report);
         }
-        // Kᵀ = S⁻¹ (H P): rows 0..m.
-        let mut kt = hp;
-        for c in 0..N {
-            let mut col = kt.column(c).into_owned();
-            forward_substitute(&l, m, &mut col);
-            back_substitute(&l, m, &mut col);
-            kt.set_column(c, &col);
+        // K = P Hᵀ S⁻¹: column b is Σₐ P[:, idx_a]·S⁻¹[a, b] (columns 0..m).
+        let s_inv = chol.inverse();
+        let mut k = StateMatrix::zeros();
+        for b in 0..m {
+            let mut col = k.column_mut(b);
+            for a in 0..m {
+                col.axpy(s_inv[(a, b)], &p.column(idx[a]), 1.0);
+            }
         }
         // x' = x + K ν.
         let mut x = self.x;
-        for row in 0..N {
-            let mut dx = 0.0;
-            for a in 0..m {
-                dx += kt[(a, row)] * nu[a];
-            }
-            x[row] += dx;
+        for b in 0..m {
+            x.axpy(nu[b], &k.column(b), 1.0);
         }
         wrap_state_angles(&mut x);
-        // Joseph form: A P = P − K (H P); P' = A P + (K R − A P Hᵀ) Kᵀ.
+        // Joseph form: A P = P − K (H P), column c: P[:, c] − Σₐ K[:, a]·P[idx_a, c].
         let mut ap = *p;
-        for row in 0..N {
-            for c in 0..N {
-                let mut acc = 0.0;
-                for a in 0..m {
-                    acc += kt[(a, row)] * hp[(a, c)];
-                }
-                ap[(row, c)] -= acc;
+        for c in 0..N {
+            let mut col = ap.column_mut(c);
+            for a in 0..m {
+                col.axpy(-p[(idx[a], c)], &k.column(a), 1.0);
             }
         }
+        // W = K R − A P Hᵀ (columns 0..m).
         let mut wk = StateMatrix::zeros();
-        for row in 0..N {
-            for b in 0..m {
-                let mut acc = -ap[(row, idx[b])];
-                for a in 0..m {
-                    acc += kt[(a, row)] * r[(a, b)];
-                }
-                wk[(row, b)] = acc;
+        for b in 0..m {
+            let mut col = wk.column_mut(b);
+            col.copy_from(&ap.column(idx[b]));
+            col.neg_mut();
+            for a in 0..m {
+                col.axpy(r[(a, b)], &k.column(a), 1.0);
             }
         }
+        // P' = A P + W Kᵀ, column c: A P[:, c] + Σ_b W[:, b]·K[c, b].
         let mut p_new = ap;
-        for row in 0..N {
-            for c in 0..N {
-                let mut acc = 0.0;
-                for b in 0..m {
-                    acc += wk[(row, b)] * kt[(b, c)];
-                }
-                p_new[(row, c)] += acc;
+        for c in 0..N {
+            let mut col = p_new.column_mut(c);
+            for b in 0..m {
+                col.axpy(k[(c, b)], &wk.column(b), 1.0);
             }
         }
         symmetrize(&mut p_new);
-        if !x.iter().all(|v| v.is_finite()) {
+        if !x.as_slice().iter().all(|v| v.is_finite()) {
             return Err(Error::NonFiniteResult {
                 step: "correction",
                 what: "state",
             });
         }
-        if !p_new.iter().all(|v| v.is_finite()) {
+        if !p_new.as_slice().iter().all(|v| v.is_finite()) {
             return Err(Error::NonFiniteResult {
                 step: "correction",
                 what: "covariance",
             });
         }
-        if !is_positive_semidefinite(&p_new, N) {
+        let k_max = (0..m)
+            .map(|b| {
+                k.as_slice()[b * N..(b + 1) * N]
+                    .iter()
+                    .fold(0.0f64, |a, v| a.max(v.abs()))
+            })
+            .fold(0.0, f64::max);
+        let suspect = round_off_suspect(k_max, p, &p_new);
+        if !has_valid_correlations(&p_new) || (suspect && !is_positive_semidefinite(&p_new, N)) {
             return Err(Error::IndefiniteCovariance { step: "correction" });
         }
         self.x = x;
@@ -235,30 +248,40 @@ impl Filter for Ekf {
     }
 }
 
-/// `J P Jᵀ`, using that `J − I` is sparse (about 45 non-zeros).
+/// Entries `(i, k)` where `J − I` can be non-zero (see [`model::jacobian`]).
+#[rustfmt::skip]
+const JACOBIAN_PATTERN: [(usize, usize); 42] = [
+    // Position rows: orientation, velocity and acceleration columns.
+    (0, 3), (0, 4), (0, 5), (0, 6), (0, 7), (0, 8), (0, 12), (0, 13), (0, 14),
+    (1, 3), (1, 4), (1, 5), (1, 6), (1, 7), (1, 8), (1, 12), (1, 13), (1, 14),
+    (2, 3), (2, 4), (2, 5), (2, 6), (2, 7), (2, 8), (2, 12), (2, 13), (2, 14),
+    // Orientation rows: roll/pitch and angular-velocity columns.
+    (3, 3), (3, 4), (3, 9), (3, 10), (3, 11),
+    (4, 3), (4, 10), (4, 11),
+    (5, 3), (5, 4), (5, 10), (5, 11),
+    // Velocity rows: acceleration columns.
+    (6, 12), (7, 13), (8, 14),
+];
+
+/// `J P Jᵀ` with `J = I + D`, `D` sparse, as column updates (nalgebra stores columns
+/// contiguously). Returns `(J P Jᵀ)ᵀ`, equal up to round-off; the caller symmetrises.
 fn sandwich(j: &StateMatrix, p: &StateMatrix) -> StateMatrix {
-    // Y = P Jᵀ = P + P Dᵀ, column by column.
+    let d = |i: usize, k: usize| if i == k { j[(i, k)] - 1.0 } else { j[(i, k)] };
+    // Y = P Jᵀ: Y[:, i] = P[:, i] + Σₖ D[i, k]·P[:, k].
     let mut y = *p;
-    for i in 0..N {
-        for k in 0..N {
-            let d = if i == k { j[(i, k)] - 1.0 } else { j[(i, k)] };
-            if d != 0.0 {
-                for row in 0..N {
-                    y[(row, i)] += d * p[(row, k)];
-                }
-            }
+    for &(i, k) in &JACOBIAN_PATTERN {
+        let dik = d(i, k);
+        if dik != 0.0 {
+            y.column_mut(i).axpy(dik, &p.column(k), 1.0);
         }
     }
-    // J Y = Y + D Y, row by row.
-    let mut out = y;
-    for i in 0..N {
-        for k in 0..N {
-            let d = if i == k { j[(i, k)] - 1.0 } else { j[(i, k)] };
-            if d != 0.0 {
-                for c in 0..N {
-                    out[(i, c)] += d * y[(k, c)];
-                }
-            }
+    // (J Y)ᵀ = Yᵀ Jᵀ: the same column update on Z = Yᵀ.
+    let z = y.transpose();
+    let mut out = z;
+    for &(i, k) in &JACOBIAN_PATTERN {
+        let dik = d(i, k);
+        if dik != 0.0 {
+            out.column_mut(i).axpy(dik, &z.column(k), 1.0);
         }
     }
     out
@@ -285,6 +308,21 @@ mod tests {
             StateMatrix::identity() * 0.5,
             ProcessNoise::robot_localization_default(),
         )
+    }
+
+    /// `JACOBIAN_PATTERN` holds every entry where `J` can differ from the identity.
+    #[test]
+    fn jacobian_pattern_is_complete() {
+        let x = StateVector::from_fn(|i, _| 0.37 * i as f64 - 1.3);
+        let j = model::jacobian(&x, 0.1);
+        for i in 0..N {
+            for k in 0..N {
+                let off = j[(i, k)] - if i == k { 1.0 } else { 0.0 };
+                if off != 0.0 {
+                    assert!(JACOBIAN_PATTERN.contains(&(i, k)), "({i}, {k}) = {off}");
+                }
+            }
+        }
     }
 
     /// The structured `J P Jᵀ` equals the dense product.

@@ -1,57 +1,128 @@
-//! Small dense kernels on the top-left `m×m` block of a 15×15 matrix (no allocation).
+//! Small dense kernels on the top-left `m×m` block of a 15×15 matrix (no allocation). Loops run
+//! down columns, which nalgebra stores contiguously.
 // Index loops read like the textbook algorithms.
 #![allow(clippy::needless_range_loop)]
 
 use crate::state::{StateMatrix, StateVector};
 
-/// Lower Cholesky factor of the top-left `m×m` block; `Err(k)` when pivot `k` is not positive.
-pub(crate) fn cholesky(s: &StateMatrix, m: usize) -> std::result::Result<StateMatrix, usize> {
-    let mut l = StateMatrix::zeros();
+/// A Cholesky factorisation `S = L Lᵀ` of the top-left `m×m` block of a 15×15 matrix.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Cholesky {
+    /// `L` in the lower triangle (the strict upper triangle holds leftovers of `S`).
+    l: StateMatrix,
+    /// `1 / Lᵢᵢ`, so the solves multiply instead of divide.
+    inv_diag: StateVector,
+    m: usize,
+}
+
+/// Factorises the top-left `m×m` block; `Err(k)` when pivot `k` is not positive and finite.
+pub(crate) fn cholesky(s: StateMatrix, m: usize) -> std::result::Result<Cholesky, usize> {
+    const N: usize = 15;
+    let mut l = s;
+    let mut inv_diag = StateVector::zeros();
+    let data = l.as_mut_slice();
     for j in 0..m {
-        let mut d = s[(j, j)];
-        for k in 0..j {
-            d -= l[(j, k)] * l[(j, k)];
-        }
+        let (left, right) = data.split_at_mut((j + 1) * N);
+        let col_j = &mut left[j * N..];
+        let d = col_j[j];
         if !(d > 0.0 && d.is_finite()) {
             return Err(j);
         }
         let ljj = d.sqrt();
-        l[(j, j)] = ljj;
-        for i in (j + 1)..m {
-            let mut v = s[(i, j)];
-            for k in 0..j {
-                v -= l[(i, k)] * l[(j, k)];
+        let inv = 1.0 / ljj;
+        inv_diag[j] = inv;
+        col_j[j] = ljj;
+        for v in &mut col_j[j + 1..m] {
+            *v *= inv;
+        }
+        // Right-looking update of the trailing columns: S[k.., k] −= L[k, j]·L[k.., j].
+        let col_j = &left[j * N..];
+        for (k, col_k) in right.chunks_exact_mut(N).enumerate().take(m - j - 1) {
+            let k = j + 1 + k;
+            let f = col_j[k];
+            if f != 0.0 {
+                for (a, b) in col_k[k..m].iter_mut().zip(&col_j[k..m]) {
+                    *a -= f * b;
+                }
             }
-            l[(i, j)] = v / ljj;
         }
     }
-    Ok(l)
+    Ok(Cholesky { l, inv_diag, m })
 }
 
-/// Solves `L y = b` in place (first `m` entries).
-pub(crate) fn forward_substitute(l: &StateMatrix, m: usize, b: &mut StateVector) {
-    for i in 0..m {
-        let mut v = b[i];
-        for k in 0..i {
-            v -= l[(i, k)] * b[k];
+impl Cholesky {
+    /// Solves `L y = b` in place (first `m` entries).
+    pub(crate) fn forward_substitute(&self, b: &mut StateVector) {
+        let m = self.m;
+        let l = self.l.as_slice();
+        let b = b.as_mut_slice();
+        for k in 0..m {
+            let v = b[k] * self.inv_diag[k];
+            b[k] = v;
+            let col = &l[k * 15..k * 15 + m];
+            for (bi, li) in b[k + 1..m].iter_mut().zip(&col[k + 1..]) {
+                *bi -= li * v;
+            }
         }
-        b[i] = v / l[(i, i)];
+    }
+
+    /// Solves `Lᵀ x = y` in place (first `m` entries).
+    pub(crate) fn back_substitute(&self, b: &mut StateVector) {
+        let m = self.m;
+        let l = self.l.as_slice();
+        let b = b.as_mut_slice();
+        for i in (0..m).rev() {
+            let col = &l[i * 15..i * 15 + m];
+            let dot: f64 = col[i + 1..]
+                .iter()
+                .zip(&b[i + 1..m])
+                .map(|(a, c)| a * c)
+                .sum();
+            b[i] = (b[i] - dot) * self.inv_diag[i];
+        }
+    }
+
+    /// `S⁻¹` in the top-left `m×m` block (zeros elsewhere).
+    pub(crate) fn inverse(&self) -> StateMatrix {
+        let mut inv = StateMatrix::zeros();
+        for c in 0..self.m {
+            let mut e = StateVector::zeros();
+            e[c] = 1.0;
+            self.forward_substitute(&mut e);
+            self.back_substitute(&mut e);
+            for r in 0..self.m {
+                inv[(r, c)] = e[r];
+            }
+        }
+        inv
     }
 }
 
-/// Solves `Lᵀ x = y` in place (first `m` entries).
-pub(crate) fn back_substitute(l: &StateMatrix, m: usize, b: &mut StateVector) {
-    for i in (0..m).rev() {
-        let mut v = b[i];
-        for k in (i + 1)..m {
-            v -= l[(k, i)] * b[k];
+/// Cheap necessary conditions of positive semi-definiteness for a symmetric matrix: every
+/// variance non-negative and every correlation within ±1 (up to round-off).
+pub(crate) fn has_valid_correlations(p: &StateMatrix) -> bool {
+    // Standard deviations, so that the comparison cannot overflow.
+    let mut sd = StateVector::zeros();
+    for j in 0..15 {
+        let pjj = p[(j, j)];
+        if pjj.is_nan() || pjj < 0.0 {
+            return false;
         }
-        b[i] = v / l[(i, i)];
+        sd[j] = pjj.sqrt();
     }
+    for j in 0..15 {
+        for i in (j + 1)..15 {
+            if p[(i, j)].abs() > sd[i] * sd[j] * (1.0 + 1e-9) {
+                return false;
+            }
+        }
+    }
+    true
 }
 
-/// Whether `P + τI` has a Cholesky factor, `τ = 1e-10 · max Pᵢᵢ` (top-left `m×m` block): rejects covariances with an
-/// eigenvalue below about `−τ` (round-off on extreme inputs) and accepts singular ones.
+/// Whether `P + τI` has a Cholesky factor, `τ = 1e-10 · max Pᵢᵢ` (top-left `m×m` block):
+/// rejects covariances with an eigenvalue below about `−τ` (round-off on extreme inputs) and
+/// accepts singular ones.
 pub(crate) fn is_positive_semidefinite(p: &StateMatrix, m: usize) -> bool {
     let scale = (0..m).map(|i| p[(i, i)]).fold(0.0, f64::max);
     let tau = 1e-10 * scale.max(f64::MIN_POSITIVE);
@@ -59,5 +130,26 @@ pub(crate) fn is_positive_semidefinite(p: &StateMatrix, m: usize) -> bool {
     for i in 0..m {
         shifted[(i, i)] += tau;
     }
-    cholesky(&shifted, m).is_ok()
+    cholesky(shifted, m).is_ok()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cholesky_and_inverse() {
+        let a = StateMatrix::from_fn(|i, k| ((i * 3 + k * 5) % 7) as f64 * 0.1);
+        let s = a * a.transpose() + StateMatrix::identity();
+        let c = cholesky(s, 15).unwrap();
+        let lower = StateMatrix::from_fn(|i, k| if k <= i { c.l[(i, k)] } else { 0.0 });
+        assert!((lower * lower.transpose() - s).abs().max() < 1e-12);
+        let inv = c.inverse();
+        assert!((inv * s - StateMatrix::identity()).abs().max() < 1e-10);
+        assert!(is_positive_semidefinite(&s, 15));
+        let mut bad = s;
+        bad[(3, 3)] = -1.0;
+        assert!(!is_positive_semidefinite(&bad, 15));
+        assert_eq!(cholesky(bad, 15).err(), Some(3));
+    }
 }
