@@ -86,7 +86,6 @@ impl Filter for Ekf {
         }
         // F, J and Q from the state at the start of the step (as robot_localization).
         let (f, j) = model::linearize(&self.x, dt);
-        let q = self.noise.at(&self.x);
         let mut x = self.x;
         for k in 0..3 {
             if control.axes[k] {
@@ -99,7 +98,16 @@ impl Filter for Ekf {
         let mut x = f * x;
         wrap_state_angles(&mut x);
         let mut p = sandwich(&j, &self.p);
-        p += q * dt;
+        let add_scaled = |p: &mut StateMatrix, q: &StateMatrix| {
+            for (a, b) in p.as_mut_slice().iter_mut().zip(q.as_slice()) {
+                *a += dt * b;
+            }
+        };
+        if self.noise.dynamic {
+            add_scaled(&mut p, &self.noise.at(&self.x));
+        } else {
+            add_scaled(&mut p, &self.noise.covariance);
+        }
         symmetrize(&mut p);
         if !x.as_slice().iter().all(|v| v.is_finite()) {
             return Err(Error::NonFiniteResult {
@@ -207,7 +215,7 @@ impl Filter for Ekf {
             }
         }
         // P' = A P + W Kᵀ, column c: A P[:, c] + Σ_b W[:, b]·K[c, b].
-        let mut p_new = ap;
+        let mut p_new = ap; // moved, not copied: `ap` is not used again
         for c in 0..N {
             let mut col = p_new.column_mut(c);
             for b in 0..m {
