@@ -1,7 +1,7 @@
 //! The two figures of the ekf-fusion issue: one predict + correct with a 6-D twist measurement
 //! (goal ≤ 3 µs), and the replay of robot_localization's whole test2 run (goal ≤ 50 ms).
 
-use criterion::{BatchSize, Criterion, criterion_group, criterion_main};
+use criterion::{Criterion, criterion_group, criterion_main};
 use ekf_fusion::control::ControlAcceleration;
 use ekf_fusion::filter::Filter;
 use ekf_fusion::recording::{Stream, assign_frames, merged, read_csv};
@@ -31,35 +31,32 @@ fn predict_correct(c: &mut Criterion) {
     }
     let twist = StateMask::of(&[S::Vx, S::Vy, S::Vz, S::Vroll, S::Vpitch, S::Vyaw]);
     let m = Measurement::new(0.0, MeasurementKind::Twist, z, r, twist);
-    // Each iteration starts from the same filter (the clone is not timed).
+    // Each iteration starts from the same filter: a 2 KB copy (about 1 % of the time) keeps the
+    // filter hot in cache, as it is in a control loop.
     let mut group = c.benchmark_group("step");
     group.bench_function("predict + correct (6-D twist)", |b| {
-        b.iter_batched_ref(
-            || ekf.clone(),
-            |f| {
-                f.predict(black_box(0.02), &ControlAcceleration::NONE)
-                    .unwrap();
-                black_box(f.correct(black_box(&m)).unwrap());
-            },
-            BatchSize::SmallInput,
-        )
+        b.iter(|| {
+            let mut f = ekf.clone();
+            f.predict(black_box(0.02), &ControlAcceleration::NONE)
+                .unwrap();
+            black_box(f.correct(black_box(&m)).unwrap());
+            f
+        })
     });
     group.bench_function("predict", |b| {
-        b.iter_batched_ref(
-            || ekf.clone(),
-            |f| {
-                f.predict(black_box(0.02), &ControlAcceleration::NONE)
-                    .unwrap()
-            },
-            BatchSize::SmallInput,
-        )
+        b.iter(|| {
+            let mut f = ekf.clone();
+            f.predict(black_box(0.02), &ControlAcceleration::NONE)
+                .unwrap();
+            f
+        })
     });
     group.bench_function("correct (6-D twist)", |b| {
-        b.iter_batched_ref(
-            || ekf.clone(),
-            |f| black_box(f.correct(black_box(&m)).unwrap()),
-            BatchSize::SmallInput,
-        )
+        b.iter(|| {
+            let mut f = ekf.clone();
+            black_box(f.correct(black_box(&m)).unwrap());
+            f
+        })
     });
     group.finish();
 }

@@ -387,7 +387,9 @@ impl<F: Filter> Estimator<F> {
             (false, _) => {
                 let command = self.command;
                 let c = self.apply(m, command)?;
-                self.record(m, command, self.snapshot(), None);
+                if let LateMeasurements::Smooth { .. } = self.config.late_measurements {
+                    self.record(m, command, self.snapshot(), None);
+                }
                 Ok(c)
             }
         }
@@ -500,20 +502,26 @@ impl<F: Filter> Estimator<F> {
                 None => return Ok(self.initialise(m)),
             }
         }
-        let before = self.snapshot();
         let t = self.time.unwrap_or(m.stamp);
         let dt = m.stamp - t;
-        if dt > 0.0 {
+        // A failed correction leaves the filter as it was; only a prediction needs undoing.
+        let before = if dt > 0.0 {
+            let before = self.snapshot();
             let control = self.control_acceleration(command.as_ref(), m.stamp);
             self.filter.predict(dt, &control)?;
-        }
+            Some(before)
+        } else {
+            None
+        };
         match self.filter.correct(m) {
             Ok(c) => {
                 self.time = Some(t.max(m.stamp));
                 Ok(c)
             }
             Err(e) => {
-                self.restore(&before);
+                if let Some(b) = before {
+                    self.restore(&b);
+                }
                 Err(e)
             }
         }
