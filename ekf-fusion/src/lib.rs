@@ -107,5 +107,8 @@ pub use filter::{Correction, Filter, Outcome, ProcessNoise};
 pub use frames::{Frames, StaticTransform, map_to_odom};
 pub use measurement::{Measurement, MeasurementKind};
 pub use output::Estimate;
-pub use sensor::{AccelerationData, ImuData, Input, PoseData, SensorConfig, SensorKind, TwistData};
+pub use sensor::{
+    AccelerationData, ImuData, Input, OrientationMount, PoseData, SensorConfig, SensorKind,
+    TwistData,
+};
 pub use state::{StateIndex, StateMask, StateMatrix, StateVector};

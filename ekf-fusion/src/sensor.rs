@@ -55,6 +55,20 @@ pub struct SensorConfig {
     pub frame: Option<String>,
     /// Frame a pose is expressed in (odometry `frame_id`); `None`: the world frame.
     pub reference_frame: Option<String>,
+    /// How an IMU's mount rotation is removed from its orientation.
+    pub orientation_mount: OrientationMount,
+}
+
+/// How the mount rotation `R_bs` of an IMU is removed from its measured orientation `R_ws`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum OrientationMount {
+    /// `R_wb = R_ws · R_bsᵀ`: exact for any mount.
+    #[default]
+    Exact,
+    /// robot_localization's approximation: the mount's roll, pitch and yaw are subtracted from
+    /// the measured ones and the result is rotated by the mount's yaw only. Right for yaw-only
+    /// mounts, approximate for others (its issue #757); offered to reproduce its results.
+    RobotLocalization,
 }
 
 impl SensorConfig {
@@ -72,6 +86,7 @@ impl SensorConfig {
             remove_gravity: false,
             frame: None,
             reference_frame: None,
+            orientation_mount: OrientationMount::Exact,
         }
     }
 
@@ -110,6 +125,12 @@ impl SensorConfig {
     /// Sets the sensor's frame (looked up as `base_link → frame`).
     pub fn with_frame(mut self, frame: &str) -> Self {
         self.frame = Some(frame.into());
+        self
+    }
+
+    /// Sets how an IMU's mount rotation is removed from its orientation.
+    pub fn with_orientation_mount(mut self, mount: OrientationMount) -> Self {
+        self.orientation_mount = mount;
         self
     }
 
@@ -394,7 +415,16 @@ impl Sensor {
         if !position_ok || (orientation.is_none() && lever) {
             position = Vector3::repeat(f64::NAN);
         }
-        let (roll, pitch, yaw) = rotation.euler_angles();
+        let (roll, pitch, yaw) = match (imu, self.config.orientation_mount) {
+            (Some(()), OrientationMount::RobotLocalization) => {
+                let (r, p, y) = sensor_pose.rotation.euler_angles();
+                let (mr, mp, my) = self.mount.rotation.euler_angles();
+                let v = Rotation3::from_euler_angles(0.0, 0.0, my)
+                    * Vector3::new(r - mr, p - mp, y - my);
+                UnitQuaternion::from_euler_angles(v.x, v.y, v.z).euler_angles()
+            }
+            _ => rotation.euler_angles(),
+        };
         let mut angles = Vector3::new(roll, pitch, yaw);
         if orientation.is_none() {
             angles = Vector3::repeat(f64::NAN);

@@ -16,6 +16,8 @@
 //!     imu0: imu_link
 //!   reference_frames:    # frame a pose sensor reports in (odometry frame_id), if not the world
 //!     odom0: odom
+//!   orientation_mount:   # exact (default) or robot_localization (its yaw-only approximation)
+//!     imu0: exact
 //!   history_capacity: 512  # most measurements kept for smooth_lagged_data
 //! ```
 
@@ -497,6 +499,34 @@ fn apply_extras(config: &mut EstimatorConfig, extras: &Yaml) -> Result<()> {
                     }
                 }
             }
+            "orientation_mount" => {
+                let Yaml::Hash(map) = v else {
+                    return Err(cfg_err(
+                        key,
+                        "expected a mapping sensor: exact | robot_localization",
+                    ));
+                };
+                for (sk, mv) in map {
+                    let sname = key_str(sk).unwrap_or("");
+                    let mkey = format!("{key}.{sname}");
+                    let mode = match as_string(&mkey, mv)?.as_str() {
+                        "exact" => crate::sensor::OrientationMount::Exact,
+                        "robot_localization" => crate::sensor::OrientationMount::RobotLocalization,
+                        other => {
+                            return Err(cfg_err(
+                                &mkey,
+                                format!("`{other}` is not `exact` or `robot_localization`"),
+                            ));
+                        }
+                    };
+                    config
+                        .sensors
+                        .iter_mut()
+                        .find(|s| s.name == sname)
+                        .ok_or_else(|| cfg_err(&mkey, "no such sensor"))?
+                        .orientation_mount = mode;
+                }
+            }
             "history_capacity" => {
                 let n = match v {
                     Yaml::Integer(n) if *n > 0 => *n as usize,
@@ -590,6 +620,8 @@ ekf_fusion:
     - {parent: base_link, child: imu_link, translation: [0.1, 0, 0.2], rpy: [0, 0, 1.0]}
   sensor_frames:
     imu0: imu_link
+  orientation_mount:
+    imu0: robot_localization
 "#;
 
     #[test]
@@ -610,6 +642,10 @@ ekf_fusion:
         let imu = &c.sensors[0];
         assert!(imu.remove_gravity);
         assert_eq!(imu.frame.as_deref(), Some("imu_link"));
+        assert_eq!(
+            imu.orientation_mount,
+            crate::sensor::OrientationMount::RobotLocalization
+        );
         assert_eq!(c.process_noise.covariance[(14, 14)], 15.0);
         assert_eq!(
             c.late_measurements,

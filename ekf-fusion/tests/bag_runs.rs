@@ -7,7 +7,7 @@
 #![allow(clippy::approx_constant, clippy::excessive_precision)]
 
 use ekf_fusion::recording::{Stream, assign_frames, merged, read_csv};
-use ekf_fusion::{Estimator, StaticTransform, yaml};
+use ekf_fusion::{Estimator, OrientationMount, StaticTransform, yaml};
 use nalgebra::Vector3;
 use std::path::PathBuf;
 
@@ -18,11 +18,19 @@ fn data(path: &str) -> String {
     std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
 }
 
-fn replay(run: &str, odom_csv: &str, mount: Option<StaticTransform>) -> Vector3<f64> {
+fn replay(
+    run: &str,
+    odom_csv: &str,
+    mount: Option<StaticTransform>,
+    orientation: OrientationMount,
+) -> Vector3<f64> {
     let loaded = yaml::from_ros_yaml(&data(&format!("{run}/ekf.yaml")), None).unwrap();
     assert!(loaded.warnings.is_empty(), "{:?}", loaded.warnings);
     let mut config = loaded.config;
     config.transforms.extend(mount);
+    for s in &mut config.sensors {
+        s.orientation_mount = orientation;
+    }
     let streams = [
         Stream {
             sensor: "odom0".into(),
@@ -65,7 +73,12 @@ fn replay(run: &str, odom_csv: &str, mount: Option<StaticTransform>) -> Vector3<
 
 #[test]
 fn test2_jackal_final_position() {
-    let got = replay("test2", "jackal_velocity_controller_odom.csv", None);
+    let got = replay(
+        "test2",
+        "jackal_velocity_controller_odom.csv",
+        None,
+        OrientationMount::Exact,
+    );
     let expected = Vector3::new(1.0206, 3.4292, 0.7419);
     let err = (got - expected).norm();
     println!("test2 final {got:?}, error {err:.4} m (tolerance 0.1383, numpy port 0.0105)");
@@ -73,23 +86,42 @@ fn test2_jackal_final_position() {
     assert!(err <= 0.02, "further than the issue's bound");
 }
 
-#[test]
-fn test1_husky_final_position() {
+fn husky_mount() -> StaticTransform {
     // ROS 1 test launch file: `static_transform_publisher 0 -0.3 0.52 -1.570796327 0 1.570796327
     // base_link imu_link` (x y z yaw pitch roll).
-    let mount = StaticTransform::from_xyz_rpy(
+    StaticTransform::from_xyz_rpy(
         "base_link",
         "imu_link",
         [0.0, -0.3, 0.52],
         [1.570796327, 0.0, -1.570796327],
     )
-    .unwrap();
-    let got = replay("test1", "husky_velocity_controller_odom.csv", Some(mount));
+    .unwrap()
+}
+
+#[test]
+fn test1_husky_final_position() {
     let expected = Vector3::new(-40.0454, -76.9988, -2.6974);
+    let odom = "husky_velocity_controller_odom.csv";
+    let got = replay("test1", odom, Some(husky_mount()), OrientationMount::Exact);
     let err = (got - expected).norm();
     println!("test1 final {got:?}, error {err:.4} m (tolerance 1.0452, numpy port 0.229)");
     assert!(err < 1.0452, "outside robot_localization's tolerance");
     assert!(err <= 0.3, "further than the issue's bound");
+    // With robot_localization's own (yaw-only) removal of the IMU mount from its orientation,
+    // the filter lands on the independent numpy port's answer.
+    let rl = replay(
+        "test1",
+        odom,
+        Some(husky_mount()),
+        OrientationMount::RobotLocalization,
+    );
+    let port = Vector3::new(-39.8725, -77.0276, -2.5495);
+    println!(
+        "test1 (robot_localization orientation mount) final {rl:?}, {:.4} m from the port",
+        (rl - port).norm()
+    );
+    assert!((rl - port).norm() < 2e-4, "{rl:?}");
+    assert!((rl - expected).norm() <= 0.2295);
 }
 
 /// The example configurations shipped with the replay tool are the runs' files plus the mount.
@@ -111,15 +143,7 @@ fn example_configs_are_the_runs_plus_the_mount() {
     let mut run1 = yaml::from_ros_yaml(&data("test1/ekf.yaml"), None)
         .unwrap()
         .config;
-    run1.transforms.push(
-        StaticTransform::from_xyz_rpy(
-            "base_link",
-            "imu_link",
-            [0.0, -0.3, 0.52],
-            [1.570796327, 0.0, -1.570796327],
-        )
-        .unwrap(),
-    );
+    run1.transforms.push(husky_mount());
     if let Some(s) = run1.sensors.iter_mut().find(|s| s.name == "imu0") {
         s.frame = Some("imu_link".into());
     }

@@ -94,3 +94,8 @@ ekf_fusion:
       rpy: [1.570796327, 0.0, -1.570796327]
   sensor_frames:
     imu0: imu_link
+  # The IMU mount is removed from its orientation exactly (R_wb = R_wi·R_biᵀ): 0.2385 m from the
+  # expected final position. `robot_localization` reproduces its yaw-only approximation instead
+  # (0.2293 m, the numpy port's answer):
+  # orientation_mount:
+  #   imu0: robot_localization
