@@ -167,6 +167,29 @@ impl<F: Filter> Estimator<F> {
         })
     }
 
+    /// Back to the state before the first measurement: estimate, history, command and each
+    /// sensor's memory (relative origin, previous differential pose) are cleared; the
+    /// configuration is kept. A way out after a run of refused steps.
+    pub fn reset(&mut self) {
+        self.filter
+            .set_estimate(StateVector::zeros(), self.config.initial_covariance);
+        self.initialized = false;
+        self.time = None;
+        self.command = None;
+        self.history.clear();
+        self.history_base = Snapshot {
+            state: StateVector::zeros(),
+            covariance: self.config.initial_covariance,
+            time: None,
+            initialized: false,
+        };
+        for s in &mut self.sensors {
+            s.relative_origin = None;
+            s.previous = None;
+            s.last_stamp = None;
+        }
+    }
+
     /// The id of the sensor named `name`.
     pub fn sensor_id(&self, name: &str) -> Option<SensorId> {
         self.sensors

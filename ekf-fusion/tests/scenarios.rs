@@ -626,6 +626,22 @@ fn map_frame_configuration() {
     ));
 }
 
+/// `reset` returns the estimator to its state before the first message.
+#[test]
+fn reset_starts_over() {
+    let mut est = twist_estimator();
+    let fresh = est.clone();
+    feed_twist(&mut est, 0.0, 10, [1.0, 0.0, 0.0, 0.0, 0.0, 0.2]);
+    assert!(est.is_initialized());
+    est.reset();
+    assert!(!est.is_initialized() && est.time().is_none() && est.estimate().is_none());
+    // The same stream gives the same result as on a fresh estimator.
+    let mut again = fresh;
+    feed_twist(&mut again, 5.0, 10, [0.5, 0.0, 0.0, 0.0, 0.0, 0.1]);
+    feed_twist(&mut est, 5.0, 10, [0.5, 0.0, 0.0, 0.0, 0.0, 0.1]);
+    assert_eq!(est.estimate(), again.estimate());
+}
+
 /// Inputs of the wrong type and quaternions that cannot be orientations.
 #[test]
 fn wrong_input_and_bad_quaternion() {
