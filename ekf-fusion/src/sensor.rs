@@ -377,7 +377,7 @@ impl Sensor {
         ctx: &Context,
     ) -> Result<Option<Measurement>> {
         let flags = self.config.flags.only_blocks(&[POSITION, ORIENTATION]);
-        if flags.is_empty() && !ctx.two_d_mode {
+        if flags.is_empty() {
             return Ok(None);
         }
         let orientation = unit(&pose.orientation);
@@ -515,7 +515,7 @@ impl Sensor {
             .config
             .flags
             .only_blocks(&[LINEAR_VELOCITY, ANGULAR_VELOCITY]);
-        if flags.is_empty() && !ctx.two_d_mode {
+        if flags.is_empty() {
             return None;
         }
         let r = self.mount.rotation.to_rotation_matrix();
@@ -556,7 +556,7 @@ impl Sensor {
         ctx: &Context,
     ) -> Option<Measurement> {
         let flags = self.config.flags.only_blocks(&[LINEAR_ACCELERATION]);
-        if flags.is_empty() && !ctx.two_d_mode {
+        if flags.is_empty() {
             return None;
         }
         let r = self.mount.rotation.to_rotation_matrix();
