@@ -215,7 +215,7 @@ impl Filter for Ekf {
             }
         }
         // P' = A P + W Kᵀ, column c: A P[:, c] + Σ_b W[:, b]·K[c, b].
-        let mut p_new = ap; // moved, not copied: `ap` is not used again
+        let mut p_new = ap; // `ap` is not used again: the copy is elided
         for c in 0..N {
             let mut col = p_new.column_mut(c);
             for b in 0..m {

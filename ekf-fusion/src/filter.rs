@@ -27,8 +27,9 @@ pub trait Filter {
     /// Predicts `dt` seconds ahead (`dt ≥ 0`) with the motion model and control accelerations.
     ///
     /// # Errors
-    /// [`crate::Error::NegativeTimeStep`], [`crate::Error::NonFiniteTime`], or
-    /// [`crate::Error::NonFiniteResult`] — the estimate is then unchanged.
+    /// [`crate::Error::NegativeTimeStep`], [`crate::Error::NonFiniteTime`],
+    /// [`crate::Error::NonFiniteResult`] or [`crate::Error::IndefiniteCovariance`] — the estimate
+    /// is then unchanged.
     fn predict(&mut self, dt: f64, control: &ControlAcceleration) -> Result<()>;
 
     /// Fuses one measurement.
@@ -37,8 +38,8 @@ pub trait Filter {
     /// returned [`Correction`].
     ///
     /// # Errors
-    /// [`crate::Error::InnovationNotPositiveDefinite`] or [`crate::Error::NonFiniteResult`] — the
-    /// estimate is then unchanged.
+    /// [`crate::Error::InnovationNotPositiveDefinite`], [`crate::Error::NonFiniteResult`] or
+    /// [`crate::Error::IndefiniteCovariance`] — the estimate is then unchanged.
     fn correct(&mut self, measurement: &Measurement) -> Result<Correction>;
 }
 
