@@ -1,0 +1,438 @@
+//! The extended Kalman filter: robot_localization's `Ekf::predict` / `Ekf::correct`, with
+//! fixed-size storage and no allocation.
+//!
+//! Correction of the `m` selected variables (`H` picks them from the state):
+//!
+//! ```text
+//! S  = H P Hᵀ + R              (Cholesky, S = L Lᵀ)
+//! Kᵀ = S⁻¹ (H P)               K = P Hᵀ S⁻¹
+//! ν  = z − H x                 angles wrapped to (−π, π]
+//! d² = νᵀ S⁻¹ ν                rejected when d² ≥ threshold²
+//! x' = x + K ν
+//! P' = (I − K H) P (I − K H)ᵀ + K R Kᵀ      Joseph form, then symmetrised
+//! ```
+// Index loops over the selected block read like the equations above.
+#![allow(clippy::needless_range_loop)]
+
+use crate::control::ControlAcceleration;
+use crate::error::{Error, Result};
+use crate::filter::{Correction, Filter, Outcome, ProcessNoise};
+use crate::linalg::{cholesky, has_valid_correlations, is_positive_semidefinite};
+use crate::measurement::Measurement;
+use crate::model;
+use crate::state::{
+    ANGULAR_VELOCITY, LINEAR_ACCELERATION, STATE_SIZE, StateIndex, StateMask, StateMatrix,
+    StateVector, wrap_angle, wrap_state_angles,
+};
+
+const N: usize = STATE_SIZE;
+
+/// A step `P' = A P Aᵀ + (PSD term)` is positive semi-definite in exact arithmetic; its round-off
+/// is about `ε·g²·max Pᵢᵢ` with `g = 1 + 15·max|A − I|`. When that can exceed a 10⁻⁶ share of the
+/// tolerance `10⁻¹⁰·max P'ᵢᵢ` of [`is_positive_semidefinite`] (ε ≈ 10⁻¹⁶), the new covariance is
+/// checked with a Cholesky factorisation; otherwise it is positive semi-definite by construction.
+fn round_off_suspect(gain: f64, p_before: &StateMatrix, p_after: &StateMatrix) -> bool {
+    let max_diag = |p: &StateMatrix| (0..N).map(|i| p[(i, i)]).fold(0.0, f64::max);
+    let g = 1.0 + 15.0 * gain;
+    // NaN compares false: treated as suspect.
+    let safe = g * g * max_diag(p_before) <= 1e5 * max_diag(p_after);
+    !safe
+}
+
+/// The 15-state extended Kalman filter.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Ekf {
+    x: StateVector,
+    p: StateMatrix,
+    noise: ProcessNoise,
+}
+
+impl Ekf {
+    /// A filter at `state` with covariance `covariance` and the given process noise.
+    pub fn new(state: StateVector, covariance: StateMatrix, noise: ProcessNoise) -> Self {
+        Self {
+            x: state,
+            p: covariance,
+            noise,
+        }
+    }
+
+    /// The process noise in use.
+    pub fn process_noise(&self) -> &ProcessNoise {
+        &self.noise
+    }
+}
+
+impl Filter for Ekf {
+    fn state(&self) -> &StateVector {
+        &self.x
+    }
+
+    fn covariance(&self) -> &StateMatrix {
+        &self.p
+    }
+
+    fn set_estimate(&mut self, state: StateVector, covariance: StateMatrix) {
+        self.x = state;
+        self.p = covariance;
+    }
+
+    fn predict(&mut self, dt: f64, control: &ControlAcceleration) -> Result<()> {
+        if !dt.is_finite() {
+            return Err(Error::NonFiniteTime { value: dt });
+        }
+        if dt < 0.0 {
+            return Err(Error::NegativeTimeStep { dt });
+        }
+        // F, J and Q from the state at the start of the step (as robot_localization).
+        let (f, j) = model::linearize(&self.x, dt);
+        let mut x = self.x;
+        for k in 0..3 {
+            if control.axes[k] {
+                x[LINEAR_ACCELERATION + k] = control.values[k];
+            }
+            if control.axes[3 + k] {
+                x[ANGULAR_VELOCITY + k] += control.values[3 + k] * dt;
+            }
+        }
+        let mut x = f * x;
+        wrap_state_angles(&mut x);
+        let mut p = sandwich(&j, &self.p);
+        let add_scaled = |p: &mut StateMatrix, q: &StateMatrix| {
+            for (a, b) in p.as_mut_slice().iter_mut().zip(q.as_slice()) {
+                *a += dt * b;
+            }
+        };
+        if self.noise.dynamic {
+            add_scaled(&mut p, &self.noise.at(&self.x));
+        } else {
+            add_scaled(&mut p, &self.noise.covariance);
+        }
+        symmetrize(&mut p);
+        if !x.as_slice().iter().all(|v| v.is_finite()) {
+            return Err(Error::NonFiniteResult {
+                step: "prediction",
+                what: "state",
+            });
+        }
+        if !p.as_slice().iter().all(|v| v.is_finite()) {
+            return Err(Error::NonFiniteResult {
+                step: "prediction",
+                what: "covariance",
+            });
+        }
+        let j_off = JACOBIAN_PATTERN
+            .iter()
+            .map(|&(r, c)| (j[(r, c)] - if r == c { 1.0 } else { 0.0 }).abs())
+            .fold(0.0, f64::max);
+        let suspect = round_off_suspect(j_off, &self.p, &p);
+        if !has_valid_correlations(&p) || (suspect && !is_positive_semidefinite(&p, N)) {
+            return Err(Error::IndefiniteCovariance { step: "prediction" });
+        }
+        self.x = x;
+        self.p = p;
+        Ok(())
+    }
+
+    fn correct(&mut self, measurement: &Measurement) -> Result<Correction> {
+        let s = measurement.sanitize();
+        let mut report = Correction {
+            outcome: Outcome::Empty,
+            fused: StateMask::NONE,
+            dropped_non_finite: s.dropped_non_finite,
+            floored_variance: s.floored_variance,
+            covariance_repaired: s.covariance_repaired,
+        };
+        let idx = s.selection.indices();
+        let m = idx.len();
+        if m == 0 {
+            return Ok(report);
+        }
+        let p = &self.p;
+        let r = &s.covariance;
+        // S = H P Hᵀ + R (top-left m×m).
+        let mut innovation_cov = StateMatrix::zeros();
+        for b in 0..m {
+            for a in 0..m {
+                innovation_cov[(a, b)] = p[(idx[a], idx[b])] + r[(a, b)];
+            }
+        }
+        let chol = cholesky(innovation_cov, m)
+            .map_err(|k| Error::InnovationNotPositiveDefinite { index: idx[k] })?;
+        // Innovation, angles wrapped.
+        let mut nu = StateVector::zeros();
+        for a in 0..m {
+            let d = s.values[a] - self.x[idx[a]];
+            nu[a] = if StateIndex::ALL[idx[a]].is_angle() {
+                wrap_angle(d)
+            } else {
+                d
+            };
+        }
+        // Mahalanobis gate: d² = ‖L⁻¹ ν‖².
+        let mut w = nu;
+        chol.forward_substitute(&mut w);
+        let d2: f64 = (0..m).map(|a| w[a] * w[a]).sum();
+        let threshold = measurement.mahalanobis_threshold;
+        if d2 >= threshold * threshold {
+            report.outcome = Outcome::Gated {
+                mahalanobis_squared: d2,
+                threshold,
+            };
+            return Ok(report);
+        }
+        // K = P Hᵀ S⁻¹: column b is Σₐ P[:, idx_a]·S⁻¹[a, b] (columns 0..m).
+        let s_inv = chol.inverse();
+        let mut k = StateMatrix::zeros();
+        for b in 0..m {
+            let mut col = k.column_mut(b);
+            for a in 0..m {
+                col.axpy(s_inv[(a, b)], &p.column(idx[a]), 1.0);
+            }
+        }
+        // x' = x + K ν.
+        let mut x = self.x;
+        for b in 0..m {
+            x.axpy(nu[b], &k.column(b), 1.0);
+        }
+        wrap_state_angles(&mut x);
+        // Joseph form: A P = P − K (H P), column c: P[:, c] − Σₐ K[:, a]·P[idx_a, c].
+        let mut ap = *p;
+        for c in 0..N {
+            let mut col = ap.column_mut(c);
+            for a in 0..m {
+                col.axpy(-p[(idx[a], c)], &k.column(a), 1.0);
+            }
+        }
+        // W = K R − A P Hᵀ (columns 0..m).
+        let mut wk = StateMatrix::zeros();
+        for b in 0..m {
+            let mut col = wk.column_mut(b);
+            col.copy_from(&ap.column(idx[b]));
+            col.neg_mut();
+            for a in 0..m {
+                col.axpy(r[(a, b)], &k.column(a), 1.0);
+            }
+        }
+        // P' = A P + W Kᵀ, column c: A P[:, c] + Σ_b W[:, b]·K[c, b].
+        let mut p_new = ap; // `ap` is not used again: the copy is elided
+        for c in 0..N {
+            let mut col = p_new.column_mut(c);
+            for b in 0..m {
+                col.axpy(k[(c, b)], &wk.column(b), 1.0);
+            }
+        }
+        symmetrize(&mut p_new);
+        if !x.as_slice().iter().all(|v| v.is_finite()) {
+            return Err(Error::NonFiniteResult {
+                step: "correction",
+                what: "state",
+            });
+        }
+        if !p_new.as_slice().iter().all(|v| v.is_finite()) {
+            return Err(Error::NonFiniteResult {
+                step: "correction",
+                what: "covariance",
+            });
+        }
+        let k_max = (0..m)
+            .map(|b| {
+                k.as_slice()[b * N..(b + 1) * N]
+                    .iter()
+                    .fold(0.0f64, |a, v| a.max(v.abs()))
+            })
+            .fold(0.0, f64::max);
+        let suspect = round_off_suspect(k_max, p, &p_new);
+        if !has_valid_correlations(&p_new) || (suspect && !is_positive_semidefinite(&p_new, N)) {
+            return Err(Error::IndefiniteCovariance { step: "correction" });
+        }
+        self.x = x;
+        self.p = p_new;
+        report.fused = s.selection.mask();
+        report.outcome = Outcome::Fused {
+            mahalanobis_squared: d2,
+        };
+        Ok(report)
+    }
+}
+
+/// Entries `(i, k)` where `J − I` can be non-zero (see [`model::jacobian`]).
+#[rustfmt::skip]
+const JACOBIAN_PATTERN: [(usize, usize); 42] = [
+    // Position rows: orientation, velocity and acceleration columns.
+    (0, 3), (0, 4), (0, 5), (0, 6), (0, 7), (0, 8), (0, 12), (0, 13), (0, 14),
+    (1, 3), (1, 4), (1, 5), (1, 6), (1, 7), (1, 8), (1, 12), (1, 13), (1, 14),
+    (2, 3), (2, 4), (2, 5), (2, 6), (2, 7), (2, 8), (2, 12), (2, 13), (2, 14),
+    // Orientation rows: roll/pitch and angular-velocity columns.
+    (3, 3), (3, 4), (3, 9), (3, 10), (3, 11),
+    (4, 3), (4, 10), (4, 11),
+    (5, 3), (5, 4), (5, 10), (5, 11),
+    // Velocity rows: acceleration columns.
+    (6, 12), (7, 13), (8, 14),
+];
+
+/// `J P Jᵀ` with `J = I + D`, `D` sparse, as column updates (nalgebra stores columns
+/// contiguously). Returns `(J P Jᵀ)ᵀ`, equal up to round-off; the caller symmetrises.
+fn sandwich(j: &StateMatrix, p: &StateMatrix) -> StateMatrix {
+    let d = |i: usize, k: usize| if i == k { j[(i, k)] - 1.0 } else { j[(i, k)] };
+    // Y = P Jᵀ: Y[:, i] = P[:, i] + Σₖ D[i, k]·P[:, k].
+    let mut y = *p;
+    for &(i, k) in &JACOBIAN_PATTERN {
+        let dik = d(i, k);
+        if dik != 0.0 {
+            y.column_mut(i).axpy(dik, &p.column(k), 1.0);
+        }
+    }
+    // (J Y)ᵀ = Yᵀ Jᵀ: the same column update on Z = Yᵀ.
+    let z = y.transpose();
+    let mut out = z;
+    for &(i, k) in &JACOBIAN_PATTERN {
+        let dik = d(i, k);
+        if dik != 0.0 {
+            out.column_mut(i).axpy(dik, &z.column(k), 1.0);
+        }
+    }
+    out
+}
+
+fn symmetrize(p: &mut StateMatrix) {
+    for i in 0..N {
+        for j in (i + 1)..N {
+            let v = 0.5 * (p[(i, j)] + p[(j, i)]);
+            p[(i, j)] = v;
+            p[(j, i)] = v;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::measurement::MeasurementKind;
+
+    fn filter() -> Ekf {
+        Ekf::new(
+            StateVector::zeros(),
+            StateMatrix::identity() * 0.5,
+            ProcessNoise::robot_localization_default(),
+        )
+    }
+
+    /// `JACOBIAN_PATTERN` holds every entry where `J` can differ from the identity.
+    #[test]
+    fn jacobian_pattern_is_complete() {
+        let x = StateVector::from_fn(|i, _| 0.37 * i as f64 - 1.3);
+        let j = model::jacobian(&x, 0.1);
+        for i in 0..N {
+            for k in 0..N {
+                let off = j[(i, k)] - if i == k { 1.0 } else { 0.0 };
+                if off != 0.0 {
+                    assert!(JACOBIAN_PATTERN.contains(&(i, k)), "({i}, {k}) = {off}");
+                }
+            }
+        }
+    }
+
+    /// The structured `J P Jᵀ` equals the dense product.
+    #[test]
+    fn sandwich_matches_dense() {
+        let x = StateVector::from_fn(|i, _| 0.1 * i as f64 - 0.4);
+        let j = model::jacobian(&x, 0.05);
+        let a = StateMatrix::from_fn(|i, k| ((i * 7 + k * 3) % 11) as f64 * 0.1);
+        let p = a * a.transpose();
+        let dense = j * p * j.transpose();
+        assert!((sandwich(&j, &p) - dense).abs().max() < 1e-12);
+    }
+
+    /// The selected-block Joseph update equals the textbook dense formulas.
+    #[test]
+    fn correction_matches_dense_formulas() {
+        let mut f = filter();
+        let a = StateMatrix::from_fn(|i, k| ((i * 5 + k * 2) % 7) as f64 * 0.05);
+        let p0 = a * a.transpose() + StateMatrix::identity() * 0.1;
+        let x0 = StateVector::from_fn(|i, _| 0.05 * i as f64);
+        f.set_estimate(x0, p0);
+        let mask = StateMask::of(&[StateIndex::Vx, StateIndex::Vyaw, StateIndex::Ax]);
+        let mut z = StateVector::zeros();
+        z[6] = 1.0;
+        z[11] = -0.2;
+        z[12] = 0.3;
+        let r_full = StateMatrix::identity() * 0.01;
+        let meas = Measurement::new(0.0, MeasurementKind::Twist, z, r_full, mask);
+        let c = f.correct(&meas).unwrap();
+        assert!(matches!(c.outcome, Outcome::Fused { .. }));
+        // Dense reference.
+        let idx = [6, 11, 12];
+        let mut h = nalgebra::SMatrix::<f64, 3, 15>::zeros();
+        for (a, &i) in idx.iter().enumerate() {
+            h[(a, i)] = 1.0;
+        }
+        let r = nalgebra::SMatrix::<f64, 3, 3>::identity() * 0.01;
+        let s = h * p0 * h.transpose() + r;
+        let k = p0 * h.transpose() * s.try_inverse().unwrap();
+        let nu = nalgebra::Vector3::new(z[6] - x0[6], z[11] - x0[11], z[12] - x0[12]);
+        let x = x0 + k * nu;
+        let g = StateMatrix::identity() - k * h;
+        let p = g * p0 * g.transpose() + k * r * k.transpose();
+        assert!((f.state() - x).abs().max() < 1e-12);
+        assert!((f.covariance() - p).abs().max() < 1e-12);
+    }
+
+    #[test]
+    fn failed_steps_leave_filter_unchanged() {
+        let mut g = filter();
+        let before = g.clone();
+        let err = g.predict(f64::NAN, &ControlAcceleration::NONE);
+        assert!(matches!(err, Err(Error::NonFiniteTime { .. })));
+        assert_eq!(g, before);
+        let err = g.predict(-1.0, &ControlAcceleration::NONE);
+        assert!(matches!(err, Err(Error::NegativeTimeStep { .. })));
+        assert_eq!(g, before);
+        // Position overflow in the prediction.
+        let mut x = StateVector::zeros();
+        x[0] = 1.7e308;
+        x[6] = 1e308;
+        let mut h = Ekf::new(
+            x,
+            StateMatrix::identity(),
+            ProcessNoise::robot_localization_default(),
+        );
+        let before = h.clone();
+        let err = h.predict(10.0, &ControlAcceleration::NONE);
+        assert!(matches!(
+            err,
+            Err(Error::NonFiniteResult {
+                step: "prediction",
+                what: "state"
+            })
+        ));
+        assert_eq!(h, before);
+        // Covariance overflow in the correction.
+        let p = StateMatrix::from_element(1e308);
+        let mut k = Ekf::new(
+            StateVector::zeros(),
+            p,
+            ProcessNoise::robot_localization_default(),
+        );
+        let before = k.clone();
+        let meas = Measurement::new(
+            0.0,
+            MeasurementKind::Twist,
+            StateVector::zeros(),
+            StateMatrix::identity(),
+            StateMask::of(&[StateIndex::Vx, StateIndex::Vy, StateIndex::Vz]),
+        );
+        let err = k.correct(&meas);
+        assert!(
+            matches!(
+                err,
+                Err(Error::NonFiniteResult {
+                    step: "correction",
+                    ..
+                }) | Err(Error::InnovationNotPositiveDefinite { .. })
+            ),
+            "{err:?}"
+        );
+        assert_eq!(k, before);
+    }
+}
