@@ -29,7 +29,7 @@ impl CounterWidth {
     /// A 64-bit counter: in practice never wraps.
     pub const BITS_64: Self = Self::of(64);
 
-    /// The counter of `bits` ∈ 1..=64 bits (checked by the callers).
+    /// The counter of `bits` ∈ 2..=64 bits (checked by the callers).
     const fn of(bits: u32) -> Self {
         Self {
             bits,
@@ -42,12 +42,12 @@ impl CounterWidth {
         }
     }
 
-    /// A counter of `bits` bits, 1 to 64.
+    /// A counter of `bits` bits, 2 to 64 (a 1-bit counter cannot tell forwards from back).
     ///
     /// # Errors
-    /// [`OdometryError::InvalidCounterWidth`] outside 1..=64.
+    /// [`OdometryError::InvalidCounterWidth`] outside 2..=64.
     pub fn new(bits: u32) -> Result<Self, OdometryError> {
-        if (1..=64).contains(&bits) {
+        if (2..=64).contains(&bits) {
             Ok(Self::of(bits))
         } else {
             Err(OdometryError::InvalidCounterWidth { bits })
@@ -128,9 +128,11 @@ mod tests {
         assert!(c63.check(Wheel::Left, i64::MAX).is_ok());
         assert!(c63.check(Wheel::Left, i64::MIN / 2).is_ok());
         assert!(c63.check(Wheel::Left, i64::MIN / 2 - 1).is_err());
-        let c1 = CounterWidth::new(1).unwrap();
-        assert!(c1.check(Wheel::Left, -1).is_ok() && c1.check(Wheel::Left, 1).is_ok());
-        assert!(c1.check(Wheel::Left, 2).is_err() && c1.check(Wheel::Left, -2).is_err());
+        assert!(CounterWidth::new(1).is_err());
+        let c2 = CounterWidth::new(2).unwrap();
+        assert!(c2.check(Wheel::Left, -2).is_ok() && c2.check(Wheel::Left, 3).is_ok());
+        assert!(c2.check(Wheel::Left, 4).is_err() && c2.check(Wheel::Left, -3).is_err());
+        assert_eq!(c2.delta(3, 0), 1);
         assert!(CounterWidth::BITS_64.check(Wheel::Left, i64::MIN).is_ok());
     }
 }

@@ -39,8 +39,8 @@ pub enum OdometryError {
         /// Why it was rejected.
         reason: &'static str,
     },
-    /// The counter width is not in 1..=64 bits.
-    #[error("invalid counter width {bits} bits: must be between 1 and 64")]
+    /// The counter width is not in 2..=64 bits.
+    #[error("invalid counter width {bits} bits: must be between 2 and 64")]
     InvalidCounterWidth {
         /// The rejected width.
         bits: u32,
@@ -54,6 +54,15 @@ pub enum OdometryError {
     /// A sample is older than the last accepted one.
     #[error("time went backwards: sample at {t} s after a sample at {previous} s")]
     TimeWentBackwards {
+        /// The timestamp of the last accepted sample.
+        previous: f64,
+        /// The rejected timestamp.
+        t: f64,
+    },
+    /// The time since the last accepted sample is not finite (both stamps are finite, but
+    /// their difference overflows).
+    #[error("time gap from {previous} s to {t} s is not finite")]
+    TimeGapTooLarge {
         /// The timestamp of the last accepted sample.
         previous: f64,
         /// The rejected timestamp.
@@ -90,7 +99,8 @@ pub enum OdometryError {
         bits: u32,
     },
     /// The tick delta since the last sample would mean a wheel speed above the configured
-    /// maximum: a corrupt count, a missed reset or a glitch, not motion.
+    /// maximum even granting one tick of quantisation: a corrupt count, a board restart or a
+    /// glitch, not motion.
     #[error(
         "implausible {wheel} jump of {ticks} ticks in {dt} s: {speed} m/s exceeds the maximum {max_speed} m/s"
     )]
@@ -106,6 +116,10 @@ pub enum OdometryError {
         /// The configured maximum wheel speed, in m/s.
         max_speed: f64,
     },
+    /// Integrating the sample would make the pose or its covariance non-finite (absurdly large
+    /// counts, typically in `f32`).
+    #[error("the step would make the pose or its covariance non-finite")]
+    NonFiniteResult,
     /// The unwrapped cumulative tick count of a wheel would overflow `i64`.
     #[error("{wheel} cumulative tick count overflows i64")]
     CountOverflow {

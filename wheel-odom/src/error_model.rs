@@ -22,9 +22,11 @@ use crate::scalar::{to_f64, to_scalar};
 ///
 /// Each step adds the *increment* of that variance, `σ_i²(D_i + |d_i|) − σ_i²(D_i)`, as
 /// independent noise on the step's wheel distances; the odometer propagates it to the pose
-/// through the step's Jacobians. Keeping the steps independent is conservative: the model never
-/// lets a systematic error cancel itself when the vehicle retraces its path, so no step ever
-/// removes uncertainty. `docs/wheel-odom.md` gives the derivation and tuning advice.
+/// through the step's Jacobians. The per-wheel distance variance is then exactly that of a
+/// constant radius error, but the cross-step correlation of such an error is not carried: on a
+/// long straight the lateral variance is two thirds of a constant error's, and on a retraced
+/// path the error is never allowed to cancel. In exchange no step ever removes uncertainty.
+/// `docs/wheel-odom.md` gives the derivation and tuning advice.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ErrorModel<T: RealField + Copy = f64> {
     left_variance_per_metre: T,

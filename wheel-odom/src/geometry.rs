@@ -53,7 +53,8 @@ impl<T: RealField + Copy> Geometry<T> {
     /// Builds a geometry, refusing any value that is zero, negative, NaN or infinite.
     ///
     /// # Errors
-    /// [`OdometryError::InvalidParameter`] naming the first bad value.
+    /// [`OdometryError::InvalidParameter`] naming the first bad value, or the derived distance
+    /// per tick (or heading change per tick) when that overflows or underflows.
     pub fn new(
         left_radius: T,
         right_radius: T,
@@ -61,13 +62,36 @@ impl<T: RealField + Copy> Geometry<T> {
         ticks_per_rev: T,
         gear_ratio: T,
     ) -> Result<Self, OdometryError> {
-        Ok(Self {
+        let g = Self {
             left_radius: positive_finite("left_radius", left_radius)?,
             right_radius: positive_finite("right_radius", right_radius)?,
             track_width: positive_finite("track_width", track_width)?,
             ticks_per_rev: positive_finite("ticks_per_rev", ticks_per_rev)?,
             gear_ratio: positive_finite("gear_ratio", gear_ratio)?,
-        })
+        };
+        // Each value can be fine on its own and the derived ones still overflow or vanish.
+        for (parameter, value) in [
+            ("left_metres_per_tick", g.left_metres_per_tick()),
+            ("right_metres_per_tick", g.right_metres_per_tick()),
+            (
+                "left_metres_per_tick / track_width",
+                g.left_metres_per_tick() / g.track_width,
+            ),
+            (
+                "right_metres_per_tick / track_width",
+                g.right_metres_per_tick() / g.track_width,
+            ),
+        ] {
+            let v = to_f64(value);
+            if !(v.is_finite() && v > 0.0) {
+                return Err(OdometryError::InvalidParameter {
+                    parameter,
+                    value: v,
+                    reason: "derived from the geometry, must be finite and greater than zero",
+                });
+            }
+        }
+        Ok(g)
     }
 
     /// The paper's vehicle: rear wheels of 0.27 m radius, 0.975 m apart, encoders of 100 ticks

@@ -7,7 +7,7 @@
 //!
 //! * [`Geometry`]: wheel radii, track width, encoder resolution and gear ratio, validated;
 //!   [`Geometry::paper_vehicle`] is the paper's car.
-//! * [`CounterWidth`]: counter wraparound of any width from 1 to 64 bits.
+//! * [`CounterWidth`]: counter wraparound of any width from 2 to 64 bits.
 //! * [`Odometer`]: validates each [`TickSample`] (time going backwards, conflicting repeats,
 //!   implausible jumps, out-of-range counts are typed [`OdometryError`]s that leave the state
 //!   untouched) and integrates it.
@@ -73,5 +73,5 @@ pub use counter::CounterWidth;
 pub use error::{OdometryError, Wheel};
 pub use error_model::ErrorModel;
 pub use geometry::Geometry;
-pub use odometer::{Odometer, OdometerConfig, TickSample};
+pub use odometer::{Odometer, OdometerConfig, TickSample, Update};
 pub use pose::{Odometry6, Pose2, Twist2, UNOBSERVED_VARIANCE, wrap_angle};

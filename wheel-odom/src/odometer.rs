@@ -26,6 +26,9 @@ impl TickSample {
     }
 }
 
+/// The largest velocity history an odometer accepts (samples).
+const MAX_VELOCITY_CAPACITY: usize = 1 << 16;
+
 /// Everything an [`Odometer`] is configured with.
 ///
 /// [`OdometerConfig::default`] is the paper's vehicle with a 32-bit counter.
@@ -40,8 +43,8 @@ pub struct OdometerConfig<T: RealField + Copy = f64> {
     pub max_wheel_speed: f64,
     /// The shortest time baseline for the velocity estimate, s.
     pub velocity_window: f64,
-    /// How many samples the velocity window can hold (allocated once; ≥ 2). At a 5 ms sample
-    /// period, 0.25 s needs 51.
+    /// How many samples the velocity window can hold (allocated once; 2 to 65 536). At a 5 ms
+    /// sample period, 0.25 s needs 51.
     pub velocity_capacity: usize,
     /// The error model driving the covariance.
     pub error_model: ErrorModel<T>,
@@ -87,6 +90,37 @@ fn propagate<T: RealField + Copy>(
     let q12 = p12 + b * p22 + noise(1, 2);
     let q22 = p22 + noise(2, 2);
     Matrix3::new(q00, q01, q02, q01, q11, q12, q02, q12, q22)
+}
+
+/// What [`Odometer::update`] did with an accepted reading.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Update {
+    /// The first reading (or the first after [`Odometer::reset`]): it fixes the reference counts.
+    Reference,
+    /// The reading was integrated (possibly a step of zero ticks).
+    Integrated,
+    /// The reading repeats the last one exactly and changed nothing.
+    Duplicate,
+}
+
+/// A candidate state after one step, checked before it is committed.
+struct Stepped<T: RealField + Copy> {
+    x: T,
+    y: T,
+    yaw_total: T,
+    covariance: Matrix3<T>,
+    rolled: (T, T),
+}
+
+impl<T: RealField + Copy> Stepped<T> {
+    fn is_finite(&self) -> bool {
+        self.x.is_finite()
+            && self.y.is_finite()
+            && self.yaw_total.is_finite()
+            && self.rolled.0.is_finite()
+            && self.rolled.1.is_finite()
+            && self.covariance.iter().all(|v| v.is_finite())
+    }
 }
 
 /// The last accepted reading, as the counter reported it.
@@ -150,11 +184,11 @@ impl<T: RealField + Copy> Odometer<T> {
                 "must be finite and greater than zero",
             );
         }
-        if config.velocity_capacity < 2 {
+        if !(2..=MAX_VELOCITY_CAPACITY).contains(&config.velocity_capacity) {
             return bad(
                 "velocity_capacity",
                 config.velocity_capacity as f64,
-                "must be at least 2",
+                "must be between 2 and 65536",
             );
         }
         let p = config.initial_pose;
@@ -205,21 +239,31 @@ impl<T: RealField + Copy> Odometer<T> {
         &self.config
     }
 
-    /// Integrates one reading.
+    /// Integrates one reading and says what it did.
     ///
-    /// The first reading fixes the reference counts and moves nothing. A reading that repeats
-    /// the last timestamp with the same counts is accepted and changes nothing.
+    /// The first reading fixes the reference counts and moves nothing ([`Update::Reference`]).
+    /// A reading that repeats the last timestamp with the same counts is accepted and changes
+    /// nothing ([`Update::Duplicate`]).
+    ///
+    /// A delta is implausible when, even granting one tick of quantisation, it would mean a
+    /// wheel faster than `max_wheel_speed`: `(|n| − 1)·q > v_max·Δt`.
     ///
     /// # Errors
     /// On any error the odometer is left exactly as it was:
     /// * [`OdometryError::NonFiniteTimestamp`]: `t` is NaN or infinite;
     /// * [`OdometryError::CountOutOfRange`]: a count cannot come from the configured counter;
     /// * [`OdometryError::TimeWentBackwards`]: `t` is older than the last accepted reading;
+    /// * [`OdometryError::TimeGapTooLarge`]: the time since the last reading is not finite;
     /// * [`OdometryError::ConflictingRepeat`]: same timestamp, different counts;
     /// * [`OdometryError::ImplausibleJump`]: a wheel would have moved faster than
     ///   `max_wheel_speed`;
-    /// * [`OdometryError::CountOverflow`]: an unwrapped total would overflow `i64`.
-    pub fn update(&mut self, sample: TickSample) -> Result<(), OdometryError> {
+    /// * [`OdometryError::CountOverflow`]: an unwrapped total would overflow `i64`;
+    /// * [`OdometryError::NonFiniteResult`]: the step would make the pose or covariance
+    ///   non-finite (only reachable with absurd counts, e.g. in `f32`).
+    ///
+    /// After a discontinuity the caller knows about — the encoder board rebooted, the clock was
+    /// set — call [`Odometer::resync`] to take a reading as the new reference.
+    pub fn update(&mut self, sample: TickSample) -> Result<Update, OdometryError> {
         let t = sample.t;
         if !t.is_finite() {
             return Err(OdometryError::NonFiniteTimestamp { t });
@@ -227,19 +271,9 @@ impl<T: RealField + Copy> Odometer<T> {
         let counter = self.config.counter;
         counter.check(Wheel::Left, sample.left)?;
         counter.check(Wheel::Right, sample.right)?;
-        let reading = LastReading {
-            t,
-            left: sample.left,
-            right: sample.right,
-        };
         let Some(last) = self.last else {
-            self.last = Some(reading);
-            self.window.push(WindowSample {
-                t,
-                left: 0,
-                right: 0,
-            });
-            return Ok(());
+            self.set_reference(sample);
+            return Ok(Update::Reference);
         };
         let dt = t - last.t;
         if dt < 0.0 {
@@ -248,11 +282,17 @@ impl<T: RealField + Copy> Odometer<T> {
                 t,
             });
         }
+        if !dt.is_finite() {
+            return Err(OdometryError::TimeGapTooLarge {
+                previous: last.t,
+                t,
+            });
+        }
         let dticks_l = counter.delta(last.left, sample.left);
         let dticks_r = counter.delta(last.right, sample.right);
         if dt == 0.0 {
             return if dticks_l == 0 && dticks_r == 0 {
-                Ok(())
+                Ok(Update::Duplicate)
             } else {
                 Err(OdometryError::ConflictingRepeat {
                     t,
@@ -264,17 +304,19 @@ impl<T: RealField + Copy> Odometer<T> {
             };
         }
 
-        let d_l = to_scalar::<T>(dticks_l as f64) * self.metres_per_tick.0;
-        let d_r = to_scalar::<T>(dticks_r as f64) * self.metres_per_tick.1;
-        for (wheel, ticks, d) in [(Wheel::Left, dticks_l, d_l), (Wheel::Right, dticks_r, d_r)] {
-            let speed = to_f64(d.abs()) / dt;
-            if speed > self.config.max_wheel_speed {
+        let (q_l, q_r) = self.metres_per_tick;
+        let max_speed = self.config.max_wheel_speed;
+        for (wheel, ticks, q) in [(Wheel::Left, dticks_l, q_l), (Wheel::Right, dticks_r, q_r)] {
+            let q = to_f64(q);
+            let n = ticks.unsigned_abs() as f64;
+            let (excess, allowed) = ((n - 1.0).max(0.0) * q, max_speed * dt);
+            if excess > allowed || excess.is_nan() || allowed.is_nan() {
                 return Err(OdometryError::ImplausibleJump {
                     wheel,
                     ticks,
                     dt,
-                    speed,
-                    max_speed: self.config.max_wheel_speed,
+                    speed: n * q / dt,
+                    max_speed,
                 });
             }
         }
@@ -291,39 +333,92 @@ impl<T: RealField + Copy> Odometer<T> {
                 wheel: Wheel::Right,
             })?;
 
-        // Every check has passed: from here on nothing fails. A sample with no tick on either
-        // wheel (most samples at walking speed and 5 ms) moves nothing and adds no noise.
+        // A sample with no tick on either wheel (most samples at walking speed and 5 ms) moves
+        // nothing and adds no noise.
         if dticks_l != 0 || dticks_r != 0 {
-            self.integrate(d_l, d_r, (ticks_l, ticks_r));
+            let d_l = to_scalar::<T>(dticks_l as f64) * q_l;
+            let d_r = to_scalar::<T>(dticks_r as f64) * q_r;
+            let step = self.integrate(d_l, d_r, (ticks_l, ticks_r));
+            if !step.is_finite() {
+                return Err(OdometryError::NonFiniteResult);
+            }
+            // Every check has passed: commit.
+            self.x = step.x;
+            self.y = step.y;
+            self.yaw_total = step.yaw_total;
+            self.covariance = step.covariance;
+            self.rolled = step.rolled;
         }
         self.ticks = (ticks_l, ticks_r);
-        self.last = Some(reading);
+        self.last = Some(LastReading {
+            t,
+            left: sample.left,
+            right: sample.right,
+        });
         self.window.push(WindowSample {
             t,
             left: ticks_l,
             right: ticks_r,
         });
+        Ok(Update::Integrated)
+    }
+
+    /// Takes `sample` as the new reference without moving: the pose, its covariance and the
+    /// distances rolled are kept, the velocity history is dropped.
+    ///
+    /// Use it after a discontinuity of the counts or of the clock that the caller has detected
+    /// (the encoder board restarted, its sequence number jumped, the clock was reset), where
+    /// [`Odometer::update`] would keep refusing samples as jumps or as going back in time.
+    ///
+    /// # Errors
+    /// [`OdometryError::NonFiniteTimestamp`] or [`OdometryError::CountOutOfRange`]; the
+    /// odometer is then left as it was.
+    pub fn resync(&mut self, sample: TickSample) -> Result<(), OdometryError> {
+        if !sample.t.is_finite() {
+            return Err(OdometryError::NonFiniteTimestamp { t: sample.t });
+        }
+        self.config.counter.check(Wheel::Left, sample.left)?;
+        self.config.counter.check(Wheel::Right, sample.right)?;
+        self.window.clear();
+        self.set_reference(sample);
         Ok(())
     }
 
-    /// Moves the pose along the step's arc and propagates the covariance (infallible).
+    /// Makes `sample` the reading that the next deltas are taken from (validated by the caller).
+    fn set_reference(&mut self, sample: TickSample) {
+        self.last = Some(LastReading {
+            t: sample.t,
+            left: sample.left,
+            right: sample.right,
+        });
+        self.window.push(WindowSample {
+            t: sample.t,
+            left: self.ticks.0,
+            right: self.ticks.1,
+        });
+    }
+
+    /// The state after moving along the step's arc, with the propagated covariance; nothing is
+    /// committed here.
     ///
     /// The heading after the step is computed from the unwrapped tick totals, not summed step by
-    /// step, so it carries no accumulated rounding: `ψ = ψ₀ + (q_r·n_r − q_l·n_l)/W`.
-    fn integrate(&mut self, d_l: T, d_r: T, totals: (i64, i64)) {
+    /// step, so it carries no accumulated rounding: `ψ = ψ₀ + (q_r·N_r − q_l·N_l)/W`.
+    fn integrate(&self, d_l: T, d_r: T, totals: (i64, i64)) -> Stepped<T> {
         let step = ArcStep::from_wheels(d_l, d_r, self.config.geometry.track_width());
         let m = step.displace(self.yaw_total);
         let (var_l, var_r) =
             self.config
                 .error_model
                 .step_variances(self.rolled.0, self.rolled.1, d_l, d_r);
-        self.covariance = propagate(&self.covariance, &m, var_l, var_r);
-        self.x += m.delta.x;
-        self.y += m.delta.y;
         let (k_l, k_r) = self.yaw_per_tick;
-        self.yaw_total = self.config.initial_pose.yaw
-            + (to_scalar::<T>(totals.1 as f64) * k_r - to_scalar::<T>(totals.0 as f64) * k_l);
-        self.rolled = (self.rolled.0 + d_l.abs(), self.rolled.1 + d_r.abs());
+        Stepped {
+            x: self.x + m.delta.x,
+            y: self.y + m.delta.y,
+            yaw_total: self.config.initial_pose.yaw
+                + (to_scalar::<T>(totals.1 as f64) * k_r - to_scalar::<T>(totals.0 as f64) * k_l),
+            covariance: propagate(&self.covariance, &m, var_l, var_r),
+            rolled: (self.rolled.0 + d_l.abs(), self.rolled.1 + d_r.abs()),
+        }
     }
 
     /// The current pose, yaw wrapped to (−π, π].

@@ -41,16 +41,25 @@ pub fn wrap_angle<T: RealField + Copy>(a: T) -> T {
     if !a.is_finite() {
         return a;
     }
-    let two_pi = T::two_pi();
+    let (pi, two_pi) = (T::pi(), T::two_pi());
+    if a > -pi && a <= pi {
+        return a;
+    }
     // a − 2π·⌊a/2π⌋ ∈ [0, 2π); shift the upper half down.
     let mut w = a - two_pi * (a / two_pi).floor();
-    if w > T::pi() {
+    if w > pi {
         w -= two_pi;
     }
-    if w <= -T::pi() {
+    if w <= -pi {
         w += two_pi;
     }
-    w
+    if w > -pi && w <= pi {
+        return w;
+    }
+    // |a| so large that the reduction above lost all precision: fall back on atan2, whose
+    // result is in [−π, π]; −π is the same angle as π.
+    let w = a.sin().atan2(a.cos());
+    if w <= -pi { pi } else { w }
 }
 
 /// Body-frame speed of the axle centre and yaw rate, estimated over the velocity window.
@@ -151,6 +160,10 @@ mod tests {
         assert!((wrap_angle(3.0 * PI).abs() - PI).abs() < 1e-12);
         assert!((wrap_angle(-0.5 - 4.0 * PI) + 0.5).abs() < 1e-12);
         assert_eq!(wrap_angle(0.25), 0.25);
+        for a in [1.3e17, 1e18, -7.7e300, 2.5e15] {
+            let w = wrap_angle(a);
+            assert!(w > -PI && w <= PI, "wrap({a}) = {w}");
+        }
         for k in -50..50 {
             let w = wrap_angle(0.1 * k as f64 + 0.05);
             assert!(w > -PI && w <= PI);

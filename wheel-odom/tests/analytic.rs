@@ -4,18 +4,9 @@
 mod common;
 
 use approx::assert_relative_eq;
-use common::{TICK, TRACK, drive, odometer};
+use common::{TICK, TRACK, circle_end, drive, odometer, on_the_circle};
 use core::f64::consts::PI;
 use wheel_odom::{Odometer, OdometerConfig, TickSample};
-
-/// Final pose of a constant-curvature arc with `total_l`, `total_r` ticks: on the circle of
-/// radius R_c centred at (0, R_c).
-fn circle_end(total_l: i64, total_r: i64) -> (f64, f64, f64) {
-    let (dl, dr) = (total_l as f64 * TICK, total_r as f64 * TICK);
-    let yaw = (dr - dl) / TRACK;
-    let rc = TRACK / 2.0 * (dr + dl) / (dr - dl);
-    (rc * yaw.sin(), rc * (1.0 - yaw.cos()), yaw)
-}
 
 #[test]
 fn constant_curvature_lands_on_the_analytic_circle_for_any_number_of_steps() {
@@ -24,16 +15,16 @@ fn constant_curvature_lands_on_the_analytic_circle_for_any_number_of_steps() {
         for &steps in &[1usize, 2, 7, 100, 1000, 5000] {
             let mut odom = odometer();
             drive(&mut odom, &vec![(nl, nr); steps]);
-            let (x, y, yaw) = circle_end(nl * steps as i64, nr * steps as i64);
+            let (total_l, total_r) = (nl * steps as i64, nr * steps as i64);
+            let (x, y, yaw) = circle_end(total_l, total_r);
             let p = odom.pose();
             assert!(
-                (p.x - x).abs() < 1e-9 && (p.y - y).abs() < 1e-9,
+                on_the_circle(p.x, p.y, total_l, total_r),
                 "({nl}, {nr}) × {steps}: ({}, {}) vs ({x}, {y})",
                 p.x,
                 p.y
             );
             assert_relative_eq!(odom.yaw_unwrapped(), yaw, epsilon = 1e-12);
-            // The distance to the circle's centre is the radius all along.
         }
     }
 }

@@ -3,7 +3,7 @@
 
 mod common;
 
-use common::{TICK, TRACK, drive, odometer};
+use common::{TICK, TRACK, drive, odometer, on_the_circle};
 
 /// One step of the paper's eqs. (26)–(33) exactly as printed.
 fn paper_step(pose: (f64, f64, f64), dl: f64, dr: f64) -> (f64, f64, f64) {
@@ -18,24 +18,26 @@ fn paper_step(pose: (f64, f64, f64), dl: f64, dr: f64) -> (f64, f64, f64) {
 #[test]
 fn printed_eq30_misses_the_quarter_circle_and_the_corrected_form_does_not() {
     // Left 2, right 3 ticks per step: R_c = 2.4375 m; 90 steps turn ≈ 1.566 rad.
-    let steps = 90;
+    let steps: i64 = 90;
     let rc = TRACK / 2.0 * 5.0;
     let mut paper = (0.0, 0.0, 0.0);
     for _ in 0..steps {
         paper = paper_step(paper, 2.0 * TICK, 3.0 * TICK);
     }
+    let (total_l, total_r) = (2 * steps, 3 * steps);
+    // The very check the analytic tests apply fails for the printed equation …
+    assert!(!on_the_circle(paper.0, paper.1, total_l, total_r));
+    // … and by a lot: NOTES item 1 says about 4.3 cm after a quarter circle.
     let yaw = steps as f64 * TICK / TRACK;
     let (x, y) = (rc * yaw.sin(), rc * (1.0 - yaw.cos()));
     let paper_error = ((paper.0 - x).powi(2) + (paper.1 - y).powi(2)).sqrt();
-    // NOTES item 1: about 4.3 cm off after a quarter circle.
     assert!(
         paper_error > 0.04,
         "the printed eq. 30 is only {paper_error} m off"
     );
 
     let mut odom = odometer();
-    drive(&mut odom, &vec![(2, 3); steps]);
+    drive(&mut odom, &vec![(2, 3); steps as usize]);
     let p = odom.pose();
-    let ours = ((p.x - x).powi(2) + (p.y - y).powi(2)).sqrt();
-    assert!(ours < 1e-9, "corrected form is {ours} m off");
+    assert!(on_the_circle(p.x, p.y, total_l, total_r));
 }

@@ -121,10 +121,10 @@ proptest! {
     }
 
     /// No input sequence makes it panic; outputs stay finite and a refused sample changes
-    /// nothing.
+    /// nothing — in `f64` and in `f32`.
     #[test]
     fn no_input_sequence_panics(
-        bits in 1u32..=64,
+        bits in 2u32..=64,
         max_speed in prop_oneof![Just(f64::INFINITY), 0.001f64..100.0],
         samples in prop::collection::vec(
             (
@@ -141,32 +141,43 @@ proptest! {
             0..60,
         ),
     ) {
-        let mut odom: Odometer = Odometer::new(OdometerConfig {
-            counter: CounterWidth::new(bits).unwrap(),
-            max_wheel_speed: max_speed,
-            ..OdometerConfig::default()
-        })
-        .unwrap();
-        for (t, l, r) in samples {
-            let before = (odom.pose(), odom.covariance(), odom.twist(), odom.time());
-            match odom.update(TickSample::new(t, l, r)) {
-                Ok(()) => {}
-                Err(_) => {
-                    let after = (odom.pose(), odom.covariance(), odom.twist(), odom.time());
-                    // Compare bit patterns so NaN-free equality is exact.
-                    prop_assert_eq!(format!("{before:?}"), format!("{after:?}"));
-                }
-            }
-            let p = odom.pose();
-            prop_assert!(p.x.is_finite() && p.y.is_finite() && p.yaw.is_finite());
-            prop_assert!(odom.covariance().iter().all(|v| v.is_finite()));
-            let tw = odom.twist();
-            prop_assert!(tw.v.is_finite() && tw.omega.is_finite());
-            prop_assert!(tw.covariance.iter().all(|v| v.is_finite()));
-            let f = odom.odometry();
-            prop_assert!(f.pose_covariance.iter().chain(f.twist_covariance.iter()).all(|v| v.is_finite()));
-        }
+        check_never_panics::<f64>(bits, max_speed, &samples)?;
+        check_never_panics::<f32>(bits, max_speed, &samples)?;
     }
+}
+
+fn check_never_panics<T: nalgebra::RealField + Copy>(
+    bits: u32,
+    max_speed: f64,
+    samples: &[(f64, i64, i64)],
+) -> Result<(), TestCaseError> {
+    let mut odom: Odometer<T> = Odometer::new(OdometerConfig {
+        counter: CounterWidth::new(bits).unwrap(),
+        max_wheel_speed: max_speed,
+        ..OdometerConfig::default()
+    })
+    .unwrap();
+    for &(t, l, r) in samples {
+        let before = format!("{odom:?}");
+        if odom.update(TickSample::new(t, l, r)).is_err() {
+            prop_assert_eq!(&before, &format!("{odom:?}"));
+        }
+        let p = odom.pose();
+        prop_assert!(p.x.is_finite() && p.y.is_finite() && p.yaw.is_finite());
+        prop_assert!(p.yaw > -T::pi() && p.yaw <= T::pi());
+        prop_assert!(odom.covariance().iter().all(|v| v.is_finite()));
+        let tw = odom.twist();
+        prop_assert!(tw.v.is_finite() && tw.omega.is_finite());
+        prop_assert!(tw.covariance.iter().all(|v| v.is_finite()));
+        let f = odom.odometry();
+        prop_assert!(
+            f.pose_covariance
+                .iter()
+                .chain(f.twist_covariance.iter())
+                .all(|v| v.is_finite())
+        );
+    }
+    Ok(())
 }
 
 #[test]

@@ -1,20 +1,14 @@
 //! Bad input is refused with a typed error and leaves the odometer exactly as it was.
 
 use wheel_odom::{
-    CounterWidth, ErrorModel, Geometry, Odometer, OdometerConfig, OdometryError, TickSample, Wheel,
+    CounterWidth, ErrorModel, Geometry, Odometer, OdometerConfig, OdometryError, TickSample,
+    Update, Wheel,
 };
 
-/// Everything observable about an odometer, for before/after comparisons.
+/// Everything about an odometer, internal state included (its `Debug` form), for
+/// before/after comparisons.
 fn snapshot(o: &Odometer) -> String {
-    format!(
-        "{:?} {:?} {:?} {:?} {:?} {:?}",
-        o.pose(),
-        o.yaw_unwrapped(),
-        o.covariance(),
-        o.twist(),
-        o.time(),
-        o.distance_rolled()
-    )
+    format!("{o:?}")
 }
 
 fn running() -> Odometer {
@@ -156,4 +150,84 @@ fn fusion_output_marks_unobserved_axes() {
     assert_eq!(f.twist[0], o.twist().v);
     assert_eq!(f.t, o.time().unwrap());
     assert_eq!(f.pose_covariance, f.pose_covariance.transpose());
+}
+
+#[test]
+fn geometry_whose_derived_values_overflow_is_refused() {
+    for (args, name) in [
+        ([1e308, 1e308, 0.975, 100.0, 1.0], "left_metres_per_tick"),
+        ([0.27, 0.27, 0.975, 1e-310, 1.0], "left_metres_per_tick"),
+        (
+            [0.27, 0.27, 1e-320, 100.0, 1.0],
+            "left_metres_per_tick / track_width",
+        ),
+    ] {
+        match Geometry::new(args[0], args[1], args[2], args[3], args[4]) {
+            Err(OdometryError::InvalidParameter { parameter, .. }) => assert_eq!(parameter, name),
+            other => panic!("{args:?}: expected an error, got {other:?}"),
+        }
+    }
+}
+
+#[test]
+fn a_time_gap_that_overflows_is_refused() {
+    let mut o: Odometer = Odometer::new(OdometerConfig::default()).unwrap();
+    o.update(TickSample::new(-1e308, 0, 0)).unwrap();
+    let before = snapshot(&o);
+    assert!(matches!(
+        o.update(TickSample::new(1e308, 0, 0)),
+        Err(OdometryError::TimeGapTooLarge { .. })
+    ));
+    assert_eq!(snapshot(&o), before);
+}
+
+#[test]
+fn the_jump_check_grants_one_tick_of_quantisation() {
+    // One tick 2.5 ms after the last sample is 6.8 m/s on paper, but a single tick can arrive
+    // at any time: accepted. Three ticks (two beyond quantisation: 13.6 m/s) are not.
+    let mut o: Odometer = Odometer::new(OdometerConfig::default()).unwrap();
+    assert_eq!(o.update(TickSample::new(0.0, 0, 0)), Ok(Update::Reference));
+    assert_eq!(
+        o.update(TickSample::new(0.0025, 1, 1)),
+        Ok(Update::Integrated)
+    );
+    assert!(matches!(
+        o.update(TickSample::new(0.005, 4, 1)),
+        Err(OdometryError::ImplausibleJump {
+            wheel: Wheel::Left,
+            ticks: 3,
+            ..
+        })
+    ));
+    assert_eq!(
+        o.update(TickSample::new(0.0025, 1, 1)),
+        Ok(Update::Duplicate)
+    );
+}
+
+#[test]
+fn resync_recovers_from_a_board_restart_and_a_clock_jump() {
+    let mut o: Odometer = Odometer::new(OdometerConfig::default()).unwrap();
+    for k in 0..=200i64 {
+        o.update(TickSample::new(k as f64 * 0.005, k / 4, k / 4))
+            .unwrap();
+    }
+    let pose = o.pose();
+    // The board restarts: its counts are back at 0, a jump of −50 ticks in 5 ms.
+    assert!(o.update(TickSample::new(1.005, 0, 0)).is_err());
+    o.resync(TickSample::new(1.005, 0, 0)).unwrap();
+    assert_eq!(o.pose(), pose);
+    o.update(TickSample::new(1.010, 1, 1)).unwrap();
+    assert!(o.pose().x > pose.x);
+    // The clock is set back: time went backwards, then resync at the new time.
+    assert!(o.update(TickSample::new(0.5, 1, 1)).is_err());
+    o.resync(TickSample::new(0.5, 1, 1)).unwrap();
+    o.update(TickSample::new(0.505, 2, 2)).unwrap();
+    // The velocity history restarted at the resync: the baseline is one sample.
+    assert!((o.twist().baseline - 0.005).abs() < 1e-12);
+    // resync validates its sample too.
+    let before = snapshot(&o);
+    assert!(o.resync(TickSample::new(f64::NAN, 2, 2)).is_err());
+    assert!(o.resync(TickSample::new(1.0, i64::MAX, 2)).is_err());
+    assert_eq!(snapshot(&o), before);
 }

@@ -43,7 +43,7 @@ struct Args {
     /// Encoder revolutions per wheel revolution.
     #[arg(long, default_value_t = 1.0)]
     gear_ratio: f64,
-    /// Width of the hardware counters, bits (1–64).
+    /// Width of the hardware counters, bits (2–64).
     #[arg(long, default_value_t = 32)]
     counter_bits: u32,
     /// Highest believable wheel speed, m/s; faster jumps are rejected.
@@ -67,6 +67,11 @@ struct Args {
     /// Stop at the first bad row (exit code 1) instead of skipping it.
     #[arg(long)]
     strict: bool,
+    /// After this many consecutive rows refused as jumps or as going back in time, take the
+    /// next such row as a new reference (an encoder board restart, a clock reset) instead of
+    /// refusing the rest of the log; 0 never does.
+    #[arg(long, default_value_t = 0, value_name = "N")]
+    resync_after: u32,
     /// Replay the built-in sample drive instead of reading stdin, and compare the end pose with
     /// the drive's known end.
     #[arg(long)]
@@ -187,7 +192,7 @@ fn write_row(out: &mut impl Write, odom: &Odometer) -> io::Result<()> {
     let c = odom.covariance();
     writeln!(
         out,
-        "{},{},{},{},{},{},{},{},{},{},{},{}",
+        "{:?},{:?},{:?},{:?},{:?},{:?},{:?},{:?},{:?},{:?},{:?},{:?}",
         odom.time().unwrap_or(0.0),
         p.x,
         p.y,
@@ -209,28 +214,60 @@ struct Summary {
     rows: usize,
     accepted: usize,
     skipped: usize,
+    resyncs: usize,
 }
 
-/// Replays `(line number, line)` pairs; stops at the first bad row when `strict`.
+/// How bad rows are handled.
+#[derive(Debug, Clone, Copy)]
+struct Policy {
+    strict: bool,
+    resync_after: u32,
+}
+
+/// Replays `(line number, line)` pairs; a line that could not be read is `Err(reason)`.
 /// Returns the summary, or the line and reason of the row that stopped a strict run.
-fn replay<'a>(
+fn replay(
     odom: &mut Odometer,
     columns: Columns,
-    lines: impl Iterator<Item = (usize, &'a str)>,
-    strict: bool,
+    lines: impl Iterator<Item = (usize, Result<String, String>)>,
+    policy: Policy,
     out: &mut impl Write,
     errors: &mut impl Write,
 ) -> io::Result<Result<Summary, (usize, RowError)>> {
     let mut summary = Summary::default();
+    let mut refused_in_a_row = 0u32;
     for (number, line) in lines {
-        if line.trim().is_empty() {
+        if line.as_ref().is_ok_and(|l| l.trim().is_empty()) {
             continue;
         }
         summary.rows += 1;
-        let result = columns
-            .parse(line)
-            .map_err(RowError::Parse)
-            .and_then(|s| odom.update(s).map_err(RowError::Odometry));
+        let sample = line
+            .and_then(|l| columns.parse(&l))
+            .map_err(RowError::Parse);
+        let result = sample.and_then(|s| match odom.update(s) {
+            Ok(_) => {
+                refused_in_a_row = 0;
+                Ok(())
+            }
+            Err(
+                e @ (OdometryError::ImplausibleJump { .. }
+                | OdometryError::TimeWentBackwards { .. }),
+            ) if policy.resync_after > 0 && refused_in_a_row >= policy.resync_after => {
+                odom.resync(s).map_err(RowError::Odometry)?;
+                refused_in_a_row = 0;
+                summary.resyncs += 1;
+                // Reported, but the row is accepted as the new reference.
+                let _ = writeln!(errors, "line {number}: resynchronised after {e}");
+                Ok(())
+            }
+            Err(e) => {
+                refused_in_a_row = refused_in_a_row.saturating_add(u32::from(matches!(
+                    e,
+                    OdometryError::ImplausibleJump { .. } | OdometryError::TimeWentBackwards { .. }
+                )));
+                Err(RowError::Odometry(e))
+            }
+        });
         match result {
             Ok(()) => {
                 summary.accepted += 1;
@@ -238,7 +275,7 @@ fn replay<'a>(
             }
             Err(e) => {
                 writeln!(errors, "line {number}: {e}")?;
-                if strict {
+                if policy.strict {
                     return Ok(Err((number, e)));
                 }
                 summary.skipped += 1;
@@ -246,6 +283,38 @@ fn replay<'a>(
         }
     }
     Ok(Ok(summary))
+}
+
+/// Lines of `input` as `(line number, text)`, one at a time; a line that is not UTF-8 is an
+/// `Err` for that line only. Line endings (`\n` or `\r\n`) are removed.
+fn numbered_lines(
+    mut input: impl BufRead,
+) -> impl Iterator<Item = (usize, Result<String, String>)> {
+    let mut number = 0;
+    let mut buf = Vec::new();
+    std::iter::from_fn(move || {
+        buf.clear();
+        match input.read_until(b'\n', &mut buf) {
+            Ok(0) => None,
+            Ok(_) => {
+                number += 1;
+                while buf.last().is_some_and(|&b| b == b'\n' || b == b'\r') {
+                    buf.pop();
+                }
+                let line = String::from_utf8(buf.clone()).map_err(|e| {
+                    format!(
+                        "not valid UTF-8 (byte {})",
+                        e.utf8_error().valid_up_to() + 1
+                    )
+                });
+                Some((number, line))
+            }
+            Err(e) => {
+                number += 1;
+                Some((number, Err(format!("read error: {e}"))))
+            }
+        }
+    })
 }
 
 fn run(args: &Args) -> Result<ExitCode, String> {
@@ -276,41 +345,32 @@ fn run(args: &Args) -> Result<ExitCode, String> {
     };
     let mut stderr = io::stderr().lock();
 
+    let policy = Policy {
+        strict: args.strict,
+        resync_after: args.resync_after,
+    };
     let outcome = if args.sample {
-        let text: Vec<String> = ticks
-            .iter()
-            .map(|(t, l, r)| format!("{t},{l},{r}"))
-            .collect();
         let columns = Columns::from_header("t,left,right")?;
         write_header(&mut out).map_err(|e| e.to_string())?;
-        let lines = text.iter().enumerate().map(|(i, s)| (i + 2, s.as_str()));
-        replay(
-            &mut odom,
-            columns,
-            lines,
-            args.strict,
-            &mut out,
-            &mut stderr,
-        )
+        let lines = ticks
+            .iter()
+            .enumerate()
+            .map(|(i, (t, l, r))| (i + 2, Ok(format!("{t},{l},{r}"))));
+        replay(&mut odom, columns, lines, policy, &mut out, &mut stderr)
     } else {
-        let input: Vec<String> = BufReader::new(io::stdin().lock())
-            .lines()
-            .collect::<Result<_, _>>()
-            .map_err(|e| format!("reading stdin: {e}"))?;
-        let mut numbered = input.iter().enumerate().map(|(i, s)| (i + 1, s.as_str()));
-        let Some((_, header)) = numbered.by_ref().find(|(_, s)| !s.trim().is_empty()) else {
-            return Err("empty input: expected a header `t,left,right`".into());
+        let mut lines = numbered_lines(BufReader::new(io::stdin().lock()));
+        let header = loop {
+            match lines.next() {
+                None => return Err("empty input: expected a header `t,left,right`".into()),
+                Some((_, Ok(l))) if l.trim().is_empty() => continue,
+                Some((n, Ok(l))) => break (n, l),
+                Some((n, Err(e))) => return Err(format!("line {n}: header {e}")),
+            }
         };
-        let columns = Columns::from_header(header)?;
+        // A spreadsheet may start the file with a byte-order mark.
+        let columns = Columns::from_header(header.1.trim_start_matches('\u{feff}'))?;
         write_header(&mut out).map_err(|e| e.to_string())?;
-        replay(
-            &mut odom,
-            columns,
-            numbered,
-            args.strict,
-            &mut out,
-            &mut stderr,
-        )
+        replay(&mut odom, columns, lines, policy, &mut out, &mut stderr)
     }
     .map_err(|e| format!("writing output: {e}"))?;
     out.flush().map_err(|e| format!("writing output: {e}"))?;
@@ -325,12 +385,17 @@ fn run(args: &Args) -> Result<ExitCode, String> {
     let p = odom.pose();
     let (dl, dr) = odom.distance_rolled();
     let c = odom.covariance();
+    if summary.rows > 0 && summary.accepted == 0 {
+        eprintln!("error: none of the {} rows was accepted", summary.rows);
+        return Ok(ExitCode::from(1));
+    }
     eprintln!(
-        "{} rows: {} accepted, {} skipped; end pose x = {:.4} m, y = {:.4} m, yaw = {:.4} rad \
+        "{} rows: {} accepted, {} skipped, {} resynchronisations; end pose x = {:.4} m, y = {:.4} m, yaw = {:.4} rad \
          (unwrapped {:.4}); wheels rolled {:.2} m / {:.2} m; 1-sigma x {:.3} m, y {:.3} m, yaw {:.4} rad",
         summary.rows,
         summary.accepted,
         summary.skipped,
+        summary.resyncs,
         p.x,
         p.y,
         p.yaw,
@@ -369,18 +434,28 @@ fn main() -> ExitCode {
 mod tests {
     use super::*;
 
-    fn replay_text(input: &str, strict: bool) -> (String, String, Result<Summary, usize>) {
+    fn replay_with(input: &[u8], policy: Policy) -> (String, String, Result<Summary, usize>) {
         let mut odom: Odometer = Odometer::new(OdometerConfig::default()).unwrap();
-        let mut lines = input.lines().enumerate().map(|(i, s)| (i + 1, s));
+        let mut lines = numbered_lines(input);
         let (_, header) = lines.next().unwrap();
-        let columns = Columns::from_header(header).unwrap();
+        let columns = Columns::from_header(header.unwrap().trim_start_matches('\u{feff}')).unwrap();
         let (mut out, mut err) = (Vec::new(), Vec::new());
         write_header(&mut out).unwrap();
-        let r = replay(&mut odom, columns, lines, strict, &mut out, &mut err).unwrap();
+        let r = replay(&mut odom, columns, lines, policy, &mut out, &mut err).unwrap();
         (
             String::from_utf8(out).unwrap(),
             String::from_utf8(err).unwrap(),
             r.map_err(|(line, _)| line),
+        )
+    }
+
+    fn replay_text(input: &str, strict: bool) -> (String, String, Result<Summary, usize>) {
+        replay_with(
+            input.as_bytes(),
+            Policy {
+                strict,
+                resync_after: 0,
+            },
         )
     }
 
@@ -394,7 +469,8 @@ mod tests {
             Ok(Summary {
                 rows: 6,
                 accepted: 3,
-                skipped: 3
+                skipped: 3,
+                resyncs: 0
             })
         );
         let lines: Vec<&str> = err.lines().collect();
@@ -424,6 +500,56 @@ mod tests {
         assert_eq!(summary, Err(4));
         assert_eq!(err.lines().count(), 1);
         assert_eq!(out.lines().count(), 3);
+    }
+
+    #[test]
+    fn crlf_bom_and_a_non_utf8_row_are_handled_row_by_row() {
+        let mut input =
+            b"\xef\xbb\xbft,left,right\r\n0,0,0\r\n0.005,1,\xff\r\n0.01,1,1\r\n".to_vec();
+        input.extend_from_slice(b"\n");
+        let (out, err, summary) = replay_with(
+            &input,
+            Policy {
+                strict: false,
+                resync_after: 0,
+            },
+        );
+        assert_eq!(summary.unwrap().accepted, 2);
+        assert!(err.starts_with("line 3: not valid UTF-8"), "{err}");
+        assert_eq!(out.lines().count(), 3);
+    }
+
+    #[test]
+    fn resync_after_n_refused_rows_recovers_from_a_board_restart() {
+        let mut input = String::from("t,left,right\n");
+        for k in 0..=100 {
+            input.push_str(&format!(
+                "{},{},{}\n",
+                k as f64 * 0.005,
+                1000 + k / 3,
+                1000 + k / 3
+            ));
+        }
+        // The board restarts at 0; five samples are refused, the next is the new reference.
+        for k in 101..=120 {
+            input.push_str(&format!(
+                "{},{},{}\n",
+                k as f64 * 0.005,
+                (k - 101) / 3,
+                (k - 101) / 3
+            ));
+        }
+        let policy = Policy {
+            strict: false,
+            resync_after: 5,
+        };
+        let (_, err, summary) = replay_with(input.as_bytes(), policy);
+        let summary = summary.unwrap();
+        assert_eq!((summary.skipped, summary.resyncs), (5, 1), "{err}");
+        assert!(err.lines().nth(5).unwrap().contains("resynchronised"));
+        // Without the policy every later row is refused.
+        let (_, _, strictless) = replay_text(&input, false);
+        assert_eq!(strictless.unwrap().skipped, 20);
     }
 
     #[test]

@@ -28,3 +28,18 @@ pub fn drive(odom: &mut Odometer, deltas: &[(i64, i64)]) {
             .expect("valid sample");
     }
 }
+
+/// The end pose of a constant-curvature arc of `total_l`, `total_r` ticks from the origin: on
+/// the circle of radius R_c centred at (0, R_c).
+pub fn circle_end(total_l: i64, total_r: i64) -> (f64, f64, f64) {
+    let (dl, dr) = (total_l as f64 * TICK, total_r as f64 * TICK);
+    let yaw = (dr - dl) / TRACK;
+    let rc = TRACK / 2.0 * (dr + dl) / (dr - dl);
+    (rc * yaw.sin(), rc * (1.0 - yaw.cos()), yaw)
+}
+
+/// The circle check of the analytic tests: within 1e-9 m of the analytic end point.
+pub fn on_the_circle(x: f64, y: f64, total_l: i64, total_r: i64) -> bool {
+    let (cx, cy, _) = circle_end(total_l, total_r);
+    (x - cx).abs() < 1e-9 && (y - cy).abs() < 1e-9
+}
