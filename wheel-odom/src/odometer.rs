@@ -113,13 +113,27 @@ struct Stepped<T: RealField + Copy> {
 }
 
 impl<T: RealField + Copy> Stepped<T> {
+    /// Whether every value is finite: `v·0` is 0 for a finite `v` and NaN otherwise, so the sum
+    /// is 0 exactly when all are finite (one branch instead of fourteen).
     fn is_finite(&self) -> bool {
-        self.x.is_finite()
-            && self.y.is_finite()
-            && self.yaw_total.is_finite()
-            && self.rolled.0.is_finite()
-            && self.rolled.1.is_finite()
-            && self.covariance.iter().all(|v| v.is_finite())
+        let zero = T::zero();
+        let c = &self.covariance;
+        let sum = [
+            self.x,
+            self.y,
+            self.yaw_total,
+            self.rolled.0,
+            self.rolled.1,
+            c[(0, 0)],
+            c[(0, 1)],
+            c[(0, 2)],
+            c[(1, 1)],
+            c[(1, 2)],
+            c[(2, 2)],
+        ]
+        .iter()
+        .fold(zero, |acc, &v| acc + v * zero);
+        sum == zero
     }
 }
 
@@ -141,6 +155,8 @@ struct LastReading {
 pub struct Odometer<T: RealField + Copy = f64> {
     config: OdometerConfig<T>,
     metres_per_tick: (T, T),
+    /// The same in `f64`, for the speed check.
+    metres_per_tick_f64: (f64, f64),
     /// Heading change per tick of each wheel, `q/W`, rad.
     yaw_per_tick: (T, T),
     last: Option<LastReading>,
@@ -218,6 +234,10 @@ impl<T: RealField + Copy> Odometer<T> {
         let g = config.geometry;
         Ok(Self {
             metres_per_tick: (g.left_metres_per_tick(), g.right_metres_per_tick()),
+            metres_per_tick_f64: (
+                to_f64(g.left_metres_per_tick()),
+                to_f64(g.right_metres_per_tick()),
+            ),
             yaw_per_tick: (
                 g.left_metres_per_tick() / g.track_width(),
                 g.right_metres_per_tick() / g.track_width(),
@@ -304,10 +324,12 @@ impl<T: RealField + Copy> Odometer<T> {
             };
         }
 
-        let (q_l, q_r) = self.metres_per_tick;
         let max_speed = self.config.max_wheel_speed;
-        for (wheel, ticks, q) in [(Wheel::Left, dticks_l, q_l), (Wheel::Right, dticks_r, q_r)] {
-            let q = to_f64(q);
+        let (ql64, qr64) = self.metres_per_tick_f64;
+        for (wheel, ticks, q) in [
+            (Wheel::Left, dticks_l, ql64),
+            (Wheel::Right, dticks_r, qr64),
+        ] {
             let n = ticks.unsigned_abs() as f64;
             let (excess, allowed) = ((n - 1.0).max(0.0) * q, max_speed * dt);
             if excess > allowed || excess.is_nan() || allowed.is_nan() {
@@ -336,6 +358,7 @@ impl<T: RealField + Copy> Odometer<T> {
         // A sample with no tick on either wheel (most samples at walking speed and 5 ms) moves
         // nothing and adds no noise.
         if dticks_l != 0 || dticks_r != 0 {
+            let (q_l, q_r) = self.metres_per_tick;
             let d_l = to_scalar::<T>(dticks_l as f64) * q_l;
             let d_r = to_scalar::<T>(dticks_r as f64) * q_r;
             let step = self.integrate(d_l, d_r, (ticks_l, ticks_r));
