@@ -1,0 +1,279 @@
+//! Bicycle models of a car-like vehicle, referenced at the rear axle (REP-103: x forward, y left,
+//! heading ψ counter-clockwise; SI units).
+
+use crate::model::{AdWorkspace, Integrator, Model, PathSample, PathTracking};
+use crate::scalar::Scalar;
+use crate::{NmpcError, error::check_finite};
+
+fn check_wheelbase(wheelbase: f64) -> Result<(), NmpcError> {
+    check_finite("wheelbase", &[wheelbase])?;
+    if wheelbase <= 0.0 {
+        return Err(NmpcError::Invalid {
+            name: "wheelbase",
+            value: wheelbase,
+            reason: "must be positive",
+        });
+    }
+    Ok(())
+}
+
+/// The kinematic bicycle: states `[x, y, ψ]`, inputs `[v, δ]` (speed in m/s, front steering angle
+/// in rad), `ẋ = v cos ψ`, `ẏ = v sin ψ`, `ψ̇ = (v / L) tan δ` (NOTES item 2).
+///
+/// Jacobians are analytic for [`Integrator::Euler`] and by automatic differentiation for
+/// [`Integrator::Rk4`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct KinematicBicycle {
+    wheelbase: f64,
+    integrator: Integrator,
+}
+
+impl KinematicBicycle {
+    /// A bicycle with wheelbase `wheelbase` (m, > 0).
+    ///
+    /// # Errors
+    /// [`NmpcError::Invalid`] or [`NmpcError::NotFinite`] for a non-positive or non-finite
+    /// wheelbase.
+    pub fn new(wheelbase: f64, integrator: Integrator) -> Result<Self, NmpcError> {
+        check_wheelbase(wheelbase)?;
+        Ok(Self {
+            wheelbase,
+            integrator,
+        })
+    }
+    /// The paper's vehicle: `L = 1 m` (not given in the paper; NOTES), explicit Euler.
+    pub fn paper() -> Self {
+        Self {
+            wheelbase: 1.0,
+            integrator: Integrator::Euler,
+        }
+    }
+    /// Wheelbase L (m).
+    pub fn wheelbase(&self) -> f64 {
+        self.wheelbase
+    }
+    /// The integrator in use.
+    pub fn integrator(&self) -> Integrator {
+        self.integrator
+    }
+}
+
+impl Model for KinematicBicycle {
+    fn nx(&self) -> usize {
+        3
+    }
+    fn nu(&self) -> usize {
+        2
+    }
+    fn angle_states(&self) -> &[usize] {
+        &[2]
+    }
+    fn step<T: Scalar>(&self, x: &[T], u: &[T], dt: f64, next: &mut [T]) {
+        let (v, delta) = (u[0], u[1]);
+        let yaw_rate = v * delta.tan() / T::cst(self.wheelbase);
+        let out = self.integrator.integrate([x[0], x[1], x[2]], dt, |s| {
+            [v * s[2].cos(), v * s[2].sin(), yaw_rate]
+        });
+        next[..3].copy_from_slice(&out);
+    }
+    fn linearize(
+        &self,
+        x: &[f64],
+        u: &[f64],
+        dt: f64,
+        next: &mut [f64],
+        a: &mut [f64],
+        b: &mut [f64],
+        ws: &mut AdWorkspace,
+    ) {
+        if self.integrator != Integrator::Euler {
+            crate::model::linearize_forward_ad(self, x, u, dt, next, a, b, ws);
+            return;
+        }
+        let (v, delta) = (u[0], u[1]);
+        let (s, c) = x[2].sin_cos();
+        let t = delta.tan();
+        let l = self.wheelbase;
+        next[0] = x[0] + dt * v * c;
+        next[1] = x[1] + dt * v * s;
+        next[2] = x[2] + dt * v * t / l;
+        a.copy_from_slice(&[1.0, 0.0, -dt * v * s, 0.0, 1.0, dt * v * c, 0.0, 0.0, 1.0]);
+        b.copy_from_slice(&[
+            dt * c,
+            0.0,
+            dt * s,
+            0.0,
+            dt * t / l,
+            dt * v * (1.0 + t * t) / l,
+        ]);
+    }
+    fn stop_input(&self, _x: &[f64], u_prev: &[f64], out: &mut [f64]) {
+        out[0] = 0.0;
+        out[1] = u_prev[1];
+    }
+}
+
+impl PathTracking for KinematicBicycle {
+    /// Reference state: the path pose; reference input: the path speed and zero steering
+    /// (NOTES item 4).
+    fn path_reference(&self, s: &PathSample, state: &mut [f64], input: &mut [f64]) {
+        state.copy_from_slice(&[s.x, s.y, s.psi]);
+        input.copy_from_slice(&[s.speed, 0.0]);
+    }
+    fn pose(&self, x: &[f64]) -> [f64; 3] {
+        [x[0], x[1], x[2]]
+    }
+}
+
+/// The bicycle with its actuators as states: states `[x, y, ψ, v, δ]`, inputs `[a, ω]`
+/// (longitudinal acceleration in m/s², steering rate in rad/s): `v̇ = a`, `δ̇ = ω`, the rest as in
+/// [`KinematicBicycle`]. Speed and steering limits become (soft) state bounds and the steering
+/// rate limit an input bound — closer to the real actuators.
+///
+/// Jacobians come from automatic differentiation (the default of [`Model::linearize`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ActuatedBicycle {
+    wheelbase: f64,
+    integrator: Integrator,
+    /// Deceleration used for a controlled stop (m/s², > 0).
+    stop_deceleration: f64,
+}
+
+impl ActuatedBicycle {
+    /// A bicycle with wheelbase `wheelbase` (m, > 0); a controlled stop decelerates at
+    /// 1 m/s² (see [`ActuatedBicycle::with_stop_deceleration`]).
+    ///
+    /// # Errors
+    /// [`NmpcError::Invalid`] or [`NmpcError::NotFinite`] for a bad wheelbase.
+    pub fn new(wheelbase: f64, integrator: Integrator) -> Result<Self, NmpcError> {
+        check_wheelbase(wheelbase)?;
+        Ok(Self {
+            wheelbase,
+            integrator,
+            stop_deceleration: 1.0,
+        })
+    }
+    /// Sets the deceleration (m/s², finite, > 0) requested for a controlled stop.
+    ///
+    /// # Errors
+    /// [`NmpcError::Invalid`] for a non-positive or non-finite value.
+    pub fn with_stop_deceleration(mut self, decel: f64) -> Result<Self, NmpcError> {
+        if !(decel.is_finite() && decel > 0.0) {
+            return Err(NmpcError::Invalid {
+                name: "stop_deceleration",
+                value: decel,
+                reason: "must be finite and positive",
+            });
+        }
+        self.stop_deceleration = decel;
+        Ok(self)
+    }
+    /// Wheelbase L (m).
+    pub fn wheelbase(&self) -> f64 {
+        self.wheelbase
+    }
+}
+
+impl Model for ActuatedBicycle {
+    fn nx(&self) -> usize {
+        5
+    }
+    fn nu(&self) -> usize {
+        2
+    }
+    fn angle_states(&self) -> &[usize] {
+        &[2]
+    }
+    fn step<T: Scalar>(&self, x: &[T], u: &[T], dt: f64, next: &mut [T]) {
+        let (acc, omega) = (u[0], u[1]);
+        let l = T::cst(self.wheelbase);
+        let out = self
+            .integrator
+            .integrate([x[0], x[1], x[2], x[3], x[4]], dt, |s| {
+                [
+                    s[3] * s[2].cos(),
+                    s[3] * s[2].sin(),
+                    s[3] * s[4].tan() / l,
+                    acc,
+                    omega,
+                ]
+            });
+        next[..5].copy_from_slice(&out);
+    }
+    fn stop_input(&self, x: &[f64], _u_prev: &[f64], out: &mut [f64]) {
+        // Brake towards standstill, keep the wheel still.
+        out[0] = if x[3] > 0.0 {
+            -self.stop_deceleration
+        } else if x[3] < 0.0 {
+            self.stop_deceleration
+        } else {
+            0.0
+        };
+        out[1] = 0.0;
+    }
+}
+
+impl PathTracking for ActuatedBicycle {
+    /// Reference state: the path pose, the path speed and the steering angle `atan(L κ)` that
+    /// drives the path's curvature; reference input: zero acceleration and steering rate.
+    fn path_reference(&self, s: &PathSample, state: &mut [f64], input: &mut [f64]) {
+        state.copy_from_slice(&[
+            s.x,
+            s.y,
+            s.psi,
+            s.speed,
+            (self.wheelbase * s.curvature).atan(),
+        ]);
+        input.copy_from_slice(&[0.0, 0.0]);
+    }
+    fn pose(&self, x: &[f64]) -> [f64; 3] {
+        [x[0], x[1], x[2]]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::jacobian_error;
+
+    #[test]
+    fn jacobians_match_finite_differences() {
+        let x = [0.3, -1.2, 2.5];
+        let u = [0.8, -0.35];
+        for integ in [Integrator::Euler, Integrator::Rk4] {
+            let m = KinematicBicycle::new(1.3, integ).unwrap();
+            assert!(jacobian_error(&m, &x, &u, 0.1, 1e-6) < 1e-8, "{integ:?}");
+            let m = ActuatedBicycle::new(1.3, integ).unwrap();
+            let x5 = [0.3, -1.2, 2.5, 0.7, 0.2];
+            assert!(jacobian_error(&m, &x5, &u, 0.1, 1e-6) < 1e-8, "{integ:?}");
+        }
+    }
+
+    #[test]
+    fn constant_steering_follows_a_circle() {
+        // Closed form: constant v and δ drive a circle of radius L / tan δ; RK4 at small steps
+        // must land on it.
+        let m = KinematicBicycle::new(1.0, Integrator::Rk4).unwrap();
+        let (v, delta) = (1.0, 0.3_f64);
+        let radius = 1.0 / delta.tan();
+        let mut x = [0.0, 0.0, 0.0];
+        let dt = 0.01;
+        for _ in 0..500 {
+            let mut n = [0.0; 3];
+            m.step(&x, &[v, delta], dt, &mut n);
+            x = n;
+        }
+        let t = 5.0;
+        let psi = v * t / radius;
+        assert!((x[0] - radius * psi.sin()).abs() < 1e-9);
+        assert!((x[1] - radius * (1.0 - psi.cos())).abs() < 1e-9);
+        assert!((x[2] - psi).abs() < 1e-12);
+    }
+
+    #[test]
+    fn rejects_bad_wheelbase() {
+        assert!(KinematicBicycle::new(0.0, Integrator::Euler).is_err());
+        assert!(KinematicBicycle::new(f64::NAN, Integrator::Euler).is_err());
+        assert!(ActuatedBicycle::new(-1.0, Integrator::Euler).is_err());
+    }
+}

@@ -1,0 +1,292 @@
+//! The closed-loop controller: warm-started solves, safe commands, fallbacks.
+
+use std::time::Duration;
+
+use crate::NmpcError;
+use crate::error::check_vector;
+use crate::model::Model;
+use crate::ocp::{MAX_DIM, Ocp, Preview, Trajectory};
+use crate::reference::Reference;
+use crate::sqp::{SolveOptions, SolveStatus, Solver};
+
+/// Where a command came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CommandStatus {
+    /// From a solve that converged.
+    Converged,
+    /// From one real-time iteration.
+    RealTimeIteration,
+    /// From a solve stopped at its iteration limit.
+    IterationLimit,
+    /// From a solve stopped at its time limit (after at least one iteration).
+    TimeLimit,
+    /// The solve failed: the next input of the previous plan.
+    Fallback,
+    /// No usable plan left: moving towards the model's stop input within the limits.
+    Stopping,
+}
+
+impl CommandStatus {
+    /// The name used in logs (`converged`, `rti`, `iteration_limit`, `time_limit`, `fallback`,
+    /// `stopping`).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            CommandStatus::Converged => "converged",
+            CommandStatus::RealTimeIteration => "rti",
+            CommandStatus::IterationLimit => "iteration_limit",
+            CommandStatus::TimeLimit => "time_limit",
+            CommandStatus::Fallback => "fallback",
+            CommandStatus::Stopping => "stopping",
+        }
+    }
+}
+
+/// One control command: the input to apply now and how it was obtained.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Command {
+    input: [f64; MAX_DIM],
+    nu: usize,
+    /// Where the input came from.
+    pub status: CommandStatus,
+    /// SQP iterations of this step's solve.
+    pub iterations: usize,
+    /// QP (interior-point) iterations of this step's solve.
+    pub qp_iterations: usize,
+    /// Wall-clock time of this step's solve.
+    pub solve_time: Duration,
+    /// Cost of the plan the solve returned (NaN if it failed).
+    pub cost: f64,
+}
+
+impl Command {
+    /// The input to apply: finite, inside the input box and within the rate limits of the
+    /// previous command.
+    pub fn input(&self) -> &[f64] {
+        &self.input[..self.nu]
+    }
+}
+
+/// Options of the controller.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ControllerOptions {
+    /// Options of each solve (mode, iteration and time limits).
+    pub solve: SolveOptions,
+}
+
+impl Default for ControllerOptions {
+    fn default() -> Self {
+        Self {
+            solve: SolveOptions::default(),
+        }
+    }
+}
+
+/// Receding-horizon controller: at each [`Controller::step`] it fills the reference preview,
+/// solves from the shifted previous plan, and returns a command that is always finite and
+/// inside the input box and rate limits. When a solve fails it applies the next input of the
+/// previous plan; when that plan is used up it brings the system to a controlled stop
+/// ([`Model::stop_input`], approached at the rate limits).
+pub struct Controller<M: Model> {
+    ocp: Ocp<M>,
+    solver: Box<dyn Solver<M>>,
+    reference: Box<dyn Reference<M>>,
+    options: ControllerOptions,
+    preview: Preview,
+    plan: Trajectory,
+    backup: Trajectory,
+    plan_valid: bool,
+    plan_age: usize,
+    u_last: [f64; MAX_DIM],
+    last_time: Option<f64>,
+}
+
+impl<M: Model> std::fmt::Debug for Controller<M> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Controller")
+            .field("solver", &self.solver.name())
+            .field("plan_valid", &self.plan_valid)
+            .field("u_last", &&self.u_last[..self.ocp.nu()])
+            .finish()
+    }
+}
+
+impl<M: Model> Controller<M> {
+    /// A controller for `ocp` using `solver` and `reference`; `u_initial` is the input applied
+    /// before the first step (it must lie in the input box).
+    ///
+    /// # Errors
+    /// [`NmpcError`] if `u_initial` has the wrong length, is not finite or is outside the box.
+    pub fn new(
+        ocp: Ocp<M>,
+        solver: Box<dyn Solver<M>>,
+        reference: Box<dyn Reference<M>>,
+        u_initial: &[f64],
+        options: ControllerOptions,
+    ) -> Result<Self, NmpcError> {
+        let nu = ocp.nu();
+        check_vector("u_initial", u_initial, nu)?;
+        let b = &ocp.config().bounds;
+        for i in 0..nu {
+            if u_initial[i] < b.u_min[i] || u_initial[i] > b.u_max[i] {
+                return Err(NmpcError::Invalid {
+                    name: "u_initial",
+                    value: u_initial[i],
+                    reason: "must lie inside the input box",
+                });
+            }
+        }
+        let mut u_last = [0.0; MAX_DIM];
+        u_last[..nu].copy_from_slice(u_initial);
+        Ok(Self {
+            preview: Preview::for_ocp(&ocp),
+            plan: Trajectory::for_ocp(&ocp),
+            backup: Trajectory::for_ocp(&ocp),
+            plan_valid: false,
+            plan_age: 0,
+            u_last,
+            last_time: None,
+            ocp,
+            solver,
+            reference,
+            options,
+        })
+    }
+
+    /// The problem.
+    pub fn ocp(&self) -> &Ocp<M> {
+        &self.ocp
+    }
+    /// The current plan (after a step: already shifted for the next one).
+    pub fn plan(&self) -> &Trajectory {
+        &self.plan
+    }
+    /// The preview used by the last step.
+    pub fn preview(&self) -> &Preview {
+        &self.preview
+    }
+    /// The last command's input.
+    pub fn last_input(&self) -> &[f64] {
+        &self.u_last[..self.ocp.nu()]
+    }
+
+    /// One control step at `time` (s) with the measured state `state`.
+    ///
+    /// # Errors
+    /// [`NmpcError`] for a state of the wrong length or not finite, a time that is not finite
+    /// or earlier than the previous one, or a reference that cannot be evaluated. The
+    /// controller's state is unchanged on error.
+    pub fn step(&mut self, state: &[f64], time: f64) -> Result<Command, NmpcError> {
+        let (nu, n) = (self.ocp.nu(), self.ocp.horizon());
+        check_vector("state", state, self.ocp.nx())?;
+        if !time.is_finite() {
+            return Err(NmpcError::NotFinite {
+                name: "time",
+                index: 0,
+                value: time,
+            });
+        }
+        if let Some(prev) = self.last_time {
+            if time < prev {
+                return Err(NmpcError::TimeNotIncreasing {
+                    time,
+                    previous: prev,
+                });
+            }
+        }
+        let dt = self.ocp.dt();
+        self.reference
+            .fill(self.ocp.model(), time, state, dt, &mut self.preview)?;
+        self.last_time = Some(time);
+        let u_last = self.u_last;
+        let u_prev = &u_last[..nu];
+        if self.plan_valid {
+            self.backup.clone_from(&self.plan);
+        } else {
+            for k in 0..=n {
+                let src = if k == 0 { state } else { self.preview.state(k) };
+                self.plan.state_mut(k).copy_from_slice(src);
+            }
+            for k in 0..n {
+                self.plan.input_mut(k).copy_from_slice(u_prev);
+            }
+        }
+        let report = self.solver.solve(
+            &self.ocp,
+            state,
+            u_prev,
+            &self.preview,
+            &mut self.plan,
+            &self.options.solve,
+        )?;
+        let usable = self.plan.is_finite()
+            && match report.status {
+                SolveStatus::Converged
+                | SolveStatus::RealTimeIteration
+                | SolveStatus::IterationLimit => true,
+                SolveStatus::TimeLimit => report.iterations > 0,
+                SolveStatus::Failed => false,
+            };
+        let mut u = [0.0; MAX_DIM];
+        let status = if usable {
+            self.plan_valid = true;
+            self.plan_age = 0;
+            u[..nu].copy_from_slice(self.plan.input(0));
+            match report.status {
+                SolveStatus::Converged => CommandStatus::Converged,
+                SolveStatus::RealTimeIteration => CommandStatus::RealTimeIteration,
+                SolveStatus::TimeLimit => CommandStatus::TimeLimit,
+                _ => CommandStatus::IterationLimit,
+            }
+        } else if self.plan_valid && self.plan_age + 1 < n {
+            // The backup is the previous plan, shifted: its first input is the planned one.
+            self.plan.clone_from(&self.backup);
+            self.plan_age += 1;
+            u[..nu].copy_from_slice(self.plan.input(0));
+            CommandStatus::Fallback
+        } else {
+            self.plan_valid = false;
+            self.ocp.model().stop_input(state, u_prev, &mut u[..nu]);
+            CommandStatus::Stopping
+        };
+        self.project(&mut u[..nu], u_prev, state);
+        self.u_last[..nu].copy_from_slice(&u[..nu]);
+        if self.plan_valid {
+            self.plan.input_mut(0).copy_from_slice(&u[..nu]);
+            self.plan.shift(&self.ocp);
+            if !self.plan.is_finite() {
+                self.plan_valid = false;
+            }
+        }
+        Ok(Command {
+            input: u,
+            nu,
+            status,
+            iterations: report.iterations,
+            qp_iterations: report.qp_iterations,
+            solve_time: report.solve_time,
+            cost: if usable { report.cost } else { f64::NAN },
+        })
+    }
+
+    /// Clamps `u` into the input box and the rate box around `u_prev`; non-finite entries
+    /// are replaced by the model's stop input first.
+    fn project(&self, u: &mut [f64], u_prev: &[f64], state: &[f64]) {
+        let nu = u.len();
+        if u.iter().any(|v| !v.is_finite()) {
+            self.ocp.model().stop_input(state, u_prev, u);
+            if u.iter().any(|v| !v.is_finite()) {
+                u.copy_from_slice(u_prev);
+            }
+        }
+        let b = &self.ocp.config().bounds;
+        for i in 0..nu {
+            let (mut lo, mut hi) = (b.u_min[i], b.u_max[i]);
+            if let Some(r) = self.ocp.rate_per_step(i) {
+                lo = lo.max(u_prev[i] - r);
+                hi = hi.min(u_prev[i] + r);
+            }
+            // u_prev is always inside the box, so lo ≤ hi.
+            u[i] = u[i].max(lo).min(hi);
+        }
+    }
+}

@@ -1,0 +1,97 @@
+//! Nonlinear model predictive control by direct multiple shooting.
+//!
+//! * **Models** implement [`Model`] — the discrete step `x⁺ = f(x, u, dt)` written once,
+//!   generically over a [`Scalar`], with Jacobians analytic or by forward-mode automatic
+//!   differentiation ([`Dual`] numbers). Shipped: the [`KinematicBicycle`] (rear axle, states
+//!   `x y ψ`, inputs `v δ`, Euler or RK4) and the [`ActuatedBicycle`] (speed and steering as
+//!   states, acceleration and steering rate as inputs).
+//! * **The problem** ([`Ocp`]): prediction and control horizons, the least-squares cost on
+//!   state error (heading wrapped), input against a reference input, input rate and terminal
+//!   state; input boxes; input-rate boxes in units per second including the first move;
+//!   optional soft state bounds with L1 and L2 slack penalties; a time-varying [`Preview`].
+//!   [`paper_preset`] is the paper's vehicle problem.
+//! * **Solvers** implement [`Solver`]. [`Sqp`] runs Gauss–Newton SQP to convergence or one
+//!   real-time iteration per step over a [`QpBackend`]: [`ClarabelQp`] (sparse interior point,
+//!   pattern built once, values updated in place) or [`RiccatiQp`] (an interior-point method
+//!   whose Newton steps are a Riccati recursion: O(N), allocation-free — the fast one).
+//! * **The [`Controller`]** shifts the previous solution as warm start, and always returns a
+//!   finite [`Command`] inside the input box and rate limits, falling back to the previous plan
+//!   and then to a controlled stop.
+//! * **References** ([`reference`]): time-parametrised curves or waypoint polylines, with
+//!   progress by nearest point, and the paper's two trajectories.
+//!
+//! The equations, the algorithms and the deviations from the paper are in `docs/nmpc.md` of
+//! the repository.
+//!
+//! # Example
+//!
+//! Track trajectory (a) of the paper with the paper's problem and the Riccati solver:
+//!
+//! ```
+//! use nmpc::reference::{CurveReference, PaperTrajectoryA, Curve};
+//! use nmpc::{paper_preset, Controller, ControllerOptions, Model, RiccatiSqp};
+//!
+//! # fn main() -> Result<(), nmpc::NmpcError> {
+//! let ocp = paper_preset();
+//! let solver = RiccatiSqp::new(&ocp)?;
+//! let curve = PaperTrajectoryA::new(0.8)?;
+//! let start = curve.sample(0.0);
+//! let reference = CurveReference::time_indexed(curve);
+//! let model = *ocp.model();
+//! let mut controller = Controller::new(
+//!     ocp,
+//!     Box::new(solver),
+//!     Box::new(reference),
+//!     &[0.0, 0.0],
+//!     ControllerOptions::default(),
+//! )?;
+//! let mut x = [start.x, start.y, start.psi];
+//! for k in 0..50 {
+//!     let command = controller.step(&x, k as f64 * 0.1)?;
+//!     let u = command.input();
+//!     assert!(u[0] >= 0.0 && u[0] <= 1.0 && u[1].abs() <= 0.6);
+//!     let mut next = [0.0; 3];
+//!     model.step(&x, u, 0.1, &mut next);
+//!     x = next;
+//! }
+//! let target = curve_point(5.0);
+//! assert!((x[0] - target[0]).hypot(x[1] - target[1]) < 0.2);
+//! # Ok(())
+//! # }
+//! # fn curve_point(t: f64) -> [f64; 2] {
+//! #     let s = PaperTrajectoryA::new(0.8).unwrap().sample(t);
+//! #     [s.x, s.y]
+//! # }
+//! ```
+#![forbid(unsafe_code)]
+#![deny(missing_docs)]
+
+mod bicycle;
+mod clarabel_qp;
+mod controller;
+mod error;
+mod model;
+mod ocp;
+pub mod qp;
+pub mod reference;
+mod riccati;
+mod scalar;
+mod sqp;
+
+pub use bicycle::{ActuatedBicycle, KinematicBicycle};
+pub use clarabel_qp::ClarabelQp;
+pub use controller::{Command, CommandStatus, Controller, ControllerOptions};
+pub use error::NmpcError;
+pub use model::{
+    AdWorkspace, Integrator, Model, PathSample, PathTracking, jacobian_error, linearize_forward_ad,
+};
+pub use ocp::{
+    Bounds, MAX_DIM, Ocp, OcpConfig, Preview, SoftStateBounds, Trajectory, Weights, paper_preset,
+    wrap_angle,
+};
+pub use qp::QpBackend;
+pub use riccati::{IpmSettings, RiccatiQp};
+pub use scalar::{Dual, Scalar};
+pub use sqp::{
+    ClarabelSqp, RiccatiSqp, SolveMode, SolveOptions, SolveReport, SolveStatus, Solver, Sqp,
+};

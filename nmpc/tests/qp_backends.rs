@@ -1,0 +1,180 @@
+//! The two QP back ends solve the same stage-wise QPs: the Riccati interior-point solver
+//! against Clarabel (an independent general-purpose conic solver).
+
+use nmpc::qp::{OcpQp, QpShape, QpSolution, QpStatus};
+use nmpc::{
+    Bounds, ClarabelQp, Integrator, KinematicBicycle, Ocp, OcpConfig, QpBackend, RiccatiQp,
+    SoftStateBounds, Weights,
+};
+
+/// A small deterministic generator (xorshift) so the test needs no extra dependency.
+struct Rng(u64);
+impl Rng {
+    fn next(&mut self) -> f64 {
+        self.0 ^= self.0 << 13;
+        self.0 ^= self.0 >> 7;
+        self.0 ^= self.0 << 17;
+        (self.0 >> 11) as f64 / (1u64 << 53) as f64
+    }
+    fn range(&mut self, a: f64, b: f64) -> f64 {
+        a + (b - a) * self.next()
+    }
+}
+
+fn problem(hc: Option<usize>, soft: bool) -> Ocp<KinematicBicycle> {
+    Ocp::new(
+        KinematicBicycle::new(1.0, Integrator::Euler).unwrap(),
+        OcpConfig {
+            dt: 0.1,
+            horizon: 8,
+            control_horizon: hc,
+            weights: Weights {
+                state: vec![1.0, 2.0, 0.5],
+                input: vec![0.01, 0.02],
+                rate: vec![0.1, 1.0],
+                terminal: vec![3.0, 3.0, 1.0],
+            },
+            bounds: Bounds {
+                u_min: vec![0.0, -0.6],
+                u_max: vec![1.0, 0.6],
+                rate_max: vec![Some(2.0), Some(0.42)],
+                state: soft.then(|| SoftStateBounds {
+                    lower: vec![f64::NEG_INFINITY, -0.05, f64::NEG_INFINITY],
+                    upper: vec![f64::INFINITY, 0.05, f64::INFINITY],
+                    l1: vec![0.0, 5.0, 0.0],
+                    l2: vec![0.0, 10.0, 0.0],
+                }),
+            },
+        },
+    )
+    .unwrap()
+}
+
+fn random_qp(shape: &QpShape, rng: &mut Rng) -> OcpQp {
+    let mut qp = OcpQp::new(shape);
+    let (nx, nu) = (shape.nx, shape.nu);
+    for k in 0..shape.n {
+        for r in 0..nx {
+            for c in 0..nx {
+                qp.a[k * nx * nx + r * nx + c] =
+                    if r == c { 1.0 } else { 0.0 } + rng.range(-0.1, 0.1);
+            }
+            for c in 0..nu {
+                qp.b[k * nx * nu + r * nu + c] = rng.range(-0.2, 0.2);
+            }
+            qp.c[k * nx + r] = rng.range(-0.05, 0.05);
+        }
+    }
+    for v in qp.hx.iter_mut() {
+        *v = rng.range(0.5, 3.0);
+    }
+    for v in qp.gx.iter_mut() {
+        *v = rng.range(-1.0, 1.0);
+    }
+    for i in 0..nu {
+        qp.hu[i] = rng.range(0.01, 0.1);
+        qp.hr[i] = rng.range(0.1, 2.0);
+    }
+    for v in qp.gu.iter_mut().chain(qp.gr.iter_mut()) {
+        *v = rng.range(-0.5, 0.5);
+    }
+    for j in 0..shape.hc * nu {
+        // Boxes that contain Δu = 0, so every QP is feasible.
+        qp.u_lo[j] = -rng.range(0.02, 0.3);
+        qp.u_hi[j] = rng.range(0.02, 0.3);
+        qp.r_lo[j] = -rng.range(0.01, 0.1);
+        qp.r_hi[j] = rng.range(0.01, 0.1);
+    }
+    for k in 0..=shape.n {
+        for i in 0..nx {
+            qp.x_lo[k * nx + i] = rng.range(-0.1, 0.0);
+            qp.x_hi[k * nx + i] = rng.range(0.0, 0.1);
+        }
+    }
+    qp.l1.copy_from_slice(&[1.0, 5.0, 1.0]);
+    qp.l2.copy_from_slice(&[1.0, 10.0, 1.0]);
+    qp
+}
+
+fn objective(shape: &QpShape, qp: &OcpQp, sol: &QpSolution) -> f64 {
+    let (nx, nu) = (shape.nx, shape.nu);
+    let mut f = 0.0;
+    for (i, dx) in sol.dx.iter().enumerate() {
+        f += 0.5 * qp.hx[i] * dx * dx + qp.gx[i] * dx;
+    }
+    for j in 0..shape.hc {
+        for i in 0..nu {
+            let u = sol.du[j * nu + i];
+            let up = if j == 0 {
+                0.0
+            } else {
+                sol.du[(j - 1) * nu + i]
+            };
+            let r = u - up;
+            f += 0.5 * qp.hu[i] * u * u + qp.gu[j * nu + i] * u;
+            f += 0.5 * qp.hr[i] * r * r + qp.gr[j * nu + i] * r;
+        }
+    }
+    for r in &shape.rows {
+        if r.is_soft() {
+            let x = sol.dx[r.stage * nx + r.component];
+            let v = match r.kind {
+                nmpc::qp::RowKind::StateLower => qp.x_lo[r.stage * nx + r.component] - x,
+                _ => x - qp.x_hi[r.stage * nx + r.component],
+            }
+            .max(0.0);
+            f += qp.l1[r.component] * v + qp.l2[r.component] * v * v;
+        }
+    }
+    f
+}
+
+#[test]
+fn riccati_and_clarabel_agree_on_random_qps() {
+    let mut rng = Rng(0x9e3779b97f4a7c15);
+    for (hc, soft) in [
+        (None, false),
+        (Some(3), false),
+        (None, true),
+        (Some(5), true),
+    ] {
+        let ocp = problem(hc, soft);
+        let shape = QpShape::of(&ocp);
+        let mut ric = RiccatiQp::new(&shape).unwrap();
+        let mut cla = ClarabelQp::new(&shape).unwrap();
+        for trial in 0..10 {
+            let qp = random_qp(&shape, &mut rng);
+            let mut s1 = QpSolution::new(&shape);
+            let mut s2 = QpSolution::new(&shape);
+            let st1 = ric.solve(&qp, &mut s1, None);
+            let st2 = cla.solve(&qp, &mut s2, None);
+            assert_eq!(st2, QpStatus::Solved);
+            assert_eq!(
+                st1,
+                QpStatus::Solved,
+                "hc {hc:?} soft {soft} trial {trial} it {}",
+                s1.iterations
+            );
+            let (f1, f2) = (objective(&shape, &qp, &s1), objective(&shape, &qp, &s2));
+            assert!(
+                (f1 - f2).abs() <= 1e-7 * (1.0 + f2.abs()),
+                "hc {hc:?} soft {soft} trial {trial}: {f1} vs {f2}"
+            );
+            let dmax = s1
+                .dx
+                .iter()
+                .chain(&s1.du)
+                .zip(s2.dx.iter().chain(&s2.du))
+                .fold(0.0_f64, |m, (a, b)| m.max((a - b).abs()));
+            if dmax >= 1e-5 {
+                eprintln!(
+                    "f1 {f1:.15} f2 {f2:.15} it {} {}",
+                    s1.iterations, s2.iterations
+                );
+                eprintln!("ric dx {:?}", &s1.dx);
+                eprintln!("cla dx {:?}", &s2.dx);
+            }
+            assert!(dmax < 1e-5, "hc {hc:?} soft {soft} trial {trial}: {dmax}");
+        }
+    }
+}
