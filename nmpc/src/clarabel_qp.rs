@@ -344,9 +344,7 @@ impl QpBackend for ClarabelQp {
             SolverStatus::MaxTime => QpStatus::TimeLimit,
             _ => QpStatus::Failed,
         };
-        if std::env::var("NMPC_DEBUG").is_ok() {
-            eprintln!("clarabel status {:?}", s.status);
-        }
+
         if s.x.len() != l.nvar || s.z.len() != l.nrow {
             return QpStatus::Failed;
         }

@@ -23,6 +23,10 @@ pub struct IpmSettings {
     pub tol_residual: f64,
     /// Tolerance on the average complementarity `tᵀλ / m`.
     pub tol_mu: f64,
+    /// Smallest initial slack `t` of an inequality row.
+    pub initial_slack: f64,
+    /// Initial complementarity `t·λ` of each row (sets the initial multipliers).
+    pub initial_complementarity: f64,
 }
 
 impl Default for IpmSettings {
@@ -31,6 +35,8 @@ impl Default for IpmSettings {
             max_iter: 50,
             tol_residual: 1e-9,
             tol_mu: 1e-12,
+            initial_slack: 0.1,
+            initial_complementarity: 0.1,
         }
     }
 }
@@ -119,8 +125,6 @@ pub struct RiccatiQp {
     rp2: Vec<f64>,
     rsig: Vec<f64>,
     // Newton system
-    weff: Vec<f64>,
-    eeff: Vec<f64>,
     e1: Vec<f64>,
     e2: Vec<f64>,
     hbar: Vec<f64>,
@@ -217,20 +221,23 @@ impl RiccatiQp {
         self.z.fill(0.0);
         self.z[..self.nx].copy_from_slice(&qp.dx0);
         self.mu.fill(0.0);
-        const T0: f64 = 1.0;
+        let (t0, l0) = (
+            self.settings.initial_slack,
+            self.settings.initial_complementarity,
+        );
         for (r, row) in self.rows.iter().enumerate() {
             let slack = self.rhs[r] - row.dot(&self.z[self.z_off[row.stage]..]);
             match row.soft {
                 None => {
-                    self.t[r] = slack.max(T0);
-                    self.lam[r] = 1.0;
+                    self.t[r] = slack.max(t0);
+                    self.lam[r] = l0 / self.t[r];
                 }
                 Some(s) => {
-                    self.sig[s] = (-slack).max(0.0) + T0;
+                    self.sig[s] = (-slack).max(0.0) + t0;
                     self.t[r] = slack + self.sig[s];
                     self.t2[s] = self.sig[s];
-                    self.lam[r] = 1.0;
-                    self.lam2[s] = 1.0;
+                    self.lam[r] = l0 / self.t[r];
+                    self.lam2[s] = l0 / self.t2[s];
                 }
             }
         }
@@ -322,7 +329,6 @@ impl RiccatiQp {
                     w1 * (w2 + self.l2h[s]) / (self.l2h[s] + w1 + w2)
                 }
             };
-            self.weff[r] = w;
             let h = &mut self.hbar[row.stage * nzm * nzm..];
             for a in 0..row.nnz {
                 for b in 0..row.nnz {
@@ -412,7 +418,7 @@ impl RiccatiQp {
 
     /// Linear terms of the Newton system for complementarity targets `rc` (given per row by
     /// `target`), then the Riccati solve and the recovery of the row steps into `out`.
-    fn newton_step(&mut self, corrector: Option<f64>) {
+    fn newton_step(&mut self, corrector: Option<(f64, f64)>) {
         let (na, nzm, n) = (self.na, self.nzm, self.n);
         self.qbar.fill(0.0);
         for k in 0..=n {
@@ -423,8 +429,8 @@ impl RiccatiQp {
         for (r, row) in self.rows.iter().enumerate() {
             let rc1 = match corrector {
                 None => self.t[r] * self.lam[r],
-                Some(target) => {
-                    self.t[r] * self.lam[r] + self.aff.dt[r] * self.aff.dlam[r] - target
+                Some((target, so)) => {
+                    self.t[r] * self.lam[r] + so * self.aff.dt[r] * self.aff.dlam[r] - target
                 }
             };
             let e1 = (self.lam[r] * self.rp[r] - rc1) / self.t[r];
@@ -434,8 +440,9 @@ impl RiccatiQp {
                 Some(s) => {
                     let rc2 = match corrector {
                         None => self.t2[s] * self.lam2[s],
-                        Some(target) => {
-                            self.t2[s] * self.lam2[s] + self.aff.dt2[s] * self.aff.dlam2[s] - target
+                        Some((target, so)) => {
+                            self.t2[s] * self.lam2[s] + so * self.aff.dt2[s] * self.aff.dlam2[s]
+                                - target
                         }
                     };
                     let e2 = (self.lam2[s] * self.rp2[s] - rc2) / self.t2[s];
@@ -446,7 +453,6 @@ impl RiccatiQp {
                     e1 - w1 * (e1 + e2 - self.rsig[s]) / d
                 }
             };
-            self.eeff[r] = ee;
             row.axpy(ee, &mut self.qbar[row.stage * nzm..]);
         }
         // Backward vector pass.
@@ -692,8 +698,6 @@ impl QpBackend for RiccatiQp {
             rp: vec![0.0; m],
             rp2: vec![0.0; n_soft],
             rsig: vec![0.0; n_soft],
-            weff: vec![0.0; m],
-            eeff: vec![0.0; m],
             e1: vec![0.0; m],
             e2: vec![0.0; n_soft],
             hbar: vec![0.0; (n + 1) * nzm * nzm],
@@ -768,7 +772,7 @@ impl QpBackend for RiccatiQp {
                 0.0
             };
             // Corrector.
-            self.newton_step(Some(target));
+            self.newton_step(Some((target, 1.0)));
             let alpha = (0.995 * self.max_step(&self.step)).min(1.0);
             for (z, dz) in self.z.iter_mut().zip(&self.dz) {
                 *z += alpha * dz;

@@ -164,6 +164,11 @@ impl<B: QpBackend> Sqp<B> {
         })
     }
 
+    /// The QP of the last iteration (for inspection).
+    pub fn last_qp(&self) -> &OcpQp {
+        &self.qp
+    }
+
     /// The QP back end (for its settings).
     pub fn backend_mut(&mut self) -> &mut B {
         &mut self.backend
