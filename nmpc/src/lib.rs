@@ -72,6 +72,8 @@ mod controller;
 mod error;
 mod model;
 mod ocp;
+#[cfg(feature = "json")]
+pub mod problem_file;
 pub mod qp;
 pub mod reference;
 mod riccati;
