@@ -74,6 +74,8 @@ fn run<C: Curve + Clone + 'static>(
 }
 
 const PEER_RMSE_A: f64 = 0.0543;
+const PEER_RMSE_B_TANGENT: f64 = 0.27632; // casadi_nmpc.py --traj b --psi-ref tangent --solver ipopt
+const PEER_RMSE_B_PAPER: f64 = 0.69143; // casadi_nmpc.py --traj b --solver ipopt
 
 fn trajectory_a(solver: &str, options: SolveOptions) -> Run {
     let ocp = paper_preset();
@@ -89,7 +91,7 @@ fn trajectory_a(solver: &str, options: SolveOptions) -> Run {
 }
 
 #[test]
-fn trajectory_a_riccati_matches_ipopt_rmse() {
+fn trajectory_a_matches_ipopt_rmse() {
     let r = trajectory_a("riccati", SolveOptions::default());
     eprintln!(
         "riccati converged: rmse {:.5} m, max |δ̇| {:.4} rad/s",
@@ -105,16 +107,44 @@ fn trajectory_a_riccati_matches_ipopt_rmse() {
 }
 
 #[test]
-fn trajectory_a_clarabel_matches_ipopt_rmse() {
-    let r = trajectory_a("clarabel", SolveOptions::default());
-    eprintln!("clarabel converged: rmse {:.5} m", r.rmse);
-    assert!(r.statuses_ok, "every step converges");
-    assert!(
-        (r.rmse - PEER_RMSE_A).abs() <= 0.02 * PEER_RMSE_A,
-        "rmse {}",
-        r.rmse
-    );
-    assert!(r.worst_bound <= 1e-9, "bound violation {}", r.worst_bound);
+fn clarabel_and_riccati_apply_the_same_commands() {
+    // The two solvers are independent methods for the same QPs: over the first 40 s of
+    // trajectory (a) (start, the sharpest bend and a stretch of the rate limit) their applied
+    // commands agree.
+    let ocp = paper_preset();
+    let model = *ocp.model();
+    let curve = PaperTrajectoryA::new(0.8).unwrap();
+    let mk = |solver: Box<dyn Solver<KinematicBicycle>>| {
+        Controller::new(
+            paper_preset(),
+            solver,
+            Box::new(CurveReference::time_indexed(curve).with_input_reference(&[0.0, 0.0])),
+            &[0.0, 0.0],
+            ControllerOptions::default(),
+        )
+        .unwrap()
+    };
+    let mut a = mk(Box::new(ClarabelSqp::new(&ocp).unwrap()));
+    let mut b = mk(Box::new(RiccatiSqp::new(&ocp).unwrap()));
+    let s0 = curve.sample(0.0);
+    let mut x = [s0.x, s0.y, s0.psi];
+    for j in 0..400 {
+        let t = j as f64 * 0.1;
+        let ua = a.step(&x, t).unwrap();
+        let ub = b.step(&x, t).unwrap();
+        assert_eq!(ua.status, CommandStatus::Converged);
+        for i in 0..2 {
+            assert!(
+                (ua.input()[i] - ub.input()[i]).abs() < 1e-7,
+                "step {j}: {:?} vs {:?}",
+                ua.input(),
+                ub.input()
+            );
+        }
+        let mut next = [0.0; 3];
+        model.step(&x, ua.input(), 0.1, &mut next);
+        x = next;
+    }
 }
 
 #[test]
@@ -123,5 +153,47 @@ fn trajectory_a_rti_tracks_like_the_peer_rti() {
     let r = trajectory_a("riccati", SolveOptions::rti());
     eprintln!("riccati rti: rmse {:.5} m", r.rmse);
     assert!(r.rmse < 0.0555 * 1.05, "rmse {}", r.rmse);
+    assert!(r.worst_bound <= 1e-9, "bound violation {}", r.worst_bound);
+}
+
+fn trajectory_b(heading: HeadingReference) -> Run {
+    let ocp = paper_preset();
+    let curve = PaperTrajectoryB { heading };
+    let steps = (PaperTrajectoryB::DURATION / ocp.dt()).round() as usize;
+    let reference = Box::new(CurveReference::time_indexed(curve).with_input_reference(&[0.0, 0.0]));
+    run(
+        curve,
+        steps,
+        Box::new(RiccatiSqp::new(&ocp).unwrap()),
+        reference,
+        SolveOptions::default(),
+    )
+}
+
+#[test]
+fn trajectory_b_tangent_heading_regression() {
+    // The path's curvature (up to 1 1/m) exceeds what |δ| ≤ 0.6 allows at L = 1 m, so the
+    // error cannot vanish; the CasADi/IPOPT peer reaches PEER_RMSE_B_TANGENT m.
+    let r = trajectory_b(HeadingReference::Tangent);
+    eprintln!("trajectory b (tangent): rmse {:.5} m", r.rmse);
+    assert!(r.statuses_ok);
+    assert!(
+        (r.rmse - PEER_RMSE_B_TANGENT).abs() <= 0.02 * PEER_RMSE_B_TANGENT,
+        "rmse {}",
+        r.rmse
+    );
+    assert!(r.worst_bound <= 1e-9, "bound violation {}", r.worst_bound);
+}
+
+#[test]
+fn trajectory_b_paper_heading_is_unreachable() {
+    // ψ_ref = 0 fights the path heading: the peer's IPOPT gets PEER_RMSE_B_PAPER m.
+    let r = trajectory_b(HeadingReference::Zero);
+    eprintln!("trajectory b (psi_ref = 0): rmse {:.5} m", r.rmse);
+    assert!(
+        (r.rmse - PEER_RMSE_B_PAPER).abs() <= 0.02 * PEER_RMSE_B_PAPER,
+        "rmse {}",
+        r.rmse
+    );
     assert!(r.worst_bound <= 1e-9, "bound violation {}", r.worst_bound);
 }
