@@ -1,1 +1,100 @@
-fn main() {}
+//! Solves one open-loop problem file and prints the solution as JSON.
+//!
+//! ```text
+//! cargo run --release -p nmpc --example ocp_solve -- problem.json [--solver clarabel|riccati]
+//!     [--mode converged|rti] > solution.json
+//! ```
+//!
+//! Output: `{"status", "u", "x", "cost", "iterations", "solve_time_us", …}`. A malformed
+//! problem prints an error naming the field and exits with code 2.
+
+use std::process::ExitCode;
+
+use clap::{Parser, ValueEnum};
+use nmpc::problem_file::{FileModel, Problem, solution_json};
+use nmpc::{ClarabelSqp, RiccatiSqp, SolveMode, SolveOptions, Solver};
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+enum SolverName {
+    /// Structure-exploiting Riccati interior-point QPs (fast).
+    Riccati,
+    /// Clarabel QPs (general reference).
+    Clarabel,
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+enum Mode {
+    /// SQP to convergence.
+    Converged,
+    /// One real-time iteration.
+    Rti,
+}
+
+/// Solve one open-loop NMPC problem file.
+#[derive(Debug, Parser)]
+#[command(version, about)]
+struct Args {
+    /// Problem file (JSON).
+    problem: std::path::PathBuf,
+    /// QP solver.
+    #[arg(long, value_enum, default_value = "riccati")]
+    solver: SolverName,
+    /// Converged SQP or one real-time iteration.
+    #[arg(long, value_enum, default_value = "converged")]
+    mode: Mode,
+    /// SQP iteration limit (converged mode).
+    #[arg(long, default_value_t = 100)]
+    max_iter: usize,
+    /// Step tolerance (converged mode).
+    #[arg(long, default_value_t = 1e-10)]
+    tol: f64,
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    let text = match std::fs::read_to_string(&args.problem) {
+        Ok(t) => t,
+        Err(e) => {
+            eprintln!("error: cannot read {}: {e}", args.problem.display());
+            return ExitCode::from(2);
+        }
+    };
+    let problem = match Problem::from_json(&text) {
+        Ok(p) => p,
+        Err(e) => {
+            eprintln!("error: {}: {e}", args.problem.display());
+            return ExitCode::from(2);
+        }
+    };
+    let solver: Result<Box<dyn Solver<FileModel>>, _> = match args.solver {
+        SolverName::Riccati => RiccatiSqp::new(&problem.ocp).map(|s| Box::new(s) as _),
+        SolverName::Clarabel => ClarabelSqp::new(&problem.ocp).map(|s| Box::new(s) as _),
+    };
+    let mut solver = match solver {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    let options = SolveOptions {
+        mode: match args.mode {
+            Mode::Converged => SolveMode::Converged,
+            Mode::Rti => SolveMode::RealTimeIteration,
+        },
+        max_iter: args.max_iter,
+        tol: args.tol,
+        time_limit: None,
+    };
+    match problem.solve(solver.as_mut(), &options) {
+        Ok((traj, report)) => {
+            let (nx, nu) = (problem.ocp.nx(), problem.ocp.nu());
+            println!("{}", solution_json(solver.name(), &traj, &report, nx, nu));
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(2)
+        }
+    }
+}

@@ -299,6 +299,79 @@ impl Curve for PaperTrajectoryB {
     }
 }
 
+/// A curve given by time-stamped poses `(t, x, y, ψ)`, interpolated linearly (heading
+/// unwrapped); speed and curvature come from finite differences. Outside the samples the
+/// first or last pose is held with zero speed.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SampledCurve {
+    t: Vec<f64>,
+    pose: Vec<[f64; 3]>,
+}
+
+impl SampledCurve {
+    /// A curve through `samples` = `[t, x, y, ψ]` rows with strictly increasing `t`.
+    ///
+    /// # Errors
+    /// [`NmpcError::Reference`] for fewer than two samples or non-finite values,
+    /// [`NmpcError::TimeNotIncreasing`] for times that do not increase.
+    pub fn new(samples: &[[f64; 4]]) -> Result<Self, NmpcError> {
+        if samples.len() < 2 {
+            return Err(NmpcError::Reference(
+                "a sampled curve needs at least two samples",
+            ));
+        }
+        let mut t = Vec::with_capacity(samples.len());
+        let mut pose: Vec<[f64; 3]> = Vec::with_capacity(samples.len());
+        for s in samples {
+            if !s.iter().all(|v| v.is_finite()) {
+                return Err(NmpcError::Reference("a sample is not finite"));
+            }
+            if let Some(&prev) = t.last() {
+                if s[0] <= prev {
+                    return Err(NmpcError::TimeNotIncreasing {
+                        time: s[0],
+                        previous: prev,
+                    });
+                }
+            }
+            let psi = match pose.last() {
+                Some(p) => unwrap_near(s[3], p[2]),
+                None => s[3],
+            };
+            t.push(s[0]);
+            pose.push([s[1], s[2], psi]);
+        }
+        Ok(Self { t, pose })
+    }
+    /// First and last sample time (s).
+    pub fn span(&self) -> (f64, f64) {
+        (self.t[0], self.t[self.t.len() - 1])
+    }
+}
+
+impl Curve for SampledCurve {
+    fn sample(&self, t: f64) -> PathSample {
+        let n = self.t.len();
+        let (t0, t1) = self.span();
+        let tc = t.clamp(t0, t1);
+        let i = self.t.partition_point(|&v| v <= tc).clamp(1, n - 1) - 1;
+        let h = self.t[i + 1] - self.t[i];
+        let f = (tc - self.t[i]) / h;
+        let (a, b) = (self.pose[i], self.pose[i + 1]);
+        let (dx, dy) = ((b[0] - a[0]) / h, (b[1] - a[1]) / h);
+        let speed = dx.hypot(dy);
+        let yaw_rate = (b[2] - a[2]) / h;
+        let outside = t < t0 || t > t1;
+        PathSample {
+            x: a[0] + f * (b[0] - a[0]),
+            y: a[1] + f * (b[1] - a[1]),
+            psi: a[2] + f * (b[2] - a[2]),
+            speed: if outside { 0.0 } else { speed },
+            curvature: if speed > 1e-9 { yaw_rate / speed } else { 0.0 },
+        }
+    }
+}
+
 /// Follows a waypoint polyline at constant speed; progress is the nearest point on the
 /// polyline (searched from the previous progress), and the reference speed drops to zero at
 /// the last waypoint.
