@@ -1,1 +1,166 @@
-fn main() {}
+//! Criterion benchmarks: one RTI step and one converged SQP solve of the paper's problem for
+//! both QP back ends, and scaling with the horizon N = 10, 20, 50, 100.
+//!
+//! Each measurement starts from the state, reference and shifted warm start of a closed loop
+//! on trajectory (a) after 40 s (past the start-up transient, in the bend of the trajectory).
+
+use std::hint::black_box;
+
+use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
+use nmpc::reference::{Curve, CurveReference, PaperTrajectoryA, Reference};
+use nmpc::{
+    ClarabelSqp, KinematicBicycle, Model, Ocp, Preview, RiccatiSqp, SolveOptions, Solver,
+    Trajectory, paper_preset,
+};
+
+struct Snapshot {
+    ocp: Ocp<KinematicBicycle>,
+    x: [f64; 3],
+    u_prev: [f64; 2],
+    preview: Preview,
+    warm: Trajectory,
+}
+
+/// Runs the closed loop for 40 s with horizon `n` and returns the next step's data.
+fn snapshot(n: usize) -> Snapshot {
+    let base = paper_preset();
+    let mut cfg = base.config().clone();
+    cfg.horizon = n;
+    let ocp = Ocp::new(*base.model(), cfg).unwrap();
+    let model = *ocp.model();
+    let curve = PaperTrajectoryA::new(0.8).unwrap();
+    let mut reference = CurveReference::time_indexed(curve).with_input_reference(&[0.0, 0.0]);
+    let mut solver = RiccatiSqp::new(&ocp).unwrap();
+    let s0 = curve.sample(0.0);
+    let mut x = [s0.x, s0.y, s0.psi];
+    let mut u_prev = [0.0, 0.0];
+    let mut preview = Preview::for_ocp(&ocp);
+    let mut traj = Trajectory::for_ocp(&ocp);
+    for j in 0..400 {
+        reference
+            .fill(&model, j as f64 * 0.1, &x, 0.1, &mut preview)
+            .unwrap();
+        if j == 0 {
+            traj = Trajectory::from_reference(&x, &preview, &[0.5, 0.0]);
+        }
+        solver
+            .solve(
+                &ocp,
+                &x,
+                &u_prev,
+                &preview,
+                &mut traj,
+                &SolveOptions::default(),
+            )
+            .unwrap();
+        let u = [traj.input(0)[0], traj.input(0)[1]];
+        let mut next = [0.0; 3];
+        model.step(&x, &u, 0.1, &mut next);
+        x = next;
+        u_prev = u;
+        traj.shift(&ocp);
+    }
+    reference.fill(&model, 40.0, &x, 0.1, &mut preview).unwrap();
+    Snapshot {
+        ocp,
+        x,
+        u_prev,
+        preview,
+        warm: traj,
+    }
+}
+
+fn bench_solver<S: Solver<KinematicBicycle>>(
+    c: &mut Criterion,
+    group: &str,
+    id: BenchmarkId,
+    snap: &Snapshot,
+    solver: &mut S,
+    options: SolveOptions,
+) {
+    let mut traj = snap.warm.clone();
+    let mut g = c.benchmark_group(group);
+    g.bench_function(id, |b| {
+        b.iter(|| {
+            traj.clone_from(&snap.warm);
+            let r = solver
+                .solve(
+                    &snap.ocp,
+                    &snap.x,
+                    &snap.u_prev,
+                    &snap.preview,
+                    &mut traj,
+                    &options,
+                )
+                .unwrap();
+            black_box(r.cost)
+        })
+    });
+    g.finish();
+}
+
+fn paper_problem(c: &mut Criterion) {
+    let snap = snapshot(10);
+    for (mode, options) in [
+        ("rti", SolveOptions::rti()),
+        ("converged", SolveOptions::default()),
+    ] {
+        let mut r = RiccatiSqp::new(&snap.ocp).unwrap();
+        bench_solver(
+            c,
+            "paper_n10",
+            BenchmarkId::new("riccati", mode),
+            &snap,
+            &mut r,
+            options,
+        );
+        let mut k = ClarabelSqp::new(&snap.ocp).unwrap();
+        bench_solver(
+            c,
+            "paper_n10",
+            BenchmarkId::new("clarabel", mode),
+            &snap,
+            &mut k,
+            options,
+        );
+    }
+}
+
+fn scaling(c: &mut Criterion) {
+    for n in [10, 20, 50, 100] {
+        let snap = snapshot(n);
+        for (mode, options) in [
+            ("rti", SolveOptions::rti()),
+            ("converged", SolveOptions::default()),
+        ] {
+            let mut r = RiccatiSqp::new(&snap.ocp).unwrap();
+            bench_solver(
+                c,
+                &format!("scaling_riccati_{mode}"),
+                BenchmarkId::from_parameter(n),
+                &snap,
+                &mut r,
+                options,
+            );
+            let mut k = ClarabelSqp::new(&snap.ocp).unwrap();
+            bench_solver(
+                c,
+                &format!("scaling_clarabel_{mode}"),
+                BenchmarkId::from_parameter(n),
+                &snap,
+                &mut k,
+                options,
+            );
+        }
+    }
+}
+
+criterion_group! {
+    name = benches;
+    config = Criterion::default()
+        .sample_size(40)
+        .warm_up_time(std::time::Duration::from_millis(500))
+        .measurement_time(std::time::Duration::from_secs(2));
+    targets = paper_problem, scaling
+}
+criterion_main!(benches);
