@@ -225,12 +225,15 @@ fn percentile(sorted: &[f64], q: f64) -> f64 {
     sorted[i]
 }
 
+/// One plotted line: label, points, colour.
+type Series<'a> = (&'a str, Vec<(f64, f64)>, RGBColor);
+
 fn plot_lines(
     file: &Path,
     title: &str,
     xlabel: &str,
     ylabel: &str,
-    series: &[(&str, Vec<(f64, f64)>, RGBColor)],
+    series: &[Series],
     equal: bool,
 ) -> Result<(), Box<dyn std::error::Error>> {
     let root = SVGBackend::new(file, (900, 700)).into_drawing_area();

@@ -67,18 +67,10 @@ impl Command {
 }
 
 /// Options of the controller.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct ControllerOptions {
     /// Options of each solve (mode, iteration and time limits).
     pub solve: SolveOptions,
-}
-
-impl Default for ControllerOptions {
-    fn default() -> Self {
-        Self {
-            solve: SolveOptions::default(),
-        }
-    }
 }
 
 /// Receding-horizon controller: at each [`Controller::step`] it fills the reference preview,
@@ -185,13 +177,13 @@ impl<M: Model> Controller<M> {
                 value: time,
             });
         }
-        if let Some(prev) = self.last_time {
-            if time < prev {
-                return Err(NmpcError::TimeNotIncreasing {
-                    time,
-                    previous: prev,
-                });
-            }
+        if let Some(prev) = self.last_time
+            && time < prev
+        {
+            return Err(NmpcError::TimeNotIncreasing {
+                time,
+                previous: prev,
+            });
         }
         let dt = self.ocp.dt();
         self.reference

@@ -65,6 +65,9 @@
 //! ```
 #![forbid(unsafe_code)]
 #![deny(missing_docs)]
+// Index loops mirror the stage-wise equations (k, i, j as in docs/nmpc.md); the model and
+// QP seams pass the step, Jacobians and workspace explicitly so nothing allocates.
+#![allow(clippy::needless_range_loop, clippy::too_many_arguments)]
 
 mod bicycle;
 mod clarabel_qp;

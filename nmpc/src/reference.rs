@@ -178,14 +178,14 @@ impl<M: PathTracking, C: Curve> Reference<M> for CurveReference<C> {
         dt: f64,
         preview: &mut Preview,
     ) -> Result<(), NmpcError> {
-        if let Some(u) = &self.fixed_input {
-            if u.len() != model.nu() {
-                return Err(NmpcError::Dimension {
-                    name: "input reference",
-                    expected: model.nu(),
-                    actual: u.len(),
-                });
-            }
+        if let Some(u) = &self.fixed_input
+            && u.len() != model.nu()
+        {
+            return Err(NmpcError::Dimension {
+                name: "input reference",
+                expected: model.nu(),
+                actual: u.len(),
+            });
         }
         let pose = model.pose(state);
         let tau = match self.progress {
@@ -326,13 +326,13 @@ impl SampledCurve {
             if !s.iter().all(|v| v.is_finite()) {
                 return Err(NmpcError::Reference("a sample is not finite"));
             }
-            if let Some(&prev) = t.last() {
-                if s[0] <= prev {
-                    return Err(NmpcError::TimeNotIncreasing {
-                        time: s[0],
-                        previous: prev,
-                    });
-                }
+            if let Some(&prev) = t.last()
+                && s[0] <= prev
+            {
+                return Err(NmpcError::TimeNotIncreasing {
+                    time: s[0],
+                    previous: prev,
+                });
             }
             let psi = match pose.last() {
                 Some(p) => unwrap_near(s[3], p[2]),
@@ -518,14 +518,14 @@ impl<M: PathTracking> Reference<M> for PolylineReference {
         dt: f64,
         preview: &mut Preview,
     ) -> Result<(), NmpcError> {
-        if let Some(u) = &self.fixed_input {
-            if u.len() != model.nu() {
-                return Err(NmpcError::Dimension {
-                    name: "input reference",
-                    expected: model.nu(),
-                    actual: u.len(),
-                });
-            }
+        if let Some(u) = &self.fixed_input
+            && u.len() != model.nu()
+        {
+            return Err(NmpcError::Dimension {
+                name: "input reference",
+                expected: model.nu(),
+                actual: u.len(),
+            });
         }
         let pose = model.pose(state);
         let n = preview.horizon();

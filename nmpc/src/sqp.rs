@@ -329,7 +329,7 @@ impl<M: Model, B: QpBackend> Solver<M> for Sqp<B> {
         check_vector("x0", x0, ocp.nx())?;
         check_vector("u_prev", u_prev, ocp.nu())?;
         preview.check(ocp)?;
-        if !(options.tol > 0.0) {
+        if options.tol.is_nan() || options.tol <= 0.0 {
             return Err(NmpcError::Invalid {
                 name: "options.tol",
                 value: options.tol,

@@ -46,10 +46,10 @@ fn binds(p: &Value, ocp: &nmpc::Ocp<FileModel>) -> bool {
             if (uj[i] - b.u_min[i]).abs() < tol || (uj[i] - b.u_max[i]).abs() < tol {
                 return true;
             }
-            if let Some(r) = b.rate_max[i] {
-                if ((uj[i] - prev[i]).abs() - r * dt).abs() < tol {
-                    return true;
-                }
+            if let Some(r) = b.rate_max[i]
+                && ((uj[i] - prev[i]).abs() - r * dt).abs() < tol
+            {
+                return true;
             }
         }
     }
