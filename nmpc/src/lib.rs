@@ -17,7 +17,7 @@
 //! * **The [`Controller`]** shifts the previous solution as warm start, and always returns a
 //!   finite [`Command`] inside the input box and rate limits, falling back to the previous plan
 //!   and then to a controlled stop.
-//! * **References** ([`reference`]): time-parametrised curves or waypoint polylines, with
+//! * **References** ([`reference`](mod@reference)): time-parametrised curves or waypoint polylines, with
 //!   progress by nearest point, and the paper's two trajectories.
 //!
 //! The equations, the algorithms and the deviations from the paper are in `docs/nmpc.md` of
