@@ -104,6 +104,12 @@ pub struct RiccatiQp {
     n_soft: usize,
     // problem data, augmented form
     amat: Vec<f64>,
+    /// `A_kᵀ` (nz × na per stage), so columns of A are contiguous.
+    amat_t: Vec<f64>,
+    /// Columns of each stage's A that are not structurally zero, ascending.
+    act: Vec<usize>,
+    act_off: Vec<usize>,
+    ap: Vec<f64>,
     caug: Vec<f64>,
     hbase: Vec<f64>,
     gbase: Vec<f64>,
@@ -134,7 +140,6 @@ pub struct RiccatiQp {
     lchol: Vec<f64>,
     kmat: Vec<f64>,
     kff: Vec<f64>,
-    tmp: Vec<f64>,
     mmat: Vec<f64>,
     wvec: Vec<f64>,
     mvec: Vec<f64>,
@@ -178,6 +183,12 @@ impl RiccatiQp {
             }
             for i in 0..nu {
                 a[(nx + i) * nzm + bcol + i] = 1.0;
+            }
+            let at = &mut self.amat_t[k * na * nzm..(k + 1) * na * nzm];
+            for r in 0..na {
+                for c in 0..nzm {
+                    at[c * na + r] = a[r * nzm + c];
+                }
             }
             let ca = &mut self.caug[k * na..(k + 1) * na];
             ca.fill(0.0);
@@ -260,13 +271,10 @@ impl RiccatiQp {
             }
             if k < n {
                 let a = &self.amat[k * na * nzm..];
+                let at = &self.amat_t[k * na * nzm..];
                 let mu_next = &self.mu[(k + 1) * na..(k + 2) * na];
-                for j in 0..nz {
-                    let mut s = 0.0;
-                    for r in 0..na {
-                        s += a[r * nzm + j] * mu_next[r];
-                    }
-                    self.rd[zo + j] += s;
+                for &j in &self.act[self.act_off[k]..self.act_off[k + 1]] {
+                    self.rd[zo + j] += dot(&at[j * na..(j + 1) * na], mu_next);
                 }
                 let zn = self.z_off[k + 1];
                 for r in 0..na {
@@ -345,28 +353,29 @@ impl RiccatiQp {
         for k in (0..n).rev() {
             let nz = self.nz(k);
             let nv = self.nv[k];
-            let a = &self.amat[k * na * nzm..(k + 1) * na * nzm];
+            let at = &self.amat_t[k * na * nzm..(k + 1) * na * nzm];
             let p = &self.pmat[(k + 1) * na * na..(k + 2) * na * na];
-            // tmp = P A (na × nz)
-            for i in 0..na {
-                for j in 0..nz {
-                    let mut s = 0.0;
-                    for l in 0..na {
-                        s += p[i * na + l] * a[l * nzm + j];
-                    }
-                    self.tmp[i * nzm + j] = s;
+            let act = &self.act[self.act_off[k]..self.act_off[k + 1]];
+            // ap = Aᵀ P on the active columns (P symmetric: rows of P are its columns).
+            for &j in act {
+                let atj = &at[j * na..(j + 1) * na];
+                for i in 0..na {
+                    self.ap[j * na + i] = dot(atj, &p[i * na..(i + 1) * na]);
                 }
             }
             // M = H̃ + Aᵀ P A
             let h = &self.hbar[k * nzm * nzm..];
             for i in 0..nz {
-                for j in i..nz {
-                    let mut s = h[i * nzm + j];
-                    for l in 0..na {
-                        s += a[l * nzm + i] * self.tmp[l * nzm + j];
+                self.mmat[i * nzm..i * nzm + nz].copy_from_slice(&h[i * nzm..i * nzm + nz]);
+            }
+            for (ai, &i) in act.iter().enumerate() {
+                let ati = &at[i * na..(i + 1) * na];
+                for &j in &act[ai..] {
+                    let v = dot(ati, &self.ap[j * na..(j + 1) * na]);
+                    self.mmat[i * nzm + j] += v;
+                    if i != j {
+                        self.mmat[j * nzm + i] += v;
                     }
-                    self.mmat[i * nzm + j] = s;
-                    self.mmat[j * nzm + i] = s;
                 }
             }
             let pk = &mut self.pmat[k * na * na..(k + 1) * na * na];
@@ -462,7 +471,6 @@ impl RiccatiQp {
         for k in (0..n).rev() {
             let nz = self.nz(k);
             let nv = self.nv[k];
-            let a = &self.amat[k * na * nzm..];
             let p = &self.pmat[(k + 1) * na * na..];
             for i in 0..na {
                 let mut s = self.pvec[(k + 1) * na + i];
@@ -471,12 +479,10 @@ impl RiccatiQp {
                 }
                 self.wvec[i] = s;
             }
-            for j in 0..nz {
-                let mut s = self.qbar[k * nzm + j];
-                for l in 0..na {
-                    s += a[l * nzm + j] * self.wvec[l];
-                }
-                self.mvec[j] = s;
+            self.mvec[..nz].copy_from_slice(&self.qbar[k * nzm..k * nzm + nz]);
+            let at = &self.amat_t[k * na * nzm..];
+            for &j in &self.act[self.act_off[k]..self.act_off[k + 1]] {
+                self.mvec[j] += dot(&at[j * na..(j + 1) * na], &self.wvec[..na]);
             }
             if nv > 0 {
                 let nu = nv;
@@ -583,6 +589,10 @@ impl RiccatiQp {
     }
 }
 
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
 /// In-place Cholesky factorisation `A = L Lᵀ` of an n × n row-major matrix (lower triangle
 /// written); false if a pivot is not positive.
 fn cholesky(a: &mut [f64], n: usize) -> bool {
@@ -640,6 +650,19 @@ impl QpBackend for RiccatiQp {
             off += na + v;
         }
         let nzt = off;
+        // For k < Hc the augmented A has zero columns for p_k (the next state does not depend
+        // on the previous input); afterwards every column of ξ is used.
+        let mut act = Vec::new();
+        let mut act_off = vec![0];
+        for k in 0..=n {
+            if k < n && nv[k] > 0 {
+                act.extend(0..nx);
+                act.extend(na..na + nu);
+            } else {
+                act.extend(0..na);
+            }
+            act_off.push(act.len());
+        }
         let mut rows = Vec::with_capacity(shape.rows.len());
         let mut n_soft = 0;
         for spec in &shape.rows {
@@ -680,6 +703,10 @@ impl QpBackend for RiccatiQp {
             specs: shape.rows.clone(),
             n_soft,
             amat: vec![0.0; n * na * nzm],
+            amat_t: vec![0.0; n * na * nzm],
+            act,
+            act_off,
+            ap: vec![0.0; nzm * na],
             caug: vec![0.0; n * na],
             hbase: vec![0.0; (n + 1) * nzm * nzm],
             gbase: vec![0.0; (n + 1) * nzm],
@@ -707,7 +734,6 @@ impl QpBackend for RiccatiQp {
             lchol: vec![0.0; n * nu * nu],
             kmat: vec![0.0; n * nu * na],
             kff: vec![0.0; n * nu],
-            tmp: vec![0.0; na * nzm],
             mmat: vec![0.0; nzm * nzm],
             wvec: vec![0.0; na],
             mvec: vec![0.0; nzm],
