@@ -262,12 +262,9 @@ impl RiccatiQp {
             let nz = self.nz(k);
             let zo = self.z_off[k];
             let h = &self.hbase[k * nzm * nzm..];
+            let z = &self.z[zo..zo + nz];
             for i in 0..nz {
-                let mut s = self.gbase[k * nzm + i];
-                for j in 0..nz {
-                    s += h[i * nzm + j] * self.z[zo + j];
-                }
-                self.rd[zo + i] = s;
+                self.rd[zo + i] = self.gbase[k * nzm + i] + dot(&h[i * nzm..i * nzm + nz], z);
             }
             if k < n {
                 let a = &self.amat[k * na * nzm..];
@@ -278,10 +275,7 @@ impl RiccatiQp {
                 }
                 let zn = self.z_off[k + 1];
                 for r in 0..na {
-                    let mut s = self.caug[k * na + r];
-                    for j in 0..nz {
-                        s += a[r * nzm + j] * self.z[zo + j];
-                    }
+                    let s = self.caug[k * na + r] + dot(&a[r * nzm..r * nzm + nz], z);
                     let v = s - self.z[zn + r];
                     self.rdyn[k * na + r] = v;
                     worst = worst.max(v.abs());
@@ -472,12 +466,9 @@ impl RiccatiQp {
             let nz = self.nz(k);
             let nv = self.nv[k];
             let p = &self.pmat[(k + 1) * na * na..];
+            let b = &self.rdyn[k * na..(k + 1) * na];
             for i in 0..na {
-                let mut s = self.pvec[(k + 1) * na + i];
-                for l in 0..na {
-                    s += p[i * na + l] * self.rdyn[k * na + l];
-                }
-                self.wvec[i] = s;
+                self.wvec[i] = self.pvec[(k + 1) * na + i] + dot(&p[i * na..(i + 1) * na], b);
             }
             self.mvec[..nz].copy_from_slice(&self.qbar[k * nzm..k * nzm + nz]);
             let at = &self.amat_t[k * na * nzm..];
@@ -517,28 +508,22 @@ impl RiccatiQp {
             if nv > 0 {
                 let kk = &self.kmat[k * nv * na..];
                 for i in 0..nv {
-                    let mut s = self.kff[k * nv + i];
-                    for j in 0..na {
-                        s += kk[i * na + j] * self.dz[zo + j];
-                    }
+                    let s = self.kff[k * nv + i]
+                        + dot(&kk[i * na..(i + 1) * na], &self.dz[zo..zo + na]);
                     self.dz[zo + na + i] = s;
                 }
             }
             let a = &self.amat[k * na * nzm..];
             let zn = self.z_off[k + 1];
             for r in 0..na {
-                let mut s = self.rdyn[k * na + r];
-                for j in 0..nz {
-                    s += a[r * nzm + j] * self.dz[zo + j];
-                }
+                let s =
+                    self.rdyn[k * na + r] + dot(&a[r * nzm..r * nzm + nz], &self.dz[zo..zo + nz]);
                 self.dz[zn + r] = s;
             }
             let p = &self.pmat[(k + 1) * na * na..];
             for r in 0..na {
-                let mut s = self.pvec[(k + 1) * na + r];
-                for l in 0..na {
-                    s += p[r * na + l] * self.dz[zn + l];
-                }
+                let s = self.pvec[(k + 1) * na + r]
+                    + dot(&p[r * na..(r + 1) * na], &self.dz[zn..zn + na]);
                 self.dmu[(k + 1) * na + r] = s;
             }
         }
