@@ -392,7 +392,8 @@ impl RiccatiQp {
             if !cholesky(l, nu) {
                 return false;
             }
-            // K = −R̂⁻¹ Ŝ, Ŝ = M[v, ξ]
+            // K = −R̂⁻¹ Ŝ, Ŝ = M[v, ξ] (solves with the factor: explicit inverses lose accuracy
+            // when the barrier weights grow).
             let kk = &mut self.kmat[k * nu * na..(k + 1) * nu * na];
             for c in 0..na {
                 let mut col = [0.0; crate::ocp::MAX_DIM];
@@ -484,10 +485,10 @@ impl RiccatiQp {
                     nu,
                     &mut kf[..nu],
                 );
-                let kk = &self.kmat[k * nu * na..];
                 for i in 0..nu {
                     self.kff[k * nu + i] = -kf[i];
                 }
+                let kk = &self.kmat[k * nu * na..];
                 for i in 0..na {
                     let mut s = self.mvec[i];
                     for v in 0..nu {
@@ -574,6 +575,7 @@ impl RiccatiQp {
     }
 }
 
+#[inline(always)]
 fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
@@ -603,6 +605,7 @@ fn cholesky(a: &mut [f64], n: usize) -> bool {
 }
 
 /// Solves `L Lᵀ x = b` in place with the factor from [`cholesky`].
+#[inline(always)]
 fn cholesky_solve(l: &[f64], n: usize, b: &mut [f64]) {
     for i in 0..n {
         let mut s = b[i];
@@ -785,6 +788,14 @@ impl QpBackend for RiccatiQp {
             // Corrector.
             self.newton_step(Some((target, 1.0)));
             let alpha = (0.995 * self.max_step(&self.step)).min(1.0);
+            if !alpha.is_finite() || !self.dz.iter().all(|v| v.is_finite()) {
+                status = if res <= 1e2 * self.settings.tol_residual && mu_avg <= 1e-9 {
+                    QpStatus::Solved
+                } else {
+                    QpStatus::Failed
+                };
+                break;
+            }
             for (z, dz) in self.z.iter_mut().zip(&self.dz) {
                 *z += alpha * dz;
             }
