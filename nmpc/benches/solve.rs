@@ -79,6 +79,20 @@ fn bench_solver<S: Solver<KinematicBicycle>>(
     options: SolveOptions,
 ) {
     let mut traj = snap.warm.clone();
+    let r = solver
+        .solve(
+            &snap.ocp,
+            &snap.x,
+            &snap.u_prev,
+            &snap.preview,
+            &mut traj,
+            &options,
+        )
+        .unwrap();
+    eprintln!(
+        "{group}/{id:?}: {:?}, {} SQP iterations, {} QP iterations",
+        r.status, r.iterations, r.qp_iterations
+    );
     let mut g = c.benchmark_group(group);
     g.bench_function(id, |b| {
         b.iter(|| {
