@@ -73,7 +73,7 @@ fn snapshot(n: usize) -> Snapshot {
 fn bench_solver<S: Solver<KinematicBicycle>>(
     c: &mut Criterion,
     group: &str,
-    id: BenchmarkId,
+    id: &str,
     snap: &Snapshot,
     solver: &mut S,
     options: SolveOptions,
@@ -90,11 +90,11 @@ fn bench_solver<S: Solver<KinematicBicycle>>(
         )
         .unwrap();
     eprintln!(
-        "{group}/{id:?}: {:?}, {} SQP iterations, {} QP iterations",
+        "{group}/{id}: {:?}, {} SQP iterations, {} QP iterations",
         r.status, r.iterations, r.qp_iterations
     );
     let mut g = c.benchmark_group(group);
-    g.bench_function(id, |b| {
+    g.bench_function(BenchmarkId::from_parameter(id), |b| {
         b.iter(|| {
             traj.clone_from(&snap.warm);
             let r = solver
@@ -123,7 +123,7 @@ fn paper_problem(c: &mut Criterion) {
         bench_solver(
             c,
             "paper_n10",
-            BenchmarkId::new("riccati", mode),
+            &format!("riccati/{mode}"),
             &snap,
             &mut r,
             options,
@@ -132,7 +132,7 @@ fn paper_problem(c: &mut Criterion) {
         bench_solver(
             c,
             "paper_n10",
-            BenchmarkId::new("clarabel", mode),
+            &format!("clarabel/{mode}"),
             &snap,
             &mut k,
             options,
@@ -151,7 +151,7 @@ fn scaling(c: &mut Criterion) {
             bench_solver(
                 c,
                 &format!("scaling_riccati_{mode}"),
-                BenchmarkId::from_parameter(n),
+                &n.to_string(),
                 &snap,
                 &mut r,
                 options,
@@ -160,7 +160,7 @@ fn scaling(c: &mut Criterion) {
             bench_solver(
                 c,
                 &format!("scaling_clarabel_{mode}"),
-                BenchmarkId::from_parameter(n),
+                &n.to_string(),
                 &snap,
                 &mut k,
                 options,
