@@ -115,9 +115,16 @@ fn bench_solver<S: Solver<KinematicBicycle>>(
 
 fn paper_problem(c: &mut Criterion) {
     let snap = snapshot(10);
+    // "converged_tol1e-6" stops at the CasADi peer's sqpmethod tolerances (1e-6); "converged"
+    // at the crate's default 1e-9.
+    let peer_tol = SolveOptions {
+        tol: 1e-6,
+        ..SolveOptions::default()
+    };
     for (mode, options) in [
         ("rti", SolveOptions::rti()),
         ("converged", SolveOptions::default()),
+        ("converged_tol1e-6", peer_tol),
     ] {
         let mut r = RiccatiSqp::new(&snap.ocp).unwrap();
         bench_solver(
