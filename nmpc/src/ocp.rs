@@ -255,6 +255,9 @@ impl<M: Model> Ocp<M> {
     }
 
     /// Tracking error `x − r` with angle states wrapped, written to `e`.
+    ///
+    /// # Panics
+    /// If `x` or `r` is shorter than `e`, or `e` is shorter than an angle state's index.
     pub fn state_error(&self, x: &[f64], r: &[f64], e: &mut [f64]) {
         for i in 0..e.len() {
             e[i] = x[i] - r[i];
@@ -266,6 +269,9 @@ impl<M: Model> Ocp<M> {
 
     /// The cost `J` of a trajectory (see the module docs), with `u_prev = u_{−1}`. The soft
     /// state penalties are evaluated exactly (`s = max(0, violation)`).
+    ///
+    /// # Panics
+    /// If `traj`, `u_prev` or `preview` are not shaped for this problem.
     pub fn cost(&self, traj: &Trajectory, u_prev: &[f64], preview: &Preview) -> f64 {
         let (nx, n) = (self.nx(), self.horizon());
         let w = &self.config.weights;
@@ -375,6 +381,9 @@ impl Preview {
         self.n
     }
     /// Reference state `r_k`, k = 0…N.
+    ///
+    /// # Panics
+    /// If `k` is beyond the horizon (as slice indexing does).
     pub fn state(&self, k: usize) -> &[f64] {
         &self.states[k * self.nx..(k + 1) * self.nx]
     }
@@ -383,6 +392,9 @@ impl Preview {
         &mut self.states[k * self.nx..(k + 1) * self.nx]
     }
     /// Reference input `u_ref,k`, k = 0…N−1.
+    ///
+    /// # Panics
+    /// If `k` is beyond the horizon (as slice indexing does).
     pub fn input(&self, k: usize) -> &[f64] {
         &self.inputs[k * self.nu..(k + 1) * self.nu]
     }
@@ -462,6 +474,9 @@ impl Trajectory {
         self.n
     }
     /// State `x_k`, k = 0…N.
+    ///
+    /// # Panics
+    /// If `k` is beyond the horizon (as slice indexing does).
     pub fn state(&self, k: usize) -> &[f64] {
         &self.x[k * self.nx..(k + 1) * self.nx]
     }
@@ -470,6 +485,9 @@ impl Trajectory {
         &mut self.x[k * self.nx..(k + 1) * self.nx]
     }
     /// Input `u_k`, k = 0…N−1.
+    ///
+    /// # Panics
+    /// If `k` is beyond the horizon (as slice indexing does).
     pub fn input(&self, k: usize) -> &[f64] {
         &self.u[k * self.nu..(k + 1) * self.nu]
     }

@@ -57,6 +57,35 @@ pub enum Progress {
     },
 }
 
+/// Checks that `preview` and `state` are shaped for `model`.
+fn check_shapes<M: PathTracking>(
+    model: &M,
+    state: &[f64],
+    preview: &Preview,
+) -> Result<(), NmpcError> {
+    let pairs = [
+        ("state", state.len(), model.nx()),
+        ("preview state", preview.state(0).len(), model.nx()),
+    ];
+    for (name, actual, expected) in pairs {
+        if actual != expected {
+            return Err(NmpcError::Dimension {
+                name,
+                expected,
+                actual,
+            });
+        }
+    }
+    if preview.horizon() > 0 && preview.input(0).len() != model.nu() {
+        return Err(NmpcError::Dimension {
+            name: "preview input",
+            expected: model.nu(),
+            actual: preview.input(0).len(),
+        });
+    }
+    Ok(())
+}
+
 fn unwrap_near(angle: f64, near: f64) -> f64 {
     angle + 2.0 * PI * ((near - angle) / (2.0 * PI)).round()
 }
@@ -187,6 +216,7 @@ impl<M: PathTracking, C: Curve> Reference<M> for CurveReference<C> {
                 actual: u.len(),
             });
         }
+        check_shapes(model, state, preview)?;
         let pose = model.pose(state);
         let tau = match self.progress {
             Progress::TimeIndexed => time,
@@ -527,6 +557,7 @@ impl<M: PathTracking> Reference<M> for PolylineReference {
                 actual: u.len(),
             });
         }
+        check_shapes(model, state, preview)?;
         let pose = model.pose(state);
         let n = preview.horizon();
         let window = self.speed * dt * n as f64 + 2.0;
