@@ -138,22 +138,24 @@ fn read_csv(path: &Path) -> Result<Vec<Vec<f64>>, String> {
     Ok(rows)
 }
 
-/// Reference, the path as a function of its parameter, the parameter's end, the duration of
-/// the run and the start pose.
-type Setup = (
-    Box<dyn Reference<KinematicBicycle>>,
-    Box<dyn Fn(f64) -> [f64; 3]>,
-    f64,
-    f64,
-    [f64; 3],
-);
+/// Reference, the path as a function of its parameter, the parameter's start and end, the
+/// start time and duration of the run, and the start pose.
+struct Setup {
+    reference: Box<dyn Reference<KinematicBicycle>>,
+    shape: Box<dyn Fn(f64) -> [f64; 3]>,
+    shape_span: (f64, f64),
+    t0: f64,
+    duration: f64,
+    start: [f64; 3],
+}
 
 fn setup(args: &Args) -> Result<Setup, String> {
     let u_ref_zero = [0.0, 0.0];
     macro_rules! curve_setup {
-        ($curve:expr, $dur:expr) => {{
+        ($curve:expr, $t0:expr, $dur:expr) => {{
             let c = $curve;
-            let s0 = c.sample(0.0);
+            let t0: f64 = $t0;
+            let s0 = c.sample(t0);
             let base = if args.nearest {
                 CurveReference::nearest_point(c.clone())
             } else {
@@ -169,8 +171,15 @@ fn setup(args: &Args) -> Result<Setup, String> {
                 let s = c.sample(t);
                 [s.x, s.y, s.psi]
             });
-            let dur = args.duration.unwrap_or($dur);
-            Ok((r, f, dur, dur, [s0.x, s0.y, s0.psi]))
+            let duration = args.duration.unwrap_or($dur);
+            Ok(Setup {
+                reference: r,
+                shape: f,
+                shape_span: (t0, t0 + duration),
+                t0,
+                duration,
+                start: [s0.x, s0.y, s0.psi],
+            })
         }};
     }
     if let Some(p) = args.paper {
@@ -178,14 +187,18 @@ fn setup(args: &Args) -> Result<Setup, String> {
             Paper::A => {
                 let c = PaperTrajectoryA::new(args.speed).map_err(|e| e.to_string())?;
                 let period = c.period();
-                curve_setup!(c, period)
+                curve_setup!(c, 0.0, period)
             }
             Paper::B => {
                 let heading = match args.psi_ref {
                     HeadingMode::Tangent => HeadingReference::Tangent,
                     HeadingMode::Zero => HeadingReference::Zero,
                 };
-                curve_setup!(PaperTrajectoryB { heading }, PaperTrajectoryB::DURATION)
+                curve_setup!(
+                    PaperTrajectoryB { heading },
+                    0.0,
+                    PaperTrajectoryB::DURATION
+                )
             }
         };
     }
@@ -195,10 +208,7 @@ fn setup(args: &Args) -> Result<Setup, String> {
         let samples: Vec<[f64; 4]> = rows.iter().map(|r| [r[0], r[1], r[2], r[3]]).collect();
         let c = SampledCurve::new(&samples).map_err(|e| e.to_string())?;
         let (t0, t1) = c.span();
-        if t0 != 0.0 {
-            return Err("time-indexed references must start at t = 0".into());
-        }
-        curve_setup!(c, t1)
+        curve_setup!(c, t0, t1 - t0)
     } else {
         let pts: Vec<[f64; 2]> = rows.iter().map(|r| [r[0], r[1]]).collect();
         let mut poly = PolylineReference::new(&pts, args.speed).map_err(|e| e.to_string())?;
@@ -212,8 +222,15 @@ fn setup(args: &Args) -> Result<Setup, String> {
             let p = shape.sample(s);
             [p.x, p.y, p.psi]
         });
-        let dur = args.duration.unwrap_or(len / args.speed + 5.0);
-        Ok((Box::new(poly), f, len, dur, [s0.x, s0.y, s0.psi]))
+        let duration = args.duration.unwrap_or(len / args.speed + 5.0);
+        Ok(Setup {
+            reference: Box::new(poly),
+            shape: f,
+            shape_span: (0.0, len),
+            t0: 0.0,
+            duration,
+            start: [s0.x, s0.y, s0.psi],
+        })
     }
 }
 
@@ -304,7 +321,14 @@ fn run(args: &Args) -> Result<(), String> {
         Mode::Converged => SolveOptions::default(),
         Mode::Rti => SolveOptions::rti(),
     };
-    let (reference, shape, shape_end, duration, start) = setup(args)?;
+    let Setup {
+        reference,
+        shape,
+        shape_span,
+        t0,
+        duration,
+        start,
+    } = setup(args)?;
     let dt = args.dt;
     let mut ctrl = Controller::new(
         ocp,
@@ -318,7 +342,7 @@ fn run(args: &Args) -> Result<(), String> {
     let mut x = start;
     let mut log = Vec::with_capacity(steps);
     for j in 0..steps {
-        let t = j as f64 * dt;
+        let t = t0 + j as f64 * dt;
         let cmd = ctrl.step(&x, t).map_err(|e| format!("step {j}: {e}"))?;
         let r = ctrl.preview().state(0);
         let u = [cmd.input()[0], cmd.input()[1]];
@@ -378,8 +402,9 @@ fn run(args: &Args) -> Result<(), String> {
         .sqrt();
     let dense: Vec<[f64; 3]> = {
         let m = 20 * log.len().max(10) + 1;
+        let (a, b) = shape_span;
         (0..m)
-            .map(|i| shape(i as f64 * shape_end / (m - 1) as f64))
+            .map(|i| shape(a + i as f64 * (b - a) / (m - 1) as f64))
             .collect()
     };
     let lateral: Vec<f64> = log
