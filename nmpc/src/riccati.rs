@@ -35,8 +35,8 @@ impl Default for IpmSettings {
             max_iter: 50,
             tol_residual: 1e-9,
             tol_mu: 1e-12,
-            initial_slack: 0.1,
-            initial_complementarity: 0.1,
+            initial_slack: 0.01,
+            initial_complementarity: 0.01,
         }
     }
 }
