@@ -132,6 +132,9 @@ pub struct RiccatiQp {
     rsig: Vec<f64>,
     // Newton system
     e1: Vec<f64>,
+    /// `1/t` and `1/t₂` of the current iterate (set by `factor`).
+    inv_t: Vec<f64>,
+    inv_t2: Vec<f64>,
     e2: Vec<f64>,
     hbar: Vec<f64>,
     qbar: Vec<f64>,
@@ -323,11 +326,13 @@ impl RiccatiQp {
         let _ = nx;
         self.hbar.copy_from_slice(&self.hbase);
         for (r, row) in self.rows.iter().enumerate() {
-            let w1 = self.lam[r] / self.t[r];
+            self.inv_t[r] = 1.0 / self.t[r];
+            let w1 = self.lam[r] * self.inv_t[r];
             let w = match row.soft {
                 None => w1,
                 Some(s) => {
-                    let w2 = self.lam2[s] / self.t2[s];
+                    self.inv_t2[s] = 1.0 / self.t2[s];
+                    let w2 = self.lam2[s] * self.inv_t2[s];
                     w1 * (w2 + self.l2h[s]) / (self.l2h[s] + w1 + w2)
                 }
             };
@@ -437,7 +442,7 @@ impl RiccatiQp {
                     self.t[r] * self.lam[r] + so * self.aff.dt[r] * self.aff.dlam[r] - target
                 }
             };
-            let e1 = (self.lam[r] * self.rp[r] - rc1) / self.t[r];
+            let e1 = (self.lam[r] * self.rp[r] - rc1) * self.inv_t[r];
             self.e1[r] = e1;
             let ee = match row.soft {
                 None => e1,
@@ -449,10 +454,10 @@ impl RiccatiQp {
                                 - target
                         }
                     };
-                    let e2 = (self.lam2[s] * self.rp2[s] - rc2) / self.t2[s];
+                    let e2 = (self.lam2[s] * self.rp2[s] - rc2) * self.inv_t2[s];
                     self.e2[s] = e2;
-                    let w1 = self.lam[r] / self.t[r];
-                    let w2 = self.lam2[s] / self.t2[s];
+                    let w1 = self.lam[r] * self.inv_t[r];
+                    let w2 = self.lam2[s] * self.inv_t2[s];
                     let d = self.l2h[s] + w1 + w2;
                     e1 - w1 * (e1 + e2 - self.rsig[s]) / d
                 }
@@ -536,14 +541,14 @@ impl RiccatiQp {
         };
         for (r, row) in self.rows.iter().enumerate() {
             let adz = row.dot(&self.dz[self.z_off[row.stage]..]);
-            let w1 = self.lam[r] / self.t[r];
+            let w1 = self.lam[r] * self.inv_t[r];
             match row.soft {
                 None => {
                     out.dt[r] = -self.rp[r] - adz;
                     out.dlam[r] = self.e1[r] + w1 * adz;
                 }
                 Some(s) => {
-                    let w2 = self.lam2[s] / self.t2[s];
+                    let w2 = self.lam2[s] * self.inv_t2[s];
                     let d = self.l2h[s] + w1 + w2;
                     let ds = (-self.rsig[s] + self.e1[r] + self.e2[s] + w1 * adz) / d;
                     out.dsig[s] = ds;
@@ -714,6 +719,8 @@ impl QpBackend for RiccatiQp {
             rp2: vec![0.0; n_soft],
             rsig: vec![0.0; n_soft],
             e1: vec![0.0; m],
+            inv_t: vec![0.0; m],
+            inv_t2: vec![0.0; n_soft],
             e2: vec![0.0; n_soft],
             hbar: vec![0.0; (n + 1) * nzm * nzm],
             qbar: vec![0.0; (n + 1) * nzm],
