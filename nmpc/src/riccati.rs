@@ -612,6 +612,16 @@ fn cholesky(a: &mut [f64], n: usize) -> bool {
 /// Solves `L Lᵀ x = b` in place with the factor from [`cholesky`].
 #[inline(always)]
 fn cholesky_solve(l: &[f64], n: usize, b: &mut [f64]) {
+    if n == 2 {
+        // The common case (two inputs), in registers.
+        let (l00, l10, l11) = (l[0], l[2], l[3]);
+        let y0 = b[0] / l00;
+        let y1 = (b[1] - l10 * y0) / l11;
+        let x1 = y1 / l11;
+        b[0] = (y0 - l10 * x1) / l00;
+        b[1] = x1;
+        return;
+    }
     for i in 0..n {
         let mut s = b[i];
         for k in 0..i {
