@@ -34,7 +34,7 @@ impl Default for IpmSettings {
         Self {
             max_iter: 50,
             tol_residual: 1e-9,
-            tol_mu: 1e-12,
+            tol_mu: 1e-10,
             initial_slack: 0.01,
             initial_complementarity: 0.01,
         }
