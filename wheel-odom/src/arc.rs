@@ -63,8 +63,8 @@ pub struct ArcStep<T: RealField + Copy = f64> {
     pub ds: T,
     /// Change of heading, rad (positive counter-clockwise, REP-103).
     pub dyaw: T,
-    /// Track width the step was computed with, m.
-    pub track_width: T,
+    /// `1 / W`, the inverse of the track width the step was computed with, 1/m.
+    pub inverse_track_width: T,
 }
 
 /// The world-frame displacement of one step and its Jacobians.
@@ -72,6 +72,8 @@ pub struct ArcStep<T: RealField + Copy = f64> {
 pub struct StepDisplacement<T: RealField + Copy = f64> {
     /// World-frame displacement `(Δx, Δy)`, m.
     pub delta: Vector2<T>,
+    /// `(cos, sin)` of the heading at the end of the step.
+    pub heading_after: (T, T),
     /// `∂(x', y', ψ')/∂(x, y, ψ)`.
     pub jacobian_pose: Matrix3<T>,
     /// `∂(x', y', ψ')/∂(d_l, d_r)`, the Jacobian with respect to the two wheel distances.
@@ -81,20 +83,35 @@ pub struct StepDisplacement<T: RealField + Copy = f64> {
 impl<T: RealField + Copy> ArcStep<T> {
     /// The step for wheel distances `d_left`, `d_right` (m) on an axle of `track_width` (m).
     pub fn from_wheels(d_left: T, d_right: T, track_width: T) -> Self {
+        Self::with_inverse_track_width(d_left, d_right, T::one() / track_width)
+    }
+
+    /// As [`ArcStep::from_wheels`], given `1 / track_width` (saves a division per step).
+    pub fn with_inverse_track_width(d_left: T, d_right: T, inverse_track_width: T) -> Self {
         Self {
             ds: (d_left + d_right) * to_scalar(0.5),
-            dyaw: (d_right - d_left) / track_width,
-            track_width,
+            dyaw: (d_right - d_left) * inverse_track_width,
+            inverse_track_width,
         }
     }
 
     /// The displacement in the world frame from heading `yaw` (rad, at the start of the step),
     /// with the Jacobians used to propagate the covariance.
     pub fn displace(&self, yaw: T) -> StepDisplacement<T> {
+        let (s, c) = yaw.sin_cos();
+        self.displace_from(c, s)
+    }
+
+    /// As [`ArcStep::displace`], from the cosine and sine of the start heading: the mean and end
+    /// headings are reached by rotating through `Δψ/2` twice, with the half angle's sine and
+    /// cosine from their Taylor series below 0.1 rad (no trigonometric call on that path).
+    pub fn displace_from(&self, cos_yaw: T, sin_yaw: T) -> StepDisplacement<T> {
         let half = self.dyaw * to_scalar(0.5);
+        let (sh, ch) = sin_cos_small(half);
+        let (cm, sm) = (cos_yaw * ch - sin_yaw * sh, sin_yaw * ch + cos_yaw * sh);
+        let heading_after = (cm * ch - sm * sh, sm * ch + cm * sh);
         let c = sinc(half);
         let dc = sinc_derivative(half);
-        let (sm, cm) = (yaw + half).sin_cos();
         let chord = self.ds * c;
         let delta = Vector2::new(chord * cm, chord * sm);
 
@@ -103,15 +120,15 @@ impl<T: RealField + Copy> ArcStep<T> {
         jacobian_pose[(1, 2)] = delta.x;
 
         // ∂(Δx, Δy)/∂Δs and ∂(Δx, Δy)/∂Δψ.
+        let half_one: T = to_scalar(0.5);
         let d_ds = Vector2::new(c * cm, c * sm);
-        let halfc = c * to_scalar(0.5);
-        let halfdc = dc * to_scalar(0.5);
+        let halfc = c * half_one;
+        let halfdc = dc * half_one;
         let d_dyaw = Vector2::new(
             self.ds * (halfdc * cm - halfc * sm),
             self.ds * (halfdc * sm + halfc * cm),
         );
-        let half_one: T = to_scalar(0.5);
-        let inv_w = T::one() / self.track_width;
+        let inv_w = self.inverse_track_width;
         let left = d_ds * half_one - d_dyaw * inv_w;
         let right = d_ds * half_one + d_dyaw * inv_w;
         let jacobian_wheels = Matrix3x2::new(
@@ -121,9 +138,35 @@ impl<T: RealField + Copy> ArcStep<T> {
         );
         StepDisplacement {
             delta,
+            heading_after,
             jacobian_pose,
             jacobian_wheels,
         }
+    }
+}
+
+/// `(sin u, cos u)`: Taylor series below |u| = 0.1 (truncation error below 10⁻¹⁸), libm above.
+fn sin_cos_small<T: RealField + Copy>(u: T) -> (T, T) {
+    if u.abs() < to_scalar(0.1) {
+        let u2 = u * u;
+        let (c6, c20, c42, c72): (T, T, T, T) = (
+            to_scalar(1.0 / 6.0),
+            to_scalar(1.0 / 20.0),
+            to_scalar(1.0 / 42.0),
+            to_scalar(1.0 / 72.0),
+        );
+        let (c2, c12, c30, c56): (T, T, T, T) = (
+            to_scalar(0.5),
+            to_scalar(1.0 / 12.0),
+            to_scalar(1.0 / 30.0),
+            to_scalar(1.0 / 56.0),
+        );
+        let one = T::one();
+        let sin = u * (one - u2 * c6 * (one - u2 * c20 * (one - u2 * c42 * (one - u2 * c72))));
+        let cos = one - u2 * c2 * (one - u2 * c12 * (one - u2 * c30 * (one - u2 * c56)));
+        (sin, cos)
+    } else {
+        u.sin_cos()
     }
 }
 
@@ -150,6 +193,38 @@ mod tests {
             assert_relative_eq!(sinc_derivative(u), numeric, max_relative = 1e-7);
         }
         assert_eq!(sinc_derivative(0.0_f64), 0.0);
+    }
+
+    #[test]
+    fn small_angle_sine_and_cosine_match_libm() {
+        for &u in &[
+            0.0_f64, 1e-8, 1e-3, 0.05, -0.0999, 0.0999999, 0.1, 0.5, -2.0,
+        ] {
+            let (s, c) = sin_cos_small(u);
+            assert!(
+                (s - u.sin()).abs() <= 2e-16 && (c - u.cos()).abs() <= 2e-16,
+                "u = {u}"
+            );
+        }
+    }
+
+    #[test]
+    fn rotating_the_heading_matches_evaluating_it() {
+        for &(dl, dr, yaw) in &[
+            (0.1_f64, 0.12, 0.3_f64),
+            (0.5, -0.5, -2.9),
+            (0.0, 0.3, 3.1),
+            (1.0, 1.0, 1.0),
+        ] {
+            let step = ArcStep::from_wheels(dl, dr, 0.975);
+            let m = step.displace(yaw);
+            let (s, c) = (yaw + step.dyaw).sin_cos();
+            assert!((m.heading_after.0 - c).abs() < 1e-15 && (m.heading_after.1 - s).abs() < 1e-15);
+            let chord = step.ds * sinc(step.dyaw / 2.0);
+            let mean = yaw + step.dyaw / 2.0;
+            assert_relative_eq!(m.delta.x, chord * mean.cos(), epsilon = 1e-15);
+            assert_relative_eq!(m.delta.y, chord * mean.sin(), epsilon = 1e-15);
+        }
     }
 
     #[test]

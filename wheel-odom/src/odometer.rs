@@ -110,7 +110,13 @@ struct Stepped<T: RealField + Copy> {
     yaw_total: T,
     covariance: Matrix3<T>,
     rolled: (T, T),
+    heading: (T, T),
+    heading_age: u32,
 }
+
+/// How many steps the cached heading cosine and sine are rotated along before they are
+/// recomputed from the heading (each rotation adds at most a few ulps).
+const HEADING_REFRESH_STEPS: u32 = 64;
 
 impl<T: RealField + Copy> Stepped<T> {
     /// Whether every value is finite: `v·0` is 0 for a finite `v` and NaN otherwise, so the sum
@@ -159,6 +165,12 @@ pub struct Odometer<T: RealField + Copy = f64> {
     metres_per_tick_f64: (f64, f64),
     /// Heading change per tick of each wheel, `q/W`, rad.
     yaw_per_tick: (T, T),
+    /// `1/W`, 1/m.
+    inverse_track_width: T,
+    /// `(cos ψ, sin ψ)` of the current heading, rotated along with each step.
+    heading: (T, T),
+    /// Steps since `heading` was last computed from ψ itself.
+    heading_age: u32,
     last: Option<LastReading>,
     /// Unwrapped tick totals since the first sample.
     ticks: (i64, i64),
@@ -242,6 +254,10 @@ impl<T: RealField + Copy> Odometer<T> {
                 g.left_metres_per_tick() / g.track_width(),
                 g.right_metres_per_tick() / g.track_width(),
             ),
+            inverse_track_width: T::one() / g.track_width(),
+            // Stale on purpose: the first step computes it from the heading.
+            heading: (T::one(), T::zero()),
+            heading_age: HEADING_REFRESH_STEPS,
             last: None,
             ticks: (0, 0),
             rolled: (T::zero(), T::zero()),
@@ -371,6 +387,8 @@ impl<T: RealField + Copy> Odometer<T> {
             self.yaw_total = step.yaw_total;
             self.covariance = step.covariance;
             self.rolled = step.rolled;
+            self.heading = step.heading;
+            self.heading_age = step.heading_age;
         }
         self.ticks = (ticks_l, ticks_r);
         self.last = Some(LastReading {
@@ -427,8 +445,16 @@ impl<T: RealField + Copy> Odometer<T> {
     /// The heading after the step is computed from the unwrapped tick totals, not summed step by
     /// step, so it carries no accumulated rounding: `ψ = ψ₀ + (q_r·N_r − q_l·N_l)/W`.
     fn integrate(&self, d_l: T, d_r: T, totals: (i64, i64)) -> Stepped<T> {
-        let step = ArcStep::from_wheels(d_l, d_r, self.config.geometry.track_width());
-        let m = step.displace(self.yaw_total);
+        let step = ArcStep::with_inverse_track_width(d_l, d_r, self.inverse_track_width);
+        // The cached (cos ψ, sin ψ) is rotated along step by step; every
+        // `HEADING_REFRESH_STEPS` it is recomputed from ψ so that rounding cannot accumulate.
+        let (heading, age) = if self.heading_age >= HEADING_REFRESH_STEPS {
+            let (s, c) = self.yaw_total.sin_cos();
+            ((c, s), 0)
+        } else {
+            (self.heading, self.heading_age)
+        };
+        let m = step.displace_from(heading.0, heading.1);
         let (var_l, var_r) =
             self.config
                 .error_model
@@ -441,6 +467,8 @@ impl<T: RealField + Copy> Odometer<T> {
                 + (to_scalar::<T>(totals.1 as f64) * k_r - to_scalar::<T>(totals.0 as f64) * k_l),
             covariance: propagate(&self.covariance, &m, var_l, var_r),
             rolled: (self.rolled.0 + d_l.abs(), self.rolled.1 + d_r.abs()),
+            heading: m.heading_after,
+            heading_age: age + 1,
         }
     }
 
@@ -542,6 +570,8 @@ impl<T: RealField + Copy> Odometer<T> {
         self.y = p.y;
         self.yaw_total = p.yaw;
         self.covariance = self.config.initial_covariance;
+        self.heading = (T::one(), T::zero());
+        self.heading_age = HEADING_REFRESH_STEPS;
         self.window.clear();
     }
 }
