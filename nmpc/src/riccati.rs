@@ -164,8 +164,16 @@ impl RiccatiQp {
         self.settings
     }
 
-    fn nz(&self, k: usize) -> usize {
-        self.na + self.nv[k]
+    /// The augmented-state and input dimensions `(na, nu)`: the const parameters when they are
+    /// non-zero (a size-specialised instance), the runtime values otherwise.
+    #[inline(always)]
+    fn dims<const NA: usize, const NU: usize>(&self) -> (usize, usize) {
+        if NA == 0 {
+            (self.na, self.nu)
+        } else {
+            debug_assert_eq!((NA, NU), (self.na, self.nu));
+            (NA, NU)
+        }
     }
 
     /// Loads `qp` into the augmented stage matrices.
@@ -258,27 +266,29 @@ impl RiccatiQp {
     }
 
     /// Residuals at the current iterate; returns (max residual, average complementarity).
-    fn residuals(&mut self) -> (f64, f64) {
-        let (na, nzm, n) = (self.na, self.nzm, self.n);
+    fn residuals<const NA: usize, const NU: usize, const NZ: usize>(&mut self) -> (f64, f64) {
+        let (na, nu) = self.dims::<NA, NU>();
+        let (nzm, n) = (na + nu, self.n);
         let mut worst: f64 = 0.0;
         for k in 0..=n {
-            let nz = self.nz(k);
+            let nz = if self.nv[k] > 0 { nzm } else { na };
             let zo = self.z_off[k];
             let h = &self.hbase[k * nzm * nzm..];
             let z = &self.z[zo..zo + nz];
             for i in 0..nz {
-                self.rd[zo + i] = self.gbase[k * nzm + i] + dot(&h[i * nzm..i * nzm + nz], z);
+                self.rd[zo + i] =
+                    self.gbase[k * nzm + i] + dot2::<NA, NZ>(&h[i * nzm..i * nzm + nz], z);
             }
             if k < n {
                 let a = &self.amat[k * na * nzm..];
                 let at = &self.amat_t[k * na * nzm..];
                 let mu_next = &self.mu[(k + 1) * na..(k + 2) * na];
                 for &j in &self.act[self.act_off[k]..self.act_off[k + 1]] {
-                    self.rd[zo + j] += dot(&at[j * na..(j + 1) * na], mu_next);
+                    self.rd[zo + j] += dot2::<NA, NZ>(&at[j * na..(j + 1) * na], mu_next);
                 }
                 let zn = self.z_off[k + 1];
                 for r in 0..na {
-                    let s = self.caug[k * na + r] + dot(&a[r * nzm..r * nzm + nz], z);
+                    let s = self.caug[k * na + r] + dot2::<NA, NZ>(&a[r * nzm..r * nzm + nz], z);
                     let v = s - self.z[zn + r];
                     self.rdyn[k * na + r] = v;
                     worst = worst.max(v.abs());
@@ -321,9 +331,9 @@ impl RiccatiQp {
     }
 
     /// Barrier weights and the Riccati factorisation; false if a pivot is not positive.
-    fn factor(&mut self) -> bool {
-        let (nx, na, nzm, n) = (self.nx, self.na, self.nzm, self.n);
-        let _ = nx;
+    fn factor<const NA: usize, const NU: usize, const NZ: usize>(&mut self) -> bool {
+        let (na, nu) = self.dims::<NA, NU>();
+        let (nzm, n) = (na + nu, self.n);
         self.hbar.copy_from_slice(&self.hbase);
         for (r, row) in self.rows.iter().enumerate() {
             self.inv_t[r] = 1.0 / self.t[r];
@@ -350,7 +360,7 @@ impl RiccatiQp {
             }
         }
         for k in (0..n).rev() {
-            let nz = self.nz(k);
+            let nz = if self.nv[k] > 0 { nzm } else { na };
             let nv = self.nv[k];
             let at = &self.amat_t[k * na * nzm..(k + 1) * na * nzm];
             let p = &self.pmat[(k + 1) * na * na..(k + 2) * na * na];
@@ -359,7 +369,7 @@ impl RiccatiQp {
             for &j in act {
                 let atj = &at[j * na..(j + 1) * na];
                 for i in 0..na {
-                    self.ap[j * na + i] = dot(atj, &p[i * na..(i + 1) * na]);
+                    self.ap[j * na + i] = dot2::<NA, NZ>(atj, &p[i * na..(i + 1) * na]);
                 }
             }
             // M = H̃ + Aᵀ P A
@@ -370,7 +380,7 @@ impl RiccatiQp {
             for (ai, &i) in act.iter().enumerate() {
                 let ati = &at[i * na..(i + 1) * na];
                 for &j in &act[ai..] {
-                    let v = dot(ati, &self.ap[j * na..(j + 1) * na]);
+                    let v = dot2::<NA, NZ>(ati, &self.ap[j * na..(j + 1) * na]);
                     self.mmat[i * nzm + j] += v;
                     if i != j {
                         self.mmat[j * nzm + i] += v;
@@ -386,7 +396,6 @@ impl RiccatiQp {
                 }
                 continue;
             }
-            let nu = nv;
             let l = &mut self.lchol[k * nu * nu..(k + 1) * nu * nu];
             for i in 0..nu {
                 for j in 0..nu {
@@ -427,11 +436,15 @@ impl RiccatiQp {
 
     /// Linear terms of the Newton system for complementarity targets `rc` (given per row by
     /// `target`), then the Riccati solve and the recovery of the row steps into `out`.
-    fn newton_step(&mut self, corrector: Option<(f64, f64)>) {
-        let (na, nzm, n) = (self.na, self.nzm, self.n);
+    fn newton_step<const NA: usize, const NU: usize, const NZ: usize>(
+        &mut self,
+        corrector: Option<(f64, f64)>,
+    ) {
+        let (na, nu) = self.dims::<NA, NU>();
+        let (nzm, n) = (na + nu, self.n);
         self.qbar.fill(0.0);
         for k in 0..=n {
-            let nz = self.nz(k);
+            let nz = if self.nv[k] > 0 { nzm } else { na };
             let zo = self.z_off[k];
             self.qbar[k * nzm..k * nzm + nz].copy_from_slice(&self.rd[zo..zo + nz]);
         }
@@ -469,20 +482,20 @@ impl RiccatiQp {
             self.pvec[n * na + i] = self.qbar[n * nzm + i];
         }
         for k in (0..n).rev() {
-            let nz = self.nz(k);
+            let nz = if self.nv[k] > 0 { nzm } else { na };
             let nv = self.nv[k];
             let p = &self.pmat[(k + 1) * na * na..];
             let b = &self.rdyn[k * na..(k + 1) * na];
             for i in 0..na {
-                self.wvec[i] = self.pvec[(k + 1) * na + i] + dot(&p[i * na..(i + 1) * na], b);
+                self.wvec[i] =
+                    self.pvec[(k + 1) * na + i] + dot2::<NA, NZ>(&p[i * na..(i + 1) * na], b);
             }
             self.mvec[..nz].copy_from_slice(&self.qbar[k * nzm..k * nzm + nz]);
             let at = &self.amat_t[k * na * nzm..];
             for &j in &self.act[self.act_off[k]..self.act_off[k + 1]] {
-                self.mvec[j] += dot(&at[j * na..(j + 1) * na], &self.wvec[..na]);
+                self.mvec[j] += dot2::<NA, NZ>(&at[j * na..(j + 1) * na], &self.wvec[..na]);
             }
             if nv > 0 {
-                let nu = nv;
                 let mut kf = [0.0; crate::ocp::MAX_DIM];
                 kf[..nu].copy_from_slice(&self.mvec[na..na + nu]);
                 cholesky_solve(
@@ -508,28 +521,28 @@ impl RiccatiQp {
         // Forward pass.
         self.dz[..na].fill(0.0);
         for k in 0..n {
-            let nz = self.nz(k);
+            let nz = if self.nv[k] > 0 { nzm } else { na };
             let nv = self.nv[k];
             let zo = self.z_off[k];
             if nv > 0 {
-                let kk = &self.kmat[k * nv * na..];
-                for i in 0..nv {
-                    let s = self.kff[k * nv + i]
-                        + dot(&kk[i * na..(i + 1) * na], &self.dz[zo..zo + na]);
+                let kk = &self.kmat[k * nu * na..];
+                for i in 0..nu {
+                    let s = self.kff[k * nu + i]
+                        + dot2::<NA, NZ>(&kk[i * na..(i + 1) * na], &self.dz[zo..zo + na]);
                     self.dz[zo + na + i] = s;
                 }
             }
             let a = &self.amat[k * na * nzm..];
             let zn = self.z_off[k + 1];
             for r in 0..na {
-                let s =
-                    self.rdyn[k * na + r] + dot(&a[r * nzm..r * nzm + nz], &self.dz[zo..zo + nz]);
+                let s = self.rdyn[k * na + r]
+                    + dot2::<NA, NZ>(&a[r * nzm..r * nzm + nz], &self.dz[zo..zo + nz]);
                 self.dz[zn + r] = s;
             }
             let p = &self.pmat[(k + 1) * na * na..];
             for r in 0..na {
                 let s = self.pvec[(k + 1) * na + r]
-                    + dot(&p[r * na..(r + 1) * na], &self.dz[zn..zn + na]);
+                    + dot2::<NA, NZ>(&p[r * na..(r + 1) * na], &self.dz[zn..zn + na]);
                 self.dmu[(k + 1) * na + r] = s;
             }
         }
@@ -580,6 +593,34 @@ impl RiccatiQp {
     }
 }
 
+/// `aᵀb` over the common length, unrolled when that length is one of the const sizes `A`, `B`
+/// (0 = none).
+#[inline(always)]
+fn dot2<const A: usize, const B: usize>(a: &[f64], b: &[f64]) -> f64 {
+    let len = a.len().min(b.len());
+    if A > 0 && len == A {
+        return dot_fixed::<A>(a, b);
+    }
+    if B > 0 && len == B {
+        return dot_fixed::<B>(a, b);
+    }
+    dot(a, b)
+}
+
+#[inline(always)]
+fn dot_fixed<const L: usize>(a: &[f64], b: &[f64]) -> f64 {
+    match (a.first_chunk::<L>(), b.first_chunk::<L>()) {
+        (Some(a), Some(b)) => {
+            let mut s = 0.0;
+            for i in 0..L {
+                s += a[i] * b[i];
+            }
+            s
+        }
+        _ => dot(a, b),
+    }
+}
+
 #[inline(always)]
 fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
@@ -587,6 +628,7 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
 
 /// In-place Cholesky factorisation `A = L Lᵀ` of an n × n row-major matrix (lower triangle
 /// written); false if a pivot is not positive.
+#[inline(always)]
 fn cholesky(a: &mut [f64], n: usize) -> bool {
     for j in 0..n {
         let mut d = a[j * n + j];
@@ -750,13 +792,33 @@ impl QpBackend for RiccatiQp {
     }
 
     fn solve(&mut self, qp: &OcpQp, sol: &mut QpSolution, deadline: Option<Instant>) -> QpStatus {
+        // Size-specialised instances for the shipped models (kinematic bicycle: nx = 3, nu = 2;
+        // actuated bicycle: nx = 5, nu = 2): the same code with the stage dimensions known at
+        // compile time, so the small loops unroll. Any other size runs the generic instance.
+        match (self.na, self.nu) {
+            (5, 2) => self.run::<5, 2, 7>(qp, sol, deadline),
+            (7, 2) => self.run::<7, 2, 9>(qp, sol, deadline),
+            _ => self.run::<0, 0, 0>(qp, sol, deadline),
+        }
+    }
+}
+
+impl RiccatiQp {
+    /// The interior-point iteration; `NA`, `NU` as in [`RiccatiQp::dims`], `NZ = NA + NU`
+    /// (all 0 for the generic instance).
+    fn run<const NA: usize, const NU: usize, const NZ: usize>(
+        &mut self,
+        qp: &OcpQp,
+        sol: &mut QpSolution,
+        deadline: Option<Instant>,
+    ) -> QpStatus {
         self.load(qp);
         self.initialize(qp);
         let m = (self.rows.len() + self.n_soft) as f64;
         let mut status = QpStatus::IterationLimit;
         let mut iterations = 0;
         for it in 0..=self.settings.max_iter {
-            let (res, mu_avg) = self.residuals();
+            let (res, mu_avg) = self.residuals::<NA, NU, NZ>();
             if !res.is_finite() || !mu_avg.is_finite() {
                 status = QpStatus::Failed;
                 break;
@@ -773,7 +835,7 @@ impl QpBackend for RiccatiQp {
                 break;
             }
             iterations += 1;
-            if !self.factor() {
+            if !self.factor::<NA, NU, NZ>() {
                 // Near the solution the barrier weights overflow the pivots; an iterate that is
                 // already accurate is kept.
                 status = if res <= 1e2 * self.settings.tol_residual && mu_avg <= 1e-9 {
@@ -784,7 +846,7 @@ impl QpBackend for RiccatiQp {
                 break;
             }
             // Predictor (affine scaling) step.
-            self.newton_step(None);
+            self.newton_step::<NA, NU, NZ>(None);
             let alpha_aff = self.max_step(&self.aff);
             let mut comp_aff = 0.0;
             for r in 0..self.rows.len() {
@@ -803,7 +865,7 @@ impl QpBackend for RiccatiQp {
                 0.0
             };
             // Corrector.
-            self.newton_step(Some((target, 1.0)));
+            self.newton_step::<NA, NU, NZ>(Some((target, 1.0)));
             let alpha = (0.995 * self.max_step(&self.step)).min(1.0);
             if !alpha.is_finite() || !self.dz.iter().all(|v| v.is_finite()) {
                 status = if res <= 1e2 * self.settings.tol_residual && mu_avg <= 1e-9 {
