@@ -1,7 +1,7 @@
 //! The two QP back ends solve the same stage-wise QPs: the Riccati interior-point solver
 //! against Clarabel (an independent general-purpose conic solver).
 
-use nmpc::qp::{OcpQp, QpShape, QpSolution, QpStatus};
+use nmpc::qp::{OcpQp, QpShape, QpSolution, QpStatus, RowKind, RowSpec};
 use nmpc::{
     Bounds, ClarabelQp, Integrator, KinematicBicycle, Ocp, OcpConfig, QpBackend, RiccatiQp,
     SoftStateBounds, Weights,
@@ -91,8 +91,10 @@ fn random_qp(shape: &QpShape, rng: &mut Rng) -> OcpQp {
             qp.x_hi[k * nx + i] = rng.range(0.0, 0.1);
         }
     }
-    qp.l1.copy_from_slice(&[1.0, 5.0, 1.0]);
-    qp.l2.copy_from_slice(&[1.0, 10.0, 1.0]);
+    for i in 0..nx {
+        qp.l1[i] = [1.0, 5.0, 1.0][i % 3];
+        qp.l2[i] = [1.0, 10.0, 1.0][i % 3];
+    }
     qp
 }
 
@@ -119,7 +121,7 @@ fn objective(shape: &QpShape, qp: &OcpQp, sol: &QpSolution) -> f64 {
         if r.is_soft() {
             let x = sol.dx[r.stage * nx + r.component];
             let v = match r.kind {
-                nmpc::qp::RowKind::StateLower => qp.x_lo[r.stage * nx + r.component] - x,
+                RowKind::StateLower => qp.x_lo[r.stage * nx + r.component] - x,
                 _ => x - qp.x_hi[r.stage * nx + r.component],
             }
             .max(0.0);
@@ -139,42 +141,95 @@ fn riccati_and_clarabel_agree_on_random_qps() {
         (Some(5), true),
     ] {
         let ocp = problem(hc, soft);
-        let shape = QpShape::of(&ocp);
-        let mut ric = RiccatiQp::new(&shape).unwrap();
-        let mut cla = ClarabelQp::new(&shape).unwrap();
-        for trial in 0..10 {
-            let qp = random_qp(&shape, &mut rng);
-            let mut s1 = QpSolution::new(&shape);
-            let mut s2 = QpSolution::new(&shape);
-            let st1 = ric.solve(&qp, &mut s1, None);
-            let st2 = cla.solve(&qp, &mut s2, None);
-            assert_eq!(st2, QpStatus::Solved);
-            assert_eq!(
-                st1,
-                QpStatus::Solved,
-                "hc {hc:?} soft {soft} trial {trial} it {}",
-                s1.iterations
-            );
-            let (f1, f2) = (objective(&shape, &qp, &s1), objective(&shape, &qp, &s2));
-            assert!(
-                (f1 - f2).abs() <= 1e-7 * (1.0 + f2.abs()),
-                "hc {hc:?} soft {soft} trial {trial}: {f1} vs {f2}"
-            );
-            let dmax = s1
-                .dx
-                .iter()
-                .chain(&s1.du)
-                .zip(s2.dx.iter().chain(&s2.du))
-                .fold(0.0_f64, |m, (a, b)| m.max((a - b).abs()));
-            if dmax >= 1e-5 {
-                eprintln!(
-                    "f1 {f1:.15} f2 {f2:.15} it {} {}",
-                    s1.iterations, s2.iterations
-                );
-                eprintln!("ric dx {:?}", &s1.dx);
-                eprintln!("cla dx {:?}", &s2.dx);
+        compare_backends(
+            &QpShape::of(&ocp),
+            &mut rng,
+            &format!("hc {hc:?} soft {soft}"),
+        );
+    }
+}
+
+/// Sizes other than the shipped models' run the Riccati solver's generic (not
+/// size-specialised) instance: it must agree with Clarabel too.
+#[test]
+fn riccati_generic_sizes_agree_with_clarabel() {
+    let mut rng = Rng(0x2545f4914f6cdd1d);
+    for (nx, nu, n, hc, soft) in [
+        (2, 1, 7, 7, false),
+        (2, 1, 9, 4, true),
+        (4, 3, 6, 6, true),
+        (4, 3, 8, 3, false),
+    ] {
+        let mut rows = Vec::new();
+        for k in 0..=n {
+            let row = |kind, component| RowSpec {
+                kind,
+                stage: k,
+                component,
+            };
+            if k < hc {
+                for i in 0..nu {
+                    rows.push(row(RowKind::InputLower, i));
+                    rows.push(row(RowKind::InputUpper, i));
+                    rows.push(row(RowKind::RateLower, i));
+                    rows.push(row(RowKind::RateUpper, i));
+                }
             }
-            assert!(dmax < 1e-5, "hc {hc:?} soft {soft} trial {trial}: {dmax}");
+            if soft && k >= 1 {
+                rows.push(row(RowKind::StateLower, 1));
+                rows.push(row(RowKind::StateUpper, 1));
+            }
         }
+        let shape = QpShape {
+            nx,
+            nu,
+            n,
+            hc,
+            rows,
+        };
+        compare_backends(
+            &shape,
+            &mut rng,
+            &format!("nx {nx} nu {nu} hc {hc} soft {soft}"),
+        );
+    }
+}
+
+fn compare_backends(shape: &QpShape, rng: &mut Rng, case: &str) {
+    let mut ric = RiccatiQp::new(shape).unwrap();
+    let mut cla = ClarabelQp::new(shape).unwrap();
+    for trial in 0..10 {
+        let qp = random_qp(shape, rng);
+        let mut s1 = QpSolution::new(shape);
+        let mut s2 = QpSolution::new(shape);
+        let st1 = ric.solve(&qp, &mut s1, None);
+        let st2 = cla.solve(&qp, &mut s2, None);
+        assert_eq!(st2, QpStatus::Solved);
+        assert_eq!(
+            st1,
+            QpStatus::Solved,
+            "{case} trial {trial} it {}",
+            s1.iterations
+        );
+        let (f1, f2) = (objective(shape, &qp, &s1), objective(shape, &qp, &s2));
+        assert!(
+            (f1 - f2).abs() <= 1e-7 * (1.0 + f2.abs()),
+            "{case} trial {trial}: {f1} vs {f2}"
+        );
+        let dmax = s1
+            .dx
+            .iter()
+            .chain(&s1.du)
+            .zip(s2.dx.iter().chain(&s2.du))
+            .fold(0.0_f64, |m, (a, b)| m.max((a - b).abs()));
+        if dmax >= 1e-5 {
+            eprintln!(
+                "f1 {f1:.15} f2 {f2:.15} it {} {}",
+                s1.iterations, s2.iterations
+            );
+            eprintln!("ric dx {:?}", &s1.dx);
+            eprintln!("cla dx {:?}", &s2.dx);
+        }
+        assert!(dmax < 1e-5, "{case} trial {trial}: {dmax}");
     }
 }
