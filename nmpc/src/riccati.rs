@@ -95,7 +95,6 @@ pub struct RiccatiQp {
     nx: usize,
     nu: usize,
     na: usize,
-    nzm: usize,
     n: usize,
     nv: Vec<usize>,
     z_off: Vec<usize>,
@@ -177,8 +176,9 @@ impl RiccatiQp {
     }
 
     /// Loads `qp` into the augmented stage matrices.
-    fn load(&mut self, qp: &OcpQp) {
-        let (nx, nu, na, nzm, n) = (self.nx, self.nu, self.na, self.nzm, self.n);
+    fn load<const NA: usize, const NU: usize>(&mut self, qp: &OcpQp) {
+        let (na, nu) = self.dims::<NA, NU>();
+        let (nx, nzm, n) = (na - nu, na + nu, self.n);
         for k in 0..n {
             let a = &mut self.amat[k * na * nzm..(k + 1) * na * nzm];
             a.fill(0.0);
@@ -740,7 +740,6 @@ impl QpBackend for RiccatiQp {
             nx,
             nu,
             na,
-            nzm,
             n,
             nv,
             z_off,
@@ -812,7 +811,7 @@ impl RiccatiQp {
         sol: &mut QpSolution,
         deadline: Option<Instant>,
     ) -> QpStatus {
-        self.load(qp);
+        self.load::<NA, NU>(qp);
         self.initialize(qp);
         let m = (self.rows.len() + self.n_soft) as f64;
         let mut status = QpStatus::IterationLimit;
