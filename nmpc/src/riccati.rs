@@ -539,11 +539,15 @@ impl RiccatiQp {
                     + dot2::<NA, NZ>(&a[r * nzm..r * nzm + nz], &self.dz[zo..zo + nz]);
                 self.dz[zn + r] = s;
             }
-            let p = &self.pmat[(k + 1) * na * na..];
-            for r in 0..na {
-                let s = self.pvec[(k + 1) * na + r]
-                    + dot2::<NA, NZ>(&p[r * na..(r + 1) * na], &self.dz[zn..zn + na]);
-                self.dmu[(k + 1) * na + r] = s;
+            // The dynamics multipliers only move with the combined step; the predictor needs
+            // just the primal and row steps.
+            if corrector.is_some() {
+                let p = &self.pmat[(k + 1) * na * na..];
+                for r in 0..na {
+                    let s = self.pvec[(k + 1) * na + r]
+                        + dot2::<NA, NZ>(&p[r * na..(r + 1) * na], &self.dz[zn..zn + na]);
+                    self.dmu[(k + 1) * na + r] = s;
+                }
             }
         }
         // Row steps.
