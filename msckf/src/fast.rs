@@ -1,0 +1,295 @@
+//! FAST-9 corner detection on the 16-pixel Bresenham circle of radius 3, with OpenCV's corner
+//! score and 3×3 non-maximum suppression.
+//!
+//! A pixel `p` with intensity `I_p` is a corner at threshold `t` when at least 9 contiguous
+//! pixels of the circle are all brighter than `I_p + t` or all darker than `I_p − t` (strict).
+//! Its score is the largest `t` at which it is still a corner:
+//! `max over the 16 arcs A of 9 contiguous circle pixels of max(min_A (I − I_p), min_A (I_p − I)) − 1`.
+//! With suppression, a corner survives only if its score is strictly greater than the scores of
+//! its 8 neighbours (non-corners score 0). Pixels closer than 3 to the border are never corners.
+//! This is OpenCV's `FAST(…, TYPE_9_16)` definition, so the corner sets coincide.
+
+use crate::error::ImageError;
+use image::GrayImage;
+
+/// The circle, `(dx, dy)` in order around the centre (OpenCV's order).
+const CIRCLE: [(isize, isize); 16] = [
+    (0, 3),
+    (1, 3),
+    (2, 2),
+    (3, 1),
+    (3, 0),
+    (3, -1),
+    (2, -2),
+    (1, -3),
+    (0, -3),
+    (-1, -3),
+    (-2, -2),
+    (-3, -1),
+    (-3, 0),
+    (-3, 1),
+    (-2, 2),
+    (-1, 3),
+];
+
+/// Distance from the border inside which no corner is reported.
+pub const BORDER: u32 = 3;
+
+/// A detected corner: pixel position and FAST score.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct Corner {
+    /// Column, pixels.
+    pub x: u16,
+    /// Row, pixels.
+    pub y: u16,
+    /// OpenCV's FAST score: the largest threshold at which the pixel is still a corner.
+    pub score: u8,
+}
+
+/// Parameters of a detection.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct FastConfig {
+    /// Intensity difference threshold `t` (OpenCV's `threshold`; msckf_vio uses 10).
+    pub threshold: u8,
+    /// Keep only corners whose score beats their 8 neighbours.
+    pub nonmax_suppression: bool,
+}
+
+impl Default for FastConfig {
+    /// OpenCV's `FastFeatureDetector` defaults: threshold 10, suppression on.
+    fn default() -> Self {
+        Self {
+            threshold: 10,
+            nonmax_suppression: true,
+        }
+    }
+}
+
+/// A FAST detector for images of one size; all buffers are allocated by [`FastDetector::new`] and
+/// reused, so [`FastDetector::detect`] allocates nothing.
+#[derive(Debug, Clone)]
+pub struct FastDetector {
+    width: u32,
+    height: u32,
+    /// Score of every pixel of the last detection (0 = not a corner).
+    scores: Vec<u8>,
+    corners: Vec<Corner>,
+}
+
+impl FastDetector {
+    /// A detector for `width × height` images. Reserves room for every possible corner
+    /// (6 bytes per interior pixel) and one score byte per pixel.
+    ///
+    /// # Errors
+    /// [`ImageError::InvalidSize`] for a zero size or a side longer than 65 535 pixels.
+    pub fn new(width: u32, height: u32) -> Result<Self, ImageError> {
+        if width == 0 || height == 0 {
+            return Err(ImageError::InvalidSize {
+                width,
+                height,
+                reason: "the image must have at least one pixel",
+            });
+        }
+        if width > u32::from(u16::MAX) || height > u32::from(u16::MAX) {
+            return Err(ImageError::InvalidSize {
+                width,
+                height,
+                reason: "sides longer than 65535 pixels are not supported",
+            });
+        }
+        let interior = (width.saturating_sub(2 * BORDER) as usize)
+            * (height.saturating_sub(2 * BORDER) as usize);
+        Ok(Self {
+            width,
+            height,
+            scores: vec![0; width as usize * height as usize],
+            corners: Vec::with_capacity(interior),
+        })
+    }
+
+    /// Image size `(width, height)` the detector was set up for.
+    pub fn size(&self) -> (u32, u32) {
+        (self.width, self.height)
+    }
+
+    /// Detects the corners of `image`, in row-major order (as OpenCV returns them).
+    ///
+    /// Images smaller than 7×7 pixels, uniform images (all black, saturated) and images without
+    /// contrast above the threshold give an empty set.
+    ///
+    /// # Errors
+    /// [`ImageError::SizeMismatch`] when the image is not the size the detector was built for.
+    pub fn detect(
+        &mut self,
+        image: &GrayImage,
+        config: &FastConfig,
+    ) -> Result<&[Corner], ImageError> {
+        if image.dimensions() != (self.width, self.height) {
+            return Err(ImageError::SizeMismatch {
+                width: self.width,
+                height: self.height,
+                got_width: image.width(),
+                got_height: image.height(),
+            });
+        }
+        self.corners.clear();
+        self.scores.fill(0);
+        let w = self.width as usize;
+        let h = self.height as usize;
+        let b = BORDER as usize;
+        if w < 2 * b + 1 || h < 2 * b + 1 {
+            return Ok(&self.corners);
+        }
+        let data = image.as_raw();
+        let t = i16::from(config.threshold);
+        for y in b..h - b {
+            let rows: [&[u8]; 7] =
+                std::array::from_fn(|i| &data[(y + i - b) * w..(y + i - b + 1) * w]);
+            let centre_row = rows[b];
+            let score_row = y * w;
+            for x in b..w - b {
+                let v = i16::from(centre_row[x]);
+                let px = |k: usize| {
+                    let (dx, dy) = CIRCLE[k];
+                    i16::from(rows[(dy + 3) as usize][(x as isize + dx) as usize])
+                };
+                let (hi, lo) = (v + t, v - t);
+                // Any 9-arc covers two consecutive compass points (0, 4, 8, 12): reject early.
+                let compass = [px(0), px(4), px(8), px(12)];
+                let mut bright = 0u8;
+                let mut dark = 0u8;
+                for (i, &c) in compass.iter().enumerate() {
+                    bright |= u8::from(c > hi) << i;
+                    dark |= u8::from(c < lo) << i;
+                }
+                if !has_adjacent_pair(bright) && !has_adjacent_pair(dark) {
+                    continue;
+                }
+                let mut diff = [0i16; 16];
+                let mut bright_mask = 0u32;
+                let mut dark_mask = 0u32;
+                for (k, d) in diff.iter_mut().enumerate() {
+                    let p = px(k);
+                    *d = p - v;
+                    bright_mask |= u32::from(p > hi) << k;
+                    dark_mask |= u32::from(p < lo) << k;
+                }
+                if !has_arc9(bright_mask) && !has_arc9(dark_mask) {
+                    continue;
+                }
+                let score = corner_score(&diff);
+                self.scores[score_row + x] = score;
+                // In range: x < w ≤ 65535 and y < h ≤ 65535 (checked in `new`).
+                self.corners.push(Corner {
+                    x: x as u16,
+                    y: y as u16,
+                    score,
+                });
+            }
+        }
+        if config.nonmax_suppression {
+            let scores = &self.scores;
+            self.corners.retain(|c| {
+                let (x, y) = (c.x as usize, c.y as usize);
+                let s = c.score;
+                let above = &scores[(y - 1) * w + x - 1..(y - 1) * w + x + 2];
+                let same = &scores[y * w + x - 1..y * w + x + 2];
+                let below = &scores[(y + 1) * w + x - 1..(y + 1) * w + x + 2];
+                above.iter().all(|&n| s > n)
+                    && below.iter().all(|&n| s > n)
+                    && s > same[0]
+                    && s > same[2]
+            });
+        }
+        Ok(&self.corners)
+    }
+
+    /// The FAST score of every pixel in the last detection, row-major (0 for non-corners).
+    pub fn scores(&self) -> &[u8] {
+        &self.scores
+    }
+}
+
+/// Whether two cyclically consecutive bits of a 4-bit compass mask are set.
+fn has_adjacent_pair(m: u8) -> bool {
+    let rotated = ((m >> 1) | (m << 3)) & 0xF;
+    m & rotated != 0
+}
+
+/// Whether a 16-bit cyclic mask holds a run of at least 9 set bits.
+fn has_arc9(m: u32) -> bool {
+    let m = m | (m << 16);
+    let r2 = m & (m >> 1);
+    let r4 = r2 & (r2 >> 2);
+    let r8 = r4 & (r4 >> 4);
+    r8 & (m >> 8) & 0xFFFF != 0
+}
+
+/// OpenCV's score of a corner from the circle differences `d_k = I_k − I_p`:
+/// `max over 9-arcs of max(min d, min −d) − 1`.
+fn corner_score(diff: &[i16; 16]) -> u8 {
+    let ext: [i16; 24] = std::array::from_fn(|i| diff[i % 16]);
+    let mut best = i16::MIN;
+    for sign in [1i16, -1] {
+        let e: [i16; 24] = std::array::from_fn(|i| sign * ext[i]);
+        let m2: [i16; 23] = std::array::from_fn(|i| e[i].min(e[i + 1]));
+        let m4: [i16; 21] = std::array::from_fn(|i| m2[i].min(m2[i + 2]));
+        let m8: [i16; 17] = std::array::from_fn(|i| m4[i].min(m4[i + 4]));
+        for i in 0..16 {
+            best = best.max(m8[i].min(e[i + 8]));
+        }
+    }
+    // For a corner, best ≥ t + 1 ≥ 1 and best ≤ 255.
+    (best - 1).clamp(0, 255) as u8
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Brute force: is there a run of 9 set bits among 16 cyclic positions?
+    fn arc9_brute(m: u32) -> bool {
+        (0..16).any(|s| (0..9).all(|k| m & (1 << ((s + k) % 16)) != 0))
+    }
+
+    #[test]
+    fn arc_mask_matches_brute_force_for_every_mask() {
+        for m in 0..(1u32 << 16) {
+            assert_eq!(has_arc9(m), arc9_brute(m), "mask {m:016b}");
+        }
+    }
+
+    #[test]
+    fn compass_rejection_never_rejects_an_arc() {
+        // Every mask with a 9-arc must pass the compass test.
+        for m in 0..(1u32 << 16) {
+            if arc9_brute(m) {
+                let compass = (0..4).fold(0u8, |acc, i| acc | ((((m >> (4 * i)) & 1) as u8) << i));
+                assert!(has_adjacent_pair(compass), "mask {m:016b}");
+            }
+        }
+    }
+
+    #[test]
+    fn score_is_the_largest_threshold_that_keeps_the_corner() {
+        // Brute force over thresholds on pseudo-random circles.
+        let mut state = 12345u32;
+        for _ in 0..2000 {
+            let mut diff = [0i16; 16];
+            for d in diff.iter_mut() {
+                state = state.wrapping_mul(1_103_515_245).wrapping_add(12345);
+                *d = ((state >> 16) % 200) as i16 - 60;
+            }
+            let corner_at = |t: i16| {
+                let b = (0..16).fold(0u32, |m, k| m | (u32::from(diff[k] > t) << k));
+                let d = (0..16).fold(0u32, |m, k| m | (u32::from(diff[k] < -t) << k));
+                arc9_brute(b) || arc9_brute(d)
+            };
+            if !corner_at(0) {
+                continue;
+            }
+            let largest = (0..=255).rev().find(|&t| corner_at(t)).unwrap_or(0);
+            assert_eq!(i16::from(corner_score(&diff)), largest, "{diff:?}");
+        }
+    }
+}

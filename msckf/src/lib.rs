@@ -1,0 +1,52 @@
+//! # msckf — the visual front end of a stereo MSCKF
+//!
+//! Building blocks of the image processing stage of a stereo multi-state-constraint Kalman
+//! filter (the S-MSCKF of Sun et al.), written to match OpenCV's results on real images:
+//!
+//! - [`camera`]: the [`CameraModel`] trait, pinhole cameras with
+//!   [`RadialTangential`] or [`Equidistant`] distortion (project, iterative unproject, analytic
+//!   Jacobians), a calibrated [`StereoRig`] with its epipolar geometry, and a loader for EuRoC's
+//!   `sensor.yaml` ([`load_euroc_camera`]).
+//! - [`pyramid`]: Gaussian image pyramids with OpenCV's `pyrDown` arithmetic, buffers reused.
+//! - [`fast`]: FAST-9 (16-pixel circle) with OpenCV's score and 3×3 non-maximum suppression;
+//!   the same corner set as OpenCV's `FastFeatureDetector` (`TYPE_9_16`).
+//!
+//! Equations, parameters and the comparison with OpenCV: `docs/msckf-frontend.md`.
+//!
+//! ```
+//! use msckf::{CameraModel, Intrinsics, PinholeCamera, RadialTangential};
+//! use nalgebra::{Vector2, Vector3};
+//!
+//! // EuRoC cam0.
+//! let k = Intrinsics::new(458.654, 457.296, 367.215, 248.375)?;
+//! let d = RadialTangential::new(-0.28340811, 0.07395907, 0.00019359, 1.76187114e-05)?;
+//! let cam = PinholeCamera::new(k, d, 752, 480)?;
+//! let px = cam.project(&Vector3::new(0.4, -0.3, 2.0))?;
+//! let back = cam.pixel_to_normalized(&px)?;
+//! assert!((back - Vector2::new(0.2, -0.15)).norm() < 1e-12);
+//!
+//! // FAST on a synthetic image: isolated bright dots on black are corners, scored by contrast.
+//! let mut img = image::GrayImage::new(64, 48);
+//! img.put_pixel(10, 12, image::Luma([200]));
+//! img.put_pixel(40, 30, image::Luma([90]));
+//! let mut fast = msckf::FastDetector::new(64, 48)?; // allocate once, reuse per frame
+//! let corners = fast.detect(&img, &msckf::FastConfig { threshold: 20, nonmax_suppression: true })?;
+//! let found: Vec<_> = corners.iter().map(|c| (c.x, c.y, c.score)).collect();
+//! assert_eq!(found, [(10, 12, 199), (40, 30, 89)]);
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+#![forbid(unsafe_code)]
+#![deny(missing_docs)]
+
+pub mod camera;
+pub mod error;
+pub mod fast;
+pub mod pyramid;
+
+pub use camera::{
+    Camera, CameraModel, Distortion, Equidistant, EurocCamera, Intrinsics, PinholeCamera,
+    RadialTangential, StereoRig, load_euroc_camera, parse_euroc_camera,
+};
+pub use error::{CalibrationError, CameraError, ImageError};
+pub use fast::{Corner, FastConfig, FastDetector};
+pub use pyramid::Pyramid;

@@ -1,0 +1,203 @@
+//! Pyramid against `cv2.pyrDown`, and the image kernels on bad input (wrong size, uniform,
+//! tiny, random images): typed errors or empty sets, never a panic.
+
+use image::{GrayImage, Luma};
+use msckf::{FastConfig, FastDetector, ImageError, Pyramid};
+use proptest::prelude::*;
+use std::path::Path;
+
+fn load(rel: &str) -> GrayImage {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data")
+        .join(rel);
+    image::open(&path)
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+        .into_luma8()
+}
+
+#[test]
+fn pyramid_levels_equal_opencv_pyrdown() {
+    for name in ["even", "odd"] {
+        let base = load(&format!("pyramid/{name}_0.png"));
+        let mut pyr = Pyramid::new(base.width(), base.height(), 4).unwrap();
+        pyr.build(&base).unwrap();
+        assert_eq!(pyr.len(), 4);
+        for l in 0..4 {
+            let expected = load(&format!("pyramid/{name}_{l}.png"));
+            let ours = pyr.level(l).unwrap();
+            assert_eq!(ours.dimensions(), expected.dimensions(), "{name} level {l}");
+            let differing = ours
+                .pixels()
+                .zip(expected.pixels())
+                .filter(|(a, b)| a != b)
+                .count();
+            assert_eq!(
+                differing, 0,
+                "{name} level {l}: {differing} pixels differ from cv2.pyrDown"
+            );
+        }
+    }
+}
+
+#[test]
+fn pyramid_rejects_bad_set_up_and_wrong_sizes() {
+    assert_eq!(
+        Pyramid::new(10, 10, 0).unwrap_err(),
+        ImageError::InvalidLevels(0)
+    );
+    assert!(matches!(
+        Pyramid::new(0, 10, 3),
+        Err(ImageError::InvalidSize { .. })
+    ));
+    let mut pyr = Pyramid::new(32, 24, 3).unwrap();
+    assert_eq!(
+        pyr.build(&GrayImage::new(24, 32)),
+        Err(ImageError::SizeMismatch {
+            width: 32,
+            height: 24,
+            got_width: 24,
+            got_height: 32
+        })
+    );
+    // A 1×1 image halves to 1×1.
+    let mut tiny = Pyramid::new(1, 1, 3).unwrap();
+    tiny.build(&GrayImage::from_pixel(1, 1, Luma([77])))
+        .unwrap();
+    assert_eq!(tiny.level(2).unwrap().get_pixel(0, 0), &Luma([77]));
+}
+
+#[test]
+fn uniform_images_have_no_corners() {
+    let mut fast = FastDetector::new(64, 48).unwrap();
+    for value in [0u8, 128, 255] {
+        let img = GrayImage::from_pixel(64, 48, Luma([value]));
+        for (threshold, nms) in [(0, false), (0, true), (10, true)] {
+            let config = FastConfig {
+                threshold,
+                nonmax_suppression: nms,
+            };
+            assert!(
+                fast.detect(&img, &config).unwrap().is_empty(),
+                "value {value}"
+            );
+        }
+    }
+}
+
+#[test]
+fn fast_rejects_wrong_sizes_and_handles_tiny_images() {
+    let mut fast = FastDetector::new(64, 48).unwrap();
+    assert_eq!(
+        fast.detect(&GrayImage::new(48, 64), &FastConfig::default()),
+        Err(ImageError::SizeMismatch {
+            width: 64,
+            height: 48,
+            got_width: 48,
+            got_height: 64
+        })
+    );
+    assert!(matches!(
+        FastDetector::new(0, 5),
+        Err(ImageError::InvalidSize { .. })
+    ));
+    assert!(matches!(
+        FastDetector::new(70_000, 5),
+        Err(ImageError::InvalidSize { .. })
+    ));
+    // Below 7×7 no pixel has a full circle.
+    let mut small = FastDetector::new(6, 6).unwrap();
+    let mut img = GrayImage::new(6, 6);
+    img.put_pixel(3, 3, Luma([255]));
+    assert!(
+        small
+            .detect(
+                &img,
+                &FastConfig {
+                    threshold: 0,
+                    nonmax_suppression: false
+                }
+            )
+            .unwrap()
+            .is_empty()
+    );
+}
+
+#[test]
+fn an_isolated_bright_pixel_is_a_corner_with_score_of_its_contrast() {
+    // 7×7 is the smallest image with a corner: its centre.
+    let mut img = GrayImage::from_pixel(7, 7, Luma([40]));
+    img.put_pixel(3, 3, Luma([140]));
+    let mut fast = FastDetector::new(7, 7).unwrap();
+    let c = fast
+        .detect(
+            &img,
+            &FastConfig {
+                threshold: 50,
+                nonmax_suppression: true,
+            },
+        )
+        .unwrap();
+    assert_eq!(c.len(), 1);
+    assert_eq!((c[0].x, c[0].y, c[0].score), (3, 3, 99));
+    // At the score the pixel is still a corner, one above it is not.
+    assert_eq!(
+        fast.detect(
+            &img,
+            &FastConfig {
+                threshold: 99,
+                nonmax_suppression: false
+            }
+        )
+        .unwrap()
+        .len(),
+        1
+    );
+    assert!(
+        fast.detect(
+            &img,
+            &FastConfig {
+                threshold: 100,
+                nonmax_suppression: false
+            }
+        )
+        .unwrap()
+        .is_empty()
+    );
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 64, ..ProptestConfig::default() })]
+
+    /// On any image: no panic, corners inside the border, scores ≥ threshold, the suppressed set
+    /// is a subset of the raw set and every survivor beats its 8 neighbours.
+    #[test]
+    fn fast_invariants_hold_on_random_images(
+        w in 1u32..40, h in 1u32..40, seed in any::<u64>(), threshold in any::<u8>(), levels in 1u32..4
+    ) {
+        let mut state = seed | 1;
+        let img = GrayImage::from_fn(w, h, |_, _| {
+            state ^= state << 13; state ^= state >> 7; state ^= state << 17;
+            // Quantise to few levels now and then to create plateaus and ties.
+            let v = (state >> 32) as u8;
+            Luma([if levels == 1 { v } else { v / (64 * levels as u8) * 64 }])
+        });
+        let mut fast = FastDetector::new(w, h).unwrap();
+        let raw: Vec<_> = fast.detect(&img, &FastConfig { threshold, nonmax_suppression: false }).unwrap().to_vec();
+        let scores = fast.scores().to_vec();
+        let nms: Vec<_> = fast.detect(&img, &FastConfig { threshold, nonmax_suppression: true }).unwrap().to_vec();
+        for c in &raw {
+            prop_assert!(c.x >= 3 && c.y >= 3 && u32::from(c.x) + 3 < w && u32::from(c.y) + 3 < h);
+            prop_assert!(c.score >= threshold);
+        }
+        for c in &nms {
+            prop_assert!(raw.contains(c));
+            let (x, y) = (c.x as usize, c.y as usize);
+            for (dx, dy) in [(-1isize, -1isize), (0, -1), (1, -1), (-1, 0), (1, 0), (-1, 1), (0, 1), (1, 1)] {
+                let n = scores[(y as isize + dy) as usize * w as usize + (x as isize + dx) as usize];
+                prop_assert!(c.score > n);
+            }
+        }
+        let mut pyr = Pyramid::new(w, h, 3).unwrap();
+        prop_assert!(pyr.build(&img).is_ok());
+    }
+}
