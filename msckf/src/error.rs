@@ -124,6 +124,25 @@ pub enum ImageError {
         /// Why it is rejected.
         reason: &'static str,
     },
+    /// A selection grid needs at least one row, column and feature per cell, and no more cells
+    /// than pixels.
+    #[error("invalid selection grid {rows}×{cols} with {per_cell} features per cell")]
+    InvalidGrid {
+        /// Rows requested.
+        rows: u32,
+        /// Columns requested.
+        cols: u32,
+        /// Features per cell requested.
+        per_cell: u32,
+    },
+    /// More candidates than the selector was set up for.
+    #[error("{got} candidates but the selector was set up for at most {capacity}")]
+    TooManyCandidates {
+        /// Candidates given.
+        got: usize,
+        /// Set-up capacity.
+        capacity: usize,
+    },
     /// A pyramid needs at least one level.
     #[error("a pyramid needs at least one level, got {0}")]
     InvalidLevels(usize),

@@ -74,6 +74,8 @@ pub struct FastDetector {
     /// Score of every pixel of the last detection (0 = not a corner).
     scores: Vec<u8>,
     corners: Vec<Corner>,
+    /// Per-row result of the compass pre-test.
+    row_flags: Vec<u8>,
 }
 
 impl FastDetector {
@@ -104,6 +106,7 @@ impl FastDetector {
             height,
             scores: vec![0; width as usize * height as usize],
             corners: Vec::with_capacity(interior),
+            row_flags: vec![0; width as usize],
         })
     }
 
@@ -141,35 +144,43 @@ impl FastDetector {
             return Ok(&self.corners);
         }
         let data = image.as_raw();
-        let t = i16::from(config.threshold);
+        let t = config.threshold;
+        let offsets: [isize; 16] = std::array::from_fn(|k| CIRCLE[k].1 * w as isize + CIRCLE[k].0);
+        let n = w - 2 * b;
         for y in b..h - b {
-            let rows: [&[u8]; 7] =
-                std::array::from_fn(|i| &data[(y + i - b) * w..(y + i - b + 1) * w]);
-            let centre_row = rows[b];
-            let score_row = y * w;
-            for x in b..w - b {
-                let v = i16::from(centre_row[x]);
-                let px = |k: usize| {
-                    let (dx, dy) = CIRCLE[k];
-                    i16::from(rows[(dy + 3) as usize][(x as isize + dx) as usize])
-                };
-                let (hi, lo) = (v + t, v - t);
-                // Any 9-arc covers two consecutive compass points (0, 4, 8, 12): reject early.
-                let compass = [px(0), px(4), px(8), px(12)];
-                let mut bright = 0u8;
-                let mut dark = 0u8;
-                for (i, &c) in compass.iter().enumerate() {
-                    bright |= u8::from(c > hi) << i;
-                    dark |= u8::from(c < lo) << i;
-                }
-                if !has_adjacent_pair(bright) && !has_adjacent_pair(dark) {
-                    continue;
-                }
+            let row = |dy: isize| &data[(y as isize + dy) as usize * w..][..w];
+            let (up, centre, down) = (row(-3), row(0), row(3));
+            // Pass 1: any 9-arc covers two cyclically consecutive compass points (circle
+            // pixels 0, 4, 8, 12); saturating u8 arithmetic keeps the comparisons exact.
+            let flags = &mut self.row_flags[..n];
+            let c = &centre[b..b + n];
+            let (p0, p8) = (&down[b..b + n], &up[b..b + n]);
+            let (p4, p12) = (&centre[2 * b..2 * b + n], &centre[..n]);
+            for i in 0..n {
+                let v = c[i];
+                let (hi, lo) = (v.saturating_add(t), v.saturating_sub(t));
+                let bright = u8::from(p0[i] > hi)
+                    | u8::from(p4[i] > hi) << 1
+                    | u8::from(p8[i] > hi) << 2
+                    | u8::from(p12[i] > hi) << 3;
+                let dark = u8::from(p0[i] < lo)
+                    | u8::from(p4[i] < lo) << 1
+                    | u8::from(p8[i] < lo) << 2
+                    | u8::from(p12[i] < lo) << 3;
+                flags[i] = u8::from(has_adjacent_pair(bright) || has_adjacent_pair(dark));
+            }
+            // Pass 2: the full segment test on the survivors.
+            let ti = i16::from(t);
+            for (i, _) in flags.iter().enumerate().filter(|(_, f)| **f != 0) {
+                let x = i + b;
+                let base = (y * w + x) as isize;
+                let v = i16::from(centre[x]);
+                let (hi, lo) = (v + ti, v - ti);
                 let mut diff = [0i16; 16];
                 let mut bright_mask = 0u32;
                 let mut dark_mask = 0u32;
                 for (k, d) in diff.iter_mut().enumerate() {
-                    let p = px(k);
+                    let p = i16::from(data[(base + offsets[k]) as usize]);
                     *d = p - v;
                     bright_mask |= u32::from(p > hi) << k;
                     dark_mask |= u32::from(p < lo) << k;
@@ -178,7 +189,7 @@ impl FastDetector {
                     continue;
                 }
                 let score = corner_score(&diff);
-                self.scores[score_row + x] = score;
+                self.scores[y * w + x] = score;
                 // In range: x < w ≤ 65535 and y < h ≤ 65535 (checked in `new`).
                 self.corners.push(Corner {
                     x: x as u16,

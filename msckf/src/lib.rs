@@ -11,6 +11,9 @@
 //! - [`fast`]: FAST-9 (16-pixel circle) with OpenCV's score and 3×3 non-maximum suppression;
 //!   the same corner set as OpenCV's `FastFeatureDetector` (`TYPE_9_16`).
 //!
+//! - [`grid`]: grid-based selection of new features (best per cell, minimum distance, tracked
+//!   features kept), as the S-MSCKF front end refills its grid.
+//!
 //! Equations, parameters and the comparison with OpenCV: `docs/msckf-frontend.md`.
 //!
 //! ```
@@ -41,6 +44,7 @@
 pub mod camera;
 pub mod error;
 pub mod fast;
+pub mod grid;
 pub mod pyramid;
 
 pub use camera::{
@@ -49,4 +53,5 @@ pub use camera::{
 };
 pub use error::{CalibrationError, CameraError, ImageError};
 pub use fast::{Corner, FastConfig, FastDetector};
+pub use grid::{GridConfig, GridSelector};
 pub use pyramid::Pyramid;

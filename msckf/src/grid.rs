@@ -1,0 +1,183 @@
+//! Grid-based feature selection: spread new corners over the image as the S-MSCKF front end
+//! does — the best corners per grid cell, a minimum distance to every other feature, and the
+//! features already being tracked kept and counted.
+
+use crate::error::ImageError;
+use crate::fast::Corner;
+
+/// Parameters of the selection.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct GridConfig {
+    /// Grid rows (cells along `v`).
+    pub rows: u32,
+    /// Grid columns (cells along `u`).
+    pub cols: u32,
+    /// Features a cell may hold, tracked ones included (msckf_vio's `grid_max_feature_num`).
+    pub per_cell: u32,
+    /// A new feature must be at least this far, in pixels along `u` or `v`
+    /// (Chebyshev distance), from every tracked and every newly selected feature.
+    pub min_distance: u32,
+}
+
+impl Default for GridConfig {
+    /// 6 × 8 cells of 4 features (at most 192, the ~200 features of the S-MSCKF front end) and
+    /// 10 px between features.
+    fn default() -> Self {
+        Self {
+            rows: 6,
+            cols: 8,
+            per_cell: 4,
+            min_distance: 10,
+        }
+    }
+}
+
+/// Selects corners on a grid; buffers are allocated by [`GridSelector::new`] and reused.
+#[derive(Debug, Clone)]
+pub struct GridSelector {
+    config: GridConfig,
+    width: u32,
+    height: u32,
+    /// 1 where a new feature would be too close to an existing one.
+    occupied: Vec<u8>,
+    counts: Vec<u32>,
+    sorted: Vec<Corner>,
+    selected: Vec<Corner>,
+    max_candidates: usize,
+}
+
+impl GridSelector {
+    /// A selector for `width × height` images that accepts up to `max_candidates` corners per
+    /// call (a [`crate::FastDetector`] of the same size never returns more than
+    /// `(width − 6)(height − 6)`).
+    ///
+    /// # Errors
+    /// [`ImageError::InvalidSize`] for a zero image size, [`ImageError::InvalidGrid`] for zero
+    /// rows, columns or features per cell, or more cells than pixels.
+    pub fn new(
+        width: u32,
+        height: u32,
+        config: GridConfig,
+        max_candidates: usize,
+    ) -> Result<Self, ImageError> {
+        if width == 0 || height == 0 {
+            return Err(ImageError::InvalidSize {
+                width,
+                height,
+                reason: "the image must have at least one pixel",
+            });
+        }
+        if config.rows == 0
+            || config.cols == 0
+            || config.per_cell == 0
+            || config.rows > height
+            || config.cols > width
+        {
+            return Err(ImageError::InvalidGrid {
+                rows: config.rows,
+                cols: config.cols,
+                per_cell: config.per_cell,
+            });
+        }
+        let cells = config.rows as usize * config.cols as usize;
+        Ok(Self {
+            config,
+            width,
+            height,
+            occupied: vec![0; width as usize * height as usize],
+            counts: vec![0; cells],
+            sorted: Vec::with_capacity(max_candidates),
+            selected: Vec::with_capacity(max_candidates.min(cells * config.per_cell as usize)),
+            max_candidates,
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &GridConfig {
+        &self.config
+    }
+
+    /// Grid cell index (`row · cols + col`) of a pixel inside the image.
+    pub fn cell_of(&self, x: u32, y: u32) -> usize {
+        let col = (u64::from(x) * u64::from(self.config.cols) / u64::from(self.width)) as usize;
+        let row = (u64::from(y) * u64::from(self.config.rows) / u64::from(self.height)) as usize;
+        row * self.config.cols as usize + col
+    }
+
+    /// New features from `candidates`, given the positions `(u, v)` of the features already
+    /// tracked. Candidates are visited by decreasing score (ties: by row, then column) and kept
+    /// when their cell holds fewer than `per_cell` features (tracked ones included) and no
+    /// tracked or kept feature is closer than `min_distance`. The result is in that order.
+    ///
+    /// Tracked positions that are non-finite or outside the image are ignored; so are
+    /// candidates outside the image. Tracked features are never removed, even from a cell that
+    /// holds more than `per_cell` of them.
+    ///
+    /// # Errors
+    /// [`ImageError::TooManyCandidates`] when there are more candidates than the selector was
+    /// set up for.
+    pub fn select(
+        &mut self,
+        candidates: &[Corner],
+        tracked: &[(f32, f32)],
+    ) -> Result<&[Corner], ImageError> {
+        if candidates.len() > self.max_candidates {
+            return Err(ImageError::TooManyCandidates {
+                got: candidates.len(),
+                capacity: self.max_candidates,
+            });
+        }
+        self.occupied.fill(0);
+        self.counts.fill(0);
+        self.selected.clear();
+        for &(u, v) in tracked {
+            if !(u.is_finite() && v.is_finite()) {
+                continue;
+            }
+            let (x, y) = (u.round(), v.round());
+            if x < 0.0 || y < 0.0 || x >= self.width as f32 || y >= self.height as f32 {
+                continue;
+            }
+            let (x, y) = (x as u32, y as u32);
+            let cell = self.cell_of(x, y);
+            self.counts[cell] += 1;
+            self.occupy(x, y);
+        }
+        self.sorted.clear();
+        self.sorted.extend(
+            candidates
+                .iter()
+                .filter(|c| u32::from(c.x) < self.width && u32::from(c.y) < self.height),
+        );
+        self.sorted
+            .sort_unstable_by(|a, b| b.score.cmp(&a.score).then((a.y, a.x).cmp(&(b.y, b.x))));
+        for i in 0..self.sorted.len() {
+            let c = self.sorted[i];
+            let (x, y) = (u32::from(c.x), u32::from(c.y));
+            let cell = self.cell_of(x, y);
+            if self.counts[cell] >= self.config.per_cell
+                || self.occupied[y as usize * self.width as usize + x as usize] != 0
+            {
+                continue;
+            }
+            self.counts[cell] += 1;
+            self.occupy(x, y);
+            self.selected.push(c);
+        }
+        Ok(&self.selected)
+    }
+
+    /// Marks the pixels closer than `min_distance` (Chebyshev) to `(x, y)`.
+    fn occupy(&mut self, x: u32, y: u32) {
+        if self.config.min_distance == 0 {
+            return;
+        }
+        let r = self.config.min_distance - 1;
+        let (x0, x1) = (x.saturating_sub(r), (x + r).min(self.width - 1));
+        let (y0, y1) = (y.saturating_sub(r), (y + r).min(self.height - 1));
+        let w = self.width as usize;
+        for yy in y0..=y1 {
+            self.occupied[yy as usize * w + x0 as usize..=yy as usize * w + x1 as usize].fill(1);
+        }
+    }
+}
