@@ -173,8 +173,11 @@ impl GridSelector {
             return;
         }
         let r = self.config.min_distance - 1;
-        let (x0, x1) = (x.saturating_sub(r), (x + r).min(self.width - 1));
-        let (y0, y1) = (y.saturating_sub(r), (y + r).min(self.height - 1));
+        let (x0, x1) = (x.saturating_sub(r), x.saturating_add(r).min(self.width - 1));
+        let (y0, y1) = (
+            y.saturating_sub(r),
+            y.saturating_add(r).min(self.height - 1),
+        );
         let w = self.width as usize;
         for yy in y0..=y1 {
             self.occupied[yy as usize * w + x0 as usize..=yy as usize * w + x1 as usize].fill(1);

@@ -97,8 +97,10 @@ fn round_trip_px(cam: &impl CameraModel, step: f64) -> f64 {
 /// Distorted angle θ_d of a pixel of the fisheye (≈ θ for this nearly ideal lens); 0 for the
 /// pinhole test cameras, whose whole image must invert.
 fn fisheye_angle(px: &Vector2<f64>) -> f64 {
-    let k = fisheye();
-    let k = k.intrinsics();
+    let Camera::Equidistant(cam) = &CAMERAS[1] else {
+        unreachable!("CAMERAS[1] is the fisheye")
+    };
+    let k = cam.intrinsics();
     Vector2::new((px.x - k.cx) / k.fx, (px.y - k.cy) / k.fy).norm()
 }
 

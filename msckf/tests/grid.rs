@@ -119,6 +119,18 @@ fn bad_set_up_and_oversized_input_are_errors() {
             capacity: 1
         })
     );
+    // A huge minimum distance occupies the whole image without overflow.
+    let cfg = GridConfig {
+        min_distance: u32::MAX,
+        ..GridConfig::default()
+    };
+    let mut wide = GridSelector::new(100, 100, cfg, 2).unwrap();
+    let other = Corner {
+        x: 90,
+        y: 90,
+        score: 1,
+    };
+    assert_eq!(wide.select(&[c, other], &[]).unwrap(), &[c]);
     // Non-finite and off-image tracks are ignored, off-image candidates dropped.
     let far = Corner {
         x: 500,

@@ -62,10 +62,11 @@ pub trait CameraModel {
     /// Pixel of the 3-D point `p_c` (camera frame, metres).
     ///
     /// # Errors
-    /// [`CameraError::NonFinite`], or [`CameraError::BehindCamera`] when `z ≤ MIN_DEPTH`.
+    /// [`CameraError::NonFinite`] for a non-finite point or when the distortion overflows (a
+    /// point almost in the image plane), [`CameraError::BehindCamera`] when `z ≤ MIN_DEPTH`.
     fn project(&self, p_c: &Vector3<f64>) -> Result<Vector2<f64>, CameraError> {
         let xn = normalize(p_c)?;
-        Ok(self.normalized_to_pixel(&xn))
+        finite(self.normalized_to_pixel(&xn))
     }
 
     /// Pixel of `p_c` and the Jacobian `∂pixel/∂p_c` (2×3).
@@ -81,7 +82,11 @@ pub trait CameraModel {
         let inv_z = 1.0 / p_c.z;
         // ∂(X/Z, Y/Z)/∂(X, Y, Z)
         let j_xn_p = Matrix2x3::new(inv_z, 0.0, -xn.x * inv_z, 0.0, inv_z, -xn.y * inv_z);
-        Ok((px, j_px_xn * j_xn_p))
+        let jac = j_px_xn * j_xn_p;
+        if !jac.iter().all(|v| v.is_finite()) {
+            return Err(CameraError::NonFinite { what: "projection" });
+        }
+        Ok((finite(px)?, jac))
     }
 
     /// Unit bearing vector (camera frame) of a pixel.
@@ -97,6 +102,15 @@ pub trait CameraModel {
     fn contains(&self, px: &Vector2<f64>) -> bool {
         let (w, h) = self.resolution();
         px.x >= 0.0 && px.y >= 0.0 && px.x <= f64::from(w) - 1.0 && px.y <= f64::from(h) - 1.0
+    }
+}
+
+/// A pixel, or [`CameraError::NonFinite`] when the model overflowed (points at grazing angles).
+fn finite(px: Vector2<f64>) -> Result<Vector2<f64>, CameraError> {
+    if px.x.is_finite() && px.y.is_finite() {
+        Ok(px)
+    } else {
+        Err(CameraError::NonFinite { what: "projection" })
     }
 }
 
