@@ -156,18 +156,19 @@ impl FastDetector {
             let c = &centre[b..b + n];
             let (p0, p8) = (&down[b..b + n], &up[b..b + n]);
             let (p4, p12) = (&centre[2 * b..2 * b + n], &centre[..n]);
-            for i in 0..n {
-                let v = c[i];
+            // Zipped iterators: no bounds checks, so the loop vectorises.
+            let compass = p0.iter().zip(p4).zip(p8.iter().zip(p12));
+            for ((f, &v), ((&a, &b4), (&c8, &d12))) in flags.iter_mut().zip(c).zip(compass) {
                 let (hi, lo) = (v.saturating_add(t), v.saturating_sub(t));
-                let bright = u8::from(p0[i] > hi)
-                    | u8::from(p4[i] > hi) << 1
-                    | u8::from(p8[i] > hi) << 2
-                    | u8::from(p12[i] > hi) << 3;
-                let dark = u8::from(p0[i] < lo)
-                    | u8::from(p4[i] < lo) << 1
-                    | u8::from(p8[i] < lo) << 2
-                    | u8::from(p12[i] < lo) << 3;
-                flags[i] = u8::from(has_adjacent_pair(bright) || has_adjacent_pair(dark));
+                let bright = u8::from(a > hi)
+                    | u8::from(b4 > hi) << 1
+                    | u8::from(c8 > hi) << 2
+                    | u8::from(d12 > hi) << 3;
+                let dark = u8::from(a < lo)
+                    | u8::from(b4 < lo) << 1
+                    | u8::from(c8 < lo) << 2
+                    | u8::from(d12 < lo) << 3;
+                *f = (bright & rotate4(bright)) | (dark & rotate4(dark));
             }
             // Pass 2: the full segment test on the survivors.
             let ti = i16::from(t);
@@ -221,10 +222,16 @@ impl FastDetector {
     }
 }
 
+/// A 4-bit compass mask rotated by one position: `m & rotate4(m) != 0` when two cyclically
+/// consecutive bits are set.
+fn rotate4(m: u8) -> u8 {
+    ((m >> 1) | (m << 3)) & 0xF
+}
+
 /// Whether two cyclically consecutive bits of a 4-bit compass mask are set.
+#[cfg(test)]
 fn has_adjacent_pair(m: u8) -> bool {
-    let rotated = ((m >> 1) | (m << 3)) & 0xF;
-    m & rotated != 0
+    m & rotate4(m) != 0
 }
 
 /// Whether a 16-bit cyclic mask holds a run of at least 9 set bits.
