@@ -53,7 +53,8 @@ impl GridSelector {
     ///
     /// # Errors
     /// [`ImageError::InvalidSize`] for a zero image size, [`ImageError::InvalidGrid`] for zero
-    /// rows, columns or features per cell, or more cells than pixels.
+    /// rows, columns or features per cell, or more cells than pixels,
+    /// [`ImageError::TooManyCandidates`] for `max_candidates` above the pixel count.
     pub fn new(
         width: u32,
         height: u32,
@@ -77,6 +78,14 @@ impl GridSelector {
                 rows: config.rows,
                 cols: config.cols,
                 per_cell: config.per_cell,
+            });
+        }
+        // A detector reports each pixel at most once.
+        let pixels = width as usize * height as usize;
+        if max_candidates > pixels {
+            return Err(ImageError::TooManyCandidates {
+                got: max_candidates,
+                capacity: pixels,
             });
         }
         let cells = config.rows as usize * config.cols as usize;

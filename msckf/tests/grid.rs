@@ -106,6 +106,13 @@ fn bad_set_up_and_oversized_input_are_errors() {
         GridSelector::new(0, 100, GridConfig::default(), 10),
         Err(ImageError::InvalidSize { .. })
     ));
+    assert_eq!(
+        GridSelector::new(10, 10, GridConfig::default(), usize::MAX).unwrap_err(),
+        ImageError::TooManyCandidates {
+            got: usize::MAX,
+            capacity: 100
+        }
+    );
     let mut grid = GridSelector::new(100, 100, GridConfig::default(), 1).unwrap();
     let c = Corner {
         x: 5,
@@ -155,7 +162,12 @@ proptest! {
         tracked in proptest::collection::vec((-10.0f32..130.0, -10.0f32..100.0), 0..20),
     ) {
         let cfg = GridConfig { rows: rows.min(h), cols: cols.min(w), per_cell, min_distance };
-        let candidates: Vec<Corner> = raw.iter().map(|&(x, y, score)| Corner { x, y, score }).collect();
+        // A detector gives at most one corner per pixel.
+        let candidates: Vec<Corner> = raw
+            .iter()
+            .take((w * h) as usize)
+            .map(|&(x, y, score)| Corner { x, y, score })
+            .collect();
         let mut grid = GridSelector::new(w, h, cfg, candidates.len()).unwrap();
         let ours = grid.select(&candidates, &tracked).unwrap().to_vec();
         prop_assert_eq!(ours, reference(w, h, &cfg, &candidates, &tracked));
