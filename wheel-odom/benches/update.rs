@@ -20,57 +20,46 @@ fn odometer<T: nalgebra::RealField + Copy>() -> Odometer<T> {
     odom
 }
 
+/// Benchmarks one update per iteration of `odom`, fed by `next` (sample index → counts).
+fn bench_stream<T: nalgebra::RealField + Copy>(
+    c: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>,
+    name: &str,
+    with_fusion_output: bool,
+    next: fn(u64) -> (i64, i64),
+) {
+    let mut odom: Odometer<T> = odometer();
+    let (mut k, mut l, mut r) = (0u64, 0i64, 0i64);
+    c.bench_function(name, |b| {
+        b.iter(|| {
+            k += 1;
+            let (dl, dr) = next(k);
+            l += dl;
+            r += dr;
+            odom.update(black_box(TickSample::new(k as f64 * 0.005, l, r)))
+                .expect("valid sample");
+            if with_fusion_output {
+                black_box(odom.odometry());
+            }
+        })
+    });
+}
+
+/// Ticks on both wheels every sample, a gentle curve: the full arc step each time.
+fn moving(k: u64) -> (i64, i64) {
+    (2, 3 + i64::from(k.is_multiple_of(7)))
+}
+
+/// About 1 m/s on a gentle curve at 5 ms: a tick on some samples, none on about half.
+fn stream_1mps(k: u64) -> (i64, i64) {
+    (i64::from(k.is_multiple_of(4)), i64::from(k.is_multiple_of(3)))
+}
+
 fn update(c: &mut Criterion) {
     let mut group = c.benchmark_group("wheel_odom");
-
-    let mut odom: Odometer = odometer();
-    let (mut k, mut l, mut r) = (0u64, 0i64, 0i64);
-    group.bench_function("update_moving", |b| {
-        b.iter(|| {
-            k += 1;
-            l += 2;
-            r += 3 + i64::from(k % 7 == 0);
-            odom.update(black_box(TickSample::new(k as f64 * 0.005, l, r)))
-                .expect("valid sample");
-        })
-    });
-
-    let mut odom: Odometer = odometer();
-    let (mut k, mut l, mut r) = (0u64, 0i64, 0i64);
-    group.bench_function("update_stream_1mps", |b| {
-        b.iter(|| {
-            k += 1;
-            l += i64::from(k % 4 == 0);
-            r += i64::from(k % 3 == 0);
-            odom.update(black_box(TickSample::new(k as f64 * 0.005, l, r)))
-                .expect("valid sample");
-        })
-    });
-
-    let mut odom: Odometer = odometer();
-    let (mut k, mut l, mut r) = (0u64, 0i64, 0i64);
-    group.bench_function("update_moving_and_fusion_output", |b| {
-        b.iter(|| {
-            k += 1;
-            l += 2;
-            r += 3 + i64::from(k % 7 == 0);
-            odom.update(black_box(TickSample::new(k as f64 * 0.005, l, r)))
-                .expect("valid sample");
-            black_box(odom.odometry())
-        })
-    });
-
-    let mut odom: Odometer<f32> = odometer();
-    let (mut k, mut l, mut r) = (0u64, 0i64, 0i64);
-    group.bench_function("update_moving_f32", |b| {
-        b.iter(|| {
-            k += 1;
-            l += 2;
-            r += 3 + i64::from(k % 7 == 0);
-            odom.update(black_box(TickSample::new(k as f64 * 0.005, l, r)))
-                .expect("valid sample");
-        })
-    });
+    bench_stream::<f64>(&mut group, "update_moving", false, moving);
+    bench_stream::<f64>(&mut group, "update_stream_1mps", false, stream_1mps);
+    bench_stream::<f64>(&mut group, "update_moving_and_fusion_output", true, moving);
+    bench_stream::<f32>(&mut group, "update_moving_f32", false, moving);
     group.finish();
 }
 

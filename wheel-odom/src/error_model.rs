@@ -3,7 +3,7 @@
 use nalgebra::RealField;
 
 use crate::OdometryError;
-use crate::scalar::{to_f64, to_scalar};
+use crate::scalar::{non_negative_finite, to_scalar};
 
 /// Per-wheel odometry error model.
 ///
@@ -34,21 +34,6 @@ pub struct ErrorModel<T: RealField + Copy = f64> {
     left_scale_std: T,
     right_scale_std: T,
     lateral_velocity_std: T,
-}
-
-fn non_negative_finite<T: RealField + Copy>(
-    parameter: &'static str,
-    value: T,
-) -> Result<T, OdometryError> {
-    let v = to_f64(value);
-    if !v.is_finite() || v < 0.0 {
-        return Err(OdometryError::InvalidParameter {
-            parameter,
-            value: v,
-            reason: "must be finite and not negative",
-        });
-    }
-    Ok(value)
 }
 
 impl<T: RealField + Copy> ErrorModel<T> {

@@ -3,7 +3,7 @@
 use nalgebra::RealField;
 
 use crate::OdometryError;
-use crate::scalar::{to_f64, to_scalar};
+use crate::scalar::{positive_finite, to_f64, to_scalar};
 
 /// The geometry of two incremental encoders on the two wheels of a differential axle.
 ///
@@ -25,28 +25,6 @@ pub struct Geometry<T: RealField + Copy = f64> {
     track_width: T,
     ticks_per_rev: T,
     gear_ratio: T,
-}
-
-fn positive_finite<T: RealField + Copy>(
-    parameter: &'static str,
-    value: T,
-) -> Result<T, OdometryError> {
-    let v = to_f64(value);
-    if !v.is_finite() {
-        return Err(OdometryError::InvalidParameter {
-            parameter,
-            value: v,
-            reason: "must be finite",
-        });
-    }
-    if v <= 0.0 {
-        return Err(OdometryError::InvalidParameter {
-            parameter,
-            value: v,
-            reason: "must be greater than zero",
-        });
-    }
-    Ok(value)
 }
 
 impl<T: RealField + Copy> Geometry<T> {
