@@ -51,7 +51,10 @@ fn moving(k: u64) -> (i64, i64) {
 
 /// About 1 m/s on a gentle curve at 5 ms: a tick on some samples, none on about half.
 fn stream_1mps(k: u64) -> (i64, i64) {
-    (i64::from(k.is_multiple_of(4)), i64::from(k.is_multiple_of(3)))
+    (
+        i64::from(k.is_multiple_of(4)),
+        i64::from(k.is_multiple_of(3)),
+    )
 }
 
 fn update(c: &mut Criterion) {
