@@ -57,12 +57,22 @@ pub enum Progress {
     },
 }
 
-/// Checks that `preview` and `state` are shaped for `model`.
+/// Checks that `preview`, `state` and the fixed input reference (if any) are shaped for `model`.
 fn check_shapes<M: PathTracking>(
     model: &M,
     state: &[f64],
     preview: &Preview,
+    fixed_input: Option<&[f64]>,
 ) -> Result<(), NmpcError> {
+    if let Some(u) = fixed_input
+        && u.len() != model.nu()
+    {
+        return Err(NmpcError::Dimension {
+            name: "input reference",
+            expected: model.nu(),
+            actual: u.len(),
+        });
+    }
     let pairs = [
         ("state", state.len(), model.nx()),
         ("preview state", preview.state(0).len(), model.nx()),
@@ -207,16 +217,7 @@ impl<M: PathTracking, C: Curve> Reference<M> for CurveReference<C> {
         dt: f64,
         preview: &mut Preview,
     ) -> Result<(), NmpcError> {
-        if let Some(u) = &self.fixed_input
-            && u.len() != model.nu()
-        {
-            return Err(NmpcError::Dimension {
-                name: "input reference",
-                expected: model.nu(),
-                actual: u.len(),
-            });
-        }
-        check_shapes(model, state, preview)?;
+        check_shapes(model, state, preview, self.fixed_input.as_deref())?;
         let pose = model.pose(state);
         let tau = match self.progress {
             Progress::TimeIndexed => time,
@@ -548,16 +549,7 @@ impl<M: PathTracking> Reference<M> for PolylineReference {
         dt: f64,
         preview: &mut Preview,
     ) -> Result<(), NmpcError> {
-        if let Some(u) = &self.fixed_input
-            && u.len() != model.nu()
-        {
-            return Err(NmpcError::Dimension {
-                name: "input reference",
-                expected: model.nu(),
-                actual: u.len(),
-            });
-        }
-        check_shapes(model, state, preview)?;
+        check_shapes(model, state, preview, self.fixed_input.as_deref())?;
         let pose = model.pose(state);
         let n = preview.horizon();
         let window = self.speed * dt * n as f64 + 2.0;
