@@ -2,6 +2,7 @@
 //! the system allocator and the solves are checked to make no allocation.
 
 use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use nmpc::qp::{QpShape, QpSolution};
@@ -18,7 +19,7 @@ static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
 // upholds the trait's contract; the wrapper only counts.
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        count_allocation();
         // SAFETY: same layout, forwarded to the system allocator.
         unsafe { System.alloc(layout) }
     }
@@ -27,9 +28,22 @@ unsafe impl GlobalAlloc for Counting {
         unsafe { System.dealloc(ptr, layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        count_allocation();
         // SAFETY: forwarded unchanged to the system allocator.
         unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+thread_local! {
+    /// Set on the thread under test only: the test harness's own threads allocate meanwhile.
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+}
+
+/// Counts an allocation if it happens on the thread under test (a const-initialised
+/// thread-local without destructor: reading it allocates nothing).
+fn count_allocation() {
+    if COUNTING.try_with(Cell::get).unwrap_or(false) {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
     }
 }
 
@@ -38,6 +52,7 @@ static GLOBAL: Counting = Counting;
 
 #[test]
 fn riccati_sqp_and_controller_inputs_do_not_allocate() {
+    COUNTING.with(|c| c.set(true));
     let ocp = paper_preset();
     let model = *ocp.model();
     let curve = PaperTrajectoryA::new(0.8).unwrap();

@@ -4,6 +4,7 @@
 //! allocates while it counts.
 
 use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use wheel_odom::{Odometer, OdometerConfig, TickSample};
@@ -18,7 +19,7 @@ static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
 // library itself keeps `#![forbid(unsafe_code)]`.
 unsafe impl GlobalAlloc for CountingAllocator {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        count_allocation();
         // SAFETY: the caller's layout, passed on unchanged.
         unsafe { System.alloc(layout) }
     }
@@ -27,9 +28,22 @@ unsafe impl GlobalAlloc for CountingAllocator {
         unsafe { System.dealloc(ptr, layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        count_allocation();
         // SAFETY: the caller's arguments, passed on unchanged.
         unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+thread_local! {
+    /// Set on the thread under test only: the test harness's own threads allocate meanwhile.
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+}
+
+/// Counts an allocation if it happens on the thread under test (a const-initialised
+/// thread-local without destructor: reading it allocates nothing).
+fn count_allocation() {
+    if COUNTING.try_with(Cell::get).unwrap_or(false) {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
     }
 }
 
@@ -38,6 +52,7 @@ static ALLOCATOR: CountingAllocator = CountingAllocator;
 
 #[test]
 fn updates_allocate_nothing_after_construction() {
+    COUNTING.with(|c| c.set(true));
     let mut odom: Odometer = Odometer::new(OdometerConfig {
         velocity_capacity: 64,
         ..OdometerConfig::default()
