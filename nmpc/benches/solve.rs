@@ -78,17 +78,20 @@ fn bench_solver<S: Solver<KinematicBicycle>>(
     solver: &mut S,
     options: SolveOptions,
 ) {
+    let mut solve = |traj: &mut _| {
+        solver
+            .solve(
+                &snap.ocp,
+                &snap.x,
+                &snap.u_prev,
+                &snap.preview,
+                traj,
+                &options,
+            )
+            .unwrap()
+    };
     let mut traj = snap.warm.clone();
-    let r = solver
-        .solve(
-            &snap.ocp,
-            &snap.x,
-            &snap.u_prev,
-            &snap.preview,
-            &mut traj,
-            &options,
-        )
-        .unwrap();
+    let r = solve(&mut traj);
     eprintln!(
         "{group}/{id}: {:?}, {} SQP iterations, {} QP iterations",
         r.status, r.iterations, r.qp_iterations
@@ -97,16 +100,7 @@ fn bench_solver<S: Solver<KinematicBicycle>>(
     g.bench_function(BenchmarkId::from_parameter(id), |b| {
         b.iter(|| {
             traj.clone_from(&snap.warm);
-            let r = solver
-                .solve(
-                    &snap.ocp,
-                    &snap.x,
-                    &snap.u_prev,
-                    &snap.preview,
-                    &mut traj,
-                    &options,
-                )
-                .unwrap();
+            let r = solve(&mut traj);
             black_box(r.cost)
         })
     });

@@ -43,6 +43,20 @@ fn setup() -> (Driver, FakePcu, ManualClock) {
     (driver, FakePcu::new(pcu), clock)
 }
 
+/// A connector that opens the ports queued on the returned sender, in order, and reports
+/// `NotFound` (no device) while the queue is empty.
+fn queued_ports() -> (
+    mpsc::Sender<PipeEnd>,
+    impl FnMut() -> std::io::Result<PipeEnd>,
+) {
+    let (tx, rx) = mpsc::channel::<PipeEnd>();
+    let connector = move || {
+        rx.try_recv()
+            .map_err(|_| std::io::Error::from(std::io::ErrorKind::NotFound))
+    };
+    (tx, connector)
+}
+
 fn heartbeats(pcu: &mut FakePcu) -> usize {
     pcu.receive()
         .iter()
@@ -202,11 +216,7 @@ fn garbage_and_corrupt_replies_are_counted_and_skipped() {
 #[test]
 fn the_driver_reconnects_when_the_device_comes_back() {
     let clock = ManualClock::new();
-    let (tx, rx) = mpsc::channel::<PipeEnd>();
-    let connector = move || {
-        rx.try_recv()
-            .map_err(|_| std::io::Error::from(std::io::ErrorKind::NotFound))
-    };
+    let (tx, connector) = queued_ports();
     let mut d = PcuDriver::new(connector, clock.clone(), PcuConfig::default()).unwrap();
     assert_eq!(d.poll(), LinkState::Disconnected);
     let (host, pcu_end) = pipe();
@@ -275,11 +285,7 @@ fn the_driver_runs_under_the_lifecycle_manager() {
 #[test]
 fn a_port_that_stays_silent_is_closed_and_reopened() {
     let clock = ManualClock::new();
-    let (tx, rx) = mpsc::channel::<PipeEnd>();
-    let connector = move || {
-        rx.try_recv()
-            .map_err(|_| std::io::Error::from(std::io::ErrorKind::NotFound))
-    };
+    let (tx, connector) = queued_ports();
     let mut d = PcuDriver::new(connector, clock.clone(), PcuConfig::default()).unwrap();
     // The first port opens but nothing ever answers on it (a wedged adapter, no I/O error).
     let (stale, _silent_pcu) = pipe();

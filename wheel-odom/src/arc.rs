@@ -146,15 +146,10 @@ impl<T: RealField + Copy> ArcStep<T> {
 }
 
 /// `(sin u, cos u)`: Taylor series below |u| = 0.1 (truncation error below 10⁻¹⁸), libm above.
+/// The sine is `u · sinc(u)`, which is the same series.
 fn sin_cos_small<T: RealField + Copy>(u: T) -> (T, T) {
     if u.abs() < to_scalar(0.1) {
         let u2 = u * u;
-        let (c6, c20, c42, c72): (T, T, T, T) = (
-            to_scalar(1.0 / 6.0),
-            to_scalar(1.0 / 20.0),
-            to_scalar(1.0 / 42.0),
-            to_scalar(1.0 / 72.0),
-        );
         let (c2, c12, c30, c56): (T, T, T, T) = (
             to_scalar(0.5),
             to_scalar(1.0 / 12.0),
@@ -162,9 +157,8 @@ fn sin_cos_small<T: RealField + Copy>(u: T) -> (T, T) {
             to_scalar(1.0 / 56.0),
         );
         let one = T::one();
-        let sin = u * (one - u2 * c6 * (one - u2 * c20 * (one - u2 * c42 * (one - u2 * c72))));
         let cos = one - u2 * c2 * (one - u2 * c12 * (one - u2 * c30 * (one - u2 * c56)));
-        (sin, cos)
+        (u * sinc(u), cos)
     } else {
         u.sin_cos()
     }
