@@ -45,6 +45,7 @@ pub mod camera;
 pub mod error;
 pub mod fast;
 pub mod grid;
+pub mod observation;
 pub mod pyramid;
 
 pub use camera::{
@@ -54,4 +55,5 @@ pub use camera::{
 pub use error::{CalibrationError, CameraError, ImageError};
 pub use fast::{Corner, FastConfig, FastDetector};
 pub use grid::{GridConfig, GridSelector};
+pub use observation::{FeatureFrame, StereoObservation};
 pub use pyramid::Pyramid;
