@@ -147,3 +147,109 @@ pub enum ImageError {
     #[error("a pyramid needs at least one level, got {0}")]
     InvalidLevels(usize),
 }
+
+/// Errors of the MSCKF filter ([`crate::filter::Filter`]) and its configuration.
+///
+/// Every rejected input leaves the filter state unchanged.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum FilterError {
+    /// An input value (IMU reading, timestamp, initial state) is NaN or infinite.
+    #[error("{what} is not finite")]
+    NonFinite {
+        /// Which input was not finite.
+        what: &'static str,
+    },
+    /// An IMU sample is not later than the previous one.
+    #[error("IMU sample at t = {got} s is not after the previous one at t = {previous} s")]
+    ImuOutOfOrder {
+        /// Timestamp of the previous accepted sample, seconds.
+        previous: f64,
+        /// Timestamp of the rejected sample, seconds.
+        got: f64,
+    },
+    /// A frame is not later than the previous frame (or than the state time).
+    #[error("frame at t = {got} s is not after the filter time t = {previous} s")]
+    FrameOutOfOrder {
+        /// The filter's current time, seconds.
+        previous: f64,
+        /// Timestamp of the rejected frame, seconds.
+        got: f64,
+    },
+    /// The IMU buffer is full (frames stopped arriving while IMU samples kept coming).
+    #[error("IMU buffer full ({capacity} samples); process a frame or call `propagate_buffered`")]
+    ImuBufferFull {
+        /// Buffer capacity, samples.
+        capacity: usize,
+    },
+    /// Static initialisation failed because the IMU was not still.
+    #[error(
+        "IMU not static during initialisation: accel std {accel_std} m/s², gyro std {gyro_std} rad/s"
+    )]
+    NotStatic {
+        /// Standard deviation of the accelerometer over the window (norm of per-axis std), m/s².
+        accel_std: f64,
+        /// Standard deviation of the gyroscope over the window (norm of per-axis std), rad/s.
+        gyro_std: f64,
+    },
+    /// Static initialisation needs more data.
+    #[error("static initialisation needs {needed} s of IMU data, got {got} s")]
+    NotEnoughImuData {
+        /// Window duration required, seconds.
+        needed: f64,
+        /// Duration given, seconds.
+        got: f64,
+    },
+    /// The filter has not been initialised yet.
+    #[error("the filter is not initialised")]
+    NotInitialized,
+    /// A configuration value is invalid.
+    #[error("invalid filter parameter {name} = {value}: {reason}")]
+    InvalidConfig {
+        /// Parameter name.
+        name: &'static str,
+        /// Its value.
+        value: f64,
+        /// Why it is rejected.
+        reason: &'static str,
+    },
+    /// A YAML configuration could not be read.
+    #[error("filter configuration: {0}")]
+    Yaml(String),
+    /// The update produced a non-finite state or covariance and was discarded.
+    #[error("update discarded: it would make the {what} non-finite")]
+    NonFiniteUpdate {
+        /// State part that would have become non-finite.
+        what: &'static str,
+    },
+}
+
+/// Errors of the simulator ([`crate::sim`]).
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum SimError {
+    /// A parameter is invalid.
+    #[error("invalid simulation parameter {name} = {value}: {reason}")]
+    InvalidParameter {
+        /// Parameter name.
+        name: &'static str,
+        /// Its value.
+        value: f64,
+        /// Why it is rejected.
+        reason: &'static str,
+    },
+    /// A TUM trajectory line could not be parsed.
+    #[error("TUM trajectory line {line}: {reason}")]
+    BadTum {
+        /// One-based line number.
+        line: usize,
+        /// What is wrong.
+        reason: String,
+    },
+    /// Two trajectories for alignment have different lengths or too few points.
+    #[error("alignment needs two equally long sets of at least 3 points, got {a} and {b}")]
+    BadAlignment {
+        /// Points in the first set.
+        a: usize,
+        /// Points in the second set.
+        b: usize,
+    },
+}

@@ -44,16 +44,21 @@
 pub mod camera;
 pub mod error;
 pub mod fast;
+pub mod filter;
 pub mod grid;
+pub mod imu;
 pub mod observation;
 pub mod pyramid;
+pub mod sim;
 
 pub use camera::{
     Camera, CameraModel, Distortion, Equidistant, EurocCamera, Intrinsics, PinholeCamera,
     RadialTangential, StereoRig, load_euroc_camera, parse_euroc_camera,
 };
-pub use error::{CalibrationError, CameraError, ImageError};
+pub use error::{CalibrationError, CameraError, FilterError, ImageError, SimError};
 pub use fast::{Corner, FastConfig, FastDetector};
+pub use filter::{Filter, FilterConfig, UpdateReport};
 pub use grid::{GridConfig, GridSelector};
+pub use imu::ImuSample;
 pub use observation::{FeatureFrame, StereoObservation};
 pub use pyramid::Pyramid;

@@ -1,0 +1,587 @@
+//! Filter parameters, their defaults (EuRoC: ADIS16448 datasheet densities, VI-Sensor
+//! extrinsics) and a YAML loader.
+
+use crate::error::FilterError;
+use nalgebra::{Isometry3, Matrix3, Matrix4, Rotation3, Translation3, UnitQuaternion};
+use yaml_rust2::{Yaml, YamlLoader};
+
+/// Continuous-time IMU noise densities (Kalibr / datasheet convention).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ImuNoise {
+    /// Gyroscope white noise density σ_g, rad/s/√Hz.
+    pub gyro_noise_density: f64,
+    /// Gyroscope bias random walk σ_bg, rad/s²/√Hz.
+    pub gyro_random_walk: f64,
+    /// Accelerometer white noise density σ_a, m/s²/√Hz.
+    pub accel_noise_density: f64,
+    /// Accelerometer bias random walk σ_ba, m/s³/√Hz.
+    pub accel_random_walk: f64,
+}
+
+impl Default for ImuNoise {
+    /// EuRoC's ADIS16448 values (`mav0/imu0/sensor.yaml`), not inflated.
+    fn default() -> Self {
+        Self {
+            gyro_noise_density: 1.6968e-4,
+            gyro_random_walk: 1.9393e-5,
+            accel_noise_density: 2.0e-3,
+            accel_random_walk: 3.0e-3,
+        }
+    }
+}
+
+/// Initial standard deviations of the error state (used at initialisation and online reset).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct InitialStd {
+    /// Roll and pitch, rad.
+    pub roll_pitch: f64,
+    /// Yaw, rad (unobservable: only the initial uncertainty of the world frame's heading).
+    pub yaw: f64,
+    /// Gyro bias, rad/s.
+    pub gyro_bias: f64,
+    /// Velocity, m/s.
+    pub velocity: f64,
+    /// Accelerometer bias, m/s².
+    pub accel_bias: f64,
+    /// Position, m.
+    pub position: f64,
+    /// Extrinsic rotation (when estimated), rad.
+    pub extrinsic_rotation: f64,
+    /// Extrinsic translation (when estimated), m.
+    pub extrinsic_translation: f64,
+}
+
+impl Default for InitialStd {
+    fn default() -> Self {
+        Self {
+            roll_pitch: 0.01,
+            yaw: 1e-4,
+            gyro_bias: 0.01,
+            velocity: 0.1,
+            accel_bias: 0.1,
+            position: 1e-4,
+            extrinsic_rotation: 0.0175,
+            extrinsic_translation: 0.005,
+        }
+    }
+}
+
+/// Feature triangulation (Levenberg–Marquardt on anchored inverse depth) and its sanity checks.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TriangulationConfig {
+    /// Minimum depth in every observing camera, m.
+    pub min_depth: f64,
+    /// Maximum depth in the anchor camera, m.
+    pub max_depth: f64,
+    /// Maximum ratio of anchor depth to the largest distance between observing camera centres
+    /// (large ratios mean too little parallax).
+    pub max_depth_baseline_ratio: f64,
+    /// Maximum RMS reprojection residual over all observations, normalised image units.
+    pub max_rms_residual: f64,
+    /// Maximum Levenberg–Marquardt iterations.
+    pub max_iterations: usize,
+    /// Minimum number of clones observing a lost feature before it is used.
+    pub min_observations: usize,
+}
+
+impl Default for TriangulationConfig {
+    fn default() -> Self {
+        Self {
+            min_depth: 0.1,
+            max_depth: 60.0,
+            max_depth_baseline_ratio: 400.0,
+            max_rms_residual: 4.0 / 458.0,
+            max_iterations: 10,
+            min_observations: 3,
+        }
+    }
+}
+
+/// Static initialisation from the IMU.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StaticInitConfig {
+    /// Initialise automatically from the first `duration` seconds of still IMU data.
+    pub automatic: bool,
+    /// Length of the still window, s.
+    pub duration: f64,
+    /// Largest accelerometer standard deviation (norm of the per-axis std) of a still window, m/s².
+    pub max_accel_std: f64,
+    /// Largest gyroscope standard deviation (norm of the per-axis std) of a still window, rad/s.
+    pub max_gyro_std: f64,
+}
+
+impl Default for StaticInitConfig {
+    fn default() -> Self {
+        Self {
+            automatic: true,
+            duration: 1.0,
+            max_accel_std: 0.25,
+            max_gyro_std: 0.05,
+        }
+    }
+}
+
+/// All parameters of [`super::Filter`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct FilterConfig {
+    /// Gravity magnitude, m/s² (world gravity is `(0, 0, −gravity)`, world `z` up).
+    pub gravity: f64,
+    /// IMU noise densities.
+    pub noise: ImuNoise,
+    /// Standard deviation of one normalised image coordinate (`x/z`, `y/z`) of an observation;
+    /// pixel noise divided by the focal length (default 1 px at EuRoC's f ≈ 458 px).
+    pub observation_sigma: f64,
+    /// `T_BS` of cam0: maps cam0 points into the body (IMU) frame.
+    pub t_body_cam0: Isometry3<f64>,
+    /// Maps cam0 points into cam1 (`StereoRig::t_c1_c0`).
+    pub t_cam1_cam0: Isometry3<f64>,
+    /// Estimate the body–cam0 extrinsics online (error state of 21 instead of 15).
+    pub estimate_extrinsics: bool,
+    /// Observability-constrained EKF (OC-EKF) modification of Φ and H.
+    pub observability_constraint: bool,
+    /// Sliding-window size (number of camera clones).
+    pub max_clones: usize,
+    /// Pruning: clones closer than this rotation to the key clone are redundant, rad.
+    pub rotation_threshold: f64,
+    /// Pruning: clones closer than this distance to the key clone are redundant, m.
+    pub translation_threshold: f64,
+    /// Pruning: clones are redundant only while more than this fraction of features is tracked.
+    pub tracking_rate_threshold: f64,
+    /// Capacity of the feature store (feature tracks kept at once).
+    pub max_features: usize,
+    /// Probability of the χ² gate (0.95: reject the 5 % most unlikely residuals).
+    pub chi2_probability: f64,
+    /// Triangulation parameters.
+    pub triangulation: TriangulationConfig,
+    /// Initial standard deviations.
+    pub initial_std: InitialStd,
+    /// Static initialisation parameters.
+    pub static_init: StaticInitConfig,
+    /// Online reset when a position standard deviation exceeds this, m (≤ 0 disables).
+    pub position_std_threshold: f64,
+    /// Longest single propagation step, s; longer IMU intervals (gaps) are sub-stepped.
+    pub max_propagation_step: f64,
+    /// IMU samples buffered between frames.
+    pub imu_buffer_capacity: usize,
+}
+
+/// EuRoC `cam0/sensor.yaml` `T_BS`, row-major.
+const EUROC_T_BS_CAM0: [f64; 16] = [
+    0.0148655429818,
+    -0.999880929698,
+    0.00414029679422,
+    -0.0216401454975,
+    0.999557249008,
+    0.0149672133247,
+    0.025715529948,
+    -0.064676986768,
+    -0.0257744366974,
+    0.00375618835797,
+    0.999660727178,
+    0.00981073058949,
+    0.0,
+    0.0,
+    0.0,
+    1.0,
+];
+/// EuRoC `cam1/sensor.yaml` `T_BS`, row-major.
+const EUROC_T_BS_CAM1: [f64; 16] = [
+    0.0125552670891,
+    -0.999755099723,
+    0.0182237714554,
+    -0.0198435579556,
+    0.999598781151,
+    0.0130119051815,
+    0.0251588363115,
+    0.0453689425024,
+    -0.0253898008918,
+    0.0179005838253,
+    0.999517347078,
+    0.00786212447038,
+    0.0,
+    0.0,
+    0.0,
+    1.0,
+];
+
+/// An isometry from a row-major 4×4 homogeneous matrix; the rotation is re-orthonormalised.
+///
+/// # Errors
+/// [`FilterError::InvalidConfig`] when the values are not finite, the last row is not
+/// `0 0 0 1` or the rotation is not orthonormal to 1e-6.
+pub fn isometry_from_row_major(m: &[f64; 16]) -> Result<Isometry3<f64>, FilterError> {
+    if m.iter().any(|x| !x.is_finite()) {
+        return Err(FilterError::NonFinite {
+            what: "transform matrix",
+        });
+    }
+    let h = Matrix4::from_row_slice(m);
+    let bottom = [h[(3, 0)], h[(3, 1)], h[(3, 2)], h[(3, 3)]];
+    if bottom != [0.0, 0.0, 0.0, 1.0] {
+        return Err(FilterError::InvalidConfig {
+            name: "transform",
+            value: h[(3, 3)],
+            reason: "the last row must be 0 0 0 1",
+        });
+    }
+    let r: Matrix3<f64> = h.fixed_view::<3, 3>(0, 0).into_owned();
+    let err = (r.transpose() * r - Matrix3::identity()).abs().max();
+    if err > 1e-6 {
+        return Err(FilterError::InvalidConfig {
+            name: "transform",
+            value: err,
+            reason: "the rotation is not orthonormal to 1e-6",
+        });
+    }
+    let rot = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix(&r));
+    Ok(Isometry3::from_parts(
+        Translation3::new(h[(0, 3)], h[(1, 3)], h[(2, 3)]),
+        rot,
+    ))
+}
+
+impl FilterConfig {
+    /// EuRoC's cam0 `T_BS` and cam0 → cam1 transform (`T_BS1⁻¹ T_BS0`).
+    pub fn euroc_extrinsics() -> (Isometry3<f64>, Isometry3<f64>) {
+        // The constants are valid transforms; fall back to identity only if they were not.
+        let b0 =
+            isometry_from_row_major(&EUROC_T_BS_CAM0).unwrap_or_else(|_| Isometry3::identity());
+        let b1 =
+            isometry_from_row_major(&EUROC_T_BS_CAM1).unwrap_or_else(|_| Isometry3::identity());
+        (b0, b1.inverse() * b0)
+    }
+
+    /// Checks that every parameter is usable.
+    ///
+    /// # Errors
+    /// [`FilterError::InvalidConfig`] naming the first bad parameter.
+    pub fn validate(&self) -> Result<(), FilterError> {
+        let positive = [
+            ("gravity", self.gravity),
+            ("gyro_noise_density", self.noise.gyro_noise_density),
+            ("gyro_random_walk", self.noise.gyro_random_walk),
+            ("accel_noise_density", self.noise.accel_noise_density),
+            ("accel_random_walk", self.noise.accel_random_walk),
+            ("observation_sigma", self.observation_sigma),
+            ("initial_std.roll_pitch", self.initial_std.roll_pitch),
+            ("initial_std.yaw", self.initial_std.yaw),
+            ("initial_std.gyro_bias", self.initial_std.gyro_bias),
+            ("initial_std.velocity", self.initial_std.velocity),
+            ("initial_std.accel_bias", self.initial_std.accel_bias),
+            ("initial_std.position", self.initial_std.position),
+            (
+                "initial_std.extrinsic_rotation",
+                self.initial_std.extrinsic_rotation,
+            ),
+            (
+                "initial_std.extrinsic_translation",
+                self.initial_std.extrinsic_translation,
+            ),
+            ("triangulation.min_depth", self.triangulation.min_depth),
+            ("triangulation.max_depth", self.triangulation.max_depth),
+            (
+                "triangulation.max_depth_baseline_ratio",
+                self.triangulation.max_depth_baseline_ratio,
+            ),
+            (
+                "triangulation.max_rms_residual",
+                self.triangulation.max_rms_residual,
+            ),
+            ("static_init.duration", self.static_init.duration),
+            ("static_init.max_accel_std", self.static_init.max_accel_std),
+            ("static_init.max_gyro_std", self.static_init.max_gyro_std),
+            ("max_propagation_step", self.max_propagation_step),
+        ];
+        for (name, value) in positive {
+            if !(value.is_finite() && value > 0.0) {
+                return Err(FilterError::InvalidConfig {
+                    name,
+                    value,
+                    reason: "must be finite and positive",
+                });
+            }
+        }
+        let finite = [
+            ("rotation_threshold", self.rotation_threshold),
+            ("translation_threshold", self.translation_threshold),
+            ("tracking_rate_threshold", self.tracking_rate_threshold),
+            ("position_std_threshold", self.position_std_threshold),
+        ];
+        for (name, value) in finite {
+            if !value.is_finite() {
+                return Err(FilterError::InvalidConfig {
+                    name,
+                    value,
+                    reason: "must be finite",
+                });
+            }
+        }
+        if !(self.chi2_probability > 0.0 && self.chi2_probability < 1.0) {
+            return Err(FilterError::InvalidConfig {
+                name: "chi2_probability",
+                value: self.chi2_probability,
+                reason: "must be in (0, 1)",
+            });
+        }
+        if self.triangulation.min_depth >= self.triangulation.max_depth {
+            return Err(FilterError::InvalidConfig {
+                name: "triangulation.min_depth",
+                value: self.triangulation.min_depth,
+                reason: "must be below triangulation.max_depth",
+            });
+        }
+        let counts = [
+            ("max_clones", self.max_clones, 4usize, 200usize),
+            ("max_features", self.max_features, 1, 1_000_000),
+            (
+                "triangulation.max_iterations",
+                self.triangulation.max_iterations,
+                1,
+                1000,
+            ),
+            (
+                "triangulation.min_observations",
+                self.triangulation.min_observations,
+                2,
+                1000,
+            ),
+            (
+                "imu_buffer_capacity",
+                self.imu_buffer_capacity,
+                2,
+                10_000_000,
+            ),
+        ];
+        for (name, value, lo, hi) in counts {
+            if value < lo || value > hi {
+                return Err(FilterError::InvalidConfig {
+                    name,
+                    value: value as f64,
+                    reason: "out of range (max_clones 4..=200, min_observations ≥ 2, others ≥ 1)",
+                });
+            }
+        }
+        for (name, t) in [
+            ("t_body_cam0", &self.t_body_cam0),
+            ("t_cam1_cam0", &self.t_cam1_cam0),
+        ] {
+            let v = t.translation.vector;
+            let q = t.rotation.coords;
+            if v.iter().chain(q.iter()).any(|x| !x.is_finite()) {
+                return Err(FilterError::InvalidConfig {
+                    name,
+                    value: f64::NAN,
+                    reason: "transform is not finite",
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// Reads a configuration from YAML text; keys not given keep their defaults.
+    ///
+    /// Flat keys (all optional): `gravity`, `gyro_noise_density`, `gyro_random_walk`,
+    /// `accel_noise_density`, `accel_random_walk`, `observation_sigma`, `T_body_cam0` and
+    /// `T_cam1_cam0` (16 numbers, row-major 4×4, or a Kalibr/EuRoC-style map with `data`),
+    /// `estimate_extrinsics`, `observability_constraint`, `max_clones`, `rotation_threshold`,
+    /// `translation_threshold`, `tracking_rate_threshold`, `max_features`, `chi2_probability`,
+    /// `position_std_threshold`, `max_propagation_step`, `imu_buffer_capacity`; grouped keys
+    /// `triangulation: {min_depth, max_depth, max_depth_baseline_ratio, max_rms_residual,
+    /// max_iterations, min_observations}`, `initial_std: {roll_pitch, yaw, gyro_bias, velocity,
+    /// accel_bias, position, extrinsic_rotation, extrinsic_translation}`, `static_init:
+    /// {automatic, duration, max_accel_std, max_gyro_std}`. Unknown keys are errors (typos
+    /// would otherwise be silently ignored).
+    ///
+    /// # Errors
+    /// [`FilterError::Yaml`] for malformed YAML, unknown keys or wrongly typed values,
+    /// [`FilterError::InvalidConfig`] when the result does not validate.
+    pub fn from_yaml_str(text: &str) -> Result<Self, FilterError> {
+        let body: String = text
+            .lines()
+            .filter(|l| !l.trim_start().starts_with('%'))
+            .collect::<Vec<_>>()
+            .join("\n");
+        let docs =
+            YamlLoader::load_from_str(&body).map_err(|e| FilterError::Yaml(e.to_string()))?;
+        let mut cfg = Self::default();
+        let Some(doc) = docs.first() else {
+            return Ok(cfg);
+        };
+        let map = match doc {
+            Yaml::Hash(h) => h,
+            Yaml::Null => return Ok(cfg),
+            _ => return Err(FilterError::Yaml("top level must be a map".into())),
+        };
+        for (k, v) in map {
+            let key = k
+                .as_str()
+                .ok_or_else(|| FilterError::Yaml("keys must be strings".into()))?;
+            match key {
+                "gravity" => cfg.gravity = num(key, v)?,
+                "gyro_noise_density" => cfg.noise.gyro_noise_density = num(key, v)?,
+                "gyro_random_walk" => cfg.noise.gyro_random_walk = num(key, v)?,
+                "accel_noise_density" => cfg.noise.accel_noise_density = num(key, v)?,
+                "accel_random_walk" => cfg.noise.accel_random_walk = num(key, v)?,
+                "observation_sigma" => cfg.observation_sigma = num(key, v)?,
+                "T_body_cam0" => cfg.t_body_cam0 = transform(key, v)?,
+                "T_cam1_cam0" => cfg.t_cam1_cam0 = transform(key, v)?,
+                "estimate_extrinsics" => cfg.estimate_extrinsics = boolean(key, v)?,
+                "observability_constraint" => cfg.observability_constraint = boolean(key, v)?,
+                "max_clones" => cfg.max_clones = count(key, v)?,
+                "rotation_threshold" => cfg.rotation_threshold = num(key, v)?,
+                "translation_threshold" => cfg.translation_threshold = num(key, v)?,
+                "tracking_rate_threshold" => cfg.tracking_rate_threshold = num(key, v)?,
+                "max_features" => cfg.max_features = count(key, v)?,
+                "chi2_probability" => cfg.chi2_probability = num(key, v)?,
+                "position_std_threshold" => cfg.position_std_threshold = num(key, v)?,
+                "max_propagation_step" => cfg.max_propagation_step = num(key, v)?,
+                "imu_buffer_capacity" => cfg.imu_buffer_capacity = count(key, v)?,
+                "triangulation" => {
+                    let t = &mut cfg.triangulation;
+                    for (k2, v2) in sub_map(key, v)? {
+                        match k2 {
+                            "min_depth" => t.min_depth = num(k2, v2)?,
+                            "max_depth" => t.max_depth = num(k2, v2)?,
+                            "max_depth_baseline_ratio" => t.max_depth_baseline_ratio = num(k2, v2)?,
+                            "max_rms_residual" => t.max_rms_residual = num(k2, v2)?,
+                            "max_iterations" => t.max_iterations = count(k2, v2)?,
+                            "min_observations" => t.min_observations = count(k2, v2)?,
+                            other => return Err(unknown(key, other)),
+                        }
+                    }
+                }
+                "initial_std" => {
+                    let s = &mut cfg.initial_std;
+                    for (k2, v2) in sub_map(key, v)? {
+                        match k2 {
+                            "roll_pitch" => s.roll_pitch = num(k2, v2)?,
+                            "yaw" => s.yaw = num(k2, v2)?,
+                            "gyro_bias" => s.gyro_bias = num(k2, v2)?,
+                            "velocity" => s.velocity = num(k2, v2)?,
+                            "accel_bias" => s.accel_bias = num(k2, v2)?,
+                            "position" => s.position = num(k2, v2)?,
+                            "extrinsic_rotation" => s.extrinsic_rotation = num(k2, v2)?,
+                            "extrinsic_translation" => s.extrinsic_translation = num(k2, v2)?,
+                            other => return Err(unknown(key, other)),
+                        }
+                    }
+                }
+                "static_init" => {
+                    let s = &mut cfg.static_init;
+                    for (k2, v2) in sub_map(key, v)? {
+                        match k2 {
+                            "automatic" => s.automatic = boolean(k2, v2)?,
+                            "duration" => s.duration = num(k2, v2)?,
+                            "max_accel_std" => s.max_accel_std = num(k2, v2)?,
+                            "max_gyro_std" => s.max_gyro_std = num(k2, v2)?,
+                            other => return Err(unknown(key, other)),
+                        }
+                    }
+                }
+                other => return Err(unknown("", other)),
+            }
+        }
+        cfg.validate()?;
+        Ok(cfg)
+    }
+}
+
+fn unknown(group: &str, key: &str) -> FilterError {
+    if group.is_empty() {
+        FilterError::Yaml(format!("unknown key `{key}`"))
+    } else {
+        FilterError::Yaml(format!("unknown key `{group}.{key}`"))
+    }
+}
+
+fn num(key: &str, v: &Yaml) -> Result<f64, FilterError> {
+    match v {
+        Yaml::Real(_) => v
+            .as_f64()
+            .ok_or_else(|| FilterError::Yaml(format!("`{key}` is not a number"))),
+        Yaml::Integer(i) => Ok(*i as f64),
+        _ => Err(FilterError::Yaml(format!("`{key}` must be a number"))),
+    }
+}
+
+fn count(key: &str, v: &Yaml) -> Result<usize, FilterError> {
+    match v {
+        Yaml::Integer(i) if *i >= 0 => {
+            usize::try_from(*i).map_err(|_| FilterError::Yaml(format!("`{key}` is too large")))
+        }
+        _ => Err(FilterError::Yaml(format!(
+            "`{key}` must be a non-negative integer"
+        ))),
+    }
+}
+
+fn boolean(key: &str, v: &Yaml) -> Result<bool, FilterError> {
+    v.as_bool()
+        .ok_or_else(|| FilterError::Yaml(format!("`{key}` must be true or false")))
+}
+
+fn sub_map<'a>(key: &str, v: &'a Yaml) -> Result<Vec<(&'a str, &'a Yaml)>, FilterError> {
+    let Yaml::Hash(h) = v else {
+        return Err(FilterError::Yaml(format!("`{key}` must be a map")));
+    };
+    h.iter()
+        .map(|(k, v)| {
+            k.as_str()
+                .map(|k| (k, v))
+                .ok_or_else(|| FilterError::Yaml(format!("keys of `{key}` must be strings")))
+        })
+        .collect()
+}
+
+fn transform(key: &str, v: &Yaml) -> Result<Isometry3<f64>, FilterError> {
+    let list = match v {
+        Yaml::Array(a) => a,
+        Yaml::Hash(_) => match &v["data"] {
+            Yaml::Array(a) => a,
+            _ => return Err(FilterError::Yaml(format!("`{key}.data` must be a list"))),
+        },
+        _ => {
+            return Err(FilterError::Yaml(format!(
+                "`{key}` must be a list of 16 numbers"
+            )));
+        }
+    };
+    if list.len() != 16 {
+        return Err(FilterError::Yaml(format!(
+            "`{key}` has {} numbers, expected 16",
+            list.len()
+        )));
+    }
+    let mut m = [0.0; 16];
+    for (slot, y) in m.iter_mut().zip(list) {
+        *slot = num(key, y)?;
+    }
+    isometry_from_row_major(&m)
+}
+
+impl Default for FilterConfig {
+    fn default() -> Self {
+        let (t_body_cam0, t_cam1_cam0) = Self::euroc_extrinsics();
+        Self {
+            gravity: 9.81,
+            noise: ImuNoise::default(),
+            observation_sigma: 1.0 / 458.0,
+            t_body_cam0,
+            t_cam1_cam0,
+            estimate_extrinsics: false,
+            observability_constraint: true,
+            max_clones: 20,
+            rotation_threshold: 0.2618,
+            translation_threshold: 0.4,
+            tracking_rate_threshold: 0.5,
+            max_features: 2000,
+            chi2_probability: 0.95,
+            triangulation: TriangulationConfig::default(),
+            initial_std: InitialStd::default(),
+            static_init: StaticInitConfig::default(),
+            position_std_threshold: 8.0,
+            max_propagation_step: 0.01,
+            imu_buffer_capacity: 20_000,
+        }
+    }
+}

@@ -1,0 +1,1325 @@
+//! The stereo multi-state-constraint Kalman filter (S-MSCKF of Sun et al., the paper's
+//! eqs. 1–22) with the observability-constrained EKF (OC-EKF) of Hesch et al.
+//!
+//! - State ([`state`]): IMU orientation `R_wb` (Hamilton quaternion, world-from-body, world `z`
+//!   up), gyro bias, velocity, accel bias, position, optionally the body–cam0 extrinsics; a
+//!   sliding window of IMU-pose clones, one per stereo frame.
+//! - Propagation ([`propagation`]): RK4 mean, Φ by the same RK4 on `Φ̇ = FΦ`, `Q_d` from the
+//!   continuous densities, accumulated between frames and applied once per frame.
+//! - Update: features are triangulated ([`triangulation`]) when their track ends or when a
+//!   clone that saw them is pruned; their stacked stereo residuals ([`measurement`]) are
+//!   projected onto the left nullspace of `H_f` (Householder), gated by χ² at the 95 %
+//!   quantile ([`chi2`]), compressed to one square system and applied in one EKF update.
+//!
+//! Equations and their numbering in the paper: `docs/msckf.md`.
+//!
+//! ```
+//! use msckf::filter::{Filter, FilterConfig};
+//! use msckf::sim::{SimConfig, Simulation};
+//!
+//! // Two seconds of a simulated stereo-inertial run (EuRoC-like rig, 1 px noise).
+//! let sim = Simulation::run(&SimConfig { duration: 2.0, ..SimConfig::default() })?;
+//! let mut cfg = FilterConfig::default();
+//! cfg.t_body_cam0 = sim.t_body_cam0;
+//! cfg.t_cam1_cam0 = sim.t_cam1_cam0;
+//! let mut filter = Filter::new(cfg)?;
+//! filter.initialize(sim.start_time, sim.initial_state)?;
+//! let mut imu = sim.imu.iter().peekable();
+//! for frame in &sim.frames {
+//!     while let Some(s) = imu.next_if(|s| s.timestamp <= frame.timestamp) {
+//!         filter.process_imu(s)?;
+//!     }
+//!     filter.process_frame(frame)?;
+//! }
+//! let truth = sim.ground_truth_at(filter.timestamp()).expect("inside the run");
+//! assert!((filter.position() - truth.position).norm() < 0.05);
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+
+pub mod chi2;
+pub mod config;
+mod linalg;
+pub mod measurement;
+pub mod propagation;
+pub mod state;
+pub mod triangulation;
+
+pub use config::{FilterConfig, ImuNoise, InitialStd, StaticInitConfig, TriangulationConfig};
+pub use state::{CloneState, ImuState};
+
+use crate::error::FilterError;
+use crate::imu::ImuSample;
+use crate::observation::FeatureFrame;
+use linalg::{cholesky_lower, forward_substitute, nullspace_project, right_solve_lower_transpose};
+use measurement::{constrain_measurement, stereo_jacobian};
+use nalgebra::{
+    DMatrix, DMatrixView, Isometry3, Matrix3, SMatrix, Translation3, UnitQuaternion, Vector2,
+    Vector3,
+};
+use propagation::{
+    ImuInterval, constrain_transition, continuous_noise_diagonal, discrete_noise, rk4_step,
+};
+use state::{BA, BG, CLONE_DIM, EXT_POS, EXT_THETA, IMU_DIM, POS, THETA, VEL};
+use std::collections::{HashMap, VecDeque};
+use triangulation::{CameraView, triangulate};
+
+/// What one call of [`Filter::process_frame`] did.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct UpdateReport {
+    /// Frame time, s.
+    pub timestamp: f64,
+    /// Whether the filter was initialised (otherwise the frame was ignored).
+    pub initialized: bool,
+    /// Clones in the window after the frame.
+    pub clones: usize,
+    /// Observations accepted into feature tracks.
+    pub observations: usize,
+    /// Observations ignored: non-finite coordinates, a repeated id in the frame, or a full
+    /// feature store.
+    pub observations_rejected: usize,
+    /// Features used in updates.
+    pub features_used: usize,
+    /// Features rejected by the χ² gate.
+    pub features_gated: usize,
+    /// Features whose triangulation failed its checks.
+    pub features_untriangulated: usize,
+    /// Residual rows (after nullspace projection) used in updates.
+    pub residual_rows: usize,
+    /// Number of EKF updates applied (0, 1 or 2: lost features, pruned clones).
+    pub updates: usize,
+    /// Updates discarded because they would have made the state non-finite.
+    pub updates_discarded: usize,
+    /// Whether the position uncertainty triggered an online reset.
+    pub online_reset: bool,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Obs {
+    clone: u64,
+    z: [f64; 4],
+}
+
+#[derive(Debug)]
+struct Track {
+    id: u64,
+    obs: Vec<Obs>,
+    seen: bool,
+}
+
+/// Pre-allocated buffers of the update and the propagation.
+#[derive(Debug)]
+struct Workspace {
+    hx: DMatrix<f64>,
+    hf: DMatrix<f64>,
+    r: Vec<f64>,
+    rr: Vec<f64>,
+    cols: Vec<usize>,
+    psub: DMatrix<f64>,
+    t_rk: DMatrix<f64>,
+    t_kr: DMatrix<f64>,
+    t_kk: DMatrix<f64>,
+    s: DMatrix<f64>,
+    a: DMatrix<f64>,
+    b: Vec<f64>,
+    mm1: DMatrix<f64>,
+    mm2: DMatrix<f64>,
+    w: DMatrix<f64>,
+    wt: DMatrix<f64>,
+    scratch1: DMatrix<f64>,
+    scratch2: DMatrix<f64>,
+    dx: Vec<f64>,
+    views: Vec<CameraView>,
+    candidates: Vec<usize>,
+    removed: Vec<u64>,
+    phi: DMatrix<f64>,
+    phi_t: DMatrix<f64>,
+    phi_acc: DMatrix<f64>,
+    q_acc: DMatrix<f64>,
+    t15: DMatrix<f64>,
+    t15n: DMatrix<f64>,
+    pending: bool,
+}
+
+impl Workspace {
+    fn new(max_clones: usize, imu_dim: usize) -> Self {
+        let nc = max_clones + 1;
+        let rows = 4 * nc;
+        let k = CLONE_DIM * nc + 6;
+        let cap = imu_dim + CLONE_DIM * nc;
+        let mc = cap - IMU_DIM;
+        let nb = 32;
+        Self {
+            hx: DMatrix::zeros(rows, k),
+            hf: DMatrix::zeros(rows, 3),
+            r: vec![0.0; rows],
+            rr: vec![0.0; rows],
+            cols: Vec::with_capacity(k),
+            psub: DMatrix::zeros(k, k),
+            t_rk: DMatrix::zeros(rows, k),
+            t_kr: DMatrix::zeros(k, rows),
+            t_kk: DMatrix::zeros(k, k),
+            s: DMatrix::zeros(rows, rows),
+            a: DMatrix::zeros(mc, mc),
+            b: vec![0.0; mc],
+            mm1: DMatrix::zeros(mc, mc),
+            mm2: DMatrix::zeros(mc, mc),
+            w: DMatrix::zeros(cap, mc),
+            wt: DMatrix::zeros(mc, cap),
+            scratch1: DMatrix::zeros(cap.max(rows), nb),
+            scratch2: DMatrix::zeros(nb.max(cap), cap.max(rows)),
+            dx: vec![0.0; cap],
+            views: Vec::with_capacity(2 * nc),
+            candidates: Vec::new(),
+            removed: Vec::with_capacity(4),
+            phi: DMatrix::zeros(IMU_DIM, IMU_DIM),
+            phi_t: DMatrix::zeros(IMU_DIM, IMU_DIM),
+            phi_acc: DMatrix::identity(IMU_DIM, IMU_DIM),
+            q_acc: DMatrix::zeros(IMU_DIM, IMU_DIM),
+            t15: DMatrix::zeros(IMU_DIM, IMU_DIM),
+            t15n: DMatrix::zeros(IMU_DIM, cap),
+            pending: false,
+        }
+    }
+}
+
+/// Result of one batch of feature updates.
+#[derive(Debug, Default, Clone, Copy)]
+struct BatchStats {
+    used: usize,
+    gated: usize,
+    untriangulated: usize,
+    rows: usize,
+    applied: bool,
+    discarded: bool,
+}
+
+/// The stereo MSCKF. See the [module documentation](self).
+#[derive(Debug)]
+pub struct Filter {
+    cfg: FilterConfig,
+    gravity: Vector3<f64>,
+    noise_diag: SMatrix<f64, 15, 1>,
+    chi2_table: Vec<f64>,
+    initialized: bool,
+    time: f64,
+    state: ImuState,
+    v_null: Vector3<f64>,
+    p_null: Vector3<f64>,
+    q_bc: UnitQuaternion<f64>,
+    p_bc: Vector3<f64>,
+    imu_dim: usize,
+    clones: Vec<CloneState>,
+    cov: DMatrix<f64>,
+    dim: usize,
+    imu_buf: VecDeque<ImuSample>,
+    last_imu_time: Option<f64>,
+    reading: Option<(Vector3<f64>, Vector3<f64>)>,
+    tracks: Vec<Track>,
+    index: HashMap<u64, usize>,
+    spare: Vec<Vec<Obs>>,
+    frame_count: u64,
+    last_frame_time: Option<f64>,
+    tracking_rate: f64,
+    ws: Workspace,
+}
+
+impl Filter {
+    /// A filter with the given configuration, not yet initialised. All buffers are allocated
+    /// here.
+    ///
+    /// # Errors
+    /// [`FilterError::InvalidConfig`] when the configuration does not validate.
+    pub fn new(cfg: FilterConfig) -> Result<Self, FilterError> {
+        cfg.validate()?;
+        let imu_dim = if cfg.estimate_extrinsics {
+            IMU_DIM + 6
+        } else {
+            IMU_DIM
+        };
+        let cap = imu_dim + CLONE_DIM * (cfg.max_clones + 1);
+        let max_rows = 4 * (cfg.max_clones + 1);
+        let chi2_table = (0..=max_rows)
+            .map(|k| chi2::chi2_quantile(cfg.chi2_probability, k))
+            .collect();
+        let obs_cap = cfg.max_clones + 2;
+        Ok(Self {
+            gravity: Vector3::new(0.0, 0.0, -cfg.gravity),
+            noise_diag: continuous_noise_diagonal(&cfg.noise),
+            chi2_table,
+            initialized: false,
+            time: 0.0,
+            state: ImuState::default(),
+            v_null: Vector3::zeros(),
+            p_null: Vector3::zeros(),
+            q_bc: cfg.t_body_cam0.rotation,
+            p_bc: cfg.t_body_cam0.translation.vector,
+            imu_dim,
+            clones: Vec::with_capacity(cfg.max_clones + 1),
+            cov: DMatrix::zeros(cap, cap),
+            dim: imu_dim,
+            imu_buf: VecDeque::with_capacity(cfg.imu_buffer_capacity),
+            last_imu_time: None,
+            reading: None,
+            tracks: Vec::with_capacity(cfg.max_features),
+            index: HashMap::with_capacity(cfg.max_features),
+            spare: (0..cfg.max_features)
+                .map(|_| Vec::with_capacity(obs_cap))
+                .collect(),
+            frame_count: 0,
+            last_frame_time: None,
+            tracking_rate: 0.0,
+            ws: Workspace::new(cfg.max_clones, imu_dim),
+            cfg,
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &FilterConfig {
+        &self.cfg
+    }
+
+    /// Whether the filter has been initialised.
+    pub fn is_initialized(&self) -> bool {
+        self.initialized
+    }
+
+    /// Time of the state, s (the last frame, or the last IMU sample after
+    /// [`Filter::propagate_buffered`]).
+    pub fn timestamp(&self) -> f64 {
+        self.time
+    }
+
+    /// The IMU state.
+    pub fn state(&self) -> &ImuState {
+        &self.state
+    }
+
+    /// World-from-body pose of the IMU.
+    pub fn pose(&self) -> Isometry3<f64> {
+        Isometry3::from_parts(
+            Translation3::from(self.state.position),
+            self.state.orientation,
+        )
+    }
+
+    /// IMU position in the world frame, m.
+    pub fn position(&self) -> Vector3<f64> {
+        self.state.position
+    }
+
+    /// `R_wb` as a Hamilton quaternion.
+    pub fn orientation(&self) -> UnitQuaternion<f64> {
+        self.state.orientation
+    }
+
+    /// Velocity in the world frame, m/s.
+    pub fn velocity(&self) -> Vector3<f64> {
+        self.state.velocity
+    }
+
+    /// Gyroscope bias, rad/s.
+    pub fn gyro_bias(&self) -> Vector3<f64> {
+        self.state.gyro_bias
+    }
+
+    /// Accelerometer bias, m/s².
+    pub fn accel_bias(&self) -> Vector3<f64> {
+        self.state.accel_bias
+    }
+
+    /// Current body–cam0 extrinsics (`T_BS` of cam0; estimated when
+    /// [`FilterConfig::estimate_extrinsics`] is on).
+    pub fn body_cam0(&self) -> Isometry3<f64> {
+        Isometry3::from_parts(Translation3::from(self.p_bc), self.q_bc)
+    }
+
+    /// The clones of the sliding window, oldest first.
+    pub fn clones(&self) -> &[CloneState] {
+        &self.clones
+    }
+
+    /// The full error-state covariance (IMU block, then extrinsics if estimated, then 6 per
+    /// clone), at [`Filter::timestamp`].
+    pub fn covariance(&self) -> DMatrixView<'_, f64> {
+        self.cov.view((0, 0), (self.dim, self.dim))
+    }
+
+    /// The 15×15 IMU block of the covariance (order δθ, δb_g, δv, δb_a, δp).
+    pub fn imu_covariance(&self) -> SMatrix<f64, 15, 15> {
+        SMatrix::<f64, 15, 15>::from_fn(|r, c| self.cov[(r, c)])
+    }
+
+    /// Initialises the filter with a known state at `timestamp` and the configured initial
+    /// covariance (e.g. from ground truth in simulation, or from another estimator).
+    ///
+    /// # Errors
+    /// [`FilterError::NonFinite`] for a non-finite time or state.
+    pub fn initialize(&mut self, timestamp: f64, state: ImuState) -> Result<(), FilterError> {
+        if !timestamp.is_finite() {
+            return Err(FilterError::NonFinite {
+                what: "initial timestamp",
+            });
+        }
+        if !state.is_finite() {
+            return Err(FilterError::NonFinite {
+                what: "initial state",
+            });
+        }
+        self.state = state;
+        self.time = timestamp;
+        self.v_null = state.velocity;
+        self.p_null = state.position;
+        self.clones.clear();
+        self.clear_tracks();
+        self.reset_covariance();
+        self.imu_buf.retain(|s| s.timestamp > timestamp);
+        self.initialized = true;
+        self.last_frame_time = None;
+        Ok(())
+    }
+
+    /// Static initialisation from IMU samples of a still sensor: roll and pitch from the mean
+    /// specific force (gravity direction), gyro bias from the mean rate, zero velocity,
+    /// accelerometer bias and position, yaw zero. The state time is the last sample's.
+    ///
+    /// # Errors
+    /// [`FilterError::NonFinite`] or [`FilterError::ImuOutOfOrder`] for bad samples,
+    /// [`FilterError::NotEnoughImuData`] when they span less than the configured window,
+    /// [`FilterError::NotStatic`] when the sensor moved.
+    pub fn initialize_static(&mut self, samples: &[ImuSample]) -> Result<(), FilterError> {
+        let (Some(first), Some(last)) = (samples.first(), samples.last()) else {
+            return Err(FilterError::NotEnoughImuData {
+                needed: self.cfg.static_init.duration,
+                got: 0.0,
+            });
+        };
+        for w in samples.windows(2) {
+            if !(w[1].timestamp > w[0].timestamp) {
+                return Err(FilterError::ImuOutOfOrder {
+                    previous: w[0].timestamp,
+                    got: w[1].timestamp,
+                });
+            }
+        }
+        if samples.iter().any(|s| !s.is_finite()) {
+            return Err(FilterError::NonFinite { what: "IMU sample" });
+        }
+        let n = samples.len() as f64;
+        let span = last.timestamp - first.timestamp;
+        let mean_dt = if samples.len() > 1 {
+            span / (n - 1.0)
+        } else {
+            0.0
+        };
+        if span + mean_dt < self.cfg.static_init.duration * (1.0 - 1e-9) {
+            return Err(FilterError::NotEnoughImuData {
+                needed: self.cfg.static_init.duration,
+                got: span + mean_dt,
+            });
+        }
+        let acc_mean = samples.iter().map(|s| s.accel).sum::<Vector3<f64>>() / n;
+        let gyr_mean = samples.iter().map(|s| s.gyro).sum::<Vector3<f64>>() / n;
+        let var = |f: &dyn Fn(&ImuSample) -> Vector3<f64>, m: &Vector3<f64>| {
+            (samples
+                .iter()
+                .map(|s| (f(s) - m).component_mul(&(f(s) - m)))
+                .sum::<Vector3<f64>>()
+                / n)
+                .sum()
+                .sqrt()
+        };
+        let accel_std = var(&|s| s.accel, &acc_mean);
+        let gyro_std = var(&|s| s.gyro, &gyr_mean);
+        if accel_std > self.cfg.static_init.max_accel_std
+            || gyro_std > self.cfg.static_init.max_gyro_std
+            || acc_mean.norm() < 0.5 * self.cfg.gravity
+            || acc_mean.norm() > 1.5 * self.cfg.gravity
+        {
+            return Err(FilterError::NotStatic {
+                accel_std,
+                gyro_std,
+            });
+        }
+        // R_wb maps the measured up direction onto world z.
+        let q = UnitQuaternion::rotation_between(&acc_mean, &Vector3::z()).unwrap_or_else(|| {
+            UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI)
+        });
+        let state = ImuState {
+            orientation: q,
+            gyro_bias: gyr_mean,
+            ..ImuState::default()
+        };
+        self.initialize(last.timestamp, state)?;
+        self.reading = Some((last.gyro, last.accel));
+        self.last_imu_time = Some(
+            self.last_imu_time
+                .map_or(last.timestamp, |t| t.max(last.timestamp)),
+        );
+        Ok(())
+    }
+
+    /// Accepts one IMU sample. Samples are buffered and integrated when the next frame arrives
+    /// (or on [`Filter::propagate_buffered`]). Before initialisation, with automatic static
+    /// initialisation on, the first still window initialises the filter.
+    ///
+    /// Gaps are integrated with linear interpolation in steps of at most
+    /// [`FilterConfig::max_propagation_step`]; the covariance grows with the gap.
+    ///
+    /// # Errors
+    /// [`FilterError::NonFinite`] for NaN/inf values, [`FilterError::ImuOutOfOrder`] for a
+    /// sample not after the previous one (duplicates included). The sample is then ignored and
+    /// the state is unchanged.
+    pub fn process_imu(&mut self, sample: &ImuSample) -> Result<(), FilterError> {
+        if !sample.is_finite() {
+            return Err(FilterError::NonFinite { what: "IMU sample" });
+        }
+        if let Some(prev) = self.last_imu_time {
+            if !(sample.timestamp > prev) {
+                return Err(FilterError::ImuOutOfOrder {
+                    previous: prev,
+                    got: sample.timestamp,
+                });
+            }
+        }
+        if self.initialized && !(sample.timestamp >= self.time) {
+            return Err(FilterError::ImuOutOfOrder {
+                previous: self.time,
+                got: sample.timestamp,
+            });
+        }
+        if self.initialized && sample.timestamp == self.time {
+            // The reading at the state time itself: the start of the next interval.
+            self.reading = Some((sample.gyro, sample.accel));
+            self.last_imu_time = Some(sample.timestamp);
+            return Ok(());
+        }
+        if self.imu_buf.len() >= self.cfg.imu_buffer_capacity {
+            if self.initialized {
+                // Frames stopped: integrate the older half now (IMU-only propagation).
+                let t = self.imu_buf[self.imu_buf.len() / 2].timestamp;
+                self.propagate_to(t);
+            } else {
+                self.imu_buf.pop_front();
+            }
+        }
+        self.imu_buf.push_back(*sample);
+        self.last_imu_time = Some(sample.timestamp);
+        if !self.initialized && self.cfg.static_init.automatic {
+            self.try_static_init();
+        }
+        Ok(())
+    }
+
+    fn try_static_init(&mut self) {
+        let (Some(front), Some(back)) = (self.imu_buf.front(), self.imu_buf.back()) else {
+            return;
+        };
+        let duration = self.cfg.static_init.duration;
+        let n = self.imu_buf.len() as f64;
+        let mean_dt = if n > 1.0 {
+            (back.timestamp - front.timestamp) / (n - 1.0)
+        } else {
+            0.0
+        };
+        if back.timestamp - front.timestamp + mean_dt < duration {
+            return;
+        }
+        let t0 = back.timestamp - duration + 0.5 * mean_dt;
+        while self.imu_buf.front().is_some_and(|s| s.timestamp < t0) {
+            self.imu_buf.pop_front();
+        }
+        let window: Vec<ImuSample> = self.imu_buf.iter().copied().collect();
+        if self.initialize_static(&window).is_err() {
+            // Not still yet: drop the oldest sample and wait for more.
+            self.imu_buf.pop_front();
+        }
+    }
+
+    /// Integrates all buffered IMU samples now, so that the state and covariance refer to the
+    /// last sample's time (for a high-rate pose between frames).
+    pub fn propagate_buffered(&mut self) {
+        if !self.initialized {
+            return;
+        }
+        if let Some(t) = self.imu_buf.back().map(|s| s.timestamp) {
+            self.propagate_to(t);
+        }
+    }
+
+    /// Processes one stereo frame: propagation to its time with the buffered IMU samples,
+    /// augmentation with a new clone (eqs. 16–18), updates with the features whose tracks
+    /// ended and, when the window is full, with the features of the two pruned clones, then
+    /// the online-reset check.
+    ///
+    /// Non-finite observations and repeated ids are skipped and counted in the report. Before
+    /// initialisation the frame is ignored (`report.initialized == false`).
+    ///
+    /// # Errors
+    /// [`FilterError::NonFinite`] for a non-finite timestamp, [`FilterError::FrameOutOfOrder`]
+    /// for a frame not after the previous frame and the state time. The state is then
+    /// unchanged.
+    pub fn process_frame(&mut self, frame: &FeatureFrame) -> Result<UpdateReport, FilterError> {
+        let t = frame.timestamp;
+        if !t.is_finite() {
+            return Err(FilterError::NonFinite {
+                what: "frame timestamp",
+            });
+        }
+        let mut report = UpdateReport {
+            timestamp: t,
+            ..UpdateReport::default()
+        };
+        if !self.initialized {
+            return Ok(report);
+        }
+        report.initialized = true;
+        let behind_frame = self.last_frame_time.is_some_and(|lf| t <= lf);
+        if behind_frame || t < self.time {
+            return Err(FilterError::FrameOutOfOrder {
+                previous: self
+                    .last_frame_time
+                    .map_or(self.time, |lf| lf.max(self.time)),
+                got: t,
+            });
+        }
+        self.propagate_to(t);
+        self.last_frame_time = Some(t);
+        self.augment();
+        self.ingest(frame, &mut report);
+
+        // Features whose track ended.
+        let mut cand = std::mem::take(&mut self.ws.candidates);
+        cand.clear();
+        cand.extend(
+            self.tracks
+                .iter()
+                .enumerate()
+                .filter(|(_, tr)| {
+                    !tr.seen && tr.obs.len() >= self.cfg.triangulation.min_observations
+                })
+                .map(|(i, _)| i),
+        );
+        let stats = self.update_features(&cand, false);
+        self.ws.candidates = cand;
+        self.add_stats(&mut report, &stats);
+        let mut i = 0;
+        while i < self.tracks.len() {
+            if self.tracks[i].seen {
+                i += 1;
+            } else {
+                self.remove_track(i);
+            }
+        }
+
+        if self.clones.len() > self.cfg.max_clones {
+            self.prune(&mut report);
+        }
+        report.online_reset = self.check_reset();
+        report.clones = self.clones.len();
+        Ok(report)
+    }
+
+    fn add_stats(&self, report: &mut UpdateReport, s: &BatchStats) {
+        report.features_used += s.used;
+        report.features_gated += s.gated;
+        report.features_untriangulated += s.untriangulated;
+        report.residual_rows += s.rows;
+        report.updates += usize::from(s.applied);
+        report.updates_discarded += usize::from(s.discarded);
+    }
+
+    fn clear_tracks(&mut self) {
+        while !self.tracks.is_empty() {
+            self.remove_track(self.tracks.len() - 1);
+        }
+    }
+
+    fn remove_track(&mut self, i: usize) {
+        let mut tr = self.tracks.swap_remove(i);
+        self.index.remove(&tr.id);
+        if let Some(moved) = self.tracks.get(i) {
+            self.index.insert(moved.id, i);
+        }
+        tr.obs.clear();
+        self.spare.push(tr.obs);
+    }
+
+    fn reset_covariance(&mut self) {
+        let s = &self.cfg.initial_std;
+        self.cov.fill(0.0);
+        self.dim = self.imu_dim;
+        let mut set = |i: usize, sd: f64| self.cov[(i, i)] = sd * sd;
+        set(THETA, s.roll_pitch);
+        set(THETA + 1, s.roll_pitch);
+        set(THETA + 2, s.yaw);
+        for k in 0..3 {
+            set(BG + k, s.gyro_bias);
+            set(VEL + k, s.velocity);
+            set(BA + k, s.accel_bias);
+            set(POS + k, s.position);
+        }
+        if self.imu_dim > IMU_DIM {
+            for k in 0..3 {
+                set(EXT_THETA + k, s.extrinsic_rotation);
+                set(EXT_POS + k, s.extrinsic_translation);
+            }
+        }
+        self.ws.phi_acc.fill_with_identity();
+        self.ws.q_acc.fill(0.0);
+        self.ws.pending = false;
+    }
+
+    /// Integrates from the state time to `t`, using buffered samples up to `t` and
+    /// interpolating to `t` with the next one (or holding the last reading).
+    fn propagate_to(&mut self, t: f64) {
+        while let Some(s) = self.imu_buf.front().copied() {
+            if s.timestamp > t {
+                break;
+            }
+            self.imu_buf.pop_front();
+            if s.timestamp <= self.time {
+                self.reading = Some((s.gyro, s.accel));
+                continue;
+            }
+            let start = self.reading_or_hold();
+            self.integrate(s.timestamp, start, (s.gyro, s.accel));
+            self.reading = Some((s.gyro, s.accel));
+        }
+        if t > self.time {
+            let start = self.reading_or_hold();
+            let end = match self.imu_buf.front() {
+                Some(n) if n.timestamp > self.time => {
+                    let f = (t - self.time) / (n.timestamp - self.time);
+                    (
+                        start.0 + (n.gyro - start.0) * f,
+                        start.1 + (n.accel - start.1) * f,
+                    )
+                }
+                _ => start,
+            };
+            self.integrate(t, start, end);
+            self.reading = Some(end);
+        }
+        self.flush_covariance();
+    }
+
+    /// The reading at the state time, or, with no IMU data yet, the one of constant velocity.
+    fn reading_or_hold(&self) -> (Vector3<f64>, Vector3<f64>) {
+        self.reading.unwrap_or_else(|| {
+            (
+                self.state.gyro_bias,
+                self.state.orientation.inverse() * (-self.gravity) + self.state.accel_bias,
+            )
+        })
+    }
+
+    fn integrate(
+        &mut self,
+        t_end: f64,
+        start: (Vector3<f64>, Vector3<f64>),
+        end: (Vector3<f64>, Vector3<f64>),
+    ) {
+        let total = t_end - self.time;
+        if !(total > 0.0) {
+            return;
+        }
+        let steps = (total / self.cfg.max_propagation_step)
+            .ceil()
+            .clamp(1.0, 1e6) as usize;
+        let h = total / steps as f64;
+        let lerp = |f: f64| {
+            (
+                start.0 + (end.0 - start.0) * f,
+                start.1 + (end.1 - start.1) * f,
+            )
+        };
+        for k in 0..steps {
+            let (g0, a0) = lerp(k as f64 / steps as f64);
+            let (g1, a1) = lerp((k + 1) as f64 / steps as f64);
+            let input = ImuInterval {
+                dt: h,
+                gyro0: g0,
+                gyro1: g1,
+                accel0: a0,
+                accel1: a1,
+            };
+            let (new, mut phi) = rk4_step(&self.state, &self.gravity, &input);
+            if !new.is_finite() {
+                // Cannot happen with finite input and a finite state; keep the state.
+                continue;
+            }
+            if self.cfg.observability_constraint {
+                constrain_transition(
+                    &mut phi,
+                    &self.gravity,
+                    h,
+                    &self.v_null,
+                    &self.p_null,
+                    &new.velocity,
+                    &new.position,
+                );
+            }
+            self.v_null = new.velocity;
+            self.p_null = new.position;
+            let qd = discrete_noise(&phi, &self.noise_diag, h);
+            let ws = &mut self.ws;
+            for c in 0..IMU_DIM {
+                for r in 0..IMU_DIM {
+                    ws.phi[(r, c)] = phi[(r, c)];
+                    ws.phi_t[(c, r)] = phi[(r, c)];
+                }
+            }
+            // Φ_acc ← Φ Φ_acc; Q_acc ← Φ Q_acc Φᵀ + Q_d.
+            ws.t15.gemm(1.0, &ws.phi, &ws.phi_acc, 0.0);
+            ws.phi_acc.copy_from(&ws.t15);
+            ws.t15.gemm(1.0, &ws.phi, &ws.q_acc, 0.0);
+            ws.q_acc.gemm(1.0, &ws.t15, &ws.phi_t, 0.0);
+            for c in 0..IMU_DIM {
+                for r in 0..IMU_DIM {
+                    ws.q_acc[(r, c)] += qd[(r, c)];
+                }
+            }
+            ws.pending = true;
+            self.state = new;
+            self.time += h;
+        }
+        self.time = t_end;
+    }
+
+    /// Applies the accumulated Φ and Q to the covariance (eqs. 13–15).
+    fn flush_covariance(&mut self) {
+        if !self.ws.pending {
+            return;
+        }
+        let ws = &mut self.ws;
+        let n = self.dim;
+        // P_II ← Φ P_II Φᵀ + Q.
+        for c in 0..IMU_DIM {
+            for r in 0..IMU_DIM {
+                ws.phi_t[(c, r)] = ws.phi_acc[(r, c)];
+            }
+        }
+        ws.t15.gemm(
+            1.0,
+            &ws.phi_acc,
+            &self.cov.view((0, 0), (IMU_DIM, IMU_DIM)),
+            0.0,
+        );
+        let mut pii = self.cov.view_mut((0, 0), (IMU_DIM, IMU_DIM));
+        pii.gemm(1.0, &ws.t15, &ws.phi_t, 0.0);
+        pii += &ws.q_acc;
+        // P_IO ← Φ P_IO.
+        let no = n - IMU_DIM;
+        if no > 0 {
+            let mut t = ws.t15n.view_mut((0, 0), (IMU_DIM, no));
+            t.gemm(
+                1.0,
+                &ws.phi_acc,
+                &self.cov.view((0, IMU_DIM), (IMU_DIM, no)),
+                0.0,
+            );
+            for c in 0..no {
+                for r in 0..IMU_DIM {
+                    let v = ws.t15n[(r, c)];
+                    self.cov[(r, IMU_DIM + c)] = v;
+                    self.cov[(IMU_DIM + c, r)] = v;
+                }
+            }
+        }
+        symmetrize(&mut self.cov, n);
+        ws.phi_acc.fill_with_identity();
+        ws.q_acc.fill(0.0);
+        ws.pending = false;
+    }
+
+    /// Adds a clone of the IMU pose (eqs. 16–18 with the clone Jacobian selecting δθ and δp).
+    fn augment(&mut self) {
+        let n = self.dim;
+        let src = [THETA, THETA + 1, THETA + 2, POS, POS + 1, POS + 2];
+        for (a, &sa) in src.iter().enumerate() {
+            for j in 0..n {
+                let v = self.cov[(sa, j)];
+                self.cov[(n + a, j)] = v;
+                self.cov[(j, n + a)] = v;
+            }
+        }
+        for (a, &sa) in src.iter().enumerate() {
+            for (b, &sb) in src.iter().enumerate() {
+                self.cov[(n + a, n + b)] = self.cov[(sa, sb)];
+            }
+        }
+        self.dim = n + CLONE_DIM;
+        self.frame_count += 1;
+        self.clones.push(CloneState {
+            id: self.frame_count,
+            timestamp: self.time,
+            orientation: self.state.orientation,
+            position: self.state.position,
+            position_null: self.state.position,
+        });
+    }
+
+    fn ingest(&mut self, frame: &FeatureFrame, report: &mut UpdateReport) {
+        let clone = self.frame_count;
+        for tr in &mut self.tracks {
+            tr.seen = false;
+        }
+        let (mut tracked, mut valid) = (0usize, 0usize);
+        for o in &frame.observations {
+            if !o.is_finite() {
+                report.observations_rejected += 1;
+                continue;
+            }
+            let obs = Obs {
+                clone,
+                z: [o.u0, o.v0, o.u1, o.v1],
+            };
+            match self.index.get(&o.id) {
+                Some(&k) => {
+                    let tr = &mut self.tracks[k];
+                    if tr.seen {
+                        report.observations_rejected += 1;
+                        continue;
+                    }
+                    tr.obs.push(obs);
+                    tr.seen = true;
+                    tracked += 1;
+                    valid += 1;
+                }
+                None => {
+                    if self.tracks.len() >= self.cfg.max_features {
+                        report.observations_rejected += 1;
+                        continue;
+                    }
+                    let mut v = self
+                        .spare
+                        .pop()
+                        .unwrap_or_else(|| Vec::with_capacity(self.cfg.max_clones + 2));
+                    v.push(obs);
+                    self.index.insert(o.id, self.tracks.len());
+                    self.tracks.push(Track {
+                        id: o.id,
+                        obs: v,
+                        seen: true,
+                    });
+                    valid += 1;
+                }
+            }
+        }
+        report.observations = valid;
+        self.tracking_rate = if valid > 0 {
+            tracked as f64 / valid as f64
+        } else {
+            0.0
+        };
+    }
+
+    fn clone_index(&self, id: u64) -> Option<usize> {
+        self.clones.binary_search_by_key(&id, |c| c.id).ok()
+    }
+
+    /// Picks two clones to drop (S-MSCKF rule): the two after the key clone (fourth newest)
+    /// go if they are close to it in rotation and translation while tracking is good;
+    /// otherwise the oldest clones go.
+    fn select_redundant(&mut self) {
+        let n = self.clones.len();
+        self.ws.removed.clear();
+        if n < 5 {
+            return;
+        }
+        let key = &self.clones[n - 4];
+        let mut oldest = 0;
+        for c in [n - 3, n - 2] {
+            let cl = &self.clones[c];
+            let angle = key.orientation.angle_to(&cl.orientation);
+            let dist = (key.position - cl.position).norm();
+            if angle < self.cfg.rotation_threshold
+                && dist < self.cfg.translation_threshold
+                && self.tracking_rate > self.cfg.tracking_rate_threshold
+            {
+                self.ws.removed.push(cl.id);
+            } else {
+                self.ws.removed.push(self.clones[oldest].id);
+                oldest += 1;
+            }
+        }
+        self.ws.removed.sort_unstable();
+        self.ws.removed.dedup();
+    }
+
+    fn prune(&mut self, report: &mut UpdateReport) {
+        self.select_redundant();
+        let removed = std::mem::take(&mut self.ws.removed);
+        let mut cand = std::mem::take(&mut self.ws.candidates);
+        cand.clear();
+        for (i, tr) in self.tracks.iter().enumerate() {
+            let involved = tr.obs.iter().filter(|o| removed.contains(&o.clone)).count();
+            if involved >= 2 {
+                cand.push(i);
+            }
+        }
+        self.ws.removed = removed;
+        let stats = self.update_features(&cand, true);
+        self.ws.candidates = cand;
+        self.add_stats(report, &stats);
+        let removed = std::mem::take(&mut self.ws.removed);
+        for tr in &mut self.tracks {
+            tr.obs.retain(|o| !removed.contains(&o.clone));
+        }
+        // Remove clones from the newest to the oldest so indices stay valid.
+        for &id in removed.iter().rev() {
+            if let Some(ci) = self.clone_index(id) {
+                let start = self.imu_dim + CLONE_DIM * ci;
+                remove_block(&mut self.cov, self.dim, start, CLONE_DIM);
+                self.dim -= CLONE_DIM;
+                self.clones.remove(ci);
+            }
+        }
+        self.ws.removed = removed;
+        let mut i = 0;
+        while i < self.tracks.len() {
+            if self.tracks[i].obs.is_empty() {
+                self.remove_track(i);
+            } else {
+                i += 1;
+            }
+        }
+    }
+
+    fn check_reset(&mut self) -> bool {
+        let thr = self.cfg.position_std_threshold;
+        if thr <= 0.0 {
+            return false;
+        }
+        let worst = (0..3)
+            .map(|k| self.cov[(POS + k, POS + k)])
+            .fold(0.0f64, f64::max)
+            .sqrt();
+        if worst <= thr {
+            return false;
+        }
+        self.clones.clear();
+        self.clear_tracks();
+        self.reset_covariance();
+        true
+    }
+
+    /// Triangulates, stacks, projects, gates and accumulates the given tracks, then applies
+    /// one EKF update. With `only_removed`, only observations in the clones listed in
+    /// `ws.removed` enter the residual.
+    fn update_features(&mut self, cand: &[usize], only_removed: bool) -> BatchStats {
+        let mut st = BatchStats::default();
+        if cand.is_empty() {
+            return st;
+        }
+        let mc = self.dim - IMU_DIM;
+        {
+            let ws = &mut self.ws;
+            ws.a.view_mut((0, 0), (mc, mc)).fill(0.0);
+            ws.b[..mc].fill(0.0);
+        }
+        let sigma = self.cfg.observation_sigma;
+        let gdir = Vector3::z();
+        let r_bc = self.q_bc.to_rotation_matrix().into_inner();
+        let r_10 = self
+            .cfg
+            .t_cam1_cam0
+            .rotation
+            .to_rotation_matrix()
+            .into_inner();
+        let t_10 = self.cfg.t_cam1_cam0.translation.vector;
+        let ext = self.imu_dim > IMU_DIM;
+        for &ti in cand {
+            // Views for triangulation: cam0 and cam1 of every observation.
+            self.ws.views.clear();
+            let mut ok = true;
+            for o in &self.tracks[ti].obs {
+                let Some(ci) = self.clone_index(o.clone) else {
+                    ok = false;
+                    break;
+                };
+                let c = &self.clones[ci];
+                let r_wb = c.orientation.to_rotation_matrix().into_inner();
+                let r_c0w: Matrix3<f64> = (r_wb * r_bc).transpose();
+                let p_wc0 = c.position + r_wb * self.p_bc;
+                let t_c0w = -(r_c0w * p_wc0);
+                self.ws.views.push(CameraView {
+                    r_cw: r_c0w,
+                    t_cw: t_c0w,
+                    obs: Vector2::new(o.z[0], o.z[1]),
+                });
+                self.ws.views.push(CameraView {
+                    r_cw: r_10 * r_c0w,
+                    t_cw: r_10 * t_c0w + t_10,
+                    obs: Vector2::new(o.z[2], o.z[3]),
+                });
+            }
+            if !ok {
+                st.untriangulated += 1;
+                continue;
+            }
+            let Ok(tri) = triangulate(&self.ws.views, 0, &self.cfg.triangulation) else {
+                st.untriangulated += 1;
+                continue;
+            };
+            let pf = tri.position;
+            // Stack the involved observations.
+            let m_obs = self.tracks[ti]
+                .obs
+                .iter()
+                .filter(|o| !only_removed || self.ws.removed.contains(&o.clone))
+                .count();
+            let rows = 4 * m_obs;
+            let k = CLONE_DIM * m_obs + if ext { 6 } else { 0 };
+            let ws = &mut self.ws;
+            ws.hx.view_mut((0, 0), (rows, k)).fill(0.0);
+            ws.cols.clear();
+            let mut j = 0;
+            let mut bad = false;
+            for o in &self.tracks[ti].obs {
+                if only_removed && !ws.removed.contains(&o.clone) {
+                    continue;
+                }
+                let Ok(ci) = self.clones.binary_search_by_key(&o.clone, |c| c.id) else {
+                    bad = true;
+                    break;
+                };
+                let c = &self.clones[ci];
+                let Some(mut jac) = stereo_jacobian(
+                    &c.orientation,
+                    &c.position,
+                    &self.q_bc,
+                    &self.p_bc,
+                    &self.cfg.t_cam1_cam0,
+                    &pf,
+                ) else {
+                    bad = true;
+                    break;
+                };
+                if self.cfg.observability_constraint {
+                    constrain_measurement(&mut jac, &gdir, &pf, &c.position_null);
+                }
+                for rr in 0..4 {
+                    ws.r[4 * j + rr] = (o.z[rr] - jac.predicted[rr]) / sigma;
+                    for cc in 0..3 {
+                        ws.hx[(4 * j + rr, 6 * j + cc)] = jac.h_theta[(rr, cc)] / sigma;
+                        ws.hx[(4 * j + rr, 6 * j + 3 + cc)] = jac.h_position[(rr, cc)] / sigma;
+                        ws.hf[(4 * j + rr, cc)] = jac.h_feature[(rr, cc)] / sigma;
+                        if ext {
+                            ws.hx[(4 * j + rr, 6 * m_obs + cc)] +=
+                                jac.h_ext_theta[(rr, cc)] / sigma;
+                            ws.hx[(4 * j + rr, 6 * m_obs + 3 + cc)] +=
+                                jac.h_ext_position[(rr, cc)] / sigma;
+                        }
+                    }
+                }
+                for a in 0..CLONE_DIM {
+                    ws.cols.push(self.imu_dim + CLONE_DIM * ci + a);
+                }
+                j += 1;
+            }
+            if bad || m_obs < 2 {
+                st.untriangulated += 1;
+                continue;
+            }
+            if ext {
+                for a in 0..6 {
+                    ws.cols.push(EXT_THETA + a);
+                }
+            }
+            let pr = nullspace_project(&mut ws.hf, &mut ws.hx, &mut ws.r, rows, k);
+            if pr == 0 {
+                continue;
+            }
+            // Gate: γ = rᵀ (H P Hᵀ + I)⁻¹ r with the involved block of P.
+            for (b, &gb) in ws.cols.iter().enumerate() {
+                for (a, &ga) in ws.cols.iter().enumerate() {
+                    ws.psub[(a, b)] = self.cov[(ga, gb)];
+                }
+            }
+            for c in 0..k {
+                for i in 0..pr {
+                    ws.t_kr[(c, i)] = ws.hx[(i, c)];
+                }
+            }
+            ws.t_rk.view_mut((0, 0), (pr, k)).gemm(
+                1.0,
+                &ws.hx.view((0, 0), (pr, k)),
+                &ws.psub.view((0, 0), (k, k)),
+                0.0,
+            );
+            ws.s.view_mut((0, 0), (pr, pr)).gemm(
+                1.0,
+                &ws.t_rk.view((0, 0), (pr, k)),
+                &ws.t_kr.view((0, 0), (k, pr)),
+                0.0,
+            );
+            for i in 0..pr {
+                ws.s[(i, i)] += 1.0;
+            }
+            cholesky_lower(&mut ws.s, pr, 0.0, &mut ws.scratch1, &mut ws.scratch2);
+            ws.rr[..pr].copy_from_slice(&ws.r[..pr]);
+            forward_substitute(&ws.s, pr, &mut ws.rr[..pr]);
+            let gamma: f64 = ws.rr[..pr].iter().map(|x| x * x).sum();
+            let limit = self.chi2_table.get(pr).copied().unwrap_or(f64::INFINITY);
+            if !(gamma <= limit) {
+                st.gated += 1;
+                continue;
+            }
+            // Accumulate the normal equations A += HᵀH, b += Hᵀr (columns offset by IMU_DIM).
+            ws.t_kk.view_mut((0, 0), (k, k)).gemm(
+                1.0,
+                &ws.t_kr.view((0, 0), (k, pr)),
+                &ws.hx.view((0, 0), (pr, k)),
+                0.0,
+            );
+            for (b, &gb) in ws.cols.iter().enumerate() {
+                let mut hb = 0.0;
+                for i in 0..pr {
+                    hb += ws.hx[(i, b)] * ws.r[i];
+                }
+                ws.b[gb - IMU_DIM] += hb;
+                for (a, &ga) in ws.cols.iter().enumerate() {
+                    ws.a[(ga - IMU_DIM, gb - IMU_DIM)] += ws.t_kk[(a, b)];
+                }
+            }
+            st.used += 1;
+            st.rows += pr;
+        }
+        if st.used > 0 {
+            match self.apply_update(mc) {
+                Ok(()) => st.applied = true,
+                Err(_) => st.discarded = true,
+            }
+        }
+        st
+    }
+
+    /// The EKF update from the accumulated normal equations `A = HᵀH`, `b = Hᵀr` (whitened):
+    /// `A = L_A L_Aᵀ` gives the compressed measurement `H_c = L_Aᵀ`, `r_c = L_A⁻¹ b` (the
+    /// same square system as QR compression, `R_QR = L_Aᵀ` up to row signs); then
+    /// `S = I + H_c P_cc H_cᵀ = L_S L_Sᵀ`, `V = P_c H_cᵀ L_S⁻ᵀ`, `δx = V L_S⁻¹ r_c`,
+    /// `P ← P − V Vᵀ` (eq. for `K S Kᵀ`), then symmetrisation.
+    fn apply_update(&mut self, mc: usize) -> Result<(), FilterError> {
+        let n = self.dim;
+        let ws = &mut self.ws;
+        let max_diag = (0..mc).map(|i| ws.a[(i, i)]).fold(0.0f64, f64::max);
+        if !(max_diag > 0.0 && max_diag.is_finite()) {
+            return Err(FilterError::NonFiniteUpdate {
+                what: "measurement",
+            });
+        }
+        cholesky_lower(
+            &mut ws.a,
+            mc,
+            max_diag * 1e-13,
+            &mut ws.scratch1,
+            &mut ws.scratch2,
+        );
+        for c in 0..mc {
+            for r in 0..c {
+                ws.a[(r, c)] = 0.0;
+            }
+        }
+        forward_substitute(&ws.a, mc, &mut ws.b[..mc]);
+        // S = I + L_Aᵀ P_cc L_A.
+        ws.mm1.view_mut((0, 0), (mc, mc)).gemm(
+            1.0,
+            &self.cov.view((IMU_DIM, IMU_DIM), (mc, mc)),
+            &ws.a.view((0, 0), (mc, mc)),
+            0.0,
+        );
+        for c in 0..mc {
+            for r in 0..mc {
+                ws.wt[(r, c)] = ws.a[(c, r)];
+            }
+        }
+        ws.mm2.view_mut((0, 0), (mc, mc)).gemm(
+            1.0,
+            &ws.wt.view((0, 0), (mc, mc)),
+            &ws.mm1.view((0, 0), (mc, mc)),
+            0.0,
+        );
+        for i in 0..mc {
+            ws.mm2[(i, i)] += 1.0;
+        }
+        symmetrize(&mut ws.mm2, mc);
+        cholesky_lower(&mut ws.mm2, mc, 0.0, &mut ws.scratch1, &mut ws.scratch2);
+        // W = P_c L_A, then V = W L_S⁻ᵀ.
+        ws.w.view_mut((0, 0), (n, mc)).gemm(
+            1.0,
+            &self.cov.view((0, IMU_DIM), (n, mc)),
+            &ws.a.view((0, 0), (mc, mc)),
+            0.0,
+        );
+        right_solve_lower_transpose(&mut ws.w, n, &ws.mm2, mc, &mut ws.scratch2);
+        forward_substitute(&ws.mm2, mc, &mut ws.b[..mc]);
+        for i in 0..n {
+            let mut s = 0.0;
+            for p in 0..mc {
+                s += ws.w[(i, p)] * ws.b[p];
+            }
+            ws.dx[i] = s;
+        }
+        let finite_v = (0..mc).all(|c| (0..n).all(|r| ws.w[(r, c)].is_finite()));
+        if !finite_v || !ws.dx[..n].iter().all(|x| x.is_finite()) {
+            return Err(FilterError::NonFiniteUpdate { what: "covariance" });
+        }
+        for c in 0..n {
+            for r in 0..mc {
+                ws.wt[(r, c)] = ws.w[(c, r)];
+            }
+        }
+        self.cov.view_mut((0, 0), (n, n)).gemm(
+            -1.0,
+            &ws.w.view((0, 0), (n, mc)),
+            &ws.wt.view((0, 0), (mc, n)),
+            1.0,
+        );
+        symmetrize(&mut self.cov, n);
+        // Inject the correction.
+        let dx = &ws.dx;
+        self.state = self.state.boxplus(&dx[..IMU_DIM]);
+        let v3 = |i: usize| Vector3::new(dx[i], dx[i + 1], dx[i + 2]);
+        if self.imu_dim > IMU_DIM {
+            self.q_bc = UnitQuaternion::from_scaled_axis(v3(EXT_THETA)) * self.q_bc;
+            self.p_bc += v3(EXT_POS);
+        }
+        for (i, c) in self.clones.iter_mut().enumerate() {
+            let o = self.imu_dim + CLONE_DIM * i;
+            c.orientation = UnitQuaternion::from_scaled_axis(v3(o)) * c.orientation;
+            c.position += v3(o + 3);
+        }
+        Ok(())
+    }
+}
+
+/// `P ← (P + Pᵀ)/2` on the leading `n × n` block.
+fn symmetrize(p: &mut DMatrix<f64>, n: usize) {
+    for c in 0..n {
+        for r in c + 1..n {
+            let v = 0.5 * (p[(r, c)] + p[(c, r)]);
+            p[(r, c)] = v;
+            p[(c, r)] = v;
+        }
+    }
+}
+
+/// Removes rows and columns `start..start+len` from the leading `n × n` block of `p`.
+fn remove_block(p: &mut DMatrix<f64>, n: usize, start: usize, len: usize) {
+    for c in 0..n - len {
+        let sc = if c < start { c } else { c + len };
+        for r in 0..n - len {
+            let sr = if r < start { r } else { r + len };
+            if sr != r || sc != c {
+                p[(r, c)] = p[(sr, sc)];
+            }
+        }
+    }
+    for c in 0..n {
+        for r in n - len..n {
+            p[(r, c)] = 0.0;
+            p[(c, r)] = 0.0;
+        }
+    }
+}

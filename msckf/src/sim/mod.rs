@@ -1,0 +1,613 @@
+//! A stereo-inertial simulator that feeds the filter directly (no images), in the spirit of
+//! OpenVINS's simulator: a smooth B-spline ground truth ([`BSplineTrajectory`], from control
+//! points or a TUM file), landmarks on the walls and floor of a room around it, stereo
+//! observations through real camera models with pixel noise, converted to undistorted
+//! normalised coordinates by the camera's own `pixel_to_normalized`, and IMU readings derived
+//! analytically from the spline with white noise and bias random walks at the given densities.
+//! Everything is seeded (xoshiro256++) and deterministic.
+//!
+//! Also here: [`align_se3_umeyama`] and [`ate_rmse_se3`] for simulation checks.
+
+mod spline;
+
+pub use spline::{BSplineTrajectory, Kinematics};
+
+use crate::camera::{CameraModel, Intrinsics, PinholeCamera, RadialTangential};
+use crate::error::SimError;
+use crate::filter::{FilterConfig, ImuNoise, ImuState};
+use crate::imu::ImuSample;
+use crate::observation::{FeatureFrame, StereoObservation};
+use nalgebra::{Isometry3, Matrix3, Point3, UnitQuaternion, Vector2, Vector3};
+use rand_core::{Rng, SeedableRng};
+use rand_xoshiro::Xoshiro256PlusPlus;
+
+/// Seeded Gaussian samples (Box–Muller on xoshiro256++).
+#[derive(Debug, Clone)]
+pub struct Gaussian {
+    rng: Xoshiro256PlusPlus,
+    spare: Option<f64>,
+}
+
+impl Gaussian {
+    /// A generator with the given seed.
+    pub fn new(seed: u64) -> Self {
+        Self {
+            rng: Xoshiro256PlusPlus::seed_from_u64(seed),
+            spare: None,
+        }
+    }
+
+    /// A uniform sample in `(0, 1]`.
+    pub fn uniform(&mut self) -> f64 {
+        ((self.rng.next_u64() >> 11) as f64 + 1.0) * (1.0 / (1u64 << 53) as f64)
+    }
+
+    /// A standard normal sample.
+    pub fn normal(&mut self) -> f64 {
+        if let Some(s) = self.spare.take() {
+            return s;
+        }
+        let u1 = self.uniform();
+        let u2 = self.uniform();
+        let r = (-2.0 * u1.ln()).sqrt();
+        let (s, c) = (std::f64::consts::TAU * u2).sin_cos();
+        self.spare = Some(r * s);
+        r * c
+    }
+
+    /// A vector of three independent normal samples with standard deviation `sigma`.
+    pub fn vector(&mut self, sigma: f64) -> Vector3<f64> {
+        Vector3::new(self.normal(), self.normal(), self.normal()) * sigma
+    }
+}
+
+/// The default trajectory: laps of a jittered ellipse at about constant speed, looking along
+/// the direction of travel, with gentle height, roll and pitch oscillations.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LoopConfig {
+    /// Semi-axes of the ellipse (x, y), m.
+    pub semi_axes: (f64, f64),
+    /// Mean height, m.
+    pub height: f64,
+    /// Height oscillation amplitude, m.
+    pub height_amplitude: f64,
+    /// Roll and pitch oscillation amplitude, rad.
+    pub tilt_amplitude: f64,
+    /// Random jitter of the control points, m.
+    pub jitter: f64,
+    /// Speed along the ellipse, m/s.
+    pub speed: f64,
+    /// Control-point spacing, s.
+    pub knot_spacing: f64,
+}
+
+impl Default for LoopConfig {
+    fn default() -> Self {
+        Self {
+            semi_axes: (6.0, 4.0),
+            height: 1.5,
+            height_amplitude: 0.3,
+            tilt_amplitude: 0.08,
+            jitter: 0.15,
+            speed: 1.5,
+            knot_spacing: 0.5,
+        }
+    }
+}
+
+/// Simulation parameters.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimConfig {
+    /// Random seed.
+    pub seed: u64,
+    /// Duration, s.
+    pub duration: f64,
+    /// IMU rate, Hz.
+    pub imu_rate: f64,
+    /// Camera rate, Hz.
+    pub camera_rate: f64,
+    /// IMU noise densities used to corrupt the readings.
+    pub noise: ImuNoise,
+    /// Pixel noise standard deviation, px (each coordinate, each camera).
+    pub pixel_sigma: f64,
+    /// Standard deviation of the initial gyro bias, rad/s.
+    pub initial_gyro_bias_std: f64,
+    /// Standard deviation of the initial accelerometer bias, m/s².
+    pub initial_accel_bias_std: f64,
+    /// Number of landmarks.
+    pub landmarks: usize,
+    /// Margin between the trajectory's bounding box and the room walls, m.
+    pub room_margin: f64,
+    /// Largest depth at which a landmark is observed, m.
+    pub max_depth: f64,
+    /// Most features reported per frame (tracked ones first).
+    pub max_features_per_frame: usize,
+    /// Frames after which a track is cut and its landmark gets a new id.
+    pub max_track_length: usize,
+    /// Probability per frame that a track is lost early.
+    pub track_loss_probability: f64,
+    /// The trajectory.
+    pub trajectory: LoopConfig,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        Self {
+            seed: 1,
+            duration: 30.0,
+            imu_rate: 200.0,
+            camera_rate: 20.0,
+            noise: ImuNoise::default(),
+            pixel_sigma: 1.0,
+            initial_gyro_bias_std: 2e-3,
+            initial_accel_bias_std: 2e-2,
+            landmarks: 1200,
+            room_margin: 4.0,
+            max_depth: 25.0,
+            max_features_per_frame: 150,
+            max_track_length: 15,
+            track_loss_probability: 0.03,
+            trajectory: LoopConfig::default(),
+        }
+    }
+}
+
+/// The true state at one time.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GroundTruth {
+    /// Time, s.
+    pub timestamp: f64,
+    /// Body position, world frame, m.
+    pub position: Vector3<f64>,
+    /// `R_wb`.
+    pub orientation: UnitQuaternion<f64>,
+    /// Velocity, world frame, m/s.
+    pub velocity: Vector3<f64>,
+    /// Gyro bias, rad/s.
+    pub gyro_bias: Vector3<f64>,
+    /// Accelerometer bias, m/s².
+    pub accel_bias: Vector3<f64>,
+}
+
+/// A simulated run: sensor data and ground truth.
+#[derive(Debug, Clone)]
+pub struct Simulation {
+    /// IMU samples, time-ordered.
+    pub imu: Vec<ImuSample>,
+    /// Stereo feature frames, time-ordered.
+    pub frames: Vec<FeatureFrame>,
+    /// Ground truth at every IMU sample time.
+    pub truth: Vec<GroundTruth>,
+    /// Landmark positions, world frame, m.
+    pub landmarks: Vec<Vector3<f64>>,
+    /// `T_BS` of cam0 used.
+    pub t_body_cam0: Isometry3<f64>,
+    /// cam0 → cam1 transform used.
+    pub t_cam1_cam0: Isometry3<f64>,
+    /// Start time, s (the first IMU sample's).
+    pub start_time: f64,
+    /// The true IMU state at the start time.
+    pub initial_state: ImuState,
+    /// The trajectory.
+    pub trajectory: BSplineTrajectory,
+}
+
+/// EuRoC cam0 and cam1 (VI-Sensor MT9M034), built in so the default simulation needs no files.
+///
+/// # Errors
+/// Never for these constants; the result type follows the camera constructors.
+pub fn euroc_cameras() -> Result<
+    (
+        PinholeCamera<RadialTangential>,
+        PinholeCamera<RadialTangential>,
+    ),
+    crate::error::CameraError,
+> {
+    let c0 = PinholeCamera::new(
+        Intrinsics::new(458.654, 457.296, 367.215, 248.375)?,
+        RadialTangential::new(-0.28340811, 0.07395907, 0.00019359, 1.76187114e-05)?,
+        752,
+        480,
+    )?;
+    let c1 = PinholeCamera::new(
+        Intrinsics::new(457.587, 456.134, 379.999, 255.238)?,
+        RadialTangential::new(-0.28368365, 0.07451284, -0.00010473, -3.55590700e-05)?,
+        752,
+        480,
+    )?;
+    Ok((c0, c1))
+}
+
+impl LoopConfig {
+    /// The trajectory for `duration` seconds (jitter drawn from `rng`), with the EuRoC body
+    /// convention (body `x` up, cameras looking along body `z`).
+    ///
+    /// # Errors
+    /// [`SimError::InvalidParameter`] for non-positive sizes, speed or spacing.
+    pub fn build(&self, duration: f64, rng: &mut Gaussian) -> Result<BSplineTrajectory, SimError> {
+        let (a, b) = self.semi_axes;
+        for (name, v) in [
+            ("semi_axes", a.min(b)),
+            ("speed", self.speed),
+            ("knot_spacing", self.knot_spacing),
+            ("duration", duration),
+        ] {
+            if !(v > 0.0 && v.is_finite()) {
+                return Err(SimError::InvalidParameter {
+                    name,
+                    value: v,
+                    reason: "must be finite and positive",
+                });
+            }
+        }
+        // Mean angular rate from the ellipse perimeter (Ramanujan).
+        let h = ((a - b) / (a + b)).powi(2);
+        let perimeter =
+            std::f64::consts::PI * (a + b) * (1.0 + 3.0 * h / (10.0 + (4.0 - 3.0 * h).sqrt()));
+        let omega = std::f64::consts::TAU * self.speed / perimeter;
+        let n = (duration / self.knot_spacing).ceil() as usize + 4;
+        let mut positions = Vec::with_capacity(n);
+        let mut angles: Vec<Vector3<f64>> = Vec::with_capacity(n);
+        for k in 0..n {
+            // Knot k influences times around (k − 1) Δ.
+            let t = (k as f64 - 1.0) * self.knot_spacing;
+            let th = omega * t;
+            let p = Vector3::new(
+                a * th.cos(),
+                b * th.sin(),
+                self.height + self.height_amplitude * (0.7 * th).sin(),
+            ) + rng.vector(self.jitter);
+            let mut yaw = (b * th.cos()).atan2(-a * th.sin());
+            if let Some(prev) = angles.last() {
+                yaw += ((prev.z - yaw) / std::f64::consts::TAU).round() * std::f64::consts::TAU;
+            }
+            let roll = self.tilt_amplitude * (1.3 * th).sin();
+            let pitch = self.tilt_amplitude * (0.9 * th + 0.5).cos();
+            positions.push(p);
+            angles.push(Vector3::new(roll, pitch, yaw));
+        }
+        // Body x up, body z forward (EuRoC): R_base = [e_z, −e_y, e_x] as columns.
+        let base = Matrix3::new(0.0, 0.0, 1.0, 0.0, -1.0, 0.0, 1.0, 0.0, 0.0);
+        let offset = UnitQuaternion::from_matrix(&base);
+        BSplineTrajectory::new(0.0, self.knot_spacing, positions, angles, offset)
+    }
+}
+
+struct LandmarkTrack {
+    id: u64,
+    age: usize,
+    tracked: bool,
+}
+
+impl Simulation {
+    /// Runs the default simulation: [`LoopConfig`] trajectory, the built-in EuRoC cameras and
+    /// extrinsics ([`euroc_cameras`], [`FilterConfig::euroc_extrinsics`]).
+    ///
+    /// # Errors
+    /// [`SimError::InvalidParameter`] for unusable parameters.
+    pub fn run(cfg: &SimConfig) -> Result<Self, SimError> {
+        let (c0, c1) = euroc_cameras().map_err(|_| SimError::InvalidParameter {
+            name: "camera",
+            value: f64::NAN,
+            reason: "built-in EuRoC calibration rejected",
+        })?;
+        let (t_b_c0, t_c1_c0) = FilterConfig::euroc_extrinsics();
+        let mut rng = Gaussian::new(cfg.seed ^ 0x9e37_79b9_7f4a_7c15);
+        let traj = cfg.trajectory.build(cfg.duration, &mut rng)?;
+        Self::run_with(cfg, traj, &c0, &c1, t_b_c0, t_c1_c0)
+    }
+
+    /// Runs a simulation on a given trajectory with given cameras and extrinsics (`t_body_cam0`
+    /// is cam0's `T_BS`, `t_cam1_cam0` maps cam0 points into cam1). The run covers
+    /// `cfg.duration` seconds from the trajectory's start (or its whole range if shorter).
+    ///
+    /// # Errors
+    /// [`SimError::InvalidParameter`] for unusable parameters.
+    pub fn run_with<C0: CameraModel, C1: CameraModel>(
+        cfg: &SimConfig,
+        trajectory: BSplineTrajectory,
+        cam0: &C0,
+        cam1: &C1,
+        t_body_cam0: Isometry3<f64>,
+        t_cam1_cam0: Isometry3<f64>,
+    ) -> Result<Self, SimError> {
+        for (name, v) in [
+            ("imu_rate", cfg.imu_rate),
+            ("camera_rate", cfg.camera_rate),
+            ("duration", cfg.duration),
+            ("max_depth", cfg.max_depth),
+        ] {
+            if !(v > 0.0 && v.is_finite()) {
+                return Err(SimError::InvalidParameter {
+                    name,
+                    value: v,
+                    reason: "must be finite and positive",
+                });
+            }
+        }
+        if !(cfg.pixel_sigma >= 0.0 && cfg.pixel_sigma.is_finite()) {
+            return Err(SimError::InvalidParameter {
+                name: "pixel_sigma",
+                value: cfg.pixel_sigma,
+                reason: "must be finite and non-negative",
+            });
+        }
+        let mut rng = Gaussian::new(cfg.seed);
+        let (t0, t_end_traj) = trajectory.time_range();
+        let t_end = (t0 + cfg.duration).min(t_end_traj);
+        let g = Vector3::new(0.0, 0.0, -9.81);
+
+        // IMU.
+        let dt = 1.0 / cfg.imu_rate;
+        let n_imu = ((t_end - t0) / dt).floor() as usize + 1;
+        let mut bg = rng.vector(cfg.initial_gyro_bias_std);
+        let mut ba = rng.vector(cfg.initial_accel_bias_std);
+        let sg = cfg.noise.gyro_noise_density / dt.sqrt();
+        let sa = cfg.noise.accel_noise_density / dt.sqrt();
+        let sbg = cfg.noise.gyro_random_walk * dt.sqrt();
+        let sba = cfg.noise.accel_random_walk * dt.sqrt();
+        let mut imu = Vec::with_capacity(n_imu);
+        let mut truth = Vec::with_capacity(n_imu);
+        for k in 0..n_imu {
+            let t = t0 + k as f64 * dt;
+            let kin = trajectory.kinematics(t);
+            let f_b = kin.orientation.inverse() * (kin.acceleration - g);
+            imu.push(ImuSample::new(
+                t,
+                kin.angular_velocity + bg + rng.vector(sg),
+                f_b + ba + rng.vector(sa),
+            ));
+            truth.push(GroundTruth {
+                timestamp: t,
+                position: kin.position,
+                orientation: kin.orientation,
+                velocity: kin.velocity,
+                gyro_bias: bg,
+                accel_bias: ba,
+            });
+            bg += rng.vector(sbg);
+            ba += rng.vector(sba);
+        }
+
+        // Landmarks on the walls and the floor of the room around the trajectory.
+        let (mut lo, mut hi) = (
+            Vector3::repeat(f64::INFINITY),
+            Vector3::repeat(f64::NEG_INFINITY),
+        );
+        for gt in &truth {
+            lo = lo.inf(&gt.position);
+            hi = hi.sup(&gt.position);
+        }
+        let m = cfg.room_margin;
+        let (x0, x1, y0, y1) = (lo.x - m, hi.x + m, lo.y - m, hi.y + m);
+        let (z0, z1) = (lo.z - 1.5, hi.z + 2.5);
+        let (wx, wy, wz) = (x1 - x0, y1 - y0, z1 - z0);
+        let wall_area = 2.0 * (wx + wy) * wz;
+        let floor_area = wx * wy;
+        let mut landmarks = Vec::with_capacity(cfg.landmarks);
+        for _ in 0..cfg.landmarks {
+            let pick = rng.uniform() * (wall_area + floor_area);
+            let (u, v) = (rng.uniform(), rng.uniform());
+            let p = if pick < wall_area {
+                let s = pick / wz; // position along the perimeter
+                let z = z0 + v * wz;
+                if s < wx {
+                    Vector3::new(x0 + s, y0, z)
+                } else if s < wx + wy {
+                    Vector3::new(x1, y0 + (s - wx), z)
+                } else if s < 2.0 * wx + wy {
+                    Vector3::new(x1 - (s - wx - wy), y1, z)
+                } else {
+                    Vector3::new(x0, y1 - (s - 2.0 * wx - wy), z)
+                }
+            } else {
+                Vector3::new(x0 + u * wx, y0 + v * wy, z0)
+            };
+            landmarks.push(p);
+        }
+
+        // Frames.
+        let t_c0_b = t_body_cam0.inverse();
+        let (w0, h0) = cam0.resolution();
+        let (w1, h1) = cam1.resolution();
+        let inside = |px: &Vector2<f64>, w: u32, h: u32| {
+            px.x >= 0.0 && px.y >= 0.0 && px.x <= w as f64 - 1.0 && px.y <= h as f64 - 1.0
+        };
+        let mut tracks: Vec<LandmarkTrack> = (0..landmarks.len())
+            .map(|i| LandmarkTrack {
+                id: i as u64,
+                age: 0,
+                tracked: false,
+            })
+            .collect();
+        let mut next_id = landmarks.len() as u64;
+        let cam_dt = 1.0 / cfg.camera_rate;
+        let n_frames = ((t_end - t0) / cam_dt).floor() as usize;
+        let mut frames = Vec::with_capacity(n_frames);
+        let mut visible: Vec<(f64, usize, StereoObservation)> = Vec::new();
+        for f in 1..=n_frames {
+            let t = t0 + f as f64 * cam_dt;
+            let kin = trajectory.kinematics(t);
+            let t_wb = Isometry3::from_parts(kin.position.into(), kin.orientation);
+            let t_c0_w = t_c0_b * t_wb.inverse();
+            visible.clear();
+            for (i, lm) in landmarks.iter().enumerate() {
+                let p0 = t_c0_w * Point3::from(*lm);
+                if !(p0.z > 0.2 && p0.z < cfg.max_depth)
+                    || p0.x.abs() > 1.2 * p0.z
+                    || p0.y.abs() > 0.9 * p0.z
+                {
+                    continue;
+                }
+                let p1 = t_cam1_cam0 * p0;
+                if !(p1.z > 0.2) {
+                    continue;
+                }
+                let (Ok(px0), Ok(px1)) = (cam0.project(&p0.coords), cam1.project(&p1.coords))
+                else {
+                    continue;
+                };
+                if !inside(&px0, w0, h0) || !inside(&px1, w1, h1) {
+                    continue;
+                }
+                let n0 = px0 + Vector2::new(rng.normal(), rng.normal()) * cfg.pixel_sigma;
+                let n1 = px1 + Vector2::new(rng.normal(), rng.normal()) * cfg.pixel_sigma;
+                let (Ok(x0), Ok(x1)) =
+                    (cam0.pixel_to_normalized(&n0), cam1.pixel_to_normalized(&n1))
+                else {
+                    continue;
+                };
+                visible.push((
+                    0.0,
+                    i,
+                    StereoObservation {
+                        id: 0,
+                        u0: x0.x,
+                        v0: x0.y,
+                        u1: x1.x,
+                        v1: x1.y,
+                    },
+                ));
+            }
+            // Tracked features first, then new ones in a seeded random order.
+            for item in visible.iter_mut() {
+                item.0 = if tracks[item.1].tracked {
+                    0.0
+                } else {
+                    rng.uniform()
+                };
+            }
+            visible.sort_by(|a, b| a.0.total_cmp(&b.0));
+            let mut obs = Vec::with_capacity(cfg.max_features_per_frame);
+            let mut seen = vec![false; landmarks.len()];
+            for (_, i, o) in &visible {
+                if obs.len() >= cfg.max_features_per_frame {
+                    break;
+                }
+                let tr = &mut tracks[*i];
+                let lost = tr.tracked
+                    && (tr.age >= cfg.max_track_length
+                        || rng.uniform() < cfg.track_loss_probability);
+                if !tr.tracked || lost {
+                    tr.id = next_id;
+                    next_id += 1;
+                    tr.age = 0;
+                }
+                tr.tracked = true;
+                tr.age += 1;
+                seen[*i] = true;
+                obs.push(StereoObservation { id: tr.id, ..*o });
+            }
+            for (i, tr) in tracks.iter_mut().enumerate() {
+                if !seen[i] {
+                    tr.tracked = false;
+                }
+            }
+            frames.push(FeatureFrame {
+                timestamp: t,
+                observations: obs,
+            });
+        }
+        let first = truth[0];
+        Ok(Self {
+            imu,
+            frames,
+            landmarks,
+            t_body_cam0,
+            t_cam1_cam0,
+            start_time: first.timestamp,
+            initial_state: ImuState {
+                orientation: first.orientation,
+                gyro_bias: first.gyro_bias,
+                velocity: first.velocity,
+                accel_bias: first.accel_bias,
+                position: first.position,
+            },
+            truth,
+            trajectory,
+        })
+    }
+
+    /// The ground truth at time `t` (pose from the spline, biases from the last IMU sample at
+    /// or before `t`); `None` outside the run.
+    pub fn ground_truth_at(&self, t: f64) -> Option<GroundTruth> {
+        let first = self.truth.first()?;
+        let last = self.truth.last()?;
+        if !(t >= first.timestamp && t <= last.timestamp + 1e-9) {
+            return None;
+        }
+        let k = self.truth.partition_point(|g| g.timestamp <= t + 1e-9);
+        let b = self.truth[k.saturating_sub(1)];
+        let kin = self.trajectory.kinematics(t);
+        Some(GroundTruth {
+            timestamp: t,
+            position: kin.position,
+            orientation: kin.orientation,
+            velocity: kin.velocity,
+            gyro_bias: b.gyro_bias,
+            accel_bias: b.accel_bias,
+        })
+    }
+
+    /// Length of the ground-truth path, m.
+    pub fn distance_travelled(&self) -> f64 {
+        self.truth
+            .windows(2)
+            .map(|w| (w[1].position - w[0].position).norm())
+            .sum()
+    }
+}
+
+/// Umeyama / Horn least-squares rigid alignment (no scale): the `T` minimising
+/// `Σ ‖gt_i − T est_i‖²`.
+///
+/// # Errors
+/// [`SimError::BadAlignment`] for sets of different lengths or fewer than 3 points.
+pub fn align_se3_umeyama(
+    est: &[Vector3<f64>],
+    gt: &[Vector3<f64>],
+) -> Result<Isometry3<f64>, SimError> {
+    if est.len() != gt.len() || est.len() < 3 {
+        return Err(SimError::BadAlignment {
+            a: est.len(),
+            b: gt.len(),
+        });
+    }
+    let n = est.len() as f64;
+    let me = est.iter().sum::<Vector3<f64>>() / n;
+    let mg = gt.iter().sum::<Vector3<f64>>() / n;
+    let mut cov = Matrix3::zeros();
+    for (e, g) in est.iter().zip(gt) {
+        cov += (g - mg) * (e - me).transpose();
+    }
+    cov /= n;
+    let svd = cov.svd(true, true);
+    let (Some(u), Some(vt)) = (svd.u, svd.v_t) else {
+        return Err(SimError::BadAlignment {
+            a: est.len(),
+            b: gt.len(),
+        });
+    };
+    let mut s = Matrix3::identity();
+    if (u * vt).determinant() < 0.0 {
+        s[(2, 2)] = -1.0;
+    }
+    let r = u * s * vt;
+    let rot = UnitQuaternion::from_matrix(&r);
+    let t = mg - rot * me;
+    Ok(Isometry3::from_parts(t.into(), rot))
+}
+
+/// Absolute trajectory error: RMS position error after [`align_se3_umeyama`], m.
+///
+/// # Errors
+/// As [`align_se3_umeyama`].
+pub fn ate_rmse_se3(est: &[Vector3<f64>], gt: &[Vector3<f64>]) -> Result<f64, SimError> {
+    let t = align_se3_umeyama(est, gt)?;
+    let sum: f64 = est
+        .iter()
+        .zip(gt)
+        .map(|(e, g)| (g - (t * Point3::from(*e)).coords).norm_squared())
+        .sum();
+    Ok((sum / est.len() as f64).sqrt())
+}
