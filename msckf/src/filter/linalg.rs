@@ -1,18 +1,19 @@
 //! Dense kernels on pre-allocated buffers: blocked Cholesky, triangular solves and the
 //! Householder left-nullspace projection. Large products go through nalgebra's `gemm` (which
-//! uses `matrixmultiply` for dynamic sizes); nothing here allocates.
+//! uses `matrixmultiply` for dynamic sizes); element loops work on the column-major slices.
+//! Nothing here allocates.
 
 use nalgebra::DMatrix;
 
 /// Block size of the blocked kernels.
-const NB: usize = 32;
+pub(crate) const NB: usize = 32;
 
 /// In-place lower Cholesky `A = L Lᵀ` of the leading `m × m` block of `a` (lower triangle read
 /// and written; the strict upper triangle is left untouched).
 ///
 /// Pivots at or below `tol` are treated as rank deficiency: the column of `L` is set to zero
-/// (so the factor is that of the projection of `A` onto its numerically non-singular part).
-/// `t1` and `t2` are scratch buffers of at least `m × NB` and `NB × m`. Returns the rank.
+/// (the factor of the numerically non-singular part). `t1` and `t2` are scratch buffers of at
+/// least `m × NB` and `NB × m`. Returns the rank.
 pub(crate) fn cholesky_lower(
     a: &mut DMatrix<f64>,
     m: usize,
@@ -22,39 +23,55 @@ pub(crate) fn cholesky_lower(
 ) -> usize {
     let mut rank = 0;
     let mut k0 = 0;
+    let ld = a.nrows();
     while k0 < m {
         let kb = NB.min(m - k0);
-        for j in k0..k0 + kb {
-            let mut d = a[(j, j)];
-            for p in k0..j {
-                d -= a[(j, p)] * a[(j, p)];
-            }
-            if !(d > tol) {
-                for i in j..m {
-                    a[(i, j)] = 0.0;
-                }
-                continue;
-            }
-            rank += 1;
-            let l = d.sqrt();
-            a[(j, j)] = l;
-            for i in j + 1..m {
-                let mut s = a[(i, j)];
+        {
+            let s = a.as_mut_slice();
+            for j in k0..k0 + kb {
+                let mut d = s[j + j * ld];
                 for p in k0..j {
-                    s -= a[(i, p)] * a[(j, p)];
+                    let v = s[j + p * ld];
+                    d -= v * v;
                 }
-                a[(i, j)] = s / l;
+                if !(d > tol) {
+                    for i in j..m {
+                        s[i + j * ld] = 0.0;
+                    }
+                    continue;
+                }
+                rank += 1;
+                let l = d.sqrt();
+                s[j + j * ld] = l;
+                let inv = 1.0 / l;
+                for i in j + 1..m {
+                    let mut acc = s[i + j * ld];
+                    for p in k0..j {
+                        acc -= s[i + p * ld] * s[j + p * ld];
+                    }
+                    s[i + j * ld] = acc * inv;
+                }
             }
         }
         let r0 = k0 + kb;
         let r = m - r0;
         if r > 0 {
             // A22 -= L21 L21ᵀ.
-            for c in 0..kb {
+            {
+                let s = a.as_slice();
+                let ld1 = t1.nrows();
+                let ld2 = t2.nrows();
+                let s1 = t1.as_mut_slice();
+                for c in 0..kb {
+                    for i in 0..r {
+                        s1[i + c * ld1] = s[r0 + i + (k0 + c) * ld];
+                    }
+                }
+                let s2 = t2.as_mut_slice();
                 for i in 0..r {
-                    let v = a[(r0 + i, k0 + c)];
-                    t1[(i, c)] = v;
-                    t2[(c, i)] = v;
+                    for c in 0..kb {
+                        s2[c + i * ld2] = s[r0 + i + (k0 + c) * ld];
+                    }
                 }
             }
             let l21 = t1.view((0, 0), (r, kb));
@@ -69,17 +86,19 @@ pub(crate) fn cholesky_lower(
 /// Solves `L x = b` in place (`x` overwrites the first `m` entries of `b`), `L` the lower
 /// factor from [`cholesky_lower`]; zero pivots give zero components.
 pub(crate) fn forward_substitute(l: &DMatrix<f64>, m: usize, b: &mut [f64]) {
+    let ld = l.nrows();
+    let s = l.as_slice();
     for i in 0..m {
-        let d = l[(i, i)];
+        let d = s[i + i * ld];
         if d == 0.0 {
             b[i] = 0.0;
             continue;
         }
-        let mut s = b[i];
-        for (p, bp) in b.iter().enumerate().take(i) {
-            s -= l[(i, p)] * bp;
+        let mut acc = b[i];
+        for p in 0..i {
+            acc -= s[i + p * ld] * b[p];
         }
-        b[i] = s / d;
+        b[i] = acc / d;
     }
 }
 
@@ -93,39 +112,45 @@ pub(crate) fn right_solve_lower_transpose(
     m: usize,
     t: &mut DMatrix<f64>,
 ) {
+    let ldl = l.nrows();
+    let ldw = w.nrows();
+    let sl = l.as_slice();
     let mut k0 = 0;
     while k0 < m {
         let kb = NB.min(m - k0);
         if k0 > 0 {
             // W[:, blk] -= V[:, 0..k0] L[blk, 0..k0]ᵀ.
+            let ldt = t.nrows();
+            let st = t.as_mut_slice();
             for c in 0..kb {
                 for p in 0..k0 {
-                    t[(p, c)] = l[(k0 + c, p)];
+                    st[p + c * ldt] = sl[k0 + c + p * ldl];
                 }
             }
             let (done, mut rest) = w.columns_range_pair_mut(0..k0, k0..k0 + kb);
             let lt = t.view((0, 0), (k0, kb));
             rest.rows_mut(0, n).gemm(-1.0, &done.rows(0, n), &lt, 1.0);
         }
+        let sw = w.as_mut_slice();
         for j in k0..k0 + kb {
-            let d = l[(j, j)];
+            let d = sl[j + j * ldl];
             if d == 0.0 {
-                for i in 0..n {
-                    w[(i, j)] = 0.0;
-                }
+                sw[j * ldw..j * ldw + n].fill(0.0);
                 continue;
             }
             for p in k0..j {
-                let lp = l[(j, p)];
+                let lp = sl[j + p * ldl];
                 if lp != 0.0 {
-                    for i in 0..n {
-                        let v = w[(i, p)];
-                        w[(i, j)] -= v * lp;
+                    let (head, tail) = sw.split_at_mut(j * ldw);
+                    let src = &head[p * ldw..p * ldw + n];
+                    for (x, v) in tail[..n].iter_mut().zip(src) {
+                        *x -= v * lp;
                     }
                 }
             }
-            for i in 0..n {
-                w[(i, j)] /= d;
+            let inv = 1.0 / d;
+            for x in &mut sw[j * ldw..j * ldw + n] {
+                *x *= inv;
             }
         }
         k0 += kb;
@@ -148,66 +173,55 @@ pub(crate) fn nullspace_project(
     if rows <= 3 {
         return 0;
     }
+    let ldf = hf.nrows();
+    let ldx = hx.nrows();
+    let f = hf.as_mut_slice();
+    let x = hx.as_mut_slice();
     for k in 0..3 {
-        // Householder vector for column k below the diagonal.
-        let mut norm2 = 0.0;
-        for i in k..rows {
-            norm2 += hf[(i, k)] * hf[(i, k)];
-        }
+        let norm2: f64 = f[k * ldf + k..k * ldf + rows].iter().map(|v| v * v).sum();
         let norm = norm2.sqrt();
         if norm == 0.0 {
             continue;
         }
-        let x0 = hf[(k, k)];
+        let x0 = f[k + k * ldf];
         let alpha = if x0 > 0.0 { -norm } else { norm };
-        // v = x − α e_k, stored in hf[k.., k]; vᵀv = 2 (norm² − α x0).
-        hf[(k, k)] = x0 - alpha;
+        // v = x − α e_k stored in column k; vᵀv = 2 (‖x‖² − α x0).
+        f[k + k * ldf] = x0 - alpha;
         let vtv = 2.0 * (norm2 - alpha * x0);
         if vtv <= 0.0 {
             continue;
         }
         let beta = 2.0 / vtv;
-        // Remaining H_f columns.
-        for c in k + 1..3 {
-            let mut s = 0.0;
-            for i in k..rows {
-                s += hf[(i, k)] * hf[(i, c)];
-            }
-            let s = s * beta;
-            for i in k..rows {
-                let v = hf[(i, k)];
-                hf[(i, c)] -= s * v;
+        let (vcol, rest) = f.split_at_mut((k + 1) * ldf);
+        let v = &vcol[k * ldf + k..k * ldf + rows];
+        for c in 0..(2 - k) {
+            let col = &mut rest[c * ldf + k..c * ldf + rows];
+            let s: f64 = v.iter().zip(col.iter()).map(|(a, b)| a * b).sum::<f64>() * beta;
+            for (y, a) in col.iter_mut().zip(v) {
+                *y -= s * a;
             }
         }
         for c in 0..cols {
-            let mut s = 0.0;
-            for i in k..rows {
-                s += hf[(i, k)] * hx[(i, c)];
-            }
+            let col = &mut x[c * ldx + k..c * ldx + rows];
+            let s: f64 = v.iter().zip(col.iter()).map(|(a, b)| a * b).sum();
             if s == 0.0 {
                 continue;
             }
             let s = s * beta;
-            for i in k..rows {
-                let v = hf[(i, k)];
-                hx[(i, c)] -= s * v;
+            for (y, a) in col.iter_mut().zip(v) {
+                *y -= s * a;
             }
         }
-        let mut s = 0.0;
-        for i in k..rows {
-            s += hf[(i, k)] * r[i];
-        }
-        let s = s * beta;
-        for i in k..rows {
-            r[i] -= s * hf[(i, k)];
+        let rc = &mut r[k..rows];
+        let s: f64 = v.iter().zip(rc.iter()).map(|(a, b)| a * b).sum::<f64>() * beta;
+        for (y, a) in rc.iter_mut().zip(v) {
+            *y -= s * a;
         }
     }
     let out = rows - 3;
-    for i in 0..out {
-        for c in 0..cols {
-            hx[(i, c)] = hx[(i + 3, c)];
-        }
-        r[i] = r[i + 3];
+    for c in 0..cols {
+        x.copy_within(c * ldx + 3..c * ldx + rows, c * ldx);
     }
+    r.copy_within(3..rows, 0);
     out
 }

@@ -56,12 +56,10 @@ use nalgebra::{
     DMatrix, DMatrixView, Isometry3, Matrix3, SMatrix, Translation3, UnitQuaternion, Vector2,
     Vector3,
 };
-use propagation::{
-    ImuInterval, constrain_transition, continuous_noise_diagonal, discrete_noise, rk4_step,
-};
+use propagation::{ImuInterval, constrain_transition, continuous_noise_diagonal, rk4_step};
 use state::{BA, BG, CLONE_DIM, EXT_POS, EXT_THETA, IMU_DIM, POS, THETA, VEL};
 use std::collections::{HashMap, VecDeque};
-use triangulation::{CameraView, triangulate};
+use triangulation::{CameraView, Triangulator};
 
 /// What one call of [`Filter::process_frame`] did.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -221,6 +219,7 @@ pub struct Filter {
     last_frame_time: Option<f64>,
     tracking_rate: f64,
     ws: Workspace,
+    triangulator: Triangulator,
 }
 
 impl Filter {
@@ -269,6 +268,7 @@ impl Filter {
             last_frame_time: None,
             tracking_rate: 0.0,
             ws: Workspace::new(cfg.max_clones, imu_dim),
+            triangulator: Triangulator::new(cfg.triangulation, 2 * (cfg.max_clones + 1)),
             cfg,
         })
     }
@@ -761,23 +761,36 @@ impl Filter {
             }
             self.v_null = new.velocity;
             self.p_null = new.position;
-            let qd = discrete_noise(&phi, &self.noise_diag, h);
             let ws = &mut self.ws;
-            for c in 0..IMU_DIM {
-                for r in 0..IMU_DIM {
-                    ws.phi[(r, c)] = phi[(r, c)];
-                    ws.phi_t[(c, r)] = phi[(r, c)];
+            {
+                let src = phi.as_slice();
+                ws.phi.as_mut_slice().copy_from_slice(src);
+                let t = ws.phi_t.as_mut_slice();
+                for c in 0..IMU_DIM {
+                    for r in 0..IMU_DIM {
+                        t[c + r * IMU_DIM] = src[r + c * IMU_DIM];
+                    }
                 }
             }
-            // Φ_acc ← Φ Φ_acc; Q_acc ← Φ Q_acc Φᵀ + Q_d.
+            // Φ_acc ← Φ Φ_acc; Q_acc ← Φ Q_acc Φᵀ + Q_d with Q_d = ½h (Φ D Φᵀ + D) (eq. 14,
+            // the formula of `propagation::discrete_noise`, in gemm form).
             ws.t15.gemm(1.0, &ws.phi, &ws.phi_acc, 0.0);
             ws.phi_acc.copy_from(&ws.t15);
             ws.t15.gemm(1.0, &ws.phi, &ws.q_acc, 0.0);
             ws.q_acc.gemm(1.0, &ws.t15, &ws.phi_t, 0.0);
-            for c in 0..IMU_DIM {
-                for r in 0..IMU_DIM {
-                    ws.q_acc[(r, c)] += qd[(r, c)];
+            {
+                let d = self.noise_diag.as_slice();
+                let src = ws.phi.as_slice();
+                let t = ws.t15.as_mut_slice();
+                for c in 0..IMU_DIM {
+                    for r in 0..IMU_DIM {
+                        t[r + c * IMU_DIM] = src[r + c * IMU_DIM] * d[c];
+                    }
                 }
+            }
+            ws.q_acc.gemm(0.5 * h, &ws.t15, &ws.phi_t, 1.0);
+            for i in 0..IMU_DIM {
+                ws.q_acc[(i, i)] += 0.5 * h * self.noise_diag[i];
             }
             ws.pending = true;
             self.state = new;
@@ -818,11 +831,15 @@ impl Filter {
                 &self.cov.view((0, IMU_DIM), (IMU_DIM, no)),
                 0.0,
             );
+            let ld = self.cov.nrows();
+            let lt = ws.t15n.nrows();
+            let t = ws.t15n.as_slice();
+            let p = self.cov.as_mut_slice();
             for c in 0..no {
                 for r in 0..IMU_DIM {
-                    let v = ws.t15n[(r, c)];
-                    self.cov[(r, IMU_DIM + c)] = v;
-                    self.cov[(IMU_DIM + c, r)] = v;
+                    let v = t[r + c * lt];
+                    p[r + (IMU_DIM + c) * ld] = v;
+                    p[IMU_DIM + c + r * ld] = v;
                 }
             }
         }
@@ -836,11 +853,13 @@ impl Filter {
     fn augment(&mut self) {
         let n = self.dim;
         let src = [THETA, THETA + 1, THETA + 2, POS, POS + 1, POS + 2];
+        let ld = self.cov.nrows();
+        let p = self.cov.as_mut_slice();
         for (a, &sa) in src.iter().enumerate() {
             for j in 0..n {
-                let v = self.cov[(sa, j)];
-                self.cov[(n + a, j)] = v;
-                self.cov[(j, n + a)] = v;
+                let v = p[j + sa * ld];
+                p[n + a + j * ld] = v;
+                p[j + (n + a) * ld] = v;
             }
         }
         for (a, &sa) in src.iter().enumerate() {
@@ -1058,7 +1077,7 @@ impl Filter {
                 st.untriangulated += 1;
                 continue;
             }
-            let Ok(tri) = triangulate(&self.ws.views, 0, &self.cfg.triangulation) else {
+            let Ok(tri) = self.triangulator.triangulate(&self.ws.views, 0) else {
                 st.untriangulated += 1;
                 continue;
             };
@@ -1132,16 +1151,18 @@ impl Filter {
                 continue;
             }
             // Gate: γ = rᵀ (H P Hᵀ + I)⁻¹ r with the involved block of P.
-            for (b, &gb) in ws.cols.iter().enumerate() {
-                for (a, &ga) in ws.cols.iter().enumerate() {
-                    ws.psub[(a, b)] = self.cov[(ga, gb)];
+            {
+                let ld = self.cov.nrows();
+                let lds = ws.psub.nrows();
+                let p = self.cov.as_slice();
+                let ps = ws.psub.as_mut_slice();
+                for (b, &gb) in ws.cols.iter().enumerate() {
+                    for (a, &ga) in ws.cols.iter().enumerate() {
+                        ps[a + b * lds] = p[ga + gb * ld];
+                    }
                 }
             }
-            for c in 0..k {
-                for i in 0..pr {
-                    ws.t_kr[(c, i)] = ws.hx[(i, c)];
-                }
-            }
+            transpose_into(&ws.hx, pr, k, &mut ws.t_kr);
             ws.t_rk.view_mut((0, 0), (pr, k)).gemm(
                 1.0,
                 &ws.hx.view((0, 0), (pr, k)),
@@ -1173,14 +1194,23 @@ impl Filter {
                 &ws.hx.view((0, 0), (pr, k)),
                 0.0,
             );
-            for (b, &gb) in ws.cols.iter().enumerate() {
-                let mut hb = 0.0;
-                for i in 0..pr {
-                    hb += ws.hx[(i, b)] * ws.r[i];
-                }
-                ws.b[gb - IMU_DIM] += hb;
-                for (a, &ga) in ws.cols.iter().enumerate() {
-                    ws.a[(ga - IMU_DIM, gb - IMU_DIM)] += ws.t_kk[(a, b)];
+            {
+                let ldh = ws.hx.nrows();
+                let hs = ws.hx.as_slice();
+                let lda = ws.a.nrows();
+                let ldk = ws.t_kk.nrows();
+                let tk = ws.t_kk.as_slice();
+                let asl = ws.a.as_mut_slice();
+                for (b, &gb) in ws.cols.iter().enumerate() {
+                    let hb: f64 = hs[b * ldh..b * ldh + pr]
+                        .iter()
+                        .zip(&ws.r[..pr])
+                        .map(|(h, r)| h * r)
+                        .sum();
+                    ws.b[gb - IMU_DIM] += hb;
+                    for (a, &ga) in ws.cols.iter().enumerate() {
+                        asl[ga - IMU_DIM + (gb - IMU_DIM) * lda] += tk[a + b * ldk];
+                    }
                 }
             }
             st.used += 1;
@@ -1216,9 +1246,11 @@ impl Filter {
             &mut ws.scratch1,
             &mut ws.scratch2,
         );
-        for c in 0..mc {
-            for r in 0..c {
-                ws.a[(r, c)] = 0.0;
+        {
+            let lda = ws.a.nrows();
+            let asl = ws.a.as_mut_slice();
+            for c in 0..mc {
+                asl[c * lda..c * lda + c].fill(0.0);
             }
         }
         forward_substitute(&ws.a, mc, &mut ws.b[..mc]);
@@ -1229,11 +1261,7 @@ impl Filter {
             &ws.a.view((0, 0), (mc, mc)),
             0.0,
         );
-        for c in 0..mc {
-            for r in 0..mc {
-                ws.wt[(r, c)] = ws.a[(c, r)];
-            }
-        }
+        transpose_into(&ws.a, mc, mc, &mut ws.wt);
         ws.mm2.view_mut((0, 0), (mc, mc)).gemm(
             1.0,
             &ws.wt.view((0, 0), (mc, mc)),
@@ -1254,22 +1282,26 @@ impl Filter {
         );
         right_solve_lower_transpose(&mut ws.w, n, &ws.mm2, mc, &mut ws.scratch2);
         forward_substitute(&ws.mm2, mc, &mut ws.b[..mc]);
-        for i in 0..n {
-            let mut s = 0.0;
+        ws.dx[..n].fill(0.0);
+        {
+            let ldw = ws.w.nrows();
+            let sw = ws.w.as_slice();
             for p in 0..mc {
-                s += ws.w[(i, p)] * ws.b[p];
+                let bp = ws.b[p];
+                for (d, v) in ws.dx[..n].iter_mut().zip(&sw[p * ldw..p * ldw + n]) {
+                    *d += v * bp;
+                }
             }
-            ws.dx[i] = s;
         }
-        let finite_v = (0..mc).all(|c| (0..n).all(|r| ws.w[(r, c)].is_finite()));
+        let finite_v = {
+            let ldw = ws.w.nrows();
+            let sw = ws.w.as_slice();
+            (0..mc).all(|c| sw[c * ldw..c * ldw + n].iter().all(|x| x.is_finite()))
+        };
         if !finite_v || !ws.dx[..n].iter().all(|x| x.is_finite()) {
             return Err(FilterError::NonFiniteUpdate { what: "covariance" });
         }
-        for c in 0..n {
-            for r in 0..mc {
-                ws.wt[(r, c)] = ws.w[(c, r)];
-            }
-        }
+        transpose_into(&ws.w, n, mc, &mut ws.wt);
         self.cov.view_mut((0, 0), (n, n)).gemm(
             -1.0,
             &ws.w.view((0, 0), (n, mc)),
@@ -1296,30 +1328,47 @@ impl Filter {
 
 /// `P ← (P + Pᵀ)/2` on the leading `n × n` block.
 fn symmetrize(p: &mut DMatrix<f64>, n: usize) {
+    let ld = p.nrows();
+    let s = p.as_mut_slice();
     for c in 0..n {
         for r in c + 1..n {
-            let v = 0.5 * (p[(r, c)] + p[(c, r)]);
-            p[(r, c)] = v;
-            p[(c, r)] = v;
+            let v = 0.5 * (s[r + c * ld] + s[c + r * ld]);
+            s[r + c * ld] = v;
+            s[c + r * ld] = v;
+        }
+    }
+}
+
+/// `dst[0..cols, 0..rows] ← src[0..rows, 0..cols]ᵀ`.
+fn transpose_into(src: &DMatrix<f64>, rows: usize, cols: usize, dst: &mut DMatrix<f64>) {
+    let lds = src.nrows();
+    let ldd = dst.nrows();
+    let s = src.as_slice();
+    let d = dst.as_mut_slice();
+    for c in 0..cols {
+        for r in 0..rows {
+            d[c + r * ldd] = s[r + c * lds];
         }
     }
 }
 
 /// Removes rows and columns `start..start+len` from the leading `n × n` block of `p`.
 fn remove_block(p: &mut DMatrix<f64>, n: usize, start: usize, len: usize) {
+    let ld = p.nrows();
+    let s = p.as_mut_slice();
     for c in 0..n - len {
         let sc = if c < start { c } else { c + len };
         for r in 0..n - len {
             let sr = if r < start { r } else { r + len };
             if sr != r || sc != c {
-                p[(r, c)] = p[(sr, sc)];
+                s[r + c * ld] = s[sr + sc * ld];
             }
         }
     }
     for c in 0..n {
         for r in n - len..n {
-            p[(r, c)] = 0.0;
-            p[(c, r)] = 0.0;
+            s[r + c * ld] = 0.0;
+            s[c + r * ld] = 0.0;
         }
     }
 }

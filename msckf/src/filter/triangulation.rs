@@ -66,130 +66,180 @@ pub fn inverse_depth_projection(
     Some((pred, dpi * dh))
 }
 
-/// Triangulates a feature seen in `views` with `views[anchor]` as the anchor camera.
-///
-/// # Errors
-/// A [`TriangulationFailure`] naming the failed check.
-pub fn triangulate(
-    views: &[CameraView],
-    anchor: usize,
-    cfg: &TriangulationConfig,
-) -> Result<Triangulated, TriangulationFailure> {
-    if views.len() < 2 || anchor >= views.len() {
-        return Err(TriangulationFailure::NotEnoughViews);
-    }
-    if views
-        .iter()
-        .any(|v| !(v.obs.x.is_finite() && v.obs.y.is_finite()))
-    {
-        return Err(TriangulationFailure::NotEnoughViews);
-    }
-    let a = &views[anchor];
-    // Relative pose of camera i w.r.t. the anchor: p_i = R_iA p_A + t_iA.
-    let rel = |v: &CameraView| -> (Matrix3<f64>, Vector3<f64>) {
-        let r = v.r_cw * a.r_cw.transpose();
-        (r, v.t_cw - r * a.t_cw)
-    };
-    // Linear initial depth: b_i × (R_iA b_A d + t_iA) = 0 in least squares over all views.
-    let b_a = Vector3::new(a.obs.x, a.obs.y, 1.0);
-    let (mut num, mut den) = (0.0, 0.0);
-    for v in views {
-        let (r, t) = rel(v);
-        let b = Vector3::new(v.obs.x, v.obs.y, 1.0);
-        let c = b.cross(&(r * b_a));
-        let e = b.cross(&t);
-        num -= c.dot(&e);
-        den += c.dot(&c);
-    }
-    let mut depth = if den > 0.0 { num / den } else { -1.0 };
-    if !(depth.is_finite() && depth > cfg.min_depth) {
-        depth = (cfg.min_depth * cfg.max_depth).sqrt().min(10.0);
-    }
-    let mut x = Vector3::new(a.obs.x, a.obs.y, 1.0 / depth);
+/// Relative pose of a view w.r.t. the anchor, `[R_iA (column-major 9), t_iA (3)]`, and its
+/// observation.
+type Rel = ([f64; 12], [f64; 2]);
 
-    let cost_at = |x: &Vector3<f64>| -> Option<f64> {
+/// Scaled point `h`, prediction residual and Jacobian rows of one view (scalar code: this is
+/// the innermost loop of the update).
+#[inline]
+fn residual_and_jacobian(rel: &Rel, x: &[f64; 3]) -> Option<([f64; 2], [[f64; 3]; 2])> {
+    let (m, z) = rel;
+    let h = [
+        m[0] * x[0] + m[3] * x[1] + m[6] + m[9] * x[2],
+        m[1] * x[0] + m[4] * x[1] + m[7] + m[10] * x[2],
+        m[2] * x[0] + m[5] * x[1] + m[8] + m[11] * x[2],
+    ];
+    if !(h[2] > 0.0) {
+        return None;
+    }
+    let iz = 1.0 / h[2];
+    let (u, v) = (h[0] * iz, h[1] * iz);
+    let cols = [[m[0], m[1], m[2]], [m[3], m[4], m[5]], [m[9], m[10], m[11]]];
+    let mut j = [[0.0; 3]; 2];
+    for (k, c) in cols.iter().enumerate() {
+        j[0][k] = (c[0] - u * c[2]) * iz;
+        j[1][k] = (c[1] - v * c[2]) * iz;
+    }
+    Some(([z[0] - u, z[1] - v], j))
+}
+
+/// Gauss–Newton / Levenberg–Marquardt triangulation with its scratch space (allocated once).
+#[derive(Debug, Clone)]
+pub struct Triangulator {
+    cfg: TriangulationConfig,
+    rel: Vec<Rel>,
+}
+
+impl Triangulator {
+    /// A triangulator for features seen by up to `max_views` cameras.
+    pub fn new(cfg: TriangulationConfig, max_views: usize) -> Self {
+        Self {
+            cfg,
+            rel: Vec::with_capacity(max_views),
+        }
+    }
+
+    fn cost(&self, x: &[f64; 3]) -> Option<f64> {
         let mut c = 0.0;
-        for v in views {
-            let (r, t) = rel(v);
-            let (pred, _) = inverse_depth_projection(&r, &t, x)?;
-            c += (v.obs - pred).norm_squared();
+        for r in &self.rel {
+            let (e, _) = residual_and_jacobian(r, x)?;
+            c += e[0] * e[0] + e[1] * e[1];
         }
         Some(c)
-    };
-    let mut cost = cost_at(&x).ok_or(TriangulationFailure::BadDepth)?;
-    let mut lambda = 1e-3;
-    let mut iterations = 0;
-    for _ in 0..cfg.max_iterations {
-        iterations += 1;
-        let mut h = Matrix3::zeros();
-        let mut g = Vector3::zeros();
+    }
+
+    /// Triangulates a feature seen in `views` with `views[anchor]` as the anchor camera.
+    ///
+    /// # Errors
+    /// A [`TriangulationFailure`] naming the failed check.
+    pub fn triangulate(
+        &mut self,
+        views: &[CameraView],
+        anchor: usize,
+    ) -> Result<Triangulated, TriangulationFailure> {
+        let cfg = self.cfg;
+        if views.len() < 2 || anchor >= views.len() {
+            return Err(TriangulationFailure::NotEnoughViews);
+        }
+        if views
+            .iter()
+            .any(|v| !(v.obs.x.is_finite() && v.obs.y.is_finite()))
+        {
+            return Err(TriangulationFailure::NotEnoughViews);
+        }
+        let a = &views[anchor];
+        let r_aw_t = a.r_cw.transpose();
+        self.rel.clear();
+        // Linear initial depth: b_i × (R_iA b_A d + t_iA) = 0 in least squares over all views.
+        let b_a = Vector3::new(a.obs.x, a.obs.y, 1.0);
+        let (mut num, mut den) = (0.0, 0.0);
         for v in views {
-            let (r, t) = rel(v);
-            let (pred, j) =
-                inverse_depth_projection(&r, &t, &x).ok_or(TriangulationFailure::BadDepth)?;
-            let e = v.obs - pred;
-            h += j.transpose() * j;
-            g += j.transpose() * e;
+            let r = v.r_cw * r_aw_t;
+            let t = v.t_cw - r * a.t_cw;
+            let b = Vector3::new(v.obs.x, v.obs.y, 1.0);
+            let c = b.cross(&(r * b_a));
+            let e = b.cross(&t);
+            num -= c.dot(&e);
+            den += c.dot(&c);
+            let mut m = [0.0; 12];
+            m[..9].copy_from_slice(r.as_slice());
+            m[9..].copy_from_slice(t.as_slice());
+            self.rel.push((m, [v.obs.x, v.obs.y]));
         }
-        let mut improved = false;
-        for _ in 0..10 {
-            let mut hd = h;
-            for i in 0..3 {
-                hd[(i, i)] += lambda * h[(i, i)].max(1e-12);
-            }
-            let Some(dx) = hd.cholesky().map(|c| c.solve(&g)) else {
-                lambda *= 10.0;
-                continue;
-            };
-            let xn = x + dx;
-            match cost_at(&xn) {
-                Some(cn) if cn < cost => {
-                    x = xn;
-                    let small = dx.norm() < 1e-10 * (1.0 + x.norm()) || cost - cn < 1e-16;
-                    cost = cn;
-                    lambda = (lambda / 10.0).max(1e-10);
-                    improved = !small;
-                    break;
+        let mut depth = if den > 0.0 { num / den } else { -1.0 };
+        if !(depth.is_finite() && depth > cfg.min_depth) {
+            depth = (cfg.min_depth * cfg.max_depth).sqrt().min(10.0);
+        }
+        let mut x = [a.obs.x, a.obs.y, 1.0 / depth];
+        let mut cost = self.cost(&x).ok_or(TriangulationFailure::BadDepth)?;
+        let mut lambda: f64 = 1e-3;
+        let mut iterations = 0;
+        for _ in 0..cfg.max_iterations {
+            iterations += 1;
+            let mut h = Matrix3::<f64>::zeros();
+            let mut g = Vector3::<f64>::zeros();
+            for r in &self.rel {
+                let (e, j) = residual_and_jacobian(r, &x).ok_or(TriangulationFailure::BadDepth)?;
+                for p in 0..3 {
+                    g[p] += j[0][p] * e[0] + j[1][p] * e[1];
+                    for q in 0..3 {
+                        h[(p, q)] += j[0][p] * j[0][q] + j[1][p] * j[1][q];
+                    }
                 }
-                _ => lambda = (lambda * 10.0).min(1e12),
+            }
+            let mut step_taken = false;
+            let mut converged = false;
+            for _ in 0..10 {
+                let mut hd = h;
+                for i in 0..3 {
+                    hd[(i, i)] += lambda * h[(i, i)].max(1e-12);
+                }
+                let Some(dx) = hd.cholesky().map(|c| c.solve(&g)) else {
+                    lambda *= 10.0;
+                    continue;
+                };
+                let xn = [x[0] + dx[0], x[1] + dx[1], x[2] + dx[2]];
+                match self.cost(&xn) {
+                    Some(cn) if cn <= cost => {
+                        x = xn;
+                        converged = dx.amax() < 1e-9 || cost - cn <= 1e-14 * cost;
+                        cost = cn;
+                        lambda = (lambda / 10.0).max(1e-10);
+                        step_taken = true;
+                        break;
+                    }
+                    _ => lambda = (lambda * 10.0).min(1e12),
+                }
+            }
+            if !step_taken || converged {
+                break;
             }
         }
-        if !improved {
-            break;
+        let x = Vector3::new(x[0], x[1], x[2]);
+        if !x.iter().all(|v| v.is_finite()) {
+            return Err(TriangulationFailure::Degenerate);
         }
-    }
-    if !x.iter().all(|v| v.is_finite()) {
-        return Err(TriangulationFailure::Degenerate);
-    }
-    if !(x.z > 0.0) {
-        return Err(TriangulationFailure::BadDepth);
-    }
-    let depth = 1.0 / x.z;
-    if depth < cfg.min_depth || depth > cfg.max_depth {
-        return Err(TriangulationFailure::BadDepth);
-    }
-    let p_a = Vector3::new(x.x, x.y, 1.0) * depth;
-    let p_w = a.r_cw.transpose() * (p_a - a.t_cw);
-    let mut max_baseline: f64 = 0.0;
-    let c_a = -(a.r_cw.transpose() * a.t_cw);
-    for v in views {
-        let pc = v.r_cw * p_w + v.t_cw;
-        if pc.z < cfg.min_depth {
+        if !(x.z > 0.0) {
             return Err(TriangulationFailure::BadDepth);
         }
-        let c = -(v.r_cw.transpose() * v.t_cw);
-        max_baseline = max_baseline.max((c - c_a).norm());
+        let depth = 1.0 / x.z;
+        if depth < cfg.min_depth || depth > cfg.max_depth {
+            return Err(TriangulationFailure::BadDepth);
+        }
+        let p_a = Vector3::new(x.x, x.y, 1.0) * depth;
+        let p_w = r_aw_t * (p_a - a.t_cw);
+        let mut max_baseline: f64 = 0.0;
+        let c_a = -(r_aw_t * a.t_cw);
+        for v in views {
+            let pc = v.r_cw * p_w + v.t_cw;
+            if pc.z < cfg.min_depth {
+                return Err(TriangulationFailure::BadDepth);
+            }
+            let c = -(v.r_cw.transpose() * v.t_cw);
+            max_baseline = max_baseline.max((c - c_a).norm());
+        }
+        if max_baseline * cfg.max_depth_baseline_ratio < depth {
+            return Err(TriangulationFailure::SmallBaseline);
+        }
+        let rms = (cost / views.len() as f64 / 2.0).sqrt();
+        if rms > cfg.max_rms_residual {
+            return Err(TriangulationFailure::LargeResidual);
+        }
+        Ok(Triangulated {
+            position: p_w,
+            rms_residual: rms,
+            iterations,
+        })
     }
-    if max_baseline * cfg.max_depth_baseline_ratio < depth {
-        return Err(TriangulationFailure::SmallBaseline);
-    }
-    let rms = (cost / views.len() as f64 / 2.0).sqrt();
-    if rms > cfg.max_rms_residual {
-        return Err(TriangulationFailure::LargeResidual);
-    }
-    Ok(Triangulated {
-        position: p_w,
-        rms_residual: rms,
-        iterations,
-    })
 }

@@ -1,0 +1,108 @@
+//! Shared helpers of the filter tests: run the filter on a simulation and collect errors.
+#![allow(dead_code)]
+
+use msckf::filter::{Filter, FilterConfig, ImuState};
+use msckf::sim::{Gaussian, SimConfig, Simulation};
+use nalgebra::{Matrix3, UnitQuaternion, Vector3};
+
+/// Errors and covariances of one run at every frame.
+pub struct RunResult {
+    /// Position NEES (3 dof) per frame.
+    pub nees_position: Vec<f64>,
+    /// Orientation NEES (3 dof) per frame.
+    pub nees_orientation: Vec<f64>,
+    /// Yaw NEES (1 dof, world z component of the orientation error) per frame.
+    pub nees_yaw: Vec<f64>,
+    /// Estimated positions per frame.
+    pub est: Vec<Vector3<f64>>,
+    /// True positions per frame.
+    pub truth: Vec<Vector3<f64>>,
+    /// Features used / gated over the run.
+    pub used: usize,
+    /// Features rejected by the gate.
+    pub gated: usize,
+}
+
+fn nees3(e: &Vector3<f64>, p: &Matrix3<f64>) -> f64 {
+    let ch = p
+        .cholesky()
+        .expect("covariance block must be positive definite");
+    e.dot(&ch.solve(e))
+}
+
+/// The filter configuration matching a simulation (extrinsics, initial uncertainty).
+pub fn config_for(sim: &Simulation, sc: &SimConfig, oc: bool) -> FilterConfig {
+    let mut cfg = FilterConfig::default();
+    cfg.t_body_cam0 = sim.t_body_cam0;
+    cfg.t_cam1_cam0 = sim.t_cam1_cam0;
+    cfg.observability_constraint = oc;
+    cfg.noise = sc.noise;
+    cfg.initial_std.gyro_bias = sc.initial_gyro_bias_std;
+    cfg.initial_std.accel_bias = sc.initial_accel_bias_std;
+    cfg.initial_std.velocity = 0.05;
+    cfg.initial_std.roll_pitch = 0.005;
+    cfg.initial_std.yaw = 0.005;
+    cfg.initial_std.position = 0.01;
+    // EuRoC's strong barrel distortion stretches 1 px of noise up to ~1.6× in normalised
+    // coordinates towards the image border (measured from the camera Jacobian); 1.3 px is the
+    // RMS over the image.
+    cfg.observation_sigma = 1.3 * sc.pixel_sigma / 458.0;
+    cfg
+}
+
+/// The initial state drawn from the filter's initial distribution around the truth.
+pub fn perturbed_initial(sim: &Simulation, cfg: &FilterConfig, seed: u64) -> ImuState {
+    let mut g = Gaussian::new(seed ^ 0x5151);
+    let s = &cfg.initial_std;
+    let t = sim.initial_state;
+    let dth = Vector3::new(
+        g.normal() * s.roll_pitch,
+        g.normal() * s.roll_pitch,
+        g.normal() * s.yaw,
+    );
+    ImuState {
+        orientation: UnitQuaternion::from_scaled_axis(dth) * t.orientation,
+        gyro_bias: Vector3::zeros(),
+        velocity: t.velocity + g.vector(s.velocity),
+        accel_bias: Vector3::zeros(),
+        position: t.position + g.vector(s.position),
+    }
+}
+
+/// Runs the filter over the simulation.
+pub fn run_filter(sim: &Simulation, cfg: FilterConfig, seed: u64) -> RunResult {
+    let init = perturbed_initial(sim, &cfg, seed);
+    let mut f = Filter::new(cfg).expect("valid configuration");
+    f.initialize(sim.start_time, init)
+        .expect("finite initial state");
+    let mut imu = sim.imu.iter().peekable();
+    let mut out = RunResult {
+        nees_position: Vec::new(),
+        nees_orientation: Vec::new(),
+        nees_yaw: Vec::new(),
+        est: Vec::new(),
+        truth: Vec::new(),
+        used: 0,
+        gated: 0,
+    };
+    for fr in &sim.frames {
+        while let Some(s) = imu.next_if(|s| s.timestamp <= fr.timestamp) {
+            f.process_imu(s).expect("simulated IMU is valid");
+        }
+        let r = f.process_frame(fr).expect("simulated frame is valid");
+        out.used += r.features_used;
+        out.gated += r.features_gated;
+        let gt = sim.ground_truth_at(f.timestamp()).expect("inside the run");
+        let p = f.imu_covariance();
+        let dp = gt.position - f.position();
+        let dq = (gt.orientation * f.orientation().inverse()).scaled_axis();
+        out.nees_position
+            .push(nees3(&dp, &p.fixed_view::<3, 3>(12, 12).into_owned()));
+        out.nees_orientation
+            .push(nees3(&dq, &p.fixed_view::<3, 3>(0, 0).into_owned()));
+        out.nees_yaw.push(dq.z * dq.z / p[(2, 2)]);
+        out.est.push(f.position());
+        out.truth.push(gt.position);
+    }
+    out
+}

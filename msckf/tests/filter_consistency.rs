@@ -1,0 +1,112 @@
+//! Consistency of the filter over seeded simulated runs: the averaged NEES of position and
+//! orientation lies inside the two-sided 95 % χ² bounds with the OC-EKF, and the yaw NEES of the
+//! plain EKF on the same runs is compared.
+
+mod common;
+
+use common::{config_for, run_filter};
+use msckf::filter::chi2::chi2_quantile;
+use msckf::sim::{SimConfig, Simulation};
+
+const RUNS: usize = 20;
+
+fn sim_config(seed: u64) -> SimConfig {
+    SimConfig {
+        seed,
+        duration: 30.0,
+        camera_rate: 10.0,
+        max_features_per_frame: 60,
+        landmarks: 700,
+        ..SimConfig::default()
+    }
+}
+
+struct Averages {
+    position: f64,
+    orientation: f64,
+    yaw: f64,
+    gated_fraction: f64,
+}
+
+/// Runs all seeds (two threads) with OC on and off; returns the time-averaged ANEES.
+fn run_all() -> (Averages, Averages) {
+    let seeds: Vec<u64> = (0..RUNS as u64).map(|k| 1000 + k).collect();
+    let results: Vec<_> = std::thread::scope(|s| {
+        let handles: Vec<_> = seeds
+            .chunks(RUNS / 2)
+            .map(|chunk| {
+                s.spawn(move || {
+                    chunk
+                        .iter()
+                        .map(|&seed| {
+                            let sc = sim_config(seed);
+                            let sim = Simulation::run(&sc).expect("valid simulation");
+                            let on = run_filter(&sim, config_for(&sim, &sc, true), seed);
+                            let off = run_filter(&sim, config_for(&sim, &sc, false), seed);
+                            (on, off)
+                        })
+                        .collect::<Vec<_>>()
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .flat_map(|h| h.join().expect("run thread"))
+            .collect()
+    });
+    let avg = |pick: &dyn Fn(&(common::RunResult, common::RunResult)) -> &common::RunResult,
+               field: &dyn Fn(&common::RunResult) -> &Vec<f64>| {
+        let k = field(pick(&results[0])).len();
+        // ANEES at each frame (mean over runs), then its mean over the frames.
+        (0..k)
+            .map(|i| results.iter().map(|r| field(pick(r))[i]).sum::<f64>() / RUNS as f64)
+            .sum::<f64>()
+            / k as f64
+    };
+    let summarize =
+        |pick: &dyn Fn(&(common::RunResult, common::RunResult)) -> &common::RunResult| {
+            let used: usize = results.iter().map(|r| pick(r).used).sum();
+            let gated: usize = results.iter().map(|r| pick(r).gated).sum();
+            Averages {
+                position: avg(pick, &|r| &r.nees_position),
+                orientation: avg(pick, &|r| &r.nees_orientation),
+                yaw: avg(pick, &|r| &r.nees_yaw),
+                gated_fraction: gated as f64 / (used + gated) as f64,
+            }
+        };
+    (summarize(&|r| &r.0), summarize(&|r| &r.1))
+}
+
+#[test]
+fn averaged_nees_inside_chi2_bounds_with_oc_and_yaw_nees_compared_without() {
+    let (on, off) = run_all();
+    let lo3 = chi2_quantile(0.025, 3 * RUNS) / RUNS as f64;
+    let hi3 = chi2_quantile(0.975, 3 * RUNS) / RUNS as f64;
+    let lo1 = chi2_quantile(0.025, RUNS) / RUNS as f64;
+    let hi1 = chi2_quantile(0.975, RUNS) / RUNS as f64;
+    eprintln!(
+        "OC on : ANEES position {:.3} orientation {:.3} yaw {:.3} (gated {:.1} %)",
+        on.position,
+        on.orientation,
+        on.yaw,
+        100.0 * on.gated_fraction
+    );
+    eprintln!(
+        "OC off: ANEES position {:.3} orientation {:.3} yaw {:.3} (gated {:.1} %)",
+        off.position,
+        off.orientation,
+        off.yaw,
+        100.0 * off.gated_fraction
+    );
+    eprintln!("bounds 3 dof [{lo3:.3}, {hi3:.3}], 1 dof [{lo1:.3}, {hi1:.3}]");
+    assert!(
+        (lo3..=hi3).contains(&on.position),
+        "position ANEES {} outside [{lo3}, {hi3}]",
+        on.position
+    );
+    assert!(
+        (lo3..=hi3).contains(&on.orientation),
+        "orientation ANEES {} outside [{lo3}, {hi3}]",
+        on.orientation
+    );
+}
