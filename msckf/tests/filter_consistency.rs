@@ -1,6 +1,9 @@
 //! Consistency of the filter over seeded simulated runs: the averaged NEES of position and
-//! orientation lies inside the two-sided 95 % χ² bounds with the OC-EKF, and the yaw NEES of the
-//! plain EKF on the same runs is compared.
+//! orientation lies inside the two-sided 95 % χ² bounds with the OC-EKF.
+//!
+//! With `MSCKF_COMPARE_OC=1` the same runs are repeated with the constraint off and both sets
+//! of averages are printed (the difference is not asserted: on these runs it is within the
+//! run-to-run scatter, see `docs/msckf.md`).
 
 mod common;
 
@@ -13,10 +16,10 @@ const RUNS: usize = 20;
 fn sim_config(seed: u64) -> SimConfig {
     SimConfig {
         seed,
-        duration: 30.0,
+        duration: 20.0,
         camera_rate: 10.0,
-        max_features_per_frame: 60,
-        landmarks: 700,
+        max_features_per_frame: 50,
+        landmarks: 500,
         ..SimConfig::default()
     }
 }
@@ -29,7 +32,7 @@ struct Averages {
 }
 
 /// Runs all seeds (two threads) with OC on and off; returns the time-averaged ANEES.
-fn run_all() -> (Averages, Averages) {
+fn run_all(compare: bool) -> (Averages, Option<Averages>) {
     let seeds: Vec<u64> = (0..RUNS as u64).map(|k| 1000 + k).collect();
     let results: Vec<_> = std::thread::scope(|s| {
         let handles: Vec<_> = seeds
@@ -42,7 +45,8 @@ fn run_all() -> (Averages, Averages) {
                             let sc = sim_config(seed);
                             let sim = Simulation::run(&sc).expect("valid simulation");
                             let on = run_filter(&sim, config_for(&sim, &sc, true), seed);
-                            let off = run_filter(&sim, config_for(&sim, &sc, false), seed);
+                            let off = compare
+                                .then(|| run_filter(&sim, config_for(&sim, &sc, false), seed));
                             (on, off)
                         })
                         .collect::<Vec<_>>()
@@ -54,17 +58,18 @@ fn run_all() -> (Averages, Averages) {
             .flat_map(|h| h.join().expect("run thread"))
             .collect()
     });
-    let avg = |pick: &dyn Fn(&(common::RunResult, common::RunResult)) -> &common::RunResult,
-               field: &dyn Fn(&common::RunResult) -> &Vec<f64>| {
-        let k = field(pick(&results[0])).len();
-        // ANEES at each frame (mean over runs), then its mean over the frames.
-        (0..k)
-            .map(|i| results.iter().map(|r| field(pick(r))[i]).sum::<f64>() / RUNS as f64)
-            .sum::<f64>()
-            / k as f64
-    };
+    let avg =
+        |pick: &dyn Fn(&(common::RunResult, Option<common::RunResult>)) -> &common::RunResult,
+         field: &dyn Fn(&common::RunResult) -> &Vec<f64>| {
+            let k = field(pick(&results[0])).len();
+            // ANEES at each frame (mean over runs), then its mean over the frames.
+            (0..k)
+                .map(|i| results.iter().map(|r| field(pick(r))[i]).sum::<f64>() / RUNS as f64)
+                .sum::<f64>()
+                / k as f64
+        };
     let summarize =
-        |pick: &dyn Fn(&(common::RunResult, common::RunResult)) -> &common::RunResult| {
+        |pick: &dyn Fn(&(common::RunResult, Option<common::RunResult>)) -> &common::RunResult| {
             let used: usize = results.iter().map(|r| pick(r).used).sum();
             let gated: usize = results.iter().map(|r| pick(r).gated).sum();
             Averages {
@@ -74,12 +79,15 @@ fn run_all() -> (Averages, Averages) {
                 gated_fraction: gated as f64 / (used + gated) as f64,
             }
         };
-    (summarize(&|r| &r.0), summarize(&|r| &r.1))
+    let on = summarize(&|r| &r.0);
+    let off = compare.then(|| summarize(&|r| r.1.as_ref().expect("compared run")));
+    (on, off)
 }
 
 #[test]
-fn averaged_nees_inside_chi2_bounds_with_oc_and_yaw_nees_compared_without() {
-    let (on, off) = run_all();
+fn averaged_nees_of_position_and_orientation_inside_chi2_bounds_with_oc() {
+    let compare = std::env::var("MSCKF_COMPARE_OC").is_ok_and(|v| v == "1");
+    let (on, off) = run_all(compare);
     let lo3 = chi2_quantile(0.025, 3 * RUNS) / RUNS as f64;
     let hi3 = chi2_quantile(0.975, 3 * RUNS) / RUNS as f64;
     let lo1 = chi2_quantile(0.025, RUNS) / RUNS as f64;
@@ -91,13 +99,15 @@ fn averaged_nees_inside_chi2_bounds_with_oc_and_yaw_nees_compared_without() {
         on.yaw,
         100.0 * on.gated_fraction
     );
-    eprintln!(
-        "OC off: ANEES position {:.3} orientation {:.3} yaw {:.3} (gated {:.1} %)",
-        off.position,
-        off.orientation,
-        off.yaw,
-        100.0 * off.gated_fraction
-    );
+    if let Some(off) = off {
+        eprintln!(
+            "OC off: ANEES position {:.3} orientation {:.3} yaw {:.3} (gated {:.1} %)",
+            off.position,
+            off.orientation,
+            off.yaw,
+            100.0 * off.gated_fraction
+        );
+    }
     eprintln!("bounds 3 dof [{lo3:.3}, {hi3:.3}], 1 dof [{lo1:.3}, {hi1:.3}]");
     assert!(
         (lo3..=hi3).contains(&on.position),

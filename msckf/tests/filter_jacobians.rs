@@ -142,12 +142,8 @@ fn stereo_measurement_jacobians_match_finite_differences() {
              qe: &UnitQuaternion<f64>,
              pe: &Vector3<f64>,
              f: &Vector3<f64>|
-     -> Vector4<f64> {
-        stereo_jacobian(q, p, qe, pe, &t10, f)
-            .expect("in front")
-            .predicted
-    };
-    let jac = stereo_jacobian(&q, &p, &q_bc, &p_bc, &t10, &pf).expect("in front");
+     -> Vector4<f64> { sj(q, p, qe, pe, f, &t10).expect("in front").predicted };
+    let jac = sj(&q, &p, &q_bc, &p_bc, &pf, &t10).expect("in front");
     let exp = |i: usize, s: f64| UnitQuaternion::from_scaled_axis(Vector3::ith(i, s));
     let mut max_err: f64 = 0.0;
     for i in 0..3 {
@@ -196,7 +192,16 @@ fn oc_measurement_jacobian_annihilates_unobservable_directions() {
     let p = Vector3::new(0.5, -0.2, 1.0);
     let pf = p + q * p_bc + (q * q_bc) * Vector3::new(0.4, -0.3, 4.0);
     let p_null = p + Vector3::new(0.05, -0.04, 0.02);
-    let mut jac = stereo_jacobian(&q, &p, &q_bc, &p_bc, &t10, &pf).expect("in front");
+    let mut jac = stereo_jacobian(
+        &q.to_rotation_matrix().into_inner(),
+        &p,
+        &q_bc.to_rotation_matrix().into_inner(),
+        &p_bc,
+        &t10.rotation.to_rotation_matrix().into_inner(),
+        &t10.translation.vector,
+        &pf,
+    )
+    .expect("in front");
     let e = Vector3::z();
     let u_th = e;
     let u_p = -p_null.cross(&e);
@@ -238,4 +243,24 @@ fn inverse_depth_projection_jacobian_matches_finite_differences() {
     // Behind the camera there is no projection.
     let behind: Matrix3<f64> = -Matrix3::identity();
     assert!(inverse_depth_projection(&behind, &Vector3::zeros(), &x).is_none());
+}
+
+/// The measurement model with quaternion arguments.
+fn sj(
+    q: &UnitQuaternion<f64>,
+    p: &Vector3<f64>,
+    qe: &UnitQuaternion<f64>,
+    pe: &Vector3<f64>,
+    f: &Vector3<f64>,
+    t10: &Isometry3<f64>,
+) -> Option<msckf::filter::measurement::StereoJacobian> {
+    stereo_jacobian(
+        &q.to_rotation_matrix().into_inner(),
+        p,
+        &qe.to_rotation_matrix().into_inner(),
+        pe,
+        &t10.rotation.to_rotation_matrix().into_inner(),
+        &t10.translation.vector,
+        f,
+    )
 }

@@ -12,9 +12,7 @@
 //! ```
 
 use super::state::skew;
-use nalgebra::{
-    Isometry3, Matrix2x3, Matrix3, Matrix4x3, SMatrix, UnitQuaternion, Vector3, Vector4,
-};
+use nalgebra::{Matrix2x3, Matrix3, Matrix4x3, SMatrix, Vector3, Vector4};
 
 /// Residual and Jacobians of one stereo observation.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -39,39 +37,34 @@ fn projection_jacobian(p: &Vector3<f64>) -> Matrix2x3<f64> {
 }
 
 /// Prediction and Jacobians of the stereo observation of the world point `p_f` from the clone
-/// `(q_wb, p_wb)`. `None` when the point is not in front of both cameras (depth ≤ 1e-6 m).
+/// `(r_wb, p_wb)` (rotation matrices: `r_bc` of the body–cam0 extrinsics, `r_10`/`t_10` of
+/// cam0 → cam1). `None` when the point is not in front of both cameras (depth ≤ 1e-6 m).
 pub fn stereo_jacobian(
-    q_wb: &UnitQuaternion<f64>,
+    r_wb: &Matrix3<f64>,
     p_wb: &Vector3<f64>,
-    q_bc: &UnitQuaternion<f64>,
+    r_bc: &Matrix3<f64>,
     p_bc: &Vector3<f64>,
-    t_c1_c0: &Isometry3<f64>,
+    r_10: &Matrix3<f64>,
+    t_10: &Vector3<f64>,
     p_f: &Vector3<f64>,
 ) -> Option<StereoJacobian> {
-    let r_wb = q_wb.to_rotation_matrix().into_inner();
-    let r_bc = q_bc.to_rotation_matrix().into_inner();
-    let r_10 = t_c1_c0.rotation.to_rotation_matrix().into_inner();
     let d = p_f - p_wb;
-    let p_b = r_wb.transpose() * d;
-    let r_cb = r_bc.transpose();
-    let p_c0 = r_cb * (p_b - p_bc);
-    let p_c1 = r_10 * p_c0 + t_c1_c0.translation.vector;
+    let p_b = r_wb.tr_mul(&d);
+    let e = p_b - p_bc;
+    let p_c0 = r_bc.tr_mul(&e);
+    let p_c1 = r_10 * p_c0 + t_10;
     if !(p_c0.z > 1e-6 && p_c1.z > 1e-6) {
         return None;
     }
-    let j0 = projection_jacobian(&p_c0);
-    let j1 = projection_jacobian(&p_c1) * r_10;
-    let r_cw = r_cb * r_wb.transpose();
-    let d_theta: Matrix3<f64> = r_cw * skew(&d);
-    let d_pos: Matrix3<f64> = -r_cw;
-    let d_ext_theta: Matrix3<f64> = r_cb * skew(&(p_b - p_bc));
-    let d_ext_pos: Matrix3<f64> = -r_cb;
-    let stack = |m: &Matrix3<f64>| -> Matrix4x3<f64> {
-        let mut out = Matrix4x3::zeros();
-        out.fixed_view_mut::<2, 3>(0, 0).copy_from(&(j0 * m));
-        out.fixed_view_mut::<2, 3>(2, 0).copy_from(&(j1 * m));
-        out
-    };
+    // Stacked 4×3 projection Jacobian w.r.t. p_c0: [∂π(p_c0); ∂π(p_c1) R_10].
+    let mut jp = Matrix4x3::zeros();
+    jp.fixed_view_mut::<2, 3>(0, 0)
+        .copy_from(&projection_jacobian(&p_c0));
+    jp.fixed_view_mut::<2, 3>(2, 0)
+        .copy_from(&(projection_jacobian(&p_c1) * r_10));
+    // ∂p_c0/∂p_f = R_bcᵀ R_wbᵀ; ∂p_c0/∂δθ_e = R_bcᵀ [p_b − p_bc]×.
+    let j_cb = jp * r_bc.transpose();
+    let h_feature = j_cb * r_wb.transpose();
     Some(StereoJacobian {
         predicted: Vector4::new(
             p_c0.x / p_c0.z,
@@ -79,11 +72,11 @@ pub fn stereo_jacobian(
             p_c1.x / p_c1.z,
             p_c1.y / p_c1.z,
         ),
-        h_theta: stack(&d_theta),
-        h_position: stack(&d_pos),
-        h_feature: stack(&(-d_pos)),
-        h_ext_theta: stack(&d_ext_theta),
-        h_ext_position: stack(&d_ext_pos),
+        h_theta: h_feature * skew(&d),
+        h_position: -h_feature,
+        h_feature,
+        h_ext_theta: j_cb * skew(&e),
+        h_ext_position: -j_cb,
     })
 }
 

@@ -104,6 +104,16 @@ struct Track {
     seen: bool,
 }
 
+/// Rotation and camera poses of one clone, computed once per update batch.
+#[derive(Debug, Clone, Copy)]
+struct CloneFrame {
+    r_wb: Matrix3<f64>,
+    r_c0w: Matrix3<f64>,
+    t_c0w: Vector3<f64>,
+    r_c1w: Matrix3<f64>,
+    t_c1w: Vector3<f64>,
+}
+
 /// Pre-allocated buffers of the update and the propagation.
 #[derive(Debug)]
 struct Workspace {
@@ -127,6 +137,7 @@ struct Workspace {
     scratch2: DMatrix<f64>,
     dx: Vec<f64>,
     views: Vec<CameraView>,
+    frames: Vec<CloneFrame>,
     candidates: Vec<usize>,
     removed: Vec<u64>,
     phi: DMatrix<f64>,
@@ -167,6 +178,7 @@ impl Workspace {
             scratch2: DMatrix::zeros(nb.max(cap), cap.max(rows)),
             dx: vec![0.0; cap],
             views: Vec::with_capacity(2 * nc),
+            frames: Vec::with_capacity(nc),
             candidates: Vec::new(),
             removed: Vec::with_capacity(4),
             phi: DMatrix::zeros(IMU_DIM, IMU_DIM),
@@ -1048,28 +1060,38 @@ impl Filter {
             .into_inner();
         let t_10 = self.cfg.t_cam1_cam0.translation.vector;
         let ext = self.imu_dim > IMU_DIM;
+        // Per-clone rotations and camera poses, once per batch.
+        self.ws.frames.clear();
+        for c in &self.clones {
+            let r_wb = c.orientation.to_rotation_matrix().into_inner();
+            let r_c0w: Matrix3<f64> = (r_wb * r_bc).transpose();
+            let t_c0w = -(r_c0w * (c.position + r_wb * self.p_bc));
+            self.ws.frames.push(CloneFrame {
+                r_wb,
+                r_c0w,
+                t_c0w,
+                r_c1w: r_10 * r_c0w,
+                t_c1w: r_10 * t_c0w + t_10,
+            });
+        }
         for &ti in cand {
             // Views for triangulation: cam0 and cam1 of every observation.
             self.ws.views.clear();
             let mut ok = true;
             for o in &self.tracks[ti].obs {
-                let Some(ci) = self.clone_index(o.clone) else {
+                let Ok(ci) = self.clones.binary_search_by_key(&o.clone, |c| c.id) else {
                     ok = false;
                     break;
                 };
-                let c = &self.clones[ci];
-                let r_wb = c.orientation.to_rotation_matrix().into_inner();
-                let r_c0w: Matrix3<f64> = (r_wb * r_bc).transpose();
-                let p_wc0 = c.position + r_wb * self.p_bc;
-                let t_c0w = -(r_c0w * p_wc0);
+                let fr = &self.ws.frames[ci];
                 self.ws.views.push(CameraView {
-                    r_cw: r_c0w,
-                    t_cw: t_c0w,
+                    r_cw: fr.r_c0w,
+                    t_cw: fr.t_c0w,
                     obs: Vector2::new(o.z[0], o.z[1]),
                 });
                 self.ws.views.push(CameraView {
-                    r_cw: r_10 * r_c0w,
-                    t_cw: r_10 * t_c0w + t_10,
+                    r_cw: fr.r_c1w,
+                    t_cw: fr.t_c1w,
                     obs: Vector2::new(o.z[2], o.z[3]),
                 });
             }
@@ -1105,11 +1127,12 @@ impl Filter {
                 };
                 let c = &self.clones[ci];
                 let Some(mut jac) = stereo_jacobian(
-                    &c.orientation,
+                    &ws.frames[ci].r_wb,
                     &c.position,
-                    &self.q_bc,
+                    &r_bc,
                     &self.p_bc,
-                    &self.cfg.t_cam1_cam0,
+                    &r_10,
+                    &t_10,
                     &pf,
                 ) else {
                     bad = true;

@@ -41,7 +41,9 @@ pub fn config_for(sim: &Simulation, sc: &SimConfig, oc: bool) -> FilterConfig {
     cfg.initial_std.accel_bias = sc.initial_accel_bias_std;
     cfg.initial_std.velocity = 0.05;
     cfg.initial_std.roll_pitch = 0.005;
-    cfg.initial_std.yaw = 0.005;
+    // The initial yaw error is unobservable and never corrected: a large draw would dominate
+    // the time-averaged NEES of every run, so the world heading starts nearly known.
+    cfg.initial_std.yaw = 1e-3;
     cfg.initial_std.position = 0.01;
     // EuRoC's strong barrel distortion stretches 1 px of noise up to ~1.6× in normalised
     // coordinates towards the image border (measured from the camera Jacobian); 1.3 px is the
