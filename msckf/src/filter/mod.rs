@@ -1395,3 +1395,115 @@ fn remove_block(p: &mut DMatrix<f64>, n: usize, start: usize, len: usize) {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::DVector;
+
+    /// A deterministic pseudo-random sequence for test matrices.
+    fn lcg(seed: &mut u64) -> f64 {
+        *seed = seed
+            .wrapping_mul(6_364_136_223_846_793_005)
+            .wrapping_add(1_442_695_040_888_963_407);
+        ((*seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+    }
+
+    /// The compressed normal-equation update equals the textbook EKF update
+    /// `K = P Hᵀ (H P Hᵀ + I)⁻¹`, `P⁺ = (I − K H) P`, on a random problem with more rows than
+    /// columns and a rank-deficient H (one clone unobserved).
+    #[test]
+    fn compressed_update_equals_dense_ekf_update() {
+        let mut cfg = FilterConfig::default();
+        cfg.max_clones = 6;
+        let mut f = Filter::new(cfg).expect("config");
+        f.initialize(0.0, ImuState::default()).expect("init");
+        for _ in 0..5 {
+            f.augment();
+        }
+        let n = f.dim;
+        let mc = n - IMU_DIM;
+        let mut seed = 7u64;
+        let l = DMatrix::from_fn(n, n, |_, _| lcg(&mut seed));
+        let p = &l * l.transpose() * 0.01 + DMatrix::identity(n, n) * 1e-3;
+        f.cov.view_mut((0, 0), (n, n)).copy_from(&p);
+        let rows = 3 * mc;
+        let mut h = DMatrix::zeros(rows, n);
+        for r in 0..rows {
+            // Leave the last clone (6 columns) unobserved.
+            for c in IMU_DIM..n - 6 {
+                h[(r, c)] = lcg(&mut seed) * 3.0;
+            }
+        }
+        let r = DVector::from_fn(rows, |_, _| lcg(&mut seed));
+        let hc = h.columns(IMU_DIM, mc).into_owned();
+        let a = hc.transpose() * &hc;
+        let b = hc.transpose() * &r;
+        f.ws.a.view_mut((0, 0), (mc, mc)).copy_from(&a);
+        f.ws.b[..mc].copy_from_slice(b.as_slice());
+        f.apply_update(mc).expect("finite update");
+        let s = &h * &p * h.transpose() + DMatrix::identity(rows, rows);
+        let k = &p * h.transpose() * s.try_inverse().expect("S invertible");
+        let dx = &k * &r;
+        let p_ref = (DMatrix::identity(n, n) - &k * &h) * &p;
+        let got = f.cov.view((0, 0), (n, n)).into_owned();
+        let err_p = (&got - &p_ref).abs().max();
+        let err_x = (DVector::from_column_slice(&f.ws.dx[..n]) - &dx)
+            .abs()
+            .max();
+        assert!(err_p < 1e-10, "covariance differs by {err_p:e}");
+        assert!(err_x < 1e-10, "correction differs by {err_x:e}");
+        assert!(
+            dx.norm() > 1e-3 && (&p - &p_ref).abs().max() > 1e-4,
+            "a real update"
+        );
+    }
+
+    /// The Householder projection annihilates H_f and keeps an orthonormal row basis.
+    #[test]
+    fn nullspace_projection_is_orthogonal_to_the_feature_jacobian() {
+        let rows = 12;
+        let cols = 7;
+        let mut seed = 3u64;
+        let hf0 = DMatrix::from_fn(rows, 3, |_, _| lcg(&mut seed));
+        let hx0 = DMatrix::from_fn(rows, cols, |_, _| lcg(&mut seed));
+        let r0: Vec<f64> = (0..rows).map(|_| lcg(&mut seed)).collect();
+        // Projecting [H_x | H_f | r] together: the H_f block must vanish.
+        let mut hx = DMatrix::zeros(rows, cols + 3);
+        hx.columns_mut(0, cols).copy_from(&hx0);
+        hx.columns_mut(cols, 3).copy_from(&hf0);
+        let mut hf = hf0.clone();
+        let mut r = r0.clone();
+        let out = linalg::nullspace_project(&mut hf, &mut hx, &mut r, rows, cols + 3);
+        assert_eq!(out, rows - 3);
+        let projected_hf = hx.view((0, cols), (out, 3));
+        assert!(projected_hf.abs().max() < 1e-14);
+        // Gram matrices agree on the complement: ‖A_fᵀ y‖ = ‖(I − Π_f) y‖ for y = r.
+        let rv = DVector::from_column_slice(&r0);
+        let proj = &hf0 * (hf0.transpose() * &hf0).try_inverse().expect("rank 3") * hf0.transpose();
+        let resid = (&rv - &proj * &rv).norm();
+        let got = DVector::from_column_slice(&r[..out]).norm();
+        assert!((resid - got).abs() < 1e-13, "{resid} vs {got}");
+    }
+
+    #[test]
+    fn blocked_cholesky_and_right_solve_match_nalgebra() {
+        let m = 70; // spans three blocks
+        let mut seed = 11u64;
+        let l0 = DMatrix::from_fn(m, m, |_, _| lcg(&mut seed));
+        let a = &l0 * l0.transpose() + DMatrix::identity(m, m);
+        let mut buf = a.clone();
+        let mut t1 = DMatrix::zeros(m, linalg::NB);
+        let mut t2 = DMatrix::zeros(linalg::NB.max(m), m);
+        let rank = linalg::cholesky_lower(&mut buf, m, 0.0, &mut t1, &mut t2);
+        assert_eq!(rank, m);
+        let reference = a.clone().cholesky().expect("SPD").l();
+        let got = buf.lower_triangle();
+        assert!((&got - &reference).abs().max() < 1e-10);
+        let n = 9;
+        let w0 = DMatrix::from_fn(n, m, |_, _| lcg(&mut seed));
+        let mut w = w0.clone();
+        linalg::right_solve_lower_transpose(&mut w, n, &buf, m, &mut t2);
+        assert!((&w * reference.transpose() - &w0).abs().max() < 1e-10);
+    }
+}
