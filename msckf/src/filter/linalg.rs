@@ -163,6 +163,7 @@ pub(crate) fn right_solve_lower_transpose(
 /// `rows − 3` rows of `hx`/`r` hold `A_fᵀ H_x` and `A_fᵀ r` with `A_fᵀ H_f = 0`.
 ///
 /// Returns `rows − 3` (0 when `rows ≤ 3`).
+#[cfg(test)]
 pub(crate) fn nullspace_project(
     hf: &mut DMatrix<f64>,
     hx: &mut DMatrix<f64>,
@@ -173,6 +174,29 @@ pub(crate) fn nullspace_project(
     if rows <= 3 {
         return 0;
     }
+    householder_left(hf, hx, r, rows, cols);
+    let ldx = hx.nrows();
+    let x = hx.as_mut_slice();
+    for c in 0..cols {
+        x.copy_within(c * ldx + 3..c * ldx + rows, c * ldx);
+    }
+    r.copy_within(3..rows, 0);
+    rows - 3
+}
+
+/// Householder QR of the leading `rows × 3` block of `hf` (`rows > 3`), applying `Qᵀ` to the
+/// leading `rows × cols` block of `hx` and to `r` in place: afterwards rows `0..3` hold
+/// `Q₁ᵀ H_x`, `Q₁ᵀ r` (the part along `H_f`) and rows `3..rows` the left-nullspace projection
+/// `A_fᵀ H_x`, `A_fᵀ r` (eq. 22). The reflectors stay in `hf` (column `k`, rows `k..rows`); the
+/// returned `β_k` define `H_k = I − β_k v_k v_kᵀ` (0 for a skipped, zero column).
+pub(crate) fn householder_left(
+    hf: &mut DMatrix<f64>,
+    hx: &mut DMatrix<f64>,
+    r: &mut [f64],
+    rows: usize,
+    cols: usize,
+) -> [f64; 3] {
+    let mut betas = [0.0; 3];
     let ldf = hf.nrows();
     let ldx = hx.nrows();
     let f = hf.as_mut_slice();
@@ -189,9 +213,11 @@ pub(crate) fn nullspace_project(
         f[k + k * ldf] = x0 - alpha;
         let vtv = 2.0 * (norm2 - alpha * x0);
         if vtv <= 0.0 {
+            f[k + k * ldf] = x0;
             continue;
         }
         let beta = 2.0 / vtv;
+        betas[k] = beta;
         let (vcol, rest) = f.split_at_mut((k + 1) * ldf);
         let v = &vcol[k * ldf + k..k * ldf + rows];
         for c in 0..(2 - k) {
@@ -218,10 +244,52 @@ pub(crate) fn nullspace_project(
             *y -= s * a;
         }
     }
-    let out = rows - 3;
-    for c in 0..cols {
-        x.copy_within(c * ldx + 3..c * ldx + rows, c * ldx);
+    betas
+}
+
+/// `S ← Qᵀ S Q` for the leading `rows × rows` block of `s`, with the reflectors left in `hf` by
+/// [`householder_left`].
+pub(crate) fn reflect_two_sided(
+    hf: &DMatrix<f64>,
+    betas: &[f64; 3],
+    s: &mut DMatrix<f64>,
+    rows: usize,
+) {
+    let ldf = hf.nrows();
+    let f = hf.as_slice();
+    let ld = s.nrows();
+    let m = s.as_mut_slice();
+    for (k, &beta) in betas.iter().enumerate() {
+        if beta == 0.0 {
+            continue;
+        }
+        let v = &f[k * ldf + k..k * ldf + rows];
+        // Left: every column c, rows k..rows.
+        for c in 0..rows {
+            let col = &mut m[c * ld + k..c * ld + rows];
+            let d: f64 = v.iter().zip(col.iter()).map(|(a, b)| a * b).sum::<f64>() * beta;
+            for (y, a) in col.iter_mut().zip(v) {
+                *y -= d * a;
+            }
+        }
     }
-    r.copy_within(3..rows, 0);
-    out
+    // S symmetric: Qᵀ S Q = Qᵀ (Qᵀ S)ᵀ, so transpose and apply the left reflections again.
+    for c in 0..rows {
+        for r in c + 1..rows {
+            m.swap(r + c * ld, c + r * ld);
+        }
+    }
+    for (k, &beta) in betas.iter().enumerate() {
+        if beta == 0.0 {
+            continue;
+        }
+        let v = &f[k * ldf + k..k * ldf + rows];
+        for c in 0..rows {
+            let col = &mut m[c * ld + k..c * ld + rows];
+            let d: f64 = v.iter().zip(col.iter()).map(|(a, b)| a * b).sum::<f64>() * beta;
+            for (y, a) in col.iter_mut().zip(v) {
+                *y -= d * a;
+            }
+        }
+    }
 }

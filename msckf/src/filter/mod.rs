@@ -50,7 +50,10 @@ pub use state::{CloneState, ImuState};
 use crate::error::FilterError;
 use crate::imu::ImuSample;
 use crate::observation::FeatureFrame;
-use linalg::{cholesky_lower, forward_substitute, nullspace_project, right_solve_lower_transpose};
+use linalg::{
+    cholesky_lower, forward_substitute, householder_left, reflect_two_sided,
+    right_solve_lower_transpose,
+};
 use measurement::{constrain_measurement, stereo_jacobian};
 use nalgebra::{
     DMatrix, DMatrixView, Isometry3, Matrix3, SMatrix, Translation3, UnitQuaternion, Vector2,
@@ -121,10 +124,10 @@ struct Workspace {
     hf: DMatrix<f64>,
     r: Vec<f64>,
     rr: Vec<f64>,
+    bl: Vec<f64>,
     cols: Vec<usize>,
     psub: DMatrix<f64>,
     t_rk: DMatrix<f64>,
-    t_kr: DMatrix<f64>,
     t_kk: DMatrix<f64>,
     s: DMatrix<f64>,
     a: DMatrix<f64>,
@@ -162,10 +165,10 @@ impl Workspace {
             hf: DMatrix::zeros(rows, 3),
             r: vec![0.0; rows],
             rr: vec![0.0; rows],
+            bl: vec![0.0; k],
             cols: Vec::with_capacity(k),
             psub: DMatrix::zeros(k, k),
             t_rk: DMatrix::zeros(rows, k),
-            t_kr: DMatrix::zeros(k, rows),
             t_kk: DMatrix::zeros(k, k),
             s: DMatrix::zeros(rows, rows),
             a: DMatrix::zeros(mc, mc),
@@ -1169,11 +1172,22 @@ impl Filter {
                     ws.cols.push(EXT_THETA + a);
                 }
             }
-            let pr = nullspace_project(&mut ws.hf, &mut ws.hx, &mut ws.r, rows, k);
-            if pr == 0 {
+            if rows <= 3 {
                 continue;
             }
-            // Gate: γ = rᵀ (H P Hᵀ + I)⁻¹ r with the involved block of P.
+            let pr = rows - 3;
+            // Block sparsity of H: the rows of observation j touch the 6 columns of its clone
+            // (and the 6 extrinsic columns).
+            let ext_c0 = CLONE_DIM * m_obs;
+            let n_rc = if ext { 12 } else { 6 };
+            let row_cols = |row: usize| -> [usize; 12] {
+                let j = row / 4;
+                let mut c = [0usize; 12];
+                for (a, slot) in c.iter_mut().enumerate() {
+                    *slot = if a < 6 { 6 * j + a } else { ext_c0 + a - 6 };
+                }
+                c
+            };
             {
                 let ld = self.cov.nrows();
                 let lds = ws.psub.nrows();
@@ -1185,24 +1199,81 @@ impl Filter {
                     }
                 }
             }
-            transpose_into(&ws.hx, pr, k, &mut ws.t_kr);
-            ws.t_rk.view_mut((0, 0), (pr, k)).gemm(
-                1.0,
-                &ws.hx.view((0, 0), (pr, k)),
-                &ws.psub.view((0, 0), (k, k)),
-                0.0,
-            );
-            ws.s.view_mut((0, 0), (pr, pr)).gemm(
-                1.0,
-                &ws.t_rk.view((0, 0), (pr, k)),
-                &ws.t_kr.view((0, 0), (k, pr)),
-                0.0,
-            );
-            for i in 0..pr {
-                ws.s[(i, i)] += 1.0;
+            {
+                // HᵀH and Hᵀr of the unprojected rows, and H P Hᵀ, exploiting the sparsity.
+                let ldh = ws.hx.nrows();
+                let hs = ws.hx.as_slice();
+                let ldk = ws.t_kk.nrows();
+                let tk = ws.t_kk.as_mut_slice();
+                for c in 0..k {
+                    tk[c * ldk..c * ldk + k].fill(0.0);
+                }
+                for row in 0..rows {
+                    let rc = row_cols(row);
+                    for &a in &rc[..n_rc] {
+                        let ha = hs[row + a * ldh];
+                        for &b in &rc[..n_rc] {
+                            tk[a + b * ldk] += ha * hs[row + b * ldh];
+                        }
+                    }
+                }
+                for a in 0..k {
+                    ws.bl[a] = (0..rows).map(|row| hs[row + a * ldh] * ws.r[row]).sum();
+                }
+                let ldp = ws.psub.nrows();
+                let ps = ws.psub.as_slice();
+                let ldt = ws.t_rk.nrows();
+                let t = ws.t_rk.as_mut_slice();
+                for row in 0..rows {
+                    let rc = row_cols(row);
+                    let mut hr = [0.0; 12];
+                    for (h, &a) in hr.iter_mut().zip(&rc[..n_rc]) {
+                        *h = hs[row + a * ldh];
+                    }
+                    for c in 0..k {
+                        let pc = &ps[c * ldp..c * ldp + k];
+                        let mut acc = 0.0;
+                        for (h, &a) in hr.iter().zip(&rc[..n_rc]) {
+                            acc += h * pc[a];
+                        }
+                        t[row + c * ldt] = acc;
+                    }
+                }
+                let lds = ws.s.nrows();
+                let sm = ws.s.as_mut_slice();
+                for r2 in 0..rows {
+                    let rc = row_cols(r2);
+                    let col = &mut sm[r2 * lds..r2 * lds + rows];
+                    col.fill(0.0);
+                    for &b in &rc[..n_rc] {
+                        let h = hs[r2 + b * ldh];
+                        if h == 0.0 {
+                            continue;
+                        }
+                        for (y, x) in col.iter_mut().zip(&t[b * ldt..b * ldt + rows]) {
+                            *y += x * h;
+                        }
+                    }
+                }
             }
+            // Left-nullspace projection (eq. 22): Qᵀ applied to H and r, and to both sides of
+            // H P Hᵀ; rows 3.. are the projection, rows 0..3 its complement along H_f.
+            let betas = householder_left(&mut ws.hf, &mut ws.hx, &mut ws.r, rows, k);
+            reflect_two_sided(&ws.hf, &betas, &mut ws.s, rows);
+            {
+                // S_p = A_fᵀ H P Hᵀ A_f + I, moved to the top-left corner.
+                let lds = ws.s.nrows();
+                let sm = ws.s.as_mut_slice();
+                for c in 0..pr {
+                    for r1 in 0..pr {
+                        sm[r1 + c * lds] = sm[r1 + 3 + (c + 3) * lds];
+                    }
+                    sm[c + c * lds] += 1.0;
+                }
+            }
+            // Gate: γ = r_pᵀ S_p⁻¹ r_p against the χ² quantile with pr dof.
             cholesky_lower(&mut ws.s, pr, 0.0, &mut ws.scratch1, &mut ws.scratch2);
-            ws.rr[..pr].copy_from_slice(&ws.r[..pr]);
+            ws.rr[..pr].copy_from_slice(&ws.r[3..rows]);
             forward_substitute(&ws.s, pr, &mut ws.rr[..pr]);
             let gamma: f64 = ws.rr[..pr].iter().map(|x| x * x).sum();
             let limit = self.chi2_table.get(pr).copied().unwrap_or(f64::INFINITY);
@@ -1210,13 +1281,8 @@ impl Filter {
                 st.gated += 1;
                 continue;
             }
-            // Accumulate the normal equations A += HᵀH, b += Hᵀr (columns offset by IMU_DIM).
-            ws.t_kk.view_mut((0, 0), (k, k)).gemm(
-                1.0,
-                &ws.t_kr.view((0, 0), (k, pr)),
-                &ws.hx.view((0, 0), (pr, k)),
-                0.0,
-            );
+            // Accumulate the normal equations of the projected rows (columns offset by
+            // IMU_DIM): A_fᵀ-projected HᵀH = HᵀH − (Q₁ᵀH)ᵀ(Q₁ᵀH), and likewise Hᵀr.
             {
                 let ldh = ws.hx.nrows();
                 let hs = ws.hx.as_slice();
@@ -1225,14 +1291,13 @@ impl Filter {
                 let tk = ws.t_kk.as_slice();
                 let asl = ws.a.as_mut_slice();
                 for (b, &gb) in ws.cols.iter().enumerate() {
-                    let hb: f64 = hs[b * ldh..b * ldh + pr]
-                        .iter()
-                        .zip(&ws.r[..pr])
-                        .map(|(h, r)| h * r)
-                        .sum();
+                    let t3b = [hs[b * ldh], hs[1 + b * ldh], hs[2 + b * ldh]];
+                    let hb = ws.bl[b] - (t3b[0] * ws.r[0] + t3b[1] * ws.r[1] + t3b[2] * ws.r[2]);
                     ws.b[gb - IMU_DIM] += hb;
                     for (a, &ga) in ws.cols.iter().enumerate() {
-                        asl[ga - IMU_DIM + (gb - IMU_DIM) * lda] += tk[a + b * ldk];
+                        let t3a = [hs[a * ldh], hs[1 + a * ldh], hs[2 + a * ldh]];
+                        asl[ga - IMU_DIM + (gb - IMU_DIM) * lda] +=
+                            tk[a + b * ldk] - (t3a[0] * t3b[0] + t3a[1] * t3b[1] + t3a[2] * t3b[2]);
                     }
                 }
             }
