@@ -190,6 +190,9 @@ pub struct Simulation {
     pub initial_state: ImuState,
     /// The trajectory.
     pub trajectory: BSplineTrajectory,
+    /// Landmark index of every feature id (ids are `0, 1, 2, …` in order of first sight; a
+    /// landmark gets a new id each time its track restarts).
+    pub landmark_of_feature: Vec<usize>,
 }
 
 /// EuRoC cam0 and cam1 (VI-Sensor MT9M034), built in so the default simulation needs no files.
@@ -420,7 +423,8 @@ impl Simulation {
                 tracked: false,
             })
             .collect();
-        let mut next_id = landmarks.len() as u64;
+        let mut next_id = 0u64;
+        let mut landmark_of_feature = Vec::new();
         let cam_dt = 1.0 / cfg.camera_rate;
         let n_frames = ((t_end - t0) / cam_dt).floor() as usize;
         let mut frames = Vec::with_capacity(n_frames);
@@ -491,6 +495,7 @@ impl Simulation {
                 if !tr.tracked || lost {
                     tr.id = next_id;
                     next_id += 1;
+                    landmark_of_feature.push(*i);
                     tr.age = 0;
                 }
                 tr.tracked = true;
@@ -525,6 +530,7 @@ impl Simulation {
             },
             truth,
             trajectory,
+            landmark_of_feature,
         })
     }
 

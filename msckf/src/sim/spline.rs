@@ -102,7 +102,8 @@ impl BSplineTrajectory {
 
     /// A spline whose control points are the poses of a TUM trajectory (`t x y z qx qy qz qw`
     /// per line, `#` comments), resampled by linear interpolation (slerp for rotations) onto a
-    /// uniform grid of the median sample spacing.
+    /// uniform grid of the median sample spacing. The spline is defined from the second to the
+    /// second-to-last resampled time.
     ///
     /// # Errors
     /// [`SimError::BadTum`] for unparsable lines, fewer than 4 poses or non-increasing times.
@@ -181,7 +182,9 @@ impl BSplineTrajectory {
             }
             angles.push(e);
         }
-        Self::new(t0, dt, positions, angles, UnitQuaternion::identity())
+        // The spline value at the start of segment i is (P_i + 4 P_{i+1} + P_{i+2}) / 6, centred
+        // on P_{i+1}: start one sample late so that control point k sits at time t0 + k dt.
+        Self::new(t0 + dt, dt, positions, angles, UnitQuaternion::identity())
     }
 
     /// Time range `[start, end]` where the spline is defined, s.
