@@ -13,6 +13,9 @@ use msckf::sim::{SimConfig, Simulation};
 
 const RUNS: usize = 20;
 
+/// One seed's runs: OC on, and OC off when compared.
+type Pair = (common::RunResult, Option<common::RunResult>);
+
 fn sim_config(seed: u64) -> SimConfig {
     SimConfig {
         seed,
@@ -58,27 +61,25 @@ fn run_all(compare: bool) -> (Averages, Option<Averages>) {
             .flat_map(|h| h.join().expect("run thread"))
             .collect()
     });
-    let avg =
-        |pick: &dyn Fn(&(common::RunResult, Option<common::RunResult>)) -> &common::RunResult,
-         field: &dyn Fn(&common::RunResult) -> &Vec<f64>| {
-            let k = field(pick(&results[0])).len();
-            // ANEES at each frame (mean over runs), then its mean over the frames.
-            (0..k)
-                .map(|i| results.iter().map(|r| field(pick(r))[i]).sum::<f64>() / RUNS as f64)
-                .sum::<f64>()
-                / k as f64
-        };
-    let summarize =
-        |pick: &dyn Fn(&(common::RunResult, Option<common::RunResult>)) -> &common::RunResult| {
-            let used: usize = results.iter().map(|r| pick(r).used).sum();
-            let gated: usize = results.iter().map(|r| pick(r).gated).sum();
-            Averages {
-                position: avg(pick, &|r| &r.nees_position),
-                orientation: avg(pick, &|r| &r.nees_orientation),
-                yaw: avg(pick, &|r| &r.nees_yaw),
-                gated_fraction: gated as f64 / (used + gated) as f64,
-            }
-        };
+    let avg = |pick: &dyn Fn(&Pair) -> &common::RunResult,
+               field: &dyn Fn(&common::RunResult) -> &Vec<f64>| {
+        let k = field(pick(&results[0])).len();
+        // ANEES at each frame (mean over runs), then its mean over the frames.
+        (0..k)
+            .map(|i| results.iter().map(|r| field(pick(r))[i]).sum::<f64>() / RUNS as f64)
+            .sum::<f64>()
+            / k as f64
+    };
+    let summarize = |pick: &dyn Fn(&Pair) -> &common::RunResult| {
+        let used: usize = results.iter().map(|r| pick(r).used).sum();
+        let gated: usize = results.iter().map(|r| pick(r).gated).sum();
+        Averages {
+            position: avg(pick, &|r| &r.nees_position),
+            orientation: avg(pick, &|r| &r.nees_orientation),
+            yaw: avg(pick, &|r| &r.nees_yaw),
+            gated_fraction: gated as f64 / (used + gated) as f64,
+        }
+    };
     let on = summarize(&|r| &r.0);
     let off = compare.then(|| summarize(&|r| r.1.as_ref().expect("compared run")));
     (on, off)

@@ -224,8 +224,10 @@ fn gaps_and_empty_frames_propagate_on_the_imu_alone() {
 
 #[test]
 fn online_reset_when_position_uncertainty_exceeds_the_bound() {
-    let mut cfg = FilterConfig::default();
-    cfg.position_std_threshold = 0.05;
+    let cfg = FilterConfig {
+        position_std_threshold: 0.05,
+        ..FilterConfig::default()
+    };
     let mut f = Filter::new(cfg).expect("config");
     f.initialize(0.0, ImuState::default()).expect("init");
     let mut reset = false;
@@ -312,10 +314,12 @@ proptest! {
         frame_bad in proptest::collection::vec(corruption(), 20),
     ) {
         let sim = short_sim();
-        let mut cfg = FilterConfig::default();
-        cfg.t_body_cam0 = sim.t_body_cam0;
-        cfg.t_cam1_cam0 = sim.t_cam1_cam0;
-        cfg.max_clones = 6;
+        let cfg = FilterConfig {
+            t_body_cam0: sim.t_body_cam0,
+            t_cam1_cam0: sim.t_cam1_cam0,
+            max_clones: 6,
+            ..FilterConfig::default()
+        };
         let mut f = Filter::new(cfg).expect("config");
         f.initialize(sim.start_time, sim.initial_state).expect("init");
         let mut imu = sim.imu.iter().enumerate().peekable();

@@ -34,7 +34,7 @@ pub(crate) fn cholesky_lower(
                     let v = s[j + p * ld];
                     d -= v * v;
                 }
-                if !(d > tol) {
+                if d.is_nan() || d <= tol {
                     for i in j..m {
                         s[i + j * ld] = 0.0;
                     }

@@ -409,7 +409,7 @@ impl Filter {
             });
         };
         for w in samples.windows(2) {
-            if !(w[1].timestamp > w[0].timestamp) {
+            if w[1].timestamp.is_nan() || w[1].timestamp <= w[0].timestamp {
                 return Err(FilterError::ImuOutOfOrder {
                     previous: w[0].timestamp,
                     got: w[1].timestamp,
@@ -488,15 +488,15 @@ impl Filter {
         if !sample.is_finite() {
             return Err(FilterError::NonFinite { what: "IMU sample" });
         }
-        if let Some(prev) = self.last_imu_time {
-            if !(sample.timestamp > prev) {
-                return Err(FilterError::ImuOutOfOrder {
-                    previous: prev,
-                    got: sample.timestamp,
-                });
-            }
+        if let Some(prev) = self.last_imu_time
+            && sample.timestamp <= prev
+        {
+            return Err(FilterError::ImuOutOfOrder {
+                previous: prev,
+                got: sample.timestamp,
+            });
         }
-        if self.initialized && !(sample.timestamp >= self.time) {
+        if self.initialized && sample.timestamp < self.time {
             return Err(FilterError::ImuOutOfOrder {
                 previous: self.time,
                 got: sample.timestamp,
@@ -735,7 +735,7 @@ impl Filter {
         end: (Vector3<f64>, Vector3<f64>),
     ) {
         let total = t_end - self.time;
-        if !(total > 0.0) {
+        if total.is_nan() || total <= 0.0 {
             return;
         }
         let steps = (total / self.cfg.max_propagation_step)
@@ -1277,7 +1277,7 @@ impl Filter {
             forward_substitute(&ws.s, pr, &mut ws.rr[..pr]);
             let gamma: f64 = ws.rr[..pr].iter().map(|x| x * x).sum();
             let limit = self.chi2_table.get(pr).copied().unwrap_or(f64::INFINITY);
-            if !(gamma <= limit) {
+            if gamma.is_nan() || gamma > limit {
                 st.gated += 1;
                 continue;
             }
@@ -1479,8 +1479,10 @@ mod tests {
     /// columns and a rank-deficient H (one clone unobserved).
     #[test]
     fn compressed_update_equals_dense_ekf_update() {
-        let mut cfg = FilterConfig::default();
-        cfg.max_clones = 6;
+        let cfg = FilterConfig {
+            max_clones: 6,
+            ..FilterConfig::default()
+        };
         let mut f = Filter::new(cfg).expect("config");
         f.initialize(0.0, ImuState::default()).expect("init");
         for _ in 0..5 {

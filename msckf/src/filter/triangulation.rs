@@ -53,7 +53,7 @@ pub fn inverse_depth_projection(
     x: &Vector3<f64>,
 ) -> Option<(Vector2<f64>, Matrix2x3<f64>)> {
     let h = r_ia * Vector3::new(x.x, x.y, 1.0) + t_ia * x.z;
-    if !(h.z > 0.0) {
+    if h.z.is_nan() || h.z <= 0.0 {
         return None;
     }
     let iz = 1.0 / h.z;
@@ -80,7 +80,7 @@ fn residual_and_jacobian(rel: &Rel, x: &[f64; 3]) -> Option<([f64; 2], [[f64; 3]
         m[1] * x[0] + m[4] * x[1] + m[7] + m[10] * x[2],
         m[2] * x[0] + m[5] * x[1] + m[8] + m[11] * x[2],
     ];
-    if !(h[2] > 0.0) {
+    if h[2].is_nan() || h[2] <= 0.0 {
         return None;
     }
     let iz = 1.0 / h[2];
@@ -210,7 +210,7 @@ impl Triangulator {
         if !x.iter().all(|v| v.is_finite()) {
             return Err(TriangulationFailure::Degenerate);
         }
-        if !(x.z > 0.0) {
+        if x.z.is_nan() || x.z <= 0.0 {
             return Err(TriangulationFailure::BadDepth);
         }
         let depth = 1.0 / x.z;

@@ -444,7 +444,7 @@ impl Simulation {
                     continue;
                 }
                 let p1 = t_cam1_cam0 * p0;
-                if !(p1.z > 0.2) {
+                if p1.z <= 0.2 {
                     continue;
                 }
                 let (Ok(px0), Ok(px1)) = (cam0.project(&p0.coords), cam1.project(&p1.coords))

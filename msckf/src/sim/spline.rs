@@ -132,13 +132,13 @@ impl BSplineTrajectory {
                     reason: "zero quaternion".into(),
                 });
             }
-            if let Some(last) = poses.last() {
-                if !(vals[0] > last.0) {
-                    return Err(SimError::BadTum {
-                        line: i + 1,
-                        reason: "timestamps must increase".into(),
-                    });
-                }
+            if let Some(last) = poses.last()
+                && vals[0] <= last.0
+            {
+                return Err(SimError::BadTum {
+                    line: i + 1,
+                    reason: "timestamps must increase".into(),
+                });
             }
             poses.push((
                 vals[0],

@@ -1,7 +1,7 @@
 //! Shared helpers of the filter tests: run the filter on a simulation and collect errors.
 #![allow(dead_code)]
 
-use msckf::filter::{Filter, FilterConfig, ImuState};
+use msckf::filter::{Filter, FilterConfig, ImuState, InitialStd};
 use msckf::sim::{Gaussian, SimConfig, Simulation};
 use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 
@@ -32,24 +32,29 @@ fn nees3(e: &Vector3<f64>, p: &Matrix3<f64>) -> f64 {
 
 /// The filter configuration matching a simulation (extrinsics, initial uncertainty).
 pub fn config_for(sim: &Simulation, sc: &SimConfig, oc: bool) -> FilterConfig {
-    let mut cfg = FilterConfig::default();
-    cfg.t_body_cam0 = sim.t_body_cam0;
-    cfg.t_cam1_cam0 = sim.t_cam1_cam0;
-    cfg.observability_constraint = oc;
-    cfg.noise = sc.noise;
-    cfg.initial_std.gyro_bias = sc.initial_gyro_bias_std;
-    cfg.initial_std.accel_bias = sc.initial_accel_bias_std;
-    cfg.initial_std.velocity = 0.05;
-    cfg.initial_std.roll_pitch = 0.005;
-    // The initial yaw error is unobservable and never corrected: a large draw would dominate
-    // the time-averaged NEES of every run, so the world heading starts nearly known.
-    cfg.initial_std.yaw = 1e-3;
-    cfg.initial_std.position = 0.01;
-    // EuRoC's strong barrel distortion stretches 1 px of noise up to ~1.6× in normalised
-    // coordinates towards the image border (measured from the camera Jacobian); 1.3 px is the
-    // RMS over the image.
-    cfg.observation_sigma = 1.3 * sc.pixel_sigma / 458.0;
-    cfg
+    FilterConfig {
+        t_body_cam0: sim.t_body_cam0,
+        t_cam1_cam0: sim.t_cam1_cam0,
+        observability_constraint: oc,
+        noise: sc.noise,
+        initial_std: InitialStd {
+            gyro_bias: sc.initial_gyro_bias_std,
+            accel_bias: sc.initial_accel_bias_std,
+            velocity: 0.05,
+            roll_pitch: 0.005,
+            // The initial yaw error is unobservable and never corrected: a large draw would
+            // dominate the time-averaged NEES of every run, so the world heading starts
+            // nearly known.
+            yaw: 1e-3,
+            position: 0.01,
+            ..InitialStd::default()
+        },
+        // EuRoC's strong barrel distortion stretches 1 px of noise up to ~1.6× in normalised
+        // coordinates towards the image border (measured from the camera Jacobian); 1.3 px is
+        // about the RMS over the image.
+        observation_sigma: 1.3 * sc.pixel_sigma / 458.0,
+        ..FilterConfig::default()
+    }
 }
 
 /// The initial state drawn from the filter's initial distribution around the truth.
