@@ -1,12 +1,66 @@
-//! Dense kernels on pre-allocated buffers: blocked Cholesky, triangular solves and the
-//! Householder left-nullspace projection. Large products go through nalgebra's `gemm` (which
-//! uses `matrixmultiply` for dynamic sizes); element loops work on the column-major slices.
-//! Nothing here allocates.
+//! Dense kernels on pre-allocated buffers: matrix product, blocked Cholesky, triangular solves
+//! and the Householder left-nullspace projection, on the column-major slices of `DMatrix`
+//! buffers. Nothing here allocates (nalgebra's dynamic `gemm` would: `matrixmultiply` allocates
+//! its packing buffers on every call).
 
 use nalgebra::DMatrix;
 
 /// Block size of the blocked kernels.
 pub(crate) const NB: usize = 32;
+
+/// A read-only column-major operand: the slice starts at its (0, 0) element.
+#[derive(Clone, Copy)]
+pub(crate) struct Mat<'a> {
+    s: &'a [f64],
+    ld: usize,
+}
+
+/// The operand starting at `(r, c)` of `m`.
+pub(crate) fn at(m: &DMatrix<f64>, r: usize, c: usize) -> Mat<'_> {
+    let ld = m.nrows();
+    Mat {
+        s: &m.as_slice()[r + c * ld..],
+        ld,
+    }
+}
+
+/// The mutable slice starting at `(r, c)` of `m` and its leading dimension.
+pub(crate) fn at_mut(m: &mut DMatrix<f64>, r: usize, c: usize) -> (&mut [f64], usize) {
+    let ld = m.nrows();
+    (&mut m.as_mut_slice()[r + c * ld..], ld)
+}
+
+/// `C ← α A B + β C` with `A` of `rows × inner`, `B` of `inner × cols` (column-major, the
+/// inner loop is a contiguous axpy that the compiler vectorises).
+pub(crate) fn gemm(
+    alpha: f64,
+    a: Mat<'_>,
+    b: Mat<'_>,
+    beta: f64,
+    (c, ldc): (&mut [f64], usize),
+    (rows, cols, inner): (usize, usize, usize),
+) {
+    for j in 0..cols {
+        let cj = &mut c[j * ldc..j * ldc + rows];
+        if beta == 0.0 {
+            cj.fill(0.0);
+        } else if beta != 1.0 {
+            for x in cj.iter_mut() {
+                *x *= beta;
+            }
+        }
+        for p in 0..inner {
+            let f = alpha * b.s[p + j * b.ld];
+            if f == 0.0 {
+                continue;
+            }
+            let ap = &a.s[p * a.ld..p * a.ld + rows];
+            for (x, y) in cj.iter_mut().zip(ap) {
+                *x += f * y;
+            }
+        }
+    }
+}
 
 /// In-place lower Cholesky `A = L Lᵀ` of the leading `m × m` block of `a` (lower triangle read
 /// and written; the strict upper triangle is left untouched).
@@ -74,9 +128,14 @@ pub(crate) fn cholesky_lower(
                     }
                 }
             }
-            let l21 = t1.view((0, 0), (r, kb));
-            let l21t = t2.view((0, 0), (kb, r));
-            a.view_mut((r0, r0), (r, r)).gemm(-1.0, &l21, &l21t, 1.0);
+            gemm(
+                -1.0,
+                at(t1, 0, 0),
+                at(t2, 0, 0),
+                1.0,
+                at_mut(a, r0, r0),
+                (r, r, kb),
+            );
         }
         k0 += kb;
     }
@@ -127,9 +186,9 @@ pub(crate) fn right_solve_lower_transpose(
                     st[p + c * ldt] = sl[k0 + c + p * ldl];
                 }
             }
-            let (done, mut rest) = w.columns_range_pair_mut(0..k0, k0..k0 + kb);
-            let lt = t.view((0, 0), (k0, kb));
-            rest.rows_mut(0, n).gemm(-1.0, &done.rows(0, n), &lt, 1.0);
+            let (done, rest) = w.as_mut_slice().split_at_mut(k0 * ldw);
+            let v = Mat { s: done, ld: ldw };
+            gemm(-1.0, v, at(t, 0, 0), 1.0, (rest, ldw), (n, kb, k0));
         }
         let sw = w.as_mut_slice();
         for j in k0..k0 + kb {

@@ -51,7 +51,7 @@ use crate::error::FilterError;
 use crate::imu::ImuSample;
 use crate::observation::FeatureFrame;
 use linalg::{
-    cholesky_lower, forward_substitute, householder_left, reflect_two_sided,
+    at, at_mut, cholesky_lower, forward_substitute, gemm, householder_left, reflect_two_sided,
     right_solve_lower_transpose,
 };
 use measurement::{constrain_measurement, stereo_jacobian};
@@ -153,7 +153,7 @@ struct Workspace {
 }
 
 impl Workspace {
-    fn new(max_clones: usize, imu_dim: usize) -> Self {
+    fn new(max_clones: usize, imu_dim: usize, max_features: usize) -> Self {
         let nc = max_clones + 1;
         let rows = 4 * nc;
         let k = CLONE_DIM * nc + 6;
@@ -182,7 +182,7 @@ impl Workspace {
             dx: vec![0.0; cap],
             views: Vec::with_capacity(2 * nc),
             frames: Vec::with_capacity(nc),
-            candidates: Vec::new(),
+            candidates: Vec::with_capacity(max_features),
             removed: Vec::with_capacity(4),
             phi: DMatrix::zeros(IMU_DIM, IMU_DIM),
             phi_t: DMatrix::zeros(IMU_DIM, IMU_DIM),
@@ -282,7 +282,7 @@ impl Filter {
             frame_count: 0,
             last_frame_time: None,
             tracking_rate: 0.0,
-            ws: Workspace::new(cfg.max_clones, imu_dim),
+            ws: Workspace::new(cfg.max_clones, imu_dim, cfg.max_features),
             triangulator: Triangulator::new(cfg.triangulation, 2 * (cfg.max_clones + 1)),
             cfg,
         })
@@ -789,10 +789,32 @@ impl Filter {
             }
             // Φ_acc ← Φ Φ_acc; Q_acc ← Φ Q_acc Φᵀ + Q_d with Q_d = ½h (Φ D Φᵀ + D) (eq. 14,
             // the formula of `propagation::discrete_noise`, in gemm form).
-            ws.t15.gemm(1.0, &ws.phi, &ws.phi_acc, 0.0);
+            let d15 = (IMU_DIM, IMU_DIM, IMU_DIM);
+            gemm(
+                1.0,
+                at(&ws.phi, 0, 0),
+                at(&ws.phi_acc, 0, 0),
+                0.0,
+                at_mut(&mut ws.t15, 0, 0),
+                d15,
+            );
             ws.phi_acc.copy_from(&ws.t15);
-            ws.t15.gemm(1.0, &ws.phi, &ws.q_acc, 0.0);
-            ws.q_acc.gemm(1.0, &ws.t15, &ws.phi_t, 0.0);
+            gemm(
+                1.0,
+                at(&ws.phi, 0, 0),
+                at(&ws.q_acc, 0, 0),
+                0.0,
+                at_mut(&mut ws.t15, 0, 0),
+                d15,
+            );
+            gemm(
+                1.0,
+                at(&ws.t15, 0, 0),
+                at(&ws.phi_t, 0, 0),
+                0.0,
+                at_mut(&mut ws.q_acc, 0, 0),
+                d15,
+            );
             {
                 let d = self.noise_diag.as_slice();
                 let src = ws.phi.as_slice();
@@ -803,7 +825,14 @@ impl Filter {
                     }
                 }
             }
-            ws.q_acc.gemm(0.5 * h, &ws.t15, &ws.phi_t, 1.0);
+            gemm(
+                0.5 * h,
+                at(&ws.t15, 0, 0),
+                at(&ws.phi_t, 0, 0),
+                1.0,
+                at_mut(&mut ws.q_acc, 0, 0),
+                d15,
+            );
             for i in 0..IMU_DIM {
                 ws.q_acc[(i, i)] += 0.5 * h * self.noise_diag[i];
             }
@@ -827,24 +856,35 @@ impl Filter {
                 ws.phi_t[(c, r)] = ws.phi_acc[(r, c)];
             }
         }
-        ws.t15.gemm(
+        let d15 = (IMU_DIM, IMU_DIM, IMU_DIM);
+        gemm(
             1.0,
-            &ws.phi_acc,
-            &self.cov.view((0, 0), (IMU_DIM, IMU_DIM)),
+            at(&ws.phi_acc, 0, 0),
+            at(&self.cov, 0, 0),
             0.0,
+            at_mut(&mut ws.t15, 0, 0),
+            d15,
+        );
+        gemm(
+            1.0,
+            at(&ws.t15, 0, 0),
+            at(&ws.phi_t, 0, 0),
+            0.0,
+            at_mut(&mut self.cov, 0, 0),
+            d15,
         );
         let mut pii = self.cov.view_mut((0, 0), (IMU_DIM, IMU_DIM));
-        pii.gemm(1.0, &ws.t15, &ws.phi_t, 0.0);
         pii += &ws.q_acc;
         // P_IO ← Φ P_IO.
         let no = n - IMU_DIM;
         if no > 0 {
-            let mut t = ws.t15n.view_mut((0, 0), (IMU_DIM, no));
-            t.gemm(
+            gemm(
                 1.0,
-                &ws.phi_acc,
-                &self.cov.view((0, IMU_DIM), (IMU_DIM, no)),
+                at(&ws.phi_acc, 0, 0),
+                at(&self.cov, 0, IMU_DIM),
                 0.0,
+                at_mut(&mut ws.t15n, 0, 0),
+                (IMU_DIM, no, IMU_DIM),
             );
             let ld = self.cov.nrows();
             let lt = ws.t15n.nrows();
@@ -1343,18 +1383,23 @@ impl Filter {
         }
         forward_substitute(&ws.a, mc, &mut ws.b[..mc]);
         // S = I + L_Aᵀ P_cc L_A.
-        ws.mm1.view_mut((0, 0), (mc, mc)).gemm(
+        let dm = (mc, mc, mc);
+        gemm(
             1.0,
-            &self.cov.view((IMU_DIM, IMU_DIM), (mc, mc)),
-            &ws.a.view((0, 0), (mc, mc)),
+            at(&self.cov, IMU_DIM, IMU_DIM),
+            at(&ws.a, 0, 0),
             0.0,
+            at_mut(&mut ws.mm1, 0, 0),
+            dm,
         );
         transpose_into(&ws.a, mc, mc, &mut ws.wt);
-        ws.mm2.view_mut((0, 0), (mc, mc)).gemm(
+        gemm(
             1.0,
-            &ws.wt.view((0, 0), (mc, mc)),
-            &ws.mm1.view((0, 0), (mc, mc)),
+            at(&ws.wt, 0, 0),
+            at(&ws.mm1, 0, 0),
             0.0,
+            at_mut(&mut ws.mm2, 0, 0),
+            dm,
         );
         for i in 0..mc {
             ws.mm2[(i, i)] += 1.0;
@@ -1362,11 +1407,13 @@ impl Filter {
         symmetrize(&mut ws.mm2, mc);
         cholesky_lower(&mut ws.mm2, mc, 0.0, &mut ws.scratch1, &mut ws.scratch2);
         // W = P_c L_A, then V = W L_S⁻ᵀ.
-        ws.w.view_mut((0, 0), (n, mc)).gemm(
+        gemm(
             1.0,
-            &self.cov.view((0, IMU_DIM), (n, mc)),
-            &ws.a.view((0, 0), (mc, mc)),
+            at(&self.cov, 0, IMU_DIM),
+            at(&ws.a, 0, 0),
             0.0,
+            at_mut(&mut ws.w, 0, 0),
+            (n, mc, mc),
         );
         right_solve_lower_transpose(&mut ws.w, n, &ws.mm2, mc, &mut ws.scratch2);
         forward_substitute(&ws.mm2, mc, &mut ws.b[..mc]);
@@ -1390,11 +1437,13 @@ impl Filter {
             return Err(FilterError::NonFiniteUpdate { what: "covariance" });
         }
         transpose_into(&ws.w, n, mc, &mut ws.wt);
-        self.cov.view_mut((0, 0), (n, n)).gemm(
+        gemm(
             -1.0,
-            &ws.w.view((0, 0), (n, mc)),
-            &ws.wt.view((0, 0), (mc, n)),
+            at(&ws.w, 0, 0),
+            at(&ws.wt, 0, 0),
             1.0,
+            at_mut(&mut self.cov, 0, 0),
+            (n, n, mc),
         );
         symmetrize(&mut self.cov, n);
         // Inject the correction.
