@@ -30,6 +30,17 @@ pub(crate) fn at_mut(m: &mut DMatrix<f64>, r: usize, c: usize) -> (&mut [f64], u
     (&mut m.as_mut_slice()[r + c * ld..], ld)
 }
 
+/// Known zero structure of a product's operands, to skip the zeros.
+#[derive(Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Structure {
+    /// Dense operands.
+    Dense,
+    /// `B` is lower triangular (`B[p, j] = 0` for `p < j`).
+    LowerB,
+    /// `A` is upper triangular (`A[i, p] = 0` for `i > p`).
+    UpperA,
+}
+
 /// `C ← α A B + β C` with `A` of `rows × inner`, `B` of `inner × cols` (column-major, the
 /// inner loop is a contiguous axpy that the compiler vectorises).
 pub(crate) fn gemm(
@@ -37,8 +48,21 @@ pub(crate) fn gemm(
     a: Mat<'_>,
     b: Mat<'_>,
     beta: f64,
+    c: (&mut [f64], usize),
+    dims: (usize, usize, usize),
+) {
+    gemm_structured(alpha, a, b, beta, c, dims, Structure::Dense);
+}
+
+/// [`gemm`] skipping the known zeros of a triangular operand.
+pub(crate) fn gemm_structured(
+    alpha: f64,
+    a: Mat<'_>,
+    b: Mat<'_>,
+    beta: f64,
     (c, ldc): (&mut [f64], usize),
     (rows, cols, inner): (usize, usize, usize),
+    structure: Structure,
 ) {
     for j in 0..cols {
         let cj = &mut c[j * ldc..j * ldc + rows];
@@ -49,15 +73,52 @@ pub(crate) fn gemm(
                 *x *= beta;
             }
         }
-        for p in 0..inner {
+        let p0 = if structure == Structure::LowerB {
+            j.min(inner)
+        } else {
+            0
+        };
+        for p in p0..inner {
             let f = alpha * b.s[p + j * b.ld];
             if f == 0.0 {
                 continue;
             }
-            let ap = &a.s[p * a.ld..p * a.ld + rows];
-            for (x, y) in cj.iter_mut().zip(ap) {
+            let len = if structure == Structure::UpperA {
+                (p + 1).min(rows)
+            } else {
+                rows
+            };
+            let ap = &a.s[p * a.ld..p * a.ld + len];
+            for (x, y) in cj[..len].iter_mut().zip(ap) {
                 *x += f * y;
             }
+        }
+    }
+}
+
+/// `C ← C − V Vᵀ` on the leading `n × n` block of `c`, computing the lower triangle and
+/// mirroring it (the result is exactly symmetric). `V` is `n × k`.
+pub(crate) fn syrk_sub_mirror(v: &DMatrix<f64>, n: usize, k: usize, c: &mut DMatrix<f64>) {
+    let ldv = v.nrows();
+    let sv = v.as_slice();
+    let ldc = c.nrows();
+    let sc = c.as_mut_slice();
+    for j in 0..n {
+        let cj = &mut sc[j * ldc + j..j * ldc + n];
+        for p in 0..k {
+            let f = sv[j + p * ldv];
+            if f == 0.0 {
+                continue;
+            }
+            let vp = &sv[p * ldv + j..p * ldv + n];
+            for (x, y) in cj.iter_mut().zip(vp) {
+                *x -= f * y;
+            }
+        }
+    }
+    for j in 0..n {
+        for i in j + 1..n {
+            sc[j + i * ldc] = sc[i + j * ldc];
         }
     }
 }

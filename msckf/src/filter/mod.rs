@@ -51,8 +51,8 @@ use crate::error::FilterError;
 use crate::imu::ImuSample;
 use crate::observation::FeatureFrame;
 use linalg::{
-    at, at_mut, cholesky_lower, forward_substitute, gemm, householder_left, reflect_two_sided,
-    right_solve_lower_transpose,
+    Structure, at, at_mut, cholesky_lower, forward_substitute, gemm, gemm_structured,
+    householder_left, reflect_two_sided, right_solve_lower_transpose, syrk_sub_mirror,
 };
 use measurement::{constrain_measurement, stereo_jacobian};
 use nalgebra::{
@@ -132,7 +132,6 @@ struct Workspace {
     s: DMatrix<f64>,
     a: DMatrix<f64>,
     b: Vec<f64>,
-    mm1: DMatrix<f64>,
     mm2: DMatrix<f64>,
     w: DMatrix<f64>,
     wt: DMatrix<f64>,
@@ -173,7 +172,6 @@ impl Workspace {
             s: DMatrix::zeros(rows, rows),
             a: DMatrix::zeros(mc, mc),
             b: vec![0.0; mc],
-            mm1: DMatrix::zeros(mc, mc),
             mm2: DMatrix::zeros(mc, mc),
             w: DMatrix::zeros(cap, mc),
             wt: DMatrix::zeros(mc, cap),
@@ -1382,39 +1380,33 @@ impl Filter {
             }
         }
         forward_substitute(&ws.a, mc, &mut ws.b[..mc]);
-        // S = I + L_Aᵀ P_cc L_A.
-        let dm = (mc, mc, mc);
-        gemm(
-            1.0,
-            at(&self.cov, IMU_DIM, IMU_DIM),
-            at(&ws.a, 0, 0),
-            0.0,
-            at_mut(&mut ws.mm1, 0, 0),
-            dm,
-        );
-        transpose_into(&ws.a, mc, mc, &mut ws.wt);
-        gemm(
-            1.0,
-            at(&ws.wt, 0, 0),
-            at(&ws.mm1, 0, 0),
-            0.0,
-            at_mut(&mut ws.mm2, 0, 0),
-            dm,
-        );
-        for i in 0..mc {
-            ws.mm2[(i, i)] += 1.0;
-        }
-        symmetrize(&mut ws.mm2, mc);
-        cholesky_lower(&mut ws.mm2, mc, 0.0, &mut ws.scratch1, &mut ws.scratch2);
-        // W = P_c L_A, then V = W L_S⁻ᵀ.
-        gemm(
+        // W = P_c L_A (L_A lower triangular); its last mc rows are P_cc L_A.
+        gemm_structured(
             1.0,
             at(&self.cov, 0, IMU_DIM),
             at(&ws.a, 0, 0),
             0.0,
             at_mut(&mut ws.w, 0, 0),
             (n, mc, mc),
+            Structure::LowerB,
         );
+        // S = I + L_Aᵀ (P_cc L_A), L_Aᵀ upper triangular.
+        transpose_into(&ws.a, mc, mc, &mut ws.wt);
+        gemm_structured(
+            1.0,
+            at(&ws.wt, 0, 0),
+            at(&ws.w, IMU_DIM, 0),
+            0.0,
+            at_mut(&mut ws.mm2, 0, 0),
+            (mc, mc, mc),
+            Structure::UpperA,
+        );
+        for i in 0..mc {
+            ws.mm2[(i, i)] += 1.0;
+        }
+        symmetrize(&mut ws.mm2, mc);
+        cholesky_lower(&mut ws.mm2, mc, 0.0, &mut ws.scratch1, &mut ws.scratch2);
+        // V = W L_S⁻ᵀ.
         right_solve_lower_transpose(&mut ws.w, n, &ws.mm2, mc, &mut ws.scratch2);
         forward_substitute(&ws.mm2, mc, &mut ws.b[..mc]);
         ws.dx[..n].fill(0.0);
@@ -1436,16 +1428,8 @@ impl Filter {
         if !finite_v || !ws.dx[..n].iter().all(|x| x.is_finite()) {
             return Err(FilterError::NonFiniteUpdate { what: "covariance" });
         }
-        transpose_into(&ws.w, n, mc, &mut ws.wt);
-        gemm(
-            -1.0,
-            at(&ws.w, 0, 0),
-            at(&ws.wt, 0, 0),
-            1.0,
-            at_mut(&mut self.cov, 0, 0),
-            (n, n, mc),
-        );
-        symmetrize(&mut self.cov, n);
+        // P ← P − V Vᵀ, lower triangle mirrored (exactly symmetric).
+        syrk_sub_mirror(&ws.w, n, mc, &mut self.cov);
         // Inject the correction.
         let dx = &ws.dx;
         self.state = self.state.boxplus(&dx[..IMU_DIM]);
