@@ -157,7 +157,14 @@ impl BSplineTrajectory {
         let dt = dts[dts.len() / 2];
         let t0 = poses[0].0;
         let t_end = poses[poses.len() - 1].0;
-        let n = ((t_end - t0) / dt).floor() as usize + 1;
+        let span = ((t_end - t0) / dt).floor();
+        if span.is_nan() || span >= 1e7 {
+            return Err(SimError::BadTum {
+                line: 0,
+                reason: format!("{span} resampled poses (median spacing {dt} s) is too many"),
+            });
+        }
+        let n = span as usize + 1;
         let mut positions = Vec::with_capacity(n);
         let mut angles: Vec<Vector3<f64>> = Vec::with_capacity(n);
         let mut j = 0;
