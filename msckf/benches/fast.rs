@@ -1,6 +1,7 @@
-//! FAST on one 752×480 EuRoC frame (goal ≤ 1 ms) and a 4-level pyramid build.
+//! FAST on one 752×480 EuRoC frame (goal ≤ 1 ms), a 4-level pyramid build, and KLT tracking
+//! of the ~300 corners of the KLT fixture (640×400, 21×21 window, levels 0–3).
 use criterion::{Criterion, criterion_group, criterion_main};
-use msckf::{FastConfig, FastDetector, Pyramid};
+use msckf::{FastConfig, FastDetector, FlowPyramid, KltConfig, KltTracker, Pyramid};
 use std::hint::black_box;
 
 fn frame() -> image::GrayImage {
@@ -39,6 +40,52 @@ fn bench(c: &mut Criterion) {
     c.bench_function("pyramid/752x480/4-levels", |b| {
         b.iter(|| pyr.build(black_box(&img)))
     });
+    klt(c);
+}
+
+fn load(rel: &str) -> image::GrayImage {
+    let path = format!("{}/tests/data/{rel}", env!("CARGO_MANIFEST_DIR"));
+    match image::open(&path) {
+        Ok(img) => img.into_luma8(),
+        Err(e) => panic!("benchmark image {path}: {e}"),
+    }
+}
+
+fn klt(c: &mut Criterion) {
+    let (a, b) = (load("klt/prev.png"), load("klt/shift_small.png"));
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/data/klt/shift_small.csv"
+    ))
+    .unwrap_or_default();
+    let points: Vec<(f32, f32)> = text
+        .lines()
+        .skip(1)
+        .filter_map(|l| {
+            let mut f = l.split(',').map(|v| v.parse::<f32>().ok());
+            Some((f.next()??, f.next()??))
+        })
+        .collect();
+    let (w, h) = a.dimensions();
+    let (Ok(mut pa), Ok(mut pb)) = (FlowPyramid::new(w, h, 4), FlowPyramid::new(w, h, 4)) else {
+        panic!("pyramids for {w}×{h}");
+    };
+    c.bench_function("flow-pyramid/640x400/4-levels", |bch| {
+        bch.iter(|| pa.build(black_box(&a)))
+    });
+    let _ = (pa.build(&a), pb.build(&b));
+    let mut out = Vec::with_capacity(points.len());
+    for (name, fb) in [("fb", Some(1.0)), ("no-fb", None)] {
+        let Ok(mut tracker) = KltTracker::new(KltConfig {
+            forward_backward: fb,
+            ..KltConfig::default()
+        }) else {
+            panic!("tracker");
+        };
+        c.bench_function(&format!("klt/{}-points/{name}", points.len()), |bch| {
+            bch.iter(|| tracker.track(&pa, &pb, black_box(&points), None, &mut out))
+        });
+    }
 }
 
 criterion_group!(benches, bench);

@@ -143,7 +143,23 @@ pub enum ImageError {
         /// Set-up capacity.
         capacity: usize,
     },
-    /// A pyramid needs at least one level.
-    #[error("a pyramid needs at least one level, got {0}")]
+    /// A pyramid needs at least one level, and a tracker as many as its configuration uses.
+    #[error(
+        "a pyramid with {0} levels is not usable here (at least one, and as many as the tracker's max_level + 1)"
+    )]
     InvalidLevels(usize),
+    /// A tracker configuration is unusable.
+    #[error("invalid tracker configuration: {reason}")]
+    InvalidTrackerConfig {
+        /// Why it is rejected.
+        reason: &'static str,
+    },
+    /// Two inputs that go together have different lengths.
+    #[error("expected {expected} entries (one per point), got {got}")]
+    LengthMismatch {
+        /// Length required.
+        expected: usize,
+        /// Length given.
+        got: usize,
+    },
 }

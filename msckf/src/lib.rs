@@ -45,6 +45,7 @@ pub mod camera;
 pub mod error;
 pub mod fast;
 pub mod grid;
+pub mod klt;
 pub mod observation;
 pub mod pyramid;
 
@@ -55,5 +56,8 @@ pub use camera::{
 pub use error::{CalibrationError, CameraError, ImageError};
 pub use fast::{Corner, FastConfig, FastDetector};
 pub use grid::{GridConfig, GridSelector};
+pub use klt::{
+    FlowPyramid, KltConfig, KltTracker, Prediction, Track, TrackStatus, predict_from_rotation,
+};
 pub use observation::{FeatureFrame, StereoObservation};
 pub use pyramid::Pyramid;
