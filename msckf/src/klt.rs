@@ -54,14 +54,14 @@ pub struct KltConfig {
 }
 
 impl Default for KltConfig {
-    /// A 21 × 21 window over levels 0–3, 30 iterations to 0.002 px, OpenCV's eigenvalue
+    /// A 21 × 21 window over levels 0–3, 30 iterations to 0.01 px, OpenCV's eigenvalue
     /// threshold, a 1 px forward–backward check, photometric compensation and robust weights.
     fn default() -> Self {
         Self {
             window: 21,
             max_level: 3,
             max_iterations: 30,
-            epsilon: 0.002,
+            epsilon: 0.01,
             min_eigenvalue: 0.1024,
             forward_backward: Some(1.0),
             photometric: true,
@@ -141,15 +141,77 @@ fn invert2(a: [f32; 4]) -> Option<[f32; 4]> {
     Some([a[3] / det, -a[1] / det, -a[2] / det, a[0] / det])
 }
 
+/// Border, pixels, around every level of a [`FlowPyramid`]: intensities reflected
+/// (reflect-101, as OpenCV pads its pyramids), gradients zero. A window of up to 63 px whose
+/// centre is at most half a window outside the image never leaves it, so the samplers need no
+/// bounds logic.
+const BORDER: usize = 64;
+
 /// An image pyramid with the Scharr gradients of each level, built once per frame and used
-/// both as the previous and as the next image of a track. Buffers are allocated by
-/// [`FlowPyramid::new`] and refilled by [`FlowPyramid::build`].
+/// both as the previous and as the next image of a track. Each level is stored with a
+/// [`BORDER`]. Buffers are allocated by [`FlowPyramid::new`] and refilled by
+/// [`FlowPyramid::build`].
 #[derive(Debug, Clone)]
 pub struct FlowPyramid {
     pyramid: Pyramid,
-    /// Per level, interleaved `(∂x, ∂y)` Scharr responses (32 × the gradient), replicated
-    /// borders.
-    gradients: Vec<Vec<i16>>,
+    padded: Vec<Padded>,
+}
+
+/// One level with its border: intensities and the `∂x`, `∂y` Scharr responses (32 × the
+/// gradient).
+#[derive(Debug, Clone)]
+struct Padded {
+    width: usize,
+    height: usize,
+    stride: usize,
+    pixels: Vec<u8>,
+    gx: Vec<i16>,
+    gy: Vec<i16>,
+}
+
+impl Padded {
+    fn new(width: usize, height: usize) -> Self {
+        let stride = width + 2 * BORDER;
+        let len = stride * (height + 2 * BORDER);
+        Self {
+            width,
+            height,
+            stride,
+            pixels: vec![0; len],
+            gx: vec![0; len],
+            gy: vec![0; len],
+        }
+    }
+
+    /// Index of pixel `(x, y)`, `−BORDER ≤ x < width + BORDER` (same for `y`).
+    fn index(&self, x: isize, y: isize) -> usize {
+        (y + BORDER as isize) as usize * self.stride + (x + BORDER as isize) as usize
+    }
+
+    /// Whether the `(n + 1) × (n + 1)` block of samples from `(x0, y0)` is inside the border.
+    fn holds(&self, x0: isize, y0: isize, n: usize) -> bool {
+        let b = BORDER as isize;
+        x0 >= -b
+            && y0 >= -b
+            && x0 + n as isize + 1 < self.width as isize + b
+            && y0 + n as isize + 1 < self.height as isize + b
+    }
+
+    fn fill(&mut self, img: &GrayImage) {
+        let (w, h, stride) = (self.width, self.height, self.stride);
+        let src = img.as_raw();
+        for py in 0..h + 2 * BORDER {
+            let sy = reflect101(py as isize - BORDER as isize, h);
+            let row = &src[sy * w..(sy + 1) * w];
+            let out = &mut self.pixels[py * stride..(py + 1) * stride];
+            out[BORDER..BORDER + w].copy_from_slice(row);
+            for px in 0..BORDER {
+                out[px] = row[reflect101(px as isize - BORDER as isize, w)];
+                out[BORDER + w + px] = row[reflect101((w + px) as isize, w)];
+            }
+        }
+        scharr(img, &mut self.gx, &mut self.gy, stride);
+    }
 }
 
 impl FlowPyramid {
@@ -159,12 +221,12 @@ impl FlowPyramid {
     /// As [`Pyramid::new`].
     pub fn new(width: u32, height: u32, levels: usize) -> Result<Self, ImageError> {
         let pyramid = Pyramid::new(width, height, levels)?;
-        let gradients = pyramid
+        let padded = pyramid
             .levels()
             .iter()
-            .map(|l| vec![0; 2 * l.width() as usize * l.height() as usize])
+            .map(|l| Padded::new(l.width() as usize, l.height() as usize))
             .collect();
-        Ok(Self { pyramid, gradients })
+        Ok(Self { pyramid, padded })
     }
 
     /// Builds the levels and their gradients from `image`.
@@ -173,8 +235,8 @@ impl FlowPyramid {
     /// [`ImageError::SizeMismatch`] when `image` is not the size of level 0.
     pub fn build(&mut self, image: &GrayImage) -> Result<(), ImageError> {
         self.pyramid.build(image)?;
-        for (level, grad) in self.pyramid.levels().iter().zip(&mut self.gradients) {
-            scharr(level, grad);
+        for (level, padded) in self.pyramid.levels().iter().zip(&mut self.padded) {
+            padded.fill(level);
         }
         Ok(())
     }
@@ -193,34 +255,50 @@ impl FlowPyramid {
     pub fn size(&self) -> (u32, u32) {
         self.pyramid.levels()[0].dimensions()
     }
-
-    fn level(&self, l: usize) -> (&GrayImage, &[i16]) {
-        (&self.pyramid.levels()[l], &self.gradients[l])
-    }
 }
 
-/// Scharr derivatives `(∂x, ∂y)` of `img` into `out` (interleaved), replicated borders.
-fn scharr(img: &GrayImage, out: &mut [i16]) {
+/// Scharr derivatives `∂x`, `∂y` of `img` (replicated borders) into the interiors of two
+/// padded planes of row stride `stride`; the borders keep their zeros.
+fn scharr(img: &GrayImage, gx: &mut [i16], gy: &mut [i16], stride: usize) {
     let (w, h) = (img.width() as usize, img.height() as usize);
     let p = img.as_raw();
-    let at = |x: usize, y: usize| i16::from(p[y * w + x]);
+    let v = |r: &[u8], x: usize| i16::from(r[x]);
     for y in 0..h {
         let (ym, yp) = (y.saturating_sub(1), (y + 1).min(h - 1));
-        for x in 0..w {
-            let (xm, xp) = (x.saturating_sub(1), (x + 1).min(w - 1));
-            let gx = 3 * (at(xp, ym) - at(xm, ym))
-                + 10 * (at(xp, y) - at(xm, y))
-                + 3 * (at(xp, yp) - at(xm, yp));
-            let gy = 3 * (at(xm, yp) - at(xm, ym))
-                + 10 * (at(x, yp) - at(x, ym))
-                + 3 * (at(xp, yp) - at(xp, ym));
-            out[2 * (y * w + x)] = gx;
-            out[2 * (y * w + x) + 1] = gy;
+        let (a, b, c) = (&p[ym * w..][..w], &p[y * w..][..w], &p[yp * w..][..w]);
+        let start = (y + BORDER) * stride + BORDER;
+        let (ox, oy) = (&mut gx[start..start + w], &mut gy[start..start + w]);
+        let mut edge = |x: usize, xm: usize, xp: usize| {
+            ox[x] =
+                3 * (v(a, xp) - v(a, xm)) + 10 * (v(b, xp) - v(b, xm)) + 3 * (v(c, xp) - v(c, xm));
+            oy[x] =
+                3 * (v(c, xm) - v(a, xm)) + 10 * (v(c, x) - v(a, x)) + 3 * (v(c, xp) - v(a, xp));
+        };
+        edge(0, 0, 1.min(w - 1));
+        if w > 1 {
+            edge(w - 1, w - 2, w - 1);
+        }
+        if w > 2 {
+            let n = w - 2;
+            let (a0, a1, a2) = (&a[..n], &a[1..=n], &a[2..]);
+            let (b0, b2) = (&b[..n], &b[2..]);
+            let (c0, c1, c2) = (&c[..n], &c[1..=n], &c[2..]);
+            let (ox, oy) = (&mut ox[1..=n], &mut oy[1..=n]);
+            for i in 0..n {
+                let f = i16::from;
+                ox[i] = 3 * (f(a2[i]) - f(a0[i]))
+                    + 10 * (f(b2[i]) - f(b0[i]))
+                    + 3 * (f(c2[i]) - f(c0[i]));
+                oy[i] = 3 * (f(c0[i]) - f(a0[i]))
+                    + 10 * (f(c1[i]) - f(a1[i]))
+                    + 3 * (f(c2[i]) - f(a2[i]));
+            }
         }
     }
 }
 
-/// The reference window of one level: intensities and gradients of the previous image.
+/// The reference window of one level (intensities and gradients of the previous image) and the
+/// samples of the target window, row-major, padded with zeros to a whole number of [`LANES`].
 #[derive(Debug, Clone)]
 struct Patch {
     i: Vec<f32>,
@@ -266,7 +344,8 @@ impl KltTracker {
         {
             return bad("the forward-backward threshold must be positive and finite");
         }
-        let n = (config.window * config.window) as usize;
+        // Padded to whole lanes with zeros, which add nothing to any sum.
+        let n = ((config.window * config.window) as usize).div_ceil(LANES) * LANES;
         Ok(Self {
             config,
             patch: Patch {
@@ -385,25 +464,16 @@ impl KltTracker {
             }
             let s = 1.0 / (1u32 << level) as f32;
             let pl = (p.0 * s, p.1 * s);
-            let (img_i, grad_i) = prev.level(level);
-            let (img_j, _) = next.level(level);
-            let (lw, lh) = (img_j.width() as f32, img_j.height() as f32);
-            sample_reference(
-                &mut self.patch,
-                (img_i, grad_i),
-                pl,
-                affine,
-                self.config.window,
-            );
-            let (mut a11, mut a12, mut a22) = (0.0f32, 0.0f32, 0.0f32);
-            let (mut si, mut sii) = (0.0f32, 0.0f32);
-            for ((&i, &gx), &gy) in self.patch.i.iter().zip(&self.patch.gx).zip(&self.patch.gy) {
-                a11 += gx * gx;
-                a12 += gx * gy;
-                a22 += gy * gy;
-                si += i;
-                sii += i * i;
+            let (ref_level, target) = (&prev.padded[level], &next.padded[level]);
+            let (lw, lh) = (target.width as f32, target.height as f32);
+            if !sample_reference(&mut self.patch, ref_level, pl, affine, self.config.window) {
+                // The warped window reaches beyond the border: skip a coarse level.
+                if level == 0 {
+                    return fail(TrackStatus::OutOfImage);
+                }
+                continue;
             }
+            let [a11, a12, a22, si, sii, sgx, sgy, sigx, sigy] = reference_sums(&self.patch);
             let det = a11 * a22 - a12 * a12;
             let min_eig = (a11 + a22 - ((a11 - a22).powi(2) + 4.0 * a12 * a12).sqrt()) / (2.0 * n);
             if min_eig < self.config.min_eigenvalue || det <= f32::EPSILON * (a11 + a22).powi(2) {
@@ -416,13 +486,22 @@ impl KltTracker {
             let sigma_i = (sii / n - mean_i * mean_i).max(0.0).sqrt();
             let mut last = (0.0f32, 0.0f32);
             let level_start = q;
+            // Coarse levels only seed the next one: a looser tolerance there.
+            let eps = if level == 0 {
+                self.config.epsilon
+            } else {
+                COARSE_EPSILON.max(self.config.epsilon)
+            };
+            let eps2 = eps * eps;
             // Tukey scale: unbounded on the first iteration, then from the last residual.
             let mut scale = f32::INFINITY;
             for it in 0..self.config.max_iterations {
+                let (tx, ty) = (floor(q.0 - half) as isize, floor(q.1 - half) as isize);
                 if !(q.0 >= -half
                     && q.1 >= -half
                     && q.0 <= lw - 1.0 + half
-                    && q.1 <= lh - 1.0 + half)
+                    && q.1 <= lh - 1.0 + half
+                    && target.holds(tx, ty, self.config.window as usize))
                 {
                     // A coarse level that runs off the image is ignored (its start kept); the
                     // finest one fails.
@@ -432,29 +511,50 @@ impl KltTracker {
                     q = level_start;
                     break;
                 }
-                let (sj, sjj) = sample_target(
+                sample_target(
                     &mut self.patch,
-                    img_j,
+                    target,
                     q.0 - half,
                     q.1 - half,
                     self.config.window,
                 );
-                // Residual r = a + c·J: photometric (I − μ_I) − g (J − μ_J), or I − J.
-                // Photometric compensation at the finest level only: on the coarse levels the
-                // windows are blurred over large areas and image borders, where the gain
-                // estimate is unreliable, and the robust weights absorb brightness changes.
-                let (offset, gain) = if self.config.photometric && level == 0 {
-                    let mean_j = sj / n;
-                    let var_j = sjj / n - mean_j * mean_j;
-                    if var_j <= 1e-6 {
-                        return fail(TrackStatus::LowTexture);
-                    }
-                    let g = sigma_i / var_j.sqrt();
-                    (-mean_i + g * mean_j, -g)
+                let step = if scale.is_finite() {
+                    // Coarse level after its first iteration: Tukey-weighted (no photometric
+                    // terms there).
+                    robust_step(&self.patch, scale)
                 } else {
-                    (0.0, -1.0)
+                    let [sj, sjj, sjgx, sjgy, sij] = target_sums(&self.patch);
+                    // Residual r = I + o + c·J: photometric (I − μ_I) − g (J − μ_J), or I − J.
+                    // Photometric compensation at the finest level only: on the coarse levels
+                    // the windows are blurred over large areas and image borders, where the
+                    // gain estimate is unreliable, and the robust weights absorb brightness
+                    // changes.
+                    let (o, c) = if self.config.photometric && level == 0 {
+                        let mean_j = sj / n;
+                        let var_j = sjj / n - mean_j * mean_j;
+                        if var_j <= 1e-6 {
+                            return fail(TrackStatus::LowTexture);
+                        }
+                        let g = sigma_i / var_j.sqrt();
+                        (-mean_i + g * mean_j, -g)
+                    } else {
+                        (0.0, -1.0)
+                    };
+                    let rr = sii
+                        + n * o * o
+                        + c * c * sjj
+                        + 2.0 * o * si
+                        + 2.0 * c * sij
+                        + 2.0 * o * c * sj;
+                    Step {
+                        a11,
+                        a12,
+                        a22,
+                        bx: sigx + o * sgx + c * sjgx,
+                        by: sigy + o * sgy + c * sjgy,
+                        rms: (rr.max(0.0) / n).sqrt(),
+                    }
                 };
-                let step = robust_step(&self.patch, offset, gain, scale);
                 if self.config.robust && level > 0 {
                     scale = (ROBUST_SCALE * step.rms).max(MIN_ROBUST_SCALE);
                 }
@@ -473,7 +573,7 @@ impl KltTracker {
                     return fail(TrackStatus::NonFinite);
                 }
                 q = (q.0 + d.0, q.1 + d.1);
-                if d.0 * d.0 + d.1 * d.1 <= self.config.epsilon * self.config.epsilon {
+                if d.0 * d.0 + d.1 * d.1 <= eps2 {
                     break;
                 }
                 // Oscillating between two positions: settle in the middle.
@@ -499,9 +599,16 @@ impl KltTracker {
     }
 }
 
+/// `⌊x⌋` for the finite, moderate values of window coordinates (truncation, corrected for
+/// negatives; `f32::floor` is a library call on baseline x86-64).
+fn floor(x: f32) -> f32 {
+    let t = x as i32 as f32;
+    if t > x { t - 1.0 } else { t }
+}
+
 /// Bilinear weights and integer origin of a window whose top-left sample is at `(x, y)`.
 fn bilinear(x: f32, y: f32) -> (isize, isize, [f32; 4]) {
-    let (fx, fy) = (x.floor(), y.floor());
+    let (fx, fy) = (floor(x), floor(y));
     let (ax, ay) = (x - fx, y - fy);
     (
         fx as isize,
@@ -515,48 +622,84 @@ fn bilinear(x: f32, y: f32) -> (isize, isize, [f32; 4]) {
     )
 }
 
-/// Whether the `(win + 1)²` samples from `(x0, y0)` lie inside a `w × h` image.
-fn window_inside(x0: isize, y0: isize, win: usize, w: usize, h: usize) -> bool {
-    x0 >= 0 && y0 >= 0 && x0 as usize + win < w && y0 as usize + win < h
-}
-
-/// Fills the reference window of `img` around `centre`: sample `(c, r)` of the window (offset
-/// `v = (c − h, r − h)` from the centre) is `I(centre + A⁻¹ v)`, bilinear, and its gradient is
-/// `A⁻ᵀ ∇I` there, in gray levels per pixel — the window as it should appear in the next image
-/// when the image deforms by `A`. Outside the image the gradient is zero — those pixels carry
-/// no information about the displacement, as in OpenCV — and intensities are reflected
-/// (reflect-101).
+/// Fills the reference window of a level around `centre`: sample `(c, r)` of the window
+/// (offset `v = (c − h, r − h)` from the centre) is `I(centre + A⁻¹ v)`, bilinear, and its
+/// gradient is `A⁻ᵀ ∇I` there, in gray levels per pixel — the window as it should appear in the
+/// next image when the image deforms by `A`. Outside the image the gradient is zero — those
+/// pixels carry no information about the displacement, as in OpenCV — and intensities are
+/// reflected (the level's border). Returns false, leaving the window unusable, when the warped
+/// window reaches beyond the border.
 fn sample_reference(
     patch: &mut Patch,
-    (img, grad): (&GrayImage, &[i16]),
+    level: &Padded,
     centre: (f32, f32),
     affine: [f32; 4],
     win: u32,
-) {
-    let (w, h) = (img.width() as usize, img.height() as usize);
+) -> bool {
     let win = win as usize;
     let half = (win / 2) as f32;
-    // A⁻¹ maps window offsets to reference offsets; the identity keeps the common case exact.
+    // A⁻¹ maps window offsets to reference offsets.
     let inv = invert2(affine).unwrap_or(IDENTITY);
-    let px = img.as_raw();
     let g = 1.0 / 32.0;
+    // The window's corners bound its samples.
+    let fits = [(-half, -half), (half, -half), (-half, half), (half, half)]
+        .iter()
+        .all(|&(vx, vy)| {
+            let sx = centre.0 + inv[0] * vx + inv[1] * vy;
+            let sy = centre.1 + inv[2] * vx + inv[3] * vy;
+            sx.is_finite()
+                && sy.is_finite()
+                && level.holds(floor(sx) as isize, floor(sy) as isize, 0)
+        });
+    if !fits {
+        return false;
+    }
+    let (px, gxs, gys, stride) = (&level.pixels, &level.gx, &level.gy, level.stride);
+    if inv == IDENTITY {
+        // Constant bilinear weights: rows converted once, then blended.
+        let (x0, y0, wt) = bilinear(centre.0 - half, centre.1 - half);
+        let n = win + 1;
+        let mut rows = [[[0.0f32; MAX_ROW]; 3]; 2];
+        let load = |row: &mut [[f32; MAX_ROW]; 3], y: isize| {
+            let a = level.index(x0, y);
+            widen(&px[a..a + n], &mut row[0][..n]);
+            widen_scaled(&gxs[a..a + n], &mut row[1][..n], g);
+            widen_scaled(&gys[a..a + n], &mut row[2][..n], g);
+        };
+        load(&mut rows[0], y0);
+        for r in 0..win {
+            let (top, bottom) = (r % 2, (r + 1) % 2);
+            load(&mut rows[bottom], y0 + r as isize + 1);
+            let k = r * win;
+            for (ch, out) in [&mut patch.i, &mut patch.gx, &mut patch.gy]
+                .into_iter()
+                .enumerate()
+            {
+                blend(
+                    wt,
+                    &rows[top][ch][..n],
+                    &rows[bottom][ch][..n],
+                    &mut out[k..k + win],
+                );
+            }
+        }
+        return true;
+    }
     for r in 0..win {
+        let vy = r as f32 - half;
         for c in 0..win {
-            let (vx, vy) = (c as f32 - half, r as f32 - half);
-            let (sx, sy) = (
+            let vx = c as f32 - half;
+            let (x0, y0, wt) = bilinear(
                 centre.0 + inv[0] * vx + inv[1] * vy,
                 centre.1 + inv[2] * vx + inv[3] * vy,
             );
-            let (x0, y0, weights) = bilinear(sx, sy);
+            let a = level.index(x0, y0);
+            let taps = [a, a + 1, a + stride, a + stride + 1];
             let (mut i, mut gx, mut gy) = (0.0f32, 0.0f32, 0.0f32);
-            for (t, wt) in weights.iter().enumerate() {
-                let (yy, xx) = (y0 + (t / 2) as isize, x0 + (t % 2) as isize);
-                i += wt * f32::from(px[reflect101(yy, h) * w + reflect101(xx, w)]);
-                if yy >= 0 && xx >= 0 && (yy as usize) < h && (xx as usize) < w {
-                    let k = 2 * (yy as usize * w + xx as usize);
-                    gx += wt * f32::from(grad[k]);
-                    gy += wt * f32::from(grad[k + 1]);
-                }
+            for (t, k) in taps.into_iter().enumerate() {
+                i += wt[t] * f32::from(px[k]);
+                gx += wt[t] * f32::from(gxs[k]);
+                gy += wt[t] * f32::from(gys[k]);
             }
             let k = r * win + c;
             patch.i[k] = i;
@@ -565,6 +708,7 @@ fn sample_reference(
             patch.gy[k] = (inv[1] * gx + inv[3] * gy) * g;
         }
     }
+    true
 }
 
 /// Reflect-101 index (`… 2 1 | 0 1 2 … n−1 | n−2 …`), clamped for indices more than one image
@@ -584,45 +728,59 @@ fn reflect101(i: isize, n: usize) -> usize {
     r.clamp(0, n - 1) as usize
 }
 
-/// Samples the target window of `img` from top-left `(x, y)` into `patch.j` and returns
-/// `(Σ J, Σ J²)`. Samples outside the image are reflected (reflect-101).
-fn sample_target(patch: &mut Patch, img: &GrayImage, x: f32, y: f32, win: u32) -> (f32, f32) {
-    let (w, h) = (img.width() as usize, img.height() as usize);
+/// Samples the target window of a level from top-left `(x, y)` into `patch.j`. The caller
+/// keeps the window within the border (its centre at most half a window outside the image).
+fn sample_target(patch: &mut Patch, level: &Padded, x: f32, y: f32, win: u32) {
     let win = win as usize;
     let (x0, y0, [w00, w01, w10, w11]) = bilinear(x, y);
-    let px = img.as_raw();
-    let fast = window_inside(x0, y0, win, w, h);
+    let px = &level.pixels;
+    let n = win + 1;
+    let mut rows = [[0.0f32; MAX_ROW]; 2];
+    let a = level.index(x0, y0);
+    widen(&px[a..a + n], &mut rows[0][..n]);
     for r in 0..win {
-        let row = &mut patch.j[r * win..(r + 1) * win];
-        if fast {
-            let a = (y0 as usize + r) * w + x0 as usize;
-            let top = &px[a..a + win + 1];
-            let bottom = &px[a + w..a + w + win + 1];
-            for (c, out) in row.iter_mut().enumerate() {
-                *out = w00 * f32::from(top[c])
-                    + w01 * f32::from(top[c + 1])
-                    + w10 * f32::from(bottom[c])
-                    + w11 * f32::from(bottom[c + 1]);
-            }
-        } else {
-            let ya = reflect101(y0 + r as isize, h) * w;
-            let yb = reflect101(y0 + r as isize + 1, h) * w;
-            for (c, out) in row.iter_mut().enumerate() {
-                let xa = reflect101(x0 + c as isize, w);
-                let xb = reflect101(x0 + c as isize + 1, w);
-                *out = w00 * f32::from(px[ya + xa])
-                    + w01 * f32::from(px[ya + xb])
-                    + w10 * f32::from(px[yb + xa])
-                    + w11 * f32::from(px[yb + xb]);
-            }
-        }
+        let (top, bottom) = (r % 2, (r + 1) % 2);
+        let a = level.index(x0, y0 + r as isize + 1);
+        widen(&px[a..a + n], &mut rows[bottom][..n]);
+        blend(
+            [w00, w01, w10, w11],
+            &rows[top][..n],
+            &rows[bottom][..n],
+            &mut patch.j[r * win..(r + 1) * win],
+        );
     }
-    lanes(&patch.j, |acc, k, j| {
-        acc[0][k] += j;
-        acc[1][k] += j * j;
-    })
-    .into()
 }
+
+/// Longest window row plus its bilinear neighbour.
+const MAX_ROW: usize = 64;
+
+/// `out[c] = src[c]` as `f32`.
+fn widen(src: &[u8], out: &mut [f32]) {
+    for (o, &v) in out.iter_mut().zip(src) {
+        *o = f32::from(v);
+    }
+}
+
+/// `out[c] = scale · src[c]` as `f32`.
+fn widen_scaled(src: &[i16], out: &mut [f32], scale: f32) {
+    for (o, &v) in out.iter_mut().zip(src) {
+        *o = f32::from(v) * scale;
+    }
+}
+
+/// Bilinear blend of two sample rows: `out[c] = w00 t[c] + w01 t[c+1] + w10 b[c] + w11 b[c+1]`
+/// (`t` and `b` one longer than `out`).
+fn blend([w00, w01, w10, w11]: [f32; 4], t: &[f32], b: &[f32], out: &mut [f32]) {
+    let n = out.len();
+    let (t0, t1, b0, b1) = (&t[..n], &t[1..=n], &b[..n], &b[1..=n]);
+    for c in 0..n {
+        out[c] = w00 * t0[c] + w01 * t1[c] + w10 * b0[c] + w11 * b1[c];
+    }
+}
+
+/// Convergence tolerance of the coarse levels, pixels of the level (an error of this size is
+/// corrected by the next level's first iteration).
+const COARSE_EPSILON: f32 = 0.05;
 
 /// Tukey's biweight scale as a multiple of the RMS residual of the previous iteration.
 const ROBUST_SCALE: f32 = 4.685;
@@ -642,53 +800,91 @@ struct Step {
 }
 
 /// Normal equations with Tukey biweights `w = (1 − (r/c)²)²` for `|r| < c` (0 beyond), so
-/// occluded pixels and image borders do not drag the window; `r = I + offset + gain·J`.
-fn robust_step(patch: &Patch, offset: f32, gain: f32, scale: f32) -> Step {
-    let inv_c2 = if scale.is_finite() {
-        1.0 / (scale * scale)
-    } else {
-        0.0
-    };
-    let n = patch.i.len();
-    let [a11, a12, a22, bx, by, rr] = lanes6(n, |acc, l, k| {
-        let r = patch.i[k] + offset + gain * patch.j[k];
-        let u = (r * r * inv_c2).min(1.0);
-        let wgt = (1.0 - u) * (1.0 - u);
-        let (gx, gy) = (patch.gx[k], patch.gy[k]);
-        acc[0][l] += wgt * gx * gx;
-        acc[1][l] += wgt * gx * gy;
-        acc[2][l] += wgt * gy * gy;
-        acc[3][l] += wgt * r * gx;
-        acc[4][l] += wgt * r * gy;
-        acc[5][l] += r * r;
-    });
+/// occluded pixels and image borders do not drag the window; `r = I − J`.
+fn robust_step(patch: &Patch, scale: f32) -> Step {
+    let inv_c2 = 1.0 / (scale * scale);
+    let mut acc = [[0.0f32; LANES]; 6];
+    for (((i, j), gx), gy) in patch
+        .i
+        .as_chunks::<LANES>()
+        .0
+        .iter()
+        .zip(patch.j.as_chunks::<LANES>().0.iter())
+        .zip(patch.gx.as_chunks::<LANES>().0.iter())
+        .zip(patch.gy.as_chunks::<LANES>().0.iter())
+    {
+        for l in 0..LANES {
+            let r = i[l] - j[l];
+            let u = (r * r * inv_c2).min(1.0);
+            let wgt = (1.0 - u) * (1.0 - u);
+            let (wx, wy) = (wgt * gx[l], wgt * gy[l]);
+            acc[0][l] += wx * gx[l];
+            acc[1][l] += wx * gy[l];
+            acc[2][l] += wy * gy[l];
+            acc[3][l] += wx * r;
+            acc[4][l] += wy * r;
+            acc[5][l] += r * r;
+        }
+    }
+    let [a11, a12, a22, bx, by, rr] = acc.map(|a| a.iter().sum::<f32>());
     Step {
         a11,
         a12,
         a22,
         bx,
         by,
-        rms: (rr / n as f32).sqrt(),
+        rms: (rr / (patch.i.len() as f32)).sqrt(),
     }
 }
 
 /// Number of independent accumulators, so the compiler can vectorise the reductions.
 const LANES: usize = 8;
 
-/// Two sums over `v`, accumulated in [`LANES`] lanes by `f(acc, lane, value)`.
-fn lanes(v: &[f32], f: impl Fn(&mut [[f32; LANES]; 2], usize, f32)) -> [f32; 2] {
-    let mut acc = [[0.0f32; LANES]; 2];
-    for (k, &x) in v.iter().enumerate() {
-        f(&mut acc, k % LANES, x);
+/// `[Σgx², Σgx·gy, Σgy², ΣI, ΣI², Σgx, Σgy, ΣI·gx, ΣI·gy]` of the reference window.
+fn reference_sums(patch: &Patch) -> [f32; 9] {
+    let mut acc = [[0.0f32; LANES]; 9];
+    for ((i, gx), gy) in patch
+        .i
+        .as_chunks::<LANES>()
+        .0
+        .iter()
+        .zip(patch.gx.as_chunks::<LANES>().0.iter())
+        .zip(patch.gy.as_chunks::<LANES>().0.iter())
+    {
+        for l in 0..LANES {
+            acc[0][l] += gx[l] * gx[l];
+            acc[1][l] += gx[l] * gy[l];
+            acc[2][l] += gy[l] * gy[l];
+            acc[3][l] += i[l];
+            acc[4][l] += i[l] * i[l];
+            acc[5][l] += gx[l];
+            acc[6][l] += gy[l];
+            acc[7][l] += i[l] * gx[l];
+            acc[8][l] += i[l] * gy[l];
+        }
     }
     acc.map(|a| a.iter().sum())
 }
 
-/// Six sums over indices `0..n`, accumulated in [`LANES`] lanes by `f(acc, lane, index)`.
-fn lanes6(n: usize, f: impl Fn(&mut [[f32; LANES]; 6], usize, usize)) -> [f32; 6] {
-    let mut acc = [[0.0f32; LANES]; 6];
-    for k in 0..n {
-        f(&mut acc, k % LANES, k);
+/// `[ΣJ, ΣJ², ΣJ·gx, ΣJ·gy, ΣI·J]` of the target window.
+fn target_sums(patch: &Patch) -> [f32; 5] {
+    let mut acc = [[0.0f32; LANES]; 5];
+    for (((i, j), gx), gy) in patch
+        .i
+        .as_chunks::<LANES>()
+        .0
+        .iter()
+        .zip(patch.j.as_chunks::<LANES>().0.iter())
+        .zip(patch.gx.as_chunks::<LANES>().0.iter())
+        .zip(patch.gy.as_chunks::<LANES>().0.iter())
+    {
+        for l in 0..LANES {
+            acc[0][l] += j[l];
+            acc[1][l] += j[l] * j[l];
+            acc[2][l] += j[l] * gx[l];
+            acc[3][l] += j[l] * gy[l];
+            acc[4][l] += i[l] * j[l];
+        }
     }
     acc.map(|a| a.iter().sum())
 }
