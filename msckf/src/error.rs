@@ -154,6 +154,18 @@ pub enum ImageError {
         /// Why it is rejected.
         reason: &'static str,
     },
+    /// A stereo-matching configuration is unusable.
+    #[error("invalid stereo configuration: {reason}")]
+    InvalidStereoConfig {
+        /// Why it is rejected.
+        reason: &'static str,
+    },
+    /// A RANSAC configuration is unusable.
+    #[error("invalid RANSAC configuration: {reason}")]
+    InvalidRansacConfig {
+        /// Why it is rejected.
+        reason: &'static str,
+    },
     /// Two inputs that go together have different lengths.
     #[error("expected {expected} entries (one per point), got {got}")]
     LengthMismatch {

@@ -149,30 +149,52 @@ impl FastDetector {
         let n = w - 2 * b;
         for y in b..h - b {
             let row = |dy: isize| &data[(y as isize + dy) as usize * w..][..w];
-            let (up, centre, down) = (row(-3), row(0), row(3));
-            // Pass 1: any 9-arc covers two cyclically consecutive compass points (circle
-            // pixels 0, 4, 8, 12); saturating u8 arithmetic keeps the comparisons exact.
+            let (r_m3, r_m2, centre, r_p2, r_p3) = (row(-3), row(-2), row(0), row(2), row(3));
+            // Pass 1: any 9-arc of the 16 covers at least 4 cyclically consecutive of the 8
+            // even circle pixels (0, 2, …, 14); saturating u8 arithmetic keeps the comparisons
+            // exact. Equal-length slices let the loop vectorise.
             let flags = &mut self.row_flags[..n];
             let c = &centre[b..b + n];
-            let (p0, p8) = (&down[b..b + n], &up[b..b + n]);
-            let (p4, p12) = (&centre[2 * b..2 * b + n], &centre[..n]);
-            // Zipped iterators: no bounds checks, so the loop vectorises.
-            let compass = p0.iter().zip(p4).zip(p8.iter().zip(p12));
-            for ((f, &v), ((&a, &b4), (&c8, &d12))) in flags.iter_mut().zip(c).zip(compass) {
+            let even: [&[u8]; 8] = [
+                &r_p3[b..b + n],           // 0: (0, 3)
+                &r_p2[b + 2..b + 2 + n],   // 2: (2, 2)
+                &centre[b + 3..b + 3 + n], // 4: (3, 0)
+                &r_m2[b + 2..b + 2 + n],   // 6: (2, −2)
+                &r_m3[b..b + n],           // 8: (0, −3)
+                &r_m2[b - 2..b - 2 + n],   // 10: (−2, −2)
+                &centre[b - 3..b - 3 + n], // 12: (−3, 0)
+                &r_p2[b - 2..b - 2 + n],   // 14: (−2, 2)
+            ];
+            for i in 0..n {
+                let v = c[i];
                 let (hi, lo) = (v.saturating_add(t), v.saturating_sub(t));
-                let bright = u8::from(a > hi)
-                    | u8::from(b4 > hi) << 1
-                    | u8::from(c8 > hi) << 2
-                    | u8::from(d12 > hi) << 3;
-                let dark = u8::from(a < lo)
-                    | u8::from(b4 < lo) << 1
-                    | u8::from(c8 < lo) << 2
-                    | u8::from(d12 < lo) << 3;
-                *f = (bright & rotate4(bright)) | (dark & rotate4(dark));
+                let (mut bright, mut dark) = (0u8, 0u8);
+                for (k, e) in even.iter().enumerate() {
+                    bright |= u8::from(e[i] > hi) << k;
+                    dark |= u8::from(e[i] < lo) << k;
+                }
+                flags[i] = u8::from(has_run4(bright) || has_run4(dark));
             }
-            // Pass 2: the full segment test on the survivors.
+            // Pass 2: the full segment test on the survivors, skipping 8 empty flags at a time.
             let ti = i16::from(t);
-            for (i, _) in flags.iter().enumerate().filter(|(_, f)| **f != 0) {
+            let (chunks, tail) = flags.as_chunks::<8>();
+            let survivors = chunks
+                .iter()
+                .enumerate()
+                .filter(|(_, c)| u64::from_ne_bytes(**c) != 0)
+                .flat_map(|(k, c)| {
+                    c.iter()
+                        .enumerate()
+                        .filter(|(_, f)| **f != 0)
+                        .map(move |(j, _)| 8 * k + j)
+                })
+                .chain(
+                    tail.iter()
+                        .enumerate()
+                        .filter(|(_, f)| **f != 0)
+                        .map(|(j, _)| 8 * chunks.len() + j),
+                );
+            for i in survivors {
                 let x = i + b;
                 let base = (y * w + x) as isize;
                 let v = i16::from(centre[x]);
@@ -222,16 +244,10 @@ impl FastDetector {
     }
 }
 
-/// A 4-bit compass mask rotated by one position: `m & rotate4(m) != 0` when two cyclically
-/// consecutive bits are set.
-fn rotate4(m: u8) -> u8 {
-    ((m >> 1) | (m << 3)) & 0xF
-}
-
-/// Whether two cyclically consecutive bits of a 4-bit compass mask are set.
-#[cfg(test)]
-fn has_adjacent_pair(m: u8) -> bool {
-    m & rotate4(m) != 0
+/// Whether an 8-bit cyclic mask holds a run of at least 4 set bits.
+fn has_run4(m: u8) -> bool {
+    let r2 = m & m.rotate_right(1);
+    r2 & r2.rotate_right(2) != 0
 }
 
 /// Whether a 16-bit cyclic mask holds a run of at least 9 set bits.
@@ -278,13 +294,21 @@ mod tests {
     }
 
     #[test]
-    fn compass_rejection_never_rejects_an_arc() {
-        // Every mask with a 9-arc must pass the compass test.
+    fn even_pixel_pretest_never_rejects_an_arc() {
+        // Every mask with a 9-arc must pass the test on its even pixels.
         for m in 0..(1u32 << 16) {
             if arc9_brute(m) {
-                let compass = (0..4).fold(0u8, |acc, i| acc | ((((m >> (4 * i)) & 1) as u8) << i));
-                assert!(has_adjacent_pair(compass), "mask {m:016b}");
+                let even = (0..8).fold(0u8, |acc, i| acc | ((((m >> (2 * i)) & 1) as u8) << i));
+                assert!(has_run4(even), "mask {m:016b}");
             }
+        }
+    }
+
+    #[test]
+    fn run4_matches_brute_force() {
+        for m in 0..=255u8 {
+            let brute = (0..8).any(|s| (0..4).all(|k| m & (1 << ((s + k) % 8)) != 0));
+            assert_eq!(has_run4(m), brute, "{m:08b}");
         }
     }
 

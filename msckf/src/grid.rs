@@ -153,11 +153,15 @@ impl GridSelector {
             self.occupy(x, y);
         }
         self.sorted.clear();
-        self.sorted.extend(
-            candidates
-                .iter()
-                .filter(|c| u32::from(c.x) < self.width && u32::from(c.y) < self.height),
-        );
+        // Candidates in cells that tracked features already fill can never be kept: drop them
+        // before sorting.
+        let (width, height) = (self.width, self.height);
+        for c in candidates {
+            let (x, y) = (u32::from(c.x), u32::from(c.y));
+            if x < width && y < height && self.counts[self.cell_of(x, y)] < self.config.per_cell {
+                self.sorted.push(*c);
+            }
+        }
         self.sorted
             .sort_unstable_by(|a, b| b.score.cmp(&a.score).then((a.y, a.x).cmp(&(b.y, b.x))));
         for i in 0..self.sorted.len() {

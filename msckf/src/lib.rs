@@ -44,10 +44,13 @@
 pub mod camera;
 pub mod error;
 pub mod fast;
+pub mod frontend;
 pub mod grid;
 pub mod klt;
+pub mod matching;
 pub mod observation;
 pub mod pyramid;
+pub mod ransac;
 
 pub use camera::{
     Camera, CameraModel, Distortion, Equidistant, EurocCamera, Intrinsics, PinholeCamera,
@@ -55,9 +58,12 @@ pub use camera::{
 };
 pub use error::{CalibrationError, CameraError, ImageError};
 pub use fast::{Corner, FastConfig, FastDetector};
+pub use frontend::{Feature, FrameStats, FrontEnd, FrontEndConfig, FrontEndError};
 pub use grid::{GridConfig, GridSelector};
 pub use klt::{
     FlowPyramid, KltConfig, KltTracker, Prediction, Track, TrackStatus, predict_from_rotation,
 };
+pub use matching::{MatchStatus, StereoConfig, StereoMatch, StereoMatcher};
 pub use observation::{FeatureFrame, StereoObservation};
 pub use pyramid::Pyramid;
+pub use ransac::{RansacConfig, TwoPointRansac};

@@ -1,0 +1,527 @@
+//! The stereo front end: per stereo frame, track the features of the previous frame (KLT with a
+//! gyro prediction and a forward–backward check), match them into the right image, reject
+//! temporal outliers by two-point RANSAC in both cameras, refill the grid with new FAST corners,
+//! and report every feature as a [`StereoObservation`] in undistorted normalised coordinates.
+//!
+//! Feature ids are unique for the life of the [`FrontEnd`]; a feature keeps its id for as long
+//! as it is tracked and matched, and its track length counts the frames it has been seen in.
+
+use crate::camera::{CameraModel, StereoRig};
+use crate::error::ImageError;
+use crate::fast::{FastConfig, FastDetector};
+use crate::grid::{GridConfig, GridSelector};
+use crate::klt::{FlowPyramid, KltConfig, KltTracker, Prediction, Track, predict_from_rotation};
+use crate::matching::{StereoConfig, StereoMatch, StereoMatcher, focal};
+use crate::observation::{FeatureFrame, StereoObservation};
+use crate::ransac::{RansacConfig, TwoPointRansac};
+use image::GrayImage;
+use nalgebra::{Rotation3, Vector2};
+use thiserror::Error;
+
+/// New corners tried per free place in a grid cell (the stereo match fails for many).
+const CANDIDATES_PER_SLOT: u32 = 3;
+
+/// Parameters of the front end.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FrontEndConfig {
+    /// Temporal tracking (previous → current left image).
+    pub klt: KltConfig,
+    /// Stereo tracking (left → right) of new features, seeded at infinite depth, with its own
+    /// forward–backward check: between the two cameras the floor and other slanted surfaces
+    /// deform the window, and the check removes most of the resulting false matches before the
+    /// epipolar one.
+    pub stereo_klt: KltConfig,
+    /// Stereo tracking of features already tracked, seeded at their previous right-image
+    /// position moved by their left-image motion, so a shallow pyramid suffices. A feature
+    /// whose seeded match fails is matched again from infinite depth with `stereo_klt`.
+    pub stereo_refine_klt: KltConfig,
+    /// At most this many new corners are stereo-matched per frame (the best-scored first), so
+    /// the cost of refilling the grid stays bounded where matches keep failing. A frame that
+    /// starts with no features (the first, or after every track was lost) is not limited.
+    pub max_new_per_frame: usize,
+    /// Stereo epipolar and depth checks.
+    pub stereo: StereoConfig,
+    /// Corner detection for new features.
+    pub fast: FastConfig,
+    /// Grid selection of new features.
+    pub grid: GridConfig,
+    /// Temporal RANSAC; its threshold is in pixels here (converted with each camera's focal
+    /// length).
+    pub ransac_threshold_px: f64,
+    /// Confidence, iteration bound and seed of the RANSAC.
+    pub ransac: RansacConfig,
+}
+
+impl Default for FrontEndConfig {
+    /// msckf_vio's 15 × 15 window and levels 0–3 for the temporal and new-stereo tracks;
+    /// levels 0–1 for the seeded stereo track; at most 60 new corners per frame; FAST
+    /// threshold 10 (msckf_vio's); a 1 px RANSAC threshold; the other stages' defaults.
+    fn default() -> Self {
+        let klt = KltConfig {
+            window: 15,
+            ..KltConfig::default()
+        };
+        Self {
+            klt,
+            stereo_klt: klt,
+            stereo_refine_klt: KltConfig {
+                max_level: 1,
+                ..klt
+            },
+            max_new_per_frame: 60,
+            stereo: StereoConfig::default(),
+            fast: FastConfig {
+                threshold: 10,
+                nonmax_suppression: true,
+            },
+            grid: GridConfig::default(),
+            ransac_threshold_px: 1.0,
+            ransac: RansacConfig::default(),
+        }
+    }
+}
+
+/// Errors of the front end.
+#[derive(Debug, Clone, Copy, PartialEq, Error)]
+pub enum FrontEndError {
+    /// An image or a kernel could not be used.
+    #[error(transparent)]
+    Image(#[from] ImageError),
+    /// The frame time is NaN/infinite or not after the previous frame.
+    #[error("frame time {got} s is not finite or not after the previous frame at {previous} s")]
+    Timestamp {
+        /// The frame time given.
+        got: f64,
+        /// The previous frame time.
+        previous: f64,
+    },
+    /// A parameter is unusable.
+    #[error("invalid front-end configuration: {0}")]
+    Config(&'static str),
+}
+
+/// A feature currently tracked.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Feature {
+    /// Unique id.
+    pub id: u64,
+    /// Left-image pixel in the current frame.
+    pub px0: (f32, f32),
+    /// Right-image pixel in the current frame.
+    pub px1: (f32, f32),
+    /// Frames this feature has been seen in, the current one included.
+    pub track_length: u32,
+}
+
+/// What happened to the features in the last frame.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct FrameStats {
+    /// Features of the previous frame.
+    pub before: usize,
+    /// Lost by the temporal KLT track.
+    pub lost_tracking: usize,
+    /// Lost by the stereo match.
+    pub lost_stereo: usize,
+    /// Rejected by the temporal RANSAC.
+    pub lost_ransac: usize,
+    /// New features added.
+    pub added: usize,
+    /// Features after the frame.
+    pub after: usize,
+}
+
+/// The stereo front end; every buffer is allocated by [`FrontEnd::new`] (or grows once to the
+/// feature count), so steady-state frames allocate nothing but the returned [`FeatureFrame`].
+#[derive(Debug)]
+pub struct FrontEnd<C0, C1> {
+    rig: StereoRig<C0, C1>,
+    config: FrontEndConfig,
+    prev0: FlowPyramid,
+    cur0: FlowPyramid,
+    cur1: FlowPyramid,
+    tracker: KltTracker,
+    stereo_tracker: KltTracker,
+    refine_tracker: KltTracker,
+    matcher: StereoMatcher,
+    ransac0: TwoPointRansac,
+    ransac1: TwoPointRansac,
+    fast: FastDetector,
+    /// The configured grid with `CANDIDATES_PER_SLOT` times the features per cell.
+    candidate_grid: GridSelector,
+    cell_counts: Vec<u32>,
+    features: Vec<Feature>,
+    next_id: u64,
+    last_time: Option<f64>,
+    stats: FrameStats,
+    // Scratch.
+    points: Vec<(f32, f32)>,
+    seeds: Vec<(f32, f32)>,
+    retry: Vec<usize>,
+    retry_matches: Vec<StereoMatch>,
+    predictions: Vec<Prediction>,
+    tracks: Vec<Track>,
+    matches: Vec<StereoMatch>,
+    /// Normalised points for the RANSACs: left previous, left current, right previous, right
+    /// current.
+    norm: [Vec<Vector2<f64>>; 4],
+    inliers0: Vec<bool>,
+    inliers1: Vec<bool>,
+    kept: Vec<(Feature, (f32, f32))>,
+}
+
+impl<C0: CameraModel, C1: CameraModel> FrontEnd<C0, C1> {
+    /// A front end for `rig` (both cameras of the same resolution).
+    ///
+    /// # Errors
+    /// [`FrontEndError::Config`] when the cameras differ in resolution or the RANSAC threshold
+    /// is not positive; [`FrontEndError::Image`] for an invalid stage configuration.
+    pub fn new(rig: StereoRig<C0, C1>, config: FrontEndConfig) -> Result<Self, FrontEndError> {
+        let (w, h) = rig.cam0.resolution();
+        if rig.cam1.resolution() != (w, h) {
+            return Err(FrontEndError::Config(
+                "both cameras must have the same resolution",
+            ));
+        }
+        if !(config.ransac_threshold_px > 0.0 && config.ransac_threshold_px.is_finite()) {
+            return Err(FrontEndError::Config(
+                "the RANSAC threshold must be positive",
+            ));
+        }
+        let levels = config
+            .klt
+            .max_level
+            .max(config.stereo_klt.max_level)
+            .max(config.stereo_refine_klt.max_level)
+            + 1;
+        let pyramid = FlowPyramid::new(w, h, levels)?;
+        let ransac = |f: f64| {
+            TwoPointRansac::new(RansacConfig {
+                threshold: config.ransac_threshold_px / f,
+                ..config.ransac
+            })
+        };
+        let (f0, f1) = (focal(&rig.cam0), focal(&rig.cam1));
+        let fast = FastDetector::new(w, h)?;
+        let candidates = (w.saturating_sub(6) as usize) * (h.saturating_sub(6) as usize);
+        Ok(Self {
+            config,
+            prev0: pyramid.clone(),
+            cur0: pyramid.clone(),
+            cur1: pyramid,
+            tracker: KltTracker::new(config.klt)?,
+            stereo_tracker: KltTracker::new(config.stereo_klt)?,
+            refine_tracker: KltTracker::new(config.stereo_refine_klt)?,
+            matcher: StereoMatcher::new(config.stereo)?,
+            ransac0: ransac(f0)?,
+            ransac1: ransac(f1)?,
+            fast,
+            candidate_grid: GridSelector::new(
+                w,
+                h,
+                GridConfig {
+                    per_cell: config.grid.per_cell.saturating_mul(CANDIDATES_PER_SLOT),
+                    ..config.grid
+                },
+                candidates.max(1),
+            )?,
+            cell_counts: vec![0; (config.grid.rows * config.grid.cols) as usize],
+            rig,
+            features: Vec::new(),
+            next_id: 0,
+            last_time: None,
+            stats: FrameStats::default(),
+            points: Vec::new(),
+            seeds: Vec::new(),
+            retry: Vec::new(),
+            retry_matches: Vec::new(),
+            predictions: Vec::new(),
+            tracks: Vec::new(),
+            matches: Vec::new(),
+            norm: Default::default(),
+            inliers0: Vec::new(),
+            inliers1: Vec::new(),
+            kept: Vec::new(),
+        })
+    }
+
+    /// The stereo rig.
+    pub fn rig(&self) -> &StereoRig<C0, C1> {
+        &self.rig
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &FrontEndConfig {
+        &self.config
+    }
+
+    /// The features after the last frame.
+    pub fn features(&self) -> &[Feature] {
+        &self.features
+    }
+
+    /// What happened in the last frame.
+    pub fn stats(&self) -> FrameStats {
+        self.stats
+    }
+
+    /// Forgets every feature (ids keep counting up), for instance after a long gap.
+    pub fn reset(&mut self) {
+        self.features.clear();
+        self.last_time = None;
+    }
+
+    /// Processes one stereo frame taken at `timestamp` (seconds). `r_cur_prev`, when known, is
+    /// the rotation of the left camera since the previous frame (a direction `x` of the
+    /// previous camera frame is `r_cur_prev · x` in the current one), integrated from the gyro.
+    ///
+    /// Images that are all black, saturated or without texture give an empty frame.
+    ///
+    /// # Errors
+    /// [`FrontEndError::Image`] for images of the wrong size; [`FrontEndError::Timestamp`] for
+    /// a time that is not finite or not after the previous frame. The state is unchanged on
+    /// error.
+    pub fn process(
+        &mut self,
+        timestamp: f64,
+        left: &GrayImage,
+        right: &GrayImage,
+        r_cur_prev: Option<&Rotation3<f64>>,
+    ) -> Result<FeatureFrame, FrontEndError> {
+        let previous = self.last_time.unwrap_or(f64::NEG_INFINITY);
+        if !(timestamp.is_finite() && timestamp > previous) {
+            return Err(FrontEndError::Timestamp {
+                got: timestamp,
+                previous,
+            });
+        }
+        let (w, h) = self.rig.cam0.resolution();
+        for img in [left, right] {
+            if img.dimensions() != (w, h) {
+                return Err(ImageError::SizeMismatch {
+                    width: w,
+                    height: h,
+                    got_width: img.width(),
+                    got_height: img.height(),
+                }
+                .into());
+            }
+        }
+        self.cur0.build(left)?;
+        self.cur1.build(right)?;
+        let rotation = r_cur_prev.copied().unwrap_or_else(Rotation3::identity);
+        let rotation = if rotation.matrix().iter().all(|v| v.is_finite()) {
+            rotation
+        } else {
+            Rotation3::identity()
+        };
+        self.stats = FrameStats {
+            before: self.features.len(),
+            ..FrameStats::default()
+        };
+        if !self.features.is_empty() {
+            self.track_features(&rotation)?;
+        }
+        self.add_features()?;
+        self.stats.after = self.features.len();
+        std::mem::swap(&mut self.prev0, &mut self.cur0);
+        self.last_time = Some(timestamp);
+        Ok(self.observations(timestamp))
+    }
+
+    /// Temporal tracking, stereo matching and RANSAC of the existing features.
+    fn track_features(&mut self, rotation: &Rotation3<f64>) -> Result<(), FrontEndError> {
+        self.points.clear();
+        self.points.extend(self.features.iter().map(|f| f.px0));
+        predict_from_rotation(
+            &self.rig.cam0,
+            rotation,
+            &self.points,
+            &mut self.predictions,
+        );
+        self.tracker.track(
+            &self.prev0,
+            &self.cur0,
+            &self.points,
+            Some(&self.predictions),
+            &mut self.tracks,
+        )?;
+        // Survivors of the temporal track: the previous feature and its new left pixel.
+        self.kept.clear();
+        for (f, t) in self.features.iter().zip(&self.tracks) {
+            if t.is_tracked() {
+                self.kept.push((*f, (t.x, t.y)));
+            }
+        }
+        self.stats.lost_tracking = self.features.len() - self.kept.len();
+        // Stereo matches of the survivors, seeded at their previous right-image position moved
+        // by their left-image motion; failures are matched again from infinite depth.
+        self.points.clear();
+        self.points.extend(self.kept.iter().map(|k| k.1));
+        self.seeds.clear();
+        self.seeds.extend(
+            self.kept
+                .iter()
+                .map(|(old, p)| (old.px1.0 + (p.0 - old.px0.0), old.px1.1 + (p.1 - old.px0.1))),
+        );
+        self.matcher.match_points_seeded(
+            &self.rig,
+            &mut self.refine_tracker,
+            &self.cur0,
+            &self.cur1,
+            &self.points,
+            &self.seeds,
+            &mut self.matches,
+        )?;
+        self.retry.clear();
+        self.retry
+            .extend((0..self.matches.len()).filter(|&k| !self.matches[k].is_matched()));
+        if !self.retry.is_empty() {
+            self.seeds.clear();
+            self.seeds
+                .extend(self.retry.iter().map(|&k| self.points[k]));
+            self.matcher.match_points(
+                &self.rig,
+                &mut self.stereo_tracker,
+                &self.cur0,
+                &self.cur1,
+                &self.seeds,
+                &mut self.retry_matches,
+            )?;
+            for (&k, m) in self.retry.iter().zip(&self.retry_matches) {
+                self.matches[k] = *m;
+            }
+        }
+        // RANSAC in the left camera (previous → current) and in the right one; unmatched
+        // features enter as NaN (outliers) so the indices stay aligned.
+        let nan = Vector2::new(f64::NAN, f64::NAN);
+        let normalized = |cam: &dyn Fn(&Vector2<f64>) -> Option<Vector2<f64>>, p: (f32, f32)| {
+            cam(&Vector2::new(f64::from(p.0), f64::from(p.1))).unwrap_or(nan)
+        };
+        let c0 = |v: &Vector2<f64>| self.rig.cam0.pixel_to_normalized(v).ok();
+        let c1 = |v: &Vector2<f64>| self.rig.cam1.pixel_to_normalized(v).ok();
+        for buf in &mut self.norm {
+            buf.clear();
+        }
+        for ((old, px0), m) in self.kept.iter().zip(&self.matches) {
+            let matched = m.is_matched();
+            let pts = [
+                normalized(&c0, old.px0),
+                normalized(&c0, *px0),
+                normalized(&c1, old.px1),
+                normalized(&c1, (m.x, m.y)),
+            ];
+            for (buf, p) in self.norm.iter_mut().zip(pts) {
+                buf.push(if matched { p } else { nan });
+            }
+        }
+        // The right camera turns by R₁₀ R R₁₀ᵀ when the left one turns by R.
+        let r10 = self.rig.t_c1_c0().rotation.to_rotation_matrix();
+        let rotation1 = r10 * rotation * r10.inverse();
+        let [prev0, cur0, prev1, cur1] = &self.norm;
+        self.ransac0
+            .classify(prev0, cur0, rotation, &mut self.inliers0)?;
+        self.ransac1
+            .classify(prev1, cur1, &rotation1, &mut self.inliers1)?;
+        self.features.clear();
+        for (k, ((old, px0), m)) in self.kept.iter().zip(&self.matches).enumerate() {
+            if !m.is_matched() {
+                self.stats.lost_stereo += 1;
+            } else if !(self.inliers0[k] && self.inliers1[k]) {
+                self.stats.lost_ransac += 1;
+            } else {
+                self.features.push(Feature {
+                    px0: *px0,
+                    px1: (m.x, m.y),
+                    track_length: old.track_length.saturating_add(1),
+                    ..*old
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// New FAST corners where the grid has room, matched into the right image.
+    fn add_features(&mut self) -> Result<(), FrontEndError> {
+        let level0 = &self.cur0.pyramid().levels()[0];
+        let corners = self.fast.detect(level0, &self.config.fast)?;
+        self.points.clear();
+        self.points.extend(self.features.iter().map(|f| f.px0));
+        // Candidates: up to `CANDIDATES_PER_SLOT` per free place in a cell, best first, since
+        // many fail the stereo match; then each cell takes the matched ones until full.
+        let selected = self.candidate_grid.select(corners, &self.points)?;
+        let limit = if self.features.is_empty() {
+            usize::MAX
+        } else {
+            self.config.max_new_per_frame
+        };
+        self.points.clear();
+        self.points.extend(
+            selected
+                .iter()
+                .take(limit)
+                .map(|c| (f32::from(c.x), f32::from(c.y))),
+        );
+        self.matcher.match_points(
+            &self.rig,
+            &mut self.stereo_tracker,
+            &self.cur0,
+            &self.cur1,
+            &self.points,
+            &mut self.matches,
+        )?;
+        self.cell_counts.fill(0);
+        for f in &self.features {
+            if let Some(cell) = self.cell(f.px0) {
+                self.cell_counts[cell] += 1;
+            }
+        }
+        for (&p, m) in self.points.iter().zip(&self.matches) {
+            let Some(cell) = self.cell(p) else { continue };
+            if m.is_matched() && self.cell_counts[cell] < self.config.grid.per_cell {
+                self.cell_counts[cell] += 1;
+                self.features.push(Feature {
+                    id: self.next_id,
+                    px0: p,
+                    px1: (m.x, m.y),
+                    track_length: 1,
+                });
+                self.next_id += 1;
+                self.stats.added += 1;
+            }
+        }
+        Ok(())
+    }
+
+    /// Grid cell of a pixel inside the image.
+    fn cell(&self, (x, y): (f32, f32)) -> Option<usize> {
+        let (w, h) = self.rig.cam0.resolution();
+        let inside = x >= 0.0 && y >= 0.0 && x < w as f32 && y < h as f32;
+        inside.then(|| self.candidate_grid.cell_of(x as u32, y as u32))
+    }
+
+    /// The current features as normalised stereo observations.
+    fn observations(&self, timestamp: f64) -> FeatureFrame {
+        let norm = |c: &dyn Fn(&Vector2<f64>) -> Option<Vector2<f64>>, p: (f32, f32)| {
+            c(&Vector2::new(f64::from(p.0), f64::from(p.1)))
+        };
+        let n0 = |v: &Vector2<f64>| self.rig.cam0.pixel_to_normalized(v).ok();
+        let n1 = |v: &Vector2<f64>| self.rig.cam1.pixel_to_normalized(v).ok();
+        FeatureFrame {
+            timestamp,
+            observations: self
+                .features
+                .iter()
+                .filter_map(|f| {
+                    let (a, b) = (norm(&n0, f.px0)?, norm(&n1, f.px1)?);
+                    Some(StereoObservation {
+                        id: f.id,
+                        u0: a.x,
+                        v0: a.y,
+                        u1: b.x,
+                        v1: b.y,
+                    })
+                })
+                .collect(),
+        }
+    }
+}
