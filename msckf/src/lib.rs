@@ -43,6 +43,7 @@
 
 pub mod camera;
 pub mod error;
+pub mod eval;
 pub mod fast;
 pub mod frontend;
 pub mod grid;
