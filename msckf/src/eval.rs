@@ -86,7 +86,9 @@ impl Trajectory {
                 poses.len()
             )));
         }
-        if let Some(k) = (1..timestamps.len()).find(|&k| !(timestamps[k] > timestamps[k - 1])) {
+        if let Some(k) = (1..timestamps.len()).find(|&k| {
+            timestamps[k].partial_cmp(&timestamps[k - 1]) != Some(std::cmp::Ordering::Greater)
+        }) {
             return Err(EvalError::Invalid(format!(
                 "timestamp {} at index {k} is not after {}",
                 timestamps[k],
@@ -290,7 +292,7 @@ pub fn umeyama(
     }
     cov /= n;
     var /= n;
-    if !(var > 1e-18) {
+    if var.is_nan() || var <= 1e-18 {
         return Err(EvalError::Degenerate("all source positions coincide"));
     }
     let svd = cov.svd(true, true);
