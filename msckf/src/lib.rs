@@ -43,12 +43,17 @@
 
 pub mod camera;
 pub mod error;
+pub mod eval;
 pub mod fast;
 pub mod filter;
+pub mod frontend;
 pub mod grid;
 pub mod imu;
+pub mod klt;
+pub mod matching;
 pub mod observation;
 pub mod pyramid;
+pub mod ransac;
 pub mod sim;
 
 pub use camera::{
@@ -58,7 +63,13 @@ pub use camera::{
 pub use error::{CalibrationError, CameraError, FilterError, ImageError, SimError};
 pub use fast::{Corner, FastConfig, FastDetector};
 pub use filter::{Filter, FilterConfig, UpdateReport};
+pub use frontend::{Feature, FrameStats, FrontEnd, FrontEndConfig, FrontEndError};
 pub use grid::{GridConfig, GridSelector};
 pub use imu::ImuSample;
+pub use klt::{
+    FlowPyramid, KltConfig, KltTracker, Prediction, Track, TrackStatus, predict_from_rotation,
+};
+pub use matching::{MatchStatus, StereoConfig, StereoMatch, StereoMatcher};
 pub use observation::{FeatureFrame, StereoObservation};
 pub use pyramid::Pyramid;
+pub use ransac::{RansacConfig, TwoPointRansac};

@@ -1,0 +1,929 @@
+//! Pyramidal Lucas–Kanade feature tracking with sub-pixel bilinear sampling, photometric
+//! (gain and bias) compensation, an initial guess predicted from the gyro's rotation, and a
+//! forward–backward check.
+//!
+//! For a point `p` of the previous image `I` the tracker finds the displacement that makes the
+//! `w × w` window of the next image `J` around `q` look like the window of `I` around `p`,
+//! coarse to fine over a Gaussian pyramid. At each level it solves, Gauss–Newton style,
+//!
+//! ```text
+//! G d = b,   G = Σ ∇I ∇Iᵀ,   b = Σ r ∇I,   r = (I − μ_I) − (σ_I / σ_J)(J(q) − μ_J),   q ← q + d
+//! ```
+//!
+//! over the window (the inverse-compositional form: `∇I` and `G` are computed once per level),
+//! until `‖d‖ < ε`. With [`KltConfig::photometric`] off, `r = I − J(q)` as in OpenCV's
+//! `calcOpticalFlowPyrLK`. Gradients are Scharr derivatives `/ 32`, like OpenCV's.
+//!
+//! A track fails when the window has too little texture (smallest eigenvalue of `G / w²` below
+//! [`KltConfig::min_eigenvalue`] at the finest level), when it leaves the image, and — with
+//! [`KltConfig::forward_backward`] — when tracking the result back to the previous image lands
+//! farther than the threshold from where it started. See `docs/msckf-frontend.md`.
+
+use crate::camera::CameraModel;
+use crate::error::ImageError;
+use crate::pyramid::Pyramid;
+use image::GrayImage;
+use nalgebra::{Rotation3, Vector2, Vector3};
+
+/// Parameters of the tracker.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct KltConfig {
+    /// Window side, pixels (odd, 3–63).
+    pub window: u32,
+    /// Coarsest pyramid level used (0 = no pyramid); OpenCV's `maxLevel`. The pyramids given to
+    /// [`KltTracker::track`] need at least `max_level + 1` levels.
+    pub max_level: usize,
+    /// Gauss–Newton iterations per level at most.
+    pub max_iterations: u32,
+    /// Convergence: stop when the update is shorter than this, pixels of the level.
+    pub epsilon: f32,
+    /// Smallest eigenvalue of `G / w²` (mean squared gradient, (gray level / px)²) below which
+    /// the window is too flat to track. OpenCV's default `minEigThreshold = 1e-4` is `0.1024`
+    /// in these units.
+    pub min_eigenvalue: f32,
+    /// Forward–backward check: reject a track whose backward track ends farther than this from
+    /// its starting point, pixels. `None` turns the check off.
+    pub forward_backward: Option<f32>,
+    /// Compensate a change of brightness and contrast between the two windows at the finest
+    /// level (zero-mean, variance-normalised residual).
+    pub photometric: bool,
+    /// On the coarse levels, down-weight outlying residuals (Tukey's biweight at 4.685 × the RMS
+    /// residual, at least 20 gray levels), so occlusions and image borders do not drag the
+    /// window. The finest level is plain least squares, for accuracy.
+    pub robust: bool,
+}
+
+impl Default for KltConfig {
+    /// A 21 × 21 window over levels 0–3, 30 iterations to 0.01 px, OpenCV's eigenvalue
+    /// threshold, a 1 px forward–backward check, photometric compensation and robust weights.
+    fn default() -> Self {
+        Self {
+            window: 21,
+            max_level: 3,
+            max_iterations: 30,
+            epsilon: 0.01,
+            min_eigenvalue: 0.1024,
+            forward_backward: Some(1.0),
+            photometric: true,
+            robust: true,
+        }
+    }
+}
+
+/// Outcome of tracking one point.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TrackStatus {
+    /// The point was tracked.
+    Tracked,
+    /// The start point, its guess or the tracked point is not inside the image.
+    OutOfImage,
+    /// The window is too flat (or, with photometric compensation, the target window is flat).
+    LowTexture,
+    /// The forward–backward check failed.
+    ForwardBackward,
+    /// The start point or its guess is NaN or infinite.
+    NonFinite,
+}
+
+/// A tracked point: its position in the next image and whether it is valid.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Track {
+    /// Column of the point in the next image, pixels (the last estimate when not tracked).
+    pub x: f32,
+    /// Row of the point in the next image, pixels.
+    pub y: f32,
+    /// Whether and why not the point was tracked.
+    pub status: TrackStatus,
+}
+
+impl Track {
+    /// Whether the status is [`TrackStatus::Tracked`].
+    pub fn is_tracked(&self) -> bool {
+        self.status == TrackStatus::Tracked
+    }
+}
+
+/// Where a point is predicted to be in the next image, and how the image is predicted to
+/// deform around it (for instance from the gyro's rotation, [`predict_from_rotation`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Prediction {
+    /// Predicted column, pixels.
+    pub x: f32,
+    /// Predicted row, pixels.
+    pub y: f32,
+    /// Local affine map of the predicted motion, `∂(x′, y′)/∂(x, y)` row-major
+    /// `[a11, a12, a21, a22]`; the reference window is warped by it before matching, so a
+    /// predicted in-plane rotation does not degrade the track. Identity when only the position
+    /// is known.
+    pub jacobian: [f32; 4],
+}
+
+impl Prediction {
+    /// A predicted position with no predicted deformation.
+    pub fn at(x: f32, y: f32) -> Self {
+        Self {
+            x,
+            y,
+            jacobian: IDENTITY,
+        }
+    }
+}
+
+const IDENTITY: [f32; 4] = [1.0, 0.0, 0.0, 1.0];
+
+/// Inverse of a row-major 2×2 matrix, if it is well conditioned.
+fn invert2(a: [f32; 4]) -> Option<[f32; 4]> {
+    let det = a[0] * a[3] - a[1] * a[2];
+    let norm = a.iter().map(|v| v * v).sum::<f32>();
+    if !(det.is_finite() && det.abs() > 1e-3 * norm) {
+        return None;
+    }
+    Some([a[3] / det, -a[1] / det, -a[2] / det, a[0] / det])
+}
+
+/// Border, pixels, around every level of a [`FlowPyramid`]: intensities reflected
+/// (reflect-101, as OpenCV pads its pyramids), gradients zero. A window of up to 63 px whose
+/// centre is at most half a window outside the image never leaves it, so the samplers need no
+/// bounds logic.
+const BORDER: usize = 64;
+
+/// An image pyramid with the Scharr gradients of each level, built once per frame and used
+/// both as the previous and as the next image of a track. Each level is stored with a
+/// [`BORDER`]. Buffers are allocated by [`FlowPyramid::new`] and refilled by
+/// [`FlowPyramid::build`].
+#[derive(Debug, Clone)]
+pub struct FlowPyramid {
+    pyramid: Pyramid,
+    padded: Vec<Padded>,
+}
+
+/// One level with its border: intensities and the `∂x`, `∂y` Scharr responses (32 × the
+/// gradient).
+#[derive(Debug, Clone)]
+struct Padded {
+    width: usize,
+    height: usize,
+    stride: usize,
+    pixels: Vec<u8>,
+    gx: Vec<i16>,
+    gy: Vec<i16>,
+}
+
+impl Padded {
+    fn new(width: usize, height: usize) -> Self {
+        let stride = width + 2 * BORDER;
+        let len = stride * (height + 2 * BORDER);
+        Self {
+            width,
+            height,
+            stride,
+            pixels: vec![0; len],
+            gx: vec![0; len],
+            gy: vec![0; len],
+        }
+    }
+
+    /// Index of pixel `(x, y)`, `−BORDER ≤ x < width + BORDER` (same for `y`).
+    fn index(&self, x: isize, y: isize) -> usize {
+        (y + BORDER as isize) as usize * self.stride + (x + BORDER as isize) as usize
+    }
+
+    /// Whether the `(n + 1) × (n + 1)` block of samples from `(x0, y0)` is inside the border.
+    fn holds(&self, x0: isize, y0: isize, n: usize) -> bool {
+        let b = BORDER as isize;
+        x0 >= -b
+            && y0 >= -b
+            && x0 + n as isize + 1 < self.width as isize + b
+            && y0 + n as isize + 1 < self.height as isize + b
+    }
+
+    fn fill(&mut self, img: &GrayImage) {
+        let (w, h, stride) = (self.width, self.height, self.stride);
+        let src = img.as_raw();
+        for py in 0..h + 2 * BORDER {
+            let sy = reflect101(py as isize - BORDER as isize, h);
+            let row = &src[sy * w..(sy + 1) * w];
+            let out = &mut self.pixels[py * stride..(py + 1) * stride];
+            out[BORDER..BORDER + w].copy_from_slice(row);
+            for px in 0..BORDER {
+                out[px] = row[reflect101(px as isize - BORDER as isize, w)];
+                out[BORDER + w + px] = row[reflect101((w + px) as isize, w)];
+            }
+        }
+        scharr(img, &mut self.gx, &mut self.gy, stride);
+    }
+}
+
+impl FlowPyramid {
+    /// A pyramid of `levels` levels for `width × height` images.
+    ///
+    /// # Errors
+    /// As [`Pyramid::new`].
+    pub fn new(width: u32, height: u32, levels: usize) -> Result<Self, ImageError> {
+        let pyramid = Pyramid::new(width, height, levels)?;
+        let padded = pyramid
+            .levels()
+            .iter()
+            .map(|l| Padded::new(l.width() as usize, l.height() as usize))
+            .collect();
+        Ok(Self { pyramid, padded })
+    }
+
+    /// Builds the levels and their gradients from `image`.
+    ///
+    /// # Errors
+    /// [`ImageError::SizeMismatch`] when `image` is not the size of level 0.
+    pub fn build(&mut self, image: &GrayImage) -> Result<(), ImageError> {
+        self.pyramid.build(image)?;
+        for (level, padded) in self.pyramid.levels().iter().zip(&mut self.padded) {
+            padded.fill(level);
+        }
+        Ok(())
+    }
+
+    /// Number of levels.
+    pub fn levels(&self) -> usize {
+        self.pyramid.len()
+    }
+
+    /// The image pyramid.
+    pub fn pyramid(&self) -> &Pyramid {
+        &self.pyramid
+    }
+
+    /// Size of level 0.
+    pub fn size(&self) -> (u32, u32) {
+        self.pyramid.levels()[0].dimensions()
+    }
+}
+
+/// Scharr derivatives `∂x`, `∂y` of `img` (replicated borders) into the interiors of two
+/// padded planes of row stride `stride`; the borders keep their zeros.
+fn scharr(img: &GrayImage, gx: &mut [i16], gy: &mut [i16], stride: usize) {
+    let (w, h) = (img.width() as usize, img.height() as usize);
+    let p = img.as_raw();
+    let v = |r: &[u8], x: usize| i16::from(r[x]);
+    for y in 0..h {
+        let (ym, yp) = (y.saturating_sub(1), (y + 1).min(h - 1));
+        let (a, b, c) = (&p[ym * w..][..w], &p[y * w..][..w], &p[yp * w..][..w]);
+        let start = (y + BORDER) * stride + BORDER;
+        let (ox, oy) = (&mut gx[start..start + w], &mut gy[start..start + w]);
+        let mut edge = |x: usize, xm: usize, xp: usize| {
+            ox[x] =
+                3 * (v(a, xp) - v(a, xm)) + 10 * (v(b, xp) - v(b, xm)) + 3 * (v(c, xp) - v(c, xm));
+            oy[x] =
+                3 * (v(c, xm) - v(a, xm)) + 10 * (v(c, x) - v(a, x)) + 3 * (v(c, xp) - v(a, xp));
+        };
+        edge(0, 0, 1.min(w - 1));
+        if w > 1 {
+            edge(w - 1, w - 2, w - 1);
+        }
+        if w > 2 {
+            let n = w - 2;
+            let (a0, a1, a2) = (&a[..n], &a[1..=n], &a[2..]);
+            let (b0, b2) = (&b[..n], &b[2..]);
+            let (c0, c1, c2) = (&c[..n], &c[1..=n], &c[2..]);
+            let (ox, oy) = (&mut ox[1..=n], &mut oy[1..=n]);
+            for i in 0..n {
+                let f = i16::from;
+                ox[i] = 3 * (f(a2[i]) - f(a0[i]))
+                    + 10 * (f(b2[i]) - f(b0[i]))
+                    + 3 * (f(c2[i]) - f(c0[i]));
+                oy[i] = 3 * (f(c0[i]) - f(a0[i]))
+                    + 10 * (f(c1[i]) - f(a1[i]))
+                    + 3 * (f(c2[i]) - f(a2[i]));
+            }
+        }
+    }
+}
+
+/// The reference window of one level (intensities and gradients of the previous image) and the
+/// samples of the target window, row-major, padded with zeros to a whole number of [`LANES`].
+#[derive(Debug, Clone)]
+struct Patch {
+    i: Vec<f32>,
+    gx: Vec<f32>,
+    gy: Vec<f32>,
+    /// Samples of the target window.
+    j: Vec<f32>,
+}
+
+/// Pyramidal Lucas–Kanade tracker; its buffers are allocated by [`KltTracker::new`], so
+/// [`KltTracker::track`] allocates only when `out` has to grow.
+#[derive(Debug, Clone)]
+pub struct KltTracker {
+    config: KltConfig,
+    patch: Patch,
+}
+
+impl KltTracker {
+    /// A tracker with `config`.
+    ///
+    /// # Errors
+    /// [`ImageError::InvalidTrackerConfig`] for an even window or one outside 3–63 px, more than
+    /// 8 levels, zero iterations, or a negative or non-finite threshold.
+    pub fn new(config: KltConfig) -> Result<Self, ImageError> {
+        let bad = |reason| Err(ImageError::InvalidTrackerConfig { reason });
+        if config.window.is_multiple_of(2) || !(3..=63).contains(&config.window) {
+            return bad("the window must be odd and 3–63 px");
+        }
+        if config.max_level > 8 {
+            return bad("at most 8 pyramid levels above the image");
+        }
+        if config.max_iterations == 0 {
+            return bad("at least one iteration per level");
+        }
+        if !(config.epsilon.is_finite() && config.epsilon > 0.0) {
+            return bad("epsilon must be positive and finite");
+        }
+        if !(config.min_eigenvalue.is_finite() && config.min_eigenvalue >= 0.0) {
+            return bad("the eigenvalue threshold must be non-negative and finite");
+        }
+        if let Some(fb) = config.forward_backward
+            && !(fb.is_finite() && fb > 0.0)
+        {
+            return bad("the forward-backward threshold must be positive and finite");
+        }
+        // Padded to whole lanes with zeros, which add nothing to any sum.
+        let n = ((config.window * config.window) as usize).div_ceil(LANES) * LANES;
+        Ok(Self {
+            config,
+            patch: Patch {
+                i: vec![0.0; n],
+                gx: vec![0.0; n],
+                gy: vec![0.0; n],
+                j: vec![0.0; n],
+            },
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &KltConfig {
+        &self.config
+    }
+
+    /// Tracks `points` from `prev` to `next`, one [`Track`] per point in `out` (cleared first).
+    /// `predictions`, when given, are the predicted positions in `next` and the predicted local
+    /// deformation (for instance from [`predict_from_rotation`]); otherwise the search starts
+    /// at the points themselves with no deformation.
+    ///
+    /// # Errors
+    /// [`ImageError::SizeMismatch`] when the pyramids differ in size,
+    /// [`ImageError::InvalidLevels`] when one has fewer than `max_level + 1` levels,
+    /// [`ImageError::LengthMismatch`] when `predictions` is not as long as `points`.
+    pub fn track(
+        &mut self,
+        prev: &FlowPyramid,
+        next: &FlowPyramid,
+        points: &[(f32, f32)],
+        predictions: Option<&[Prediction]>,
+        out: &mut Vec<Track>,
+    ) -> Result<(), ImageError> {
+        let (w, h) = prev.size();
+        if next.size() != (w, h) {
+            let (gw, gh) = next.size();
+            return Err(ImageError::SizeMismatch {
+                width: w,
+                height: h,
+                got_width: gw,
+                got_height: gh,
+            });
+        }
+        if prev.levels().min(next.levels()) <= self.config.max_level {
+            return Err(ImageError::InvalidLevels(prev.levels().min(next.levels())));
+        }
+        if let Some(g) = predictions
+            && g.len() != points.len()
+        {
+            return Err(ImageError::LengthMismatch {
+                expected: points.len(),
+                got: g.len(),
+            });
+        }
+        out.clear();
+        for (k, &p) in points.iter().enumerate() {
+            let pred = predictions.map_or(Prediction::at(p.0, p.1), |g| g[k]);
+            // A singular or non-finite deformation is ignored.
+            let (fwd, bwd) = match invert2(pred.jacobian) {
+                Some(inv) if pred.jacobian.iter().all(|v| v.is_finite()) => (pred.jacobian, inv),
+                _ => (IDENTITY, IDENTITY),
+            };
+            let mut t = self.track_point(prev, next, p, (pred.x, pred.y), fwd);
+            if t.is_tracked()
+                && let Some(threshold) = self.config.forward_backward
+            {
+                // Undo the prediction: the backward search starts at p + A⁻¹ (q − guess), so with
+                // no prediction it starts where the forward one ended (zero motion).
+                let (ex, ey) = (t.x - pred.x, t.y - pred.y);
+                let back_guess = (
+                    p.0 + bwd[0] * ex + bwd[1] * ey,
+                    p.1 + bwd[2] * ex + bwd[3] * ey,
+                );
+                let back = self.track_point(next, prev, (t.x, t.y), back_guess, bwd);
+                let err = (back.x - p.0).hypot(back.y - p.1);
+                if !back.is_tracked() || err.is_nan() || err > threshold {
+                    t.status = TrackStatus::ForwardBackward;
+                }
+            }
+            out.push(t);
+        }
+        Ok(())
+    }
+
+    /// One point, one direction.
+    fn track_point(
+        &mut self,
+        prev: &FlowPyramid,
+        next: &FlowPyramid,
+        p: (f32, f32),
+        guess: (f32, f32),
+        affine: [f32; 4],
+    ) -> Track {
+        let fail = |status| Track {
+            x: guess.0,
+            y: guess.1,
+            status,
+        };
+        if !(p.0.is_finite() && p.1.is_finite() && guess.0.is_finite() && guess.1.is_finite()) {
+            return fail(TrackStatus::NonFinite);
+        }
+        let (w, h) = prev.size();
+        let inside =
+            |x: f32, y: f32| x >= 0.0 && y >= 0.0 && x <= (w - 1) as f32 && y <= (h - 1) as f32;
+        if !inside(p.0, p.1) || !inside(guess.0, guess.1) {
+            return fail(TrackStatus::OutOfImage);
+        }
+        let top = self.config.max_level;
+        let half = (self.config.window / 2) as f32;
+        let n = (self.config.window * self.config.window) as f32;
+        let scale_top = 1.0 / (1u32 << top) as f32;
+        let mut q = (guess.0 * scale_top, guess.1 * scale_top);
+        for level in (0..=top).rev() {
+            if level < top {
+                q = (2.0 * q.0, 2.0 * q.1);
+            }
+            let s = 1.0 / (1u32 << level) as f32;
+            let pl = (p.0 * s, p.1 * s);
+            let (ref_level, target) = (&prev.padded[level], &next.padded[level]);
+            let (lw, lh) = (target.width as f32, target.height as f32);
+            if !sample_reference(&mut self.patch, ref_level, pl, affine, self.config.window) {
+                // The warped window reaches beyond the border: skip a coarse level.
+                if level == 0 {
+                    return fail(TrackStatus::OutOfImage);
+                }
+                continue;
+            }
+            let [a11, a12, a22, si, sii, sgx, sgy, sigx, sigy] = reference_sums(&self.patch);
+            let det = a11 * a22 - a12 * a12;
+            let min_eig = (a11 + a22 - ((a11 - a22).powi(2) + 4.0 * a12 * a12).sqrt()) / (2.0 * n);
+            if min_eig < self.config.min_eigenvalue || det <= f32::EPSILON * (a11 + a22).powi(2) {
+                if level == 0 {
+                    return fail(TrackStatus::LowTexture);
+                }
+                continue;
+            }
+            let mean_i = si / n;
+            let sigma_i = (sii / n - mean_i * mean_i).max(0.0).sqrt();
+            let mut last = (0.0f32, 0.0f32);
+            let level_start = q;
+            // Coarse levels only seed the next one: a looser tolerance there.
+            let eps = if level == 0 {
+                self.config.epsilon
+            } else {
+                COARSE_EPSILON.max(self.config.epsilon)
+            };
+            let eps2 = eps * eps;
+            // Tukey scale: unbounded on the first iteration, then from the last residual.
+            let mut scale = f32::INFINITY;
+            for it in 0..self.config.max_iterations {
+                let (tx, ty) = (floor(q.0 - half) as isize, floor(q.1 - half) as isize);
+                if !(q.0 >= -half
+                    && q.1 >= -half
+                    && q.0 <= lw - 1.0 + half
+                    && q.1 <= lh - 1.0 + half
+                    && target.holds(tx, ty, self.config.window as usize))
+                {
+                    // A coarse level that runs off the image is ignored (its start kept); the
+                    // finest one fails.
+                    if level == 0 {
+                        return fail(TrackStatus::OutOfImage);
+                    }
+                    q = level_start;
+                    break;
+                }
+                sample_target(
+                    &mut self.patch,
+                    target,
+                    q.0 - half,
+                    q.1 - half,
+                    self.config.window,
+                );
+                let step = if scale.is_finite() {
+                    // Coarse level after its first iteration: Tukey-weighted (no photometric
+                    // terms there).
+                    robust_step(&self.patch, scale)
+                } else {
+                    let [sj, sjj, sjgx, sjgy, sij] = target_sums(&self.patch);
+                    // Residual r = I + o + c·J: photometric (I − μ_I) − g (J − μ_J), or I − J.
+                    // Photometric compensation at the finest level only: on the coarse levels
+                    // the windows are blurred over large areas and image borders, where the
+                    // gain estimate is unreliable, and the robust weights absorb brightness
+                    // changes.
+                    let (o, c) = if self.config.photometric && level == 0 {
+                        let mean_j = sj / n;
+                        let var_j = sjj / n - mean_j * mean_j;
+                        if var_j <= 1e-6 {
+                            return fail(TrackStatus::LowTexture);
+                        }
+                        let g = sigma_i / var_j.sqrt();
+                        (-mean_i + g * mean_j, -g)
+                    } else {
+                        (0.0, -1.0)
+                    };
+                    let rr = sii
+                        + n * o * o
+                        + c * c * sjj
+                        + 2.0 * o * si
+                        + 2.0 * c * sij
+                        + 2.0 * o * c * sj;
+                    Step {
+                        a11,
+                        a12,
+                        a22,
+                        bx: sigx + o * sgx + c * sjgx,
+                        by: sigy + o * sgy + c * sjgy,
+                        rms: (rr.max(0.0) / n).sqrt(),
+                    }
+                };
+                if self.config.robust && level > 0 {
+                    scale = (ROBUST_SCALE * step.rms).max(MIN_ROBUST_SCALE);
+                }
+                let det = step.a11 * step.a22 - step.a12 * step.a12;
+                if det <= f32::EPSILON * (step.a11 + step.a22).powi(2) {
+                    if level == 0 {
+                        return fail(TrackStatus::LowTexture);
+                    }
+                    break;
+                }
+                let d = (
+                    (step.a22 * step.bx - step.a12 * step.by) / det,
+                    (step.a11 * step.by - step.a12 * step.bx) / det,
+                );
+                if !(d.0.is_finite() && d.1.is_finite()) {
+                    return fail(TrackStatus::NonFinite);
+                }
+                q = (q.0 + d.0, q.1 + d.1);
+                if d.0 * d.0 + d.1 * d.1 <= eps2 {
+                    break;
+                }
+                // Oscillating between two positions: settle in the middle.
+                if it > 0 && (d.0 + last.0).abs() < 0.01 && (d.1 + last.1).abs() < 0.01 {
+                    q = (q.0 - 0.5 * d.0, q.1 - 0.5 * d.1);
+                    break;
+                }
+                last = d;
+            }
+        }
+        if !inside(q.0, q.1) {
+            return Track {
+                x: q.0,
+                y: q.1,
+                status: TrackStatus::OutOfImage,
+            };
+        }
+        Track {
+            x: q.0,
+            y: q.1,
+            status: TrackStatus::Tracked,
+        }
+    }
+}
+
+/// `⌊x⌋` for the finite, moderate values of window coordinates (truncation, corrected for
+/// negatives; `f32::floor` is a library call on baseline x86-64).
+fn floor(x: f32) -> f32 {
+    let t = x as i32 as f32;
+    if t > x { t - 1.0 } else { t }
+}
+
+/// Bilinear weights and integer origin of a window whose top-left sample is at `(x, y)`.
+fn bilinear(x: f32, y: f32) -> (isize, isize, [f32; 4]) {
+    let (fx, fy) = (floor(x), floor(y));
+    let (ax, ay) = (x - fx, y - fy);
+    (
+        fx as isize,
+        fy as isize,
+        [
+            (1.0 - ax) * (1.0 - ay),
+            ax * (1.0 - ay),
+            (1.0 - ax) * ay,
+            ax * ay,
+        ],
+    )
+}
+
+/// Fills the reference window of a level around `centre`: sample `(c, r)` of the window
+/// (offset `v = (c − h, r − h)` from the centre) is `I(centre + A⁻¹ v)`, bilinear, and its
+/// gradient is `A⁻ᵀ ∇I` there, in gray levels per pixel — the window as it should appear in the
+/// next image when the image deforms by `A`. Outside the image the gradient is zero — those
+/// pixels carry no information about the displacement, as in OpenCV — and intensities are
+/// reflected (the level's border). Returns false, leaving the window unusable, when the warped
+/// window reaches beyond the border.
+fn sample_reference(
+    patch: &mut Patch,
+    level: &Padded,
+    centre: (f32, f32),
+    affine: [f32; 4],
+    win: u32,
+) -> bool {
+    let win = win as usize;
+    let half = (win / 2) as f32;
+    // A⁻¹ maps window offsets to reference offsets.
+    let inv = invert2(affine).unwrap_or(IDENTITY);
+    let g = 1.0 / 32.0;
+    // The window's corners bound its samples.
+    let fits = [(-half, -half), (half, -half), (-half, half), (half, half)]
+        .iter()
+        .all(|&(vx, vy)| {
+            let sx = centre.0 + inv[0] * vx + inv[1] * vy;
+            let sy = centre.1 + inv[2] * vx + inv[3] * vy;
+            sx.is_finite()
+                && sy.is_finite()
+                && level.holds(floor(sx) as isize, floor(sy) as isize, 0)
+        });
+    if !fits {
+        return false;
+    }
+    let (px, gxs, gys, stride) = (&level.pixels, &level.gx, &level.gy, level.stride);
+    if inv == IDENTITY {
+        // Constant bilinear weights: rows converted once, then blended.
+        let (x0, y0, wt) = bilinear(centre.0 - half, centre.1 - half);
+        let n = win + 1;
+        let mut rows = [[[0.0f32; MAX_ROW]; 3]; 2];
+        let load = |row: &mut [[f32; MAX_ROW]; 3], y: isize| {
+            let a = level.index(x0, y);
+            widen(&px[a..a + n], &mut row[0][..n]);
+            widen_scaled(&gxs[a..a + n], &mut row[1][..n], g);
+            widen_scaled(&gys[a..a + n], &mut row[2][..n], g);
+        };
+        load(&mut rows[0], y0);
+        for r in 0..win {
+            let (top, bottom) = (r % 2, (r + 1) % 2);
+            load(&mut rows[bottom], y0 + r as isize + 1);
+            let k = r * win;
+            for (ch, out) in [&mut patch.i, &mut patch.gx, &mut patch.gy]
+                .into_iter()
+                .enumerate()
+            {
+                blend(
+                    wt,
+                    &rows[top][ch][..n],
+                    &rows[bottom][ch][..n],
+                    &mut out[k..k + win],
+                );
+            }
+        }
+        return true;
+    }
+    for r in 0..win {
+        let vy = r as f32 - half;
+        for c in 0..win {
+            let vx = c as f32 - half;
+            let (x0, y0, wt) = bilinear(
+                centre.0 + inv[0] * vx + inv[1] * vy,
+                centre.1 + inv[2] * vx + inv[3] * vy,
+            );
+            let a = level.index(x0, y0);
+            let taps = [a, a + 1, a + stride, a + stride + 1];
+            let (mut i, mut gx, mut gy) = (0.0f32, 0.0f32, 0.0f32);
+            for (t, k) in taps.into_iter().enumerate() {
+                i += wt[t] * f32::from(px[k]);
+                gx += wt[t] * f32::from(gxs[k]);
+                gy += wt[t] * f32::from(gys[k]);
+            }
+            let k = r * win + c;
+            patch.i[k] = i;
+            // ∇_v I(centre + A⁻¹ v) = A⁻ᵀ ∇I
+            patch.gx[k] = (inv[0] * gx + inv[2] * gy) * g;
+            patch.gy[k] = (inv[1] * gx + inv[3] * gy) * g;
+        }
+    }
+    true
+}
+
+/// Reflect-101 index (`… 2 1 | 0 1 2 … n−1 | n−2 …`), clamped for indices more than one image
+/// away.
+fn reflect101(i: isize, n: usize) -> usize {
+    let n = n as isize;
+    if n == 1 {
+        return 0;
+    }
+    let r = if i < 0 {
+        -i
+    } else if i >= n {
+        2 * n - 2 - i
+    } else {
+        i
+    };
+    r.clamp(0, n - 1) as usize
+}
+
+/// Samples the target window of a level from top-left `(x, y)` into `patch.j`. The caller
+/// keeps the window within the border (its centre at most half a window outside the image).
+fn sample_target(patch: &mut Patch, level: &Padded, x: f32, y: f32, win: u32) {
+    let win = win as usize;
+    let (x0, y0, [w00, w01, w10, w11]) = bilinear(x, y);
+    let px = &level.pixels;
+    let n = win + 1;
+    let mut rows = [[0.0f32; MAX_ROW]; 2];
+    let a = level.index(x0, y0);
+    widen(&px[a..a + n], &mut rows[0][..n]);
+    for r in 0..win {
+        let (top, bottom) = (r % 2, (r + 1) % 2);
+        let a = level.index(x0, y0 + r as isize + 1);
+        widen(&px[a..a + n], &mut rows[bottom][..n]);
+        blend(
+            [w00, w01, w10, w11],
+            &rows[top][..n],
+            &rows[bottom][..n],
+            &mut patch.j[r * win..(r + 1) * win],
+        );
+    }
+}
+
+/// Longest window row plus its bilinear neighbour.
+const MAX_ROW: usize = 64;
+
+/// `out[c] = src[c]` as `f32`.
+fn widen(src: &[u8], out: &mut [f32]) {
+    for (o, &v) in out.iter_mut().zip(src) {
+        *o = f32::from(v);
+    }
+}
+
+/// `out[c] = scale · src[c]` as `f32`.
+fn widen_scaled(src: &[i16], out: &mut [f32], scale: f32) {
+    for (o, &v) in out.iter_mut().zip(src) {
+        *o = f32::from(v) * scale;
+    }
+}
+
+/// Bilinear blend of two sample rows: `out[c] = w00 t[c] + w01 t[c+1] + w10 b[c] + w11 b[c+1]`
+/// (`t` and `b` one longer than `out`).
+fn blend([w00, w01, w10, w11]: [f32; 4], t: &[f32], b: &[f32], out: &mut [f32]) {
+    let n = out.len();
+    let (t0, t1, b0, b1) = (&t[..n], &t[1..=n], &b[..n], &b[1..=n]);
+    for c in 0..n {
+        out[c] = w00 * t0[c] + w01 * t1[c] + w10 * b0[c] + w11 * b1[c];
+    }
+}
+
+/// Convergence tolerance of the coarse levels, pixels of the level (an error of this size is
+/// corrected by the next level's first iteration).
+const COARSE_EPSILON: f32 = 0.05;
+
+/// Tukey's biweight scale as a multiple of the RMS residual of the previous iteration.
+const ROBUST_SCALE: f32 = 4.685;
+/// Floor of the Tukey scale, gray levels: residuals below ≈ this are never down-weighted.
+const MIN_ROBUST_SCALE: f32 = 20.0;
+
+/// Weighted normal equations of one Gauss–Newton step.
+#[derive(Debug, Default, Clone, Copy)]
+struct Step {
+    a11: f32,
+    a12: f32,
+    a22: f32,
+    bx: f32,
+    by: f32,
+    /// RMS of the residuals, gray levels.
+    rms: f32,
+}
+
+/// Normal equations with Tukey biweights `w = (1 − (r/c)²)²` for `|r| < c` (0 beyond), so
+/// occluded pixels and image borders do not drag the window; `r = I − J`.
+fn robust_step(patch: &Patch, scale: f32) -> Step {
+    let inv_c2 = 1.0 / (scale * scale);
+    let mut acc = [[0.0f32; LANES]; 6];
+    for (((i, j), gx), gy) in patch
+        .i
+        .as_chunks::<LANES>()
+        .0
+        .iter()
+        .zip(patch.j.as_chunks::<LANES>().0.iter())
+        .zip(patch.gx.as_chunks::<LANES>().0.iter())
+        .zip(patch.gy.as_chunks::<LANES>().0.iter())
+    {
+        for l in 0..LANES {
+            let r = i[l] - j[l];
+            let u = (r * r * inv_c2).min(1.0);
+            let wgt = (1.0 - u) * (1.0 - u);
+            let (wx, wy) = (wgt * gx[l], wgt * gy[l]);
+            acc[0][l] += wx * gx[l];
+            acc[1][l] += wx * gy[l];
+            acc[2][l] += wy * gy[l];
+            acc[3][l] += wx * r;
+            acc[4][l] += wy * r;
+            acc[5][l] += r * r;
+        }
+    }
+    let [a11, a12, a22, bx, by, rr] = acc.map(|a| a.iter().sum::<f32>());
+    Step {
+        a11,
+        a12,
+        a22,
+        bx,
+        by,
+        rms: (rr / (patch.i.len() as f32)).sqrt(),
+    }
+}
+
+/// Number of independent accumulators, so the compiler can vectorise the reductions.
+const LANES: usize = 8;
+
+/// `[Σgx², Σgx·gy, Σgy², ΣI, ΣI², Σgx, Σgy, ΣI·gx, ΣI·gy]` of the reference window.
+fn reference_sums(patch: &Patch) -> [f32; 9] {
+    let mut acc = [[0.0f32; LANES]; 9];
+    for ((i, gx), gy) in patch
+        .i
+        .as_chunks::<LANES>()
+        .0
+        .iter()
+        .zip(patch.gx.as_chunks::<LANES>().0.iter())
+        .zip(patch.gy.as_chunks::<LANES>().0.iter())
+    {
+        for l in 0..LANES {
+            acc[0][l] += gx[l] * gx[l];
+            acc[1][l] += gx[l] * gy[l];
+            acc[2][l] += gy[l] * gy[l];
+            acc[3][l] += i[l];
+            acc[4][l] += i[l] * i[l];
+            acc[5][l] += gx[l];
+            acc[6][l] += gy[l];
+            acc[7][l] += i[l] * gx[l];
+            acc[8][l] += i[l] * gy[l];
+        }
+    }
+    acc.map(|a| a.iter().sum())
+}
+
+/// `[ΣJ, ΣJ², ΣJ·gx, ΣJ·gy, ΣI·J]` of the target window.
+fn target_sums(patch: &Patch) -> [f32; 5] {
+    let mut acc = [[0.0f32; LANES]; 5];
+    for (((i, j), gx), gy) in patch
+        .i
+        .as_chunks::<LANES>()
+        .0
+        .iter()
+        .zip(patch.j.as_chunks::<LANES>().0.iter())
+        .zip(patch.gx.as_chunks::<LANES>().0.iter())
+        .zip(patch.gy.as_chunks::<LANES>().0.iter())
+    {
+        for l in 0..LANES {
+            acc[0][l] += j[l];
+            acc[1][l] += j[l] * j[l];
+            acc[2][l] += j[l] * gx[l];
+            acc[3][l] += j[l] * gy[l];
+            acc[4][l] += i[l] * j[l];
+        }
+    }
+    acc.map(|a| a.iter().sum())
+}
+
+/// Predictions for `points` after the camera rotated by `r_cur_prev` (a direction `x` in the
+/// previous camera frame is `r_cur_prev · x` in the current one), as the S-MSCKF front end
+/// predicts from the integrated gyro: the position is the rotated ray's pixel, the
+/// deformation the Jacobian `∂px′/∂px` of that map through the camera model. A point that
+/// cannot be unprojected or whose rotated ray does not project is predicted to stay where it
+/// is. `out` is cleared first.
+pub fn predict_from_rotation<C: CameraModel>(
+    camera: &C,
+    r_cur_prev: &Rotation3<f64>,
+    points: &[(f32, f32)],
+    out: &mut Vec<Prediction>,
+) {
+    out.clear();
+    out.extend(points.iter().map(|&(x, y)| {
+        let px = Vector2::new(f64::from(x), f64::from(y));
+        let rotated = camera
+            .pixel_to_normalized_with_jacobian(&px)
+            .and_then(|(xn, j_xn_px)| {
+                let (p, j_px_p) =
+                    camera.project_with_jacobian(&(r_cur_prev * Vector3::new(xn.x, xn.y, 1.0)))?;
+                let j = j_px_p * r_cur_prev.matrix().fixed_columns::<2>(0) * j_xn_px;
+                Ok((p, j))
+            });
+        match rotated {
+            Ok((p, j)) => Prediction {
+                x: p.x as f32,
+                y: p.y as f32,
+                jacobian: [
+                    j[(0, 0)] as f32,
+                    j[(0, 1)] as f32,
+                    j[(1, 0)] as f32,
+                    j[(1, 1)] as f32,
+                ],
+            },
+            Err(_) => Prediction::at(x, y),
+        }
+    }));
+}
