@@ -41,12 +41,20 @@ fn ate_is_below_0p2_percent_of_distance_on_a_100m_run() {
     .expect("simulation");
     let dist = sim.distance_travelled();
     let mut cfg = config_for(&sim, &sc, true);
-    cfg.max_clones = std::env::var("MSCKF_TEST_CLONES")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(12);
+    cfg.max_clones = 12;
     let run = run_filter(&sim, cfg, sc.seed);
     let ate = ate_rmse_se3(&run.est, &run.truth).expect("alignment");
+    // Cross-check with the crate's evaluation module (an independent Umeyama implementation).
+    let al = msckf::eval::umeyama(&run.est, &run.truth, false).expect("alignment");
+    let ate_eval = (run
+        .est
+        .iter()
+        .zip(&run.truth)
+        .map(|(e, g)| (g - al.apply(e)).norm_squared())
+        .sum::<f64>()
+        / run.est.len() as f64)
+        .sqrt();
+    assert!((ate - ate_eval).abs() < 1e-9, "{ate} vs eval's {ate_eval}");
     eprintln!(
         "distance {dist:.1} m, ATE RMSE {ate:.4} m = {:.3} % of distance",
         100.0 * ate / dist
