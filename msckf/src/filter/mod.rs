@@ -1343,7 +1343,25 @@ impl Filter {
             st.rows += pr;
         }
         if st.used > 0 {
-            match self.apply_update(mc) {
+            // Columns before the first observed one (old clones no feature of this batch saw)
+            // have zero rows and columns in A: restrict the update to the rest.
+            let off = {
+                let ws = &mut self.ws;
+                let off = (0..mc).find(|&i| ws.a[(i, i)] != 0.0).unwrap_or(0);
+                if off > 0 {
+                    let m = mc - off;
+                    let lda = ws.a.nrows();
+                    let asl = ws.a.as_mut_slice();
+                    for c in 0..m {
+                        for r in 0..m {
+                            asl[r + c * lda] = asl[r + off + (c + off) * lda];
+                        }
+                    }
+                    ws.b.copy_within(off..mc, 0);
+                }
+                off
+            };
+            match self.apply_update(mc - off, IMU_DIM + off) {
                 Ok(()) => st.applied = true,
                 Err(_) => st.discarded = true,
             }
@@ -1356,7 +1374,9 @@ impl Filter {
     /// same square system as QR compression, `R_QR = L_Aᵀ` up to row signs); then
     /// `S = I + H_c P_cc H_cᵀ = L_S L_Sᵀ`, `V = P_c H_cᵀ L_S⁻ᵀ`, `δx = V L_S⁻¹ r_c`,
     /// `P ← P − V Vᵀ` (eq. for `K S Kᵀ`), then symmetrisation.
-    fn apply_update(&mut self, mc: usize) -> Result<(), FilterError> {
+    /// `A` and `b` are the leading `mc × mc` block and `mc` entries of the buffers and belong to
+    /// the state columns `col0..col0 + mc` (`col0 + mc` = the state dimension).
+    fn apply_update(&mut self, mc: usize, col0: usize) -> Result<(), FilterError> {
         let n = self.dim;
         let ws = &mut self.ws;
         let max_diag = (0..mc).map(|i| ws.a[(i, i)]).fold(0.0f64, f64::max);
@@ -1383,7 +1403,7 @@ impl Filter {
         // W = P_c L_A (L_A lower triangular); its last mc rows are P_cc L_A.
         gemm_structured(
             1.0,
-            at(&self.cov, 0, IMU_DIM),
+            at(&self.cov, 0, col0),
             at(&ws.a, 0, 0),
             0.0,
             at_mut(&mut ws.w, 0, 0),
@@ -1395,7 +1415,7 @@ impl Filter {
         gemm_structured(
             1.0,
             at(&ws.wt, 0, 0),
-            at(&ws.w, IMU_DIM, 0),
+            at(&ws.w, col0, 0),
             0.0,
             at_mut(&mut ws.mm2, 0, 0),
             (mc, mc, mc),
@@ -1541,7 +1561,7 @@ mod tests {
         let b = hc.transpose() * &r;
         f.ws.a.view_mut((0, 0), (mc, mc)).copy_from(&a);
         f.ws.b[..mc].copy_from_slice(b.as_slice());
-        f.apply_update(mc).expect("finite update");
+        f.apply_update(mc, IMU_DIM).expect("finite update");
         let s = &h * &p * h.transpose() + DMatrix::identity(rows, rows);
         let k = &p * h.transpose() * s.try_inverse().expect("S invertible");
         let dx = &k * &r;
