@@ -45,22 +45,27 @@ pub mod camera;
 pub mod error;
 pub mod eval;
 pub mod fast;
+pub mod filter;
 pub mod frontend;
 pub mod grid;
+pub mod imu;
 pub mod klt;
 pub mod matching;
 pub mod observation;
 pub mod pyramid;
 pub mod ransac;
+pub mod sim;
 
 pub use camera::{
     Camera, CameraModel, Distortion, Equidistant, EurocCamera, Intrinsics, PinholeCamera,
     RadialTangential, StereoRig, load_euroc_camera, parse_euroc_camera,
 };
-pub use error::{CalibrationError, CameraError, ImageError};
+pub use error::{CalibrationError, CameraError, FilterError, ImageError, SimError};
 pub use fast::{Corner, FastConfig, FastDetector};
+pub use filter::{Filter, FilterConfig, UpdateReport};
 pub use frontend::{Feature, FrameStats, FrontEnd, FrontEndConfig, FrontEndError};
 pub use grid::{GridConfig, GridSelector};
+pub use imu::ImuSample;
 pub use klt::{
     FlowPyramid, KltConfig, KltTracker, Prediction, Track, TrackStatus, predict_from_rotation,
 };

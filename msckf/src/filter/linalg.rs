@@ -1,0 +1,415 @@
+//! Dense kernels on pre-allocated buffers: matrix product, blocked Cholesky, triangular solves
+//! and the Householder left-nullspace projection, on the column-major slices of `DMatrix`
+//! buffers. Nothing here allocates (nalgebra's dynamic `gemm` would: `matrixmultiply` allocates
+//! its packing buffers on every call).
+
+use nalgebra::DMatrix;
+
+/// Block size of the blocked kernels.
+pub(crate) const NB: usize = 32;
+
+/// A read-only column-major operand: the slice starts at its (0, 0) element.
+#[derive(Clone, Copy)]
+pub(crate) struct Mat<'a> {
+    s: &'a [f64],
+    ld: usize,
+}
+
+/// The operand starting at `(r, c)` of `m`.
+pub(crate) fn at(m: &DMatrix<f64>, r: usize, c: usize) -> Mat<'_> {
+    let ld = m.nrows();
+    Mat {
+        s: &m.as_slice()[r + c * ld..],
+        ld,
+    }
+}
+
+/// The mutable slice starting at `(r, c)` of `m` and its leading dimension.
+pub(crate) fn at_mut(m: &mut DMatrix<f64>, r: usize, c: usize) -> (&mut [f64], usize) {
+    let ld = m.nrows();
+    (&mut m.as_mut_slice()[r + c * ld..], ld)
+}
+
+/// Known zero structure of a product's operands, to skip the zeros.
+#[derive(Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Structure {
+    /// Dense operands.
+    Dense,
+    /// `B` is lower triangular (`B[p, j] = 0` for `p < j`).
+    LowerB,
+    /// `A` is upper triangular (`A[i, p] = 0` for `i > p`).
+    UpperA,
+}
+
+/// `C ← α A B + β C` with `A` of `rows × inner`, `B` of `inner × cols` (column-major, the
+/// inner loop is a contiguous axpy that the compiler vectorises).
+pub(crate) fn gemm(
+    alpha: f64,
+    a: Mat<'_>,
+    b: Mat<'_>,
+    beta: f64,
+    c: (&mut [f64], usize),
+    dims: (usize, usize, usize),
+) {
+    gemm_structured(alpha, a, b, beta, c, dims, Structure::Dense);
+}
+
+/// [`gemm`] skipping the known zeros of a triangular operand.
+pub(crate) fn gemm_structured(
+    alpha: f64,
+    a: Mat<'_>,
+    b: Mat<'_>,
+    beta: f64,
+    (c, ldc): (&mut [f64], usize),
+    (rows, cols, inner): (usize, usize, usize),
+    structure: Structure,
+) {
+    for j in 0..cols {
+        let cj = &mut c[j * ldc..j * ldc + rows];
+        if beta == 0.0 {
+            cj.fill(0.0);
+        } else if beta != 1.0 {
+            for x in cj.iter_mut() {
+                *x *= beta;
+            }
+        }
+        let p0 = if structure == Structure::LowerB {
+            j.min(inner)
+        } else {
+            0
+        };
+        for p in p0..inner {
+            let f = alpha * b.s[p + j * b.ld];
+            if f == 0.0 {
+                continue;
+            }
+            let len = if structure == Structure::UpperA {
+                (p + 1).min(rows)
+            } else {
+                rows
+            };
+            let ap = &a.s[p * a.ld..p * a.ld + len];
+            for (x, y) in cj[..len].iter_mut().zip(ap) {
+                *x += f * y;
+            }
+        }
+    }
+}
+
+/// `C ← C − V Vᵀ` on the leading `n × n` block of `c`, computing the lower triangle and
+/// mirroring it (the result is exactly symmetric). `V` is `n × k`.
+pub(crate) fn syrk_sub_mirror(v: &DMatrix<f64>, n: usize, k: usize, c: &mut DMatrix<f64>) {
+    let ldv = v.nrows();
+    let sv = v.as_slice();
+    let ldc = c.nrows();
+    let sc = c.as_mut_slice();
+    for j in 0..n {
+        let cj = &mut sc[j * ldc + j..j * ldc + n];
+        for p in 0..k {
+            let f = sv[j + p * ldv];
+            if f == 0.0 {
+                continue;
+            }
+            let vp = &sv[p * ldv + j..p * ldv + n];
+            for (x, y) in cj.iter_mut().zip(vp) {
+                *x -= f * y;
+            }
+        }
+    }
+    for j in 0..n {
+        for i in j + 1..n {
+            sc[j + i * ldc] = sc[i + j * ldc];
+        }
+    }
+}
+
+/// In-place lower Cholesky `A = L Lᵀ` of the leading `m × m` block of `a` (lower triangle read
+/// and written; the strict upper triangle is left untouched).
+///
+/// Pivots at or below `tol` are treated as rank deficiency: the column of `L` is set to zero
+/// (the factor of the numerically non-singular part). `t1` and `t2` are scratch buffers of at
+/// least `m × NB` and `NB × m`. Returns the rank.
+pub(crate) fn cholesky_lower(
+    a: &mut DMatrix<f64>,
+    m: usize,
+    tol: f64,
+    t1: &mut DMatrix<f64>,
+    t2: &mut DMatrix<f64>,
+) -> usize {
+    let mut rank = 0;
+    let mut k0 = 0;
+    let ld = a.nrows();
+    while k0 < m {
+        let kb = NB.min(m - k0);
+        {
+            let s = a.as_mut_slice();
+            for j in k0..k0 + kb {
+                let mut d = s[j + j * ld];
+                for p in k0..j {
+                    let v = s[j + p * ld];
+                    d -= v * v;
+                }
+                if d.is_nan() || d <= tol {
+                    for i in j..m {
+                        s[i + j * ld] = 0.0;
+                    }
+                    continue;
+                }
+                rank += 1;
+                let l = d.sqrt();
+                s[j + j * ld] = l;
+                let inv = 1.0 / l;
+                for i in j + 1..m {
+                    let mut acc = s[i + j * ld];
+                    for p in k0..j {
+                        acc -= s[i + p * ld] * s[j + p * ld];
+                    }
+                    s[i + j * ld] = acc * inv;
+                }
+            }
+        }
+        let r0 = k0 + kb;
+        let r = m - r0;
+        if r > 0 {
+            // A22 -= L21 L21ᵀ.
+            {
+                let s = a.as_slice();
+                let ld1 = t1.nrows();
+                let ld2 = t2.nrows();
+                let s1 = t1.as_mut_slice();
+                for c in 0..kb {
+                    for i in 0..r {
+                        s1[i + c * ld1] = s[r0 + i + (k0 + c) * ld];
+                    }
+                }
+                let s2 = t2.as_mut_slice();
+                for i in 0..r {
+                    for c in 0..kb {
+                        s2[c + i * ld2] = s[r0 + i + (k0 + c) * ld];
+                    }
+                }
+            }
+            gemm(
+                -1.0,
+                at(t1, 0, 0),
+                at(t2, 0, 0),
+                1.0,
+                at_mut(a, r0, r0),
+                (r, r, kb),
+            );
+        }
+        k0 += kb;
+    }
+    rank
+}
+
+/// Solves `L x = b` in place (`x` overwrites the first `m` entries of `b`), `L` the lower
+/// factor from [`cholesky_lower`]; zero pivots give zero components.
+pub(crate) fn forward_substitute(l: &DMatrix<f64>, m: usize, b: &mut [f64]) {
+    let ld = l.nrows();
+    let s = l.as_slice();
+    for i in 0..m {
+        let d = s[i + i * ld];
+        if d == 0.0 {
+            b[i] = 0.0;
+            continue;
+        }
+        let mut acc = b[i];
+        for p in 0..i {
+            acc -= s[i + p * ld] * b[p];
+        }
+        b[i] = acc / d;
+    }
+}
+
+/// In place `W ← W L⁻ᵀ` for the leading `n × m` block of `w` (solves `V Lᵀ = W`), `L` the
+/// lower factor from [`cholesky_lower`]; columns with a zero pivot become zero.
+/// `t` is a scratch buffer of at least `m × NB`.
+pub(crate) fn right_solve_lower_transpose(
+    w: &mut DMatrix<f64>,
+    n: usize,
+    l: &DMatrix<f64>,
+    m: usize,
+    t: &mut DMatrix<f64>,
+) {
+    let ldl = l.nrows();
+    let ldw = w.nrows();
+    let sl = l.as_slice();
+    let mut k0 = 0;
+    while k0 < m {
+        let kb = NB.min(m - k0);
+        if k0 > 0 {
+            // W[:, blk] -= V[:, 0..k0] L[blk, 0..k0]ᵀ.
+            let ldt = t.nrows();
+            let st = t.as_mut_slice();
+            for c in 0..kb {
+                for p in 0..k0 {
+                    st[p + c * ldt] = sl[k0 + c + p * ldl];
+                }
+            }
+            let (done, rest) = w.as_mut_slice().split_at_mut(k0 * ldw);
+            let v = Mat { s: done, ld: ldw };
+            gemm(-1.0, v, at(t, 0, 0), 1.0, (rest, ldw), (n, kb, k0));
+        }
+        let sw = w.as_mut_slice();
+        for j in k0..k0 + kb {
+            let d = sl[j + j * ldl];
+            if d == 0.0 {
+                sw[j * ldw..j * ldw + n].fill(0.0);
+                continue;
+            }
+            for p in k0..j {
+                let lp = sl[j + p * ldl];
+                if lp != 0.0 {
+                    let (head, tail) = sw.split_at_mut(j * ldw);
+                    let src = &head[p * ldw..p * ldw + n];
+                    for (x, v) in tail[..n].iter_mut().zip(src) {
+                        *x -= v * lp;
+                    }
+                }
+            }
+            let inv = 1.0 / d;
+            for x in &mut sw[j * ldw..j * ldw + n] {
+                *x *= inv;
+            }
+        }
+        k0 += kb;
+    }
+}
+
+/// Left-nullspace projection (paper eq. 22) by Householder reflections on the three columns of
+/// `H_f`: applies `Qᵀ` of the QR factorisation of the leading `rows × 3` block of `hf` to the
+/// leading `rows × cols` block of `hx` and to `r`, then shifts rows `3..rows` up, so the first
+/// `rows − 3` rows of `hx`/`r` hold `A_fᵀ H_x` and `A_fᵀ r` with `A_fᵀ H_f = 0`.
+///
+/// Returns `rows − 3` (0 when `rows ≤ 3`).
+#[cfg(test)]
+pub(crate) fn nullspace_project(
+    hf: &mut DMatrix<f64>,
+    hx: &mut DMatrix<f64>,
+    r: &mut [f64],
+    rows: usize,
+    cols: usize,
+) -> usize {
+    if rows <= 3 {
+        return 0;
+    }
+    householder_left(hf, hx, r, rows, cols);
+    let ldx = hx.nrows();
+    let x = hx.as_mut_slice();
+    for c in 0..cols {
+        x.copy_within(c * ldx + 3..c * ldx + rows, c * ldx);
+    }
+    r.copy_within(3..rows, 0);
+    rows - 3
+}
+
+/// Householder QR of the leading `rows × 3` block of `hf` (`rows > 3`), applying `Qᵀ` to the
+/// leading `rows × cols` block of `hx` and to `r` in place: afterwards rows `0..3` hold
+/// `Q₁ᵀ H_x`, `Q₁ᵀ r` (the part along `H_f`) and rows `3..rows` the left-nullspace projection
+/// `A_fᵀ H_x`, `A_fᵀ r` (eq. 22). The reflectors stay in `hf` (column `k`, rows `k..rows`); the
+/// returned `β_k` define `H_k = I − β_k v_k v_kᵀ` (0 for a skipped, zero column).
+pub(crate) fn householder_left(
+    hf: &mut DMatrix<f64>,
+    hx: &mut DMatrix<f64>,
+    r: &mut [f64],
+    rows: usize,
+    cols: usize,
+) -> [f64; 3] {
+    let mut betas = [0.0; 3];
+    let ldf = hf.nrows();
+    let ldx = hx.nrows();
+    let f = hf.as_mut_slice();
+    let x = hx.as_mut_slice();
+    for k in 0..3 {
+        let norm2: f64 = f[k * ldf + k..k * ldf + rows].iter().map(|v| v * v).sum();
+        let norm = norm2.sqrt();
+        if norm == 0.0 {
+            continue;
+        }
+        let x0 = f[k + k * ldf];
+        let alpha = if x0 > 0.0 { -norm } else { norm };
+        // v = x − α e_k stored in column k; vᵀv = 2 (‖x‖² − α x0).
+        f[k + k * ldf] = x0 - alpha;
+        let vtv = 2.0 * (norm2 - alpha * x0);
+        if vtv <= 0.0 {
+            f[k + k * ldf] = x0;
+            continue;
+        }
+        let beta = 2.0 / vtv;
+        betas[k] = beta;
+        let (vcol, rest) = f.split_at_mut((k + 1) * ldf);
+        let v = &vcol[k * ldf + k..k * ldf + rows];
+        for c in 0..(2 - k) {
+            let col = &mut rest[c * ldf + k..c * ldf + rows];
+            let s: f64 = v.iter().zip(col.iter()).map(|(a, b)| a * b).sum::<f64>() * beta;
+            for (y, a) in col.iter_mut().zip(v) {
+                *y -= s * a;
+            }
+        }
+        for c in 0..cols {
+            let col = &mut x[c * ldx + k..c * ldx + rows];
+            let s: f64 = v.iter().zip(col.iter()).map(|(a, b)| a * b).sum();
+            if s == 0.0 {
+                continue;
+            }
+            let s = s * beta;
+            for (y, a) in col.iter_mut().zip(v) {
+                *y -= s * a;
+            }
+        }
+        let rc = &mut r[k..rows];
+        let s: f64 = v.iter().zip(rc.iter()).map(|(a, b)| a * b).sum::<f64>() * beta;
+        for (y, a) in rc.iter_mut().zip(v) {
+            *y -= s * a;
+        }
+    }
+    betas
+}
+
+/// `S ← Qᵀ S Q` for the leading `rows × rows` block of `s`, with the reflectors left in `hf` by
+/// [`householder_left`].
+pub(crate) fn reflect_two_sided(
+    hf: &DMatrix<f64>,
+    betas: &[f64; 3],
+    s: &mut DMatrix<f64>,
+    rows: usize,
+) {
+    let ldf = hf.nrows();
+    let f = hf.as_slice();
+    let ld = s.nrows();
+    let m = s.as_mut_slice();
+    for (k, &beta) in betas.iter().enumerate() {
+        if beta == 0.0 {
+            continue;
+        }
+        let v = &f[k * ldf + k..k * ldf + rows];
+        // Left: every column c, rows k..rows.
+        for c in 0..rows {
+            let col = &mut m[c * ld + k..c * ld + rows];
+            let d: f64 = v.iter().zip(col.iter()).map(|(a, b)| a * b).sum::<f64>() * beta;
+            for (y, a) in col.iter_mut().zip(v) {
+                *y -= d * a;
+            }
+        }
+    }
+    // S symmetric: Qᵀ S Q = Qᵀ (Qᵀ S)ᵀ, so transpose and apply the left reflections again.
+    for c in 0..rows {
+        for r in c + 1..rows {
+            m.swap(r + c * ld, c + r * ld);
+        }
+    }
+    for (k, &beta) in betas.iter().enumerate() {
+        if beta == 0.0 {
+            continue;
+        }
+        let v = &f[k * ldf + k..k * ldf + rows];
+        for c in 0..rows {
+            let col = &mut m[c * ld + k..c * ld + rows];
+            let d: f64 = v.iter().zip(col.iter()).map(|(a, b)| a * b).sum::<f64>() * beta;
+            for (y, a) in col.iter_mut().zip(v) {
+                *y -= d * a;
+            }
+        }
+    }
+}
