@@ -81,8 +81,88 @@ impl Default for FrontEndConfig {
     }
 }
 
+impl FrontEndConfig {
+    /// Reads a configuration from YAML: a map with any of `fast_threshold`, `window`,
+    /// `max_level`, `forward_backward` (px, or `null`/`false` for off), `max_new_per_frame`,
+    /// `grid_rows`, `grid_cols`, `grid_per_cell`, `grid_min_distance`, `ransac_threshold_px`,
+    /// `max_epipolar_px`, `min_depth`, `max_depth`; the rest keep their defaults. `window`,
+    /// `max_level` and `forward_backward` apply to the temporal and the new-feature stereo
+    /// tracker (the seeded stereo tracker keeps two levels).
+    ///
+    /// # Errors
+    /// [`FrontEndError::Yaml`] for malformed YAML, unknown keys or wrongly typed or
+    /// out-of-range values.
+    pub fn from_yaml_str(text: &str) -> Result<Self, FrontEndError> {
+        use yaml_rust2::{Yaml, YamlLoader};
+        let bad = |m: String| FrontEndError::Yaml(m);
+        let docs = YamlLoader::load_from_str(text).map_err(|e| bad(e.to_string()))?;
+        let mut c = Self::default();
+        let map = match docs.first() {
+            None | Some(Yaml::Null) => return Ok(c),
+            Some(Yaml::Hash(h)) => h,
+            Some(_) => return Err(bad("the front-end configuration must be a map".into())),
+        };
+        let num = |k: &str, v: &Yaml| -> Result<f64, FrontEndError> {
+            match v {
+                Yaml::Real(_) | Yaml::Integer(_) => v
+                    .as_f64()
+                    .or_else(|| v.as_i64().map(|i| i as f64))
+                    .ok_or_else(|| bad(format!("`{k}` is not a number"))),
+                _ => Err(bad(format!("`{k}` must be a number"))),
+            }
+        };
+        let int = |k: &str, v: &Yaml, max: i64| -> Result<i64, FrontEndError> {
+            match v.as_i64() {
+                Some(i) if (0..=max).contains(&i) => Ok(i),
+                _ => Err(bad(format!("`{k}` must be an integer in 0..={max}"))),
+            }
+        };
+        for (k, v) in map {
+            let key = k
+                .as_str()
+                .ok_or_else(|| bad("keys must be strings".into()))?;
+            match key {
+                "fast_threshold" => c.fast.threshold = int(key, v, 255)? as u8,
+                "window" => {
+                    let w = int(key, v, 63)? as u32;
+                    c.klt.window = w;
+                    c.stereo_klt.window = w;
+                    c.stereo_refine_klt.window = w;
+                }
+                "max_level" => {
+                    let l = int(key, v, 8)? as usize;
+                    c.klt.max_level = l;
+                    c.stereo_klt.max_level = l;
+                }
+                "forward_backward" => {
+                    let fb = match v {
+                        Yaml::Null | Yaml::Boolean(false) => None,
+                        _ => Some(num(key, v)? as f32),
+                    };
+                    c.klt.forward_backward = fb;
+                    c.stereo_klt.forward_backward = fb;
+                    c.stereo_refine_klt.forward_backward = fb;
+                }
+                "max_new_per_frame" => {
+                    c.max_new_per_frame = int(key, v, i64::from(u32::MAX))? as usize
+                }
+                "grid_rows" => c.grid.rows = int(key, v, 1 << 16)? as u32,
+                "grid_cols" => c.grid.cols = int(key, v, 1 << 16)? as u32,
+                "grid_per_cell" => c.grid.per_cell = int(key, v, 1 << 16)? as u32,
+                "grid_min_distance" => c.grid.min_distance = int(key, v, 1 << 16)? as u32,
+                "ransac_threshold_px" => c.ransac_threshold_px = num(key, v)?,
+                "max_epipolar_px" => c.stereo.max_epipolar_px = num(key, v)?,
+                "min_depth" => c.stereo.min_depth = num(key, v)?,
+                "max_depth" => c.stereo.max_depth = num(key, v)?,
+                other => return Err(bad(format!("unknown front-end key `{other}`"))),
+            }
+        }
+        Ok(c)
+    }
+}
+
 /// Errors of the front end.
-#[derive(Debug, Clone, Copy, PartialEq, Error)]
+#[derive(Debug, Clone, PartialEq, Error)]
 pub enum FrontEndError {
     /// An image or a kernel could not be used.
     #[error(transparent)]
@@ -98,6 +178,9 @@ pub enum FrontEndError {
     /// A parameter is unusable.
     #[error("invalid front-end configuration: {0}")]
     Config(&'static str),
+    /// A YAML configuration could not be read.
+    #[error("front-end configuration: {0}")]
+    Yaml(String),
 }
 
 /// A feature currently tracked.

@@ -42,6 +42,7 @@
 #![deny(missing_docs)]
 
 pub mod camera;
+pub mod dataset;
 pub mod error;
 pub mod eval;
 pub mod fast;
@@ -55,6 +56,7 @@ pub mod observation;
 pub mod pyramid;
 pub mod ransac;
 pub mod sim;
+pub mod vio;
 
 pub use camera::{
     Camera, CameraModel, Distortion, Equidistant, EurocCamera, Intrinsics, PinholeCamera,
@@ -73,3 +75,4 @@ pub use matching::{MatchStatus, StereoConfig, StereoMatch, StereoMatcher};
 pub use observation::{FeatureFrame, StereoObservation};
 pub use pyramid::Pyramid;
 pub use ransac::{RansacConfig, TwoPointRansac};
+pub use vio::Vio;
