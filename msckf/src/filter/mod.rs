@@ -193,6 +193,23 @@ impl Workspace {
     }
 }
 
+/// Camera rotations and the stereo transform, fixed during one batch.
+struct BatchGeometry {
+    r_bc: Matrix3<f64>,
+    r_10: Matrix3<f64>,
+    t_10: Vector3<f64>,
+}
+
+/// What the gate did with one feature.
+enum Gate {
+    /// Used, with this many projected rows.
+    Accepted(usize),
+    /// Rejected by the χ² test.
+    Rejected,
+    /// No rows left after the projection.
+    Empty,
+}
+
 /// Result of one batch of feature updates.
 #[derive(Debug, Default, Clone, Copy)]
 struct BatchStats {
@@ -1090,8 +1107,6 @@ impl Filter {
             ws.a.view_mut((0, 0), (mc, mc)).fill(0.0);
             ws.b[..mc].fill(0.0);
         }
-        let sigma = self.cfg.observation_sigma;
-        let gdir = Vector3::z();
         let r_bc = self.q_bc.to_rotation_matrix().into_inner();
         let r_10 = self
             .cfg
@@ -1100,7 +1115,6 @@ impl Filter {
             .to_rotation_matrix()
             .into_inner();
         let t_10 = self.cfg.t_cam1_cam0.translation.vector;
-        let ext = self.imu_dim > IMU_DIM;
         // Per-clone rotations and camera poses, once per batch.
         self.ws.frames.clear();
         for c in &self.clones {
@@ -1115,232 +1129,20 @@ impl Filter {
                 t_c1w: r_10 * t_c0w + t_10,
             });
         }
+        let geo = BatchGeometry { r_bc, r_10, t_10 };
         for &ti in cand {
-            // Views for triangulation: cam0 and cam1 of every observation.
-            self.ws.views.clear();
-            let mut ok = true;
-            for o in &self.tracks[ti].obs {
-                let Ok(ci) = self.clones.binary_search_by_key(&o.clone, |c| c.id) else {
-                    ok = false;
-                    break;
-                };
-                let fr = &self.ws.frames[ci];
-                self.ws.views.push(CameraView {
-                    r_cw: fr.r_c0w,
-                    t_cw: fr.t_c0w,
-                    obs: Vector2::new(o.z[0], o.z[1]),
-                });
-                self.ws.views.push(CameraView {
-                    r_cw: fr.r_c1w,
-                    t_cw: fr.t_c1w,
-                    obs: Vector2::new(o.z[2], o.z[3]),
-                });
-            }
-            if !ok {
-                st.untriangulated += 1;
-                continue;
-            }
-            let Ok(tri) = self.triangulator.triangulate(&self.ws.views, 0) else {
+            let Some((rows, k, m_obs)) = self.stack_feature(ti, only_removed, &geo) else {
                 st.untriangulated += 1;
                 continue;
             };
-            let pf = tri.position;
-            // Stack the involved observations.
-            let m_obs = self.tracks[ti]
-                .obs
-                .iter()
-                .filter(|o| !only_removed || self.ws.removed.contains(&o.clone))
-                .count();
-            let rows = 4 * m_obs;
-            let k = CLONE_DIM * m_obs + if ext { 6 } else { 0 };
-            let ws = &mut self.ws;
-            ws.hx.view_mut((0, 0), (rows, k)).fill(0.0);
-            ws.cols.clear();
-            let mut j = 0;
-            let mut bad = false;
-            for o in &self.tracks[ti].obs {
-                if only_removed && !ws.removed.contains(&o.clone) {
-                    continue;
+            match self.gate_and_accumulate(rows, k, m_obs) {
+                Gate::Accepted(pr) => {
+                    st.used += 1;
+                    st.rows += pr;
                 }
-                let Ok(ci) = self.clones.binary_search_by_key(&o.clone, |c| c.id) else {
-                    bad = true;
-                    break;
-                };
-                let c = &self.clones[ci];
-                let Some(mut jac) = stereo_jacobian(
-                    &ws.frames[ci].r_wb,
-                    &c.position,
-                    &r_bc,
-                    &self.p_bc,
-                    &r_10,
-                    &t_10,
-                    &pf,
-                ) else {
-                    bad = true;
-                    break;
-                };
-                if self.cfg.observability_constraint {
-                    constrain_measurement(&mut jac, &gdir, &pf, &c.position_null);
-                }
-                for rr in 0..4 {
-                    ws.r[4 * j + rr] = (o.z[rr] - jac.predicted[rr]) / sigma;
-                    for cc in 0..3 {
-                        ws.hx[(4 * j + rr, 6 * j + cc)] = jac.h_theta[(rr, cc)] / sigma;
-                        ws.hx[(4 * j + rr, 6 * j + 3 + cc)] = jac.h_position[(rr, cc)] / sigma;
-                        ws.hf[(4 * j + rr, cc)] = jac.h_feature[(rr, cc)] / sigma;
-                        if ext {
-                            ws.hx[(4 * j + rr, 6 * m_obs + cc)] +=
-                                jac.h_ext_theta[(rr, cc)] / sigma;
-                            ws.hx[(4 * j + rr, 6 * m_obs + 3 + cc)] +=
-                                jac.h_ext_position[(rr, cc)] / sigma;
-                        }
-                    }
-                }
-                for a in 0..CLONE_DIM {
-                    ws.cols.push(self.imu_dim + CLONE_DIM * ci + a);
-                }
-                j += 1;
+                Gate::Rejected => st.gated += 1,
+                Gate::Empty => {}
             }
-            if bad || m_obs < 2 {
-                st.untriangulated += 1;
-                continue;
-            }
-            if ext {
-                for a in 0..6 {
-                    ws.cols.push(EXT_THETA + a);
-                }
-            }
-            if rows <= 3 {
-                continue;
-            }
-            let pr = rows - 3;
-            // Block sparsity of H: the rows of observation j touch the 6 columns of its clone
-            // (and the 6 extrinsic columns).
-            let ext_c0 = CLONE_DIM * m_obs;
-            let n_rc = if ext { 12 } else { 6 };
-            let row_cols = |row: usize| -> [usize; 12] {
-                let j = row / 4;
-                let mut c = [0usize; 12];
-                for (a, slot) in c.iter_mut().enumerate() {
-                    *slot = if a < 6 { 6 * j + a } else { ext_c0 + a - 6 };
-                }
-                c
-            };
-            {
-                let ld = self.cov.nrows();
-                let lds = ws.psub.nrows();
-                let p = self.cov.as_slice();
-                let ps = ws.psub.as_mut_slice();
-                for (b, &gb) in ws.cols.iter().enumerate() {
-                    for (a, &ga) in ws.cols.iter().enumerate() {
-                        ps[a + b * lds] = p[ga + gb * ld];
-                    }
-                }
-            }
-            {
-                // HᵀH and Hᵀr of the unprojected rows, and H P Hᵀ, exploiting the sparsity.
-                let ldh = ws.hx.nrows();
-                let hs = ws.hx.as_slice();
-                let ldk = ws.t_kk.nrows();
-                let tk = ws.t_kk.as_mut_slice();
-                for c in 0..k {
-                    tk[c * ldk..c * ldk + k].fill(0.0);
-                }
-                for row in 0..rows {
-                    let rc = row_cols(row);
-                    for &a in &rc[..n_rc] {
-                        let ha = hs[row + a * ldh];
-                        for &b in &rc[..n_rc] {
-                            tk[a + b * ldk] += ha * hs[row + b * ldh];
-                        }
-                    }
-                }
-                for a in 0..k {
-                    ws.bl[a] = (0..rows).map(|row| hs[row + a * ldh] * ws.r[row]).sum();
-                }
-                let ldp = ws.psub.nrows();
-                let ps = ws.psub.as_slice();
-                let ldt = ws.t_rk.nrows();
-                let t = ws.t_rk.as_mut_slice();
-                for row in 0..rows {
-                    let rc = row_cols(row);
-                    let mut hr = [0.0; 12];
-                    for (h, &a) in hr.iter_mut().zip(&rc[..n_rc]) {
-                        *h = hs[row + a * ldh];
-                    }
-                    for c in 0..k {
-                        let pc = &ps[c * ldp..c * ldp + k];
-                        let mut acc = 0.0;
-                        for (h, &a) in hr.iter().zip(&rc[..n_rc]) {
-                            acc += h * pc[a];
-                        }
-                        t[row + c * ldt] = acc;
-                    }
-                }
-                let lds = ws.s.nrows();
-                let sm = ws.s.as_mut_slice();
-                for r2 in 0..rows {
-                    let rc = row_cols(r2);
-                    let col = &mut sm[r2 * lds..r2 * lds + rows];
-                    col.fill(0.0);
-                    for &b in &rc[..n_rc] {
-                        let h = hs[r2 + b * ldh];
-                        if h == 0.0 {
-                            continue;
-                        }
-                        for (y, x) in col.iter_mut().zip(&t[b * ldt..b * ldt + rows]) {
-                            *y += x * h;
-                        }
-                    }
-                }
-            }
-            // Left-nullspace projection (eq. 22): Qᵀ applied to H and r, and to both sides of
-            // H P Hᵀ; rows 3.. are the projection, rows 0..3 its complement along H_f.
-            let betas = householder_left(&mut ws.hf, &mut ws.hx, &mut ws.r, rows, k);
-            reflect_two_sided(&ws.hf, &betas, &mut ws.s, rows);
-            {
-                // S_p = A_fᵀ H P Hᵀ A_f + I, moved to the top-left corner.
-                let lds = ws.s.nrows();
-                let sm = ws.s.as_mut_slice();
-                for c in 0..pr {
-                    for r1 in 0..pr {
-                        sm[r1 + c * lds] = sm[r1 + 3 + (c + 3) * lds];
-                    }
-                    sm[c + c * lds] += 1.0;
-                }
-            }
-            // Gate: γ = r_pᵀ S_p⁻¹ r_p against the χ² quantile with pr dof.
-            cholesky_lower(&mut ws.s, pr, 0.0, &mut ws.scratch1, &mut ws.scratch2);
-            ws.rr[..pr].copy_from_slice(&ws.r[3..rows]);
-            forward_substitute(&ws.s, pr, &mut ws.rr[..pr]);
-            let gamma: f64 = ws.rr[..pr].iter().map(|x| x * x).sum();
-            let limit = self.chi2_table.get(pr).copied().unwrap_or(f64::INFINITY);
-            if gamma.is_nan() || gamma > limit {
-                st.gated += 1;
-                continue;
-            }
-            // Accumulate the normal equations of the projected rows (columns offset by
-            // IMU_DIM): A_fᵀ-projected HᵀH = HᵀH − (Q₁ᵀH)ᵀ(Q₁ᵀH), and likewise Hᵀr.
-            {
-                let ldh = ws.hx.nrows();
-                let hs = ws.hx.as_slice();
-                let lda = ws.a.nrows();
-                let ldk = ws.t_kk.nrows();
-                let tk = ws.t_kk.as_slice();
-                let asl = ws.a.as_mut_slice();
-                for (b, &gb) in ws.cols.iter().enumerate() {
-                    let t3b = [hs[b * ldh], hs[1 + b * ldh], hs[2 + b * ldh]];
-                    let hb = ws.bl[b] - (t3b[0] * ws.r[0] + t3b[1] * ws.r[1] + t3b[2] * ws.r[2]);
-                    ws.b[gb - IMU_DIM] += hb;
-                    for (a, &ga) in ws.cols.iter().enumerate() {
-                        let t3a = [hs[a * ldh], hs[1 + a * ldh], hs[2 + a * ldh]];
-                        asl[ga - IMU_DIM + (gb - IMU_DIM) * lda] +=
-                            tk[a + b * ldk] - (t3a[0] * t3b[0] + t3a[1] * t3b[1] + t3a[2] * t3b[2]);
-                    }
-                }
-            }
-            st.used += 1;
-            st.rows += pr;
         }
         if st.used > 0 {
             // Columns before the first observed one (old clones no feature of this batch saw)
@@ -1367,6 +1169,246 @@ impl Filter {
             }
         }
         st
+    }
+
+    /// Triangulates track `ti` and stacks its whitened residual `r`, `H_x` (involved clone
+    /// columns, listed in `ws.cols`) and `H_f` into the workspace. Returns `(rows, columns,
+    /// observations)`, or `None` when the feature cannot be used.
+    fn stack_feature(
+        &mut self,
+        ti: usize,
+        only_removed: bool,
+        geo: &BatchGeometry,
+    ) -> Option<(usize, usize, usize)> {
+        let sigma = self.cfg.observation_sigma;
+        let gdir = Vector3::z();
+        let (r_bc, r_10, t_10) = (geo.r_bc, geo.r_10, geo.t_10);
+        let ext = self.imu_dim > IMU_DIM;
+        // Views for triangulation: cam0 and cam1 of every observation.
+        self.ws.views.clear();
+        let mut ok = true;
+        for o in &self.tracks[ti].obs {
+            let Ok(ci) = self.clones.binary_search_by_key(&o.clone, |c| c.id) else {
+                ok = false;
+                break;
+            };
+            let fr = &self.ws.frames[ci];
+            self.ws.views.push(CameraView {
+                r_cw: fr.r_c0w,
+                t_cw: fr.t_c0w,
+                obs: Vector2::new(o.z[0], o.z[1]),
+            });
+            self.ws.views.push(CameraView {
+                r_cw: fr.r_c1w,
+                t_cw: fr.t_c1w,
+                obs: Vector2::new(o.z[2], o.z[3]),
+            });
+        }
+        if !ok {
+            return None;
+        }
+        let tri = self.triangulator.triangulate(&self.ws.views, 0).ok()?;
+        let pf = tri.position;
+        // Stack the involved observations.
+        let m_obs = self.tracks[ti]
+            .obs
+            .iter()
+            .filter(|o| !only_removed || self.ws.removed.contains(&o.clone))
+            .count();
+        let rows = 4 * m_obs;
+        let k = CLONE_DIM * m_obs + if ext { 6 } else { 0 };
+        let ws = &mut self.ws;
+        ws.hx.view_mut((0, 0), (rows, k)).fill(0.0);
+        ws.cols.clear();
+        let mut j = 0;
+        let mut bad = false;
+        for o in &self.tracks[ti].obs {
+            if only_removed && !ws.removed.contains(&o.clone) {
+                continue;
+            }
+            let Ok(ci) = self.clones.binary_search_by_key(&o.clone, |c| c.id) else {
+                bad = true;
+                break;
+            };
+            let c = &self.clones[ci];
+            let Some(mut jac) = stereo_jacobian(
+                &ws.frames[ci].r_wb,
+                &c.position,
+                &r_bc,
+                &self.p_bc,
+                &r_10,
+                &t_10,
+                &pf,
+            ) else {
+                bad = true;
+                break;
+            };
+            if self.cfg.observability_constraint {
+                constrain_measurement(&mut jac, &gdir, &pf, &c.position_null);
+            }
+            for rr in 0..4 {
+                ws.r[4 * j + rr] = (o.z[rr] - jac.predicted[rr]) / sigma;
+                for cc in 0..3 {
+                    ws.hx[(4 * j + rr, 6 * j + cc)] = jac.h_theta[(rr, cc)] / sigma;
+                    ws.hx[(4 * j + rr, 6 * j + 3 + cc)] = jac.h_position[(rr, cc)] / sigma;
+                    ws.hf[(4 * j + rr, cc)] = jac.h_feature[(rr, cc)] / sigma;
+                    if ext {
+                        ws.hx[(4 * j + rr, 6 * m_obs + cc)] += jac.h_ext_theta[(rr, cc)] / sigma;
+                        ws.hx[(4 * j + rr, 6 * m_obs + 3 + cc)] +=
+                            jac.h_ext_position[(rr, cc)] / sigma;
+                    }
+                }
+            }
+            for a in 0..CLONE_DIM {
+                ws.cols.push(self.imu_dim + CLONE_DIM * ci + a);
+            }
+            j += 1;
+        }
+        if bad || m_obs < 2 {
+            return None;
+        }
+        if ext {
+            for a in 0..6 {
+                ws.cols.push(EXT_THETA + a);
+            }
+        }
+        Some((rows, k, m_obs))
+    }
+
+    /// Left-nullspace projection, χ² gate and accumulation into the normal equations of the
+    /// feature stacked by [`Filter::stack_feature`].
+    fn gate_and_accumulate(&mut self, rows: usize, k: usize, m_obs: usize) -> Gate {
+        let ext = self.imu_dim > IMU_DIM;
+        let ws = &mut self.ws;
+        if rows <= 3 {
+            return Gate::Empty;
+        }
+        let pr = rows - 3;
+        // Block sparsity of H: the rows of observation j touch the 6 columns of its clone
+        // (and the 6 extrinsic columns).
+        let ext_c0 = CLONE_DIM * m_obs;
+        let n_rc = if ext { 12 } else { 6 };
+        let row_cols = |row: usize| -> [usize; 12] {
+            let j = row / 4;
+            let mut c = [0usize; 12];
+            for (a, slot) in c.iter_mut().enumerate() {
+                *slot = if a < 6 { 6 * j + a } else { ext_c0 + a - 6 };
+            }
+            c
+        };
+        {
+            let ld = self.cov.nrows();
+            let lds = ws.psub.nrows();
+            let p = self.cov.as_slice();
+            let ps = ws.psub.as_mut_slice();
+            for (b, &gb) in ws.cols.iter().enumerate() {
+                for (a, &ga) in ws.cols.iter().enumerate() {
+                    ps[a + b * lds] = p[ga + gb * ld];
+                }
+            }
+        }
+        {
+            // HᵀH and Hᵀr of the unprojected rows, and H P Hᵀ, exploiting the sparsity.
+            let ldh = ws.hx.nrows();
+            let hs = ws.hx.as_slice();
+            let ldk = ws.t_kk.nrows();
+            let tk = ws.t_kk.as_mut_slice();
+            for c in 0..k {
+                tk[c * ldk..c * ldk + k].fill(0.0);
+            }
+            for row in 0..rows {
+                let rc = row_cols(row);
+                for &a in &rc[..n_rc] {
+                    let ha = hs[row + a * ldh];
+                    for &b in &rc[..n_rc] {
+                        tk[a + b * ldk] += ha * hs[row + b * ldh];
+                    }
+                }
+            }
+            for a in 0..k {
+                ws.bl[a] = (0..rows).map(|row| hs[row + a * ldh] * ws.r[row]).sum();
+            }
+            let ldp = ws.psub.nrows();
+            let ps = ws.psub.as_slice();
+            let ldt = ws.t_rk.nrows();
+            let t = ws.t_rk.as_mut_slice();
+            for row in 0..rows {
+                let rc = row_cols(row);
+                let mut hr = [0.0; 12];
+                for (h, &a) in hr.iter_mut().zip(&rc[..n_rc]) {
+                    *h = hs[row + a * ldh];
+                }
+                for c in 0..k {
+                    let pc = &ps[c * ldp..c * ldp + k];
+                    let mut acc = 0.0;
+                    for (h, &a) in hr.iter().zip(&rc[..n_rc]) {
+                        acc += h * pc[a];
+                    }
+                    t[row + c * ldt] = acc;
+                }
+            }
+            let lds = ws.s.nrows();
+            let sm = ws.s.as_mut_slice();
+            for r2 in 0..rows {
+                let rc = row_cols(r2);
+                let col = &mut sm[r2 * lds..r2 * lds + rows];
+                col.fill(0.0);
+                for &b in &rc[..n_rc] {
+                    let h = hs[r2 + b * ldh];
+                    if h == 0.0 {
+                        continue;
+                    }
+                    for (y, x) in col.iter_mut().zip(&t[b * ldt..b * ldt + rows]) {
+                        *y += x * h;
+                    }
+                }
+            }
+        }
+        // Left-nullspace projection (eq. 22): Qᵀ applied to H and r, and to both sides of
+        // H P Hᵀ; rows 3.. are the projection, rows 0..3 its complement along H_f.
+        let betas = householder_left(&mut ws.hf, &mut ws.hx, &mut ws.r, rows, k);
+        reflect_two_sided(&ws.hf, &betas, &mut ws.s, rows);
+        {
+            // S_p = A_fᵀ H P Hᵀ A_f + I, moved to the top-left corner.
+            let lds = ws.s.nrows();
+            let sm = ws.s.as_mut_slice();
+            for c in 0..pr {
+                for r1 in 0..pr {
+                    sm[r1 + c * lds] = sm[r1 + 3 + (c + 3) * lds];
+                }
+                sm[c + c * lds] += 1.0;
+            }
+        }
+        // Gate: γ = r_pᵀ S_p⁻¹ r_p against the χ² quantile with pr dof.
+        cholesky_lower(&mut ws.s, pr, 0.0, &mut ws.scratch1, &mut ws.scratch2);
+        ws.rr[..pr].copy_from_slice(&ws.r[3..rows]);
+        forward_substitute(&ws.s, pr, &mut ws.rr[..pr]);
+        let gamma: f64 = ws.rr[..pr].iter().map(|x| x * x).sum();
+        let limit = self.chi2_table.get(pr).copied().unwrap_or(f64::INFINITY);
+        if gamma.is_nan() || gamma > limit {
+            return Gate::Rejected;
+        }
+        // Accumulate the normal equations of the projected rows (columns offset by
+        // IMU_DIM): A_fᵀ-projected HᵀH = HᵀH − (Q₁ᵀH)ᵀ(Q₁ᵀH), and likewise Hᵀr.
+        {
+            let ldh = ws.hx.nrows();
+            let hs = ws.hx.as_slice();
+            let lda = ws.a.nrows();
+            let ldk = ws.t_kk.nrows();
+            let tk = ws.t_kk.as_slice();
+            let asl = ws.a.as_mut_slice();
+            for (b, &gb) in ws.cols.iter().enumerate() {
+                let t3b = [hs[b * ldh], hs[1 + b * ldh], hs[2 + b * ldh]];
+                let hb = ws.bl[b] - (t3b[0] * ws.r[0] + t3b[1] * ws.r[1] + t3b[2] * ws.r[2]);
+                ws.b[gb - IMU_DIM] += hb;
+                for (a, &ga) in ws.cols.iter().enumerate() {
+                    let t3a = [hs[a * ldh], hs[1 + a * ldh], hs[2 + a * ldh]];
+                    asl[ga - IMU_DIM + (gb - IMU_DIM) * lda] +=
+                        tk[a + b * ldk] - (t3a[0] * t3b[0] + t3a[1] * t3b[1] + t3a[2] * t3b[2]);
+                }
+            }
+        }
+        Gate::Accepted(pr)
     }
 
     /// The EKF update from the accumulated normal equations `A = HᵀH`, `b = Hᵀr` (whitened):
