@@ -157,7 +157,7 @@ fn run(args: &Args) -> Result<(), String> {
         t_filter.push(mid.elapsed().as_secs_f64());
         features += obs.observations.len();
         match report {
-            Ok(r) if r.initialized => {
+            Ok(r) if r.filter.initialized => {
                 let p = vio.filter().pose();
                 let (v, q) = (p.translation.vector, p.rotation.coords);
                 writeln!(

@@ -197,8 +197,12 @@ pub struct Feature {
 }
 
 /// What happened to the features in the last frame.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct FrameStats {
+    /// Median distance, pixels, between where the temporal tracks ended and where the gyro
+    /// predicted them: the image motion not explained by rotation (NaN without tracks). Near
+    /// zero when the platform stands still.
+    pub median_disparity: f32,
     /// Features of the previous frame.
     pub before: usize,
     /// Lost by the temporal KLT track.
@@ -250,6 +254,7 @@ pub struct FrontEnd<C0, C1> {
     inliers0: Vec<bool>,
     inliers1: Vec<bool>,
     kept: Vec<(Feature, (f32, f32))>,
+    disparities: Vec<f32>,
 }
 
 impl<C0: CameraModel, C1: CameraModel> FrontEnd<C0, C1> {
@@ -324,6 +329,7 @@ impl<C0: CameraModel, C1: CameraModel> FrontEnd<C0, C1> {
             inliers0: Vec::new(),
             inliers1: Vec::new(),
             kept: Vec::new(),
+            disparities: Vec::new(),
         })
     }
 
@@ -399,6 +405,7 @@ impl<C0: CameraModel, C1: CameraModel> FrontEnd<C0, C1> {
         };
         self.stats = FrameStats {
             before: self.features.len(),
+            median_disparity: f32::NAN,
             ..FrameStats::default()
         };
         if !self.features.is_empty() {
@@ -430,11 +437,24 @@ impl<C0: CameraModel, C1: CameraModel> FrontEnd<C0, C1> {
         )?;
         // Survivors of the temporal track: the previous feature and its new left pixel.
         self.kept.clear();
-        for (f, t) in self.features.iter().zip(&self.tracks) {
+        self.disparities.clear();
+        for ((f, t), p) in self
+            .features
+            .iter()
+            .zip(&self.tracks)
+            .zip(&self.predictions)
+        {
             if t.is_tracked() {
                 self.kept.push((*f, (t.x, t.y)));
+                self.disparities.push((t.x - p.x).hypot(t.y - p.y));
             }
         }
+        self.disparities.sort_by(f32::total_cmp);
+        self.stats.median_disparity = self
+            .disparities
+            .get(self.disparities.len() / 2)
+            .copied()
+            .unwrap_or(f32::NAN);
         self.stats.lost_tracking = self.features.len() - self.kept.len();
         // Stereo matches of the survivors, seeded at their previous right-image position moved
         // by their left-image motion; failures are matched again from infinite depth.

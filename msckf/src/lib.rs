@@ -75,4 +75,4 @@ pub use matching::{MatchStatus, StereoConfig, StereoMatch, StereoMatcher};
 pub use observation::{FeatureFrame, StereoObservation};
 pub use pyramid::Pyramid;
 pub use ransac::{RansacConfig, TwoPointRansac};
-pub use vio::Vio;
+pub use vio::{Vio, VioReport, ZeroVelocityConfig};

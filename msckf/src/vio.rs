@@ -14,28 +14,84 @@ use crate::observation::FeatureFrame;
 use image::GrayImage;
 use nalgebra::{Rotation3, Vector3};
 
+/// Zero-motion updates: when the features have not moved (beyond what the gyro's rotation
+/// explains) the filter is told the velocity is zero and that the gyro's mean reading over the
+/// frame interval is its bias (with that mean's standard error as noise). A stopped vehicle otherwise drifts: a
+/// still scene loses no features, so the MSCKF gets few updates, and vibration (a running
+/// motor, rotors) is far above the IMU's datasheet noise.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ZeroVelocityConfig {
+    /// Largest median rotation-compensated feature motion of a still frame, pixels.
+    pub max_disparity_px: f32,
+    /// Fewest tracked features for the motion test to count.
+    pub min_features: usize,
+    /// Standard deviation of the zero-velocity measurement, m/s per axis.
+    pub velocity_sigma: f64,
+}
+
+impl Default for ZeroVelocityConfig {
+    /// 0.3 px, 10 features, 0.01 m/s.
+    fn default() -> Self {
+        Self {
+            max_disparity_px: 0.3,
+            min_features: 10,
+            velocity_sigma: 0.05,
+        }
+    }
+}
+
+/// Floor of the zero-rate measurement's standard deviation, rad/s.
+const MIN_RATE_SIGMA: f64 = 1e-5;
+
+/// What [`Vio::update`] did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VioReport {
+    /// The filter's frame update.
+    pub filter: UpdateReport,
+    /// Whether a zero-velocity update was applied.
+    pub zero_velocity: bool,
+}
+
 /// Front end + filter.
 #[derive(Debug)]
 pub struct Vio<C0, C1> {
     frontend: FrontEnd<C0, C1>,
     filter: Filter,
+    zero_velocity: Option<ZeroVelocityConfig>,
     /// Rotation of cam0 in the body frame.
     r_body_cam0: Rotation3<f64>,
     /// Body rotation since the last frame, `R_prev_cur`, integrated from the gyro.
     delta: Rotation3<f64>,
     last_gyro: Option<(f64, Vector3<f64>)>,
+    /// Gyro readings since the last frame: count, sum, sum of squares.
+    gyro_stats: (usize, Vector3<f64>, Vector3<f64>),
+    /// The same for the interval that ended at the last frame.
+    frame_gyro: (usize, Vector3<f64>, Vector3<f64>),
 }
 
 impl<C0: CameraModel, C1: CameraModel> Vio<C0, C1> {
-    /// Wires `frontend` and `filter`; the cam0 mounting is the filter's `t_body_cam0`.
+    /// Wires `frontend` and `filter`, with zero-velocity updates at their defaults; the cam0
+    /// mounting is the filter's `t_body_cam0`.
     pub fn new(frontend: FrontEnd<C0, C1>, filter: Filter) -> Self {
+        Self::with_zero_velocity(frontend, filter, Some(ZeroVelocityConfig::default()))
+    }
+
+    /// As [`Vio::new`], with zero-velocity updates configured or (`None`) off.
+    pub fn with_zero_velocity(
+        frontend: FrontEnd<C0, C1>,
+        filter: Filter,
+        zero_velocity: Option<ZeroVelocityConfig>,
+    ) -> Self {
         let r_body_cam0 = filter.config().t_body_cam0.rotation.to_rotation_matrix();
         Self {
             frontend,
             filter,
+            zero_velocity,
             r_body_cam0,
             delta: Rotation3::identity(),
             last_gyro: None,
+            gyro_stats: (0, Vector3::zeros(), Vector3::zeros()),
+            frame_gyro: (0, Vector3::zeros(), Vector3::zeros()),
         }
     }
 
@@ -62,6 +118,10 @@ impl<C0: CameraModel, C1: CameraModel> Vio<C0, C1> {
             self.delta *= Rotation3::from_scaled_axis(w * dt);
         }
         self.last_gyro = Some((sample.timestamp, sample.gyro));
+        let (n, sum, sq) = &mut self.gyro_stats;
+        *n += 1;
+        *sum += sample.gyro;
+        *sq += sample.gyro.component_mul(&sample.gyro);
         Ok(())
     }
 
@@ -82,14 +142,42 @@ impl<C0: CameraModel, C1: CameraModel> Vio<C0, C1> {
             .frontend
             .process(timestamp, left, right, Some(&r_cur_prev))?;
         self.delta = Rotation3::identity();
+        self.frame_gyro = std::mem::replace(
+            &mut self.gyro_stats,
+            (0, Vector3::zeros(), Vector3::zeros()),
+        );
         Ok(frame)
     }
 
-    /// Runs the filter on the front end's output.
+    /// Runs the filter on the front end's output, then, if the last frame was still, a
+    /// zero-motion update ([`Filter::zero_motion_update`]).
     ///
     /// # Errors
-    /// As [`Filter::process_frame`].
-    pub fn update(&mut self, frame: &FeatureFrame) -> Result<UpdateReport, FilterError> {
-        self.filter.process_frame(frame)
+    /// As [`Filter::process_frame`] and [`Filter::zero_motion_update`].
+    pub fn update(&mut self, frame: &FeatureFrame) -> Result<VioReport, FilterError> {
+        let filter = self.filter.process_frame(frame)?;
+        let stats = self.frontend.stats();
+        let still = self.zero_velocity.filter(|z| {
+            stats.before >= z.min_features && stats.median_disparity <= z.max_disparity_px
+        });
+        let (n, sum, sq) = self.frame_gyro;
+        let zero_velocity = match still {
+            Some(z) if filter.initialized && n >= 2 => {
+                // The gyro's mean over the interval and its standard error.
+                let nf = n as f64;
+                let mean = sum / nf;
+                let var =
+                    (sq / nf - mean.component_mul(&mean)).map(|v| v.max(0.0)) * (nf / (nf - 1.0));
+                let sigma = (var / nf).map(|v| v.sqrt().max(MIN_RATE_SIGMA));
+                self.filter
+                    .zero_motion_update(z.velocity_sigma, &mean, &sigma)?
+            }
+            Some(z) if filter.initialized => self.filter.zero_velocity_update(z.velocity_sigma)?,
+            _ => false,
+        };
+        Ok(VioReport {
+            filter,
+            zero_velocity,
+        })
     }
 }
