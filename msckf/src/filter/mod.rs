@@ -1593,7 +1593,7 @@ impl Filter {
         };
         let m = r.dot(&chol.solve(&r));
         let limit = self.chi2_table.get(K).copied().unwrap_or(f64::INFINITY);
-        if !(m <= limit) {
+        if m.is_nan() || m > limit {
             return Ok(false);
         }
         let s_inv = chol.inverse();
