@@ -18,6 +18,9 @@ use image::GrayImage;
 use nalgebra::{Rotation3, Vector2};
 use thiserror::Error;
 
+/// Frames for which a corner whose stereo match failed keeps new candidates away.
+const FAILED_MEMORY: u32 = 8;
+
 /// New corners tried per free place in a grid cell (the stereo match fails for many).
 const CANDIDATES_PER_SLOT: u32 = 3;
 
@@ -53,12 +56,17 @@ pub struct FrontEndConfig {
 }
 
 impl Default for FrontEndConfig {
-    /// msckf_vio's 15 × 15 window and levels 0–3 for the temporal and new-stereo tracks;
-    /// levels 0–1 for the seeded stereo track; at most 60 new corners per frame; FAST
+    /// msckf_vio's 15 × 15 window, levels 0–3 and at most 10 iterations per level (a track
+    /// that has not converged by then is almost always a failure, and failures would otherwise
+    /// cost the full 30) for the temporal and new-stereo tracks;
+    /// levels 0–1 and no backward check for the seeded stereo track (its seed is within a
+    /// pixel or two, and the epipolar check and RANSAC follow); at most 30 new corners per
+    /// frame; FAST
     /// threshold 10 (msckf_vio's); a 1 px RANSAC threshold; the other stages' defaults.
     fn default() -> Self {
         let klt = KltConfig {
             window: 15,
+            max_iterations: 10,
             ..KltConfig::default()
         };
         Self {
@@ -255,6 +263,8 @@ pub struct FrontEnd<C0, C1> {
     inliers1: Vec<bool>,
     kept: Vec<(Feature, (f32, f32))>,
     disparities: Vec<f32>,
+    /// New corners whose stereo match failed recently, and how many frames ago.
+    failed: Vec<((f32, f32), u32)>,
 }
 
 impl<C0: CameraModel, C1: CameraModel> FrontEnd<C0, C1> {
@@ -330,6 +340,7 @@ impl<C0: CameraModel, C1: CameraModel> FrontEnd<C0, C1> {
             inliers1: Vec::new(),
             kept: Vec::new(),
             disparities: Vec::new(),
+            failed: Vec::new(),
         })
     }
 
@@ -356,6 +367,7 @@ impl<C0: CameraModel, C1: CameraModel> FrontEnd<C0, C1> {
     /// Forgets every feature (ids keep counting up), for instance after a long gap.
     pub fn reset(&mut self) {
         self.features.clear();
+        self.failed.clear();
         self.last_time = None;
     }
 
@@ -547,8 +559,12 @@ impl<C0: CameraModel, C1: CameraModel> FrontEnd<C0, C1> {
     fn add_features(&mut self) -> Result<(), FrontEndError> {
         let level0 = &self.cur0.pyramid().levels()[0];
         let corners = self.fast.detect(level0, &self.config.fast)?;
+        // The features, and the corners whose stereo match failed in the last few frames (a
+        // still camera would otherwise retry the same corners every frame), keep candidates
+        // away.
         self.points.clear();
         self.points.extend(self.features.iter().map(|f| f.px0));
+        self.points.extend(self.failed.iter().map(|f| f.0));
         // Candidates: up to `CANDIDATES_PER_SLOT` per free place in a cell, best first, since
         // many fail the stereo match; then each cell takes the matched ones until full.
         let selected = self.candidate_grid.select(corners, &self.points)?;
@@ -578,7 +594,15 @@ impl<C0: CameraModel, C1: CameraModel> FrontEnd<C0, C1> {
                 self.cell_counts[cell] += 1;
             }
         }
+        // Failures are remembered for `FAILED_MEMORY` frames.
+        self.failed.retain_mut(|f| {
+            f.1 += 1;
+            f.1 < FAILED_MEMORY
+        });
         for (&p, m) in self.points.iter().zip(&self.matches) {
+            if !m.is_matched() {
+                self.failed.push((p, 0));
+            }
             let Some(cell) = self.cell(p) else { continue };
             if m.is_matched() && self.cell_counts[cell] < self.config.grid.per_cell {
                 self.cell_counts[cell] += 1;

@@ -403,9 +403,18 @@ impl KltTracker {
         out.clear();
         for (k, &p) in points.iter().enumerate() {
             let pred = predictions.map_or(Prediction::at(p.0, p.1), |g| g[k]);
-            // A singular or non-finite deformation is ignored.
+            // A singular or non-finite deformation is ignored; one that moves no pixel of the
+            // window by more than 0.05 px is the identity (and takes the fast sampling path).
+            let half = (self.config.window / 2) as f32;
+            let near_identity = pred
+                .jacobian
+                .iter()
+                .zip(IDENTITY)
+                .all(|(a, b)| (a - b).abs() * half <= 0.025);
             let (fwd, bwd) = match invert2(pred.jacobian) {
-                Some(inv) if pred.jacobian.iter().all(|v| v.is_finite()) => (pred.jacobian, inv),
+                Some(inv) if pred.jacobian.iter().all(|v| v.is_finite()) && !near_identity => {
+                    (pred.jacobian, inv)
+                }
                 _ => (IDENTITY, IDENTITY),
             };
             let mut t = self.track_point(prev, next, p, (pred.x, pred.y), fwd);

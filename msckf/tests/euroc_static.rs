@@ -26,7 +26,7 @@ fn shared() -> Option<PathBuf> {
 }
 
 /// Ground-truth gyro bias `(bwx, bwy, bwz)` at the row nearest `t` of `V1_01_easy.csv`.
-fn true_gyro_bias(dir: &PathBuf, t: f64) -> Vector3<f64> {
+fn true_gyro_bias(dir: &std::path::Path, t: f64) -> Vector3<f64> {
     let text =
         std::fs::read_to_string(dir.join("groundtruth/V1_01_easy.csv")).expect("ground truth");
     text.lines()
