@@ -1,7 +1,8 @@
-//! # msckf — the visual front end of a stereo MSCKF
+//! # msckf — stereo visual-inertial odometry: an MSCKF with OC-EKF and its visual front end
 //!
-//! Building blocks of the image processing stage of a stereo multi-state-constraint Kalman
-//! filter (the S-MSCKF of Sun et al.), written to match OpenCV's results on real images:
+//! The stereo multi-state-constraint Kalman filter of the paper (the S-MSCKF of Sun et al.),
+//! from images and IMU samples to a pose, with every stage checked against OpenCV, closed
+//! forms or real data:
 //!
 //! - [`camera`]: the [`CameraModel`] trait, pinhole cameras with
 //!   [`RadialTangential`] or [`Equidistant`] distortion (project, iterative unproject, analytic
@@ -10,11 +11,22 @@
 //! - [`pyramid`]: Gaussian image pyramids with OpenCV's `pyrDown` arithmetic, buffers reused.
 //! - [`fast`]: FAST-9 (16-pixel circle) with OpenCV's score and 3×3 non-maximum suppression;
 //!   the same corner set as OpenCV's `FastFeatureDetector` (`TYPE_9_16`).
-//!
 //! - [`grid`]: grid-based selection of new features (best per cell, minimum distance, tracked
 //!   features kept), as the S-MSCKF front end refills its grid.
+//! - [`klt`]: pyramidal Lucas–Kanade tracking with a gyro-predicted position and deformation,
+//!   photometric compensation and a forward–backward check.
+//! - [`matching`]: stereo matching seeded at infinite depth with epipolar and depth checks;
+//!   [`ransac`]: gyro-aided two-point RANSAC.
+//! - [`frontend`]: the stereo front end with feature ids and tracks, producing
+//!   [`FeatureFrame`]s of undistorted normalised `(u0, v0, u1, v1)` — the filter's input
+//!   ([`observation`]).
+//! - [`filter`]: the MSCKF with OC-EKF, static initialisation, zero-velocity updates and online
+//!   reset; [`imu`]: its IMU samples; [`vio`]: front end and filter wired together.
+//! - [`sim`]: a seeded stereo-inertial simulator; [`eval`]: ATE/RPE with Umeyama alignment;
+//!   [`dataset`]: the EuRoC folder reader.
 //!
-//! Equations, parameters and the comparison with OpenCV: `docs/msckf-frontend.md`.
+//! Equations, parameters and the comparisons: `docs/msckf-frontend.md` (front end) and
+//! `docs/msckf.md` (filter).
 //!
 //! ```
 //! use msckf::{CameraModel, Intrinsics, PinholeCamera, RadialTangential};
