@@ -304,8 +304,14 @@ struct Patch {
     i: Vec<f32>,
     gx: Vec<f32>,
     gy: Vec<f32>,
+    /// 1 where the reference sample lies inside the image, 0 where it is border (reflected)
+    /// content: the photometric statistics use only the former.
+    m: Vec<f32>,
     /// Samples of the target window.
     j: Vec<f32>,
+    /// 1 where the target sample lies inside the image (filled only when the target window
+    /// crosses the image border).
+    mt: Vec<f32>,
 }
 
 /// Pyramidal Lucas–Kanade tracker; its buffers are allocated by [`KltTracker::new`], so
@@ -352,7 +358,9 @@ impl KltTracker {
                 i: vec![0.0; n],
                 gx: vec![0.0; n],
                 gy: vec![0.0; n],
+                m: vec![0.0; n],
                 j: vec![0.0; n],
+                mt: vec![0.0; n],
             },
         })
     }
@@ -482,7 +490,7 @@ impl KltTracker {
                 }
                 continue;
             }
-            let [a11, a12, a22, si, sii, sgx, sgy, sigx, sigy] = reference_sums(&self.patch);
+            let [a11, a12, a22, si, sii, sgx, sgy, sigx, sigy, n_in] = reference_sums(&self.patch);
             let det = a11 * a22 - a12 * a12;
             let min_eig = (a11 + a22 - ((a11 - a22).powi(2) + 4.0 * a12 * a12).sqrt()) / (2.0 * n);
             if min_eig < self.config.min_eigenvalue || det <= f32::EPSILON * (a11 + a22).powi(2) {
@@ -491,8 +499,10 @@ impl KltTracker {
                 }
                 continue;
             }
-            let mean_i = si / n;
-            let sigma_i = (sii / n - mean_i * mean_i).max(0.0).sqrt();
+            // Photometric statistics over the part of the window inside the image.
+            let n_in = n_in.max(1.0);
+            let mean_i = si / n_in;
+            let sigma_i = (sii / n_in - mean_i * mean_i).max(0.0).sqrt();
             let mut last = (0.0f32, 0.0f32);
             let level_start = q;
             // Coarse levels only seed the next one: a looser tolerance there.
@@ -520,17 +530,34 @@ impl KltTracker {
                     q = level_start;
                     break;
                 }
-                sample_target(
+                let crosses_border = sample_target(
                     &mut self.patch,
                     target,
                     q.0 - half,
                     q.1 - half,
                     self.config.window,
                 );
-                let step = if scale.is_finite() {
-                    // Coarse level after its first iteration: Tukey-weighted (no photometric
-                    // terms there).
-                    robust_step(&self.patch, scale)
+                // Border content of the target is masked at the finest level only: on the
+                // coarse levels masking a large part of a window makes the match ambiguous.
+                let crosses = level == 0 && crosses_border;
+                let photometric = self.config.photometric && level == 0;
+                let step = if scale.is_finite() || crosses {
+                    // Coarse level after its first iteration (Tukey-weighted), or a target
+                    // window that crosses the image border (its outside pixels masked).
+                    let oc = if photometric {
+                        let [sj, sjj, s_i, s_ii, sw] = masked_stats(&self.patch);
+                        let sw = sw.max(1.0);
+                        let (mi, mj) = (s_i / sw, sj / sw);
+                        let var_j = sjj / sw - mj * mj;
+                        if var_j <= 1e-6 {
+                            return fail(TrackStatus::LowTexture);
+                        }
+                        let g = (s_ii / sw - mi * mi).max(0.0).sqrt() / var_j.sqrt();
+                        (-mi + g * mj, -g)
+                    } else {
+                        (0.0, -1.0)
+                    };
+                    weighted_step(&self.patch, scale, oc, crosses)
                 } else {
                     let [sj, sjj, sjgx, sjgy, sij] = target_sums(&self.patch);
                     // Residual r = I + o + c·J: photometric (I − μ_I) − g (J − μ_J), or I − J.
@@ -538,9 +565,9 @@ impl KltTracker {
                     // the windows are blurred over large areas and image borders, where the
                     // gain estimate is unreliable, and the robust weights absorb brightness
                     // changes.
-                    let (o, c) = if self.config.photometric && level == 0 {
-                        let mean_j = sj / n;
-                        let var_j = sjj / n - mean_j * mean_j;
+                    let (o, c) = if photometric {
+                        let mean_j = sj / n_in;
+                        let var_j = sjj / n_in - mean_j * mean_j;
                         if var_j <= 1e-6 {
                             return fail(TrackStatus::LowTexture);
                         }
@@ -549,8 +576,9 @@ impl KltTracker {
                     } else {
                         (0.0, -1.0)
                     };
+                    // RMS of the residual over the inside part.
                     let rr = sii
-                        + n * o * o
+                        + n_in * o * o
                         + c * c * sjj
                         + 2.0 * o * si
                         + 2.0 * c * sij
@@ -561,7 +589,7 @@ impl KltTracker {
                         a22,
                         bx: sigx + o * sgx + c * sjgx,
                         by: sigy + o * sgy + c * sjgy,
-                        rms: (rr.max(0.0) / n).sqrt(),
+                        rms: (rr.max(0.0) / n_in).sqrt(),
                     }
                 };
                 if self.config.robust && level > 0 {
@@ -676,6 +704,15 @@ fn sample_reference(
             widen_scaled(&gys[a..a + n], &mut row[2][..n], g);
         };
         load(&mut rows[0], y0);
+        let (lw, lh) = ((level.width - 1) as f32, (level.height - 1) as f32);
+        for r in 0..win {
+            let sy = centre.1 - half + r as f32;
+            for c in 0..win {
+                let sx = centre.0 - half + c as f32;
+                patch.m[r * win + c] =
+                    f32::from(u8::from(sx >= 0.0 && sy >= 0.0 && sx <= lw && sy <= lh));
+            }
+        }
         for r in 0..win {
             let (top, bottom) = (r % 2, (r + 1) % 2);
             load(&mut rows[bottom], y0 + r as isize + 1);
@@ -711,6 +748,15 @@ fn sample_reference(
                 gy += wt[t] * f32::from(gys[k]);
             }
             let k = r * win + c;
+            let (sx, sy) = (
+                centre.0 + inv[0] * vx + inv[1] * vy,
+                centre.1 + inv[2] * vx + inv[3] * vy,
+            );
+            let inside = sx >= 0.0
+                && sy >= 0.0
+                && sx <= (level.width - 1) as f32
+                && sy <= (level.height - 1) as f32;
+            patch.m[k] = f32::from(u8::from(inside));
             patch.i[k] = i;
             // ∇_v I(centre + A⁻¹ v) = A⁻ᵀ ∇I
             patch.gx[k] = (inv[0] * gx + inv[2] * gy) * g;
@@ -739,9 +785,22 @@ fn reflect101(i: isize, n: usize) -> usize {
 
 /// Samples the target window of a level from top-left `(x, y)` into `patch.j`. The caller
 /// keeps the window within the border (its centre at most half a window outside the image).
-fn sample_target(patch: &mut Patch, level: &Padded, x: f32, y: f32, win: u32) {
+/// Returns whether the window crosses the image border, and then fills `patch.mt`.
+fn sample_target(patch: &mut Patch, level: &Padded, x: f32, y: f32, win: u32) -> bool {
     let win = win as usize;
     let (x0, y0, [w00, w01, w10, w11]) = bilinear(x, y);
+    let (lw, lh) = ((level.width - 1) as f32, (level.height - 1) as f32);
+    let crosses = x < 0.0 || y < 0.0 || x + (win - 1) as f32 > lw || y + (win - 1) as f32 > lh;
+    if crosses {
+        for r in 0..win {
+            let sy = y + r as f32;
+            for c in 0..win {
+                let sx = x + c as f32;
+                patch.mt[r * win + c] =
+                    f32::from(u8::from(sx >= 0.0 && sy >= 0.0 && sx <= lw && sy <= lh));
+            }
+        }
+    }
     let px = &level.pixels;
     let n = win + 1;
     let mut rows = [[0.0f32; MAX_ROW]; 2];
@@ -758,6 +817,7 @@ fn sample_target(patch: &mut Patch, level: &Padded, x: f32, y: f32, win: u32) {
             &mut patch.j[r * win..(r + 1) * win],
         );
     }
+    crosses
 }
 
 /// Longest window row plus its bilinear neighbour.
@@ -808,12 +868,18 @@ struct Step {
     rms: f32,
 }
 
-/// Normal equations with Tukey biweights `w = (1 − (r/c)²)²` for `|r| < c` (0 beyond), so
-/// occluded pixels and image borders do not drag the window; `r = I − J`.
-fn robust_step(patch: &Patch, scale: f32) -> Step {
-    let inv_c2 = 1.0 / (scale * scale);
-    let mut acc = [[0.0f32; LANES]; 6];
-    for (((i, j), gx), gy) in patch
+/// Weighted normal equations for the residual `r = I + o + c·J`: Tukey biweights
+/// `w = (1 − (r/s)²)²` for `|r| < s` (0 beyond; all 1 for an infinite `s`), so occluded pixels
+/// and image borders do not drag the window, times the target mask `mt` when `masked` (pixels
+/// whose target sample is border content carry no information).
+fn weighted_step(patch: &Patch, scale: f32, (o, c): (f32, f32), masked: bool) -> Step {
+    let inv_c2 = if scale.is_finite() {
+        1.0 / (scale * scale)
+    } else {
+        0.0
+    };
+    let mut acc = [[0.0f32; LANES]; 7];
+    for (((((i, j), gx), gy), m), mt) in patch
         .i
         .as_chunks::<LANES>()
         .0
@@ -821,51 +887,83 @@ fn robust_step(patch: &Patch, scale: f32) -> Step {
         .zip(patch.j.as_chunks::<LANES>().0.iter())
         .zip(patch.gx.as_chunks::<LANES>().0.iter())
         .zip(patch.gy.as_chunks::<LANES>().0.iter())
+        .zip(patch.m.as_chunks::<LANES>().0.iter())
+        .zip(patch.mt.as_chunks::<LANES>().0.iter())
     {
         for l in 0..LANES {
-            let r = i[l] - j[l];
+            let r = i[l] + o + c * j[l];
             let u = (r * r * inv_c2).min(1.0);
-            let wgt = (1.0 - u) * (1.0 - u);
+            let valid = if masked { mt[l] } else { 1.0 };
+            let wgt = (1.0 - u) * (1.0 - u) * valid;
             let (wx, wy) = (wgt * gx[l], wgt * gy[l]);
             acc[0][l] += wx * gx[l];
             acc[1][l] += wx * gy[l];
             acc[2][l] += wy * gy[l];
             acc[3][l] += wx * r;
             acc[4][l] += wy * r;
-            acc[5][l] += r * r;
+            acc[5][l] += valid * m[l] * r * r;
+            acc[6][l] += valid * m[l];
         }
     }
-    let [a11, a12, a22, bx, by, rr] = acc.map(|a| a.iter().sum::<f32>());
+    let [a11, a12, a22, bx, by, rr, count] = acc.map(|a| a.iter().sum::<f32>());
     Step {
         a11,
         a12,
         a22,
         bx,
         by,
-        rms: (rr / (patch.i.len() as f32)).sqrt(),
+        rms: (rr / count.max(1.0)).sqrt(),
     }
+}
+
+/// `[ΣwJ, ΣwJ², ΣwI, ΣwI², Σw]` with `w = m · mt`: the photometric statistics of the pixels
+/// inside the image in both windows.
+fn masked_stats(patch: &Patch) -> [f32; 5] {
+    let mut acc = [[0.0f32; LANES]; 5];
+    for (((i, j), m), mt) in patch
+        .i
+        .as_chunks::<LANES>()
+        .0
+        .iter()
+        .zip(patch.j.as_chunks::<LANES>().0.iter())
+        .zip(patch.m.as_chunks::<LANES>().0.iter())
+        .zip(patch.mt.as_chunks::<LANES>().0.iter())
+    {
+        for l in 0..LANES {
+            let w = m[l] * mt[l];
+            acc[0][l] += w * j[l];
+            acc[1][l] += w * j[l] * j[l];
+            acc[2][l] += w * i[l];
+            acc[3][l] += w * i[l] * i[l];
+            acc[4][l] += w;
+        }
+    }
+    acc.map(|a| a.iter().sum())
 }
 
 /// Number of independent accumulators, so the compiler can vectorise the reductions.
 const LANES: usize = 8;
 
-/// `[Σgx², Σgx·gy, Σgy², ΣI, ΣI², Σgx, Σgy, ΣI·gx, ΣI·gy]` of the reference window.
-fn reference_sums(patch: &Patch) -> [f32; 9] {
-    let mut acc = [[0.0f32; LANES]; 9];
-    for ((i, gx), gy) in patch
+/// `[Σgx², Σgx·gy, Σgy², ΣmI, ΣmI², Σgx, Σgy, ΣI·gx, ΣI·gy, Σm]` of the reference window
+/// (`m` the inside-the-image mask).
+fn reference_sums(patch: &Patch) -> [f32; 10] {
+    let mut acc = [[0.0f32; LANES]; 10];
+    for (((i, gx), gy), m) in patch
         .i
         .as_chunks::<LANES>()
         .0
         .iter()
         .zip(patch.gx.as_chunks::<LANES>().0.iter())
         .zip(patch.gy.as_chunks::<LANES>().0.iter())
+        .zip(patch.m.as_chunks::<LANES>().0.iter())
     {
         for l in 0..LANES {
             acc[0][l] += gx[l] * gx[l];
             acc[1][l] += gx[l] * gy[l];
             acc[2][l] += gy[l] * gy[l];
-            acc[3][l] += i[l];
-            acc[4][l] += i[l] * i[l];
+            acc[3][l] += m[l] * i[l];
+            acc[4][l] += m[l] * i[l] * i[l];
+            acc[9][l] += m[l];
             acc[5][l] += gx[l];
             acc[6][l] += gy[l];
             acc[7][l] += i[l] * gx[l];
@@ -875,10 +973,10 @@ fn reference_sums(patch: &Patch) -> [f32; 9] {
     acc.map(|a| a.iter().sum())
 }
 
-/// `[ΣJ, ΣJ², ΣJ·gx, ΣJ·gy, ΣI·J]` of the target window.
+/// `[ΣmJ, ΣmJ², ΣJ·gx, ΣJ·gy, ΣmI·J]` of the target window.
 fn target_sums(patch: &Patch) -> [f32; 5] {
     let mut acc = [[0.0f32; LANES]; 5];
-    for (((i, j), gx), gy) in patch
+    for ((((i, j), gx), gy), m) in patch
         .i
         .as_chunks::<LANES>()
         .0
@@ -886,13 +984,15 @@ fn target_sums(patch: &Patch) -> [f32; 5] {
         .zip(patch.j.as_chunks::<LANES>().0.iter())
         .zip(patch.gx.as_chunks::<LANES>().0.iter())
         .zip(patch.gy.as_chunks::<LANES>().0.iter())
+        .zip(patch.m.as_chunks::<LANES>().0.iter())
     {
         for l in 0..LANES {
-            acc[0][l] += j[l];
-            acc[1][l] += j[l] * j[l];
+            let mj = m[l] * j[l];
+            acc[0][l] += mj;
+            acc[1][l] += mj * j[l];
             acc[2][l] += j[l] * gx[l];
             acc[3][l] += j[l] * gy[l];
-            acc[4][l] += i[l] * j[l];
+            acc[4][l] += mj * i[l];
         }
     }
     acc.map(|a| a.iter().sum())

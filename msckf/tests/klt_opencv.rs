@@ -176,10 +176,10 @@ fn run_cases() -> Vec<(&'static str, Score, Score, Score)> {
 }
 
 /// Where our tracker falls short of "at least as good on every case": a few correct tracks
-/// fewer on the cases a translational window handles worst without a prediction (the
-/// forward–backward check and the border rule reject some correct but borderline tracks), and
-/// a median 0.001 px above OpenCV's on the pure shifts. Bounds on those shortfalls, so that a
-/// regression fails; the strict criterion is [`klt_is_at_least_as_good_as_opencv_on_every_warp`].
+/// fewer on the affine case, which a translational window handles worst without a prediction
+/// (the forward–backward check and the border rule reject some correct but borderline tracks).
+/// Bounds on that shortfall, so that a regression fails; the strict criterion is
+/// [`klt_is_at_least_as_good_as_opencv_on_every_warp`].
 const CORRECT_SHORTFALL: usize = 5;
 const MEDIAN_SHORTFALL: f64 = 2e-3;
 
@@ -203,11 +203,10 @@ fn klt_beats_opencv_on_wrong_tracks_and_is_within_bounds_elsewhere() {
     assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
 
-/// Issue 6's criterion as written. Known to fail on `shift_large` (median 0.0238 vs 0.0228 px),
-/// `affine` (245 vs 249 correct) and `homography_mild` (253 vs 257): see
-/// `docs/msckf-frontend.md`.
+/// Issue 6's criterion as written. Known to fail on `affine` only (246 vs 249 correct tracks):
+/// see `docs/msckf-frontend.md`.
 #[test]
-#[ignore = "known gap on three of nine cases, see docs/msckf-frontend.md"]
+#[ignore = "known gap on the affine case, see docs/msckf-frontend.md"]
 fn klt_is_at_least_as_good_as_opencv_on_every_warp() {
     let mut failures = Vec::new();
     for (case, ours, cv, cvg) in run_cases() {
