@@ -149,7 +149,7 @@ const BORDER: usize = 64;
 
 /// An image pyramid with the Scharr gradients of each level, built once per frame and used
 /// both as the previous and as the next image of a track. Each level is stored with a
-/// [`BORDER`]. Buffers are allocated by [`FlowPyramid::new`] and refilled by
+/// 64-pixel border. Buffers are allocated by [`FlowPyramid::new`] and refilled by
 /// [`FlowPyramid::build`].
 #[derive(Debug, Clone)]
 pub struct FlowPyramid {
