@@ -2,28 +2,12 @@
 //! the vehicle stands still: the estimate stays within 2 cm of where it started and the
 //! estimated gyro bias matches the ground-truth bias within 0.002 rad/s per axis.
 
+mod real_data;
+
 use msckf::dataset::load_euroc_sequence;
 use msckf::{Filter, FilterConfig, FrontEnd, FrontEndConfig, StereoRig, Vio};
 use nalgebra::Vector3;
 use std::path::PathBuf;
-
-/// `../shared/data/euroc-v1-01`, if present (required under CI).
-fn shared() -> Option<PathBuf> {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/euroc-v1-01");
-    if dir.join("mav0/imu0/data.csv").is_file() {
-        return Some(dir);
-    }
-    assert!(
-        std::env::var("CI").is_err(),
-        "CI: {} is missing",
-        dir.display()
-    );
-    println!(
-        "skipped: {} not found (the shared EuRoC data is not next to this clone)",
-        dir.display()
-    );
-    None
-}
 
 /// Ground-truth gyro bias `(bwx, bwy, bwz)` at the row nearest `t` of `V1_01_easy.csv`.
 fn true_gyro_bias(dir: &std::path::Path, t: f64) -> Vector3<f64> {
@@ -43,7 +27,9 @@ fn true_gyro_bias(dir: &std::path::Path, t: f64) -> Vector3<f64> {
 
 #[test]
 fn standing_still_on_real_data() {
-    let Some(dir) = shared() else { return };
+    let Some(dir) = real_data::shared_euroc() else {
+        return;
+    };
     let seq = load_euroc_sequence(dir.join("mav0")).expect("sequence");
     assert_eq!(seq.frames.len(), 95);
     let t_c1_c0 = seq.cam1.t_body_sensor.inverse() * seq.cam0.t_body_sensor;

@@ -1,8 +1,9 @@
 //! Trajectory evaluation against closed forms and against `evo` on real data.
 
+mod real_data;
+
 use msckf::eval::{Align, EvalError, Trajectory, ape, associate, rpe, umeyama};
 use nalgebra::{Isometry3, Rotation3, Translation3, UnitQuaternion, Vector3};
-use std::path::PathBuf;
 
 /// A wiggly 3-D path, one pose every 0.1 s.
 fn path(n: usize) -> Trajectory {
@@ -127,27 +128,11 @@ fn association_and_parsing_follow_evo() {
     assert!(ape(&p, &back, Align::None, 1e-6).expect("ape").rmse < 1e-8);
 }
 
-/// `../shared/data/euroc-v1-01`, if present (required under CI).
-fn shared() -> Option<PathBuf> {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/euroc-v1-01");
-    if dir.join("peers/openvins_V1_01_estimate.tum").is_file() {
-        return Some(dir);
-    }
-    assert!(
-        std::env::var("CI").is_err(),
-        "CI: {} is missing",
-        dir.display()
-    );
-    println!(
-        "skipped: {} not found (the shared EuRoC data is not next to this clone)",
-        dir.display()
-    );
-    None
-}
-
 #[test]
 fn openvins_on_v1_01_gives_evos_ate() {
-    let Some(dir) = shared() else { return };
+    let Some(dir) = real_data::shared_euroc() else {
+        return;
+    };
     let reference =
         Trajectory::load_tum(dir.join("groundtruth/V1_01_easy.txt")).expect("ground truth");
     let estimate =

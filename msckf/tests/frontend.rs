@@ -1,13 +1,12 @@
 //! The whole front end on consecutive real EuRoC stereo frames (the vehicle stands still) and
 //! on bad input.
 
-use msckf::{
-    Camera, CameraModel, FeatureFrame, FrontEnd, FrontEndConfig, FrontEndError, StereoRig,
-    load_euroc_camera,
-};
+mod real_data;
+
+use msckf::{Camera, CameraModel, FeatureFrame, FrontEnd, FrontEndConfig, FrontEndError};
 use nalgebra::{Rotation3, Vector2};
+use real_data::{euroc_rig, gray};
 use std::collections::HashMap;
-use std::path::{Path, PathBuf};
 
 const STAMPS: [&str; 4] = [
     "1403715273262142976",
@@ -16,26 +15,8 @@ const STAMPS: [&str; 4] = [
     "1403715273412143104",
 ];
 
-fn data(rel: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/data")
-        .join(rel)
-}
-
-fn gray(rel: &str) -> image::GrayImage {
-    image::open(data(rel)).expect("image").into_luma8()
-}
-
 fn front_end() -> FrontEnd<Camera, Camera> {
-    let c0 = load_euroc_camera(data("euroc/cam0/sensor.yaml")).expect("cam0");
-    let c1 = load_euroc_camera(data("euroc/cam1/sensor.yaml")).expect("cam1");
-    let rig = StereoRig::new(
-        c0.camera,
-        c1.camera,
-        c1.t_body_sensor.inverse() * c0.t_body_sensor,
-    )
-    .expect("rig");
-    FrontEnd::new(rig, FrontEndConfig::default()).expect("front end")
+    FrontEnd::new(euroc_rig().0, FrontEndConfig::default()).expect("front end")
 }
 
 fn frame(k: usize) -> (f64, image::GrayImage, image::GrayImage) {

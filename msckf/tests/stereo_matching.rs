@@ -2,12 +2,14 @@
 //! geometry and plausible depths (the room is 1–10 m deep), with the residuals and depths
 //! computed here from the two `sensor.yaml` files, independently of the matcher.
 
+mod real_data;
+
 use msckf::{
     Camera, CameraModel, FastConfig, FastDetector, FlowPyramid, GridConfig, GridSelector,
-    KltConfig, KltTracker, StereoConfig, StereoMatcher, StereoRig, load_euroc_camera,
+    KltConfig, KltTracker, StereoConfig, StereoMatcher, StereoRig,
 };
 use nalgebra::{Isometry3, Vector2, Vector3};
-use std::path::{Path, PathBuf};
+use real_data::{euroc_rig, gray};
 
 const STAMPS: [&str; 5] = [
     "1403715273262142976",
@@ -17,16 +19,6 @@ const STAMPS: [&str; 5] = [
     "1403715276262142976",
 ];
 
-fn data(rel: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/data")
-        .join(rel)
-}
-
-fn gray(rel: &str) -> image::GrayImage {
-    image::open(data(rel)).expect("image").into_luma8()
-}
-
 struct Calib {
     rig: StereoRig<Camera, Camera>,
     t_c1_c0: Isometry3<f64>,
@@ -34,16 +26,10 @@ struct Calib {
 }
 
 fn calib() -> Calib {
-    let c0 = load_euroc_camera(data("euroc/cam0/sensor.yaml")).expect("cam0");
-    let c1 = load_euroc_camera(data("euroc/cam1/sensor.yaml")).expect("cam1");
-    let t_c1_c0 = c1.t_body_sensor.inverse() * c0.t_body_sensor;
-    let f1 = 457.587; // EuRoC cam1 fu = 457.587, fv = 456.134; the mean of both below
-    let f1 = 0.5 * (f1 + 456.134);
-    Calib {
-        rig: StereoRig::new(c0.camera, c1.camera, t_c1_c0).expect("rig"),
-        t_c1_c0,
-        f1,
-    }
+    let (rig, t_c1_c0) = euroc_rig();
+    // EuRoC cam1 fu = 457.587, fv = 456.134: their mean.
+    let f1 = 0.5 * (457.587 + 456.134);
+    Calib { rig, t_c1_c0, f1 }
 }
 
 /// Distance (cam1 pixels) of the cam1 ray from the plane through both optical centres and the
