@@ -108,9 +108,7 @@ impl GridSelector {
 
     /// Grid cell index (`row · cols + col`) of a pixel inside the image.
     pub fn cell_of(&self, x: u32, y: u32) -> usize {
-        let col = (u64::from(x) * u64::from(self.config.cols) / u64::from(self.width)) as usize;
-        let row = (u64::from(y) * u64::from(self.config.rows) / u64::from(self.height)) as usize;
-        row * self.config.cols as usize + col
+        cell_index(&self.config, self.width, self.height, x, y)
     }
 
     /// New features from `candidates`, given the positions `(u, v)` of the features already
@@ -152,18 +150,48 @@ impl GridSelector {
             self.counts[cell] += 1;
             self.occupy(x, y);
         }
-        self.sorted.clear();
         // Candidates in cells that tracked features already fill can never be kept: drop them
-        // before sorting.
-        let (width, height) = (self.width, self.height);
-        for c in candidates {
+        // before ordering. Then order by decreasing score, ties by row then column: for
+        // candidates already in row-major order (as a detector reports them) a stable counting
+        // sort on the 8-bit score does it in linear time.
+        let (width, height, config) = (self.width, self.height, self.config);
+        let counts = &self.counts;
+        let keep = |c: &&Corner| {
             let (x, y) = (u32::from(c.x), u32::from(c.y));
-            if x < width && y < height && self.counts[self.cell_of(x, y)] < self.config.per_cell {
-                self.sorted.push(*c);
+            x < width
+                && y < height
+                && counts[cell_index(&config, width, height, x, y)] < config.per_cell
+        };
+        let row_major = candidates
+            .windows(2)
+            .all(|w| (w[0].y, w[0].x) <= (w[1].y, w[1].x));
+        self.sorted.clear();
+        if row_major {
+            let mut start = [0usize; 257];
+            for c in candidates.iter().filter(keep) {
+                start[255 - usize::from(c.score) + 1] += 1;
             }
+            for k in 1..257 {
+                start[k] += start[k - 1];
+            }
+            self.sorted.resize(
+                start[256],
+                Corner {
+                    x: 0,
+                    y: 0,
+                    score: 0,
+                },
+            );
+            for c in candidates.iter().filter(keep) {
+                let slot = &mut start[255 - usize::from(c.score)];
+                self.sorted[*slot] = *c;
+                *slot += 1;
+            }
+        } else {
+            self.sorted.extend(candidates.iter().filter(keep));
+            self.sorted
+                .sort_unstable_by(|a, b| b.score.cmp(&a.score).then((a.y, a.x).cmp(&(b.y, b.x))));
         }
-        self.sorted
-            .sort_unstable_by(|a, b| b.score.cmp(&a.score).then((a.y, a.x).cmp(&(b.y, b.x))));
         for i in 0..self.sorted.len() {
             let c = self.sorted[i];
             let (x, y) = (u32::from(c.x), u32::from(c.y));
@@ -196,4 +224,11 @@ impl GridSelector {
             self.occupied[yy as usize * w + x0 as usize..=yy as usize * w + x1 as usize].fill(1);
         }
     }
+}
+
+/// Cell index (`row · cols + col`) of pixel `(x, y)` of a `width × height` image.
+fn cell_index(config: &GridConfig, width: u32, height: u32, x: u32, y: u32) -> usize {
+    let col = (u64::from(x) * u64::from(config.cols) / u64::from(width)) as usize;
+    let row = (u64::from(y) * u64::from(config.rows) / u64::from(height)) as usize;
+    row * config.cols as usize + col
 }

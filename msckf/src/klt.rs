@@ -530,34 +530,39 @@ impl KltTracker {
                     q = level_start;
                     break;
                 }
-                let crosses_border = sample_target(
-                    &mut self.patch,
-                    target,
-                    q.0 - half,
-                    q.1 - half,
-                    self.config.window,
-                );
                 // Border content of the target is masked at the finest level only: on the
                 // coarse levels masking a large part of a window makes the match ambiguous.
-                let crosses = level == 0 && crosses_border;
+                let crosses = sample_target(
+                    &mut self.patch,
+                    target,
+                    (q.0 - half, q.1 - half),
+                    self.config.window,
+                    level == 0,
+                );
                 let photometric = self.config.photometric && level == 0;
                 let step = if scale.is_finite() || crosses {
                     // Coarse level after its first iteration (Tukey-weighted), or a target
                     // window that crosses the image border (its outside pixels masked).
-                    let oc = if photometric {
+                    if crosses {
                         let [sj, sjj, s_i, s_ii, sw] = masked_stats(&self.patch);
-                        let sw = sw.max(1.0);
-                        let (mi, mj) = (s_i / sw, sj / sw);
-                        let var_j = sjj / sw - mj * mj;
-                        if var_j <= 1e-6 {
-                            return fail(TrackStatus::LowTexture);
-                        }
-                        let g = (s_ii / sw - mi * mi).max(0.0).sqrt() / var_j.sqrt();
-                        (-mi + g * mj, -g)
+                        let oc = if photometric {
+                            let sw = sw.max(1.0);
+                            let (mi, mj) = (s_i / sw, sj / sw);
+                            let var_j = sjj / sw - mj * mj;
+                            if var_j <= 1e-6 {
+                                return fail(TrackStatus::LowTexture);
+                            }
+                            let g = (s_ii / sw - mi * mi).max(0.0).sqrt() / var_j.sqrt();
+                            (-mi + g * mj, -g)
+                        } else {
+                            (0.0, -1.0)
+                        };
+                        weighted_step::<true>(&self.patch, scale, oc, sw)
                     } else {
-                        (0.0, -1.0)
-                    };
-                    weighted_step(&self.patch, scale, oc, crosses)
+                        // Photometric compensation is at the finest level only, which is
+                        // never Tukey-weighted.
+                        weighted_step::<false>(&self.patch, scale, (0.0, -1.0), n_in)
+                    }
                 } else {
                     let [sj, sjj, sjgx, sjgy, sij] = target_sums(&self.patch);
                     // Residual r = I + o + c·J: photometric (I − μ_I) − g (J − μ_J), or I − J.
@@ -705,12 +710,18 @@ fn sample_reference(
         };
         load(&mut rows[0], y0);
         let (lw, lh) = ((level.width - 1) as f32, (level.height - 1) as f32);
-        for r in 0..win {
-            let sy = centre.1 - half + r as f32;
-            for c in 0..win {
-                let sx = centre.0 - half + c as f32;
-                patch.m[r * win + c] =
-                    f32::from(u8::from(sx >= 0.0 && sy >= 0.0 && sx <= lw && sy <= lh));
+        let (x_lo, y_lo) = (centre.0 - half, centre.1 - half);
+        let span = (win - 1) as f32;
+        if x_lo >= 0.0 && y_lo >= 0.0 && x_lo + span <= lw && y_lo + span <= lh {
+            patch.m[..win * win].fill(1.0);
+        } else {
+            for r in 0..win {
+                let sy = y_lo + r as f32;
+                for c in 0..win {
+                    let sx = x_lo + c as f32;
+                    patch.m[r * win + c] =
+                        f32::from(u8::from(sx >= 0.0 && sy >= 0.0 && sx <= lw && sy <= lh));
+                }
             }
         }
         for r in 0..win {
@@ -785,12 +796,20 @@ fn reflect101(i: isize, n: usize) -> usize {
 
 /// Samples the target window of a level from top-left `(x, y)` into `patch.j`. The caller
 /// keeps the window within the border (its centre at most half a window outside the image).
-/// Returns whether the window crosses the image border, and then fills `patch.mt`.
-fn sample_target(patch: &mut Patch, level: &Padded, x: f32, y: f32, win: u32) -> bool {
+/// With `want_mask`, returns whether the window crosses the image border, and then fills
+/// `patch.mt`; otherwise returns false.
+fn sample_target(
+    patch: &mut Patch,
+    level: &Padded,
+    (x, y): (f32, f32),
+    win: u32,
+    want_mask: bool,
+) -> bool {
     let win = win as usize;
     let (x0, y0, [w00, w01, w10, w11]) = bilinear(x, y);
     let (lw, lh) = ((level.width - 1) as f32, (level.height - 1) as f32);
-    let crosses = x < 0.0 || y < 0.0 || x + (win - 1) as f32 > lw || y + (win - 1) as f32 > lh;
+    let crosses =
+        want_mask && (x < 0.0 || y < 0.0 || x + (win - 1) as f32 > lw || y + (win - 1) as f32 > lh);
     if crosses {
         for r in 0..win {
             let sy = y + r as f32;
@@ -870,15 +889,21 @@ struct Step {
 
 /// Weighted normal equations for the residual `r = I + o + c·J`: Tukey biweights
 /// `w = (1 − (r/s)²)²` for `|r| < s` (0 beyond; all 1 for an infinite `s`), so occluded pixels
-/// and image borders do not drag the window, times the target mask `mt` when `masked` (pixels
-/// whose target sample is border content carry no information).
-fn weighted_step(patch: &Patch, scale: f32, (o, c): (f32, f32), masked: bool) -> Step {
+/// and image borders do not drag the window, times the target mask `mt` when `MASKED` (pixels
+/// whose target sample is border content carry no information). `count` is the number of
+/// valid pixels the RMS residual is taken over.
+fn weighted_step<const MASKED: bool>(
+    patch: &Patch,
+    scale: f32,
+    (o, c): (f32, f32),
+    count: f32,
+) -> Step {
     let inv_c2 = if scale.is_finite() {
         1.0 / (scale * scale)
     } else {
         0.0
     };
-    let mut acc = [[0.0f32; LANES]; 7];
+    let mut acc = [[0.0f32; LANES]; 6];
     for (((((i, j), gx), gy), m), mt) in patch
         .i
         .as_chunks::<LANES>()
@@ -893,7 +918,7 @@ fn weighted_step(patch: &Patch, scale: f32, (o, c): (f32, f32), masked: bool) ->
         for l in 0..LANES {
             let r = i[l] + o + c * j[l];
             let u = (r * r * inv_c2).min(1.0);
-            let valid = if masked { mt[l] } else { 1.0 };
+            let valid = if MASKED { mt[l] * m[l] } else { m[l] };
             let wgt = (1.0 - u) * (1.0 - u) * valid;
             let (wx, wy) = (wgt * gx[l], wgt * gy[l]);
             acc[0][l] += wx * gx[l];
@@ -901,11 +926,10 @@ fn weighted_step(patch: &Patch, scale: f32, (o, c): (f32, f32), masked: bool) ->
             acc[2][l] += wy * gy[l];
             acc[3][l] += wx * r;
             acc[4][l] += wy * r;
-            acc[5][l] += valid * m[l] * r * r;
-            acc[6][l] += valid * m[l];
+            acc[5][l] += valid * r * r;
         }
     }
-    let [a11, a12, a22, bx, by, rr, count] = acc.map(|a| a.iter().sum::<f32>());
+    let [a11, a12, a22, bx, by, rr] = acc.map(|a| a.iter().sum::<f32>());
     Step {
         a11,
         a12,

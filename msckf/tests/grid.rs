@@ -171,5 +171,11 @@ proptest! {
         let mut grid = GridSelector::new(w, h, cfg, candidates.len()).unwrap();
         let ours = grid.select(&candidates, &tracked).unwrap().to_vec();
         prop_assert_eq!(ours, reference(w, h, &cfg, &candidates, &tracked));
+        // The same candidates in row-major order (as a detector reports them) take the
+        // counting-sort path: same answer.
+        let mut row_major = candidates.clone();
+        row_major.sort_by_key(|c| (c.y, c.x));
+        let ours = grid.select(&row_major, &tracked).unwrap().to_vec();
+        prop_assert_eq!(ours, reference(w, h, &cfg, &row_major, &tracked));
     }
 }
