@@ -203,7 +203,7 @@ fn klt_beats_opencv_on_wrong_tracks_and_is_within_bounds_elsewhere() {
     assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
 
-/// Issue 6's criterion as written. Known to fail on `affine` only (246 vs 249 correct tracks):
+/// Issue 6's criterion as written. Known to fail on `affine` only (245 vs 249 correct tracks):
 /// see `docs/msckf-frontend.md`.
 #[test]
 #[ignore = "known gap on the affine case, see docs/msckf-frontend.md"]
