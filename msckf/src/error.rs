@@ -272,12 +272,4 @@ pub enum SimError {
         /// What is wrong.
         reason: String,
     },
-    /// Two trajectories for alignment have different lengths or too few points.
-    #[error("alignment needs two equally long sets of at least 3 points, got {a} and {b}")]
-    BadAlignment {
-        /// Points in the first set.
-        a: usize,
-        /// Points in the second set.
-        b: usize,
-    },
 }

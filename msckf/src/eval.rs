@@ -261,6 +261,21 @@ impl Alignment {
     pub fn apply(&self, p: &Vector3<f64>) -> Vector3<f64> {
         self.scale * (self.rotation * p) + self.translation
     }
+
+    /// RMS of `‖dst_i − (s R src_i + t)‖` over the pairs (0 for none): the ATE of
+    /// positions this alignment maps onto their references.
+    pub fn rmse(&self, src: &[Vector3<f64>], dst: &[Vector3<f64>]) -> f64 {
+        let n = src.len().min(dst.len());
+        if n == 0 {
+            return 0.0;
+        }
+        let sum: f64 = src
+            .iter()
+            .zip(dst)
+            .map(|(s, d)| (d - self.apply(s)).norm_squared())
+            .sum();
+        (sum / n as f64).sqrt()
+    }
 }
 
 /// Umeyama's least-squares similarity taking `src` onto `dst`: minimises

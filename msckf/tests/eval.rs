@@ -47,6 +47,16 @@ fn umeyama_recovers_a_known_similarity() {
         assert!((a.rotation.matrix() - r.matrix()).norm() < 1e-9);
         assert!((a.translation - t).norm() < 1e-9);
         assert!((a.scale - scale).abs() < 1e-9);
+        assert!(a.rmse(&src, &dst) < 1e-9);
+        // Against the identity the RMSE is the RMS distance between the two sets.
+        let rms = (src
+            .iter()
+            .zip(&dst)
+            .map(|(s, d)| (d - s).norm_squared())
+            .sum::<f64>()
+            / src.len() as f64)
+            .sqrt();
+        assert!((msckf::eval::Alignment::identity().rmse(&src, &dst) - rms).abs() < 1e-12);
     }
     // A reflection is never returned: mirrored data gives a proper rotation.
     let mirrored: Vec<_> = src.iter().map(|p| Vector3::new(-p.x, p.y, p.z)).collect();

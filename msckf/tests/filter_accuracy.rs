@@ -6,7 +6,7 @@ mod common;
 
 use common::{config_for, run_filter};
 use msckf::load_euroc_camera;
-use msckf::sim::{Gaussian, LoopConfig, SimConfig, Simulation, ate_rmse_se3};
+use msckf::sim::{Gaussian, LoopConfig, SimConfig, Simulation};
 
 #[test]
 fn ate_is_below_0p2_percent_of_distance_on_a_100m_run() {
@@ -43,18 +43,9 @@ fn ate_is_below_0p2_percent_of_distance_on_a_100m_run() {
     let mut cfg = config_for(&sim, &sc, true);
     cfg.max_clones = 12;
     let run = run_filter(&sim, cfg, sc.seed);
-    let ate = ate_rmse_se3(&run.est, &run.truth).expect("alignment");
-    // Cross-check with the crate's evaluation module (an independent Umeyama implementation).
+    // SE(3)-aligned ATE with the crate's evaluation module (checked against evo in eval.rs).
     let al = msckf::eval::umeyama(&run.est, &run.truth, false).expect("alignment");
-    let ate_eval = (run
-        .est
-        .iter()
-        .zip(&run.truth)
-        .map(|(e, g)| (g - al.apply(e)).norm_squared())
-        .sum::<f64>()
-        / run.est.len() as f64)
-        .sqrt();
-    assert!((ate - ate_eval).abs() < 1e-9, "{ate} vs eval's {ate_eval}");
+    let ate = al.rmse(&run.est, &run.truth);
     eprintln!(
         "distance {dist:.1} m, ATE RMSE {ate:.4} m = {:.3} % of distance",
         100.0 * ate / dist

@@ -7,11 +7,8 @@
 use msckf::CameraModel;
 use msckf::filter::ImuNoise;
 use msckf::filter::propagation::{ImuInterval, rk4_step};
-use msckf::sim::{
-    BSplineTrajectory, Gaussian, LoopConfig, SimConfig, Simulation, align_se3_umeyama,
-    ate_rmse_se3, euroc_cameras,
-};
-use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector2, Vector3};
+use msckf::sim::{BSplineTrajectory, Gaussian, LoopConfig, SimConfig, Simulation, euroc_cameras};
+use nalgebra::{Isometry3, Point3, Vector2, Vector3};
 
 fn noise_free(duration: f64) -> SimConfig {
     SimConfig {
@@ -144,20 +141,4 @@ fn tum_trajectory_round_trip_and_errors() {
     assert!(BSplineTrajectory::from_tum("0 1 2 3 0 0 0 1\n1 1 2\n").is_err());
     assert!(BSplineTrajectory::from_tum("0 1 2 3 0 0 0 1\n0 1 2 3 0 0 0 1\n").is_err());
     assert!(BSplineTrajectory::from_tum("0 1 2 3 0 0 0 nan\n").is_err());
-}
-
-#[test]
-fn umeyama_recovers_a_known_rigid_transform() {
-    let mut g = Gaussian::new(1);
-    let pts: Vec<Vector3<f64>> = (0..50).map(|_| g.vector(3.0)).collect();
-    let t = Isometry3::from_parts(
-        Translation3::new(1.0, -2.0, 0.5),
-        UnitQuaternion::from_euler_angles(0.3, -0.2, 2.5),
-    );
-    let moved: Vec<Vector3<f64>> = pts.iter().map(|p| (t * Point3::from(*p)).coords).collect();
-    let est = align_se3_umeyama(&pts, &moved).expect("alignment");
-    assert!((est.translation.vector - t.translation.vector).norm() < 1e-10);
-    assert!(est.rotation.angle_to(&t.rotation) < 1e-10);
-    assert!(ate_rmse_se3(&pts, &moved).expect("ate") < 1e-10);
-    assert!(align_se3_umeyama(&pts[..2], &moved[..2]).is_err());
 }

@@ -6,7 +6,7 @@
 //! analytically from the spline with white noise and bias random walks at the given densities.
 //! Everything is seeded (xoshiro256++) and deterministic.
 //!
-//! Also here: [`align_se3_umeyama`] and [`ate_rmse_se3`] for simulation checks.
+//! To score a run against the ground truth, use [`crate::eval`] (Umeyama alignment, ATE, RPE).
 
 mod spline;
 
@@ -562,58 +562,4 @@ impl Simulation {
             .map(|w| (w[1].position - w[0].position).norm())
             .sum()
     }
-}
-
-/// Umeyama / Horn least-squares rigid alignment (no scale): the `T` minimising
-/// `Σ ‖gt_i − T est_i‖²`.
-///
-/// # Errors
-/// [`SimError::BadAlignment`] for sets of different lengths or fewer than 3 points.
-pub fn align_se3_umeyama(
-    est: &[Vector3<f64>],
-    gt: &[Vector3<f64>],
-) -> Result<Isometry3<f64>, SimError> {
-    if est.len() != gt.len() || est.len() < 3 {
-        return Err(SimError::BadAlignment {
-            a: est.len(),
-            b: gt.len(),
-        });
-    }
-    let n = est.len() as f64;
-    let me = est.iter().sum::<Vector3<f64>>() / n;
-    let mg = gt.iter().sum::<Vector3<f64>>() / n;
-    let mut cov = Matrix3::zeros();
-    for (e, g) in est.iter().zip(gt) {
-        cov += (g - mg) * (e - me).transpose();
-    }
-    cov /= n;
-    let svd = cov.svd(true, true);
-    let (Some(u), Some(vt)) = (svd.u, svd.v_t) else {
-        return Err(SimError::BadAlignment {
-            a: est.len(),
-            b: gt.len(),
-        });
-    };
-    let mut s = Matrix3::identity();
-    if (u * vt).determinant() < 0.0 {
-        s[(2, 2)] = -1.0;
-    }
-    let r = u * s * vt;
-    let rot = UnitQuaternion::from_matrix(&r);
-    let t = mg - rot * me;
-    Ok(Isometry3::from_parts(t.into(), rot))
-}
-
-/// Absolute trajectory error: RMS position error after [`align_se3_umeyama`], m.
-///
-/// # Errors
-/// As [`align_se3_umeyama`].
-pub fn ate_rmse_se3(est: &[Vector3<f64>], gt: &[Vector3<f64>]) -> Result<f64, SimError> {
-    let t = align_se3_umeyama(est, gt)?;
-    let sum: f64 = est
-        .iter()
-        .zip(gt)
-        .map(|(e, g)| (g - (t * Point3::from(*e)).coords).norm_squared())
-        .sum();
-    Ok((sum / est.len() as f64).sqrt())
 }
