@@ -509,21 +509,17 @@ impl<C0: CameraModel, C1: CameraModel> FrontEnd<C0, C1> {
         // RANSAC in the left camera (previous → current) and in the right one; unmatched
         // features enter as NaN (outliers) so the indices stay aligned.
         let nan = Vector2::new(f64::NAN, f64::NAN);
-        let normalized = |cam: &dyn Fn(&Vector2<f64>) -> Option<Vector2<f64>>, p: (f32, f32)| {
-            cam(&Vector2::new(f64::from(p.0), f64::from(p.1))).unwrap_or(nan)
-        };
-        let c0 = |v: &Vector2<f64>| self.rig.cam0.pixel_to_normalized(v).ok();
-        let c1 = |v: &Vector2<f64>| self.rig.cam1.pixel_to_normalized(v).ok();
+        let (cam0, cam1) = (&self.rig.cam0, &self.rig.cam1);
         for buf in &mut self.norm {
             buf.clear();
         }
         for ((old, px0), m) in self.kept.iter().zip(&self.matches) {
             let matched = m.is_matched();
             let pts = [
-                normalized(&c0, old.px0),
-                normalized(&c0, *px0),
-                normalized(&c1, old.px1),
-                normalized(&c1, (m.x, m.y)),
+                normalized(cam0, old.px0).unwrap_or(nan),
+                normalized(cam0, *px0).unwrap_or(nan),
+                normalized(cam1, old.px1).unwrap_or(nan),
+                normalized(cam1, (m.x, m.y)).unwrap_or(nan),
             ];
             for (buf, p) in self.norm.iter_mut().zip(pts) {
                 buf.push(if matched { p } else { nan });
@@ -628,18 +624,14 @@ impl<C0: CameraModel, C1: CameraModel> FrontEnd<C0, C1> {
 
     /// The current features as normalised stereo observations.
     fn observations(&self, timestamp: f64) -> FeatureFrame {
-        let norm = |c: &dyn Fn(&Vector2<f64>) -> Option<Vector2<f64>>, p: (f32, f32)| {
-            c(&Vector2::new(f64::from(p.0), f64::from(p.1)))
-        };
-        let n0 = |v: &Vector2<f64>| self.rig.cam0.pixel_to_normalized(v).ok();
-        let n1 = |v: &Vector2<f64>| self.rig.cam1.pixel_to_normalized(v).ok();
         FeatureFrame {
             timestamp,
             observations: self
                 .features
                 .iter()
                 .filter_map(|f| {
-                    let (a, b) = (norm(&n0, f.px0)?, norm(&n1, f.px1)?);
+                    let a = normalized(&self.rig.cam0, f.px0)?;
+                    let b = normalized(&self.rig.cam1, f.px1)?;
                     Some(StereoObservation {
                         id: f.id,
                         u0: a.x,
@@ -651,4 +643,11 @@ impl<C0: CameraModel, C1: CameraModel> FrontEnd<C0, C1> {
                 .collect(),
         }
     }
+}
+
+/// Undistorted normalised coordinates of a pixel, if the camera can undistort it.
+fn normalized<C: CameraModel>(camera: &C, (x, y): (f32, f32)) -> Option<Vector2<f64>> {
+    camera
+        .pixel_to_normalized(&Vector2::new(f64::from(x), f64::from(y)))
+        .ok()
 }
