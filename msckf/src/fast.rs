@@ -147,13 +147,15 @@ impl FastDetector {
         let t = config.threshold;
         let offsets: [isize; 16] = std::array::from_fn(|k| CIRCLE[k].1 * w as isize + CIRCLE[k].0);
         let n = w - 2 * b;
+        // Taken out of `self` for the loop (no allocation) so corners can be pushed meanwhile.
+        let mut row_flags = std::mem::take(&mut self.row_flags);
         for y in b..h - b {
             let row = |dy: isize| &data[(y as isize + dy) as usize * w..][..w];
             let (r_m3, r_m2, centre, r_p2, r_p3) = (row(-3), row(-2), row(0), row(2), row(3));
             // Pass 1: any 9-arc of the 16 covers at least 4 cyclically consecutive of the 8
             // even circle pixels (0, 2, …, 14); saturating u8 arithmetic keeps the comparisons
             // exact. Equal-length slices let the loop vectorise.
-            let flags = &mut self.row_flags[..n];
+            let flags = &mut row_flags[..n];
             let c = &centre[b..b + n];
             let even: [&[u8]; 8] = [
                 &r_p3[b..b + n],           // 0: (0, 3)
@@ -175,52 +177,30 @@ impl FastDetector {
                 }
                 flags[i] = u8::from(has_run4(bright) || has_run4(dark));
             }
-            // Pass 2: the full segment test on the survivors, skipping 8 empty flags at a time.
-            let ti = i16::from(t);
-            let (chunks, tail) = flags.as_chunks::<8>();
-            let survivors = chunks
-                .iter()
-                .enumerate()
-                .filter(|(_, c)| u64::from_ne_bytes(**c) != 0)
-                .flat_map(|(k, c)| {
-                    c.iter()
-                        .enumerate()
-                        .filter(|(_, f)| **f != 0)
-                        .map(move |(j, _)| 8 * k + j)
-                })
-                .chain(
-                    tail.iter()
-                        .enumerate()
-                        .filter(|(_, f)| **f != 0)
-                        .map(|(j, _)| 8 * chunks.len() + j),
-                );
-            for i in survivors {
-                let x = i + b;
-                let base = (y * w + x) as isize;
-                let v = i16::from(centre[x]);
-                let (hi, lo) = (v + ti, v - ti);
-                let mut diff = [0i16; 16];
-                let mut bright_mask = 0u32;
-                let mut dark_mask = 0u32;
-                for (k, d) in diff.iter_mut().enumerate() {
-                    let p = i16::from(data[(base + offsets[k]) as usize]);
-                    *d = p - v;
-                    bright_mask |= u32::from(p > hi) << k;
-                    dark_mask |= u32::from(p < lo) << k;
-                }
-                if !has_arc9(bright_mask) && !has_arc9(dark_mask) {
+            // Pass 2: the full segment test, 16 pixels at a time, on every block of 16 that
+            // holds a survivor of pass 1; the last, partial block pixel by pixel.
+            let (blocks, tail) = flags.as_chunks::<CHUNK>();
+            for (k, block) in blocks.iter().enumerate() {
+                if u128::from_ne_bytes(*block) == 0 {
                     continue;
                 }
-                let score = corner_score(&diff);
-                self.scores[y * w + x] = score;
-                // In range: x < w ≤ 65535 and y < h ≤ 65535 (checked in `new`).
-                self.corners.push(Corner {
-                    x: x as u16,
-                    y: y as u16,
-                    score,
-                });
+                let x0 = b + CHUNK * k;
+                let mut hits = segment_test_block(data, y * w + x0, &offsets, t);
+                while hits != 0 {
+                    let j = hits.trailing_zeros() as usize / 8;
+                    hits &= hits - 1;
+                    self.push_corner(data, &offsets, x0 + j, y);
+                }
+            }
+            let x_tail = b + CHUNK * blocks.len();
+            for (j, _) in tail.iter().enumerate().filter(|(_, f)| **f != 0) {
+                let x = x_tail + j;
+                if is_corner(data, y * w + x, &offsets, t) {
+                    self.push_corner(data, &offsets, x, y);
+                }
             }
         }
+        self.row_flags = row_flags;
         if config.nonmax_suppression {
             let scores = &self.scores;
             self.corners.retain(|c| {
@@ -238,6 +218,22 @@ impl FastDetector {
         Ok(&self.corners)
     }
 
+    /// Scores the corner at `(x, y)`, records its score and appends it to the corner list.
+    fn push_corner(&mut self, data: &[u8], offsets: &[isize; 16], x: usize, y: usize) {
+        let i = y * self.width as usize + x;
+        let v = i16::from(data[i]);
+        let diff: [i16; 16] =
+            std::array::from_fn(|k| i16::from(data[(i as isize + offsets[k]) as usize]) - v);
+        let score = corner_score(&diff);
+        self.scores[i] = score;
+        // In range: x < w ≤ 65535 and y < h ≤ 65535 (checked in `new`).
+        self.corners.push(Corner {
+            x: x as u16,
+            y: y as u16,
+            score,
+        });
+    }
+
     /// The FAST score of every pixel in the last detection, row-major (0 for non-corners).
     pub fn scores(&self) -> &[u8] {
         &self.scores
@@ -250,13 +246,66 @@ fn has_run4(m: u8) -> bool {
     r2 & r2.rotate_right(2) != 0
 }
 
-/// Whether a 16-bit cyclic mask holds a run of at least 9 set bits.
-fn has_arc9(m: u32) -> bool {
-    let m = m | (m << 16);
-    let r2 = m & (m >> 1);
-    let r4 = r2 & (r2 >> 2);
-    let r8 = r4 & (r4 >> 4);
-    r8 & (m >> 8) & 0xFFFF != 0
+/// Whether a 16-bit cyclic mask holds a run of at least 9 set bits: bit `i` of `r_n` is set
+/// when bits `i − n + 1 … i` (cyclically) all are.
+fn has_arc9(m: u16) -> bool {
+    arc9_ends(m) != 0
+}
+
+/// The positions at which a cyclic run of at least 9 set bits of `m` ends.
+fn arc9_ends(m: u16) -> u16 {
+    let r2 = m & m.rotate_left(1);
+    let r4 = r2 & r2.rotate_left(2);
+    let r8 = r4 & r4.rotate_left(4);
+    r8 & m.rotate_left(8)
+}
+
+/// Pixels per block of the vectorised segment test.
+const CHUNK: usize = 16;
+
+/// The full segment test of the pixels `start … start + 15` of `data` (row-major, circle
+/// offsets `offsets`) at threshold `t`: byte `j` of the result is 1 when pixel `start + j` is a
+/// corner, else 0. The circle masks are built in two 8-bit halves, 16 pixels per operation.
+/// A block whose circle leaves `data` gives no corners (the caller keeps blocks inside).
+fn segment_test_block(data: &[u8], start: usize, offsets: &[isize; 16], t: u8) -> u128 {
+    let Some(c) = data[start..].first_chunk::<CHUNK>() else {
+        return 0;
+    };
+    let hi: [u8; CHUNK] = std::array::from_fn(|j| c[j].saturating_add(t));
+    let lo: [u8; CHUNK] = std::array::from_fn(|j| c[j].saturating_sub(t));
+    // Masks of circle pixels 0–7 and 8–15, brighter and darker.
+    let mut masks = [[0u8; CHUNK]; 4];
+    for (k, &off) in offsets.iter().enumerate() {
+        let Some(e) = data[(start as isize + off) as usize..].first_chunk::<CHUNK>() else {
+            return 0;
+        };
+        let (half, bit) = (k / 8, 1u8 << (k % 8));
+        for j in 0..CHUNK {
+            masks[half][j] |= if e[j] > hi[j] { bit } else { 0 };
+            masks[2 + half][j] |= if e[j] < lo[j] { bit } else { 0 };
+        }
+    }
+    // One byte per pixel (0 or 1), so the loop stays in vector registers.
+    let mut hits = [0u8; CHUNK];
+    for j in 0..CHUNK {
+        let bright = u16::from(masks[0][j]) | (u16::from(masks[1][j]) << 8);
+        let dark = u16::from(masks[2][j]) | (u16::from(masks[3][j]) << 8);
+        hits[j] = u8::from(arc9_ends(bright) | arc9_ends(dark) != 0);
+    }
+    u128::from_le_bytes(hits)
+}
+
+/// The full segment test of the single pixel `i` of `data` at threshold `t`.
+fn is_corner(data: &[u8], i: usize, offsets: &[isize; 16], t: u8) -> bool {
+    let v = data[i];
+    let (hi, lo) = (v.saturating_add(t), v.saturating_sub(t));
+    let (mut bright, mut dark) = (0u16, 0u16);
+    for (k, &off) in offsets.iter().enumerate() {
+        let p = data[(i as isize + off) as usize];
+        bright |= u16::from(p > hi) << k;
+        dark |= u16::from(p < lo) << k;
+    }
+    has_arc9(bright) || has_arc9(dark)
 }
 
 /// OpenCV's score of a corner from the circle differences `d_k = I_k − I_p`:
@@ -282,13 +331,13 @@ mod tests {
     use super::*;
 
     /// Brute force: is there a run of 9 set bits among 16 cyclic positions?
-    fn arc9_brute(m: u32) -> bool {
+    fn arc9_brute(m: u16) -> bool {
         (0..16).any(|s| (0..9).all(|k| m & (1 << ((s + k) % 16)) != 0))
     }
 
     #[test]
     fn arc_mask_matches_brute_force_for_every_mask() {
-        for m in 0..(1u32 << 16) {
+        for m in 0..=u16::MAX {
             assert_eq!(has_arc9(m), arc9_brute(m), "mask {m:016b}");
         }
     }
@@ -296,7 +345,7 @@ mod tests {
     #[test]
     fn even_pixel_pretest_never_rejects_an_arc() {
         // Every mask with a 9-arc must pass the test on its even pixels.
-        for m in 0..(1u32 << 16) {
+        for m in 0..=u16::MAX {
             if arc9_brute(m) {
                 let even = (0..8).fold(0u8, |acc, i| acc | ((((m >> (2 * i)) & 1) as u8) << i));
                 assert!(has_run4(even), "mask {m:016b}");
@@ -323,8 +372,8 @@ mod tests {
                 *d = ((state >> 16) % 200) as i16 - 60;
             }
             let corner_at = |t: i16| {
-                let b = (0..16).fold(0u32, |m, k| m | (u32::from(diff[k] > t) << k));
-                let d = (0..16).fold(0u32, |m, k| m | (u32::from(diff[k] < -t) << k));
+                let b = (0..16).fold(0u16, |m, k| m | (u16::from(diff[k] > t) << k));
+                let d = (0..16).fold(0u16, |m, k| m | (u16::from(diff[k] < -t) << k));
                 arc9_brute(b) || arc9_brute(d)
             };
             if !corner_at(0) {

@@ -201,3 +201,72 @@ proptest! {
         prop_assert!(pyr.build(&img).is_ok());
     }
 }
+
+/// The FAST definition evaluated literally, pixel by pixel: the circle, "9 contiguous pixels all
+/// brighter than `I_p + t` or all darker than `I_p − t`", and the score as the largest such `t`.
+fn fast_brute_force(img: &GrayImage, threshold: u8) -> Vec<(u16, u16, u8)> {
+    const CIRCLE: [(i32, i32); 16] = [
+        (0, 3),
+        (1, 3),
+        (2, 2),
+        (3, 1),
+        (3, 0),
+        (3, -1),
+        (2, -2),
+        (1, -3),
+        (0, -3),
+        (-1, -3),
+        (-2, -2),
+        (-3, -1),
+        (-3, 0),
+        (-3, 1),
+        (-2, 2),
+        (-1, 3),
+    ];
+    let (w, h) = (img.width() as i32, img.height() as i32);
+    let mut out = Vec::new();
+    for y in 3..h - 3 {
+        for x in 3..w - 3 {
+            let p = i32::from(img.get_pixel(x as u32, y as u32)[0]);
+            let circle: Vec<i32> = CIRCLE
+                .iter()
+                .map(|(dx, dy)| i32::from(img.get_pixel((x + dx) as u32, (y + dy) as u32)[0]))
+                .collect();
+            let corner_at = |t: i32| {
+                (0..16).any(|s| (0..9).all(|k| circle[(s + k) % 16] > p + t))
+                    || (0..16).any(|s| (0..9).all(|k| circle[(s + k) % 16] < p - t))
+            };
+            if corner_at(i32::from(threshold)) {
+                let score = (i32::from(threshold)..=255).rev().find(|&t| corner_at(t));
+                out.push((x as u16, y as u16, score.unwrap_or(0) as u8));
+            }
+        }
+    }
+    out
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 48, ..ProptestConfig::default() })]
+
+    /// The blocked, vectorised segment test finds exactly the corners (and scores) of the literal
+    /// definition, on images wide enough for several 16-pixel blocks and a partial last block.
+    #[test]
+    fn fast_equals_the_literal_definition(
+        w in 7u32..90, h in 7u32..24, seed in any::<u64>(), threshold in 0u8..60, levels in 1u32..4
+    ) {
+        let mut state = seed | 1;
+        let img = GrayImage::from_fn(w, h, |_, _| {
+            state ^= state << 13; state ^= state >> 7; state ^= state << 17;
+            let v = (state >> 32) as u8;
+            Luma([if levels == 1 { v } else { v / (64 * levels as u8) * 64 }])
+        });
+        let mut fast = FastDetector::new(w, h).unwrap();
+        let got: Vec<_> = fast
+            .detect(&img, &FastConfig { threshold, nonmax_suppression: false })
+            .unwrap()
+            .iter()
+            .map(|c| (c.x, c.y, c.score))
+            .collect();
+        prop_assert_eq!(got, fast_brute_force(&img, threshold));
+    }
+}
