@@ -200,15 +200,24 @@ impl Padded {
     fn fill(&mut self, img: &GrayImage) {
         let (w, h, stride) = (self.width, self.height, self.stride);
         let src = img.as_raw();
-        for py in 0..h + 2 * BORDER {
-            let sy = reflect101(py as isize - BORDER as isize, h);
-            let row = &src[sy * w..(sy + 1) * w];
-            let out = &mut self.pixels[py * stride..(py + 1) * stride];
+        // Source columns of the left and right borders (reflect-101), once per level.
+        let left: [usize; BORDER] =
+            std::array::from_fn(|px| reflect101(px as isize - BORDER as isize, w));
+        let right: [usize; BORDER] = std::array::from_fn(|px| reflect101((w + px) as isize, w));
+        for y in 0..h {
+            let row = &src[y * w..(y + 1) * w];
+            let out = &mut self.pixels[(y + BORDER) * stride..(y + BORDER + 1) * stride];
             out[BORDER..BORDER + w].copy_from_slice(row);
             for px in 0..BORDER {
-                out[px] = row[reflect101(px as isize - BORDER as isize, w)];
-                out[BORDER + w + px] = row[reflect101((w + px) as isize, w)];
+                out[px] = row[left[px]];
+                out[BORDER + w + px] = row[right[px]];
             }
+        }
+        // Top and bottom borders: whole padded rows copied from the reflected rows.
+        for py in (0..BORDER).chain(h + BORDER..h + 2 * BORDER) {
+            let sy = reflect101(py as isize - BORDER as isize, h) + BORDER;
+            self.pixels
+                .copy_within(sy * stride..(sy + 1) * stride, py * stride);
         }
         scharr(img, &mut self.gx, &mut self.gy, stride);
     }

@@ -8,15 +8,13 @@
 use crate::error::ImageError;
 use image::GrayImage;
 
-const KERNEL: [u32; 5] = [1, 4, 6, 4, 1];
-
 /// An image pyramid whose levels are allocated once by [`Pyramid::new`] and refilled by
 /// [`Pyramid::build`] without allocating.
 #[derive(Debug, Clone)]
 pub struct Pyramid {
     levels: Vec<GrayImage>,
-    /// Horizontal pass of `pyrDown`: `src height × dst width` sums.
-    scratch: Vec<u32>,
+    /// One row of `pyrDown`'s vertical pass, with two reflected columns on each side.
+    scratch: Vec<u16>,
 }
 
 impl Pyramid {
@@ -43,11 +41,7 @@ impl Pyramid {
             w = w.div_ceil(2);
             h = h.div_ceil(2);
         }
-        let scratch = sizes
-            .windows(2)
-            .map(|s| s[0].1 as usize * s[1].0 as usize)
-            .max()
-            .unwrap_or(0);
+        let scratch = width as usize + 4;
         Ok(Self {
             levels: sizes.iter().map(|&(w, h)| GrayImage::new(w, h)).collect(),
             scratch: vec![0; scratch],
@@ -113,44 +107,43 @@ fn reflect101(i: isize, n: usize) -> usize {
     r.clamp(0, n - 1) as usize
 }
 
-/// One `pyrDown` step from `src` into `dst` (of size `⌈w/2⌉ × ⌈h/2⌉`).
-fn pyr_down(src: &GrayImage, dst: &mut GrayImage, scratch: &mut [u32]) {
+/// One `pyrDown` step from `src` into `dst` (of size `⌈w/2⌉ × ⌈h/2⌉`): for each output row the
+/// vertical 5-tap sums of its source rows over the whole width (contiguous, vectorised), then
+/// the horizontal 5-tap sums at the even columns. Sums stay below 2¹⁶ (`255 · 256 + 128`), so
+/// both passes run in `u16`. `scratch` holds `src width + 4` values.
+fn pyr_down(src: &GrayImage, dst: &mut GrayImage, scratch: &mut [u16]) {
     let (sw, sh) = (src.width() as usize, src.height() as usize);
     let (dw, dh) = (dst.width() as usize, dst.height() as usize);
     let s = src.as_raw();
-    for y in 0..sh {
-        let row = &s[y * sw..(y + 1) * sw];
-        let out = &mut scratch[y * dw..(y + 1) * dw];
-        for (x, o) in out.iter_mut().enumerate() {
-            let cx = 2 * x as isize;
-            *o = if cx >= 2 && cx + 2 < sw as isize {
-                let c = cx as usize;
-                u32::from(row[c - 2])
-                    + 4 * u32::from(row[c - 1])
-                    + 6 * u32::from(row[c])
-                    + 4 * u32::from(row[c + 1])
-                    + u32::from(row[c + 2])
-            } else {
-                KERNEL
-                    .iter()
-                    .enumerate()
-                    .map(|(i, k)| k * u32::from(row[reflect101(cx + i as isize - 2, sw)]))
-                    .sum()
-            };
-        }
-    }
     let d = &mut **dst;
-    for y in 0..dh {
-        let cy = 2 * y as isize;
-        let r: [usize; 5] = std::array::from_fn(|j| reflect101(cy + j as isize - 2, sh) * dw);
-        for x in 0..dw {
-            let sum: u32 = KERNEL
-                .iter()
-                .zip(r)
-                .map(|(k, off)| k * scratch[off + x])
-                .sum();
+    let column = &mut scratch[..sw + 4];
+    for (y, out) in d.chunks_exact_mut(dw).take(dh).enumerate() {
+        let rows: [&[u8]; 5] = std::array::from_fn(|j| {
+            let r = reflect101(2 * y as isize + j as isize - 2, sh);
+            &s[r * sw..(r + 1) * sw]
+        });
+        let inner = &mut column[2..2 + sw];
+        for (x, v) in inner.iter_mut().enumerate() {
+            *v = u16::from(rows[0][x])
+                + 4 * u16::from(rows[1][x])
+                + 6 * u16::from(rows[2][x])
+                + 4 * u16::from(rows[3][x])
+                + u16::from(rows[4][x]);
+        }
+        // Reflected columns −2, −1, sw and sw + 1.
+        for (pad, src_col) in [
+            (0, -2),
+            (1, -1),
+            (sw + 2, sw as isize),
+            (sw + 3, sw as isize + 1),
+        ] {
+            column[pad] = column[2 + reflect101(src_col, sw)];
+        }
+        for (x, o) in out.iter_mut().enumerate() {
+            let c = &column[2 * x..2 * x + 5];
+            let sum = c[0] + 4 * c[1] + 6 * c[2] + 4 * c[3] + c[4];
             // sum ≤ 255·256, so the result fits a byte.
-            d[y * dw + x] = ((sum + 128) >> 8) as u8;
+            *o = ((sum + 128) >> 8) as u8;
         }
     }
 }
