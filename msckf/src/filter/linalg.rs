@@ -8,6 +8,23 @@ use nalgebra::DMatrix;
 /// Block size of the blocked kernels.
 pub(crate) const NB: usize = 32;
 
+/// `Σ aᵢ bᵢ` over the common length, in four interleaved partial sums so the additions do not
+/// wait on one another (a plain `sum()` of a `zip` is one serial chain, several times slower).
+pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    let (a4, a_tail) = a.as_chunks::<4>();
+    let (b4, b_tail) = b.as_chunks::<4>();
+    let mut acc = [0.0f64; 4];
+    for (x, y) in a4.iter().zip(b4) {
+        for l in 0..4 {
+            acc[l] += x[l] * y[l];
+        }
+    }
+    let tail: f64 = a_tail.iter().zip(b_tail).map(|(x, y)| x * y).sum();
+    (acc[0] + acc[2]) + (acc[1] + acc[3]) + tail
+}
+
 /// A read-only column-major operand: the slice starts at its (0, 0) element.
 #[derive(Clone, Copy)]
 pub(crate) struct Mat<'a> {
@@ -322,7 +339,8 @@ pub(crate) fn householder_left(
     let f = hf.as_mut_slice();
     let x = hx.as_mut_slice();
     for k in 0..3 {
-        let norm2: f64 = f[k * ldf + k..k * ldf + rows].iter().map(|v| v * v).sum();
+        let xk = &f[k * ldf + k..k * ldf + rows];
+        let norm2 = dot(xk, xk);
         let norm = norm2.sqrt();
         if norm == 0.0 {
             continue;
@@ -342,14 +360,14 @@ pub(crate) fn householder_left(
         let v = &vcol[k * ldf + k..k * ldf + rows];
         for c in 0..(2 - k) {
             let col = &mut rest[c * ldf + k..c * ldf + rows];
-            let s: f64 = v.iter().zip(col.iter()).map(|(a, b)| a * b).sum::<f64>() * beta;
+            let s = dot(v, col) * beta;
             for (y, a) in col.iter_mut().zip(v) {
                 *y -= s * a;
             }
         }
         for c in 0..cols {
             let col = &mut x[c * ldx + k..c * ldx + rows];
-            let s: f64 = v.iter().zip(col.iter()).map(|(a, b)| a * b).sum();
+            let s = dot(v, col);
             if s == 0.0 {
                 continue;
             }
@@ -359,7 +377,7 @@ pub(crate) fn householder_left(
             }
         }
         let rc = &mut r[k..rows];
-        let s: f64 = v.iter().zip(rc.iter()).map(|(a, b)| a * b).sum::<f64>() * beta;
+        let s = dot(v, rc) * beta;
         for (y, a) in rc.iter_mut().zip(v) {
             *y -= s * a;
         }
@@ -387,7 +405,7 @@ pub(crate) fn reflect_two_sided(
         // Left: every column c, rows k..rows.
         for c in 0..rows {
             let col = &mut m[c * ld + k..c * ld + rows];
-            let d: f64 = v.iter().zip(col.iter()).map(|(a, b)| a * b).sum::<f64>() * beta;
+            let d = dot(v, col) * beta;
             for (y, a) in col.iter_mut().zip(v) {
                 *y -= d * a;
             }
@@ -406,7 +424,7 @@ pub(crate) fn reflect_two_sided(
         let v = &f[k * ldf + k..k * ldf + rows];
         for c in 0..rows {
             let col = &mut m[c * ld + k..c * ld + rows];
-            let d: f64 = v.iter().zip(col.iter()).map(|(a, b)| a * b).sum::<f64>() * beta;
+            let d = dot(v, col) * beta;
             for (y, a) in col.iter_mut().zip(v) {
                 *y -= d * a;
             }

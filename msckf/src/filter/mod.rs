@@ -51,7 +51,7 @@ use crate::error::FilterError;
 use crate::imu::ImuSample;
 use crate::observation::FeatureFrame;
 use linalg::{
-    Structure, at, at_mut, cholesky_lower, forward_substitute, gemm, gemm_structured,
+    Structure, at, at_mut, cholesky_lower, dot, forward_substitute, gemm, gemm_structured,
     householder_left, reflect_two_sided, right_solve_lower_transpose, syrk_sub_mirror,
 };
 use measurement::{constrain_measurement, stereo_jacobian};
@@ -127,7 +127,8 @@ struct Workspace {
     bl: Vec<f64>,
     cols: Vec<usize>,
     psub: DMatrix<f64>,
-    t_rk: DMatrix<f64>,
+    /// `P H_jᵀ` of one observation's 4 rows (`k × 4`, column-major).
+    pht: Vec<f64>,
     t_kk: DMatrix<f64>,
     s: DMatrix<f64>,
     a: DMatrix<f64>,
@@ -167,7 +168,7 @@ impl Workspace {
             bl: vec![0.0; k],
             cols: Vec::with_capacity(k),
             psub: DMatrix::zeros(k, k),
-            t_rk: DMatrix::zeros(rows, k),
+            pht: vec![0.0; 4 * k],
             t_kk: DMatrix::zeros(k, k),
             s: DMatrix::zeros(rows, rows),
             a: DMatrix::zeros(mc, mc),
@@ -1278,11 +1279,47 @@ impl Filter {
     /// Left-nullspace projection, χ² gate and accumulation into the normal equations of the
     /// feature stacked by [`Filter::stack_feature`].
     fn gate_and_accumulate(&mut self, rows: usize, k: usize, m_obs: usize) -> Gate {
-        let ext = self.imu_dim > IMU_DIM;
-        let ws = &mut self.ws;
         if rows <= 3 {
             return Gate::Empty;
         }
+        let pr = rows - 3;
+        // Gate: γ = r_pᵀ S_p⁻¹ r_p against the χ² quantile with pr dof.
+        let gamma = self.project_feature(rows, k, m_obs);
+        let limit = self.chi2_table.get(pr).copied().unwrap_or(f64::INFINITY);
+        if gamma.is_nan() || gamma > limit {
+            return Gate::Rejected;
+        }
+        let ws = &mut self.ws;
+        // Accumulate the normal equations of the projected rows (columns offset by
+        // IMU_DIM): A_fᵀ-projected HᵀH = HᵀH − (Q₁ᵀH)ᵀ(Q₁ᵀH), and likewise Hᵀr.
+        {
+            let ldh = ws.hx.nrows();
+            let hs = ws.hx.as_slice();
+            let lda = ws.a.nrows();
+            let ldk = ws.t_kk.nrows();
+            let tk = ws.t_kk.as_slice();
+            let asl = ws.a.as_mut_slice();
+            for (b, &gb) in ws.cols.iter().enumerate() {
+                let t3b = [hs[b * ldh], hs[1 + b * ldh], hs[2 + b * ldh]];
+                let hb = ws.bl[b] - (t3b[0] * ws.r[0] + t3b[1] * ws.r[1] + t3b[2] * ws.r[2]);
+                ws.b[gb - IMU_DIM] += hb;
+                for (a, &ga) in ws.cols.iter().enumerate() {
+                    let t3a = [hs[a * ldh], hs[1 + a * ldh], hs[2 + a * ldh]];
+                    asl[ga - IMU_DIM + (gb - IMU_DIM) * lda] +=
+                        tk[a + b * ldk] - (t3a[0] * t3b[0] + t3a[1] * t3b[1] + t3a[2] * t3b[2]);
+                }
+            }
+        }
+        Gate::Accepted(pr)
+    }
+
+    /// The projection half of [`Filter::gate_and_accumulate`] for a stacked feature with
+    /// `rows > 3`: `HᵀH`, `Hᵀr` of the unprojected rows (into `t_kk`, `bl`), the left-nullspace
+    /// projection of `H_x`, `r` (in place) and the χ² statistic `γ = r_pᵀ (H_p P H_pᵀ + I)⁻¹ r_p`
+    /// of the projected rows, which it returns.
+    fn project_feature(&mut self, rows: usize, k: usize, m_obs: usize) -> f64 {
+        let ext = self.imu_dim > IMU_DIM;
+        let ws = &mut self.ws;
         let pr = rows - 3;
         // Block sparsity of H: the rows of observation j touch the 6 columns of its clone
         // (and the 6 extrinsic columns).
@@ -1326,41 +1363,41 @@ impl Filter {
                 }
             }
             for a in 0..k {
-                ws.bl[a] = (0..rows).map(|row| hs[row + a * ldh] * ws.r[row]).sum();
+                ws.bl[a] = dot(&hs[a * ldh..a * ldh + rows], &ws.r[..rows]);
             }
+            // S = H P Hᵀ by column blocks of the observations j₂: U = P H_{j₂}ᵀ (k × 4) on
+            // the rows 6 j₂.. (the columns of the observations j₁ ≥ j₂ and the extrinsics),
+            // then S[r₁, 4 j₂ + i] = H[r₁, cols(r₁)] U[cols(r₁), i] for r₁ ≥ 4 j₂; the upper
+            // triangle mirrored.
             let ldp = ws.psub.nrows();
             let ps = ws.psub.as_slice();
-            let ldt = ws.t_rk.nrows();
-            let t = ws.t_rk.as_mut_slice();
-            for row in 0..rows {
-                let rc = row_cols(row);
-                let mut hr = [0.0; 12];
-                for (h, &a) in hr.iter_mut().zip(&rc[..n_rc]) {
-                    *h = hs[row + a * ldh];
-                }
-                for c in 0..k {
-                    let pc = &ps[c * ldp..c * ldp + k];
-                    let mut acc = 0.0;
-                    for (h, &a) in hr.iter().zip(&rc[..n_rc]) {
-                        acc += h * pc[a];
-                    }
-                    t[row + c * ldt] = acc;
-                }
-            }
             let lds = ws.s.nrows();
             let sm = ws.s.as_mut_slice();
-            for r2 in 0..rows {
-                let rc = row_cols(r2);
-                let col = &mut sm[r2 * lds..r2 * lds + rows];
-                col.fill(0.0);
-                for &b in &rc[..n_rc] {
-                    let h = hs[r2 + b * ldh];
-                    if h == 0.0 {
-                        continue;
+            let u = &mut ws.pht[..4 * k];
+            for j2 in 0..m_obs {
+                let a0 = CLONE_DIM * j2;
+                for (i, ui) in u.chunks_exact_mut(k).enumerate() {
+                    let row = 4 * j2 + i;
+                    let ui = &mut ui[a0..];
+                    ui.fill(0.0);
+                    for &b in &row_cols(row)[..n_rc] {
+                        let h = hs[row + b * ldh];
+                        for (y, x) in ui.iter_mut().zip(&ps[b * ldp + a0..b * ldp + k]) {
+                            *y += h * x;
+                        }
                     }
-                    for (y, x) in col.iter_mut().zip(&t[b * ldt..b * ldt + rows]) {
-                        *y += x * h;
+                }
+                for r1 in 4 * j2..rows {
+                    let rc = row_cols(r1);
+                    for (i, ui) in u.chunks_exact(k).enumerate() {
+                        sm[r1 + (4 * j2 + i) * lds] =
+                            rc[..n_rc].iter().map(|&a| hs[r1 + a * ldh] * ui[a]).sum();
                     }
+                }
+            }
+            for c in 0..rows {
+                for r in c + 1..rows {
+                    sm[c + r * lds] = sm[r + c * lds];
                 }
             }
         }
@@ -1379,36 +1416,10 @@ impl Filter {
                 sm[c + c * lds] += 1.0;
             }
         }
-        // Gate: γ = r_pᵀ S_p⁻¹ r_p against the χ² quantile with pr dof.
         cholesky_lower(&mut ws.s, pr, 0.0, &mut ws.scratch1, &mut ws.scratch2);
         ws.rr[..pr].copy_from_slice(&ws.r[3..rows]);
         forward_substitute(&ws.s, pr, &mut ws.rr[..pr]);
-        let gamma: f64 = ws.rr[..pr].iter().map(|x| x * x).sum();
-        let limit = self.chi2_table.get(pr).copied().unwrap_or(f64::INFINITY);
-        if gamma.is_nan() || gamma > limit {
-            return Gate::Rejected;
-        }
-        // Accumulate the normal equations of the projected rows (columns offset by
-        // IMU_DIM): A_fᵀ-projected HᵀH = HᵀH − (Q₁ᵀH)ᵀ(Q₁ᵀH), and likewise Hᵀr.
-        {
-            let ldh = ws.hx.nrows();
-            let hs = ws.hx.as_slice();
-            let lda = ws.a.nrows();
-            let ldk = ws.t_kk.nrows();
-            let tk = ws.t_kk.as_slice();
-            let asl = ws.a.as_mut_slice();
-            for (b, &gb) in ws.cols.iter().enumerate() {
-                let t3b = [hs[b * ldh], hs[1 + b * ldh], hs[2 + b * ldh]];
-                let hb = ws.bl[b] - (t3b[0] * ws.r[0] + t3b[1] * ws.r[1] + t3b[2] * ws.r[2]);
-                ws.b[gb - IMU_DIM] += hb;
-                for (a, &ga) in ws.cols.iter().enumerate() {
-                    let t3a = [hs[a * ldh], hs[1 + a * ldh], hs[2 + a * ldh]];
-                    asl[ga - IMU_DIM + (gb - IMU_DIM) * lda] +=
-                        tk[a + b * ldk] - (t3a[0] * t3b[0] + t3a[1] * t3b[1] + t3a[2] * t3b[2]);
-                }
-            }
-        }
-        Gate::Accepted(pr)
+        dot(&ws.rr[..pr], &ws.rr[..pr])
     }
 
     /// The EKF update from the accumulated normal equations `A = HᵀH`, `b = Hᵀr` (whitened):
@@ -1698,6 +1709,112 @@ mod tests {
             .wrapping_mul(6_364_136_223_846_793_005)
             .wrapping_add(1_442_695_040_888_963_407);
         ((*seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+    }
+
+    /// The per-feature projection and χ² statistic (block-sparse `H P Hᵀ`, Householder on both
+    /// sides) equal the dense formula `γ = r_pᵀ (A_fᵀ H P Hᵀ A_f + I)⁻¹ r_p` with `A_f` an
+    /// orthonormal basis of the left nullspace of `H_f` (from an SVD), and the accumulated
+    /// normal equations equal `H_pᵀ H_p`, `H_pᵀ r_p`; with and without online extrinsics.
+    #[test]
+    fn feature_projection_and_chi2_equal_the_dense_formula() {
+        for estimate_extrinsics in [false, true] {
+            let cfg = FilterConfig {
+                max_clones: 8,
+                estimate_extrinsics,
+                ..FilterConfig::default()
+            };
+            let mut f = Filter::new(cfg).expect("config");
+            f.initialize(0.0, ImuState::default()).expect("init");
+            for _ in 0..7 {
+                f.augment();
+            }
+            let n = f.dim;
+            let mut seed = 11u64;
+            let l = DMatrix::from_fn(n, n, |_, _| lcg(&mut seed));
+            let p = &l * l.transpose() * 0.01 + DMatrix::identity(n, n) * 1e-3;
+            f.cov.view_mut((0, 0), (n, n)).copy_from(&p);
+            // Observations in clones 0, 2, 3, 5, 6.
+            let seen = [0usize, 2, 3, 5, 6];
+            let m = seen.len();
+            let rows = 4 * m;
+            let k = CLONE_DIM * m + if estimate_extrinsics { 6 } else { 0 };
+            let mut h = DMatrix::zeros(rows, n);
+            f.ws.cols.clear();
+            for (j, &ci) in seen.iter().enumerate() {
+                for a in 0..CLONE_DIM {
+                    f.ws.cols.push(f.imu_dim + CLONE_DIM * ci + a);
+                }
+                for rr in 0..4 {
+                    for a in 0..CLONE_DIM {
+                        h[(4 * j + rr, f.imu_dim + CLONE_DIM * ci + a)] = lcg(&mut seed) * 4.0;
+                    }
+                    if estimate_extrinsics {
+                        for a in 0..6 {
+                            h[(4 * j + rr, EXT_THETA + a)] = lcg(&mut seed);
+                        }
+                    }
+                }
+            }
+            if estimate_extrinsics {
+                f.ws.cols.extend(EXT_THETA..EXT_THETA + 6);
+            }
+            let hf = DMatrix::from_fn(rows, 3, |_, _| lcg(&mut seed) * 3.0);
+            let r = DVector::from_fn(rows, |_, _| lcg(&mut seed) * 2.0);
+            for (c, &g) in f.ws.cols.clone().iter().enumerate() {
+                for rr in 0..rows {
+                    f.ws.hx[(rr, c)] = h[(rr, g)];
+                }
+            }
+            f.ws.hf.view_mut((0, 0), (rows, 3)).copy_from(&hf);
+            f.ws.r[..rows].copy_from_slice(r.as_slice());
+            let gamma = f.project_feature(rows, k, m);
+            // Dense reference.
+            let u = hf.clone().svd(true, false).u.expect("U");
+            // Left nullspace: complete U (rows × 3) to an orthonormal basis by QR of [U | I].
+            let mut basis = DMatrix::zeros(rows, rows);
+            basis.view_mut((0, 0), (rows, 3)).copy_from(&u);
+            basis
+                .view_mut((0, 3), (rows, rows - 3))
+                .copy_from(&DMatrix::identity(rows, rows - 3));
+            let q = basis.qr().q();
+            let af = q.columns(3, rows - 3).into_owned();
+            assert!(
+                (hf.transpose() * &af).abs().max() < 1e-12,
+                "A_f spans the nullspace"
+            );
+            let hp = af.transpose() * &h;
+            let rp = af.transpose() * &r;
+            let s = &hp * &p * hp.transpose() + DMatrix::identity(rows - 3, rows - 3);
+            let expected = (rp.transpose() * s.try_inverse().expect("S") * &rp)[(0, 0)];
+            assert!(
+                (gamma - expected).abs() < 1e-9 * expected.max(1.0),
+                "extrinsics {estimate_extrinsics}: γ {gamma} vs dense {expected}"
+            );
+            // The normal equations it accumulates.
+            let mc = n - IMU_DIM;
+            f.ws.a.view_mut((0, 0), (mc, mc)).fill(0.0);
+            f.ws.b[..mc].fill(0.0);
+            f.ws.hx.view_mut((0, 0), (rows, k)).fill(0.0);
+            for (c, &g) in f.ws.cols.clone().iter().enumerate() {
+                for rr in 0..rows {
+                    f.ws.hx[(rr, c)] = h[(rr, g)];
+                }
+            }
+            f.ws.hf.view_mut((0, 0), (rows, 3)).copy_from(&hf);
+            f.ws.r[..rows].copy_from_slice(r.as_slice());
+            f.chi2_table.iter_mut().for_each(|x| *x = f64::INFINITY);
+            assert!(matches!(
+                f.gate_and_accumulate(rows, k, m),
+                Gate::Accepted(_)
+            ));
+            let hpc = hp.columns(IMU_DIM, mc).into_owned();
+            let a_ref = hpc.transpose() * &hpc;
+            let b_ref = hpc.transpose() * &rp;
+            let a_got = f.ws.a.view((0, 0), (mc, mc)).into_owned();
+            assert!((&a_got - &a_ref).abs().max() < 1e-9, "HᵀH");
+            let b_got = DVector::from_column_slice(&f.ws.b[..mc]);
+            assert!((&b_got - &b_ref).abs().max() < 1e-9, "Hᵀr");
+        }
     }
 
     /// The compressed normal-equation update equals the textbook EKF update
