@@ -71,7 +71,8 @@ pub(crate) fn gemm(
     gemm_structured(alpha, a, b, beta, c, dims, Structure::Dense);
 }
 
-/// [`gemm`] skipping the known zeros of a triangular operand.
+/// [`gemm`] skipping the known zeros of a triangular operand. Four columns of `C` are updated
+/// per pass over a column of `A`, so each `A` element loaded serves four multiply-adds.
 pub(crate) fn gemm_structured(
     alpha: f64,
     a: Mat<'_>,
@@ -90,24 +91,61 @@ pub(crate) fn gemm_structured(
                 *x *= beta;
             }
         }
-        let p0 = if structure == Structure::LowerB {
+    }
+    // First inner index with a non-zero `B[p, j]` (for a lower-triangular `B`, `p ≥ j`), and
+    // the rows of `A`'s column `p` that can be non-zero (for an upper-triangular `A`, `i ≤ p`).
+    let first = |j: usize| {
+        if structure == Structure::LowerB {
             j.min(inner)
         } else {
             0
-        };
-        for p in p0..inner {
+        }
+    };
+    let len = |p: usize| {
+        if structure == Structure::UpperA {
+            (p + 1).min(rows)
+        } else {
+            rows
+        }
+    };
+    let quads = cols / 4;
+    for q in 0..quads {
+        let j = 4 * q;
+        let block = &mut c[j * ldc..];
+        let (c0, block) = block.split_at_mut(ldc);
+        let (c1, block) = block.split_at_mut(ldc);
+        let (c2, c3) = block.split_at_mut(ldc);
+        for p in first(j)..inner {
+            let f: [f64; 4] = std::array::from_fn(|l| alpha * b.s[p + (j + l) * b.ld]);
+            if f == [0.0; 4] {
+                continue;
+            }
+            let n = len(p);
+            let ap = &a.s[p * a.ld..p * a.ld + n];
+            let cols4 = c0[..n]
+                .iter_mut()
+                .zip(&mut c1[..n])
+                .zip(&mut c2[..n])
+                .zip(&mut c3[..n]);
+            for ((((y0, y1), y2), y3), x) in cols4.zip(ap) {
+                *y0 += f[0] * x;
+                *y1 += f[1] * x;
+                *y2 += f[2] * x;
+                *y3 += f[3] * x;
+            }
+        }
+    }
+    for j in 4 * quads..cols {
+        let cj = &mut c[j * ldc..j * ldc + rows];
+        for p in first(j)..inner {
             let f = alpha * b.s[p + j * b.ld];
             if f == 0.0 {
                 continue;
             }
-            let len = if structure == Structure::UpperA {
-                (p + 1).min(rows)
-            } else {
-                rows
-            };
-            let ap = &a.s[p * a.ld..p * a.ld + len];
-            for (x, y) in cj[..len].iter_mut().zip(ap) {
-                *x += f * y;
+            let n = len(p);
+            let ap = &a.s[p * a.ld..p * a.ld + n];
+            for (y, x) in cj[..n].iter_mut().zip(ap) {
+                *y += f * x;
             }
         }
     }
@@ -160,28 +198,32 @@ pub(crate) fn cholesky_lower(
         let kb = NB.min(m - k0);
         {
             let s = a.as_mut_slice();
+            // Right-looking inside the panel: finish column j, then subtract its outer product
+            // from the panel's later columns (contiguous column updates).
             for j in k0..k0 + kb {
-                let mut d = s[j + j * ld];
-                for p in k0..j {
-                    let v = s[j + p * ld];
-                    d -= v * v;
-                }
+                let d = s[j + j * ld];
                 if d.is_nan() || d <= tol {
-                    for i in j..m {
-                        s[i + j * ld] = 0.0;
-                    }
+                    s[j * ld + j..j * ld + m].fill(0.0);
                     continue;
                 }
                 rank += 1;
                 let l = d.sqrt();
                 s[j + j * ld] = l;
                 let inv = 1.0 / l;
-                for i in j + 1..m {
-                    let mut acc = s[i + j * ld];
-                    for p in k0..j {
-                        acc -= s[i + p * ld] * s[j + p * ld];
+                for x in &mut s[j * ld + j + 1..j * ld + m] {
+                    *x *= inv;
+                }
+                let (done, rest) = s.split_at_mut((j + 1) * ld);
+                let lj = &done[j * ld..j * ld + m];
+                for c in j + 1..k0 + kb {
+                    let f = lj[c];
+                    if f == 0.0 {
+                        continue;
                     }
-                    s[i + j * ld] = acc * inv;
+                    let col = &mut rest[(c - j - 1) * ld + c..(c - j - 1) * ld + m];
+                    for (y, x) in col.iter_mut().zip(&lj[c..m]) {
+                        *y -= f * x;
+                    }
                 }
             }
         }

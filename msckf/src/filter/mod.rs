@@ -127,8 +127,6 @@ struct Workspace {
     bl: Vec<f64>,
     cols: Vec<usize>,
     psub: DMatrix<f64>,
-    /// `P H_jᵀ` of one observation's 4 rows (`k × 4`, column-major).
-    pht: Vec<f64>,
     t_kk: DMatrix<f64>,
     s: DMatrix<f64>,
     a: DMatrix<f64>,
@@ -168,7 +166,6 @@ impl Workspace {
             bl: vec![0.0; k],
             cols: Vec::with_capacity(k),
             psub: DMatrix::zeros(k, k),
-            pht: vec![0.0; 4 * k],
             t_kk: DMatrix::zeros(k, k),
             s: DMatrix::zeros(rows, rows),
             a: DMatrix::zeros(mc, mc),
@@ -1291,7 +1288,8 @@ impl Filter {
         }
         let ws = &mut self.ws;
         // Accumulate the normal equations of the projected rows (columns offset by
-        // IMU_DIM): A_fᵀ-projected HᵀH = HᵀH − (Q₁ᵀH)ᵀ(Q₁ᵀH), and likewise Hᵀr.
+        // IMU_DIM): A_fᵀ-projected HᵀH = HᵀH − (Q₁ᵀH)ᵀ(Q₁ᵀH), and likewise Hᵀr. Only the
+        // lower triangle of A is kept: the update reads no more (`cholesky_lower`).
         {
             let ldh = ws.hx.nrows();
             let hs = ws.hx.as_slice();
@@ -1299,14 +1297,33 @@ impl Filter {
             let ldk = ws.t_kk.nrows();
             let tk = ws.t_kk.as_slice();
             let asl = ws.a.as_mut_slice();
-            for (b, &gb) in ws.cols.iter().enumerate() {
-                let t3b = [hs[b * ldh], hs[1 + b * ldh], hs[2 + b * ldh]];
-                let hb = ws.bl[b] - (t3b[0] * ws.r[0] + t3b[1] * ws.r[1] + t3b[2] * ws.r[2]);
-                ws.b[gb - IMU_DIM] += hb;
-                for (a, &ga) in ws.cols.iter().enumerate() {
-                    let t3a = [hs[a * ldh], hs[1 + a * ldh], hs[2 + a * ldh]];
-                    asl[ga - IMU_DIM + (gb - IMU_DIM) * lda] +=
-                        tk[a + b * ldk] - (t3a[0] * t3b[0] + t3a[1] * t3b[1] + t3a[2] * t3b[2]);
+            // `cols` is a list of 6-column blocks with consecutive state indices (a clone, the
+            // extrinsics), so A is updated by 6 × 6 blocks of contiguous columns.
+            let t3 = |a: usize| [hs[a * ldh], hs[1 + a * ldh], hs[2 + a * ldh]];
+            let blocks = ws.cols.len() / CLONE_DIM;
+            for bb in 0..blocks {
+                let gb0 = ws.cols[CLONE_DIM * bb] - IMU_DIM;
+                for c in 0..CLONE_DIM {
+                    let b = CLONE_DIM * bb + c;
+                    let tb = t3(b);
+                    ws.b[gb0 + c] +=
+                        ws.bl[b] - (tb[0] * ws.r[0] + tb[1] * ws.r[1] + tb[2] * ws.r[2]);
+                }
+                for ba in 0..blocks {
+                    let ga0 = ws.cols[CLONE_DIM * ba] - IMU_DIM;
+                    if ga0 < gb0 {
+                        continue;
+                    }
+                    for c in 0..CLONE_DIM {
+                        let b = CLONE_DIM * bb + c;
+                        let tb = t3(b);
+                        let dst = &mut asl[ga0 + (gb0 + c) * lda..][..CLONE_DIM];
+                        let hth = &tk[CLONE_DIM * ba + b * ldk..][..CLONE_DIM];
+                        for (r, (y, h)) in dst.iter_mut().zip(hth).enumerate() {
+                            let ta = t3(CLONE_DIM * ba + r);
+                            *y += h - (ta[0] * tb[0] + ta[1] * tb[1] + ta[2] * tb[2]);
+                        }
+                    }
                 }
             }
         }
@@ -1322,25 +1339,17 @@ impl Filter {
         let ws = &mut self.ws;
         let pr = rows - 3;
         // Block sparsity of H: the rows of observation j touch the 6 columns of its clone
-        // (and the 6 extrinsic columns).
-        let ext_c0 = CLONE_DIM * m_obs;
-        let n_rc = if ext { 12 } else { 6 };
-        let row_cols = |row: usize| -> [usize; 12] {
-            let j = row / 4;
-            let mut c = [0usize; 12];
-            for (a, slot) in c.iter_mut().enumerate() {
-                *slot = if a < 6 { 6 * j + a } else { ext_c0 + a - 6 };
-            }
-            c
-        };
+        // (and the 6 extrinsic columns), `feature_column`.
         {
             let ld = self.cov.nrows();
             let lds = ws.psub.nrows();
             let p = self.cov.as_slice();
             let ps = ws.psub.as_mut_slice();
+            // By 6-row runs: `cols` holds 6-column blocks of consecutive state indices.
             for (b, &gb) in ws.cols.iter().enumerate() {
-                for (a, &ga) in ws.cols.iter().enumerate() {
-                    ps[a + b * lds] = p[ga + gb * ld];
+                for (ba, ga0) in ws.cols.iter().step_by(CLONE_DIM).enumerate() {
+                    ps[CLONE_DIM * ba + b * lds..][..CLONE_DIM]
+                        .copy_from_slice(&p[ga0 + gb * ld..][..CLONE_DIM]);
                 }
             }
         }
@@ -1353,52 +1362,21 @@ impl Filter {
             for c in 0..k {
                 tk[c * ldk..c * ldk + k].fill(0.0);
             }
-            for row in 0..rows {
-                let rc = row_cols(row);
-                for &a in &rc[..n_rc] {
-                    let ha = hs[row + a * ldh];
-                    for &b in &rc[..n_rc] {
-                        tk[a + b * ldk] += ha * hs[row + b * ldh];
-                    }
-                }
+            if ext {
+                feature_hth::<12>((hs, ldh), m_obs, (tk, ldk));
+            } else {
+                feature_hth::<6>((hs, ldh), m_obs, (tk, ldk));
             }
             for a in 0..k {
                 ws.bl[a] = dot(&hs[a * ldh..a * ldh + rows], &ws.r[..rows]);
             }
-            // S = H P Hᵀ by column blocks of the observations j₂: U = P H_{j₂}ᵀ (k × 4) on
-            // the rows 6 j₂.. (the columns of the observations j₁ ≥ j₂ and the extrinsics),
-            // then S[r₁, 4 j₂ + i] = H[r₁, cols(r₁)] U[cols(r₁), i] for r₁ ≥ 4 j₂; the upper
-            // triangle mirrored.
-            let ldp = ws.psub.nrows();
-            let ps = ws.psub.as_slice();
             let lds = ws.s.nrows();
-            let sm = ws.s.as_mut_slice();
-            let u = &mut ws.pht[..4 * k];
-            for j2 in 0..m_obs {
-                let a0 = CLONE_DIM * j2;
-                for (i, ui) in u.chunks_exact_mut(k).enumerate() {
-                    let row = 4 * j2 + i;
-                    let ui = &mut ui[a0..];
-                    ui.fill(0.0);
-                    for &b in &row_cols(row)[..n_rc] {
-                        let h = hs[row + b * ldh];
-                        for (y, x) in ui.iter_mut().zip(&ps[b * ldp + a0..b * ldp + k]) {
-                            *y += h * x;
-                        }
-                    }
-                }
-                for r1 in 4 * j2..rows {
-                    let rc = row_cols(r1);
-                    for (i, ui) in u.chunks_exact(k).enumerate() {
-                        sm[r1 + (4 * j2 + i) * lds] =
-                            rc[..n_rc].iter().map(|&a| hs[r1 + a * ldh] * ui[a]).sum();
-                    }
-                }
-            }
-            for c in 0..rows {
-                for r in c + 1..rows {
-                    sm[c + r * lds] = sm[r + c * lds];
-                }
+            let ps = (ws.psub.as_slice(), ws.psub.nrows());
+            let sm = (ws.s.as_mut_slice(), lds);
+            if ext {
+                feature_hpht::<12>((hs, ldh), ps, m_obs, sm);
+            } else {
+                feature_hpht::<6>((hs, ldh), ps, m_obs, sm);
             }
         }
         // Left-nullspace projection (eq. 22): Qᵀ applied to H and r, and to both sides of
@@ -1639,6 +1617,74 @@ impl Filter {
 }
 
 /// `Ok` for a positive finite parameter, else [`FilterError::InvalidConfig`].
+/// Column of a stacked feature's `H_x` (`m` observations) holding entry `c` of observation
+/// `j`'s non-zero part: its clone's 6 columns, then the 6 extrinsic columns after all clones.
+fn feature_column(m: usize, j: usize, c: usize) -> usize {
+    if c < CLONE_DIM {
+        CLONE_DIM * j + c
+    } else {
+        CLONE_DIM * m + c - CLONE_DIM
+    }
+}
+
+/// The `4 × N` non-zero part of observation `j`'s rows of a stacked feature's `H_x`
+/// (column-major `(slice, ld)`, `m` observations; `N` = 6, or 12 with the extrinsics).
+fn observation_block<const N: usize>(
+    (h, ldh): (&[f64], usize),
+    m: usize,
+    j: usize,
+) -> SMatrix<f64, 4, N> {
+    SMatrix::from_fn(|r, c| h[4 * j + r + feature_column(m, j, c) * ldh])
+}
+
+/// Adds `HᵀH` of one stacked feature (`m` observations) into the `k × k` column-major
+/// `(t, ldt)`: the `N × N` block `H_jᵀ H_j` of each observation at its columns.
+fn feature_hth<const N: usize>((h, ldh): (&[f64], usize), m: usize, (t, ldt): (&mut [f64], usize)) {
+    for j in 0..m {
+        let hj = observation_block::<N>((h, ldh), m, j);
+        let g = hj.transpose() * hj;
+        for c in 0..N {
+            let tc = feature_column(m, j, c) * ldt;
+            for r in 0..N {
+                t[feature_column(m, j, r) + tc] += g[(r, c)];
+            }
+        }
+    }
+}
+
+/// `S = H P Hᵀ` of one stacked feature (`4 m × 4 m`, column-major `(slice, ld)`), by the
+/// 4 × 4 blocks of its observations: `S_{j₁j₂} = H_{j₁} P_{j₁j₂} H_{j₂}ᵀ` with `H_j` the `4 × N`
+/// non-zero part of observation `j`'s rows — its clone's 6 columns `6 j…`, then (`N = 12`) the
+/// 6 extrinsic columns `6 m…` — and `P_{j₁j₂}` the matching `N × N` block of `P_sub`
+/// (`k × k`). Lower blocks computed, upper mirrored.
+fn feature_hpht<const N: usize>(
+    (h, ldh): (&[f64], usize),
+    (p, ldp): (&[f64], usize),
+    m: usize,
+    (s, lds): (&mut [f64], usize),
+) {
+    let col = |j: usize, c: usize| feature_column(m, j, c);
+    let h_block = |j: usize| observation_block::<N>((h, ldh), m, j);
+    for j2 in 0..m {
+        let h2t = h_block(j2).transpose();
+        for j1 in j2..m {
+            let p12 = SMatrix::<f64, N, N>::from_fn(|r, c| p[col(j1, r) + col(j2, c) * ldp]);
+            let s12 = h_block(j1) * (p12 * h2t);
+            for c in 0..4 {
+                for r in 0..4 {
+                    s[4 * j1 + r + (4 * j2 + c) * lds] = s12[(r, c)];
+                }
+            }
+        }
+    }
+    let rows = 4 * m;
+    for c in 0..rows {
+        for r in c + 1..rows {
+            s[c + r * lds] = s[r + c * lds];
+        }
+    }
+}
+
 fn positive(name: &'static str, value: f64) -> Result<(), FilterError> {
     if value.is_finite() && value > 0.0 {
         Ok(())
@@ -1714,7 +1760,8 @@ mod tests {
     /// The per-feature projection and χ² statistic (block-sparse `H P Hᵀ`, Householder on both
     /// sides) equal the dense formula `γ = r_pᵀ (A_fᵀ H P Hᵀ A_f + I)⁻¹ r_p` with `A_f` an
     /// orthonormal basis of the left nullspace of `H_f` (from an SVD), and the accumulated
-    /// normal equations equal `H_pᵀ H_p`, `H_pᵀ r_p`; with and without online extrinsics.
+    /// normal equations equal `H_pᵀ H_p` (lower triangle), `H_pᵀ r_p`; with and without online
+    /// extrinsics.
     #[test]
     fn feature_projection_and_chi2_equal_the_dense_formula() {
         for estimate_extrinsics in [false, true] {
@@ -1810,8 +1857,9 @@ mod tests {
             let hpc = hp.columns(IMU_DIM, mc).into_owned();
             let a_ref = hpc.transpose() * &hpc;
             let b_ref = hpc.transpose() * &rp;
-            let a_got = f.ws.a.view((0, 0), (mc, mc)).into_owned();
-            assert!((&a_got - &a_ref).abs().max() < 1e-9, "HᵀH");
+            // The lower triangle is accumulated (all the update reads).
+            let a_got = f.ws.a.view((0, 0), (mc, mc)).lower_triangle();
+            assert!((&a_got - a_ref.lower_triangle()).abs().max() < 1e-9, "HᵀH");
             let b_got = DVector::from_column_slice(&f.ws.b[..mc]);
             assert!((&b_got - &b_ref).abs().max() < 1e-9, "Hᵀr");
         }
