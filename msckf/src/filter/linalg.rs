@@ -427,13 +427,18 @@ pub(crate) fn householder_left(
     betas
 }
 
-/// `S ← Qᵀ S Q` for the leading `rows × rows` block of `s`, with the reflectors left in `hf` by
-/// [`householder_left`].
+/// `S ← Qᵀ S Q` for the leading `rows × rows` block of the symmetric `s`, with the reflectors
+/// left in `hf` by [`householder_left`]; `work` holds at least `rows` values. Reflector `k`
+/// acts on indices `k..`, and for `H = I − β v vᵀ` the symmetric two-sided product is a rank-2
+/// update of the trailing block `T`: `p = β T v`, `w = p − (β vᵀp / 2) v`,
+/// `T ← T − v wᵀ − w vᵀ`. Only the trailing blocks are kept up to date, so afterwards the
+/// block from `(3, 3)` on is exact (the caller's `S_p`) and rows/columns `0..3` are not.
 pub(crate) fn reflect_two_sided(
     hf: &DMatrix<f64>,
     betas: &[f64; 3],
     s: &mut DMatrix<f64>,
     rows: usize,
+    work: &mut [f64],
 ) {
     let ldf = hf.nrows();
     let f = hf.as_slice();
@@ -443,32 +448,22 @@ pub(crate) fn reflect_two_sided(
         if beta == 0.0 {
             continue;
         }
+        let n = rows - k;
         let v = &f[k * ldf + k..k * ldf + rows];
-        // Left: every column c, rows k..rows.
-        for c in 0..rows {
-            let col = &mut m[c * ld + k..c * ld + rows];
-            let d = dot(v, col) * beta;
-            for (y, a) in col.iter_mut().zip(v) {
-                *y -= d * a;
-            }
+        let w = &mut work[..n];
+        // p = β T v (T symmetric: column i of T is its row i).
+        for (i, wi) in w.iter_mut().enumerate() {
+            *wi = beta * dot(&m[(k + i) * ld + k..(k + i) * ld + rows], v);
         }
-    }
-    // S symmetric: Qᵀ S Q = Qᵀ (Qᵀ S)ᵀ, so transpose and apply the left reflections again.
-    for c in 0..rows {
-        for r in c + 1..rows {
-            m.swap(r + c * ld, c + r * ld);
+        let half_k = 0.5 * beta * dot(v, w);
+        for (wi, vi) in w.iter_mut().zip(v) {
+            *wi -= half_k * vi;
         }
-    }
-    for (k, &beta) in betas.iter().enumerate() {
-        if beta == 0.0 {
-            continue;
-        }
-        let v = &f[k * ldf + k..k * ldf + rows];
-        for c in 0..rows {
-            let col = &mut m[c * ld + k..c * ld + rows];
-            let d = dot(v, col) * beta;
-            for (y, a) in col.iter_mut().zip(v) {
-                *y -= d * a;
+        for c in 0..n {
+            let (vc, wc) = (v[c], w[c]);
+            let col = &mut m[(k + c) * ld + k..(k + c) * ld + rows];
+            for ((y, vi), wi) in col.iter_mut().zip(v).zip(w.iter()) {
+                *y -= vi * wc + wi * vc;
             }
         }
     }

@@ -1382,7 +1382,7 @@ impl Filter {
         // Left-nullspace projection (eq. 22): Qᵀ applied to H and r, and to both sides of
         // H P Hᵀ; rows 3.. are the projection, rows 0..3 its complement along H_f.
         let betas = householder_left(&mut ws.hf, &mut ws.hx, &mut ws.r, rows, k);
-        reflect_two_sided(&ws.hf, &betas, &mut ws.s, rows);
+        reflect_two_sided(&ws.hf, &betas, &mut ws.s, rows, &mut ws.rr);
         {
             // S_p = A_fᵀ H P Hᵀ A_f + I, moved to the top-left corner.
             let lds = ws.s.nrows();
