@@ -186,10 +186,14 @@ impl FastDetector {
                 }
                 let x0 = b + CHUNK * k;
                 let mut hits = segment_test_block(data, y * w + x0, &offsets, t);
+                if hits == 0 {
+                    continue;
+                }
+                let scores = block_scores(data, y * w + x0, &offsets);
                 while hits != 0 {
                     let j = hits.trailing_zeros() as usize / 8;
                     hits &= hits - 1;
-                    self.push_corner(data, &offsets, x0 + j, y);
+                    self.record(x0 + j, y, scores[j]);
                 }
             }
             let x_tail = b + CHUNK * blocks.len();
@@ -224,8 +228,12 @@ impl FastDetector {
         let v = i16::from(data[i]);
         let diff: [i16; 16] =
             std::array::from_fn(|k| i16::from(data[(i as isize + offsets[k]) as usize]) - v);
-        let score = corner_score(&diff);
-        self.scores[i] = score;
+        self.record(x, y, corner_score(&diff));
+    }
+
+    /// Records the score of the corner at `(x, y)` and appends it to the corner list.
+    fn record(&mut self, x: usize, y: usize, score: u8) {
+        self.scores[y * self.width as usize + x] = score;
         // In range: x < w ≤ 65535 and y < h ≤ 65535 (checked in `new`).
         self.corners.push(Corner {
             x: x as u16,
@@ -293,6 +301,57 @@ fn segment_test_block(data: &[u8], start: usize, offsets: &[isize; 16], t: u8) -
         hits[j] = u8::from(arc9_ends(bright) | arc9_ends(dark) != 0);
     }
     u128::from_le_bytes(hits)
+}
+
+/// OpenCV's score of the 16 pixels `start … start + 15` (meaningful where they are corners),
+/// 16 pixels per operation in saturating `u8` arithmetic: with `b_k = (I_k − I_p)⁺` and
+/// `d_k = (I_p − I_k)⁺`, the score is `max over 9-arcs of max(min b, min d) − 1`, the arc
+/// minima by cyclic doubling (runs of 2, 4, 8, then 9). Clamping the differences at zero does
+/// not change the maximum of a corner, which is at least `t + 1 ≥ 1`.
+fn block_scores(data: &[u8], start: usize, offsets: &[isize; 16]) -> [u8; CHUNK] {
+    let Some(c) = data[start..].first_chunk::<CHUNK>() else {
+        return [0; CHUNK];
+    };
+    let mut bright = [[0u8; CHUNK]; 16];
+    let mut dark = [[0u8; CHUNK]; 16];
+    for (k, &off) in offsets.iter().enumerate() {
+        let Some(e) = data[(start as isize + off) as usize..].first_chunk::<CHUNK>() else {
+            return [0; CHUNK];
+        };
+        for j in 0..CHUNK {
+            bright[k][j] = e[j].saturating_sub(c[j]);
+            dark[k][j] = c[j].saturating_sub(e[j]);
+        }
+    }
+    let mut best = [0u8; CHUNK];
+    let (mut m2, mut m4, mut m8) = ([[0u8; CHUNK]; 16], [[0u8; CHUNK]; 16], [[0u8; CHUNK]; 16]);
+    for d in [&bright, &dark] {
+        min_rotated(&mut m2, d, d, 1);
+        min_rotated(&mut m4, &m2, &m2, 2);
+        min_rotated(&mut m8, &m4, &m4, 4);
+        for k in 0..16 {
+            for j in 0..CHUNK {
+                best[j] = best[j].max(m8[k][j].min(d[(k + 8) % 16][j]));
+            }
+        }
+    }
+    best.map(|b| b.saturating_sub(1))
+}
+
+/// `out[k] = min(a[k], b[(k + r) mod 16])`, lane by lane.
+#[inline(always)]
+fn min_rotated(
+    out: &mut [[u8; CHUNK]; 16],
+    a: &[[u8; CHUNK]; 16],
+    b: &[[u8; CHUNK]; 16],
+    r: usize,
+) {
+    for (k, o) in out.iter_mut().enumerate() {
+        let bk = &b[(k + r) % 16];
+        for j in 0..CHUNK {
+            o[j] = a[k][j].min(bk[j]);
+        }
+    }
 }
 
 /// The full segment test of the single pixel `i` of `data` at threshold `t`.
