@@ -539,14 +539,14 @@ impl KltTracker {
                     q = level_start;
                     break;
                 }
-                // Border content of the target is masked at the finest level only: on the
-                // coarse levels masking a large part of a window makes the match ambiguous.
+                // Border content of the target is masked on every level: the reflected pixels
+                // match nothing of the reference, and on coarse levels, where a window covers
+                // much of the image, they would otherwise pull it off course.
                 let crosses = sample_target(
                     &mut self.patch,
                     target,
                     (q.0 - half, q.1 - half),
                     self.config.window,
-                    level == 0,
                 );
                 let photometric = self.config.photometric && level == 0;
                 let step = if scale.is_finite() || crosses {
@@ -805,20 +805,12 @@ fn reflect101(i: isize, n: usize) -> usize {
 
 /// Samples the target window of a level from top-left `(x, y)` into `patch.j`. The caller
 /// keeps the window within the border (its centre at most half a window outside the image).
-/// With `want_mask`, returns whether the window crosses the image border, and then fills
-/// `patch.mt`; otherwise returns false.
-fn sample_target(
-    patch: &mut Patch,
-    level: &Padded,
-    (x, y): (f32, f32),
-    win: u32,
-    want_mask: bool,
-) -> bool {
+/// Returns whether the window crosses the image border, and then fills `patch.mt`.
+fn sample_target(patch: &mut Patch, level: &Padded, (x, y): (f32, f32), win: u32) -> bool {
     let win = win as usize;
     let (x0, y0, [w00, w01, w10, w11]) = bilinear(x, y);
     let (lw, lh) = ((level.width - 1) as f32, (level.height - 1) as f32);
-    let crosses =
-        want_mask && (x < 0.0 || y < 0.0 || x + (win - 1) as f32 > lw || y + (win - 1) as f32 > lh);
+    let crosses = x < 0.0 || y < 0.0 || x + (win - 1) as f32 > lw || y + (win - 1) as f32 > lh;
     if crosses {
         for r in 0..win {
             let sy = y + r as f32;
