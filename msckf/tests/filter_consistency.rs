@@ -2,8 +2,9 @@
 //! orientation lies inside the two-sided 95 % χ² bounds with the OC-EKF.
 //!
 //! With `MSCKF_COMPARE_OC=1` the same runs are repeated with the constraint off and both sets
-//! of averages are printed (the difference is not asserted: on these runs it is within the
-//! run-to-run scatter, see `docs/msckf.md`).
+//! of averages are printed (the difference is not asserted here: with the nearly known initial
+//! heading of these runs it is within the run-to-run scatter; `filter_oc_vs_ekf.rs` asserts it
+//! on a scenario where it is measurable, see `docs/msckf.md`).
 
 mod common;
 

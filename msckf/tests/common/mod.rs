@@ -13,6 +13,9 @@ pub struct RunResult {
     pub nees_orientation: Vec<f64>,
     /// Yaw NEES (1 dof, world z component of the orientation error) per frame.
     pub nees_yaw: Vec<f64>,
+    /// The filter's yaw variance per frame: the world z diagonal entry of the orientation
+    /// block of `P`, rad² (truth-free).
+    pub yaw_variance: Vec<f64>,
     /// Estimated positions per frame.
     pub est: Vec<Vector3<f64>>,
     /// True positions per frame.
@@ -87,6 +90,7 @@ pub fn run_filter(sim: &Simulation, cfg: FilterConfig, seed: u64) -> RunResult {
         nees_position: Vec::new(),
         nees_orientation: Vec::new(),
         nees_yaw: Vec::new(),
+        yaw_variance: Vec::new(),
         est: Vec::new(),
         truth: Vec::new(),
         used: 0,
@@ -108,6 +112,7 @@ pub fn run_filter(sim: &Simulation, cfg: FilterConfig, seed: u64) -> RunResult {
         out.nees_orientation
             .push(nees3(&dq, &p.fixed_view::<3, 3>(0, 0).into_owned()));
         out.nees_yaw.push(dq.z * dq.z / p[(2, 2)]);
+        out.yaw_variance.push(p[(2, 2)]);
         out.est.push(f.position());
         out.truth.push(gt.position);
     }
