@@ -10,6 +10,7 @@ pub(crate) const NB: usize = 32;
 
 /// `Σ aᵢ bᵢ` over the common length, in four interleaved partial sums so the additions do not
 /// wait on one another (a plain `sum()` of a `zip` is one serial chain, several times slower).
+#[inline]
 pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
     let n = a.len().min(b.len());
     let (a, b) = (&a[..n], &b[..n]);
@@ -178,22 +179,56 @@ pub(crate) fn syrk_sub_mirror(v: &DMatrix<f64>, n: usize, k: usize, c: &mut DMat
     }
 }
 
+/// When [`cholesky_lower`] treats a pivot as zero.
+pub(crate) struct PivotTolerance<'a> {
+    /// Pivots at or below this are zero.
+    pub absolute: f64,
+    /// Pivots at or below this times their column's diagonal are zero (0: no relative test).
+    pub relative: f64,
+    /// Scratch for the scaled diagonal, at least `m` values when `relative > 0`.
+    pub diagonal: &'a mut [f64],
+}
+
+impl PivotTolerance<'_> {
+    /// Only exact (or negative) zero pivots: for matrices known to be positive definite.
+    pub(crate) fn positive_definite() -> PivotTolerance<'static> {
+        PivotTolerance {
+            absolute: 0.0,
+            relative: 0.0,
+            diagonal: &mut [],
+        }
+    }
+}
+
 /// In-place lower Cholesky `A = L Lᵀ` of the leading `m × m` block of `a` (lower triangle read
 /// and written; the strict upper triangle is left untouched).
 ///
-/// Pivots at or below `tol` are treated as rank deficiency: the column of `L` is set to zero
-/// (the factor of the numerically non-singular part). `t1` and `t2` are scratch buffers of at
-/// least `m × NB` and `NB × m`. Returns the rank.
+/// A pivot `d_j` (the Schur complement's diagonal) at or below `tol.absolute`, or at or below
+/// `tol.relative` times the column's own diagonal `a_jj`, is treated as rank deficiency: the
+/// column of `L` is set to zero (the factor of the numerically non-singular part). The relative
+/// test is invariant to the columns' scales: `d_j / a_jj` is the squared sine of the angle
+/// between column `j` and the span of the columns before it, so a column that is dependent up
+/// to round-off is dropped instead of becoming a huge column of `L` that carries the
+/// round-off into every later column. `tol.diagonal` holds at least `m` values (for the
+/// original diagonal) when `tol.relative > 0`. `t1` and `t2` are scratch buffers of at least
+/// `m × NB` and `NB × m`. Returns the rank.
 pub(crate) fn cholesky_lower(
     a: &mut DMatrix<f64>,
     m: usize,
-    tol: f64,
+    tol: PivotTolerance<'_>,
     t1: &mut DMatrix<f64>,
     t2: &mut DMatrix<f64>,
 ) -> usize {
     let mut rank = 0;
     let mut k0 = 0;
     let ld = a.nrows();
+    let relative = tol.relative > 0.0 && tol.diagonal.len() >= m;
+    if relative {
+        let s = a.as_slice();
+        for (j, d) in tol.diagonal[..m].iter_mut().enumerate() {
+            *d = tol.relative * s[j + j * ld];
+        }
+    }
     while k0 < m {
         let kb = NB.min(m - k0);
         {
@@ -202,7 +237,7 @@ pub(crate) fn cholesky_lower(
             // from the panel's later columns (contiguous column updates).
             for j in k0..k0 + kb {
                 let d = s[j + j * ld];
-                if d.is_nan() || d <= tol {
+                if d.is_nan() || d <= tol.absolute || (relative && d <= tol.diagonal[j]) {
                     s[j * ld + j..j * ld + m].fill(0.0);
                     continue;
                 }

@@ -51,8 +51,9 @@ use crate::error::FilterError;
 use crate::imu::ImuSample;
 use crate::observation::FeatureFrame;
 use linalg::{
-    Structure, at, at_mut, cholesky_lower, dot, forward_substitute, gemm, gemm_structured,
-    householder_left, reflect_two_sided, right_solve_lower_transpose, syrk_sub_mirror,
+    PivotTolerance, Structure, at, at_mut, cholesky_lower, dot, forward_substitute, gemm,
+    gemm_structured, householder_left, reflect_two_sided, right_solve_lower_transpose,
+    syrk_sub_mirror,
 };
 use measurement::{constrain_measurement, stereo_jacobian};
 use nalgebra::{
@@ -124,10 +125,10 @@ struct Workspace {
     hf: DMatrix<f64>,
     r: Vec<f64>,
     rr: Vec<f64>,
-    bl: Vec<f64>,
     cols: Vec<usize>,
     psub: DMatrix<f64>,
-    t_kk: DMatrix<f64>,
+    /// One feature's projected rows, row-major (`rows × k`).
+    hp_rows: Vec<f64>,
     s: DMatrix<f64>,
     a: DMatrix<f64>,
     b: Vec<f64>,
@@ -163,10 +164,9 @@ impl Workspace {
             hf: DMatrix::zeros(rows, 3),
             r: vec![0.0; rows],
             rr: vec![0.0; rows],
-            bl: vec![0.0; k],
             cols: Vec::with_capacity(k),
             psub: DMatrix::zeros(k, k),
-            t_kk: DMatrix::zeros(k, k),
+            hp_rows: vec![0.0; rows * k],
             s: DMatrix::zeros(rows, rows),
             a: DMatrix::zeros(mc, mc),
             b: vec![0.0; mc],
@@ -1287,41 +1287,63 @@ impl Filter {
             return Gate::Rejected;
         }
         let ws = &mut self.ws;
-        // Accumulate the normal equations of the projected rows (columns offset by
-        // IMU_DIM): A_fᵀ-projected HᵀH = HᵀH − (Q₁ᵀH)ᵀ(Q₁ᵀH), and likewise Hᵀr. Only the
+        // Accumulate the normal equations of the projected rows 3..rows (columns offset by
+        // IMU_DIM) as their Gram products, A += H_pᵀ H_p and b += H_pᵀ r_p. (Forming them as
+        // HᵀH − (Q₁ᵀH)ᵀ(Q₁ᵀH) is cheaper but cancels: its round-off, relative to the larger
+        // unprojected HᵀH, left pivots of ~1e-13 of the largest in A's null space, which the
+        // update then took as measurements in arbitrary directions, yaw included.) Only the
         // lower triangle of A is kept: the update reads no more (`cholesky_lower`).
         {
             let ldh = ws.hx.nrows();
             let hs = ws.hx.as_slice();
-            let lda = ws.a.nrows();
-            let ldk = ws.t_kk.nrows();
-            let tk = ws.t_kk.as_slice();
-            let asl = ws.a.as_mut_slice();
+            // The projected rows, row-major (`pr × k`), and H_pᵀ r_p.
+            let hp = &mut ws.hp_rows[..pr * k];
+            for (i, row) in hp.chunks_exact_mut(k).enumerate() {
+                for (a, v) in row.iter_mut().enumerate() {
+                    *v = hs[3 + i + a * ldh];
+                }
+            }
+            let hp = &ws.hp_rows[..pr * k];
             // `cols` is a list of 6-column blocks with consecutive state indices (a clone, the
-            // extrinsics), so A is updated by 6 × 6 blocks of contiguous columns.
-            let t3 = |a: usize| [hs[a * ldh], hs[1 + a * ldh], hs[2 + a * ldh]];
+            // extrinsics), so A is updated by 6 × 6 blocks: block (a, b) = Σᵢ uᵢ vᵢᵀ over the
+            // projected rows, uᵢ and vᵢ the row's entries in the two blocks.
+            let lda = ws.a.nrows();
+            let asl = ws.a.as_mut_slice();
             let blocks = ws.cols.len() / CLONE_DIM;
             for bb in 0..blocks {
                 let gb0 = ws.cols[CLONE_DIM * bb] - IMU_DIM;
-                for c in 0..CLONE_DIM {
-                    let b = CLONE_DIM * bb + c;
-                    let tb = t3(b);
-                    ws.b[gb0 + c] +=
-                        ws.bl[b] - (tb[0] * ws.r[0] + tb[1] * ws.r[1] + tb[2] * ws.r[2]);
+                let mut hr = [0.0f64; CLONE_DIM];
+                for (row, &ri) in hp.chunks_exact(k).zip(&ws.r[3..rows]) {
+                    for (y, x) in hr.iter_mut().zip(&row[CLONE_DIM * bb..]) {
+                        *y += ri * x;
+                    }
+                }
+                for (c, v) in hr.iter().enumerate() {
+                    ws.b[gb0 + c] += v;
                 }
                 for ba in 0..blocks {
                     let ga0 = ws.cols[CLONE_DIM * ba] - IMU_DIM;
                     if ga0 < gb0 {
                         continue;
                     }
-                    for c in 0..CLONE_DIM {
-                        let b = CLONE_DIM * bb + c;
-                        let tb = t3(b);
+                    let mut acc = [[0.0f64; CLONE_DIM]; CLONE_DIM];
+                    for row in hp.chunks_exact(k) {
+                        let (Some(u), Some(v)) = (
+                            row[CLONE_DIM * ba..].first_chunk::<CLONE_DIM>(),
+                            row[CLONE_DIM * bb..].first_chunk::<CLONE_DIM>(),
+                        ) else {
+                            continue;
+                        };
+                        for (col, vc) in acc.iter_mut().zip(v) {
+                            for (y, ur) in col.iter_mut().zip(u) {
+                                *y += vc * ur;
+                            }
+                        }
+                    }
+                    for (c, col) in acc.iter().enumerate() {
                         let dst = &mut asl[ga0 + (gb0 + c) * lda..][..CLONE_DIM];
-                        let hth = &tk[CLONE_DIM * ba + b * ldk..][..CLONE_DIM];
-                        for (r, (y, h)) in dst.iter_mut().zip(hth).enumerate() {
-                            let ta = t3(CLONE_DIM * ba + r);
-                            *y += h - (ta[0] * tb[0] + ta[1] * tb[1] + ta[2] * tb[2]);
+                        for (y, x) in dst.iter_mut().zip(col) {
+                            *y += x;
                         }
                     }
                 }
@@ -1331,8 +1353,7 @@ impl Filter {
     }
 
     /// The projection half of [`Filter::gate_and_accumulate`] for a stacked feature with
-    /// `rows > 3`: `HᵀH`, `Hᵀr` of the unprojected rows (into `t_kk`, `bl`), the left-nullspace
-    /// projection of `H_x`, `r` (in place) and the χ² statistic `γ = r_pᵀ (H_p P H_pᵀ + I)⁻¹ r_p`
+    /// `rows > 3`: the left-nullspace projection of `H_x`, `r` (in place) and the χ² statistic `γ = r_pᵀ (H_p P H_pᵀ + I)⁻¹ r_p`
     /// of the projected rows, which it returns.
     fn project_feature(&mut self, rows: usize, k: usize, m_obs: usize) -> f64 {
         let ext = self.imu_dim > IMU_DIM;
@@ -1354,22 +1375,9 @@ impl Filter {
             }
         }
         {
-            // HᵀH and Hᵀr of the unprojected rows, and H P Hᵀ, exploiting the sparsity.
+            // H P Hᵀ of the unprojected rows, exploiting the sparsity.
             let ldh = ws.hx.nrows();
             let hs = ws.hx.as_slice();
-            let ldk = ws.t_kk.nrows();
-            let tk = ws.t_kk.as_mut_slice();
-            for c in 0..k {
-                tk[c * ldk..c * ldk + k].fill(0.0);
-            }
-            if ext {
-                feature_hth::<12>((hs, ldh), m_obs, (tk, ldk));
-            } else {
-                feature_hth::<6>((hs, ldh), m_obs, (tk, ldk));
-            }
-            for a in 0..k {
-                ws.bl[a] = dot(&hs[a * ldh..a * ldh + rows], &ws.r[..rows]);
-            }
             let lds = ws.s.nrows();
             let ps = (ws.psub.as_slice(), ws.psub.nrows());
             let sm = (ws.s.as_mut_slice(), lds);
@@ -1394,7 +1402,13 @@ impl Filter {
                 sm[c + c * lds] += 1.0;
             }
         }
-        cholesky_lower(&mut ws.s, pr, 0.0, &mut ws.scratch1, &mut ws.scratch2);
+        cholesky_lower(
+            &mut ws.s,
+            pr,
+            PivotTolerance::positive_definite(),
+            &mut ws.scratch1,
+            &mut ws.scratch2,
+        );
         ws.rr[..pr].copy_from_slice(&ws.r[3..rows]);
         forward_substitute(&ws.s, pr, &mut ws.rr[..pr]);
         dot(&ws.rr[..pr], &ws.rr[..pr])
@@ -1416,10 +1430,17 @@ impl Filter {
                 what: "measurement",
             });
         }
+        // A = HᵀH of a batch is rank-deficient (the unobservable directions, old clones few
+        // features saw): columns dependent up to round-off are dropped (see
+        // `RELATIVE_PIVOT`), as are zero columns.
         cholesky_lower(
             &mut ws.a,
             mc,
-            max_diag * 1e-13,
+            PivotTolerance {
+                absolute: max_diag * 1e-13,
+                relative: RELATIVE_PIVOT,
+                diagonal: &mut ws.dx[..mc],
+            },
             &mut ws.scratch1,
             &mut ws.scratch2,
         );
@@ -1456,7 +1477,13 @@ impl Filter {
             ws.mm2[(i, i)] += 1.0;
         }
         symmetrize(&mut ws.mm2, mc);
-        cholesky_lower(&mut ws.mm2, mc, 0.0, &mut ws.scratch1, &mut ws.scratch2);
+        cholesky_lower(
+            &mut ws.mm2,
+            mc,
+            PivotTolerance::positive_definite(),
+            &mut ws.scratch1,
+            &mut ws.scratch2,
+        );
         // V = W L_S⁻ᵀ.
         right_solve_lower_transpose(&mut ws.w, n, &ws.mm2, mc, &mut ws.scratch2);
         forward_substitute(&ws.mm2, mc, &mut ws.b[..mc]);
@@ -1637,21 +1664,6 @@ fn observation_block<const N: usize>(
     SMatrix::from_fn(|r, c| h[4 * j + r + feature_column(m, j, c) * ldh])
 }
 
-/// Adds `HᵀH` of one stacked feature (`m` observations) into the `k × k` column-major
-/// `(t, ldt)`: the `N × N` block `H_jᵀ H_j` of each observation at its columns.
-fn feature_hth<const N: usize>((h, ldh): (&[f64], usize), m: usize, (t, ldt): (&mut [f64], usize)) {
-    for j in 0..m {
-        let hj = observation_block::<N>((h, ldh), m, j);
-        let g = hj.transpose() * hj;
-        for c in 0..N {
-            let tc = feature_column(m, j, c) * ldt;
-            for r in 0..N {
-                t[feature_column(m, j, r) + tc] += g[(r, c)];
-            }
-        }
-    }
-}
-
 /// `S = H P Hᵀ` of one stacked feature (`4 m × 4 m`, column-major `(slice, ld)`), by the
 /// 4 × 4 blocks of its observations: `S_{j₁j₂} = H_{j₁} P_{j₁j₂} H_{j₂}ᵀ` with `H_j` the `4 × N`
 /// non-zero part of observation `j`'s rows — its clone's 6 columns `6 j…`, then (`N = 12`) the
@@ -1684,6 +1696,15 @@ fn feature_hpht<const N: usize>(
         }
     }
 }
+
+/// Relative pivot threshold of the batch's normal equations: a clone column whose information
+/// independent of the columns before it is below this fraction of its own (`d_j / a_jj`, the
+/// squared sine of its angle to their span) is treated as dependent. Round-off leaves pivots of
+/// 1e-13–1e-12 in the null space of `HᵀH`; taken as measurements they act in arbitrary
+/// directions, yaw included, and made the estimate jump by centimetres when the noise changed
+/// by one unit in the last place (`tests/filter_round_off.rs`). Genuine pivots of random
+/// full-rank problems start near 1e-7 (`rank_deficient_normal_equations_give_the_textbook_update`).
+const RELATIVE_PIVOT: f64 = 1e-8;
 
 fn positive(name: &'static str, value: f64) -> Result<(), FilterError> {
     if value.is_finite() && value > 0.0 {
@@ -1865,6 +1886,61 @@ mod tests {
         }
     }
 
+    /// A batch whose normal equations are rank-deficient in directions that are not zero
+    /// columns (here `H = B C` of rank 9 on 42 columns, as when few features see many clones):
+    /// the round-off pivots of `HᵀH` must be dropped, not taken as measurements, so the update
+    /// still equals the textbook EKF update. Over many random problems, the worst relative
+    /// error is bounded.
+    #[test]
+    fn rank_deficient_normal_equations_give_the_textbook_update() {
+        let cfg = FilterConfig {
+            max_clones: 8,
+            ..FilterConfig::default()
+        };
+        let mut worst = 0.0f64;
+        for trial in 0..40u64 {
+            let mut f = Filter::new(cfg.clone()).expect("config");
+            f.initialize(0.0, ImuState::default()).expect("init");
+            for _ in 0..7 {
+                f.augment();
+            }
+            let n = f.dim;
+            let mc = n - IMU_DIM;
+            let mut seed = 1000 + trial;
+            let l = DMatrix::from_fn(n, n, |_, _| lcg(&mut seed));
+            let p = &l * l.transpose() * 0.01 + DMatrix::identity(n, n) * 1e-3;
+            f.cov.view_mut((0, 0), (n, n)).copy_from(&p);
+            let rank = 21;
+            let rows = 60;
+            // Columns of very different scales, as angles and positions have.
+            let b = DMatrix::from_fn(rows, rank, |_, _| lcg(&mut seed) * 30.0);
+            let c = DMatrix::from_fn(rank, mc, |_, j| {
+                lcg(&mut seed) * if j % 6 < 3 { 300.0 } else { 1.0 }
+            });
+            let hc = &b * &c;
+            let mut h = DMatrix::zeros(rows, n);
+            h.columns_mut(IMU_DIM, mc).copy_from(&hc);
+            let r = DVector::from_fn(rows, |_, _| lcg(&mut seed));
+            let a = hc.transpose() * &hc;
+            let bb = hc.transpose() * &r;
+            f.ws.a.view_mut((0, 0), (mc, mc)).copy_from(&a);
+            f.ws.b[..mc].copy_from_slice(bb.as_slice());
+            f.apply_update(mc, IMU_DIM).expect("finite update");
+            let s = &h * &p * h.transpose() + DMatrix::identity(rows, rows);
+            let k = &p * h.transpose() * s.try_inverse().expect("S invertible");
+            let dx = &k * &r;
+            let p_ref = (DMatrix::identity(n, n) - &k * &h) * &p;
+            let got = f.cov.view((0, 0), (n, n)).into_owned();
+            let err_p = (&got - &p_ref).abs().max() / p_ref.abs().max();
+            let err_x = (DVector::from_column_slice(&f.ws.dx[..n]) - &dx)
+                .abs()
+                .max()
+                / dx.abs().max();
+            worst = worst.max(err_p).max(err_x);
+        }
+        assert!(worst < 1e-6, "worst relative error {worst:e}");
+    }
+
     /// The compressed normal-equation update equals the textbook EKF update
     /// `K = P Hᵀ (H P Hᵀ + I)⁻¹`, `P⁺ = (I − K H) P`, on a random problem with more rows than
     /// columns and a rank-deficient H (one clone unobserved).
@@ -1953,7 +2029,13 @@ mod tests {
         let mut buf = a.clone();
         let mut t1 = DMatrix::zeros(m, linalg::NB);
         let mut t2 = DMatrix::zeros(linalg::NB.max(m), m);
-        let rank = linalg::cholesky_lower(&mut buf, m, 0.0, &mut t1, &mut t2);
+        let rank = linalg::cholesky_lower(
+            &mut buf,
+            m,
+            linalg::PivotTolerance::positive_definite(),
+            &mut t1,
+            &mut t2,
+        );
         assert_eq!(rank, m);
         let reference = a.clone().cholesky().expect("SPD").l();
         let got = buf.lower_triangle();
