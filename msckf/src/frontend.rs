@@ -59,6 +59,7 @@ impl Default for FrontEndConfig {
     /// msckf_vio's 15 × 15 window, levels 0–3 and at most 10 iterations per level (a track
     /// that has not converged by then is almost always a failure, and failures would otherwise
     /// cost the full 30) for the temporal and new-stereo tracks;
+    /// the plain retry of a rejected track for the temporal tracks only;
     /// levels 0–1 and no backward check for the seeded stereo track (its seed is within a
     /// pixel or two, and the epipolar check and RANSAC follow); at most 30 new corners per
     /// frame; FAST
@@ -71,7 +72,12 @@ impl Default for FrontEndConfig {
         };
         Self {
             klt,
-            stereo_klt: klt,
+            // Between the cameras the backward check rejects most of what fails (slanted
+            // surfaces deform the window), and a second try rarely helps.
+            stereo_klt: KltConfig {
+                retry_plain: false,
+                ..klt
+            },
             stereo_refine_klt: KltConfig {
                 max_level: 1,
                 ..klt

@@ -45,17 +45,23 @@ pub struct KltConfig {
     /// its starting point, pixels. `None` turns the check off.
     pub forward_backward: Option<f32>,
     /// Compensate a change of brightness and contrast between the two windows at the finest
-    /// level (zero-mean, variance-normalised residual).
+    /// level (zero-mean, variance-normalised residual), when their statistics show one (gain
+    /// off by ≥ 5 % or means by ≥ 5 gray levels).
     pub photometric: bool,
     /// On the coarse levels, down-weight outlying residuals (Tukey's biweight at 4.685 × the RMS
     /// residual, at least 20 gray levels), so occlusions and image borders do not drag the
     /// window. The finest level is plain least squares, for accuracy.
     pub robust: bool,
+    /// With `robust` and the forward–backward check: a track the check rejects is tried once
+    /// more with plain least squares on the coarse levels (border content kept, as OpenCV), and
+    /// kept if it passes the check. Costs two more tracks per rejected point.
+    pub retry_plain: bool,
 }
 
 impl Default for KltConfig {
     /// A 21 × 21 window over levels 0–3, 30 iterations to 0.01 px, OpenCV's eigenvalue
-    /// threshold, a 1 px forward–backward check, photometric compensation and robust weights.
+    /// threshold, a 1 px forward–backward check with the plain retry, photometric compensation
+    /// and robust weights.
     fn default() -> Self {
         Self {
             window: 21,
@@ -66,6 +72,7 @@ impl Default for KltConfig {
             forward_backward: Some(1.0),
             photometric: true,
             robust: true,
+            retry_plain: true,
         }
     }
 }
@@ -434,26 +441,60 @@ impl KltTracker {
                 }
                 _ => (IDENTITY, IDENTITY),
             };
-            let mut t = self.track_point(prev, next, p, (pred.x, pred.y), fwd);
-            if t.is_tracked()
-                && let Some(threshold) = self.config.forward_backward
+            let first = if self.config.robust {
+                Coarse::Robust
+            } else {
+                Coarse::Plain
+            };
+            let mut t = self.checked_track(prev, next, p, &pred, (fwd, bwd), first);
+            // A track that fails the backward check is tried once more with plain least squares
+            // on the coarse levels (no Tukey weights, border content kept, as OpenCV tracks):
+            // near the image border and under zoom the robust coarse levels occasionally settle
+            // a few pixels off where the plain ones do not. The retry is kept only if it passes
+            // the backward check itself.
+            if self.config.retry_plain
+                && t.status == TrackStatus::ForwardBackward
+                && first == Coarse::Robust
             {
-                // Undo the prediction: the backward search starts at p + A⁻¹ (q − guess), so with
-                // no prediction it starts where the forward one ended (zero motion).
-                let (ex, ey) = (t.x - pred.x, t.y - pred.y);
-                let back_guess = (
-                    p.0 + bwd[0] * ex + bwd[1] * ey,
-                    p.1 + bwd[2] * ex + bwd[3] * ey,
-                );
-                let back = self.track_point(next, prev, (t.x, t.y), back_guess, bwd);
-                let err = (back.x - p.0).hypot(back.y - p.1);
-                if !back.is_tracked() || err.is_nan() || err > threshold {
-                    t.status = TrackStatus::ForwardBackward;
+                let retry = self.checked_track(prev, next, p, &pred, (fwd, bwd), Coarse::Plain);
+                if retry.is_tracked() {
+                    t = retry;
                 }
             }
             out.push(t);
         }
         Ok(())
+    }
+
+    /// The forward track of `p` from its prediction and, when configured, the backward check:
+    /// the track back from the result into the previous image, started at
+    /// `p + A⁻¹ (q − guess)` (so with no prediction where the forward one ended), must end
+    /// within the threshold of `p`, else the status is [`TrackStatus::ForwardBackward`].
+    fn checked_track(
+        &mut self,
+        prev: &FlowPyramid,
+        next: &FlowPyramid,
+        p: (f32, f32),
+        pred: &Prediction,
+        (fwd, bwd): ([f32; 4], [f32; 4]),
+        coarse: Coarse,
+    ) -> Track {
+        let mut t = self.track_point(prev, next, p, (pred.x, pred.y), fwd, coarse);
+        if t.is_tracked()
+            && let Some(threshold) = self.config.forward_backward
+        {
+            let (ex, ey) = (t.x - pred.x, t.y - pred.y);
+            let back_guess = (
+                p.0 + bwd[0] * ex + bwd[1] * ey,
+                p.1 + bwd[2] * ex + bwd[3] * ey,
+            );
+            let back = self.track_point(next, prev, (t.x, t.y), back_guess, bwd, coarse);
+            let err = (back.x - p.0).hypot(back.y - p.1);
+            if !back.is_tracked() || err.is_nan() || err > threshold {
+                t.status = TrackStatus::ForwardBackward;
+            }
+        }
+        t
     }
 
     /// One point, one direction.
@@ -464,6 +505,7 @@ impl KltTracker {
         p: (f32, f32),
         guess: (f32, f32),
         affine: [f32; 4],
+        coarse: Coarse,
     ) -> Track {
         let fail = |status| Track {
             x: guess.0,
@@ -547,7 +589,7 @@ impl KltTracker {
                     target,
                     (q.0 - half, q.1 - half),
                     self.config.window,
-                );
+                ) && (level == 0 || coarse == Coarse::Robust);
                 let photometric = self.config.photometric && level == 0;
                 let step = if scale.is_finite() || crosses {
                     // Coarse level after its first iteration (Tukey-weighted), or a target
@@ -562,7 +604,11 @@ impl KltTracker {
                                 return fail(TrackStatus::LowTexture);
                             }
                             let g = (s_ii / sw - mi * mi).max(0.0).sqrt() / var_j.sqrt();
-                            (-mi + g * mj, -g)
+                            if photometric_change(g, mi - mj) {
+                                (-mi + g * mj, -g)
+                            } else {
+                                (0.0, -1.0)
+                            }
                         } else {
                             (0.0, -1.0)
                         };
@@ -586,7 +632,11 @@ impl KltTracker {
                             return fail(TrackStatus::LowTexture);
                         }
                         let g = sigma_i / var_j.sqrt();
-                        (-mean_i + g * mean_j, -g)
+                        if photometric_change(g, mean_i - mean_j) {
+                            (-mean_i + g * mean_j, -g)
+                        } else {
+                            (0.0, -1.0)
+                        }
                     } else {
                         (0.0, -1.0)
                     };
@@ -606,7 +656,7 @@ impl KltTracker {
                         rms: (rr.max(0.0) / n_in).sqrt(),
                     }
                 };
-                if self.config.robust && level > 0 {
+                if coarse == Coarse::Robust && level > 0 {
                     scale = (ROBUST_SCALE * step.rms).max(MIN_ROBUST_SCALE);
                 }
                 let det = step.a11 * step.a22 - step.a12 * step.a12;
@@ -865,6 +915,29 @@ fn blend([w00, w01, w10, w11]: [f32; 4], t: &[f32], b: &[f32], out: &mut [f32]) 
     for c in 0..n {
         out[c] = w00 * t0[c] + w01 * t1[c] + w10 * b0[c] + w11 * b1[c];
     }
+}
+
+/// How the coarse levels (all but the finest) are solved.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Coarse {
+    /// Tukey-weighted residuals, target pixels on border content masked out.
+    Robust,
+    /// Plain least squares over the whole window, border content included (OpenCV's way).
+    Plain,
+}
+
+/// Smallest gain change `|g − 1|` and mean difference (gray levels) between the two windows
+/// for which the finest level compensates brightness and contrast. Below both, the windows show
+/// no photometric change worth modelling: estimating a gain from windows that differ by their
+/// deformation (zoom, shear) only adds noise, and the plain residual `I − J` is used.
+const PHOTOMETRIC_MIN_GAIN_CHANGE: f32 = 0.05;
+const PHOTOMETRIC_MIN_BIAS_CHANGE: f32 = 5.0;
+
+/// Whether the window statistics (gain `g = σ_I / σ_J`, mean difference `μ_I − μ_J`) show a
+/// brightness or contrast change to compensate.
+fn photometric_change(gain: f32, mean_difference: f32) -> bool {
+    (gain - 1.0).abs() >= PHOTOMETRIC_MIN_GAIN_CHANGE
+        || mean_difference.abs() >= PHOTOMETRIC_MIN_BIAS_CHANGE
 }
 
 /// Convergence tolerance of the coarse levels, pixels of the level (an error of this size is

@@ -1,7 +1,8 @@
 //! KLT against ground truth and against OpenCV's `calcOpticalFlowPyrLK` on real EuRoC frames
 //! warped by known shifts, rotations, affine maps and homographies (some with a brightness and
-//! contrast change). The fixtures in `tests/data/klt/` were written by
-//! `tools/gen_klt_fixtures.py` with opencv-python: a 640 × 400 crop of a EuRoC frame, the same
+//! contrast change). The fixtures in `tests/data/klt/` (a cam0 frame) and `tests/data/klt_cam1/`
+//! (the cam1 frame of the same instant, a hold-out made after the tracker's rules were set) were
+//! written by `tools/gen_klt_fixtures.py` with opencv-python: a 640 × 400 crop of the frame, the same
 //! crop of the warped frame (new content enters at the borders), the exact image of every corner
 //! under the warp, the gyro's prediction (the rotational part of the warp: its position and
 //! local Jacobian) and OpenCV's tracks (21 × 21 window, levels 0–3) without and with that
@@ -34,8 +35,8 @@ struct Row {
     cv_guess_ok: bool,
 }
 
-fn read_case(name: &str) -> Vec<Row> {
-    let path = data().join(format!("klt/{name}.csv"));
+fn read_case(set: &str, name: &str) -> Vec<Row> {
+    let path = data().join(format!("{set}/{name}.csv"));
     let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     let mut lines = text.lines();
     assert_eq!(
@@ -113,9 +114,14 @@ const CASES: [&str; 9] = [
     "rotate_brightness",
 ];
 
-/// Our scores and OpenCV's (no guess, guess) on every case, with the printed table.
-fn run_cases() -> Vec<(&'static str, Score, Score, Score)> {
-    let prev = gray(&data().join("klt/prev.png"));
+/// The fixture sets: `klt` (a crop of a cam0 frame, on which the tracker's rules were
+/// developed) and `klt_cam1` (the right camera's image of the same instant, generated after
+/// them, as a hold-out).
+const SETS: [&str; 2] = ["klt", "klt_cam1"];
+
+/// Our scores and OpenCV's (no guess, guess) on every case of a set, with the printed table.
+fn run_cases(set: &str) -> Vec<(&'static str, Score, Score, Score)> {
+    let prev = gray(&data().join(format!("{set}/prev.png")));
     let (w, h) = prev.dimensions();
     let config = KltConfig::default();
     let mut tracker = KltTracker::new(config).expect("tracker");
@@ -125,9 +131,9 @@ fn run_cases() -> Vec<(&'static str, Score, Score, Score)> {
     let mut out: Vec<Track> = Vec::new();
     let mut results = Vec::new();
     for case in CASES {
-        let rows = read_case(case);
+        let rows = read_case(set, case);
         assert!(rows.len() >= 200, "{case}: {} corners", rows.len());
-        p1.build(&gray(&data().join(format!("klt/{case}.png"))))
+        p1.build(&gray(&data().join(format!("{set}/{case}.png"))))
             .expect("build");
         let points: Vec<(f32, f32)> = rows.iter().map(|r| r.p).collect();
         let predictions: Vec<Prediction> = rows.iter().map(|r| r.prediction).collect();
@@ -158,7 +164,7 @@ fn run_cases() -> Vec<(&'static str, Score, Score, Score)> {
             hf,
         );
         println!(
-            "{case:18} ours {:3} correct {:3} wrong median {:.4} px | OpenCV {:3} {:3} {:.4} | \
+            "{set:8} {case:18} ours {:3} correct {:3} wrong median {:.4} px | OpenCV {:3} {:3} {:.4} | \
              OpenCV with guess {:3} {:3} {:.4}",
             ours.correct,
             ours.wrong,
@@ -175,51 +181,25 @@ fn run_cases() -> Vec<(&'static str, Score, Score, Score)> {
     results
 }
 
-/// Where our tracker falls short of "at least as good on every case": a few correct tracks
-/// fewer on the affine case, which a translational window handles worst without a prediction
-/// (the forward–backward check and the border rule reject some correct but borderline tracks).
-/// Bounds on that shortfall, so that a regression fails; the strict criterion is
-/// [`klt_is_at_least_as_good_as_opencv_on_every_warp`].
-const CORRECT_SHORTFALL: usize = 5;
-const MEDIAN_SHORTFALL: f64 = 2e-3;
-
+/// Issue 6's criterion as written, on both sets: on every case at least as many correct tracks
+/// as OpenCV (with and without the predicted position as its initial flow), no more wrong
+/// points reported as tracked, and a median error no worse (up to `MEDIAN_TIE`).
 #[test]
-fn klt_beats_opencv_on_wrong_tracks_and_is_within_bounds_elsewhere() {
-    let mut failures = Vec::new();
-    for (case, ours, cv, cvg) in run_cases() {
-        for (name, peer) in [("OpenCV", cv), ("OpenCV with guess", cvg)] {
-            let msg = format!("{case}: ours {ours:?}, {name} {peer:?}");
-            if ours.correct + CORRECT_SHORTFALL < peer.correct {
-                failures.push(format!("fewer correct tracks: {msg}"));
-            }
-            if ours.wrong > peer.wrong {
-                failures.push(format!("more wrong tracks: {msg}"));
-            }
-            if ours.median > peer.median + MEDIAN_SHORTFALL {
-                failures.push(format!("larger median error: {msg}"));
-            }
-        }
-    }
-    assert!(failures.is_empty(), "{}", failures.join("\n"));
-}
-
-/// Issue 6's criterion as written. Known to fail on `affine` only (245 vs 249 correct tracks):
-/// see `docs/msckf-frontend.md`.
-#[test]
-#[ignore = "known gap on the affine case, see docs/msckf-frontend.md"]
 fn klt_is_at_least_as_good_as_opencv_on_every_warp() {
     let mut failures = Vec::new();
-    for (case, ours, cv, cvg) in run_cases() {
-        for (name, peer) in [("OpenCV", cv), ("OpenCV with guess", cvg)] {
-            let msg = format!("{case}: ours {ours:?}, {name} {peer:?}");
-            if ours.correct < peer.correct {
-                failures.push(format!("fewer correct tracks: {msg}"));
-            }
-            if ours.wrong > peer.wrong {
-                failures.push(format!("more wrong tracks: {msg}"));
-            }
-            if ours.median > peer.median + MEDIAN_TIE {
-                failures.push(format!("larger median error: {msg}"));
+    for set in SETS {
+        for (case, ours, cv, cvg) in run_cases(set) {
+            for (name, peer) in [("OpenCV", cv), ("OpenCV with guess", cvg)] {
+                let msg = format!("{set}/{case}: ours {ours:?}, {name} {peer:?}");
+                if ours.correct < peer.correct {
+                    failures.push(format!("fewer correct tracks: {msg}"));
+                }
+                if ours.wrong > peer.wrong {
+                    failures.push(format!("more wrong tracks: {msg}"));
+                }
+                if ours.median > peer.median + MEDIAN_TIE {
+                    failures.push(format!("larger median error: {msg}"));
+                }
             }
         }
     }

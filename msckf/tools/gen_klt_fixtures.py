@@ -3,7 +3,13 @@
 
 Run once from the repository root (needs opencv-python-headless and numpy):
 
-    /work/venv-cv/bin/python msckf/tools/gen_klt_fixtures.py
+    python3 msckf/tools/gen_klt_fixtures.py
+    python3 msckf/tools/gen_klt_fixtures.py \
+        --base msckf/tests/data/euroc/cam1/1403715273262142976.png --out msckf/tests/data/klt_cam1
+
+The second set (the right camera's image of the same instant, a second, independent scene for
+the tracker) checks that what was tuned on the first generalises. `--flip 0|1|-1` mirrors the
+source frame (vertically, horizontally, both) for further hold-out sets.
 
 The previous image is the central 640x400 crop of a real EuRoC frame (`klt/prev.png`). The next
 image of each case is the same crop of the whole frame warped by a known transform (shifts,
@@ -24,6 +30,7 @@ and maxLevel 3 (levels 0-3), its default termination criteria (30 iterations, 0.
 default minEigThreshold, starting from the corner itself (no initial guess); `cvg` is the same
 started from `guess` (OPTFLOW_USE_INITIAL_FLOW).
 """
+import argparse
 import math
 import pathlib
 
@@ -74,10 +81,17 @@ def cases(size):
 
 
 def main():
-    out = DATA / "klt"
-    out.mkdir(exist_ok=True)
-    full = cv2.imread(str(BASE), cv2.IMREAD_UNCHANGED)
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--base", type=pathlib.Path, default=BASE, help="source 752x480 frame")
+    ap.add_argument("--out", type=pathlib.Path, default=DATA / "klt", help="output folder")
+    ap.add_argument("--flip", type=int, choices=[0, 1, -1], help="mirror the source (cv2.flip)")
+    args = ap.parse_args()
+    out = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    full = cv2.imread(str(args.base), cv2.IMREAD_UNCHANGED)
     assert full is not None and full.dtype == np.uint8 and full.ndim == 2
+    if args.flip is not None:
+        full = np.ascontiguousarray(cv2.flip(full, args.flip))
     ox, oy, w, h = CROP
     prev = np.ascontiguousarray(full[oy : oy + h, ox : ox + w])
     cv2.imwrite(str(out / "prev.png"), prev, [cv2.IMWRITE_PNG_COMPRESSION, 9])
