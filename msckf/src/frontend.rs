@@ -61,7 +61,7 @@ impl Default for FrontEndConfig {
     /// cost the full 30) for the temporal and new-stereo tracks;
     /// the plain retry of a rejected track for the temporal tracks only;
     /// levels 0–1 and no backward check for the seeded stereo track (its seed is within a
-    /// pixel or two, and the epipolar check and RANSAC follow); at most 30 new corners per
+    /// pixel or two, and the epipolar check and RANSAC follow); at most 60 new corners per
     /// frame; FAST
     /// threshold 10 (msckf_vio's); a 1 px RANSAC threshold; the other stages' defaults.
     fn default() -> Self {
