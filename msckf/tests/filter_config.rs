@@ -96,16 +96,7 @@ fn online_extrinsic_calibration_learns_the_rotation_and_stays_consistent() {
         (e.translation.vector.norm(), e.rotation.angle())
     };
     let (t0, r0) = err(&cfg.t_body_cam0);
-    let mut f = Filter::new(cfg).expect("config");
-    f.initialize(sim.start_time, sim.initial_state)
-        .expect("init");
-    let mut imu = sim.imu.iter().peekable();
-    for fr in &sim.frames {
-        while let Some(s) = imu.next_if(|s| s.timestamp <= fr.timestamp) {
-            f.process_imu(s).expect("valid");
-        }
-        f.process_frame(fr).expect("valid");
-    }
+    let f = common::drive(&sim, cfg, sim.initial_state, |_, _| {});
     let (t1, r1) = err(&f.body_cam0());
     let p = f.covariance();
     let sd_t = (p[(18, 18)] + p[(19, 19)] + p[(20, 20)]).sqrt();

@@ -9,7 +9,6 @@
 mod common;
 
 use common::{config_for, run_filter};
-use msckf::filter::chi2::chi2_quantile;
 use msckf::sim::{SimConfig, Simulation};
 
 const RUNS: usize = 20;
@@ -38,29 +37,12 @@ struct Averages {
 /// Runs all seeds (two threads) with OC on and off; returns the time-averaged ANEES.
 fn run_all(compare: bool) -> (Averages, Option<Averages>) {
     let seeds: Vec<u64> = (0..RUNS as u64).map(|k| 1000 + k).collect();
-    let results: Vec<_> = std::thread::scope(|s| {
-        let handles: Vec<_> = seeds
-            .chunks(RUNS / 2)
-            .map(|chunk| {
-                s.spawn(move || {
-                    chunk
-                        .iter()
-                        .map(|&seed| {
-                            let sc = sim_config(seed);
-                            let sim = Simulation::run(&sc).expect("valid simulation");
-                            let on = run_filter(&sim, config_for(&sim, &sc, true), seed);
-                            let off = compare
-                                .then(|| run_filter(&sim, config_for(&sim, &sc, false), seed));
-                            (on, off)
-                        })
-                        .collect::<Vec<_>>()
-                })
-            })
-            .collect();
-        handles
-            .into_iter()
-            .flat_map(|h| h.join().expect("run thread"))
-            .collect()
+    let results = common::on_two_threads(&seeds, |seed| {
+        let sc = sim_config(seed);
+        let sim = Simulation::run(&sc).expect("valid simulation");
+        let on = run_filter(&sim, config_for(&sim, &sc, true), seed);
+        let off = compare.then(|| run_filter(&sim, config_for(&sim, &sc, false), seed));
+        (on, off)
     });
     let avg = |pick: &dyn Fn(&Pair) -> &common::RunResult,
                field: &dyn Fn(&common::RunResult) -> &Vec<f64>| {
@@ -90,10 +72,7 @@ fn run_all(compare: bool) -> (Averages, Option<Averages>) {
 fn averaged_nees_of_position_and_orientation_inside_chi2_bounds_with_oc() {
     let compare = std::env::var("MSCKF_COMPARE_OC").is_ok_and(|v| v == "1");
     let (on, off) = run_all(compare);
-    let lo3 = chi2_quantile(0.025, 3 * RUNS) / RUNS as f64;
-    let hi3 = chi2_quantile(0.975, 3 * RUNS) / RUNS as f64;
-    let lo1 = chi2_quantile(0.025, RUNS) / RUNS as f64;
-    let hi1 = chi2_quantile(0.975, RUNS) / RUNS as f64;
+    let ((lo3, hi3), (lo1, hi1)) = common::anees_bounds(RUNS);
     eprintln!(
         "OC on : ANEES position {:.3} orientation {:.3} yaw {:.3} (gated {:.1} %)",
         on.position,

@@ -15,7 +15,6 @@ mod common;
 
 use common::{RunResult, config_for, run_filter};
 use msckf::filter::FilterConfig;
-use msckf::filter::chi2::chi2_quantile;
 use msckf::sim::{SimConfig, Simulation};
 
 const RUNS: usize = 20;
@@ -60,28 +59,12 @@ fn run_all() -> Vec<(RunResult, RunResult)> {
         .and_then(|v| v.parse().ok())
         .unwrap_or(FIRST_SEED);
     let seeds: Vec<u64> = (0..RUNS as u64).map(|k| first + k).collect();
-    std::thread::scope(|s| {
-        let handles: Vec<_> = seeds
-            .chunks(RUNS / 2)
-            .map(|chunk| {
-                s.spawn(move || {
-                    chunk
-                        .iter()
-                        .map(|&seed| {
-                            let sc = sim_config(seed);
-                            let sim = Simulation::run(&sc).expect("valid simulation");
-                            let on = run_filter(&sim, filter_config(&sim, &sc, true), seed);
-                            let off = run_filter(&sim, filter_config(&sim, &sc, false), seed);
-                            (on, off)
-                        })
-                        .collect::<Vec<_>>()
-                })
-            })
-            .collect();
-        handles
-            .into_iter()
-            .flat_map(|h| h.join().expect("run thread"))
-            .collect()
+    common::on_two_threads(&seeds, |seed| {
+        let sc = sim_config(seed);
+        let sim = Simulation::run(&sc).expect("valid simulation");
+        let on = run_filter(&sim, filter_config(&sim, &sc, true), seed);
+        let off = run_filter(&sim, filter_config(&sim, &sc, false), seed);
+        (on, off)
     })
 }
 
@@ -143,10 +126,7 @@ fn plain_ekf_is_overconfident_in_yaw_where_the_oc_ekf_is_consistent() {
     let results = run_all();
     let on = summarize(results.iter().map(|r| &r.0));
     let off = summarize(results.iter().map(|r| &r.1));
-    let lo3 = chi2_quantile(0.025, 3 * RUNS) / RUNS as f64;
-    let hi3 = chi2_quantile(0.975, 3 * RUNS) / RUNS as f64;
-    let lo1 = chi2_quantile(0.025, RUNS) / RUNS as f64;
-    let hi1 = chi2_quantile(0.975, RUNS) / RUNS as f64;
+    let ((lo3, hi3), (lo1, hi1)) = common::anees_bounds(RUNS);
     // Truth-free: the plain EKF's final yaw σ over the OC-EKF's, run by run.
     let sigma_ratio: Vec<f64> = off
         .sigma_end

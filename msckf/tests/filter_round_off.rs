@@ -10,7 +10,7 @@
 mod common;
 
 use common::{config_for, perturbed_initial};
-use msckf::filter::{Filter, FilterConfig};
+use msckf::filter::FilterConfig;
 use msckf::sim::{SimConfig, Simulation};
 use nalgebra::{UnitQuaternion, Vector3};
 
@@ -20,60 +20,35 @@ fn final_estimate(
     seed: u64,
 ) -> (Vector3<f64>, UnitQuaternion<f64>, f64) {
     let init = perturbed_initial(sim, &cfg, seed);
-    let mut f = Filter::new(cfg).expect("valid configuration");
-    f.initialize(sim.start_time, init)
-        .expect("finite initial state");
-    let mut imu = sim.imu.iter().peekable();
-    for fr in &sim.frames {
-        while let Some(s) = imu.next_if(|s| s.timestamp <= fr.timestamp) {
-            f.process_imu(s).expect("simulated IMU is valid");
-        }
-        f.process_frame(fr).expect("simulated frame is valid");
-    }
+    let f = common::drive(sim, cfg, init, |_, _| {});
     (f.position(), f.orientation(), f.imu_covariance()[(2, 2)])
 }
 
 #[test]
 fn one_ulp_of_observation_noise_changes_nothing_beyond_round_off() {
     let seeds = [7011u64, 8008, 8018, 8019];
-    let results: Vec<(f64, f64, f64)> = std::thread::scope(|s| {
-        let handles: Vec<_> = seeds
-            .chunks(seeds.len() / 2)
-            .map(|chunk| {
-                s.spawn(move || {
-                    chunk
-                        .iter()
-                        .map(|&seed| {
-                            let sc = SimConfig {
-                                seed,
-                                duration: 60.0,
-                                camera_rate: 10.0,
-                                max_features_per_frame: 50,
-                                landmarks: 500,
-                                ..SimConfig::default()
-                            };
-                            let sim = Simulation::run(&sc).expect("valid simulation");
-                            let mut cfg = config_for(&sim, &sc, true);
-                            cfg.initial_std.yaw = 0.1;
-                            cfg.initial_std.velocity = 0.075;
-                            let mut nudged = cfg.clone();
-                            nudged.observation_sigma *= 1.0 + 1e-15;
-                            let (p0, q0, v0) = final_estimate(&sim, cfg, seed);
-                            let (p1, q1, v1) = final_estimate(&sim, nudged, seed);
-                            (
-                                (p1 - p0).norm(),
-                                q0.angle_to(&q1),
-                                (v1.sqrt() - v0.sqrt()).abs() / v0.sqrt(),
-                            )
-                        })
-                        .collect::<Vec<_>>()
-                })
-            })
-            .collect();
-        handles
-            .into_iter()
-            .flat_map(|h| h.join().expect("run thread"))
-            .collect()
+    let results = common::on_two_threads(&seeds, |seed| {
+        let sc = SimConfig {
+            seed,
+            duration: 60.0,
+            camera_rate: 10.0,
+            max_features_per_frame: 50,
+            landmarks: 500,
+            ..SimConfig::default()
+        };
+        let sim = Simulation::run(&sc).expect("valid simulation");
+        let mut cfg = config_for(&sim, &sc, true);
+        cfg.initial_std.yaw = 0.1;
+        cfg.initial_std.velocity = 0.075;
+        let mut nudged = cfg.clone();
+        nudged.observation_sigma *= 1.0 + 1e-15;
+        let (p0, q0, v0) = final_estimate(&sim, cfg, seed);
+        let (p1, q1, v1) = final_estimate(&sim, nudged, seed);
+        (
+            (p1 - p0).norm(),
+            q0.angle_to(&q1),
+            (v1.sqrt() - v0.sqrt()).abs() / v0.sqrt(),
+        )
     });
     for (seed, (dp, dq, dsigma)) in seeds.iter().zip(&results) {
         eprintln!(

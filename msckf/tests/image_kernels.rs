@@ -165,6 +165,23 @@ fn an_isolated_bright_pixel_is_a_corner_with_score_of_its_contrast() {
     );
 }
 
+/// A seeded random image (xorshift); with `levels > 1` quantised to few gray levels, which
+/// creates plateaus and ties.
+fn random_image(w: u32, h: u32, seed: u64, levels: u32) -> GrayImage {
+    let mut state = seed | 1;
+    GrayImage::from_fn(w, h, |_, _| {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        let v = (state >> 32) as u8;
+        Luma([if levels == 1 {
+            v
+        } else {
+            v / (64 * levels as u8) * 64
+        }])
+    })
+}
+
 proptest! {
     #![proptest_config(ProptestConfig { cases: 64, ..ProptestConfig::default() })]
 
@@ -174,13 +191,7 @@ proptest! {
     fn fast_invariants_hold_on_random_images(
         w in 1u32..40, h in 1u32..40, seed in any::<u64>(), threshold in any::<u8>(), levels in 1u32..4
     ) {
-        let mut state = seed | 1;
-        let img = GrayImage::from_fn(w, h, |_, _| {
-            state ^= state << 13; state ^= state >> 7; state ^= state << 17;
-            // Quantise to few levels now and then to create plateaus and ties.
-            let v = (state >> 32) as u8;
-            Luma([if levels == 1 { v } else { v / (64 * levels as u8) * 64 }])
-        });
+        let img = random_image(w, h, seed, levels);
         let mut fast = FastDetector::new(w, h).unwrap();
         let raw: Vec<_> = fast.detect(&img, &FastConfig { threshold, nonmax_suppression: false }).unwrap().to_vec();
         let scores = fast.scores().to_vec();
@@ -254,12 +265,7 @@ proptest! {
     fn fast_equals_the_literal_definition(
         w in 7u32..90, h in 7u32..24, seed in any::<u64>(), threshold in 0u8..60, levels in 1u32..4
     ) {
-        let mut state = seed | 1;
-        let img = GrayImage::from_fn(w, h, |_, _| {
-            state ^= state << 13; state ^= state >> 7; state ^= state << 17;
-            let v = (state >> 32) as u8;
-            Luma([if levels == 1 { v } else { v / (64 * levels as u8) * 64 }])
-        });
+        let img = random_image(w, h, seed, levels);
         let mut fast = FastDetector::new(w, h).unwrap();
         let got: Vec<_> = fast
             .detect(&img, &FastConfig { threshold, nonmax_suppression: false })

@@ -1778,6 +1778,56 @@ mod tests {
         ((*seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
     }
 
+    /// Loads the normal equations of the whitened `H` (`rows × n`, zero on the IMU columns) and
+    /// `r` into the filter, applies its update, and returns the textbook EKF update
+    /// `K = P Hᵀ (H P Hᵀ + I)⁻¹`, `P⁺ = (I − K H) P` with the filter's differences from it:
+    /// `(δx, P⁺, max |Δ P⁺|, max |Δ δx|)`.
+    fn update_against_textbook(
+        f: &mut Filter,
+        p: &DMatrix<f64>,
+        h: &DMatrix<f64>,
+        r: &DVector<f64>,
+    ) -> (DVector<f64>, DMatrix<f64>, f64, f64) {
+        let n = f.dim;
+        let mc = n - IMU_DIM;
+        let hc = h.columns(IMU_DIM, mc).into_owned();
+        let a = hc.transpose() * &hc;
+        let b = hc.transpose() * r;
+        f.ws.a.view_mut((0, 0), (mc, mc)).copy_from(&a);
+        f.ws.b[..mc].copy_from_slice(b.as_slice());
+        f.apply_update(mc, IMU_DIM).expect("finite update");
+        let rows = h.nrows();
+        let s = h * p * h.transpose() + DMatrix::identity(rows, rows);
+        let k = p * h.transpose() * s.try_inverse().expect("S invertible");
+        let dx = &k * r;
+        let p_ref = (DMatrix::identity(n, n) - &k * h) * p;
+        let got = f.cov.view((0, 0), (n, n)).into_owned();
+        let err_p = (&got - &p_ref).abs().max();
+        let err_x = (DVector::from_column_slice(&f.ws.dx[..n]) - &dx)
+            .abs()
+            .max();
+        (dx, p_ref, err_p, err_x)
+    }
+
+    /// A filter with `clones` clones and a random symmetric positive definite covariance,
+    /// which it also returns.
+    fn filter_with_random_covariance(
+        cfg: FilterConfig,
+        clones: usize,
+        seed: &mut u64,
+    ) -> (Filter, DMatrix<f64>) {
+        let mut f = Filter::new(cfg).expect("config");
+        f.initialize(0.0, ImuState::default()).expect("init");
+        for _ in 0..clones {
+            f.augment();
+        }
+        let n = f.dim;
+        let l = DMatrix::from_fn(n, n, |_, _| lcg(seed));
+        let p = &l * l.transpose() * 0.01 + DMatrix::identity(n, n) * 1e-3;
+        f.cov.view_mut((0, 0), (n, n)).copy_from(&p);
+        (f, p)
+    }
+
     /// The per-feature projection and χ² statistic (block-sparse `H P Hᵀ`, Householder on both
     /// sides) equal the dense formula `γ = r_pᵀ (A_fᵀ H P Hᵀ A_f + I)⁻¹ r_p` with `A_f` an
     /// orthonormal basis of the left nullspace of `H_f` (from an SVD), and the accumulated
@@ -1791,16 +1841,9 @@ mod tests {
                 estimate_extrinsics,
                 ..FilterConfig::default()
             };
-            let mut f = Filter::new(cfg).expect("config");
-            f.initialize(0.0, ImuState::default()).expect("init");
-            for _ in 0..7 {
-                f.augment();
-            }
-            let n = f.dim;
             let mut seed = 11u64;
-            let l = DMatrix::from_fn(n, n, |_, _| lcg(&mut seed));
-            let p = &l * l.transpose() * 0.01 + DMatrix::identity(n, n) * 1e-3;
-            f.cov.view_mut((0, 0), (n, n)).copy_from(&p);
+            let (mut f, p) = filter_with_random_covariance(cfg, 7, &mut seed);
+            let n = f.dim;
             // Observations in clones 0, 2, 3, 5, 6.
             let seen = [0usize, 2, 3, 5, 6];
             let m = seen.len();
@@ -1899,17 +1942,10 @@ mod tests {
         };
         let mut worst = 0.0f64;
         for trial in 0..40u64 {
-            let mut f = Filter::new(cfg.clone()).expect("config");
-            f.initialize(0.0, ImuState::default()).expect("init");
-            for _ in 0..7 {
-                f.augment();
-            }
+            let mut seed = 1000 + trial;
+            let (mut f, p) = filter_with_random_covariance(cfg.clone(), 7, &mut seed);
             let n = f.dim;
             let mc = n - IMU_DIM;
-            let mut seed = 1000 + trial;
-            let l = DMatrix::from_fn(n, n, |_, _| lcg(&mut seed));
-            let p = &l * l.transpose() * 0.01 + DMatrix::identity(n, n) * 1e-3;
-            f.cov.view_mut((0, 0), (n, n)).copy_from(&p);
             let rank = 21;
             let rows = 60;
             // Columns of very different scales, as angles and positions have.
@@ -1921,21 +1957,8 @@ mod tests {
             let mut h = DMatrix::zeros(rows, n);
             h.columns_mut(IMU_DIM, mc).copy_from(&hc);
             let r = DVector::from_fn(rows, |_, _| lcg(&mut seed));
-            let a = hc.transpose() * &hc;
-            let bb = hc.transpose() * &r;
-            f.ws.a.view_mut((0, 0), (mc, mc)).copy_from(&a);
-            f.ws.b[..mc].copy_from_slice(bb.as_slice());
-            f.apply_update(mc, IMU_DIM).expect("finite update");
-            let s = &h * &p * h.transpose() + DMatrix::identity(rows, rows);
-            let k = &p * h.transpose() * s.try_inverse().expect("S invertible");
-            let dx = &k * &r;
-            let p_ref = (DMatrix::identity(n, n) - &k * &h) * &p;
-            let got = f.cov.view((0, 0), (n, n)).into_owned();
-            let err_p = (&got - &p_ref).abs().max() / p_ref.abs().max();
-            let err_x = (DVector::from_column_slice(&f.ws.dx[..n]) - &dx)
-                .abs()
-                .max()
-                / dx.abs().max();
+            let (dx, p_ref, err_p, err_x) = update_against_textbook(&mut f, &p, &h, &r);
+            let (err_p, err_x) = (err_p / p_ref.abs().max(), err_x / dx.abs().max());
             worst = worst.max(err_p).max(err_x);
         }
         assert!(worst < 1e-6, "worst relative error {worst:e}");
@@ -1950,17 +1973,10 @@ mod tests {
             max_clones: 6,
             ..FilterConfig::default()
         };
-        let mut f = Filter::new(cfg).expect("config");
-        f.initialize(0.0, ImuState::default()).expect("init");
-        for _ in 0..5 {
-            f.augment();
-        }
+        let mut seed = 7u64;
+        let (mut f, p) = filter_with_random_covariance(cfg, 5, &mut seed);
         let n = f.dim;
         let mc = n - IMU_DIM;
-        let mut seed = 7u64;
-        let l = DMatrix::from_fn(n, n, |_, _| lcg(&mut seed));
-        let p = &l * l.transpose() * 0.01 + DMatrix::identity(n, n) * 1e-3;
-        f.cov.view_mut((0, 0), (n, n)).copy_from(&p);
         let rows = 3 * mc;
         let mut h = DMatrix::zeros(rows, n);
         for r in 0..rows {
@@ -1970,21 +1986,7 @@ mod tests {
             }
         }
         let r = DVector::from_fn(rows, |_, _| lcg(&mut seed));
-        let hc = h.columns(IMU_DIM, mc).into_owned();
-        let a = hc.transpose() * &hc;
-        let b = hc.transpose() * &r;
-        f.ws.a.view_mut((0, 0), (mc, mc)).copy_from(&a);
-        f.ws.b[..mc].copy_from_slice(b.as_slice());
-        f.apply_update(mc, IMU_DIM).expect("finite update");
-        let s = &h * &p * h.transpose() + DMatrix::identity(rows, rows);
-        let k = &p * h.transpose() * s.try_inverse().expect("S invertible");
-        let dx = &k * &r;
-        let p_ref = (DMatrix::identity(n, n) - &k * &h) * &p;
-        let got = f.cov.view((0, 0), (n, n)).into_owned();
-        let err_p = (&got - &p_ref).abs().max();
-        let err_x = (DVector::from_column_slice(&f.ws.dx[..n]) - &dx)
-            .abs()
-            .max();
+        let (dx, p_ref, err_p, err_x) = update_against_textbook(&mut f, &p, &h, &r);
         assert!(err_p < 1e-10, "covariance differs by {err_p:e}");
         assert!(err_x < 1e-10, "correction differs by {err_x:e}");
         assert!(

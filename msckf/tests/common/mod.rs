@@ -1,7 +1,8 @@
 //! Shared helpers of the filter tests: run the filter on a simulation and collect errors.
 #![allow(dead_code)]
 
-use msckf::filter::{Filter, FilterConfig, ImuState, InitialStd};
+use msckf::filter::chi2::chi2_quantile;
+use msckf::filter::{Filter, FilterConfig, ImuState, InitialStd, UpdateReport};
 use msckf::sim::{Gaussian, SimConfig, Simulation};
 use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 
@@ -79,13 +80,58 @@ pub fn perturbed_initial(sim: &Simulation, cfg: &FilterConfig, seed: u64) -> Imu
     }
 }
 
-/// Runs the filter over the simulation.
-pub fn run_filter(sim: &Simulation, cfg: FilterConfig, seed: u64) -> RunResult {
-    let init = perturbed_initial(sim, &cfg, seed);
+/// `f(seed)` for every seed, on two threads, in the order of `seeds`.
+pub fn on_two_threads<T: Send>(seeds: &[u64], f: impl Fn(u64) -> T + Sync) -> Vec<T> {
+    let f = &f;
+    std::thread::scope(|s| {
+        let handles: Vec<_> = seeds
+            .chunks(seeds.len().div_ceil(2).max(1))
+            .map(|chunk| s.spawn(move || chunk.iter().map(|&seed| f(seed)).collect::<Vec<_>>()))
+            .collect();
+        handles
+            .into_iter()
+            .flat_map(|h| h.join().expect("run thread"))
+            .collect()
+    })
+}
+
+/// Two-sided 95 % bounds of the ANEES averaged over `runs` runs: `(lo, hi)` for 3 and for 1
+/// degree of freedom.
+pub fn anees_bounds(runs: usize) -> ((f64, f64), (f64, f64)) {
+    let b = |dof: usize| {
+        (
+            chi2_quantile(0.025, dof * runs) / runs as f64,
+            chi2_quantile(0.975, dof * runs) / runs as f64,
+        )
+    };
+    (b(3), b(1))
+}
+
+/// Runs the filter from `init` over the simulation's IMU samples and frames, calling
+/// `per_frame` after each frame; returns the filter.
+pub fn drive(
+    sim: &Simulation,
+    cfg: FilterConfig,
+    init: ImuState,
+    mut per_frame: impl FnMut(&Filter, &UpdateReport),
+) -> Filter {
     let mut f = Filter::new(cfg).expect("valid configuration");
     f.initialize(sim.start_time, init)
         .expect("finite initial state");
     let mut imu = sim.imu.iter().peekable();
+    for fr in &sim.frames {
+        while let Some(s) = imu.next_if(|s| s.timestamp <= fr.timestamp) {
+            f.process_imu(s).expect("simulated IMU is valid");
+        }
+        let r = f.process_frame(fr).expect("simulated frame is valid");
+        per_frame(&f, &r);
+    }
+    f
+}
+
+/// Runs the filter over the simulation from the initial state drawn for `seed`.
+pub fn run_filter(sim: &Simulation, cfg: FilterConfig, seed: u64) -> RunResult {
+    let init = perturbed_initial(sim, &cfg, seed);
     let mut out = RunResult {
         nees_position: Vec::new(),
         nees_orientation: Vec::new(),
@@ -96,11 +142,7 @@ pub fn run_filter(sim: &Simulation, cfg: FilterConfig, seed: u64) -> RunResult {
         used: 0,
         gated: 0,
     };
-    for fr in &sim.frames {
-        while let Some(s) = imu.next_if(|s| s.timestamp <= fr.timestamp) {
-            f.process_imu(s).expect("simulated IMU is valid");
-        }
-        let r = f.process_frame(fr).expect("simulated frame is valid");
+    drive(sim, cfg, init, |f, r| {
         out.used += r.features_used;
         out.gated += r.features_gated;
         let gt = sim.ground_truth_at(f.timestamp()).expect("inside the run");
@@ -115,6 +157,6 @@ pub fn run_filter(sim: &Simulation, cfg: FilterConfig, seed: u64) -> RunResult {
         out.yaw_variance.push(p[(2, 2)]);
         out.est.push(f.position());
         out.truth.push(gt.position);
-    }
+    });
     out
 }
