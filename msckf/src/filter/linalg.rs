@@ -72,8 +72,9 @@ pub(crate) fn gemm(
     gemm_structured(alpha, a, b, beta, c, dims, Structure::Dense);
 }
 
-/// [`gemm`] skipping the known zeros of a triangular operand. Four columns of `C` are updated
-/// per pass over a column of `A`, so each `A` element loaded serves four multiply-adds.
+/// [`gemm`] skipping the known zeros of a triangular operand. On long columns four columns of
+/// `C` are updated per pass over a column of `A`, so each `A` element loaded serves four
+/// multiply-adds.
 pub(crate) fn gemm_structured(
     alpha: f64,
     a: Mat<'_>,
@@ -109,7 +110,9 @@ pub(crate) fn gemm_structured(
             rows
         }
     };
-    let quads = cols / 4;
+    // Four columns per pass pay off on long columns (the update's n × mc products); on the
+    // propagation's 15-row blocks the single-column loop is faster.
+    let quads = if rows >= 32 { cols / 4 } else { 0 };
     for q in 0..quads {
         let j = 4 * q;
         let block = &mut c[j * ldc..];
