@@ -254,13 +254,13 @@ fn has_run4(m: u8) -> bool {
     r2 & r2.rotate_right(2) != 0
 }
 
-/// Whether a 16-bit cyclic mask holds a run of at least 9 set bits: bit `i` of `r_n` is set
-/// when bits `i − n + 1 … i` (cyclically) all are.
+/// Whether a 16-bit cyclic mask holds a run of at least 9 set bits.
 fn has_arc9(m: u16) -> bool {
     arc9_ends(m) != 0
 }
 
-/// The positions at which a cyclic run of at least 9 set bits of `m` ends.
+/// The positions at which a cyclic run of at least 9 set bits of `m` ends: bit `i` of `r_n` is
+/// set when bits `i − n + 1 … i` (cyclically) all are.
 fn arc9_ends(m: u16) -> u16 {
     let r2 = m & m.rotate_left(1);
     let r4 = r2 & r2.rotate_left(2);
@@ -274,9 +274,10 @@ const CHUNK: usize = 16;
 /// The full segment test of the pixels `start … start + 15` of `data` (row-major, circle
 /// offsets `offsets`) at threshold `t`: byte `j` of the result is 1 when pixel `start + j` is a
 /// corner, else 0. The circle masks are built in two 8-bit halves, 16 pixels per operation.
-/// A block whose circle leaves `data` gives no corners (the caller keeps blocks inside).
+/// A block whose circle leaves `data` gives no corners (the caller keeps blocks inside; this
+/// only guards the slicing).
 fn segment_test_block(data: &[u8], start: usize, offsets: &[isize; 16], t: u8) -> u128 {
-    let Some(c) = data[start..].first_chunk::<CHUNK>() else {
+    let Some(c) = data.get(start..).and_then(<[u8]>::first_chunk::<CHUNK>) else {
         return 0;
     };
     let hi: [u8; CHUNK] = std::array::from_fn(|j| c[j].saturating_add(t));
@@ -284,7 +285,10 @@ fn segment_test_block(data: &[u8], start: usize, offsets: &[isize; 16], t: u8) -
     // Masks of circle pixels 0–7 and 8–15, brighter and darker.
     let mut masks = [[0u8; CHUNK]; 4];
     for (k, &off) in offsets.iter().enumerate() {
-        let Some(e) = data[(start as isize + off) as usize..].first_chunk::<CHUNK>() else {
+        let Some(e) = data
+            .get((start as isize + off) as usize..)
+            .and_then(<[u8]>::first_chunk::<CHUNK>)
+        else {
             return 0;
         };
         let (half, bit) = (k / 8, 1u8 << (k % 8));
@@ -303,19 +307,23 @@ fn segment_test_block(data: &[u8], start: usize, offsets: &[isize; 16], t: u8) -
     u128::from_le_bytes(hits)
 }
 
-/// OpenCV's score of the 16 pixels `start … start + 15` (meaningful where they are corners),
+/// OpenCV's score of the 16 pixels `start … start + 15` (meaningful where they are corners; all
+/// zero when a circle leaves `data`),
 /// 16 pixels per operation in saturating `u8` arithmetic: with `b_k = (I_k − I_p)⁺` and
 /// `d_k = (I_p − I_k)⁺`, the score is `max over 9-arcs of max(min b, min d) − 1`, the arc
 /// minima by cyclic doubling (runs of 2, 4, 8, then 9). Clamping the differences at zero does
 /// not change the maximum of a corner, which is at least `t + 1 ≥ 1`.
 fn block_scores(data: &[u8], start: usize, offsets: &[isize; 16]) -> [u8; CHUNK] {
-    let Some(c) = data[start..].first_chunk::<CHUNK>() else {
+    let Some(c) = data.get(start..).and_then(<[u8]>::first_chunk::<CHUNK>) else {
         return [0; CHUNK];
     };
     let mut bright = [[0u8; CHUNK]; 16];
     let mut dark = [[0u8; CHUNK]; 16];
     for (k, &off) in offsets.iter().enumerate() {
-        let Some(e) = data[(start as isize + off) as usize..].first_chunk::<CHUNK>() else {
+        let Some(e) = data
+            .get((start as isize + off) as usize..)
+            .and_then(<[u8]>::first_chunk::<CHUNK>)
+        else {
             return [0; CHUNK];
         };
         for j in 0..CHUNK {

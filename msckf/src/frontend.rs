@@ -60,8 +60,8 @@ impl Default for FrontEndConfig {
     /// that has not converged by then is almost always a failure, and failures would otherwise
     /// cost the full 30) for the temporal and new-stereo tracks;
     /// the plain retry of a rejected track for the temporal tracks only;
-    /// levels 0–1 and no backward check for the seeded stereo track (its seed is within a
-    /// pixel or two, and the epipolar check and RANSAC follow); at most 60 new corners per
+    /// levels 0–1 for the seeded stereo track (its seed is within a pixel or two; it keeps the
+    /// backward check, and the epipolar check and RANSAC follow); at most 60 new corners per
     /// frame; FAST
     /// threshold 10 (msckf_vio's); a 1 px RANSAC threshold; the other stages' defaults.
     fn default() -> Self {
@@ -80,6 +80,7 @@ impl Default for FrontEndConfig {
             },
             stereo_refine_klt: KltConfig {
                 max_level: 1,
+                retry_plain: false,
                 ..klt
             },
             max_new_per_frame: 60,

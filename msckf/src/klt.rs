@@ -49,8 +49,10 @@ pub struct KltConfig {
     /// off by ≥ 5 % or means by ≥ 5 gray levels).
     pub photometric: bool,
     /// On the coarse levels, down-weight outlying residuals (Tukey's biweight at 4.685 × the RMS
-    /// residual, at least 20 gray levels), so occlusions and image borders do not drag the
-    /// window. The finest level is plain least squares, for accuracy.
+    /// residual, at least 20 gray levels) and mask target pixels on border content, so
+    /// occlusions and image borders do not drag the window. The finest level is plain least
+    /// squares (its border content always masked), for accuracy. Off: the coarse levels are
+    /// plain least squares over the whole window, as OpenCV's.
     pub robust: bool,
     /// With `robust` and the forward–backward check: a track the check rejects is tried once
     /// more with plain least squares on the coarse levels (border content kept, as OpenCV), and
@@ -581,9 +583,10 @@ impl KltTracker {
                     q = level_start;
                     break;
                 }
-                // Border content of the target is masked on every level: the reflected pixels
-                // match nothing of the reference, and on coarse levels, where a window covers
-                // much of the image, they would otherwise pull it off course.
+                // Border content of the target is masked at the finest level, and with robust
+                // coarse levels on those too: the reflected pixels match nothing of the
+                // reference, and on coarse levels, where a window covers much of the image,
+                // they can pull it off course.
                 let crosses = sample_target(
                     &mut self.patch,
                     target,
@@ -934,7 +937,8 @@ const PHOTOMETRIC_MIN_GAIN_CHANGE: f32 = 0.05;
 const PHOTOMETRIC_MIN_BIAS_CHANGE: f32 = 5.0;
 
 /// Whether the window statistics (gain `g = σ_I / σ_J`, mean difference `μ_I − μ_J`) show a
-/// brightness or contrast change to compensate.
+/// brightness or contrast change to compensate. Decided at every iteration from the current
+/// target window (deciding once per level measured slightly worse on the hold-out fixtures).
 fn photometric_change(gain: f32, mean_difference: f32) -> bool {
     (gain - 1.0).abs() >= PHOTOMETRIC_MIN_GAIN_CHANGE
         || mean_difference.abs() >= PHOTOMETRIC_MIN_BIAS_CHANGE

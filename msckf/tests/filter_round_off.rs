@@ -1,4 +1,4 @@
-//! Numerical robustness of the update: perturbing the observation noise by one unit in the
+//! Numerical robustness of the update: perturbing the observation noise by a few units in the
 //! last place (σ·(1 + 10⁻¹⁵)) must not change a run's result beyond round-off. A filter that
 //! takes round-off pivots of its rank-deficient normal equations as measurements fails this:
 //! those pivots, and the "information" they carry in arbitrary directions (yaw included),
@@ -25,7 +25,7 @@ fn final_estimate(
 }
 
 #[test]
-fn one_ulp_of_observation_noise_changes_nothing_beyond_round_off() {
+fn a_few_ulp_of_observation_noise_change_nothing_beyond_round_off() {
     let seeds = [7011u64, 8008, 8018, 8019];
     let results = common::on_two_threads(&seeds, |seed| {
         let sc = SimConfig {
@@ -57,10 +57,14 @@ fn one_ulp_of_observation_noise_changes_nothing_beyond_round_off() {
     }
     // A pivot that sits at the rank threshold may flip with the perturbation and move the
     // result by up to ~0.2 mm; the defect moved it by 1–28 mm on these seeds.
+    assert!(
+        results.iter().any(|(dp, _, _)| *dp > 0.0),
+        "the perturbation reached the results"
+    );
     for (seed, (dp, dq, dsigma)) in seeds.iter().zip(&results) {
         assert!(
             *dp < 1e-3 && *dq < 2.5e-4 && *dsigma < 1e-3,
-            "seed {seed}: a 1-ulp change of σ moved the result by {dp:e} m, {dq:e} rad, yaw σ by {dsigma:e}"
+            "seed {seed}: a change of σ by a few ulp moved the result by {dp:e} m, {dq:e} rad, yaw σ by {dsigma:e}"
         );
     }
 }

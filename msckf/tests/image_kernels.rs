@@ -165,8 +165,8 @@ fn an_isolated_bright_pixel_is_a_corner_with_score_of_its_contrast() {
     );
 }
 
-/// A seeded random image (xorshift); with `levels > 1` quantised to few gray levels, which
-/// creates plateaus and ties.
+/// A seeded random image (xorshift); with `levels > 1` quantised to that many gray levels
+/// (0 … 255 evenly), which creates plateaus and ties.
 fn random_image(w: u32, h: u32, seed: u64, levels: u32) -> GrayImage {
     let mut state = seed | 1;
     GrayImage::from_fn(w, h, |_, _| {
@@ -174,11 +174,13 @@ fn random_image(w: u32, h: u32, seed: u64, levels: u32) -> GrayImage {
         state ^= state >> 7;
         state ^= state << 17;
         let v = (state >> 32) as u8;
-        Luma([if levels == 1 {
+        let q = if levels <= 1 {
             v
         } else {
-            v / (64 * levels as u8) * 64
-        }])
+            let step = 256 / levels;
+            ((u32::from(v) / step).min(levels - 1) * (255 / (levels - 1))) as u8
+        };
+        Luma([q])
     })
 }
 

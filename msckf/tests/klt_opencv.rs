@@ -1,7 +1,7 @@
 //! KLT against ground truth and against OpenCV's `calcOpticalFlowPyrLK` on real EuRoC frames
 //! warped by known shifts, rotations, affine maps and homographies (some with a brightness and
 //! contrast change). The fixtures in `tests/data/klt/` (a cam0 frame) and `tests/data/klt_cam1/`
-//! (the cam1 frame of the same instant, a hold-out made after the tracker's rules were set) were
+//! (the cam1 frame of the same instant, a hold-out first run after the tracker's rules were set) were
 //! written by `tools/gen_klt_fixtures.py` with opencv-python: a 640 × 400 crop of the frame, the same
 //! crop of the warped frame (new content enters at the borders), the exact image of every corner
 //! under the warp, the gyro's prediction (the rotational part of the warp: its position and

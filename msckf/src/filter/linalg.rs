@@ -53,7 +53,7 @@ pub(crate) fn at_mut(m: &mut DMatrix<f64>, r: usize, c: usize) -> (&mut [f64], u
 pub(crate) enum Structure {
     /// Dense operands.
     Dense,
-    /// `B` is lower triangular (`B[p, j] = 0` for `p < j`).
+    /// `B` is lower triangular (`B[p, j] = 0` for `p < j`; those entries are not read).
     LowerB,
     /// `A` is upper triangular (`A[i, p] = 0` for `i > p`).
     UpperA,
@@ -120,7 +120,14 @@ pub(crate) fn gemm_structured(
         let (c1, block) = block.split_at_mut(ldc);
         let (c2, c3) = block.split_at_mut(ldc);
         for p in first(j)..inner {
-            let f: [f64; 4] = std::array::from_fn(|l| alpha * b.s[p + (j + l) * b.ld]);
+            // Entries above a lower-triangular B's diagonal count as zero (not read).
+            let f: [f64; 4] = std::array::from_fn(|l| {
+                if structure == Structure::LowerB && p < j + l {
+                    0.0
+                } else {
+                    alpha * b.s[p + (j + l) * b.ld]
+                }
+            });
             if f == [0.0; 4] {
                 continue;
             }
@@ -203,8 +210,9 @@ impl PivotTolerance<'_> {
     }
 }
 
-/// In-place lower Cholesky `A = L Lᵀ` of the leading `m × m` block of `a` (lower triangle read
-/// and written; the strict upper triangle is left untouched).
+/// In-place lower Cholesky `A = L Lᵀ` of the leading `m × m` block of `a`: the lower triangle is
+/// read and holds `L` afterwards; the strict upper triangle is not read, and the blocked
+/// updates leave unspecified values there.
 ///
 /// A pivot `d_j` (the Schur complement's diagonal) at or below `tol.absolute`, or at or below
 /// `tol.relative` times the column's own diagonal `a_jj`, is treated as rank deficiency: the
@@ -225,6 +233,10 @@ pub(crate) fn cholesky_lower(
     let mut rank = 0;
     let mut k0 = 0;
     let ld = a.nrows();
+    debug_assert!(
+        tol.relative <= 0.0 || tol.diagonal.len() >= m,
+        "the relative pivot test needs {m} scratch values"
+    );
     let relative = tol.relative > 0.0 && tol.diagonal.len() >= m;
     if relative {
         let s = a.as_slice();

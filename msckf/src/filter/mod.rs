@@ -1643,7 +1643,6 @@ impl Filter {
     }
 }
 
-/// `Ok` for a positive finite parameter, else [`FilterError::InvalidConfig`].
 /// Column of a stacked feature's `H_x` (`m` observations) holding entry `c` of observation
 /// `j`'s non-zero part: its clone's 6 columns, then the 6 extrinsic columns after all clones.
 fn feature_column(m: usize, j: usize, c: usize) -> usize {
@@ -1702,10 +1701,12 @@ fn feature_hpht<const N: usize>(
 /// squared sine of its angle to their span) is treated as dependent. Round-off leaves pivots of
 /// 1e-13–1e-12 in the null space of `HᵀH`; taken as measurements they act in arbitrary
 /// directions, yaw included, and made the estimate jump by centimetres when the noise changed
-/// by one unit in the last place (`tests/filter_round_off.rs`). Genuine pivots of random
-/// full-rank problems start near 1e-7 (`rank_deficient_normal_equations_give_the_textbook_update`).
+/// by a few units in the last place (`tests/filter_round_off.rs`). Genuine pivots of random
+/// rank-deficient problems start near 1e-7
+/// (`rank_deficient_normal_equations_give_the_textbook_update`).
 const RELATIVE_PIVOT: f64 = 1e-8;
 
+/// `Ok` for a positive finite parameter, else [`FilterError::InvalidConfig`].
 fn positive(name: &'static str, value: f64) -> Result<(), FilterError> {
     if value.is_finite() && value > 0.0 {
         Ok(())
@@ -1930,10 +1931,10 @@ mod tests {
     }
 
     /// A batch whose normal equations are rank-deficient in directions that are not zero
-    /// columns (here `H = B C` of rank 9 on 42 columns, as when few features see many clones):
-    /// the round-off pivots of `HᵀH` must be dropped, not taken as measurements, so the update
-    /// still equals the textbook EKF update. Over many random problems, the worst relative
-    /// error is bounded.
+    /// columns (here `H = B C` of rank 21 on 42 columns with column scales 300 : 1, as when few
+    /// features see many clones): the update still equals the textbook EKF update, so the rank
+    /// test drops no genuine information (its threshold is far below these problems' smallest
+    /// genuine pivots). The round-off side is `round_off_in_the_normal_equations_adds_no_information`.
     #[test]
     fn rank_deficient_normal_equations_give_the_textbook_update() {
         let cfg = FilterConfig {
@@ -1962,6 +1963,63 @@ mod tests {
             worst = worst.max(err_p).max(err_x);
         }
         assert!(worst < 1e-6, "worst relative error {worst:e}");
+    }
+
+    /// Round-off in the normal equations must not become information. `A = HᵀH + E` with `H`
+    /// of rank 21 on 42 clone columns (scales 300 : 1) and `E` a symmetric perturbation of
+    /// 1e-11 of each entry's scale `√(a_ii a_jj)` (what forming `A` in floating point can leave
+    /// in its null space, with a margin): the update must leave
+    /// the information `Nᵀ P⁻¹ N` along the null space `N` of `H` unchanged, as the exact update
+    /// does. Accepting the perturbation's pivots as rank puts measurements there.
+    #[test]
+    fn round_off_in_the_normal_equations_adds_no_information() {
+        let cfg = FilterConfig {
+            max_clones: 8,
+            ..FilterConfig::default()
+        };
+        let mut worst = 0.0f64;
+        for trial in 0..20u64 {
+            let mut seed = 5000 + trial;
+            let (mut f, p) = filter_with_random_covariance(cfg.clone(), 7, &mut seed);
+            let n = f.dim;
+            let mc = n - IMU_DIM;
+            let (rank, rows) = (21, 60);
+            let b = DMatrix::from_fn(rows, rank, |_, _| lcg(&mut seed) * 30.0);
+            let c = DMatrix::from_fn(rank, mc, |_, j| {
+                lcg(&mut seed) * if j % 6 < 3 { 300.0 } else { 1.0 }
+            });
+            let hc = &b * &c;
+            let r = DVector::from_fn(rows, |_, _| lcg(&mut seed));
+            let mut a = hc.transpose() * &hc;
+            // Round-off of a product is relative to its factors: |E_ij| ~ 1e-11 √(a_ii a_jj).
+            let d: Vec<f64> = (0..mc).map(|i| a[(i, i)].sqrt()).collect();
+            let e = DMatrix::from_fn(mc, mc, |i, j| lcg(&mut seed) * 1e-11 * d[i] * d[j]);
+            a += (&e + e.transpose()) * 0.5;
+            f.ws.a.view_mut((0, 0), (mc, mc)).copy_from(&a);
+            f.ws.b[..mc].copy_from_slice((hc.transpose() * &r).as_slice());
+            f.apply_update(mc, IMU_DIM).expect("finite update");
+            // Null space of H (in the full state) from the SVD of its clone columns.
+            let svd = hc.clone().svd(false, true);
+            let vt = svd.v_t.expect("V");
+            let mut null = DMatrix::zeros(n, mc - rank);
+            for (k, i) in (rank..mc).enumerate() {
+                for j in 0..mc {
+                    null[(IMU_DIM + j, k)] = vt[(i, j)];
+                }
+            }
+            let info = |cov: &DMatrix<f64>| {
+                let inv = cov.clone().cholesky().expect("SPD").inverse();
+                null.transpose() * inv * &null
+            };
+            let before = info(&p);
+            let after = info(&f.cov.view((0, 0), (n, n)).into_owned());
+            worst = worst.max((&after - &before).abs().max() / before.abs().max());
+        }
+        // With the rank test 1e-11; taking the perturbation's pivots as rank, 1e-6.
+        assert!(
+            worst < 1e-8,
+            "information along null(H) changed by {worst:e} (relative)"
+        );
     }
 
     /// The compressed normal-equation update equals the textbook EKF update
