@@ -39,6 +39,9 @@ struct Args {
     /// Turn photometric (gain and bias) compensation off.
     #[arg(long)]
     no_photometric: bool,
+    /// Do not retry tracks the forward–backward check rejects (with plain coarse levels).
+    #[arg(long)]
+    no_retry: bool,
     /// Add a `reason` column.
     #[arg(long)]
     reason: bool,
@@ -103,6 +106,7 @@ fn run(args: &Args) -> Result<(), String> {
         max_level: args.max_level,
         forward_backward: (!args.no_fb).then_some(args.fb_threshold),
         photometric: !args.no_photometric,
+        retry_plain: !args.no_retry,
         ..KltConfig::default()
     };
     let mut tracker = KltTracker::new(config).map_err(|e| e.to_string())?;
