@@ -790,16 +790,8 @@ impl Filter {
             self.v_null = new.velocity;
             self.p_null = new.position;
             let ws = &mut self.ws;
-            {
-                let src = phi.as_slice();
-                ws.phi.as_mut_slice().copy_from_slice(src);
-                let t = ws.phi_t.as_mut_slice();
-                for c in 0..IMU_DIM {
-                    for r in 0..IMU_DIM {
-                        t[c + r * IMU_DIM] = src[r + c * IMU_DIM];
-                    }
-                }
-            }
+            ws.phi.as_mut_slice().copy_from_slice(phi.as_slice());
+            transpose_into(&ws.phi, IMU_DIM, IMU_DIM, &mut ws.phi_t);
             // Φ_acc ← Φ Φ_acc; Q_acc ← Φ Q_acc Φᵀ + Q_d with Q_d = ½h (Φ D Φᵀ + D) (eq. 14,
             // the formula of `propagation::discrete_noise`, in gemm form).
             let d15 = (IMU_DIM, IMU_DIM, IMU_DIM);
@@ -812,22 +804,7 @@ impl Filter {
                 d15,
             );
             ws.phi_acc.copy_from(&ws.t15);
-            gemm(
-                1.0,
-                at(&ws.phi, 0, 0),
-                at(&ws.q_acc, 0, 0),
-                0.0,
-                at_mut(&mut ws.t15, 0, 0),
-                d15,
-            );
-            gemm(
-                1.0,
-                at(&ws.t15, 0, 0),
-                at(&ws.phi_t, 0, 0),
-                0.0,
-                at_mut(&mut ws.q_acc, 0, 0),
-                d15,
-            );
+            sandwich_imu(&ws.phi, &ws.phi_t, &mut ws.q_acc, &mut ws.t15);
             {
                 let d = self.noise_diag.as_slice();
                 let src = ws.phi.as_slice();
@@ -864,28 +841,8 @@ impl Filter {
         let ws = &mut self.ws;
         let n = self.dim;
         // P_II ← Φ P_II Φᵀ + Q.
-        for c in 0..IMU_DIM {
-            for r in 0..IMU_DIM {
-                ws.phi_t[(c, r)] = ws.phi_acc[(r, c)];
-            }
-        }
-        let d15 = (IMU_DIM, IMU_DIM, IMU_DIM);
-        gemm(
-            1.0,
-            at(&ws.phi_acc, 0, 0),
-            at(&self.cov, 0, 0),
-            0.0,
-            at_mut(&mut ws.t15, 0, 0),
-            d15,
-        );
-        gemm(
-            1.0,
-            at(&ws.t15, 0, 0),
-            at(&ws.phi_t, 0, 0),
-            0.0,
-            at_mut(&mut self.cov, 0, 0),
-            d15,
-        );
+        transpose_into(&ws.phi_acc, IMU_DIM, IMU_DIM, &mut ws.phi_t);
+        sandwich_imu(&ws.phi_acc, &ws.phi_t, &mut self.cov, &mut ws.t15);
         let mut pii = self.cov.view_mut((0, 0), (IMU_DIM, IMU_DIM));
         pii += &ws.q_acc;
         // P_IO ← Φ P_IO.
@@ -1733,6 +1690,27 @@ fn symmetrize(p: &mut DMatrix<f64>, n: usize) {
 }
 
 /// `dst[0..cols, 0..rows] ← src[0..rows, 0..cols]ᵀ`.
+/// `X ← Φ X Φᵀ` on the leading `IMU_DIM × IMU_DIM` block of `x`, with `Φᵀ` given and `tmp`
+/// (`IMU_DIM × IMU_DIM`) holding `Φ X`.
+fn sandwich_imu(
+    phi: &DMatrix<f64>,
+    phi_t: &DMatrix<f64>,
+    x: &mut DMatrix<f64>,
+    tmp: &mut DMatrix<f64>,
+) {
+    let d15 = (IMU_DIM, IMU_DIM, IMU_DIM);
+    gemm(1.0, at(phi, 0, 0), at(x, 0, 0), 0.0, at_mut(tmp, 0, 0), d15);
+    gemm(
+        1.0,
+        at(tmp, 0, 0),
+        at(phi_t, 0, 0),
+        0.0,
+        at_mut(x, 0, 0),
+        d15,
+    );
+}
+
+/// The transpose of the leading `rows × cols` block of `src` into `dst`.
 fn transpose_into(src: &DMatrix<f64>, rows: usize, cols: usize, dst: &mut DMatrix<f64>) {
     let lds = src.nrows();
     let ldd = dst.nrows();
