@@ -108,9 +108,9 @@ impl FrontEndConfig {
     /// [`FrontEndError::Yaml`] for malformed YAML, unknown keys or wrongly typed or
     /// out-of-range values.
     pub fn from_yaml_str(text: &str) -> Result<Self, FrontEndError> {
-        use yaml_rust2::{Yaml, YamlLoader};
+        use yaml_rust2::Yaml;
         let bad = |m: String| FrontEndError::Yaml(m);
-        let docs = YamlLoader::load_from_str(text).map_err(|e| bad(e.to_string()))?;
+        let docs = crate::yaml::load(text).map_err(bad)?;
         let mut c = Self::default();
         let map = match docs.first() {
             None | Some(Yaml::Null) => return Ok(c),

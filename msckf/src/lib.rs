@@ -69,6 +69,7 @@ pub mod pyramid;
 pub mod ransac;
 pub mod sim;
 pub mod vio;
+mod yaml;
 
 pub use camera::{
     Camera, CameraModel, Distortion, Equidistant, EurocCamera, Intrinsics, PinholeCamera,

@@ -4,7 +4,7 @@ use super::{Camera, Equidistant, Intrinsics, PinholeCamera, RadialTangential};
 use crate::error::CalibrationError;
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion};
 use std::path::Path;
-use yaml_rust2::{Yaml, YamlLoader};
+use yaml_rust2::Yaml;
 
 /// A camera from a EuRoC `sensor.yaml`: the model and its pose in the body (IMU) frame.
 #[derive(Debug, Clone, PartialEq)]
@@ -41,14 +41,7 @@ pub fn load_euroc_camera(path: impl AsRef<Path>) -> Result<EurocCamera, Calibrat
 /// [`CalibrationError::BadField`], [`CalibrationError::Unsupported`] and
 /// [`CalibrationError::Camera`] for missing, malformed or invalid values.
 pub fn parse_euroc_camera(text: &str) -> Result<EurocCamera, CalibrationError> {
-    // OpenCV writes the directive as `%YAML:1.0`, which is not YAML; drop directive lines.
-    let body: String = text
-        .lines()
-        .filter(|l| !l.trim_start().starts_with('%'))
-        .collect::<Vec<_>>()
-        .join("\n");
-    let docs =
-        YamlLoader::load_from_str(&body).map_err(|e| CalibrationError::Yaml(e.to_string()))?;
+    let docs = crate::yaml::load(text).map_err(CalibrationError::Yaml)?;
     let doc = docs
         .first()
         .ok_or_else(|| CalibrationError::Yaml("empty document".into()))?;

@@ -3,7 +3,7 @@
 
 use crate::error::FilterError;
 use nalgebra::{Isometry3, Matrix3, Matrix4, Rotation3, Translation3, UnitQuaternion};
-use yaml_rust2::{Yaml, YamlLoader};
+use yaml_rust2::Yaml;
 
 /// Continuous-time IMU noise densities (Kalibr / datasheet convention).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -396,13 +396,7 @@ impl FilterConfig {
     /// [`FilterError::Yaml`] for malformed YAML, unknown keys or wrongly typed values,
     /// [`FilterError::InvalidConfig`] when the result does not validate.
     pub fn from_yaml_str(text: &str) -> Result<Self, FilterError> {
-        let body: String = text
-            .lines()
-            .filter(|l| !l.trim_start().starts_with('%'))
-            .collect::<Vec<_>>()
-            .join("\n");
-        let docs =
-            YamlLoader::load_from_str(&body).map_err(|e| FilterError::Yaml(e.to_string()))?;
+        let docs = crate::yaml::load(text).map_err(FilterError::Yaml)?;
         let mut cfg = Self::default();
         let Some(doc) = docs.first() else {
             return Ok(cfg);
