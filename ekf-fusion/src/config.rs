@@ -23,6 +23,65 @@ pub enum LateMeasurements {
     },
 }
 
+/// How far a measurement's stamp may be from the filter's clock (robot_localization has no such
+/// check: one odometry stamp 10⁶ s in the future makes it integrate the velocity for 10⁶ s).
+///
+/// A measurement, [`crate::Estimator::predict_to`] or [`crate::Estimator::advance_to`] more than
+/// the limit ahead of the filter's clock, or a measurement more than the limit behind it, is
+/// refused with [`Error::TimeJump`]. A real jump of the time base (a bag that loops, a clock
+/// resynchronised, a data gap longer than the limit) is told from a glitch by agreement:
+/// `confirmations` consecutive refused stamps within `limit` of each other re-anchor the clock
+/// at the last of them (see [`crate::Estimator::process`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TimeGuard {
+    /// The largest gap (s); `None`: `max(10 · sensor_timeout, 50 / frequency)` (1 s at
+    /// robot_localization's usual 50 Hz and 0.1 s timeout). `f64::INFINITY` turns the check off.
+    pub max_jump: Option<f64>,
+    /// Consecutive agreeing refusals that prove a jump real (at least 2; default 3).
+    pub confirmations: usize,
+}
+
+impl Default for TimeGuard {
+    fn default() -> Self {
+        Self {
+            max_jump: None,
+            confirmations: 3,
+        }
+    }
+}
+
+/// Settings of the per-sensor innovation-consistency monitor (see [`crate::Health`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HealthConfig {
+    /// Number of recent measurement parts per sensor the monitor looks at (default 50).
+    pub window: usize,
+    /// Fewest parts in the window before a sensor can be judged (default 10).
+    pub min_samples: usize,
+    /// Share of refused or gated parts in the window above which the sensor is `Degraded`
+    /// (default 0.2).
+    pub degraded_rejections: f64,
+    /// Share of refused or gated parts above which the filter has `Diverged` from the sensor
+    /// (default 0.5).
+    pub diverged_rejections: f64,
+    /// Normalised NIS (`Σ d² / Σ dof` over the window) above which the sensor is `Diverged`
+    /// (default 10⁶: innovations a thousand standard deviations out on average). Real sensors'
+    /// covariances are often far from calibrated — robot_localization's own test2 run reaches a
+    /// window NIS of 7·10³ on its IMU, clean — so this only catches the absurd.
+    pub diverged_nis: f64,
+}
+
+impl Default for HealthConfig {
+    fn default() -> Self {
+        Self {
+            window: 50,
+            min_samples: 10,
+            degraded_rejections: 0.2,
+            diverged_rejections: 0.5,
+            diverged_nis: 1e6,
+        }
+    }
+}
+
 /// Everything an [`crate::Estimator`] needs.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EstimatorConfig {
@@ -49,6 +108,10 @@ pub struct EstimatorConfig {
     pub control: Option<ControlConfig>,
     /// `gravitational_acceleration` (m/s²).
     pub gravity: f64,
+    /// Limits on time jumps.
+    pub time_guard: TimeGuard,
+    /// The innovation-consistency monitor.
+    pub health: HealthConfig,
     /// The sensors.
     pub sensors: Vec<SensorConfig>,
     /// Static transforms (`base_link → sensor`, `world → reference frame`).
@@ -68,6 +131,8 @@ impl Default for EstimatorConfig {
             late_measurements: LateMeasurements::Reject,
             control: None,
             gravity: 9.80665,
+            time_guard: TimeGuard::default(),
+            health: HealthConfig::default(),
             sensors: Vec::new(),
             transforms: Vec::new(),
         }
@@ -123,6 +188,20 @@ impl EstimatorConfig {
         self
     }
 
+    /// Sets the time-jump limits.
+    pub fn with_time_guard(mut self, guard: TimeGuard) -> Self {
+        self.time_guard = guard;
+        self
+    }
+
+    /// The largest gap between a stamp and the filter's clock (s): [`TimeGuard::max_jump`], or
+    /// `max(10 · sensor_timeout, 50 / frequency)` when that is `None`.
+    pub fn max_time_jump(&self) -> f64 {
+        self.time_guard
+            .max_jump
+            .unwrap_or_else(|| (10.0 * self.sensor_timeout).max(50.0 / self.frequency))
+    }
+
     /// Checks every value; the error names the parameter.
     pub fn validate(&self) -> Result<()> {
         let bad = |key: &str, reason: String| {
@@ -147,6 +226,44 @@ impl EstimatorConfig {
             return bad(
                 "gravitational_acceleration",
                 format!("{} is not finite", self.gravity),
+            );
+        }
+        if let Some(j) = self.time_guard.max_jump
+            && (j.is_nan() || j <= 0.0)
+        {
+            return bad("max_time_jump", format!("{j} is not a positive time"));
+        }
+        if self.time_guard.confirmations < 2 {
+            return bad(
+                "time_jump_confirmations",
+                format!(
+                    "{} is below 2: one message cannot prove its own clock right",
+                    self.time_guard.confirmations
+                ),
+            );
+        }
+        let h = &self.health;
+        if h.window == 0 || h.min_samples == 0 || h.min_samples > h.window {
+            return bad(
+                "health.window",
+                format!(
+                    "window {} and min_samples {} must satisfy 1 ≤ min_samples ≤ window",
+                    h.window, h.min_samples
+                ),
+            );
+        }
+        for (key, v) in [
+            ("health.degraded_rejections", h.degraded_rejections),
+            ("health.diverged_rejections", h.diverged_rejections),
+        ] {
+            if !(0.0..=1.0).contains(&v) {
+                return bad(key, format!("{v} is not a share in [0, 1]"));
+            }
+        }
+        if h.diverged_nis.is_nan() || h.diverged_nis <= 0.0 {
+            return bad(
+                "health.diverged_nis",
+                format!("{} is not positive", h.diverged_nis),
             );
         }
         self.frames.validate()?;

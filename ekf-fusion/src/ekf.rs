@@ -109,18 +109,7 @@ impl Filter for Ekf {
             add_scaled(&mut p, &self.noise.covariance);
         }
         symmetrize(&mut p);
-        if !x.as_slice().iter().all(|v| v.is_finite()) {
-            return Err(Error::NonFiniteResult {
-                step: "prediction",
-                what: "state",
-            });
-        }
-        if !p.as_slice().iter().all(|v| v.is_finite()) {
-            return Err(Error::NonFiniteResult {
-                step: "prediction",
-                what: "covariance",
-            });
-        }
+        check_sane("prediction", &x, &p)?;
         let j_off = JACOBIAN_PATTERN
             .iter()
             .map(|&(r, c)| (j[(r, c)] - if r == c { 1.0 } else { 0.0 }).abs())
@@ -169,12 +158,10 @@ impl Filter for Ekf {
                 d
             };
         }
-        // Mahalanobis gate: d² = ‖L⁻¹ ν‖².
-        let mut w = nu;
-        chol.forward_substitute(&mut w);
-        let d2: f64 = (0..m).map(|a| w[a] * w[a]).sum();
+        let d2 = mahalanobis_squared(&chol, &nu, m);
         let threshold = measurement.mahalanobis_threshold;
-        if d2 >= threshold * threshold {
+        // Fail closed: a NaN distance never passes a gate. An infinite threshold is no gate.
+        if threshold.is_finite() && (d2.is_nan() || d2 >= threshold * threshold) {
             report.outcome = Outcome::Gated {
                 mahalanobis_squared: d2,
                 threshold,
@@ -223,18 +210,7 @@ impl Filter for Ekf {
             }
         }
         symmetrize(&mut p_new);
-        if !x.as_slice().iter().all(|v| v.is_finite()) {
-            return Err(Error::NonFiniteResult {
-                step: "correction",
-                what: "state",
-            });
-        }
-        if !p_new.as_slice().iter().all(|v| v.is_finite()) {
-            return Err(Error::NonFiniteResult {
-                step: "correction",
-                what: "covariance",
-            });
-        }
+        check_sane("correction", &x, &p_new)?;
         let k_max = (0..m)
             .map(|b| {
                 k.as_slice()[b * N..(b + 1) * N]
@@ -254,6 +230,71 @@ impl Filter for Ekf {
         };
         Ok(report)
     }
+}
+
+/// Largest magnitude a state component may reach (m, rad, m/s, rad/s, m/s²): anything beyond is
+/// a corrupted input integrated, not an estimate.
+pub const ABSURD_STATE: f64 = 1e9;
+
+/// Largest variance a state component may reach (σ = 10⁹).
+pub const ABSURD_VARIANCE: f64 = 1e18;
+
+/// Refuses a step whose state or covariance is non-finite or absurd.
+fn check_sane(step: &'static str, x: &StateVector, p: &StateMatrix) -> Result<()> {
+    // One comparison per entry on the hot path (NaN fails it), over the contiguous storage
+    // (nalgebra's element iterator handles strides and costs several times more); the error is
+    // worked out after.
+    let xs = x.as_slice();
+    let ps = p.as_slice();
+    let x_ok = xs.iter().all(|v| v.abs() <= ABSURD_STATE);
+    let p_ok =
+        ps.iter().all(|v| v.is_finite()) && ps.iter().step_by(N + 1).all(|v| *v <= ABSURD_VARIANCE);
+    if x_ok && p_ok {
+        return Ok(());
+    }
+    if !x.iter().all(|v| v.is_finite()) {
+        return Err(Error::NonFiniteResult {
+            step,
+            what: "state",
+        });
+    }
+    if !p.iter().all(|v| v.is_finite()) {
+        return Err(Error::NonFiniteResult {
+            step,
+            what: "covariance",
+        });
+    }
+    let (index, value) = match x.iter().position(|v| v.abs() > ABSURD_STATE) {
+        Some(i) => (i, x[i]),
+        None => {
+            let i = (0..N).find(|&i| p[(i, i)] > ABSURD_VARIANCE).unwrap_or(0);
+            (i, p[(i, i)])
+        }
+    };
+    Err(Error::AbsurdResult { step, index, value })
+}
+
+/// `νᵀ S⁻¹ ν = ‖L⁻¹ ν‖²`, computed on `ν / max|νₐ|` and scaled back, so that no finite innovation
+/// overflows inside the solve (an overflowing distance is `+∞`, never NaN).
+fn mahalanobis_squared(chol: &crate::linalg::Cholesky, nu: &StateVector, m: usize) -> f64 {
+    let scale = nu.as_slice()[..m]
+        .iter()
+        .fold(0.0f64, |a, v| a.max(v.abs()));
+    if scale == 0.0 {
+        return 0.0;
+    }
+    if !scale.is_finite() {
+        return f64::NAN;
+    }
+    let inv = 1.0 / scale;
+    let mut w = *nu;
+    for v in &mut w.as_mut_slice()[..m] {
+        *v *= inv;
+    }
+    chol.forward_substitute(&mut w);
+    let unit: f64 = (0..m).map(|a| w[a] * w[a]).sum();
+    // `unit` is finite: L's diagonal is at least √(variance floor), so |wₐ| stays below ~10⁵·m.
+    scale * scale * unit
 }
 
 /// Entries `(i, k)` where `J − I` can be non-zero (see [`model::jacobian`]).
@@ -376,6 +417,67 @@ mod tests {
         let p = g * p0 * g.transpose() + k * r * k.transpose();
         assert!((f.state() - x).abs().max() < 1e-12);
         assert!((f.covariance() - p).abs().max() < 1e-12);
+    }
+
+    /// The scaled distance equals the dense `νᵀ S⁻¹ ν` over 600 decades of innovation size, and
+    /// is `+∞` (never NaN) where that overflows.
+    #[test]
+    fn mahalanobis_is_scaled() {
+        let a = StateMatrix::from_fn(|i, k| ((i * 3 + k * 5) % 7) as f64 * 0.1);
+        let s = a * a.transpose() + StateMatrix::identity() * 1e-3;
+        let m = 4;
+        let chol = cholesky(s, m).unwrap();
+        let s4 = s.fixed_view::<4, 4>(0, 0).into_owned();
+        let s4_inv = s4.try_inverse().unwrap();
+        for p in (-300..=300).step_by(25) {
+            let scale = 10f64.powi(p);
+            let mut nu = StateVector::zeros();
+            for k in 0..m {
+                nu[k] = scale * (0.3 + k as f64) * if k % 2 == 0 { 1.0 } else { -1.0 };
+            }
+            let got = mahalanobis_squared(&chol, &nu, m);
+            // Dense reference on the unit vector, scaled back.
+            let u = nalgebra::Vector4::new(nu[0], nu[1], nu[2], nu[3]) / scale;
+            let want = scale * scale * (u.transpose() * s4_inv * u)[0];
+            assert!(!got.is_nan(), "NaN at 10^{p}");
+            if want.is_finite() {
+                assert!((got - want).abs() <= 1e-9 * want, "10^{p}: {got} vs {want}");
+            } else {
+                assert_eq!(got, f64::INFINITY);
+            }
+        }
+        // An innovation at the edge of f64 is gated, not let through as NaN.
+        let mut f = filter();
+        let mut z = StateVector::zeros();
+        z[6] = 1e308;
+        z[7] = -1e308;
+        let mask = StateMask::of(&[StateIndex::Vx, StateIndex::Vy]);
+        let mut meas = Measurement::new(
+            0.0,
+            MeasurementKind::Twist,
+            z,
+            StateMatrix::identity() * 1e-3,
+            mask,
+        );
+        meas.mahalanobis_threshold = 5.0;
+        let before = f.clone();
+        let c = f.correct(&meas).unwrap();
+        assert!(matches!(c.outcome, Outcome::Gated { .. }), "{c:?}");
+        assert_eq!(f, before);
+        // Without a gate the same measurement is refused as absurd rather than applied.
+        meas.mahalanobis_threshold = f64::INFINITY;
+        let err = f.correct(&meas);
+        assert!(
+            matches!(
+                err,
+                Err(Error::AbsurdResult {
+                    step: "correction",
+                    ..
+                })
+            ),
+            "{err:?}"
+        );
+        assert_eq!(f, before);
     }
 
     #[test]

@@ -4,8 +4,10 @@ use thiserror::Error;
 
 /// Everything that can go wrong in `ekf-fusion`. Each variant names the bad value and why.
 ///
-/// A filter step that fails leaves the estimator exactly as it was before the call.
+/// A filter step that fails leaves the estimator exactly as it was before the call (the one
+/// exception is documented at [`Error::TimeJump`]).
 #[derive(Debug, Clone, PartialEq, Error)]
+#[non_exhaustive]
 pub enum Error {
     /// A time stamp or time step is NaN or infinite.
     #[error("time {value} s is not finite")]
@@ -28,6 +30,37 @@ pub enum Error {
         stamp: f64,
         /// Time of the filter's last update.
         filter_time: f64,
+    },
+    /// A measurement (or a prediction) is further ahead of, or behind, the filter's clock than
+    /// [`crate::TimeGuard`] allows: a clock glitch, not a measurement to integrate over. The
+    /// estimator is unchanged except that it counts the refusal: after
+    /// [`crate::TimeGuard::confirmations`] consecutive refusals that agree with each other, it
+    /// takes the jump as real and re-anchors its clock (see [`crate::Estimator::process`]).
+    #[error(
+        "time {stamp} s is {} s {} the filter time {filter_time} s (limit {limit} s)",
+        (stamp - filter_time).abs(),
+        if *stamp > *filter_time { "ahead of" } else { "behind" }
+    )]
+    TimeJump {
+        /// Stamp of the measurement or prediction target.
+        stamp: f64,
+        /// Time of the filter's last update.
+        filter_time: f64,
+        /// The largest gap allowed (s).
+        limit: f64,
+    },
+    /// A measured value is outside the sensor's physical limits ([`crate::Plausibility`]).
+    #[error("sensor `{sensor}`: {quantity} {value} is beyond the plausible limit {limit}")]
+    Implausible {
+        /// Sensor name.
+        sensor: String,
+        /// What was measured: `"speed (m/s)"`, `"angular rate (rad/s)"`,
+        /// `"acceleration (m/s²)"` or `"position jump (m)"`.
+        quantity: &'static str,
+        /// The measured magnitude.
+        value: f64,
+        /// The limit it exceeds.
+        limit: f64,
     },
     /// A measurement is older than the oldest saved state, so it cannot be replayed.
     #[error("measurement at {stamp} s is older than the saved history (oldest {oldest} s)")]
@@ -62,6 +95,19 @@ pub enum Error {
         step: &'static str,
         /// `"state"` or `"covariance"`.
         what: &'static str,
+    },
+    /// A step would have produced an absurd state (`|xᵢ| > 10⁹`) or variance (`Pᵢᵢ > 10¹⁸`):
+    /// finite, but no physical estimate; it was refused.
+    #[error(
+        "{step} refused: it would make state index {index} {value:e}, beyond any physical value"
+    )]
+    AbsurdResult {
+        /// `"prediction"` or `"correction"`.
+        step: &'static str,
+        /// The state index (a variance when `value` is a covariance diagonal entry).
+        index: usize,
+        /// The value.
+        value: f64,
     },
     /// A step would have made the covariance indefinite (round-off on extreme inputs); it was
     /// refused.

@@ -9,11 +9,14 @@ use crate::ekf::Ekf;
 use crate::error::{Error, Result};
 use crate::filter::{Correction, Filter, Outcome};
 use crate::frames::{self, Frames};
+use crate::health::{Health, Monitor, SensorHealth};
 use crate::measurement::Measurement;
 use crate::output::Estimate;
 use crate::sensor::{Context, Input, Sensor};
-use crate::state::{ANGULAR_VELOCITY, StateMask, StateMatrix, StateVector, wrap_state_angles};
-use nalgebra::Vector3;
+use crate::state::{
+    ANGULAR_VELOCITY, ORIENTATION, POSITION, StateMask, StateMatrix, StateVector, wrap_state_angles,
+};
+use nalgebra::{Isometry3, Matrix6, Vector3};
 
 /// Handle of a configured sensor (see [`Estimator::sensor_id`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -41,6 +44,9 @@ pub struct Report {
     pub acceleration: Option<PartResult>,
     /// Saved measurements replayed after rolling back for this (late) message.
     pub replayed: usize,
+    /// The clock was re-anchored before this message: the gap (s, negative for a jump back) that
+    /// [`crate::TimeGuard::confirmations`] agreeing messages proved real.
+    pub clock_jump: Option<f64>,
 }
 
 impl Report {
@@ -71,6 +77,14 @@ struct Snapshot {
     initialized: bool,
 }
 
+/// Refused stamps that agree with each other (a time-base jump being confirmed).
+#[derive(Debug, Clone, Copy)]
+struct PendingJump {
+    first: f64,
+    last: f64,
+    count: usize,
+}
+
 /// A processed measurement and the filter state after it.
 #[derive(Debug, Clone, Copy)]
 struct Entry {
@@ -97,6 +111,11 @@ pub struct Estimator<F: Filter = Ekf> {
     history_capacity: usize,
     /// State before the oldest history entry.
     history_base: Snapshot,
+    /// The time-jump limit in force (s).
+    max_jump: f64,
+    pending_jump: Option<PendingJump>,
+    /// One innovation monitor per sensor, in sensor order.
+    monitors: Vec<Monitor>,
 }
 
 impl Estimator<Ekf> {
@@ -155,7 +174,6 @@ impl<F: Filter> Estimator<F> {
         };
         Ok(Self {
             filter,
-            config,
             sensors,
             initialized: false,
             time: None,
@@ -164,6 +182,12 @@ impl<F: Filter> Estimator<F> {
             history: VecDeque::with_capacity(capacity),
             history_capacity: capacity,
             history_base: base,
+            max_jump: config.max_time_jump(),
+            pending_jump: None,
+            monitors: (0..config.sensors.len())
+                .map(|_| Monitor::new(config.health.window))
+                .collect(),
+            config,
         })
     }
 
@@ -188,6 +212,88 @@ impl<F: Filter> Estimator<F> {
             s.previous = None;
             s.last_stamp = None;
         }
+        self.pending_jump = None;
+        self.monitors.iter_mut().for_each(Monitor::clear);
+    }
+
+    /// Restarts the filter at a known pose — the way back after [`Health::Diverged`], or to
+    /// place the robot on a map (robot_localization's `set_pose` service).
+    ///
+    /// The state becomes `pose` (position and roll, pitch, yaw of `base_link` in the world
+    /// frame) at time `stamp`, with velocities and accelerations zero; the covariance is the
+    /// configured initial covariance with its pose block replaced by `covariance` (x y z roll
+    /// pitch yaw). History, pending time jumps, the innovation monitors and each differential
+    /// sensor's previous pose are cleared; relative sensors keep their origin.
+    ///
+    /// # Errors
+    /// [`Error::NonFiniteTime`] for a bad stamp, [`Error::Config`] (key `set_pose`) for a
+    /// non-finite pose or a covariance that is not symmetric positive semi-definite. The estimator
+    /// is then unchanged.
+    pub fn reset_to_pose(
+        &mut self,
+        stamp: f64,
+        pose: &Isometry3<f64>,
+        covariance: &Matrix6<f64>,
+    ) -> Result<()> {
+        if !stamp.is_finite() {
+            return Err(Error::NonFiniteTime { value: stamp });
+        }
+        let bad = |reason: String| Error::Config {
+            key: "set_pose".into(),
+            reason,
+        };
+        let t = pose.translation.vector;
+        let q = pose.rotation.coords;
+        if t.iter().chain(q.iter()).any(|v| !v.is_finite()) {
+            return Err(bad(format!("pose {t:?} {q:?} is not finite")));
+        }
+        let mut p = self.config.initial_covariance;
+        for r in 0..6 {
+            for c in 0..6 {
+                p[(POSITION + r, POSITION + c)] = covariance[(r, c)];
+            }
+        }
+        if covariance.iter().any(|v| !v.is_finite())
+            || (covariance - covariance.transpose()).abs().max()
+                > 1e-9 * covariance.abs().max().max(1e-300)
+            || !crate::linalg::is_positive_semidefinite(&p, 15)
+        {
+            return Err(bad(
+                "covariance is not finite, symmetric and positive semi-definite".into(),
+            ));
+        }
+        let mut x = StateVector::zeros();
+        x.fixed_rows_mut::<3>(POSITION).copy_from(&t);
+        let (roll, pitch, yaw) = pose.rotation.euler_angles();
+        x.fixed_rows_mut::<3>(ORIENTATION)
+            .copy_from(&Vector3::new(roll, pitch, yaw));
+        self.filter.set_estimate(x, p);
+        self.initialized = true;
+        self.time = Some(stamp);
+        self.history.clear();
+        self.history_base = self.snapshot();
+        self.pending_jump = None;
+        self.monitors.iter_mut().for_each(Monitor::clear);
+        for s in &mut self.sensors {
+            s.previous = None;
+        }
+        Ok(())
+    }
+
+    /// The innovation monitor's view of sensor `id` (see [`crate::health`]).
+    pub fn sensor_health(&self, id: SensorId) -> Option<SensorHealth> {
+        self.monitors
+            .get(id.0)
+            .map(|m| m.judge(&self.config.health))
+    }
+
+    /// Whether the estimate can be trusted, from its sensors' innovation monitors (see
+    /// [`crate::health`]).
+    pub fn health(&self) -> Health {
+        crate::health::overall(
+            self.monitors.iter().map(|m| m.judge(&self.config.health)),
+            &self.config.health,
+        )
     }
 
     /// The id of the sensor named `name`.
@@ -230,6 +336,7 @@ impl<F: Filter> Estimator<F> {
             stamp,
             state: *self.filter.state(),
             covariance: *self.filter.covariance(),
+            health: self.health(),
         })
     }
 
@@ -255,15 +362,73 @@ impl<F: Filter> Estimator<F> {
 
     /// Processes one message of sensor `id` stamped `stamp` (s).
     ///
+    /// The stamp is checked first ([`crate::TimeGuard`]): more than
+    /// [`EstimatorConfig::max_time_jump`] ahead of or behind the filter's clock, the message is
+    /// refused with [`Error::TimeJump`] before it touches anything (differential and relative
+    /// memory included). When [`crate::TimeGuard::confirmations`] such refusals in a row agree
+    /// with each other (each within the limit of the previous one), the jump is real: the clock
+    /// is re-anchored at the first of their stamps (taken as the old clock's last time in the new
+    /// base) — state kept, covariance grown by the process noise of one limit-long step
+    /// (`P += Q · limit`), history and differential memory cleared — and the confirming message
+    /// is fused, predicted from that anchor ([`Report::clock_jump`]). The refused messages before
+    /// it are lost.
+    ///
+    /// Each part is then checked against the sensor's [`crate::Plausibility`] limits and
+    /// refused ([`Error::Implausible`] in its [`PartResult::Failed`]) when beyond them.
+    ///
     /// # Errors
-    /// Message-level problems: [`Error::NonFiniteTime`], [`Error::Sensor`] (unknown id, wrong
-    /// input type), [`Error::OutOfOrder`] (late message without smoothing),
+    /// Message-level problems: [`Error::NonFiniteTime`], [`Error::TimeJump`], [`Error::Sensor`]
+    /// (unknown id, wrong input type), [`Error::OutOfOrder`] (late message without smoothing),
     /// [`Error::DifferentialNotNewer`]. Problems of one part are in its [`PartResult::Failed`].
-    /// On error the estimator is unchanged.
+    /// On error the estimator is unchanged, except for the sensor's innovation monitor and the
+    /// count of agreeing time-jump refusals.
     pub fn process(&mut self, id: SensorId, stamp: f64, input: &Input) -> Result<Report> {
+        let result = self.process_inner(id, stamp, input);
+        // A differential pose becomes a twist: only an absolute pose part checks the pose.
+        let measures_pose = self.sensors.get(id.0).is_some_and(|s| {
+            !s.config.differential
+                && !s
+                    .config
+                    .flags
+                    .only_blocks(&[POSITION, ORIENTATION])
+                    .is_empty()
+        });
+        if let Some(m) = self.monitors.get_mut(id.0) {
+            match &result {
+                Ok(report) => {
+                    let parts = [&report.pose, &report.twist, &report.acceleration];
+                    for (k, part) in parts.into_iter().enumerate() {
+                        let pose = k == 0 && measures_pose;
+                        match part {
+                            Some(PartResult::Processed(c)) => match c.outcome {
+                                Outcome::Fused {
+                                    mahalanobis_squared,
+                                } => m.fused(mahalanobis_squared, c.fused.count(), pose),
+                                Outcome::Gated { .. } => m.rejected(pose),
+                                Outcome::Empty | Outcome::Initialised => {}
+                            },
+                            Some(PartResult::Failed(_)) => m.rejected(pose),
+                            Some(PartResult::Absent) | None => {}
+                        }
+                    }
+                }
+                Err(_) => m.rejected(measures_pose),
+            }
+        }
+        result
+    }
+
+    fn process_inner(&mut self, id: SensorId, stamp: f64, input: &Input) -> Result<Report> {
         if !stamp.is_finite() {
             return Err(Error::NonFiniteTime { value: stamp });
         }
+        if id.0 >= self.sensors.len() {
+            return Err(Error::Sensor {
+                sensor: format!("#{}", id.0),
+                reason: "no such sensor in this estimator".into(),
+            });
+        }
+        let clock_jump = self.check_time(stamp)?;
         if let (Some(t), LateMeasurements::Reject) = (self.time, self.config.late_measurements)
             && stamp < t
         {
@@ -282,13 +447,20 @@ impl<F: Filter> Estimator<F> {
             reason: "no such sensor in this estimator".into(),
         })?;
         let prepared = sensor.prepare(stamp, input, &ctx)?;
-        let mut report = Report::default();
+        let limits = sensor.config.plausibility;
+        let mut report = Report {
+            clock_jump,
+            ..Report::default()
+        };
         let mut results: [Option<PartResult>; 3] = [None, None, None];
         for (k, part) in prepared.parts.iter().enumerate() {
             results[k] = match part {
-                Some(m) => Some(match self.fuse(m, &mut report.replayed) {
-                    Ok(c) => PartResult::Processed(c),
+                Some(m) => Some(match self.check_plausible(id, &limits, m) {
                     Err(e) => PartResult::Failed(e),
+                    Ok(()) => match self.fuse(m, &mut report.replayed) {
+                        Ok(c) => PartResult::Processed(c),
+                        Err(e) => PartResult::Failed(e),
+                    },
                 }),
                 None if prepared.absent[k] => Some(PartResult::Absent),
                 None => None,
@@ -311,15 +483,78 @@ impl<F: Filter> Estimator<F> {
                 value: measurement.stamp,
             });
         }
+        self.check_time(measurement.stamp)?;
         let mut replayed = 0;
         self.fuse(measurement, &mut replayed)
+    }
+
+    /// The time guard (see [`Estimator::process`]): `Ok(Some(gap))` when this stamp confirmed a
+    /// jump and the clock was re-anchored.
+    fn check_time(&mut self, stamp: f64) -> Result<Option<f64>> {
+        let (Some(t), true) = (self.time, self.initialized) else {
+            return Ok(None);
+        };
+        let gap = stamp - t;
+        if gap.abs() <= self.max_jump {
+            self.pending_jump = None;
+            return Ok(None);
+        }
+        let (first, count) = match self.pending_jump {
+            Some(p) if (stamp - p.last).abs() <= self.max_jump => (p.first, p.count + 1),
+            _ => (stamp, 1),
+        };
+        if count < self.config.time_guard.confirmations {
+            self.pending_jump = Some(PendingJump {
+                first,
+                last: stamp,
+                count,
+            });
+            return Err(Error::TimeJump {
+                stamp,
+                filter_time: t,
+                limit: self.max_jump,
+            });
+        }
+        // Confirmed: the first agreeing stamp is taken as the old clock's time in the new base;
+        // the state is kept and the covariance grown as one limit-long step would. This message
+        // is then predicted from there as usual.
+        self.pending_jump = None;
+        let x = *self.filter.state();
+        let q = self.config.process_noise.at(&x);
+        let p = self.filter.covariance() + q * self.max_jump;
+        self.filter.set_estimate(x, p);
+        let anchor = if first <= stamp { first } else { stamp };
+        self.time = Some(anchor);
+        self.history.clear();
+        self.history_base = self.snapshot();
+        for s in &mut self.sensors {
+            s.previous = None;
+        }
+        Ok(Some(anchor - t))
+    }
+
+    /// A part beyond the sensor's physical limits.
+    fn check_plausible(
+        &self,
+        id: SensorId,
+        limits: &crate::sensor::Plausibility,
+        m: &Measurement,
+    ) -> Result<()> {
+        if limits.is_none() {
+            return Ok(());
+        }
+        let position = self
+            .initialized
+            .then(|| Vector3::from(self.filter.state().fixed_rows::<3>(POSITION)));
+        limits.check(&self.sensors[id.0].config.name, m, position.as_ref())
     }
 
     /// The estimate predicted to time `t` without changing the estimator (`t` before the last
     /// update returns the current estimate).
     ///
     /// # Errors
-    /// [`Error::NonFiniteTime`]; [`Error::Sensor`] before initialisation; a refused prediction.
+    /// [`Error::NonFiniteTime`]; [`Error::Sensor`] before initialisation; [`Error::TimeJump`]
+    /// when `t` is more than [`EstimatorConfig::max_time_jump`] ahead; a refused prediction.
     pub fn predict_to(&self, t: f64) -> Result<Estimate>
     where
         F: Clone,
@@ -333,6 +568,13 @@ impl<F: Filter> Estimator<F> {
                 reason: "not initialised: no measurement yet".into(),
             });
         };
+        if t - now > self.max_jump {
+            return Err(Error::TimeJump {
+                stamp: t,
+                filter_time: now,
+                limit: self.max_jump,
+            });
+        }
         let mut f = self.filter.clone();
         if t > now {
             let control = self.control_acceleration(self.command.as_ref(), t);
@@ -342,6 +584,7 @@ impl<F: Filter> Estimator<F> {
             stamp: t.max(now),
             state: *f.state(),
             covariance: *f.covariance(),
+            health: self.health(),
         })
     }
 
@@ -349,7 +592,9 @@ impl<F: Filter> Estimator<F> {
     /// the filter to `now` (robot_localization's behaviour). Returns whether it predicted.
     ///
     /// # Errors
-    /// [`Error::NonFiniteTime`] or a refused prediction (estimator unchanged).
+    /// [`Error::NonFiniteTime`], [`Error::TimeJump`] when `now` is more than
+    /// [`EstimatorConfig::max_time_jump`] ahead of the last update, or a refused prediction
+    /// (estimator unchanged).
     pub fn advance_to(&mut self, now: f64) -> Result<bool> {
         if !now.is_finite() {
             return Err(Error::NonFiniteTime { value: now });
@@ -359,6 +604,13 @@ impl<F: Filter> Estimator<F> {
         };
         if now - t < self.config.sensor_timeout || now <= t {
             return Ok(false);
+        }
+        if now - t > self.max_jump {
+            return Err(Error::TimeJump {
+                stamp: now,
+                filter_time: t,
+                limit: self.max_jump,
+            });
         }
         let control = self.control_acceleration(self.command.as_ref(), now);
         self.filter.predict(now - t, &control)?;

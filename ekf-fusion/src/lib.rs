@@ -65,6 +65,7 @@
 //!                    true,  true,  false,  false, false, true,
 //!                    false, false, false]
 //!     odom0_queue_size: 10
+//!     odom0_twist_rejection_threshold: 5.0
 //! "#;
 //! let loaded = ekf_fusion::yaml::from_ros_yaml(text, None)?;
 //! assert_eq!(loaded.node, "ekf_filter_node");
@@ -86,6 +87,7 @@ pub mod error;
 pub mod estimator;
 pub mod filter;
 pub mod frames;
+pub mod health;
 mod linalg;
 pub mod measurement;
 pub mod model;
@@ -98,17 +100,18 @@ pub mod yaml;
 /// The nalgebra this crate's types come from.
 pub use nalgebra;
 
-pub use config::{EstimatorConfig, LateMeasurements};
+pub use config::{EstimatorConfig, HealthConfig, LateMeasurements, TimeGuard};
 pub use control::{Command, ControlConfig};
 pub use ekf::Ekf;
 pub use error::{Error, Result};
 pub use estimator::{Estimator, PartResult, Report, SensorId};
 pub use filter::{Correction, Filter, Outcome, ProcessNoise};
 pub use frames::{Frames, StaticTransform, map_to_odom};
+pub use health::{Health, SensorHealth};
 pub use measurement::{Measurement, MeasurementKind};
 pub use output::Estimate;
 pub use sensor::{
-    AccelerationData, ImuData, Input, OrientationMount, PoseData, SensorConfig, SensorKind,
-    TwistData,
+    AccelerationData, ImuData, Input, OrientationMount, Plausibility, PoseData, SensorConfig,
+    SensorKind, TwistData,
 };
 pub use state::{StateIndex, StateMask, StateMatrix, StateVector};

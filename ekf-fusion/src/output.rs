@@ -1,5 +1,6 @@
 //! The estimate as robotics types: pose isometry, twist, acceleration and their covariances.
 
+use crate::health::Health;
 use crate::state::{
     ANGULAR_VELOCITY, LINEAR_ACCELERATION, LINEAR_VELOCITY, ORIENTATION, POSITION, StateIndex,
     StateMatrix, StateVector,
@@ -16,6 +17,9 @@ pub struct Estimate {
     pub state: StateVector,
     /// Its covariance.
     pub covariance: StateMatrix,
+    /// How well the filter agrees with its sensors when the estimate was taken (see
+    /// [`crate::health`]): drive on it only while it is not [`Health::Diverged`].
+    pub health: Health,
 }
 
 impl Estimate {

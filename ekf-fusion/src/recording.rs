@@ -20,6 +20,8 @@ use nalgebra::{Matrix3, Matrix6, Quaternion, Vector3};
 pub struct Record {
     /// Time stamp (s).
     pub stamp: f64,
+    /// 1-based line of the file the record came from (for messages about it).
+    pub line: usize,
     /// `frame_id` column (reference frame of a pose; frame of an IMU).
     pub frame_id: String,
     /// `child_frame_id` column (odometry only): frame of the twist.
@@ -149,6 +151,7 @@ pub fn read_csv(name: &str, text: &str) -> Result<Vec<Record>> {
         };
         out.push(Record {
             stamp: v[0],
+            line: line_no,
             frame_id: text_col(frame_col).unwrap_or_default(),
             child_frame_id: text_col(child_col),
             data,

@@ -57,6 +57,144 @@ pub struct SensorConfig {
     pub reference_frame: Option<String>,
     /// How an IMU's mount rotation is removed from its orientation.
     pub orientation_mount: OrientationMount,
+    /// Physical limits a measured value must respect; a part beyond them is refused with
+    /// [`Error::Implausible`]. [`SensorConfig::new`] sets [`Plausibility::default`];
+    /// [`crate::yaml::from_ros_yaml`] sets [`Plausibility::NONE`] (robot_localization has none).
+    pub plausibility: Plausibility,
+}
+
+/// Physical limits of a sensor's measurements, checked after they are rotated into the filter's
+/// frames and before they reach the filter. Each limit bounds the norm of the measured
+/// components only (a sensor fusing `vx` alone is checked on `|vx|`); `f64::INFINITY` turns a
+/// limit off.
+///
+/// These catch the finite but absurd message a Mahalanobis gate cannot: with no gate configured
+/// (robot_localization's default) one odometry message with `vx = 10⁶` m/s moves the estimate by
+/// kilometres.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Plausibility {
+    /// Largest linear speed (m/s).
+    pub max_speed: f64,
+    /// Largest angular rate (rad/s).
+    pub max_angular_rate: f64,
+    /// Largest linear acceleration (m/s²; an IMU's specific force when gravity is not removed).
+    pub max_acceleration: f64,
+    /// Largest distance between a measured position and the filter's position (m).
+    pub max_position_jump: f64,
+}
+
+impl Plausibility {
+    /// No limits (robot_localization's behaviour).
+    pub const NONE: Plausibility = Plausibility {
+        max_speed: f64::INFINITY,
+        max_angular_rate: f64::INFINITY,
+        max_acceleration: f64::INFINITY,
+        max_position_jump: f64::INFINITY,
+    };
+
+    /// Whether every limit is off.
+    pub fn is_none(&self) -> bool {
+        [
+            self.max_speed,
+            self.max_angular_rate,
+            self.max_acceleration,
+            self.max_position_jump,
+        ]
+        .iter()
+        .all(|v| *v == f64::INFINITY)
+    }
+
+    fn validate(&self, sensor: &str) -> Result<()> {
+        for (key, v) in [
+            ("max_speed", self.max_speed),
+            ("max_angular_rate", self.max_angular_rate),
+            ("max_acceleration", self.max_acceleration),
+            ("max_position_jump", self.max_position_jump),
+        ] {
+            if v.is_nan() || v <= 0.0 {
+                return Err(Error::Config {
+                    key: format!("{sensor}_{key}"),
+                    reason: format!("{v} is not a positive limit"),
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// Checks a prepared measurement; `position` is the filter's position (for the jump).
+    pub(crate) fn check(
+        &self,
+        sensor: &str,
+        m: &Measurement,
+        position: Option<&Vector3<f64>>,
+    ) -> Result<()> {
+        let norm = |start: usize, centre: Option<&Vector3<f64>>| {
+            let mut sq = 0.0;
+            for k in 0..3 {
+                let v = m.values[start + k];
+                if m.mask.contains(start + k) && v.is_finite() {
+                    let d = v - centre.map_or(0.0, |c| c[k]);
+                    sq += d * d;
+                }
+            }
+            sq.sqrt()
+        };
+        let limits = [
+            (LINEAR_VELOCITY, self.max_speed, "speed (m/s)", None),
+            (
+                ANGULAR_VELOCITY,
+                self.max_angular_rate,
+                "angular rate (rad/s)",
+                None,
+            ),
+            (
+                LINEAR_ACCELERATION,
+                self.max_acceleration,
+                "acceleration (m/s²)",
+                None,
+            ),
+            (
+                POSITION,
+                self.max_position_jump,
+                "position jump (m)",
+                Some(position),
+            ),
+        ];
+        for (start, limit, quantity, centre) in limits {
+            if limit == f64::INFINITY {
+                continue;
+            }
+            let centre = match centre {
+                Some(Some(c)) => Some(c),
+                Some(None) => continue, // no position yet: nothing to jump from
+                None => None,
+            };
+            let value = norm(start, centre);
+            if value > limit {
+                return Err(Error::Implausible {
+                    sensor: sensor.into(),
+                    quantity,
+                    value,
+                    limit,
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Default for Plausibility {
+    /// Limits no road or indoor robot reaches and no working sensor reports: 100 m/s,
+    /// 35 rad/s (a 2000 °/s gyro's full scale), 160 m/s² (a 16 g accelerometer's full scale) and a
+    /// 100 m position jump.
+    fn default() -> Self {
+        Self {
+            max_speed: 100.0,
+            max_angular_rate: 35.0,
+            max_acceleration: 160.0,
+            max_position_jump: 100.0,
+        }
+    }
 }
 
 /// How the mount rotation `R_bs` of an IMU is removed from its measured orientation `R_ws`.
@@ -87,7 +225,14 @@ impl SensorConfig {
             frame: None,
             reference_frame: None,
             orientation_mount: OrientationMount::Exact,
+            plausibility: Plausibility::default(),
         }
+    }
+
+    /// Sets the physical limits ([`Plausibility::NONE`] to opt out).
+    pub fn with_plausibility(mut self, limits: Plausibility) -> Self {
+        self.plausibility = limits;
+        self
     }
 
     /// Sets the 15 flags.
@@ -157,6 +302,7 @@ impl SensorConfig {
                 });
             }
         }
+        self.plausibility.validate(&self.name)?;
         if self.differential && self.relative {
             return Err(Error::Config {
                 key: format!("{}_differential", self.name),

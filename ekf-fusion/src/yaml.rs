@@ -19,13 +19,21 @@
 //!   orientation_mount:   # exact (default) or robot_localization (its yaw-only approximation)
 //!     imu0: exact
 //!   history_capacity: 512  # most measurements kept for smooth_lagged_data
+//!   plausibility:        # physical limits (robot_localization has none): default | none | mapping
+//!     odom0: default     # 100 m/s, 35 rad/s, 160 m/s², 100 m position jump
+//!     imu0: {max_angular_rate: 10.0, max_acceleration: 50.0}  # the rest default
+//!   max_time_jump: 1.0   # s; default max(10·sensor_timeout, 50/frequency)
+//!   time_jump_confirmations: 3
 //! ```
+//!
+//! When no sensor has a rejection threshold or a physical limit, the loader warns once
+//! ([`ungated_warning`]).
 
 use crate::config::{EstimatorConfig, LateMeasurements};
 use crate::control::ControlConfig;
 use crate::error::{Error, Result};
 use crate::frames::StaticTransform;
-use crate::sensor::{SensorConfig, SensorKind};
+use crate::sensor::{Plausibility, SensorConfig, SensorKind};
 use crate::state::{StateMask, StateMatrix, StateVector};
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 use yaml_rust2::{Yaml, YamlLoader};
@@ -120,7 +128,30 @@ pub fn from_ros_yaml(text: &str, node: Option<&str>) -> Result<LoadedConfig> {
         apply_extras(&mut loaded.config, x)?;
     }
     loaded.config.validate()?;
+    loaded.warnings.extend(ungated_warning(&loaded.config));
     Ok(loaded)
+}
+
+/// The warning [`from_ros_yaml`] gives once when no sensor has a Mahalanobis gate or a physical
+/// limit (robot_localization's default): then one finite but absurd message moves the estimate
+/// without bound. `None` when some sensor is guarded.
+pub fn ungated_warning(config: &EstimatorConfig) -> Option<String> {
+    let guarded = config.sensors.iter().any(|s| {
+        [
+            s.pose_threshold,
+            s.twist_threshold,
+            s.acceleration_threshold,
+        ]
+        .iter()
+        .any(|t| t.is_finite())
+            || !s.plausibility.is_none()
+    });
+    (!guarded && !config.sensors.is_empty()).then(|| {
+        "no sensor has a rejection threshold or a physical limit (robot_localization's default): \
+         one absurd but finite message (vx = 1e6) is fused as it is; set \
+         `<sensor>_twist_rejection_threshold` and the like, or `ekf_fusion: plausibility:`"
+            .to_string()
+    })
 }
 
 /// Applies the `ekf_fusion` section (static transforms, sensor frames) of another YAML text to a
@@ -335,7 +366,11 @@ fn parse_params(params: &yaml_rust2::yaml::Hash) -> Result<LoadedConfig> {
     // Sensors first: `odomN: topic`.
     let mut sensors: Vec<SensorConfig> = entries
         .iter()
-        .filter_map(|(k, _)| sensor_name(k).map(|kind| SensorConfig::new(k, kind)))
+        .filter_map(|(k, _)| {
+            // robot_localization has no physical limits; the `ekf_fusion` section can add them.
+            sensor_name(k)
+                .map(|kind| SensorConfig::new(k, kind).with_plausibility(Plausibility::NONE))
+        })
         .collect();
     sensors.sort_by(|a, b| a.name.cmp(&b.name));
     let mut sensor_timeout = None;
@@ -527,6 +562,32 @@ fn apply_extras(config: &mut EstimatorConfig, extras: &Yaml) -> Result<()> {
                         .orientation_mount = mode;
                 }
             }
+            "plausibility" => {
+                let Yaml::Hash(map) = v else {
+                    return Err(cfg_err(
+                        key,
+                        "expected a mapping sensor: default | none | {max_speed: …}",
+                    ));
+                };
+                for (sk, lv) in map {
+                    let sname = key_str(sk).unwrap_or("");
+                    let lkey = format!("{key}.{sname}");
+                    let limits = parse_plausibility(&lkey, lv)?;
+                    config
+                        .sensors
+                        .iter_mut()
+                        .find(|s| s.name == sname)
+                        .ok_or_else(|| cfg_err(&lkey, "no such sensor"))?
+                        .plausibility = limits;
+                }
+            }
+            "max_time_jump" => config.time_guard.max_jump = Some(as_f64(key, v)?),
+            "time_jump_confirmations" => {
+                config.time_guard.confirmations = match v {
+                    Yaml::Integer(n) if *n >= 2 => *n as usize,
+                    _ => return Err(cfg_err(key, "expected an integer of at least 2")),
+                };
+            }
             "history_capacity" => {
                 let n = match v {
                     Yaml::Integer(n) if *n > 0 => *n as usize,
@@ -540,6 +601,35 @@ fn apply_extras(config: &mut EstimatorConfig, extras: &Yaml) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// `default`, `none`, or a mapping of limits over the default (`max_speed`,
+/// `max_angular_rate`, `max_acceleration`, `max_position_jump`; `.inf` turns one off).
+fn parse_plausibility(key: &str, v: &Yaml) -> Result<Plausibility> {
+    match v {
+        Yaml::String(s) if s == "default" => Ok(Plausibility::default()),
+        Yaml::String(s) if s == "none" => Ok(Plausibility::NONE),
+        Yaml::Hash(h) => {
+            let mut p = Plausibility::default();
+            for (k, lv) in h {
+                let name = key_str(k).unwrap_or("");
+                let lkey = format!("{key}.{name}");
+                let value = as_f64(&lkey, lv)?;
+                match name {
+                    "max_speed" => p.max_speed = value,
+                    "max_angular_rate" => p.max_angular_rate = value,
+                    "max_acceleration" => p.max_acceleration = value,
+                    "max_position_jump" => p.max_position_jump = value,
+                    _ => return Err(cfg_err(&lkey, "unknown limit")),
+                }
+            }
+            Ok(p)
+        }
+        _ => Err(cfg_err(
+            key,
+            "expected `default`, `none` or a mapping of limits",
+        )),
+    }
 }
 
 fn parse_transform(key: &str, v: &Yaml) -> Result<StaticTransform> {

@@ -25,7 +25,10 @@ fn replay(
     orientation: OrientationMount,
 ) -> Vector3<f64> {
     let loaded = yaml::from_ros_yaml(&data(&format!("{run}/ekf.yaml")), None).unwrap();
-    assert!(loaded.warnings.is_empty(), "{:?}", loaded.warnings);
+    // The runs' files set no gate: the loader's one warning says so, and nothing else.
+    let expected: Vec<String> = yaml::ungated_warning(&loaded.config).into_iter().collect();
+    assert_eq!(expected.len(), 1);
+    assert_eq!(loaded.warnings, expected);
     let mut config = loaded.config;
     config.transforms.extend(mount);
     for s in &mut config.sensors {

@@ -166,11 +166,13 @@ proptest! {
         let mut t = 100.0;
         for m in &msgs {
             t += m.dt;
-            let before = est.estimate();
+            let numbers = |e: Option<ekf_fusion::Estimate>| e.map(|e| (e.stamp, e.state, e.covariance));
+            let before = numbers(est.estimate());
             match est.process(ids[m.sensor], t, &input(m)) {
                 Ok(_) => {}
-                // A refused message leaves the estimator exactly as it was.
-                Err(_) => prop_assert_eq!(est.estimate(), before),
+                // A refused message leaves the estimate exactly as it was (only the sensor's
+                // innovation monitor counts the refusal).
+                Err(_) => prop_assert_eq!(numbers(est.estimate()), before),
             }
             check(&est)?;
             if let Ok(e) = est.predict_to(t + 0.3) {

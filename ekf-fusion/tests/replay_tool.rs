@@ -91,3 +91,76 @@ fn replay_tool_writes_the_documented_csv() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("odom0"));
 }
+
+/// One corrupted odometry row (a stamp 10⁶ s ahead) and one absurd velocity: the tool names the
+/// file and line of each refusal, and the final position is the clean run's.
+#[test]
+fn replay_tool_reports_refusals_with_their_line() {
+    let Some(bin) = replay_binary() else {
+        assert!(std::env::var_os("CI").is_none(), "replay example not built");
+        println!("skipped: the replay example binary was not built by this test run");
+        return;
+    };
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let data = root.join("tests/data/test2");
+    let odom_text =
+        std::fs::read_to_string(data.join("jackal_velocity_controller_odom.csv")).unwrap();
+    let mut lines: Vec<String> = odom_text.lines().map(String::from).collect();
+    // Line 1001 (1-based): stamp + 10⁶ s. Line 2001: vx = 1e6.
+    let mut f: Vec<String> = lines[1000].split(',').map(String::from).collect();
+    let stamp: f64 = f[0].parse().unwrap();
+    f[0] = format!("{}", stamp + 1e6);
+    lines[1000] = f.join(",");
+    let mut g: Vec<String> = lines[2000].split(',').map(String::from).collect();
+    g[10] = "1e6".into();
+    lines[2000] = g.join(",");
+    let dir = std::env::temp_dir().join(format!("ekf-fusion-corrupt-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let bad = dir.join("odom.csv");
+    std::fs::write(&bad, lines.join("\n") + "\n").unwrap();
+    let run = |odom: &PathBuf, extra: &[&str]| {
+        let out = Command::new(&bin)
+            .arg("--config")
+            .arg(root.join("examples/replay/test2-jackal.yaml"))
+            .arg("--input")
+            .arg(format!("odom0={}", odom.display()))
+            .arg("--input")
+            .arg(format!("imu0={}", data.join("imu_data.csv").display()))
+            .args(extra)
+            .output()
+            .unwrap();
+        assert!(out.status.success());
+        let csv = String::from_utf8(out.stdout).unwrap();
+        let last: Vec<f64> = csv
+            .lines()
+            .last()
+            .unwrap()
+            .split(',')
+            .map(|v| v.parse().unwrap())
+            .collect();
+        (
+            nalgebra::Vector3::new(last[1], last[2], last[3]),
+            String::from_utf8(out.stderr).unwrap(),
+        )
+    };
+    let (clean, clean_err) = run(&data.join("jackal_velocity_controller_odom.csv"), &[]);
+    assert!(clean_err.contains("0 messages refused"), "{clean_err}");
+    assert!(
+        clean_err.contains("warning"),
+        "the file sets no gate: {clean_err}"
+    );
+    let (got, err) = run(&bad, &["--plausibility"]);
+    let name = bad.display().to_string();
+    assert!(
+        err.contains(&format!("{name} line 1001")) && err.contains("ahead of the filter time"),
+        "{err}"
+    );
+    assert!(
+        err.contains(&format!("{name} line 2001")) && err.contains("speed (m/s) 1000000"),
+        "{err}"
+    );
+    // Only the two corrupted messages are missing from the run.
+    let d = (got - clean).norm();
+    assert!(d < 0.01, "final position moved {d} m\n{err}");
+    std::fs::remove_dir_all(&dir).ok();
+}

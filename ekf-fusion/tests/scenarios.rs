@@ -456,6 +456,11 @@ fn older_than_history_is_refused() {
         .with_late_measurements(ekf_fusion::LateMeasurements::Smooth {
             history_length: 0.2,
             capacity: 16,
+        })
+        // Within the time-jump limit: the history, not the clock guard, refuses it.
+        .with_time_guard(ekf_fusion::TimeGuard {
+            max_jump: Some(10.0),
+            ..Default::default()
         });
     let mut est = Estimator::new(config).unwrap();
     let id = est.sensor_id("twist0").unwrap();

@@ -7,18 +7,26 @@
 //!
 //! Prints one row per fused measurement (a sensor message of which at least one part — pose,
 //! twist, acceleration — was fused; the state after the message):
-//! `t,x,y,z,roll,pitch,yaw,vx,vy,vz,vroll,vpitch,vyaw,ax,ay,az`. Warnings, refused messages and a
-//! summary go to stderr. The CSV formats are described in the crate README.
+//! `t,x,y,z,roll,pitch,yaw,vx,vy,vz,vroll,vpitch,vyaw,ax,ay,az`. Warnings, each refused message
+//! or message part (file, line, stamp and why), and a summary with the filter's health go to
+//! stderr. The CSV formats are described in the crate README.
 
 use clap::Parser;
 use ekf_fusion::recording::{Stream, assign_frames, merged, read_csv};
-use ekf_fusion::{Estimate, Estimator, PartResult, yaml};
+use ekf_fusion::{Estimate, Estimator, Outcome, PartResult, Plausibility, yaml};
 use std::io::{BufWriter, Write};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 #[derive(Parser, Debug)]
-#[command(about = "Replay recorded sensor CSVs through ekf-fusion's EKF")]
+#[command(
+    about = "Replay recorded sensor CSVs through ekf-fusion's EKF",
+    long_about = "Replay recorded sensor CSVs (robot_localization's converted test bags: nav_msgs/Odometry \
+                  and sensor_msgs/Imu rows) through ekf-fusion's EKF, configured by a robot_localization \
+                  YAML file, and print the fused state after every message as CSV. Refused messages \
+                  (time jumps, implausible values, gated parts) are reported on stderr with their file \
+                  and line."
+)]
 struct Args {
     /// robot_localization YAML parameter file (ROS 1 or ROS 2 layout).
     #[arg(long)]
@@ -38,6 +46,14 @@ struct Args {
     /// Write the CSV here instead of stdout.
     #[arg(long)]
     output: Option<PathBuf>,
+    /// Apply evkit's physical limits (100 m/s, 35 rad/s, 160 m/s², 100 m position jump) to every
+    /// sensor; robot_localization's YAML has none.
+    #[arg(long)]
+    plausibility: bool,
+    /// Largest gap (s) between a stamp and the filter's clock (default: from the YAML's
+    /// sensor_timeout and frequency, max(10 · sensor_timeout, 50 / frequency)).
+    #[arg(long, value_name = "SECONDS")]
+    max_time_jump: Option<f64>,
 }
 
 fn main() -> ExitCode {
@@ -57,15 +73,32 @@ fn read(path: &PathBuf) -> Result<String, String> {
 fn run(args: Args) -> Result<(), String> {
     let loaded = yaml::from_ros_yaml(&read(&args.config)?, args.node.as_deref())
         .map_err(|e| format!("{}: {e}", args.config.display()))?;
-    for w in &loaded.warnings {
-        eprintln!("replay: warning: {}: {w}", args.config.display());
-    }
+    // The loader's no-gate warning is judged again on the configuration as the flags leave it.
+    let loaded_ungated = yaml::ungated_warning(&loaded.config);
     let mut config = loaded.config;
     if let Some(t) = &args.transforms {
         yaml::apply_extras_from_str(&mut config, &read(t)?)
             .map_err(|e| format!("{}: {e}", t.display()))?;
     }
+    if args.plausibility {
+        for s in &mut config.sensors {
+            s.plausibility = Plausibility::default();
+        }
+    }
+    if let Some(j) = args.max_time_jump {
+        config.time_guard.max_jump = Some(j);
+    }
+    let warnings = loaded
+        .warnings
+        .iter()
+        .filter(|w| Some(*w) != loaded_ungated.as_ref())
+        .cloned()
+        .chain(yaml::ungated_warning(&config));
+    for w in warnings {
+        eprintln!("replay: warning: {}: {w}", args.config.display());
+    }
     let mut streams = Vec::new();
+    let mut files = Vec::new();
     for spec in &args.inputs {
         let (name, file) = spec
             .split_once('=')
@@ -79,6 +112,7 @@ fn run(args: Args) -> Result<(), String> {
         }
         let path = PathBuf::from(file);
         let records = read_csv(file, &read(&path)?).map_err(|e| e.to_string())?;
+        files.push(file.to_string());
         streams.push(Stream {
             sensor: name.to_string(),
             records,
@@ -120,7 +154,8 @@ fn run(args: Args) -> Result<(), String> {
     )
     .map_err(io)?;
 
-    let (mut rows, mut refused, mut failed_parts) = (0usize, 0usize, 0usize);
+    let (mut rows, mut refused, mut failed_parts, mut gated) = (0usize, 0usize, 0usize, 0usize);
+    let mut jumps = 0usize;
     for (k, record) in merged(&streams) {
         let (id, kind) = targets[k];
         let Some(input) = record.input_for(kind) else {
@@ -129,12 +164,41 @@ fn run(args: Args) -> Result<(), String> {
                 streams[k].sensor
             ));
         };
+        let whence = format!(
+            "{} ({} line {}) at {}",
+            streams[k].sensor, files[k], record.line, record.stamp
+        );
         match est.process(id, record.stamp, &input) {
             Ok(report) => {
-                for part in [&report.pose, &report.twist, &report.acceleration] {
-                    if let Some(PartResult::Failed(e)) = part {
-                        failed_parts += 1;
-                        eprintln!("replay: {} at {}: {e}", streams[k].sensor, record.stamp);
+                if let Some(j) = report.clock_jump {
+                    jumps += 1;
+                    eprintln!("replay: {whence}: clock re-anchored, time base jumped by {j} s");
+                }
+                let parts = [
+                    ("pose", &report.pose),
+                    ("twist", &report.twist),
+                    ("acceleration", &report.acceleration),
+                ];
+                for (name, part) in parts {
+                    match part {
+                        Some(PartResult::Failed(e)) => {
+                            failed_parts += 1;
+                            eprintln!("replay: {whence}: {name} refused: {e}");
+                        }
+                        Some(PartResult::Processed(c)) => {
+                            if let Outcome::Gated {
+                                mahalanobis_squared,
+                                threshold,
+                            } = c.outcome
+                            {
+                                gated += 1;
+                                eprintln!(
+                                    "replay: {whence}: {name} gated: Mahalanobis distance {:.3e} ≥ {threshold}",
+                                    mahalanobis_squared.sqrt()
+                                );
+                            }
+                        }
+                        _ => {}
                     }
                 }
                 if report.fused() > 0
@@ -149,7 +213,7 @@ fn run(args: Args) -> Result<(), String> {
             }
             Err(e) => {
                 refused += 1;
-                eprintln!("replay: {} at {}: {e}", streams[k].sensor, record.stamp);
+                eprintln!("replay: {whence}: refused: {e}");
             }
         }
     }
@@ -159,10 +223,26 @@ fn run(args: Args) -> Result<(), String> {
     }
     match est.estimate() {
         Some(e) => eprintln!(
-            "replay: {rows} fused measurements, {refused} messages refused, {failed_parts} message parts failed; final position ({:.4}, {:.4}, {:.4}) at t = {}",
-            e.state[0], e.state[1], e.state[2], e.stamp
+            "replay: {rows} fused measurements, {refused} messages refused, {failed_parts} message parts refused, {gated} gated, {jumps} clock jumps; final position ({:.4}, {:.4}, {:.4}) at t = {}; health {:?}",
+            e.state[0], e.state[1], e.state[2], e.stamp, e.health
         ),
         None => eprintln!("replay: no measurement could initialise the filter"),
+    }
+    for s in &streams {
+        if let Some(h) = est
+            .sensor_id(&s.sensor)
+            .and_then(|id| est.sensor_health(id))
+        {
+            eprintln!(
+                "replay: {}: {:?} (last {} parts: {:.0} % refused or gated, NIS {:.3} against a 0.999 bound of {:.3})",
+                s.sensor,
+                h.health,
+                h.samples,
+                100.0 * h.rejected_share,
+                h.normalised_nis,
+                h.nis_bound
+            );
+        }
     }
     Ok(())
 }
