@@ -116,6 +116,9 @@ pub struct Estimator<F: Filter = Ekf> {
     pending_jump: Option<PendingJump>,
     /// One innovation monitor per sensor, in sensor order.
     monitors: Vec<Monitor>,
+    /// Stamp of the first fused part whose innovation was absurd (`d²/m` above
+    /// [`crate::HealthConfig::diverged_nis`]): the estimate is `Diverged` until a reset.
+    absurd_fused: Option<f64>,
 }
 
 impl Estimator<Ekf> {
@@ -187,6 +190,7 @@ impl<F: Filter> Estimator<F> {
             monitors: (0..config.sensors.len())
                 .map(|_| Monitor::new(config.health.window))
                 .collect(),
+            absurd_fused: None,
             config,
         })
     }
@@ -214,6 +218,7 @@ impl<F: Filter> Estimator<F> {
         }
         self.pending_jump = None;
         self.monitors.iter_mut().for_each(Monitor::clear);
+        self.absurd_fused = None;
     }
 
     /// Restarts the filter at a known pose — the way back after [`Health::Diverged`], or to
@@ -274,10 +279,17 @@ impl<F: Filter> Estimator<F> {
         self.history_base = self.snapshot();
         self.pending_jump = None;
         self.monitors.iter_mut().for_each(Monitor::clear);
+        self.absurd_fused = None;
         for s in &mut self.sensors {
             s.previous = None;
         }
         Ok(())
+    }
+
+    /// Stamp of the first fused part with an absurd innovation since the last reset (see
+    /// [`Estimator::health`]).
+    pub fn absurd_innovation_at(&self) -> Option<f64> {
+        self.absurd_fused
     }
 
     /// The innovation monitor's view of sensor `id` (see [`crate::health`]).
@@ -288,8 +300,15 @@ impl<F: Filter> Estimator<F> {
     }
 
     /// Whether the estimate can be trusted, from its sensors' innovation monitors (see
-    /// [`crate::health`]).
+    /// [`crate::health`]). Once a part with an absurd innovation (`d²/m` above
+    /// [`crate::HealthConfig::diverged_nis`]) has been fused — possible only where no gate is
+    /// set — the estimate stays `Diverged` until [`Estimator::reset`] or
+    /// [`Estimator::reset_to_pose`]: the velocity recovers at the next messages, but the position
+    /// it was integrated into does not.
     pub fn health(&self) -> Health {
+        if self.absurd_fused.is_some() {
+            return Health::Diverged;
+        }
         crate::health::overall(
             self.monitors.iter().map(|m| m.judge(&self.config.health)),
             &self.config.health,
@@ -393,6 +412,8 @@ impl<F: Filter> Estimator<F> {
                     .only_blocks(&[POSITION, ORIENTATION])
                     .is_empty()
         });
+        let absurd_limit = self.config.health.diverged_nis;
+        let mut absurd = false;
         if let Some(m) = self.monitors.get_mut(id.0) {
             match &result {
                 Ok(report) => {
@@ -403,7 +424,13 @@ impl<F: Filter> Estimator<F> {
                             Some(PartResult::Processed(c)) => match c.outcome {
                                 Outcome::Fused {
                                     mahalanobis_squared,
-                                } => m.fused(mahalanobis_squared, c.fused.count(), pose),
+                                } => {
+                                    let dof = c.fused.count();
+                                    m.fused(mahalanobis_squared, dof, pose);
+                                    // NaN (no gate, overflowing distance) counts as absurd.
+                                    absurd |= mahalanobis_squared.is_nan()
+                                        || mahalanobis_squared > absurd_limit * dof as f64;
+                                }
                                 Outcome::Gated { .. } => m.rejected(pose),
                                 Outcome::Empty | Outcome::Initialised => {}
                             },
@@ -414,6 +441,9 @@ impl<F: Filter> Estimator<F> {
                 }
                 Err(_) => m.rejected(measures_pose),
             }
+        }
+        if absurd && self.absurd_fused.is_none() {
+            self.absurd_fused = Some(stamp);
         }
         result
     }

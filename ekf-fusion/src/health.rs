@@ -28,6 +28,9 @@
 //!   follows), or when every sensor that sent data is mostly refused or gated;
 //! * **Degraded** when any sensor is not healthy;
 //! * **Healthy** otherwise.
+//!
+//! [`crate::Estimator::health`] also latches `Diverged` once a part with an absurd innovation has
+//! been fused, until the estimator is reset.
 
 use crate::config::HealthConfig;
 

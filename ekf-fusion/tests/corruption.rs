@@ -124,6 +124,8 @@ struct Run {
     health_after: Option<Health>,
     /// Messages whose stamp re-anchored the clock.
     clock_jumps: usize,
+    /// The estimate's health at the end.
+    final_health: Health,
 }
 
 fn run(config: &EstimatorConfig, corruption: Option<Corruption>) -> Run {
@@ -160,11 +162,13 @@ fn run(config: &EstimatorConfig, corruption: Option<Corruption>) -> Run {
             assert!(e.covariance.iter().all(|v| v.is_finite()));
         }
     }
+    let e = est.estimate().unwrap();
     Run {
-        final_position: est.estimate().unwrap().position(),
+        final_position: e.position(),
         corrupted,
         health_after,
         clock_jumps,
+        final_health: e.health,
     }
 }
 
@@ -279,7 +283,10 @@ fn absurd_velocity_is_flagged_or_refused() {
     let (d, r) = moved(&unchanged(), c);
     assert!(d > 100.0, "fused as configured: {d} m");
     assert_eq!(r.health_after, Some(Health::Diverged));
+    // The velocity recovers at the next messages, the position does not: the verdict stays.
+    assert_eq!(r.final_health, Health::Diverged);
     let (d, r) = moved(&limited(), c);
+    assert_ne!(r.final_health, Health::Diverged);
     let report = r.corrupted.unwrap().0.unwrap();
     assert!(
         matches!(
@@ -301,6 +308,7 @@ fn absurd_acceleration_is_flagged_or_refused() {
     let (d, r) = moved(&unchanged(), c);
     assert!(d > 1.0, "fused as configured: {d} m");
     assert_eq!(r.health_after, Some(Health::Diverged));
+    assert_eq!(r.final_health, Health::Diverged);
     let (d, r) = moved(&limited(), c);
     let report = r.corrupted.unwrap().0.unwrap();
     assert!(part_failed(&report.acceleration), "{report:?}");

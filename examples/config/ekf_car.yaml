@@ -100,3 +100,10 @@ ekf_fusion:
   reference_frames:
     pose0: vio_odom
   history_capacity: 1024
+  # Physical limits (robot_localization has none): a message beyond them is refused, not fused.
+  # The car drives at most 1 m/s; the limits are far above anything it or a working sensor does.
+  plausibility:
+    odom0: {max_speed: 10.0, max_angular_rate: 5.0}
+    pose0: {max_position_jump: 10.0}
+    twist0: {max_speed: 10.0}
+    imu0: default

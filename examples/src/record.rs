@@ -196,6 +196,10 @@ pub struct CountersSummary {
     pub zero_velocity_updates: u64,
     /// NMPC steps that fell back.
     pub nmpc_fallbacks: u64,
+    /// EKF message parts refused (physical limits, non-finite or absurd results).
+    pub ekf_parts_refused: u64,
+    /// Control steps braked because the EKF reported `Diverged`.
+    pub ekf_diverged_steps: u64,
 }
 
 impl From<StackCounters> for CountersSummary {
@@ -210,6 +214,8 @@ impl From<StackCounters> for CountersSummary {
             vio_twist_gated: c.gated[2],
             zero_velocity_updates: c.zero_velocity_updates,
             nmpc_fallbacks: c.nmpc_fallbacks,
+            ekf_parts_refused: c.ekf_parts_refused,
+            ekf_diverged_steps: c.ekf_diverged_steps,
         }
     }
 }

@@ -159,6 +159,10 @@ pub struct StackCounters {
     pub zero_velocity_updates: u64,
     /// NMPC steps that fell back (previous plan or controlled stop).
     pub nmpc_fallbacks: u64,
+    /// EKF message parts refused (beyond a physical limit, a non-finite or absurd result…).
+    pub ekf_parts_refused: u64,
+    /// Control steps at which the EKF reported `Diverged` and the car was braked instead.
+    pub ekf_diverged_steps: u64,
 }
 
 /// What one control step decided.
@@ -207,6 +211,8 @@ pub struct Stack {
     observations: u64,
     progress: f64,
     finished: bool,
+    /// The last steering the NMPC commanded (rad), held while braking on a diverged EKF.
+    last_steering: f64,
 }
 
 impl std::fmt::Debug for Stack {
@@ -331,6 +337,7 @@ impl Stack {
             observations: 0,
             progress: 0.0,
             finished: false,
+            last_steering: 0.0,
         })
     }
 
@@ -401,13 +408,15 @@ impl Stack {
                     .into_iter()
                     .flatten()
                 {
-                    if let ekf_fusion::PartResult::Processed(c) = part {
-                        match c.outcome {
+                    match part {
+                        ekf_fusion::PartResult::Processed(c) => match c.outcome {
                             ekf_fusion::Outcome::Fused { .. }
                             | ekf_fusion::Outcome::Initialised => self.counters.fused[sensor] += 1,
                             ekf_fusion::Outcome::Gated { .. } => self.counters.gated[sensor] += 1,
                             _ => {}
-                        }
+                        },
+                        ekf_fusion::PartResult::Failed(_) => self.counters.ekf_parts_refused += 1,
+                        ekf_fusion::PartResult::Absent => {}
                     }
                 }
             }
@@ -562,11 +571,36 @@ impl Stack {
     ///
     /// # Errors
     /// [`AppError::Device`] when there is no estimate yet or the controller refuses the state.
+    ///
+    /// When the EKF reports [`ekf_fusion::Health::Diverged`] (its estimate disagrees with its
+    /// pose sensors or absurd innovations were fused) the NMPC is not asked: the car is braked
+    /// to a stop with the wheels as they are, status `ekf-diverged`.
     pub fn control(&mut self, t: f64) -> Result<ControlOutput, AppError> {
         let (state, _) = self.fused_pose(t).ok_or_else(|| AppError::Device {
             device: "ekf".into(),
             reason: "no estimate yet".into(),
         })?;
+        if self.estimator.health() == ekf_fusion::Health::Diverged {
+            self.counters.ekf_diverged_steps += 1;
+            let point = match self.reference.lock() {
+                Ok(r) => r.reference_point(),
+                Err(_) => {
+                    return Err(AppError::Device {
+                        device: "nmpc reference".into(),
+                        reason: "the reference's lock is poisoned".into(),
+                    });
+                }
+            };
+            return Ok(ControlOutput {
+                command: DriveCommand::new(0.0, self.last_steering, 1.0),
+                status: "ekf-diverged",
+                solve_time: 0.0,
+                iterations: 0,
+                reference: (point.x, point.y, point.psi, point.speed),
+                state,
+                stopped: true,
+            });
+        }
         let start = Instant::now();
         let command = self
             .controller
@@ -583,6 +617,7 @@ impl Stack {
             self.counters.nmpc_fallbacks += 1;
         }
         let u = command.input();
+        self.last_steering = u[1];
         let (point, dwelling, finished, progress) = match self.reference.lock() {
             Ok(r) => (
                 r.reference_point(),

@@ -13,7 +13,7 @@
 
 use clap::Parser;
 use ekf_fusion::recording::{Stream, assign_frames, merged, read_csv};
-use ekf_fusion::{Estimate, Estimator, Outcome, PartResult, Plausibility, yaml};
+use ekf_fusion::{Estimate, Estimator, Health, Outcome, PartResult, Plausibility, yaml};
 use std::io::{BufWriter, Write};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -156,6 +156,8 @@ fn run(args: Args) -> Result<(), String> {
 
     let (mut rows, mut refused, mut failed_parts, mut gated) = (0usize, 0usize, 0usize, 0usize);
     let mut jumps = 0usize;
+    // Messages after which the estimate read `Diverged`, and the stamp of the first.
+    let (mut diverged, mut first_diverged) = (0usize, None::<f64>);
     for (k, record) in merged(&streams) {
         let (id, kind) = targets[k];
         let Some(input) = record.input_for(kind) else {
@@ -168,7 +170,12 @@ fn run(args: Args) -> Result<(), String> {
             "{} ({} line {}) at {}",
             streams[k].sensor, files[k], record.line, record.stamp
         );
-        match est.process(id, record.stamp, &input) {
+        let result = est.process(id, record.stamp, &input);
+        if est.health() == Health::Diverged {
+            diverged += 1;
+            first_diverged.get_or_insert(record.stamp);
+        }
+        match result {
             Ok(report) => {
                 if let Some(j) = report.clock_jump {
                     jumps += 1;
@@ -227,6 +234,11 @@ fn run(args: Args) -> Result<(), String> {
             e.state[0], e.state[1], e.state[2], e.stamp, e.health
         ),
         None => eprintln!("replay: no measurement could initialise the filter"),
+    }
+    if let Some(t) = first_diverged {
+        eprintln!(
+            "replay: the estimate read Diverged after {diverged} messages, first at t = {t}: do not trust it there"
+        );
     }
     for s in &streams {
         if let Some(h) = est
