@@ -51,6 +51,9 @@ ekf_filter_node:
                   false, false, false, false, false, true,
                   false, false, false]
     imu0_remove_gravitational_acceleration: true
+    # A yaw rate more than 10 standard deviations from the estimate (about 0.4 rad/s here) is
+    # a glitch: fused, one reading would turn the heading by a quarter radian.
+    imu0_twist_rejection_threshold: 10.0
 
     process_noise_covariance: [0.05, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
                               0.0, 0.05, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,

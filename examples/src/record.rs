@@ -180,6 +180,8 @@ pub struct Summary {
 pub struct CountersSummary {
     /// Encoder samples refused by the odometer.
     pub encoder_refused: u64,
+    /// Times the odometer took a new reference after a count or clock discontinuity.
+    pub encoder_resyncs: u64,
     /// IMU samples refused by msckf.
     pub imu_refused: u64,
     /// Frames refused by the VIO.
@@ -206,6 +208,7 @@ impl From<StackCounters> for CountersSummary {
     fn from(c: StackCounters) -> Self {
         Self {
             encoder_refused: c.encoder_refused,
+            encoder_resyncs: c.encoder_resyncs,
             imu_refused: c.imu_refused,
             frames_refused: c.frames_refused,
             ekf_refused: c.ekf_refused,

@@ -145,6 +145,8 @@ impl Timings {
 pub struct StackCounters {
     /// Encoder samples the odometer refused.
     pub encoder_refused: u64,
+    /// Times the odometer took a new reference after three discontinuous samples in a row.
+    pub encoder_resyncs: u64,
     /// IMU samples msckf refused.
     pub imu_refused: u64,
     /// Frames the VIO refused (front end or filter errors).
@@ -213,6 +215,8 @@ pub struct Stack {
     finished: bool,
     /// The last steering the NMPC commanded (rad), held while braking on a diverged EKF.
     last_steering: f64,
+    /// Encoder samples refused in a row as a discontinuity (see [`Stack::on_encoder`]).
+    encoder_discontinuities: u32,
 }
 
 impl std::fmt::Debug for Stack {
@@ -338,6 +342,7 @@ impl Stack {
             progress: 0.0,
             finished: false,
             last_steering: 0.0,
+            encoder_discontinuities: 0,
         })
     }
 
@@ -424,7 +429,9 @@ impl Stack {
         }
     }
 
-    /// One encoder reading: cumulative counts at `t` (s, host clock).
+    /// One encoder reading: cumulative counts at `t` (s, host clock). After three refused
+    /// readings in a row that are jumps, time going back or conflicting repeats, the odometer
+    /// takes the latest as its new reference ([`StackCounters::encoder_resyncs`]).
     pub fn on_encoder(&mut self, sample: TickSample) {
         let start = Instant::now();
         let update = self.odometer.update(sample);
@@ -440,8 +447,32 @@ impl Stack {
             }
             Ok(Update::Reference) => self.last_encoder = Some(sample.t),
             Ok(Update::Duplicate) => {}
-            Err(_) => self.counters.encoder_refused += 1,
+            Err(e) => {
+                self.counters.encoder_refused += 1;
+                // A count or clock discontinuity (a corrupted frame the checksum missed, the
+                // board restarted) makes every later sample a jump from the old reference: after
+                // three in a row, take the latest as the new reference. The travel across the
+                // discontinuity is lost; a single bad frame is just dropped.
+                let discontinuity = matches!(
+                    e,
+                    wheel_odom::OdometryError::ImplausibleJump { .. }
+                        | wheel_odom::OdometryError::TimeWentBackwards { .. }
+                        | wheel_odom::OdometryError::ConflictingRepeat { .. }
+                );
+                self.encoder_discontinuities = if discontinuity {
+                    self.encoder_discontinuities + 1
+                } else {
+                    0
+                };
+                if self.encoder_discontinuities >= 3 && self.odometer.resync(sample).is_ok() {
+                    self.encoder_discontinuities = 0;
+                    self.counters.encoder_resyncs += 1;
+                    self.last_encoder = Some(sample.t);
+                }
+                return;
+            }
         }
+        self.encoder_discontinuities = 0;
     }
 
     /// One IMU reading.
@@ -646,5 +677,133 @@ impl Stack {
             state,
             stopped,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::course::Course;
+    use std::time::Duration;
+
+    fn at_rest(stack: &mut Stack, from: f64, to: f64) {
+        let mut t = from;
+        while t < to {
+            stack.on_encoder(TickSample::new(t, 0, 0));
+            if ((t * 1000.0).round() as i64) % 10 == 0 {
+                stack.on_imu(&vehicle_hal::hardware::ImuSample {
+                    time: Duration::from_secs_f64(t),
+                    angular_velocity: [0.0; 3],
+                    linear_acceleration: [0.0, 0.0, 9.80665],
+                });
+            }
+            t += 0.005;
+        }
+    }
+
+    /// The shipped YAML without its physical limits and without the gyro's gate: the other
+    /// sensors keep theirs, so it loads, but a gyro glitch reaches the filter.
+    fn unguarded_gyro_yaml() -> String {
+        let text = EKF_CAR_YAML;
+        let cut = text.find("  # Physical limits").unwrap();
+        text[..cut]
+            .lines()
+            .filter(|l| !l.starts_with("    imu0_twist_rejection_threshold"))
+            .collect::<Vec<_>>()
+            .join("\n")
+    }
+
+    fn stack(yaml: Option<String>) -> Stack {
+        let course = Course::builtin();
+        let mut config = crate::sim::default_stack_config(&course).unwrap();
+        if let Some(y) = yaml {
+            config.ekf_yaml = y;
+        }
+        let mut stack = Stack::new(config).unwrap();
+        at_rest(&mut stack, 0.0, 1.0);
+        let out = stack.control(1.0).unwrap();
+        assert_ne!(out.status, "ekf-diverged");
+        assert_eq!(stack.estimator().health(), ekf_fusion::Health::Healthy);
+        stack
+    }
+
+    fn gyro(stack: &mut Stack, t: f64, yaw_rate: f64) {
+        stack.on_imu(&vehicle_hal::hardware::ImuSample {
+            time: Duration::from_secs_f64(t),
+            angular_velocity: [0.0, 0.0, yaw_rate],
+            linear_acceleration: [0.0, 0.0, 9.80665],
+        });
+    }
+
+    /// A gyro glitch the configuration lets through is fused; its innovation is absurd, the EKF
+    /// reports `Diverged`, and the car is braked instead of driven on the heading it left behind.
+    #[test]
+    fn a_diverged_estimate_brakes_the_car() {
+        let mut stack = stack(Some(unguarded_gyro_yaml()));
+        gyro(&mut stack, 1.002, 1000.0);
+        at_rest(&mut stack, 1.005, 1.5);
+        assert_eq!(
+            stack.estimator().health(),
+            ekf_fusion::Health::Diverged,
+            "{:?}",
+            stack.counters()
+        );
+        let out = stack.control(1.5).unwrap();
+        assert_eq!(out.status, "ekf-diverged");
+        assert_eq!(out.command.brake, 1.0);
+        assert_eq!(out.command.speed, 0.0);
+        assert_eq!(stack.counters().ekf_diverged_steps, 1);
+    }
+
+    /// An EKF configuration with no gate and no limit at all is refused at start.
+    #[test]
+    fn an_ungated_ekf_configuration_is_refused() {
+        let text = EKF_CAR_YAML;
+        let cut = text.find("  # Physical limits").unwrap();
+        let ungated: String = text[..cut]
+            .lines()
+            .filter(|l| !l.contains("rejection_threshold"))
+            .collect::<Vec<_>>()
+            .join("\n");
+        let mut config = crate::sim::default_stack_config(&Course::builtin()).unwrap();
+        config.ekf_yaml = ungated;
+        match Stack::new(config) {
+            Err(AppError::Config { reason, .. }) => {
+                assert!(
+                    reason.contains("no sensor has a rejection threshold"),
+                    "{reason}"
+                )
+            }
+            other => panic!("{other:?}"),
+        }
+    }
+
+    /// With the shipped YAML a gyro glitch under the IMU's physical limit is gated, and an
+    /// encoder frame 20 000 counts out (the counts carry on from there) is refused until the
+    /// odometer takes a new reference; the estimate does not move and the car drives on.
+    #[test]
+    fn the_shipped_configuration_keeps_glitches_out() {
+        let mut stack = stack(None);
+        let before = stack.estimate(1.0).unwrap();
+        gyro(&mut stack, 1.002, 30.0);
+        let mut t = 1.005;
+        while t < 1.5 {
+            stack.on_encoder(TickSample::new(t, 20_000, 20_000));
+            if ((t * 1000.0).round() as i64) % 10 == 0 {
+                gyro(&mut stack, t, 0.0);
+            }
+            t += 0.005;
+        }
+        let c = stack.counters();
+        assert_eq!(c.gated[IMU0], 1, "{c:?}");
+        assert_eq!(c.encoder_resyncs, 1, "{c:?}");
+        assert_eq!(c.encoder_refused, 3, "{c:?}");
+        assert_ne!(stack.estimator().health(), ekf_fusion::Health::Diverged);
+        let after = stack.estimate(1.5).unwrap();
+        let moved = (after.position() - before.position()).norm();
+        assert!(moved < 0.01, "moved {moved} m");
+        let turned = (after.orientation_rpy().z - before.orientation_rpy().z).abs();
+        assert!(turned < 0.01, "turned {turned} rad");
+        assert_ne!(stack.control(1.5).unwrap().status, "ekf-diverged");
     }
 }
