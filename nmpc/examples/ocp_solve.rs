@@ -2,7 +2,7 @@
 //!
 //! ```text
 //! cargo run --release -p nmpc --example ocp_solve -- problem.json [--solver clarabel|riccati]
-//!     [--mode converged|rti] > solution.json
+//!     [--mode converged|rti] [--hessian exact|gauss-newton] > solution.json
 //! ```
 //!
 //! Output: `{"status", "u", "x", "cost", "iterations", "solve_time_us", …}`. A malformed
@@ -12,7 +12,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, ValueEnum};
 use nmpc::problem_file::{FileModel, Problem, solution_json};
-use nmpc::{ClarabelSqp, RiccatiSqp, SolveMode, SolveOptions, Solver};
+use nmpc::{ClarabelSqp, Hessian, RiccatiSqp, SolveMode, SolveOptions, Solver};
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
 enum SolverName {
@@ -20,6 +20,14 @@ enum SolverName {
     Riccati,
     /// Clarabel QPs (general reference).
     Clarabel,
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+enum HessianName {
+    /// Hessian of the Lagrangian (dynamics curvature included), convexified where needed.
+    Exact,
+    /// Gauss–Newton Hessian of the least-squares cost.
+    GaussNewton,
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -48,6 +56,9 @@ struct Args {
     /// Step tolerance (converged mode).
     #[arg(long, default_value_t = 1e-10)]
     tol: f64,
+    /// Hessian of the converged-mode SQP.
+    #[arg(long, value_enum, default_value = "exact")]
+    hessian: HessianName,
 }
 
 fn main() -> ExitCode {
@@ -85,6 +96,10 @@ fn main() -> ExitCode {
         max_iter: args.max_iter,
         tol: args.tol,
         time_limit: None,
+        hessian: match args.hessian {
+            HessianName::Exact => Hessian::Exact,
+            HessianName::GaussNewton => Hessian::GaussNewton,
+        },
     };
     match problem.solve(solver.as_mut(), &options) {
         Ok((traj, report)) => {

@@ -122,6 +122,35 @@ impl Model for KinematicBicycle {
             dt * v * (1.0 + t * t) / l,
         ]);
     }
+    /// Analytic for [`Integrator::Euler`] (the curvature of `v cos ψ`, `v sin ψ` and
+    /// `v tan δ / L`), hyper-dual numbers for [`Integrator::Rk4`].
+    fn weighted_hessian(
+        &self,
+        x: &[f64],
+        u: &[f64],
+        dt: f64,
+        w: &[f64],
+        out: &mut [f64],
+        ws: &mut AdWorkspace,
+    ) {
+        if self.integrator != Integrator::Euler {
+            crate::model::weighted_hessian_forward_ad(self, x, u, dt, w, out, ws);
+            return;
+        }
+        let (v, delta) = (u[0], u[1]);
+        let (s, c) = x[2].sin_cos();
+        let t = delta.tan();
+        let l = self.wheelbase;
+        out[..25].fill(0.0);
+        out[2 * 5 + 2] = -dt * v * (w[0] * c + w[1] * s);
+        let psi_v = dt * (w[1] * c - w[0] * s);
+        out[2 * 5 + 3] = psi_v;
+        out[3 * 5 + 2] = psi_v;
+        let v_delta = w[2] * dt * (1.0 + t * t) / l;
+        out[3 * 5 + 4] = v_delta;
+        out[4 * 5 + 3] = v_delta;
+        out[4 * 5 + 4] = w[2] * dt * v * 2.0 * t * (1.0 + t * t) / l;
+    }
     fn stop_input(&self, _x: &[f64], u_prev: &[f64], out: &mut [f64]) {
         out[0] = 0.0;
         out[1] = u_prev[1];
@@ -267,6 +296,70 @@ mod tests {
             let m = ActuatedBicycle::new(1.3, integ).unwrap();
             let x5 = [0.3, -1.2, 2.5, 0.7, 0.2];
             assert!(jacobian_error(&m, &x5, &u, 0.1, 1e-6) < 1e-8, "{integ:?}");
+        }
+    }
+
+    /// `linearize` of a model at `(x, u)`: writes the step and its Jacobians.
+    type Linearize<'a> = dyn Fn(&[f64], &[f64], &mut [f64], &mut [f64], &mut [f64]) + 'a;
+
+    #[test]
+    fn weighted_hessians_match_finite_differences_of_the_jacobians() {
+        // Σ_i w_i ∇²f_i by central differences of the (analytic) Jacobians, for the analytic
+        // Euler Hessian and the hyper-dual one (RK4 and the actuated bicycle).
+        let w = [0.7, -1.3, 2.1, 0.4, -0.9];
+        let check = |m: &Linearize, h: &[f64], x: &[f64], u: &[f64]| {
+            let (nx, nu) = (x.len(), u.len());
+            let nv = nx + nu;
+            let mut worst: f64 = 0.0;
+            for d in 0..nv {
+                let grad = |s: f64| {
+                    let (mut xp, mut up) = (x.to_vec(), u.to_vec());
+                    if d < nx {
+                        xp[d] += s;
+                    } else {
+                        up[d - nx] += s;
+                    }
+                    let (mut n, mut a, mut b) =
+                        (vec![0.0; nx], vec![0.0; nx * nx], vec![0.0; nx * nu]);
+                    m(&xp, &up, &mut n, &mut a, &mut b);
+                    let mut g = vec![0.0; nv];
+                    for i in 0..nx {
+                        for j in 0..nx {
+                            g[j] += w[i] * a[i * nx + j];
+                        }
+                        for j in 0..nu {
+                            g[nx + j] += w[i] * b[i * nu + j];
+                        }
+                    }
+                    g
+                };
+                let (gp, gm) = (grad(1e-6), grad(-1e-6));
+                for e in 0..nv {
+                    worst = worst.max(((gp[e] - gm[e]) / 2e-6 - h[e * nv + d]).abs());
+                }
+            }
+            worst
+        };
+        let u = [0.8, -0.35];
+        for integ in [Integrator::Euler, Integrator::Rk4] {
+            let m = KinematicBicycle::new(1.3, integ).unwrap();
+            let x = [0.3, -1.2, 2.5];
+            let mut h = [0.0; 25];
+            let mut ws = AdWorkspace::new(3, 2);
+            m.weighted_hessian(&x, &u, 0.1, &w[..3], &mut h, &mut ws);
+            let lin = |x: &[f64], u: &[f64], n: &mut [f64], a: &mut [f64], b: &mut [f64]| {
+                m.linearize(x, u, 0.1, n, a, b, &mut AdWorkspace::new(3, 2))
+            };
+            assert!(check(&lin, &h, &x, &u) < 1e-7, "{integ:?}");
+            let m = ActuatedBicycle::new(1.3, integ).unwrap();
+            let x5 = [0.3, -1.2, 2.5, 0.7, 0.2];
+            let mut h = [0.0; 49];
+            let mut ws = AdWorkspace::new(5, 2);
+            m.weighted_hessian(&x5, &u, 0.1, &w, &mut h, &mut ws);
+            let lin = |x: &[f64], u: &[f64], n: &mut [f64], a: &mut [f64], b: &mut [f64]| {
+                m.linearize(x, u, 0.1, n, a, b, &mut AdWorkspace::new(5, 2))
+            };
+            assert!(check(&lin, &h, &x5, &u) < 1e-7, "actuated {integ:?}");
         }
     }
 

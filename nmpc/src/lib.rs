@@ -10,8 +10,9 @@
 //!   state; input boxes; input-rate boxes in units per second including the first move;
 //!   optional soft state bounds with L1 and L2 slack penalties; a time-varying [`Preview`].
 //!   [`paper_preset`] is the paper's vehicle problem.
-//! * **Solvers** implement [`Solver`]. [`Sqp`] runs Gauss–Newton SQP to convergence or one
-//!   real-time iteration per step over a [`QpBackend`]: [`ClarabelQp`] (sparse interior point,
+//! * **Solvers** implement [`Solver`]. [`Sqp`] runs a globalised SQP to convergence (exact
+//!   Hessian of the Lagrangian by default, see [`Hessian`]; ℓ1-merit line search) or one
+//!   Gauss–Newton real-time iteration per step over a [`QpBackend`]: [`ClarabelQp`] (sparse interior point,
 //!   pattern built once, values updated in place) or [`RiccatiQp`] (an interior-point method
 //!   whose Newton steps are a Riccati recursion: O(N), allocation-free — the fast one).
 //! * **The [`Controller`]** shifts the previous solution as warm start, and always returns a
@@ -91,6 +92,7 @@ pub use controller::{Command, CommandStatus, Controller, ControllerOptions};
 pub use error::NmpcError;
 pub use model::{
     AdWorkspace, Integrator, Model, PathSample, PathTracking, jacobian_error, linearize_forward_ad,
+    weighted_hessian_forward_ad,
 };
 pub use ocp::{
     Bounds, MAX_DIM, Ocp, OcpConfig, Preview, SoftStateBounds, Trajectory, Weights, paper_preset,
@@ -100,5 +102,6 @@ pub use qp::QpBackend;
 pub use riccati::{IpmSettings, RiccatiQp};
 pub use scalar::{Dual, Scalar};
 pub use sqp::{
-    ClarabelSqp, RiccatiSqp, SolveMode, SolveOptions, SolveReport, SolveStatus, Solver, Sqp,
+    ClarabelSqp, Hessian, RiccatiSqp, SolveMode, SolveOptions, SolveReport, SolveStatus, Solver,
+    Sqp,
 };

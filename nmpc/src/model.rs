@@ -9,7 +9,7 @@
 //! Finite differences are only a check ([`jacobian_error`]): every shipped model is tested
 //! against them.
 
-use crate::scalar::{Dual, Scalar};
+use crate::scalar::{Dual, HyperDual, Scalar};
 
 /// How continuous dynamics `ẋ = g(x, u)` are turned into a discrete step.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -63,6 +63,9 @@ pub struct AdWorkspace {
     x: Vec<Dual>,
     u: Vec<Dual>,
     out: Vec<Dual>,
+    hx: Vec<HyperDual>,
+    hu: Vec<HyperDual>,
+    hout: Vec<HyperDual>,
 }
 
 impl AdWorkspace {
@@ -72,6 +75,9 @@ impl AdWorkspace {
             x: vec![Dual::default(); nx],
             u: vec![Dual::default(); nu],
             out: vec![Dual::default(); nx],
+            hx: vec![HyperDual::default(); nx],
+            hu: vec![HyperDual::default(); nu],
+            hout: vec![HyperDual::default(); nx],
         }
     }
 }
@@ -110,6 +116,26 @@ pub trait Model {
         Self: Sized,
     {
         linearize_forward_ad(self, x, u, dt, next, a, b, ws);
+    }
+    /// The curvature of the step weighted by `w` (one weight per state): writes
+    /// `Σ_i w_i ∇²f_i(x, u, dt)` to `out`, an (nx + nu) × (nx + nu) row-major symmetric matrix
+    /// over the variables `(x, u)`. The exact-Hessian SQP ([`crate::Hessian::Exact`]) calls it
+    /// with the dynamics multipliers as weights.
+    ///
+    /// The default uses hyper-dual numbers ([`weighted_hessian_forward_ad`]), exact to rounding;
+    /// override it with analytic second derivatives where the model gives them.
+    fn weighted_hessian(
+        &self,
+        x: &[f64],
+        u: &[f64],
+        dt: f64,
+        w: &[f64],
+        out: &mut [f64],
+        ws: &mut AdWorkspace,
+    ) where
+        Self: Sized,
+    {
+        weighted_hessian_forward_ad(self, x, u, dt, w, out, ws);
     }
     /// The input that brings the system to a controlled stop from state `x` (the controller
     /// moves towards it within the input box and rate limits when it has no usable plan). The
@@ -154,6 +180,47 @@ pub fn linearize_forward_ad<M: Model>(
     }
     for i in 0..nx {
         next[i] = ws.out[i].re;
+    }
+}
+
+/// `Σ_i w_i ∇²f_i(x, u, dt)` of [`Model::step`] by forward-mode automatic differentiation with
+/// hyper-dual numbers: one pass per pair of variables (`(nx + nu)(nx + nu + 1)/2` passes), written
+/// to `out` ((nx + nu)², row-major, symmetric).
+pub fn weighted_hessian_forward_ad<M: Model>(
+    model: &M,
+    x: &[f64],
+    u: &[f64],
+    dt: f64,
+    w: &[f64],
+    out: &mut [f64],
+    ws: &mut AdWorkspace,
+) {
+    let (nx, nu) = (model.nx(), model.nu());
+    let nv = nx + nu;
+    if ws.hx.len() != nx || ws.hu.len() != nu {
+        *ws = AdWorkspace::new(nx, nu);
+    }
+    for i in 0..nv {
+        for j in i..nv {
+            let seed = |d: usize| {
+                (
+                    if d == i { 1.0 } else { 0.0 },
+                    if d == j { 1.0 } else { 0.0 },
+                )
+            };
+            for (d, h) in ws.hx.iter_mut().enumerate() {
+                let (a, b) = seed(d);
+                *h = HyperDual::new(x[d], a, b, 0.0);
+            }
+            for (d, h) in ws.hu.iter_mut().enumerate() {
+                let (a, b) = seed(nx + d);
+                *h = HyperDual::new(u[d], a, b, 0.0);
+            }
+            model.step(&ws.hx, &ws.hu, dt, &mut ws.hout);
+            let v: f64 = ws.hout.iter().zip(w).map(|(o, w)| o.ab * w).sum();
+            out[i * nv + j] = v;
+            out[j * nv + i] = v;
+        }
     }
 }
 

@@ -13,6 +13,13 @@
 //!      x_lo_k − σ ≤ Δx_k ≤ x_hi_k + σ,  σ ≥ 0   (k ≥ 1, one σ per finite side)
 //! ```
 //!
+//! With [`OcpQp::use_curvature`] each stage also carries the curvature of the Lagrangian
+//! `½ [Δx_k; Δu_{j(k)}]ᵀ C_k [Δx_k; Δu_{j(k)}]` (the exact-Hessian SQP's
+//! `C_k = Σ_i μ_{k+1,i} ∇²f_{k,i}`), which may be indefinite. The back ends then solve the QP
+//! made convex on its feasible set by [`crate::qp`]'s convexification (see `docs/nmpc.md`): where
+//! the reduced Hessian is positive definite it is the same QP, elsewhere the input block of the
+//! offending stages is shifted by the least multiple of the identity that makes it so.
+//!
 //! Which bounds exist is fixed when the solver is built ([`QpShape`]); their values change every
 //! iteration ([`OcpQp`]).
 
@@ -186,6 +193,12 @@ pub struct OcpQp {
     pub l1: Vec<f64>,
     /// L2 slack penalty (nx): the cost is `l2·σ²`.
     pub l2: Vec<f64>,
+    /// Whether the stage curvature blocks [`OcpQp::curvature`] are part of the QP (false: the
+    /// Gauss–Newton QP of the diagonal terms only).
+    pub use_curvature: bool,
+    /// Curvature `C_k`, N blocks of (nx + nu) × (nx + nu), row-major and symmetric, over
+    /// `(Δx_k, Δu_{j(k)})`; read only with [`OcpQp::use_curvature`].
+    pub curvature: Vec<f64>,
 }
 
 impl OcpQp {
@@ -211,6 +224,8 @@ impl OcpQp {
             x_hi: vec![0.0; (n + 1) * nx],
             l1: vec![0.0; nx],
             l2: vec![0.0; nx],
+            use_curvature: false,
+            curvature: vec![0.0; n * (nx + nu) * (nx + nu)],
         }
     }
 
@@ -249,6 +264,10 @@ pub struct QpSolution {
     pub dx: Vec<f64>,
     /// `Δu_0…Δu_{Hc−1}`, Hc × nu.
     pub du: Vec<f64>,
+    /// Multipliers `μ_1…μ_N` of the linearised dynamics, N × nx, for the Lagrangian
+    /// `J + Σ_k μ_{k+1}ᵀ (A_k Δx_k + B_k Δu_{j(k)} + c_k − Δx_{k+1})` of the QP as given (before
+    /// any convexification).
+    pub mu: Vec<f64>,
     /// Largest magnitude of the dynamics multipliers (sets the SQP merit penalty).
     pub max_multiplier: f64,
     /// Iterations the back end took.
@@ -261,6 +280,7 @@ impl QpSolution {
         Self {
             dx: vec![0.0; (shape.n + 1) * shape.nx],
             du: vec![0.0; shape.hc * shape.nu],
+            mu: vec![0.0; shape.n * shape.nx],
             max_multiplier: 0.0,
             iterations: 0,
         }

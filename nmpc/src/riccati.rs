@@ -27,6 +27,14 @@ pub struct IpmSettings {
     pub initial_slack: f64,
     /// Initial complementarity `t·λ` of each row (sets the initial multipliers).
     pub initial_complementarity: f64,
+    /// Neighbourhood of the central path the iterates keep: the step is shortened until every
+    /// complementarity product `t_i λ_i` is at least `neighborhood` times their average (the
+    /// wide neighbourhood N₋∞(γ)); 0 turns the safeguard off. Default: 1e-2.
+    pub neighborhood: f64,
+    /// Steps shorter than 0.1 in a row after which the iteration restarts once from Mehrotra's
+    /// starting point (the default start is made for warm QPs near their solution; a QP far
+    /// from it can creep along the boundary). Default: 3.
+    pub restart_after: usize,
 }
 
 impl Default for IpmSettings {
@@ -37,6 +45,8 @@ impl Default for IpmSettings {
             tol_mu: 1e-10,
             initial_slack: 0.01,
             initial_complementarity: 0.01,
+            neighborhood: 1e-2,
+            restart_after: 3,
         }
     }
 }
@@ -115,6 +125,8 @@ pub struct RiccatiQp {
     rhs: Vec<f64>,
     l1: Vec<f64>,
     l2h: Vec<f64>,
+    /// `max(1, ‖g‖∞, ‖c‖∞)` of the loaded QP: the accuracy floor's scale.
+    scale: f64,
     // iterate
     z: Vec<f64>,
     mu: Vec<f64>,
@@ -149,7 +161,72 @@ pub struct RiccatiQp {
     dmu: Vec<f64>,
     aff: RowStep,
     step: RowStep,
+    // convexification (QPs with curvature)
+    /// Whether the loaded QP was convexified (`hbase`, `gbase` hold the transformed stages).
+    convexified: bool,
+    /// The convexification's cost-to-go matrices `P_0…P_N` (na × na each).
+    pconv: Vec<f64>,
+    /// Scratch: `Aᵀ P` (nzm × na) and `M` (nzm × nzm) of one stage.
+    ap_conv: Vec<f64>,
+    m_conv: Vec<f64>,
+    /// The curvature blocks in the augmented stage layout (N × nzm × nzm).
+    hcurv: Vec<f64>,
+    /// The weight of the curvature in the convexified QP (0: Gauss–Newton).
+    beta: f64,
+    /// Penalties `½ ρ (aᵀz − b)²` of the hard rows at their bound: Hessian (N × nzm × nzm) and
+    /// gradient (N × nzm) parts.
+    hpen: Vec<f64>,
+    gpen: Vec<f64>,
 }
+
+/// Smallest eigenvalue of the symmetric n × n row-major matrix `a` (cyclic Jacobi; n ≤ MAX_DIM).
+fn min_eigenvalue(a: &[f64], n: usize) -> f64 {
+    let mut m = [0.0; crate::ocp::MAX_DIM * crate::ocp::MAX_DIM];
+    m[..n * n].copy_from_slice(&a[..n * n]);
+    for _sweep in 0..50 {
+        let mut off = 0.0;
+        for i in 0..n {
+            for j in i + 1..n {
+                off += m[i * n + j] * m[i * n + j];
+            }
+        }
+        if off.sqrt() <= 1e-15 * (1.0 + (0..n).map(|i| m[i * n + i].abs()).fold(0.0, f64::max)) {
+            break;
+        }
+        for p in 0..n {
+            for q in p + 1..n {
+                let apq = m[p * n + q];
+                if apq == 0.0 {
+                    continue;
+                }
+                let theta = (m[q * n + q] - m[p * n + p]) / (2.0 * apq);
+                let t = theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt());
+                let t = if theta == 0.0 { 1.0 } else { t };
+                let c = 1.0 / (t * t + 1.0).sqrt();
+                let s = t * c;
+                for k in 0..n {
+                    let (akp, akq) = (m[k * n + p], m[k * n + q]);
+                    m[k * n + p] = c * akp - s * akq;
+                    m[k * n + q] = s * akp + c * akq;
+                }
+                for k in 0..n {
+                    let (apk, aqk) = (m[p * n + k], m[q * n + k]);
+                    m[p * n + k] = c * apk - s * aqk;
+                    m[q * n + k] = s * apk + c * aqk;
+                }
+            }
+        }
+    }
+    (0..n).map(|i| m[i * n + i]).fold(f64::INFINITY, f64::min)
+}
+
+/// The reduced Hessian counts as positive definite when the smallest eigenvalue of every stage's
+/// input block is at least this times the block's largest diagonal entry (or 1).
+const CONVEX_TOL: f64 = 1e-6;
+/// A hard row whose slack at the linearisation point is at most this counts as active.
+const ACTIVE_TOL: f64 = 1e-6;
+/// The penalty weight ρ of an active row, relative to its stage's largest Hessian diagonal.
+const ACTIVE_PENALTY: f64 = 1e2;
 
 const REGULARIZATION: f64 = 1e-10;
 
@@ -231,6 +308,11 @@ impl RiccatiQp {
         for (r, spec) in self.rhs.iter_mut().zip(&self.specs) {
             *r = qp.row_rhs(spec, nx, nu);
         }
+        self.scale = self
+            .gbase
+            .iter()
+            .chain(&self.caug)
+            .fold(1.0_f64, |m, v| m.max(v.abs()));
         for (row, spec) in self.rows.iter().zip(&self.specs) {
             if let Some(s) = row.soft {
                 self.l1[s] = qp.l1[spec.component];
@@ -263,6 +345,383 @@ impl RiccatiQp {
                 }
             }
         }
+    }
+
+    /// Maps the stage curvature blocks of `qp` into the augmented stage layout (`hcurv`; the
+    /// input of a stage after the control horizon is the held input `p`).
+    fn load_curvature(&mut self, qp: &OcpQp) {
+        let (nx, nu, na) = (self.nx, self.nu, self.na);
+        let (nzm, nv) = (na + nu, nx + nu);
+        self.hcurv.fill(0.0);
+        for k in 0..self.n {
+            let c = &qp.curvature[k * nv * nv..(k + 1) * nv * nv];
+            let ucol = if self.nv[k] > 0 { na } else { nx };
+            let map = |i: usize| if i < nx { i } else { ucol + i - nx };
+            let h = &mut self.hcurv[k * nzm * nzm..(k + 1) * nzm * nzm];
+            for i in 0..nv {
+                for j in 0..nv {
+                    h[map(i) * nzm + map(j)] += c[i * nv + j];
+                }
+            }
+        }
+        // Hard rows at their bound: curvature ρ a aᵀ along the row. A Hessian modification keeps
+        // the SQP's fixed points, and while the row stays active it does not change the QP's
+        // solution at all (docs/nmpc.md §3).
+        self.hpen.fill(0.0);
+        self.gpen.fill(0.0);
+        for (r, row) in self.rows.iter().enumerate() {
+            let b = self.rhs[r];
+            if row.soft.is_some() || b > ACTIVE_TOL {
+                continue;
+            }
+            let k = row.stage;
+            let (h, hc) = (
+                &self.hbase[k * nzm * nzm..(k + 1) * nzm * nzm],
+                &self.hcurv[k * nzm * nzm..(k + 1) * nzm * nzm],
+            );
+            let mut scale: f64 = 1.0;
+            for i in 0..nzm {
+                scale = scale.max(h[i * nzm + i].abs()).max(hc[i * nzm + i].abs());
+            }
+            let rho = ACTIVE_PENALTY * scale;
+            let hp = &mut self.hpen[k * nzm * nzm..(k + 1) * nzm * nzm];
+            for e in 0..row.nnz {
+                for f in 0..row.nnz {
+                    hp[row.idx[e] * nzm + row.idx[f]] += rho * row.coef[e] * row.coef[f];
+                }
+            }
+        }
+    }
+
+    /// Adds the curvature (`docs/nmpc.md` §3): the largest weight β ∈ {1, ½, ¼, ⅛, 1/16} for
+    /// which the QP with stage Hessians `H_k + β C_k` has a positive definite reduced Hessian,
+    /// then the QP made convex on its feasible set without changing its solution. With none of
+    /// them the QP stays the Gauss–Newton one (β = 0).
+    fn select_curvature(&mut self) {
+        self.beta = 0.0;
+        let mut beta = 1.0;
+        for _ in 0..5 {
+            if self.cost_to_go(beta, false) {
+                self.beta = beta;
+                return;
+            }
+            beta *= 0.5;
+        }
+    }
+
+    /// The QP with curvature weight [`RiccatiQp::select_curvature`] chose, as it is (what the
+    /// interior-point iteration solves: its reduced Hessian is positive definite).
+    fn apply_curvature(&mut self) {
+        if self.beta == 0.0 {
+            return;
+        }
+        for ((h, p), c) in self.hbase.iter_mut().zip(&self.hpen).zip(&self.hcurv) {
+            *h += p + self.beta * c;
+        }
+        for (g, p) in self.gbase.iter_mut().zip(&self.gpen) {
+            *g += p;
+        }
+    }
+
+    /// The same QP made convex on its feasible set (`cost_to_go` with `write`), for Clarabel.
+    fn convexify(&mut self) {
+        self.convexified = false;
+        if self.beta > 0.0 {
+            self.cost_to_go(self.beta, true);
+            self.convexified = true;
+        }
+    }
+
+    /// The Riccati recursion of the dynamics without the inequalities for the stage Hessians
+    /// `H_k + β C_k`: `P_N = H_N`, `M = H_k + β C_k + A_kᵀ P_{k+1} A_k`,
+    /// `P_k = M_ξξ − M_ξu M_uu⁻¹ M_uξ` into `pconv`. False as soon as an input block `M_uu` is not
+    /// positive definite (smallest eigenvalue below `CONVEX_TOL` times its largest diagonal
+    /// entry or 1). With `write`, each stage's Hessian becomes `M − diag(P_k, 0)` and its
+    /// gradient `g_k + A_kᵀ P_{k+1} c_k`: the stage cost `ℓ_k + ½ ξ̂ᵀ P_{k+1} ξ̂ − ½ ξ_kᵀ P_k ξ_k`,
+    /// `ξ̂ = A_k z_k + c_k`, which differs from the original only by a constant on the dynamics
+    /// and is positive semidefinite.
+    fn cost_to_go(&mut self, beta: f64, write: bool) -> bool {
+        let (na, nu, n) = (self.na, self.nu, self.n);
+        let nzm = na + nu;
+        {
+            let pn = &mut self.pconv[n * na * na..(n + 1) * na * na];
+            let hn = &mut self.hbase[n * nzm * nzm..(n + 1) * nzm * nzm];
+            for i in 0..na {
+                for j in 0..na {
+                    pn[i * na + j] = hn[i * nzm + j];
+                    if write {
+                        hn[i * nzm + j] = 0.0;
+                    }
+                }
+            }
+        }
+        for k in (0..n).rev() {
+            let nz = if self.nv[k] > 0 { nzm } else { na };
+            let a = &self.amat[k * na * nzm..(k + 1) * na * nzm];
+            let (head, tail) = self.pconv.split_at_mut((k + 1) * na * na);
+            let p = &tail[..na * na];
+            for c in 0..nz {
+                for i in 0..na {
+                    let mut s = 0.0;
+                    for r in 0..na {
+                        s += a[r * nzm + c] * p[r * na + i];
+                    }
+                    self.ap_conv[c * na + i] = s;
+                }
+            }
+            let h = &mut self.hbase[k * nzm * nzm..(k + 1) * nzm * nzm];
+            let hc = &self.hcurv[k * nzm * nzm..(k + 1) * nzm * nzm];
+            let hp = &self.hpen[k * nzm * nzm..(k + 1) * nzm * nzm];
+            let m = &mut self.m_conv;
+            for c in 0..nz {
+                for d in 0..nz {
+                    let mut s = h[c * nzm + d] + hp[c * nzm + d] + beta * hc[c * nzm + d];
+                    for i in 0..na {
+                        s += self.ap_conv[c * na + i] * a[i * nzm + d];
+                    }
+                    m[c * nzm + d] = s;
+                }
+            }
+            for c in 0..nz {
+                for d in c + 1..nz {
+                    let v = 0.5 * (m[c * nzm + d] + m[d * nzm + c]);
+                    m[c * nzm + d] = v;
+                    m[d * nzm + c] = v;
+                }
+            }
+            let pk = &mut head[k * na * na..];
+            if self.nv[k] > 0 {
+                let mut l = [0.0; crate::ocp::MAX_DIM * crate::ocp::MAX_DIM];
+                let mut scale: f64 = 1.0;
+                for i in 0..nu {
+                    for j in 0..nu {
+                        l[i * nu + j] = m[(na + i) * nzm + na + j];
+                    }
+                    scale = scale.max(l[i * nu + i].abs());
+                }
+                let lmin = min_eigenvalue(&l, nu);
+                let definite = lmin.is_finite() && lmin >= CONVEX_TOL * scale;
+                if !definite || !cholesky(&mut l[..nu * nu], nu) {
+                    return false;
+                }
+                for c in 0..na {
+                    let mut y = [0.0; crate::ocp::MAX_DIM];
+                    for v in 0..nu {
+                        y[v] = m[(na + v) * nzm + c];
+                    }
+                    cholesky_solve(&l[..nu * nu], nu, &mut y[..nu]);
+                    for i in 0..na {
+                        let mut s = m[i * nzm + c];
+                        for v in 0..nu {
+                            s -= m[i * nzm + na + v] * y[v];
+                        }
+                        pk[i * na + c] = s;
+                    }
+                }
+            } else {
+                for i in 0..na {
+                    for c in 0..na {
+                        pk[i * na + c] = m[i * nzm + c];
+                    }
+                }
+            }
+            for i in 0..na {
+                for c in i + 1..na {
+                    let v = 0.5 * (pk[i * na + c] + pk[c * na + i]);
+                    pk[i * na + c] = v;
+                    pk[c * na + i] = v;
+                }
+            }
+            if write {
+                let g = &mut self.gbase[k * nzm..(k + 1) * nzm];
+                let cv = &self.caug[k * na..(k + 1) * na];
+                for c in 0..nz {
+                    let mut s = 0.0;
+                    for i in 0..na {
+                        s += self.ap_conv[c * na + i] * cv[i];
+                    }
+                    g[c] += s + self.gpen[k * nzm + c];
+                    for d in 0..nz {
+                        let pv = if c < na && d < na {
+                            pk[c * na + d]
+                        } else {
+                            0.0
+                        };
+                        h[c * nzm + d] = m[c * nzm + d] - pv;
+                    }
+                }
+            }
+        }
+        true
+    }
+
+    /// Writes the dynamics multipliers of the QP as given (undoing the convexification:
+    /// `μ_k = μ̃_k + P_k ξ_k`) to `sol.mu`; returns their largest magnitude.
+    fn multipliers(&self, sol: &mut QpSolution) -> f64 {
+        let (nx, na) = (self.nx, self.na);
+        let mut mm: f64 = 0.0;
+        for k in 1..=self.n {
+            let zo = self.z_off[k];
+            for i in 0..nx {
+                let mut v = self.mu[k * na + i];
+                if self.convexified {
+                    let p = &self.pconv[k * na * na + i * na..k * na * na + (i + 1) * na];
+                    v += dot(p, &self.z[zo..zo + na]);
+                }
+                sol.mu[(k - 1) * nx + i] = v;
+                mm = mm.max(v.abs());
+            }
+        }
+        mm
+    }
+
+    /// Loads `qp` and, with curvature, convexifies it (the same transformation the IPM solves),
+    /// for [`crate::ClarabelQp`].
+    pub(crate) fn load_for_clarabel(&mut self, qp: &OcpQp) {
+        self.load::<0, 0>(qp);
+        self.convexified = false;
+        if qp.use_curvature {
+            self.load_curvature(qp);
+            self.select_curvature();
+            self.convexify();
+        }
+    }
+
+    /// Stage k's Hessian block (nzm × nzm over `(Δx_k, Δp_k, Δu_k)`, `Δp_k = Δu_{k−1}`) and
+    /// gradient after [`RiccatiQp::load_for_clarabel`].
+    pub(crate) fn stage(&self, k: usize) -> (&[f64], &[f64]) {
+        let nzm = self.na + self.nu;
+        (
+            &self.hbase[k * nzm * nzm..(k + 1) * nzm * nzm],
+            &self.gbase[k * nzm..(k + 1) * nzm],
+        )
+    }
+
+    /// Recovers the given QP's dynamics multipliers from Clarabel's (`mu_x` holds the
+    /// transformed QP's `μ̃_{k+1}`, N × nx, overwritten) and the primal step.
+    pub(crate) fn recover_multipliers(&self, dx: &[f64], du: &[f64], mu_x: &mut [f64]) -> f64 {
+        let (nx, nu, na) = (self.nx, self.nu, self.na);
+        let hc = self.nv.iter().filter(|v| **v > 0).count();
+        let mut mm: f64 = 0.0;
+        for k in 1..=self.n {
+            for i in 0..nx {
+                let mut v = mu_x[(k - 1) * nx + i];
+                if self.convexified {
+                    let p = &self.pconv[k * na * na + i * na..k * na * na + (i + 1) * na];
+                    let j = (k - 1).min(hc - 1);
+                    v += dot(&p[..nx], &dx[k * nx..(k + 1) * nx])
+                        + dot(&p[nx..], &du[j * nu..(j + 1) * nu]);
+                }
+                mu_x[(k - 1) * nx + i] = v;
+                mm = mm.max(v.abs());
+            }
+        }
+        mm
+    }
+
+    /// Mehrotra's starting point: from `t = λ = 1` (and σ = 1 for soft rows) one affine Newton
+    /// step, then the slacks and multipliers shifted to be positive and centred. False if the
+    /// factorisation fails (the caller keeps the current iterate).
+    fn initialize_mehrotra<const NA: usize, const NU: usize, const NZ: usize>(
+        &mut self,
+        qp: &OcpQp,
+    ) -> bool {
+        self.z.fill(0.0);
+        self.z[..self.nx].copy_from_slice(&qp.dx0);
+        self.mu.fill(0.0);
+        self.t.fill(1.0);
+        self.lam.fill(1.0);
+        self.sig.fill(1.0);
+        self.t2.fill(1.0);
+        self.lam2.fill(1.0);
+        let _ = self.residuals::<NA, NU, NZ>();
+        if !self.factor::<NA, NU, NZ>() {
+            return false;
+        }
+        self.newton_step::<NA, NU, NZ>(Some((0.0, 0.0)));
+        if !self.dz.iter().chain(&self.dmu).all(|v| v.is_finite()) {
+            return false;
+        }
+        for (z, dz) in self.z.iter_mut().zip(&self.dz) {
+            *z += dz;
+        }
+        for (v, dv) in self.mu.iter_mut().zip(&self.dmu) {
+            *v += dv;
+        }
+        let (mut t_min, mut l_min) = (f64::INFINITY, f64::INFINITY);
+        for r in 0..self.rows.len() {
+            self.t[r] += self.step.dt[r];
+            self.lam[r] += self.step.dlam[r];
+            t_min = t_min.min(self.t[r]);
+            l_min = l_min.min(self.lam[r]);
+        }
+        for s in 0..self.n_soft {
+            self.sig[s] += self.step.dsig[s];
+            self.t2[s] += self.step.dt2[s];
+            self.lam2[s] += self.step.dlam2[s];
+            t_min = t_min.min(self.t2[s]);
+            l_min = l_min.min(self.lam2[s]);
+        }
+        let dt = (-1.5 * t_min).max(0.0);
+        let dl = (-1.5 * l_min).max(0.0);
+        let (mut prod, mut st, mut sl) = (0.0, 0.0, 0.0);
+        let pairs = self
+            .t
+            .iter_mut()
+            .zip(self.lam.iter_mut())
+            .chain(self.t2.iter_mut().zip(self.lam2.iter_mut()));
+        for (t, l) in pairs {
+            *t += dt;
+            *l += dl;
+            prod += *t * *l;
+            st += *t;
+            sl += *l;
+        }
+        let (dt2, dl2) = if sl > 0.0 && st > 0.0 {
+            (0.5 * prod / sl, 0.5 * prod / st)
+        } else {
+            (1.0, 1.0)
+        };
+        let pairs = self
+            .t
+            .iter_mut()
+            .zip(self.lam.iter_mut())
+            .chain(self.t2.iter_mut().zip(self.lam2.iter_mut()));
+        for (t, l) in pairs {
+            *t = (*t + dt2).max(1e-8);
+            *l = (*l + dl2).max(1e-8);
+        }
+        true
+    }
+
+    /// The largest `α' ≤ alpha` (shortened by 0.7 at a time, at most 20 times) whose iterate
+    /// keeps every complementarity product at least `neighborhood` times their average.
+    fn neighborhood_step(&self, mut alpha: f64) -> f64 {
+        let gamma = self.settings.neighborhood;
+        let m = self.rows.len() + self.n_soft;
+        if gamma <= 0.0 || m == 0 {
+            return alpha;
+        }
+        for _ in 0..20 {
+            let (mut sum, mut min) = (0.0, f64::INFINITY);
+            for r in 0..self.rows.len() {
+                let p = (self.t[r] + alpha * self.step.dt[r])
+                    * (self.lam[r] + alpha * self.step.dlam[r]);
+                sum += p;
+                min = min.min(p);
+            }
+            for s in 0..self.n_soft {
+                let p = (self.t2[s] + alpha * self.step.dt2[s])
+                    * (self.lam2[s] + alpha * self.step.dlam2[s]);
+                sum += p;
+                min = min.min(p);
+            }
+            if min >= gamma * sum / m as f64 {
+                break;
+            }
+            alpha *= 0.7;
+        }
+        alpha
     }
 
     /// Residuals at the current iterate; returns (max residual, average complementarity).
@@ -451,9 +910,10 @@ impl RiccatiQp {
         for (r, row) in self.rows.iter().enumerate() {
             let rc1 = match corrector {
                 None => self.t[r] * self.lam[r],
-                Some((target, so)) => {
+                Some((target, so)) if so != 0.0 => {
                     self.t[r] * self.lam[r] + so * self.aff.dt[r] * self.aff.dlam[r] - target
                 }
+                Some((target, _)) => self.t[r] * self.lam[r] - target,
             };
             let e1 = (self.lam[r] * self.rp[r] - rc1) * self.inv_t[r];
             self.e1[r] = e1;
@@ -462,10 +922,11 @@ impl RiccatiQp {
                 Some(s) => {
                     let rc2 = match corrector {
                         None => self.t2[s] * self.lam2[s],
-                        Some((target, so)) => {
+                        Some((target, so)) if so != 0.0 => {
                             self.t2[s] * self.lam2[s] + so * self.aff.dt2[s] * self.aff.dlam2[s]
                                 - target
                         }
+                        Some((target, _)) => self.t2[s] * self.lam2[s] - target,
                     };
                     let e2 = (self.lam2[s] * self.rp2[s] - rc2) * self.inv_t2[s];
                     self.e2[s] = e2;
@@ -761,6 +1222,7 @@ impl QpBackend for RiccatiQp {
             rhs: vec![0.0; m],
             l1: vec![0.0; n_soft],
             l2h: vec![0.0; n_soft],
+            scale: 1.0,
             z: vec![0.0; nzt],
             mu: vec![0.0; (n + 1) * na],
             t: vec![0.0; m],
@@ -791,6 +1253,14 @@ impl QpBackend for RiccatiQp {
             dmu: vec![0.0; (n + 1) * na],
             aff: RowStep::new(m, n_soft),
             step: RowStep::new(m, n_soft),
+            convexified: false,
+            pconv: vec![0.0; (n + 1) * na * na],
+            ap_conv: vec![0.0; nzm * na],
+            m_conv: vec![0.0; nzm * nzm],
+            hcurv: vec![0.0; (n + 1) * nzm * nzm],
+            beta: 0.0,
+            hpen: vec![0.0; (n + 1) * nzm * nzm],
+            gpen: vec![0.0; (n + 1) * nzm],
         })
     }
 
@@ -816,10 +1286,18 @@ impl RiccatiQp {
         deadline: Option<Instant>,
     ) -> QpStatus {
         self.load::<NA, NU>(qp);
+        self.convexified = false;
+        if qp.use_curvature {
+            self.load_curvature(qp);
+            self.select_curvature();
+            self.apply_curvature();
+        }
         self.initialize(qp);
         let m = (self.rows.len() + self.n_soft) as f64;
         let mut status = QpStatus::IterationLimit;
         let mut iterations = 0;
+        let (mut short_steps, mut restarted) = (0, false);
+        let (mut best_res, mut since_best) = (f64::INFINITY, 0);
         for it in 0..=self.settings.max_iter {
             let (res, mu_avg) = self.residuals::<NA, NU, NZ>();
             if !res.is_finite() || !mu_avg.is_finite() {
@@ -829,6 +1307,22 @@ impl RiccatiQp {
             if res <= self.settings.tol_residual && mu_avg <= self.settings.tol_mu {
                 status = QpStatus::Solved;
                 break;
+            }
+            // Once the complementarity is converged, the residual can stall at the rounding
+            // floor of the data's scale: stop when it has not halved for five iterations.
+            if mu_avg <= self.settings.tol_mu {
+                if res < 0.5 * best_res {
+                    best_res = res;
+                    since_best = 0;
+                } else {
+                    since_best += 1;
+                }
+                if since_best >= 5 {
+                    if res <= 1e3 * self.settings.tol_residual {
+                        status = QpStatus::Solved;
+                    }
+                    break;
+                }
             }
             if it == self.settings.max_iter {
                 break;
@@ -869,7 +1363,21 @@ impl RiccatiQp {
             };
             // Corrector.
             self.newton_step::<NA, NU, NZ>(Some((target, 1.0)));
-            let alpha = (0.995 * self.max_step(&self.step)).min(1.0);
+            // Fraction to the boundary τ = max(0.995, 1 − μ): near the solution the steps become
+            // (almost) full, so μ falls superlinearly and weakly active rows end accurate.
+            let tau = 0.995_f64.max(1.0 - mu_avg);
+            let alpha = (tau * self.max_step(&self.step)).min(1.0);
+            let alpha = self.neighborhood_step(alpha);
+            short_steps = if alpha < 0.1 { short_steps + 1 } else { 0 };
+            if !restarted && short_steps >= self.settings.restart_after.max(1) {
+                restarted = true;
+                short_steps = 0;
+                if self.initialize_mehrotra::<NA, NU, NZ>(qp) {
+                    continue;
+                }
+                self.initialize(qp);
+                continue;
+            }
             if !alpha.is_finite() || !self.dz.iter().all(|v| v.is_finite()) {
                 status = if res <= 1e2 * self.settings.tol_residual && mu_avg <= 1e-9 {
                     QpStatus::Solved
@@ -902,13 +1410,7 @@ impl RiccatiQp {
                 sol.du[k * nu..(k + 1) * nu].copy_from_slice(&self.z[zo + na..zo + na + nu]);
             }
         }
-        let mut mm: f64 = 0.0;
-        for k in 1..=self.n {
-            for i in 0..nx {
-                mm = mm.max(self.mu[k * na + i].abs());
-            }
-        }
-        sol.max_multiplier = mm;
+        sol.max_multiplier = self.multipliers(sol);
         sol.iterations = iterations;
         if status != QpStatus::Failed && !(sol.dx.iter().chain(&sol.du).all(|v| v.is_finite())) {
             status = QpStatus::Failed;

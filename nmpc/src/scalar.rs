@@ -140,6 +140,104 @@ impl Scalar for Dual {
     }
 }
 
+/// A hyper-dual number `re + a·ε₁ + b·ε₂ + ab·ε₁ε₂` with `ε₁² = ε₂² = 0`: evaluating a
+/// function on `x + ε₁ e_i + ε₂ e_j` gives the second derivative `∂²f/∂x_i∂x_j` exactly in the
+/// `ab` part (used for the Hessian of the Lagrangian, [`crate::Model::weighted_hessian`]).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub(crate) struct HyperDual {
+    pub(crate) re: f64,
+    pub(crate) a: f64,
+    pub(crate) b: f64,
+    pub(crate) ab: f64,
+}
+
+impl HyperDual {
+    pub(crate) const fn new(re: f64, a: f64, b: f64, ab: f64) -> Self {
+        Self { re, a, b, ab }
+    }
+    /// `g(re)` with first derivative `d1 = g'(re)` and second `d2 = g''(re)` (chain rule).
+    fn chain(self, g: f64, d1: f64, d2: f64) -> Self {
+        HyperDual::new(
+            g,
+            d1 * self.a,
+            d1 * self.b,
+            d1 * self.ab + d2 * self.a * self.b,
+        )
+    }
+}
+
+impl Add for HyperDual {
+    type Output = HyperDual;
+    fn add(self, o: HyperDual) -> HyperDual {
+        HyperDual::new(self.re + o.re, self.a + o.a, self.b + o.b, self.ab + o.ab)
+    }
+}
+impl Sub for HyperDual {
+    type Output = HyperDual;
+    fn sub(self, o: HyperDual) -> HyperDual {
+        HyperDual::new(self.re - o.re, self.a - o.a, self.b - o.b, self.ab - o.ab)
+    }
+}
+impl Mul for HyperDual {
+    type Output = HyperDual;
+    fn mul(self, o: HyperDual) -> HyperDual {
+        HyperDual::new(
+            self.re * o.re,
+            self.a * o.re + self.re * o.a,
+            self.b * o.re + self.re * o.b,
+            self.ab * o.re + self.a * o.b + self.b * o.a + self.re * o.ab,
+        )
+    }
+}
+impl Div for HyperDual {
+    type Output = HyperDual;
+    fn div(self, o: HyperDual) -> HyperDual {
+        let inv = 1.0 / o.re;
+        let r = o.chain(inv, -inv * inv, 2.0 * inv * inv * inv);
+        self * r
+    }
+}
+impl Neg for HyperDual {
+    type Output = HyperDual;
+    fn neg(self) -> HyperDual {
+        HyperDual::new(-self.re, -self.a, -self.b, -self.ab)
+    }
+}
+
+impl Scalar for HyperDual {
+    fn cst(value: f64) -> Self {
+        HyperDual::new(value, 0.0, 0.0, 0.0)
+    }
+    fn value(self) -> f64 {
+        self.re
+    }
+    fn sin(self) -> Self {
+        let (s, c) = self.re.sin_cos();
+        self.chain(s, c, -s)
+    }
+    fn cos(self) -> Self {
+        let (s, c) = self.re.sin_cos();
+        self.chain(c, -s, -c)
+    }
+    fn tan(self) -> Self {
+        let t = self.re.tan();
+        let d1 = 1.0 + t * t;
+        self.chain(t, d1, 2.0 * t * d1)
+    }
+    fn sqrt(self) -> Self {
+        let s = self.re.sqrt();
+        self.chain(s, 0.5 / s, -0.25 / (s * self.re))
+    }
+    fn exp(self) -> Self {
+        let e = self.re.exp();
+        self.chain(e, e, e)
+    }
+    fn atan(self) -> Self {
+        let d = 1.0 / (1.0 + self.re * self.re);
+        self.chain(self.re.atan(), d, -2.0 * self.re * d * d)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -152,5 +250,26 @@ mod tests {
         let df = 2.0 * v * (v * v).cos() / v.exp() - (v * v).sin() / v.exp() + 1.0 - 0.5 / v.sqrt();
         assert!((f.re - ((v * v).sin() / v.exp() + v - v.sqrt())).abs() < 1e-14);
         assert!((f.du - df).abs() < 1e-13);
+    }
+
+    #[test]
+    fn hyper_dual_second_derivatives_match_closed_forms() {
+        // f(x, y) = sin(x y) / exp(x) + atan(tan(x)) y − sqrt(x) at (0.7, 1.3): ∂²f/∂x∂y and
+        // ∂²f/∂x² against the closed forms.
+        let f =
+            |x: HyperDual, y: HyperDual| (x * y).sin() / x.exp() + x.tan().atan() * y - x.sqrt();
+        let (x, y) = (0.7_f64, 1.3_f64);
+        let fxy = f(
+            HyperDual::new(x, 1.0, 0.0, 0.0),
+            HyperDual::new(y, 0.0, 1.0, 0.0),
+        )
+        .ab;
+        let fxx = f(HyperDual::new(x, 1.0, 1.0, 0.0), HyperDual::cst(y)).ab;
+        let e = (-x).exp();
+        let (s, c) = (x * y).sin_cos();
+        let want_xy = e * (c - x * y * s) - e * x * c + 1.0;
+        let want_xx = e * (-y * y * s) - 2.0 * e * y * c + e * s + 0.25 * x.powf(-1.5);
+        assert!((fxy - want_xy).abs() < 1e-13, "{fxy} vs {want_xy}");
+        assert!((fxx - want_xx).abs() < 1e-13, "{fxx} vs {want_xx}");
     }
 }

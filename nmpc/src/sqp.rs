@@ -1,12 +1,23 @@
 //! The solver seam and the SQP that drives both QP back ends.
 //!
 //! Each SQP iteration linearises the dynamics at the current trajectory (multiple shooting: the
-//! gaps `f(x̄_k, ū_k) − x̄_{k+1}` enter the QP), takes the Gauss–Newton Hessian of the
-//! least-squares cost (the weights, doubled), solves the stage-wise QP of [`crate::qp`] and
-//! steps. In [`SolveMode::Converged`] the step is safeguarded by a backtracking line search on
-//! the ℓ1 merit `J + ν Σ‖gaps‖₁` and iterations continue until the step is below the tolerance;
-//! in [`SolveMode::RealTimeIteration`] exactly one full step is taken from the (shifted)
-//! previous solution.
+//! gaps `f(x̄_k, ū_k) − x̄_{k+1}` enter the QP), builds the Hessian, solves the stage-wise QP of
+//! [`crate::qp`] and steps.
+//!
+//! * [`SolveMode::RealTimeIteration`]: exactly one full step with the Gauss–Newton Hessian of
+//!   the least-squares cost (the weights, doubled) from the (shifted) previous solution.
+//! * [`SolveMode::Converged`]: a globalised SQP. The Hessian is the exact Hessian of the
+//!   Lagrangian ([`Hessian::Exact`], the default: Gauss–Newton plus the dynamics' curvature
+//!   weighted by the QP's multipliers, made convex on the QP's feasible set where it is not) or
+//!   Gauss–Newton ([`Hessian::GaussNewton`]). The step is accepted by an Armijo backtracking line
+//!   search on the ℓ1 merit `φ = J + ν Σ_k ‖c_k‖₁` with the penalty `ν` kept above the
+//!   multipliers; iterations stop when the full QP step and the largest gap are below the
+//!   tolerance. The equations are in `docs/nmpc.md` (§3).
+//!
+//! Before each linearisation an angle state whose gap exceeds π is moved by a multiple of 2π
+//! towards its prediction (when the model's step is equivariant under that shift and the angle
+//! has no soft bound): this changes neither the cost nor the dynamics, but a reference or warm
+//! start with headings a turn apart no longer asks the QP to close a gap of 2π.
 
 use std::time::{Duration, Instant};
 
@@ -26,17 +37,34 @@ pub enum SolveMode {
     RealTimeIteration,
 }
 
+/// The Hessian of the converged-mode SQP (real-time iterations always use Gauss–Newton).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Hessian {
+    /// The Hessian of the Lagrangian: the cost's (Gauss–Newton) part plus the dynamics'
+    /// curvature `Σ_k Σ_i μ_{k+1,i} ∇²f_{k,i}` with the last QP's multipliers (none in the first
+    /// iteration), made convex on the QP's feasible set where it is not (`docs/nmpc.md` §3).
+    /// Converges quadratically near a solution, also when the cost's residuals are large (a
+    /// reference far away), where Gauss–Newton converges slowly or not at all.
+    #[default]
+    Exact,
+    /// The Gauss–Newton Hessian of the least-squares cost only.
+    GaussNewton,
+}
+
 /// Options of one solve.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SolveOptions {
-    /// Converged SQP or real-time iteration.
+    /// Converged SQP or real-time iteration. Default: [`SolveMode::Converged`].
     pub mode: SolveMode,
-    /// Maximum SQP iterations in converged mode.
+    /// Maximum SQP iterations in converged mode. Default: 50.
     pub max_iter: usize,
-    /// Step tolerance (∞-norm of the accepted step) and gap tolerance in converged mode.
+    /// Converged mode stops when the ∞-norm of the full QP step and the largest shooting gap
+    /// are at most `tol` (the gap test at most `max(tol, 1e-9)`). Default: 1e-9.
     pub tol: f64,
-    /// Wall-clock budget of the solve, if any.
+    /// Wall-clock budget of the solve, if any. Default: none.
     pub time_limit: Option<Duration>,
+    /// The Hessian in converged mode. Default: [`Hessian::Exact`].
+    pub hessian: Hessian,
 }
 
 impl Default for SolveOptions {
@@ -46,6 +74,7 @@ impl Default for SolveOptions {
             max_iter: 50,
             tol: 1e-9,
             time_limit: None,
+            hessian: Hessian::Exact,
         }
     }
 }
@@ -67,11 +96,12 @@ pub enum SolveStatus {
     Converged,
     /// One real-time iteration was taken (its QP solved).
     RealTimeIteration,
-    /// The SQP iteration limit was reached (or a QP stopped at its own limit).
+    /// The SQP iteration limit was reached (or the last QP stopped at its own limit).
     IterationLimit,
     /// The time limit was reached; the trajectory holds the last accepted iterate.
     TimeLimit,
-    /// A QP failed; the trajectory holds the last accepted iterate.
+    /// A QP failed, or the line search found no acceptable step; the trajectory holds the
+    /// last accepted iterate.
     Failed,
 }
 
@@ -138,6 +168,13 @@ pub struct Sqp<B> {
     ad: AdWorkspace,
     trial: Trajectory,
     next: Vec<f64>,
+    /// Multiplier estimates `μ_1…μ_N` of the dynamics (the last QP's), N × nx.
+    mult: Vec<f64>,
+    /// Scratch for the equivariance check of the angle alignment.
+    probe: Vec<f64>,
+    /// The second-order correction's QP step and the saved gaps.
+    sol_soc: QpSolution,
+    c_save: Vec<f64>,
 }
 
 /// SQP with Clarabel QPs: the robust general reference.
@@ -159,6 +196,10 @@ impl<B: QpBackend> Sqp<B> {
             ad: AdWorkspace::new(ocp.nx(), ocp.nu()),
             trial: Trajectory::for_ocp(ocp),
             next: vec![0.0; ocp.nx()],
+            mult: vec![0.0; ocp.horizon() * ocp.nx()],
+            probe: vec![0.0; 3 * ocp.nx()],
+            sol_soc: QpSolution::new(&shape),
+            c_save: vec![0.0; ocp.horizon() * ocp.nx()],
             backend,
             shape,
         })
@@ -174,14 +215,15 @@ impl<B: QpBackend> Sqp<B> {
         &mut self.backend
     }
 
-    /// Fills the QP at the linearisation point `traj`.
+    /// Fills the QP (Gauss–Newton part) at the linearisation point `traj`, after aligning its
+    /// angle states (module docs).
     fn linearize<M: Model>(
         &mut self,
         ocp: &Ocp<M>,
         x0: &[f64],
         u_prev: &[f64],
         preview: &Preview,
-        traj: &Trajectory,
+        traj: &mut Trajectory,
     ) {
         let (nx, nu, n, hc) = (ocp.nx(), ocp.nu(), ocp.horizon(), ocp.control_horizon());
         let cfg = ocp.config();
@@ -200,6 +242,12 @@ impl<B: QpBackend> Sqp<B> {
                 &mut qp.b[k * nx * nu..(k + 1) * nx * nu],
                 &mut self.ad,
             );
+            for &a in ocp.model().angle_states() {
+                let g = self.next[a] - traj.state(k + 1)[a];
+                if g.abs() > std::f64::consts::PI {
+                    align_angle(ocp, traj, k + 1, a, g, &mut self.probe);
+                }
+            }
             let xn = traj.state(k + 1);
             for i in 0..nx {
                 qp.c[k * nx + i] = self.next[i] - xn[i];
@@ -248,6 +296,84 @@ impl<B: QpBackend> Sqp<B> {
         }
     }
 
+    /// Writes the curvature blocks `C_k = Σ_i μ_{k+1,i} ∇²f_{k,i}(x_k, u_{j(k)})` of the
+    /// multiplier estimates into the QP.
+    fn fill_curvature<M: Model>(&mut self, ocp: &Ocp<M>, traj: &Trajectory) {
+        let (nx, nu, n, hc) = (ocp.nx(), ocp.nu(), ocp.horizon(), ocp.control_horizon());
+        let nv = nx + nu;
+        for k in 0..n {
+            ocp.model().weighted_hessian(
+                traj.state(k),
+                traj.input(k.min(hc - 1)),
+                ocp.dt(),
+                &self.mult[k * nx..(k + 1) * nx],
+                &mut self.qp.curvature[k * nv * nv..(k + 1) * nv * nv],
+                &mut self.ad,
+            );
+        }
+    }
+
+    /// The second-order correction of a rejected full step `self.trial`: the QP at the same
+    /// point with its gaps `c_k` replaced by `c_k + c_k(trial)` (the trial's own gaps, which the
+    /// linearisation does not see), its step from `traj` into `self.trial` if the merit there is
+    /// at most `bound`. True if accepted (`self.trial` then holds the corrected iterate).
+    fn second_order_correction<M: Model>(
+        &mut self,
+        ocp: &Ocp<M>,
+        u_prev: &[f64],
+        preview: &Preview,
+        traj: &Trajectory,
+        penalty: f64,
+        bound: f64,
+        deadline: Option<Instant>,
+    ) -> bool {
+        let nx = ocp.nx();
+        self.c_save.copy_from_slice(&self.qp.c);
+        for k in 0..ocp.horizon() {
+            ocp.model().step(
+                self.trial.state(k),
+                self.trial.input(k),
+                ocp.dt(),
+                &mut self.next,
+            );
+            for i in 0..nx {
+                self.qp.c[k * nx + i] += self.next[i] - self.trial.state(k + 1)[i];
+            }
+        }
+        let status = self.backend.solve(&self.qp, &mut self.sol_soc, deadline);
+        self.qp.c.copy_from_slice(&self.c_save);
+        if !matches!(status, QpStatus::Solved | QpStatus::IterationLimit) {
+            return false;
+        }
+        take_step(ocp, traj, &self.sol_soc, 1.0, &mut self.trial);
+        let (g, _) = Self::gaps(&mut self.next, ocp, &self.trial);
+        let phi = ocp.cost(&self.trial, u_prev, preview) + penalty * g;
+        if phi.is_finite() && phi <= bound {
+            return true;
+        }
+        take_step(ocp, traj, &self.sol, 1.0, &mut self.trial);
+        false
+    }
+
+    /// `∇Jᵀd` of the QP step (the QP's gradients; soft penalties excluded).
+    fn gradient_dot_step(&self) -> f64 {
+        let (qp, sol) = (&self.qp, &self.sol);
+        let mut s: f64 = qp.gx.iter().zip(&sol.dx).map(|(g, d)| g * d).sum();
+        let nu = qp.hu.len();
+        for j in 0..qp.gu.len() / nu.max(1) {
+            for i in 0..nu {
+                let du = sol.du[j * nu + i];
+                let prev = if j == 0 {
+                    0.0
+                } else {
+                    sol.du[(j - 1) * nu + i]
+                };
+                s += qp.gu[j * nu + i] * du + qp.gr[j * nu + i] * (du - prev);
+            }
+        }
+        s
+    }
+
     /// Shooting gaps of `traj`: (sum of |gap|, largest |gap|).
     fn gaps<M: Model>(next: &mut [f64], ocp: &Ocp<M>, traj: &Trajectory) -> (f64, f64) {
         let (mut sum, mut worst) = (0.0, 0.0_f64);
@@ -262,6 +388,49 @@ impl<B: QpBackend> Sqp<B> {
         }
         (sum, worst)
     }
+}
+
+/// Moves angle state `a` of `x_k` by the multiple of 2π nearest to its gap `g` when that
+/// changes neither the cost nor the dynamics: the angle has no soft bound and the model's step
+/// from `x_k` is equivariant under the shift (checked, to 1e-9 relative). `probe` holds 3 nx.
+fn align_angle<M: Model>(
+    ocp: &Ocp<M>,
+    traj: &mut Trajectory,
+    k: usize,
+    a: usize,
+    g: f64,
+    probe: &mut [f64],
+) {
+    let nx = ocp.nx();
+    if let Some(s) = &ocp.config().bounds.state
+        && (s.lower[a].is_finite() || s.upper[a].is_finite())
+    {
+        return;
+    }
+    let shift = std::f64::consts::TAU * (g / std::f64::consts::TAU).round();
+    if k < ocp.horizon() {
+        let hc = ocp.control_horizon();
+        let (x, f, fs) = {
+            let (x, rest) = probe.split_at_mut(nx);
+            let (f, fs) = rest.split_at_mut(nx);
+            (x, f, fs)
+        };
+        x.copy_from_slice(traj.state(k));
+        let u = traj.input(k.min(hc - 1));
+        ocp.model().step(x, u, ocp.dt(), f);
+        x[a] += shift;
+        ocp.model().step(x, u, ocp.dt(), fs);
+        f[a] += shift;
+        let equivariant = f
+            .iter()
+            .zip(fs.iter())
+            .all(|(p, q)| (p - q).abs() <= 1e-9 * (1.0 + p.abs()));
+        if !equivariant {
+            return;
+        }
+    }
+    // The next stage's gap then differs by the same multiple of 2π and is aligned in turn.
+    traj.state_mut(k)[a] += shift;
 }
 
 /// Holds the inputs after the control horizon: `u_k = u_{Hc−1}` for `k ≥ Hc`.
@@ -343,27 +512,66 @@ impl<M: Model, B: QpBackend> Solver<M> for Sqp<B> {
         hold_inputs(ocp, traj);
 
         let deadline = options.time_limit.map(|d| start + d);
-        let max_iter = match options.mode {
-            SolveMode::Converged => options.max_iter.max(1),
-            SolveMode::RealTimeIteration => 1,
+        let converged_mode = options.mode == SolveMode::Converged;
+        let max_iter = if converged_mode {
+            options.max_iter.max(1)
+        } else {
+            1
         };
-        let (nx, nu, hc) = (ocp.nx(), ocp.nu(), ocp.control_horizon());
+        let exact = converged_mode && options.hessian == Hessian::Exact;
+        let mut have_mult = false;
         let mut status = SolveStatus::IterationLimit;
         let mut iterations = 0;
         let mut qp_iterations = 0;
         let mut penalty: f64 = 0.0;
-        let mut qp_inexact = false;
         for it in 0..max_iter {
             if it > 0 && deadline.is_some_and(|d| Instant::now() >= d) {
                 status = SolveStatus::TimeLimit;
                 break;
             }
             self.linearize(ocp, x0, u_prev, preview, traj);
-            let qp_status = self.backend.solve(&self.qp, &mut self.sol, deadline);
-            qp_iterations += self.sol.iterations;
-            match qp_status {
-                QpStatus::Solved => {}
-                QpStatus::IterationLimit => qp_inexact = true,
+            let mut curvature = exact && have_mult;
+            if curvature {
+                self.fill_curvature(ocp, traj);
+            }
+            // A QP with curvature that fails, or whose step is no descent direction of the merit
+            // (an inaccurate solve), is solved again with the Gauss–Newton Hessian.
+            let (qp_status, step_norm, slope) = loop {
+                self.qp.use_curvature = curvature;
+                let qp_status = self.backend.solve(&self.qp, &mut self.sol, deadline);
+                qp_iterations += self.sol.iterations;
+                let step_norm = self
+                    .sol
+                    .dx
+                    .iter()
+                    .chain(&self.sol.du)
+                    .fold(0.0_f64, |m, v| m.max(v.abs()));
+                if !converged_mode
+                    || !matches!(qp_status, QpStatus::Solved | QpStatus::IterationLimit)
+                {
+                    if curvature && qp_status == QpStatus::Failed {
+                        curvature = false;
+                        continue;
+                    }
+                    break (qp_status, step_norm, 0.0);
+                }
+                penalty = penalty.max(1.5 * self.sol.max_multiplier + 1e-3);
+                let (g0, _) = Self::gaps(&mut self.next, ocp, traj);
+                take_step(ocp, traj, &self.sol, 1.0, &mut self.trial);
+                let mut soft = 0.0;
+                for k in 1..=ocp.horizon() {
+                    soft += ocp.soft_penalty(self.trial.state(k)) - ocp.soft_penalty(traj.state(k));
+                }
+                let slope = self.gradient_dot_step() + soft - penalty * g0;
+                if curvature && slope >= 0.0 && step_norm > options.tol.sqrt() {
+                    curvature = false;
+                    continue;
+                }
+                break (qp_status, step_norm, slope);
+            };
+            let qp_inexact = match qp_status {
+                QpStatus::Solved => false,
+                QpStatus::IterationLimit => true,
                 QpStatus::TimeLimit => {
                     status = SolveStatus::TimeLimit;
                     break;
@@ -372,32 +580,11 @@ impl<M: Model, B: QpBackend> Solver<M> for Sqp<B> {
                     status = SolveStatus::Failed;
                     break;
                 }
-            }
+            };
             iterations += 1;
-            let step_norm = self
-                .sol
-                .dx
-                .iter()
-                .chain(&self.sol.du)
-                .fold(0.0_f64, |m, v| m.max(v.abs()));
-            let mut alpha = 1.0;
-            if options.mode == SolveMode::Converged {
-                penalty = penalty.max(1.5 * self.sol.max_multiplier + 1e-3);
-                let (g0, _) = Self::gaps(&mut self.next, ocp, traj);
-                let phi0 = ocp.cost(traj, u_prev, preview) + penalty * g0;
-                for _ in 0..20 {
-                    take_step(ocp, traj, &self.sol, alpha, &mut self.trial);
-                    let (g, _) = Self::gaps(&mut self.next, ocp, &self.trial);
-                    let phi = ocp.cost(&self.trial, u_prev, preview) + penalty * g;
-                    if phi.is_finite() && phi <= phi0 + 1e-12 * phi0.abs().max(1.0) {
-                        break;
-                    }
-                    alpha *= 0.5;
-                }
-            }
-            take_step(ocp, traj, &self.sol, alpha, &mut self.trial);
-            std::mem::swap(traj, &mut self.trial);
-            if options.mode == SolveMode::RealTimeIteration {
+            if !converged_mode {
+                take_step(ocp, traj, &self.sol, 1.0, &mut self.trial);
+                std::mem::swap(traj, &mut self.trial);
                 status = if qp_inexact {
                     SolveStatus::IterationLimit
                 } else {
@@ -405,7 +592,58 @@ impl<M: Model, B: QpBackend> Solver<M> for Sqp<B> {
                 };
                 break;
             }
-            if alpha * step_norm <= options.tol {
+            // Armijo backtracking on the ℓ1 merit φ = J + ν Σ‖c_k‖₁ (docs/nmpc.md §3); the
+            // trial of α = 1 is in `self.trial`.
+            let (g0, worst0) = Self::gaps(&mut self.next, ocp, traj);
+            let j0 = ocp.cost(traj, u_prev, preview);
+            let phi0 = j0 + penalty * g0;
+            // No descent direction (within rounding) and a short step: the iterate is stationary
+            // to the QP's accuracy (an interior-point QP leaves a weakly active row about √μ from
+            // its bound, so its step cannot fall below that).
+            let flat = slope >= -SLOPE_NOISE * phi0.abs().max(1.0);
+            if flat && step_norm <= options.tol.sqrt() && worst0 <= options.tol.max(1e-9) {
+                status = if qp_inexact {
+                    SolveStatus::IterationLimit
+                } else {
+                    SolveStatus::Converged
+                };
+                break;
+            }
+            let mut alpha = 1.0;
+            let mut accepted = step_norm <= options.tol;
+            for _ in 0..LINE_SEARCH_STEPS {
+                if accepted {
+                    break;
+                }
+                if alpha < 1.0 {
+                    take_step(ocp, traj, &self.sol, alpha, &mut self.trial);
+                }
+                let (g, _) = Self::gaps(&mut self.next, ocp, &self.trial);
+                let phi = ocp.cost(&self.trial, u_prev, preview) + penalty * g;
+                let noise = 1e-13 * phi0.abs().max(1.0);
+                let bound = phi0 + ARMIJO * alpha * slope.min(0.0) + noise;
+                if phi.is_finite() && phi <= bound {
+                    accepted = true;
+                } else if alpha == 1.0
+                    && self.second_order_correction(
+                        ocp, u_prev, preview, traj, penalty, bound, deadline,
+                    )
+                {
+                    // The full step was rejected for its second-order gaps (the Maratos effect);
+                    // the corrected step is accepted (docs/nmpc.md §3).
+                    accepted = true;
+                } else {
+                    alpha *= 0.5;
+                }
+            }
+            if !accepted {
+                status = SolveStatus::Failed;
+                break;
+            }
+            std::mem::swap(traj, &mut self.trial);
+            self.mult.copy_from_slice(&self.sol.mu);
+            have_mult = true;
+            if step_norm <= options.tol {
                 let (_, worst) = Self::gaps(&mut self.next, ocp, traj);
                 if worst <= options.tol.max(1e-9) {
                     status = if qp_inexact {
@@ -417,7 +655,6 @@ impl<M: Model, B: QpBackend> Solver<M> for Sqp<B> {
                 }
             }
         }
-        let _ = (nx, nu, hc);
         let (_, max_gap) = Self::gaps(&mut self.next, ocp, traj);
         Ok(SolveReport {
             status,
@@ -429,6 +666,15 @@ impl<M: Model, B: QpBackend> Solver<M> for Sqp<B> {
         })
     }
 }
+
+/// Armijo constant of the line search: a step is accepted when
+/// `φ(α) ≤ φ(0) + ARMIJO·α·Dφ`.
+const ARMIJO: f64 = 1e-4;
+/// A step no longer than `√tol` whose merit slope is above `−SLOPE_NOISE·max(1, |φ|)` ends the
+/// converged-mode SQP as converged (the QP's accuracy floor).
+const SLOPE_NOISE: f64 = 1e-12;
+/// Halvings of the line search before the solve gives up ([`SolveStatus::Failed`]).
+const LINE_SEARCH_STEPS: usize = 40;
 
 /// `out = traj + α·step`, inputs after Hc held.
 fn take_step<M: Model>(
