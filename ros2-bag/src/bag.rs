@@ -176,7 +176,9 @@ impl<W: Write + Seek> BagWriter<W> {
         self.mcap.finish().map_err(|e| self.err(e))?;
         let path = self.path.clone();
         let mut inner = self.mcap.into_inner();
-        inner.flush().map_err(|source| BagError::Io { path, source })
+        inner
+            .flush()
+            .map_err(|source| BagError::Io { path, source })
     }
 }
 

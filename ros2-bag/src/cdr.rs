@@ -131,7 +131,10 @@ impl<'a> Reader<'a> {
     /// plain CDR.
     pub fn new(data: &'a [u8]) -> Result<Self, CdrError> {
         if data.len() < 4 {
-            return Err(CdrError::new(0, "shorter than the 4-byte encapsulation header"));
+            return Err(CdrError::new(
+                0,
+                "shorter than the 4-byte encapsulation header",
+            ));
         }
         let little = match (data[0], data[1]) {
             (0x00, 0x01) => true,

@@ -50,3 +50,8 @@ pub mod msg;
 pub use bag::{Bag, BagWriter, read_bag};
 pub use error::{BagError, CdrError};
 pub use msg::Message;
+
+/// The README's example, compiled and run as a doctest.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+struct ReadmeDoctest;

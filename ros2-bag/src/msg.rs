@@ -133,7 +133,9 @@ impl Time {
         let ns = if t.is_nan() {
             0
         } else {
-            (t * 1e9).round().clamp(i32::MIN as f64 * 1e9, i32::MAX as f64 * 1e9) as i64
+            (t * 1e9)
+                .round()
+                .clamp(i32::MIN as f64 * 1e9, i32::MAX as f64 * 1e9) as i64
         };
         Self::from_nanos(ns)
     }
@@ -537,10 +539,7 @@ impl Cdr for PoseStamped {
 impl Message for PoseStamped {
     const TYPE: &'static str = "geometry_msgs/msg/PoseStamped";
     fn definition() -> String {
-        schema(
-            POSE_STAMPED.1,
-            &[HEADER, TIME, POSE, POINT, QUATERNION],
-        )
+        schema(POSE_STAMPED.1, &[HEADER, TIME, POSE, POINT, QUATERNION])
     }
 }
 
@@ -945,7 +944,12 @@ impl Cdr for DiagnosticStatus {
             1 => Level::Warn,
             2 => Level::Error,
             3 => Level::Stale,
-            v => return Err(CdrError::new(at, format!("diagnostic level {v} is not 0–3"))),
+            v => {
+                return Err(CdrError::new(
+                    at,
+                    format!("diagnostic level {v} is not 0–3"),
+                ));
+            }
         };
         let name = r.string()?;
         let message = r.string()?;
@@ -1041,7 +1045,11 @@ mod tests {
     fn schemas_list_their_dependencies() {
         let d = Odometry::definition();
         assert!(d.starts_with("std_msgs/Header header\n"));
-        for dep in ["std_msgs/Header", "builtin_interfaces/Time", "geometry_msgs/Twist"] {
+        for dep in [
+            "std_msgs/Header",
+            "builtin_interfaces/Time",
+            "geometry_msgs/Twist",
+        ] {
             assert!(d.contains(&format!("MSG: {dep}\n")), "{dep}");
         }
         assert!(TfMessage::definition().contains("MSG: geometry_msgs/Transform\n"));
