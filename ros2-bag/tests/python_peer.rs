@@ -44,9 +44,9 @@ fn reads_a_bag_written_by_rosbags() {
             .iter()
             .map(|v| v.as_f64().unwrap())
             .collect();
-        for k in 0..36 {
-            assert!(close(o.pose.covariance[k], cov[k]));
-            assert!(close(o.twist.covariance[k], 2.0 * cov[k]));
+        for (k, c) in cov.iter().enumerate() {
+            assert!(close(o.pose.covariance[k], *c));
+            assert!(close(o.twist.covariance[k], 2.0 * c));
         }
     }
     let imu: Vec<(f64, Imu)> = bag.decode("/imu/data").unwrap();
@@ -110,9 +110,15 @@ fn write_every_type(path: &std::path::Path) {
     odom.pose.pose.orientation = Quaternion::from_yaw(0.3);
     odom.twist.twist.linear.x = 0.75;
     odom.twist.twist.angular.z = -0.1;
-    for k in 0..36 {
-        odom.pose.covariance[k] = k as f64 * 0.5;
-        odom.twist.covariance[k] = -(k as f64);
+    for (k, (p, t)) in odom
+        .pose
+        .covariance
+        .iter_mut()
+        .zip(odom.twist.covariance.iter_mut())
+        .enumerate()
+    {
+        *p = k as f64 * 0.5;
+        *t = -(k as f64);
     }
     bag.write("/odometry/filtered", 1.25, &odom).unwrap();
     let mut pose = PoseWithCovarianceStamped {
