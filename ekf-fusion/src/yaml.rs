@@ -50,9 +50,12 @@ pub struct LoadedConfig {
     pub node: String,
     /// Unknown parameters, one message each.
     pub warnings: Vec<String>,
-    /// Parameters that only mean something to the ROS node (topics, queues, tf publishing…)
-    /// and were ignored.
+    /// Parameters that only mean something to the ROS node (queues, tf publishing…) and were
+    /// ignored.
     pub ignored: Vec<String>,
+    /// Each sensor's topic as the file binds it (`odom0: /wheel/odometry`), by sensor name:
+    /// what a bag reader needs to feed the sensor.
+    pub topics: std::collections::BTreeMap<String, String>,
 }
 
 /// Global parameters that only matter to the ROS node.
@@ -356,6 +359,7 @@ fn parse_params(params: &yaml_rust2::yaml::Hash) -> Result<LoadedConfig> {
     let mut config = EstimatorConfig::default();
     let mut warnings = Vec::new();
     let mut ignored = Vec::new();
+    let mut topics = std::collections::BTreeMap::new();
     let mut entries: Vec<(&str, &Yaml)> = Vec::new();
     for (k, v) in params {
         match key_str(k) {
@@ -416,8 +420,7 @@ fn parse_params(params: &yaml_rust2::yaml::Hash) -> Result<LoadedConfig> {
             }
             k if ROS_ONLY.contains(&k) => ignored.push(k.to_string()),
             k if sensor_name(k).is_some() => {
-                // The topic name; only its presence matters here.
-                as_string(k, v)?;
+                topics.insert(k.to_string(), as_string(k, v)?);
             }
             k => {
                 if !sensor_param(k, v, &mut sensors, &mut ignored)? {
@@ -452,6 +455,7 @@ fn parse_params(params: &yaml_rust2::yaml::Hash) -> Result<LoadedConfig> {
         node: String::new(),
         warnings,
         ignored,
+        topics,
     })
 }
 

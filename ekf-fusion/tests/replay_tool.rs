@@ -164,3 +164,147 @@ fn replay_tool_reports_refusals_with_their_line() {
     assert!(d < 0.01, "final position moved {d} m\n{err}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// The same run as a ROS 2 bag — test2's CSVs written as `nav_msgs/Odometry` and
+/// `sensor_msgs/Imu` on the topics its YAML names — gives the CSV path's output exactly, and
+/// `--bag-out` holds every row as `/odometry/filtered`.
+#[test]
+fn replay_tool_reads_a_bag_like_the_csvs() {
+    use ekf_fusion::recording::{RecordData, read_csv};
+    use ros2_bag::msg;
+    let Some(bin) = replay_binary() else {
+        assert!(std::env::var_os("CI").is_none(), "replay example not built");
+        println!("skipped: the replay example binary was not built by this test run");
+        return;
+    };
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let data = root.join("tests/data/test2");
+    let dir = std::env::temp_dir().join(format!("ekf-fusion-bag-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let bag_path = dir.join("test2.mcap");
+    let mut bag = ros2_bag::BagWriter::create(&bag_path).unwrap();
+    let row6 = |m: &nalgebra::Matrix6<f64>| {
+        let mut c = [0.0; 36];
+        for r in 0..6 {
+            for k in 0..6 {
+                c[r * 6 + k] = m[(r, k)];
+            }
+        }
+        c
+    };
+    let row3 = |m: &nalgebra::Matrix3<f64>| {
+        let mut c = [0.0; 9];
+        for r in 0..3 {
+            for k in 0..3 {
+                c[r * 3 + k] = m[(r, k)];
+            }
+        }
+        c
+    };
+    let v = |x: &nalgebra::Vector3<f64>| msg::Vector3::new(x.x, x.y, x.z);
+    let q = |x: &nalgebra::Quaternion<f64>| msg::Quaternion {
+        x: x.i,
+        y: x.j,
+        z: x.k,
+        w: x.w,
+    };
+    let odom_csv = "jackal_velocity_controller_odom.csv";
+    let text = std::fs::read_to_string(data.join(odom_csv)).unwrap();
+    for r in read_csv(odom_csv, &text).unwrap() {
+        let RecordData::Odometry(p, t) = r.data else {
+            panic!()
+        };
+        let mut m = msg::Odometry {
+            header: msg::Header::new(r.stamp, &r.frame_id),
+            child_frame_id: r.child_frame_id.clone().unwrap_or_default(),
+            ..Default::default()
+        };
+        m.pose.pose.position = v(&p.position);
+        m.pose.pose.orientation = q(&p.orientation);
+        m.pose.covariance = row6(&p.covariance);
+        m.twist.twist.linear = v(&t.linear);
+        m.twist.twist.angular = v(&t.angular);
+        m.twist.covariance = row6(&t.covariance);
+        bag.write("/jackal_velocity_controller/odom", r.stamp, &m)
+            .unwrap();
+    }
+    let text = std::fs::read_to_string(data.join("imu_data.csv")).unwrap();
+    for r in read_csv("imu_data.csv", &text).unwrap() {
+        let RecordData::Imu(i) = r.data else { panic!() };
+        let m = msg::Imu {
+            header: msg::Header::new(r.stamp, &r.frame_id),
+            orientation: q(&i.orientation),
+            orientation_covariance: row3(&i.orientation_covariance),
+            angular_velocity: v(&i.angular_velocity),
+            angular_velocity_covariance: row3(&i.angular_velocity_covariance),
+            linear_acceleration: v(&i.linear_acceleration),
+            linear_acceleration_covariance: row3(&i.linear_acceleration_covariance),
+        };
+        bag.write("/imu/data", r.stamp, &m).unwrap();
+    }
+    bag.finish().unwrap();
+    let config = root.join("examples/replay/test2-jackal.yaml");
+    let csv = Command::new(&bin)
+        .arg("--config")
+        .arg(&config)
+        .arg("--input")
+        .arg(format!("odom0={}", data.join(odom_csv).display()))
+        .arg("--input")
+        .arg(format!("imu0={}", data.join("imu_data.csv").display()))
+        .output()
+        .unwrap();
+    assert!(csv.status.success());
+    let out_bag = dir.join("filtered.mcap");
+    let from_bag = Command::new(&bin)
+        .arg("--config")
+        .arg(&config)
+        .arg("--bag")
+        .arg(&bag_path)
+        .arg("--bag-out")
+        .arg(&out_bag)
+        .output()
+        .unwrap();
+    assert!(
+        from_bag.status.success(),
+        "{}",
+        String::from_utf8_lossy(&from_bag.stderr)
+    );
+    assert!(!csv.stdout.is_empty());
+    assert!(
+        csv.stdout == from_bag.stdout,
+        "the bag's output differs from the CSVs'"
+    );
+    // The output bag: one /odometry/filtered per CSV row, same stamps and positions.
+    let rows: Vec<Vec<f64>> = String::from_utf8(csv.stdout)
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(|x| x.parse().unwrap()).collect())
+        .collect();
+    let out = ros2_bag::read_bag(&out_bag).unwrap();
+    let odom: Vec<(f64, msg::Odometry)> = out.decode("/odometry/filtered").unwrap();
+    assert_eq!(odom.len(), rows.len());
+    for ((_, o), r) in odom.iter().zip(&rows) {
+        assert!((o.header.stamp.as_secs_f64() - r[0]).abs() < 1e-9);
+        assert_eq!(o.pose.pose.position.x, r[1]);
+        assert_eq!(o.pose.pose.position.y, r[2]);
+        assert_eq!(o.header.frame_id, "odom");
+        assert_eq!(o.child_frame_id, "base_link");
+        assert!(o.pose.covariance[0] > 0.0);
+    }
+    let tf: Vec<(f64, msg::TfMessage)> = out.decode("/tf").unwrap();
+    assert_eq!(tf.len(), rows.len());
+    assert!(out.topic("/diagnostics").is_ok() && out.topic("/tf_static").is_ok());
+    // A topic of the wrong type is named.
+    let bad = Command::new(&bin)
+        .arg("--config")
+        .arg(&config)
+        .arg("--bag")
+        .arg(&out_bag)
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(err.contains("none of the YAML's sensor topics"), "{err}");
+    std::fs::remove_dir_all(&dir).ok();
+}

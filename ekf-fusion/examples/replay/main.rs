@@ -1,15 +1,27 @@
-//! Replays recorded sensor CSVs through the filter configured by a robot_localization YAML file.
+//! Replays recorded sensor CSVs, or a ROS 2 bag, through the filter configured by a
+//! robot_localization YAML file.
 //!
 //! ```text
 //! cargo run --release -p ekf-fusion --example replay -- --config ekf.yaml \
 //!     --input odom0=odom.csv --input imu0=imu.csv [--tum out.tum] > filtered.csv
+//! cargo run --release -p ekf-fusion --example replay -- --config ekf.yaml \
+//!     --bag run.mcap [--bag-out filtered.mcap] > filtered.csv
 //! ```
+//!
+//! With `--bag`, each sensor is fed from the topic the YAML binds it to (`odom0:
+//! /wheel/odometry`), exactly as robot_localization binds it: `odomN` reads `nav_msgs/Odometry`,
+//! `poseN` `geometry_msgs/PoseWithCovarianceStamped`, `twistN`
+//! `geometry_msgs/TwistWithCovarianceStamped`, `imuN` `sensor_msgs/Imu`; static transforms come
+//! from `/tf_static`; messages are stamped by their headers. `--bag-out` writes the output as a
+//! bag (`/odometry/filtered`, `/tf`, `/tf_static`, `/diagnostics`).
 //!
 //! Prints one row per fused measurement (a sensor message of which at least one part — pose,
 //! twist, acceleration — was fused; the state after the message):
 //! `t,x,y,z,roll,pitch,yaw,vx,vy,vz,vroll,vpitch,vyaw,ax,ay,az`. Warnings, each refused message
 //! or message part (file, line, stamp and why), and a summary with the filter's health go to
 //! stderr. The CSV formats are described in the crate README.
+
+mod bag;
 
 use clap::Parser;
 use ekf_fusion::recording::{Stream, assign_frames, merged, read_csv};
@@ -23,17 +35,28 @@ use std::process::ExitCode;
     about = "Replay recorded sensor CSVs through ekf-fusion's EKF",
     long_about = "Replay recorded sensor CSVs (robot_localization's converted test bags: nav_msgs/Odometry \
                   and sensor_msgs/Imu rows) through ekf-fusion's EKF, configured by a robot_localization \
-                  YAML file, and print the fused state after every message as CSV. Refused messages \
-                  (time jumps, implausible values, gated parts) are reported on stderr with their file \
-                  and line."
+                  YAML file, and print the fused state after every message as CSV. With --bag the \
+                  sensors are read from a ROS 2 bag (MCAP) on the topics the YAML binds them to. \
+                  Refused messages (time jumps, implausible values, gated parts) are reported on \
+                  stderr with their file and line (or topic and message number)."
 )]
 struct Args {
     /// robot_localization YAML parameter file (ROS 1 or ROS 2 layout).
     #[arg(long)]
     config: PathBuf,
     /// Sensor input as NAME=FILE.csv (NAME as in the YAML: odom0, imu0, …); repeatable.
-    #[arg(long = "input", value_name = "NAME=FILE", required = true)]
+    #[arg(
+        long = "input",
+        value_name = "NAME=FILE",
+        required_unless_present = "bag"
+    )]
     inputs: Vec<String>,
+    /// A ROS 2 bag (rosbag2 MCAP) holding the sensors' topics, instead of CSVs.
+    #[arg(long, value_name = "BAG.mcap", conflicts_with = "inputs")]
+    bag: Option<PathBuf>,
+    /// Also write the output as a ROS 2 bag: /odometry/filtered, /tf, /tf_static, /diagnostics.
+    #[arg(long, value_name = "OUT.mcap")]
+    bag_out: Option<PathBuf>,
     /// Also write the trajectory in TUM format (`t x y z qx qy qz qw`).
     #[arg(long)]
     tum: Option<PathBuf>,
@@ -98,7 +121,25 @@ fn run(args: Args) -> Result<(), String> {
         eprintln!("replay: warning: {}: {w}", args.config.display());
     }
     let mut streams = Vec::new();
-    let mut files = Vec::new();
+    // What a refusal names: (file, unit) — a CSV's lines, a bag topic's messages.
+    let mut files: Vec<(String, &str)> = Vec::new();
+    if let Some(path) = &args.bag {
+        let bag = ros2_bag::read_bag(path).map_err(|e| e.to_string())?;
+        if let Some(d) = &bag.damage {
+            eprintln!("replay: warning: {d}; replaying the messages before it");
+        }
+        let (s, transforms) = bag::read_streams(&bag, &config, &loaded.topics)?;
+        config.transforms.extend(transforms);
+        for stream in &s {
+            let topic = loaded
+                .topics
+                .get(&stream.sensor)
+                .cloned()
+                .unwrap_or_default();
+            files.push((format!("{} {topic}", path.display()), "message"));
+        }
+        streams = s;
+    }
     for spec in &args.inputs {
         let (name, file) = spec
             .split_once('=')
@@ -112,7 +153,7 @@ fn run(args: Args) -> Result<(), String> {
         }
         let path = PathBuf::from(file);
         let records = read_csv(file, &read(&path)?).map_err(|e| e.to_string())?;
-        files.push(file.to_string());
+        files.push((file.to_string(), "line"));
         streams.push(Stream {
             sensor: name.to_string(),
             records,
@@ -134,6 +175,10 @@ fn run(args: Args) -> Result<(), String> {
         targets.push((id, kind));
     }
 
+    let mut bag_out = match &args.bag_out {
+        Some(p) => Some(bag::OutputBag::create(p, &config)?),
+        None => None,
+    };
     let stdout = std::io::stdout();
     let mut out: Box<dyn Write> = match &args.output {
         Some(p) => Box::new(BufWriter::new(
@@ -167,8 +212,8 @@ fn run(args: Args) -> Result<(), String> {
             ));
         };
         let whence = format!(
-            "{} ({} line {}) at {}",
-            streams[k].sensor, files[k], record.line, record.stamp
+            "{} ({} {} {}) at {}",
+            streams[k].sensor, files[k].0, files[k].1, record.line, record.stamp
         );
         let result = est.process(id, record.stamp, &input);
         if est.health() == Health::Diverged {
@@ -212,6 +257,9 @@ fn run(args: Args) -> Result<(), String> {
                     && let Some(e) = est.estimate()
                 {
                     write_row(&mut out, &e).map_err(io)?;
+                    if let Some(b) = bag_out.as_mut() {
+                        b.write(&e)?;
+                    }
                     if let Some(t) = tum.as_mut() {
                         write_tum(t, &e).map_err(io)?;
                     }
@@ -225,6 +273,9 @@ fn run(args: Args) -> Result<(), String> {
         }
     }
     out.flush().map_err(io)?;
+    if let Some(b) = bag_out {
+        b.finish()?;
+    }
     if let Some(t) = tum.as_mut() {
         t.flush().map_err(io)?;
     }
