@@ -193,7 +193,7 @@ pub fn read_streams(
         for (_, m) in tf {
             for t in m.transforms {
                 let rot = q(&t.rotation);
-                if !(rot.norm() > 0.0) || rot.coords.iter().any(|c| !c.is_finite()) {
+                if rot.coords.iter().any(|c| !c.is_finite()) || rot.norm() == 0.0 {
                     return Err(format!(
                         "/tf_static {} → {}: quaternion {:?} is not a rotation",
                         t.header.frame_id, t.child_frame_id, t.rotation
