@@ -23,6 +23,7 @@ pub mod faults;
 pub mod glue;
 pub mod plots;
 pub mod record;
+pub mod rosbag;
 pub mod sim;
 pub mod stack;
 
@@ -63,6 +64,14 @@ pub enum AppError {
         /// The file.
         file: String,
         /// What is wrong (the key, the value, why).
+        reason: String,
+    },
+    /// An output (the run's bag) could not be written.
+    #[error("{path}: {reason}")]
+    Output {
+        /// The file.
+        path: String,
+        /// What failed.
         reason: String,
     },
     /// A component refused its set-up.

@@ -85,6 +85,10 @@ pub struct SimOptions {
     pub stack: StackConfig,
     /// Time at rest before the car engages (the VIO initialises from still IMU data), s.
     pub start_delay: f64,
+    /// Write the run as a ROS 2 bag here (see [`crate::rosbag`]).
+    pub bag: Option<std::path::PathBuf>,
+    /// Put the camera images in the bag (images mode only; they are large).
+    pub bag_images: bool,
 }
 
 impl SimOptions {
@@ -101,6 +105,8 @@ impl SimOptions {
             vision,
             faults: Vec::new(),
             start_delay: 2.0,
+            bag: None,
+            bag_images: false,
         })
     }
 }
@@ -367,6 +373,14 @@ pub fn run(
         h,
     )?;
     let mount = car::camera_mount();
+    let mut bag = match &options.bag {
+        Some(p) => Some(crate::rosbag::RunBag::create(
+            p,
+            &stack,
+            options.bag_images,
+        )?),
+        None => None,
+    };
 
     let (v_max, steering_max, rate_max) = (1.0, 0.6, 0.42);
     let limit = options
@@ -456,6 +470,12 @@ pub fn run(
                 sent,
                 course,
             ));
+            if let Some(b) = bag.as_mut() {
+                let s = plant.car.state();
+                let truth = map_from_odom.compose(&Planar::new(s.x, s.y, s.yaw));
+                b.on_truth(t, &truth, s.speed)?;
+                b.on_control(t, &stack, output.as_ref(), sent, plant.pcu.status())?;
+            }
             progress(t, (k as f64 / n_ticks as f64).min(1.0));
             if phase == Phase::Done {
                 break;
@@ -482,6 +502,10 @@ pub fn run(
         }
         while let Ok(Some(s)) = vehicle_hal::hardware::Imu::read_imu(&mut plant.car) {
             stack.on_imu(&s);
+            if let Some(b) = bag.as_mut() {
+                let c = stack.config();
+                b.on_imu(&s, c.gyro_variance, c.accel_variance)?;
+            }
         }
         // The camera at 20 Hz, at the IMU's sample times.
         if (k + 1) % CAMERA_TICKS == 0 {
@@ -493,8 +517,14 @@ pub fn run(
             let t_map_cam0 = base_pose(&truth) * mount;
             let dark = faults.vio_dark(t1);
             vision.frame(&mut stack, &scene, &t_map_cam0, t1, dark, &mut render_times)?;
+            if let (Some(b), Vision::Images { left, right, .. }) = (bag.as_mut(), &vision) {
+                b.on_images(t1, left, right)?;
+            }
         }
         stack.poll(t1);
+        if let Some(b) = bag.as_mut() {
+            b.on_tick(t1, &stack)?;
+        }
         if let Some(e) = stack.estimator().time()
             && e > last_estimate_stamp
         {
@@ -503,6 +533,9 @@ pub fn run(
         }
     }
 
+    if let Some(b) = bag {
+        b.finish()?;
+    }
     let wall_time = wall.elapsed().as_secs_f64();
     let completed = phase == Phase::Done;
     let summary = summarise(SummaryInputs {
@@ -536,6 +569,16 @@ pub fn run(
     })
 }
 
+/// The PCU's mode as `log.csv` and the bag's diagnostics name it.
+pub fn pcu_mode_name(mode: Mode) -> &'static str {
+    match mode {
+        Mode::Standby => "standby",
+        Mode::Autonomous => "autonomous",
+        Mode::EmergencyStop => "emergency_stop",
+        Mode::RemoteOverride => "remote_override",
+    }
+}
+
 fn make_row(
     t: f64,
     plant: &Plant,
@@ -561,13 +604,7 @@ fn make_row(
         vio: stack.vio_pose().unwrap_or(nan),
         reference: output.map_or((f64::NAN, f64::NAN, f64::NAN, f64::NAN), |o| o.reference),
         command: sent,
-        pcu_mode: match status.map(|s| s.mode) {
-            Some(Mode::Standby) => "standby",
-            Some(Mode::Autonomous) => "autonomous",
-            Some(Mode::EmergencyStop) => "emergency_stop",
-            Some(Mode::RemoteOverride) => "remote_override",
-            None => "none",
-        },
+        pcu_mode: status.map_or("none", |s| pcu_mode_name(s.mode)),
         pcu_flags: status.map_or(0, |s| s.flags.0),
         solver_status: output.map_or("idle", |o| o.status),
         solve_ms: output.map_or(f64::NAN, |o| 1e3 * o.solve_time),

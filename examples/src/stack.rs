@@ -217,6 +217,8 @@ pub struct Stack {
     last_steering: f64,
     /// Encoder samples refused in a row as a discontinuity (see [`Stack::on_encoder`]).
     encoder_discontinuities: u32,
+    /// The latest VIO estimate (stamp, pose, twist), before its latency.
+    latest_vio: Option<(f64, PoseData, TwistData)>,
 }
 
 impl std::fmt::Debug for Stack {
@@ -343,6 +345,7 @@ impl Stack {
             finished: false,
             last_steering: 0.0,
             encoder_discontinuities: 0,
+            latest_vio: None,
         })
     }
 
@@ -517,12 +520,14 @@ impl Stack {
                 }
                 if r.filter.initialized && self.vio.filter().is_initialized() {
                     let f = self.vio.filter();
-                    self.pending.push_back(PendingVio {
+                    let p = PendingVio {
                         available_at: frame.timestamp + self.config.vio_latency,
                         stamp: f.timestamp(),
                         pose: glue::vio_pose_for_ekf(f, self.config.vio_pose_scale),
                         twist: glue::vio_twist_for_ekf(f, self.config.vio_twist_scale),
-                    });
+                    };
+                    self.latest_vio = Some((p.stamp, p.pose, p.twist));
+                    self.pending.push_back(p);
                 }
             }
             Err(_) => self.counters.frames_refused += 1,
@@ -571,6 +576,22 @@ impl Stack {
                 c[(5, 5)].max(0.0).sqrt(),
             ],
         ))
+    }
+
+    /// The latest VIO estimate as the EKF receives it (stamp s, pose in `vio_odom` = `odom`
+    /// and body twist, with their inflated covariances), before its latency has passed.
+    pub fn latest_vio(&self) -> Option<(f64, PoseData, TwistData)> {
+        self.latest_vio
+    }
+
+    /// The wheel odometry as the EKF receives it (stamp of the last encoder sample, pose in
+    /// `odom`, body twist), `None` before the first integrated sample.
+    pub fn wheel_odometry(&self) -> Option<(f64, PoseData, TwistData)> {
+        let o = self.odometer.odometry();
+        match (self.last_encoder, glue::wheel_odometry_for_ekf(&o)) {
+            (Some(_), Input::Odometry(p, t)) => Some((o.t, p, t)),
+            _ => None,
+        }
     }
 
     /// The wheel odometer's own pose in `map`.

@@ -125,7 +125,15 @@ fn number_after(s: &str, word: &str) -> f64 {
 fn the_dry_run_engages_drives_and_stops_over_real_pseudo_terminals() {
     let dir = Scratch::new("dry-run");
     let out_dir = dir.0.join("run");
-    let (out, _) = ev_drive(&["--dry-run", "--quiet", "--out", out_dir.to_str().unwrap()]);
+    let bag = dir.0.join("run.mcap");
+    let (out, _) = ev_drive(&[
+        "--dry-run",
+        "--quiet",
+        "--out",
+        out_dir.to_str().unwrap(),
+        "--bag",
+        bag.to_str().unwrap(),
+    ]);
     let (stdout, stderr) = (text(&out.stdout), text(&out.stderr));
     assert!(
         out.status.success(),
@@ -163,6 +171,43 @@ fn the_dry_run_engages_drives_and_stops_over_real_pseudo_terminals() {
     assert!(
         summary["timing"]["frontend"]["calls"].as_u64().unwrap() > 10,
         "the VIO ran"
+    );
+    // The run as a ROS 2 bag: every topic of a real drive (no ground truth), decodable.
+    let bag = ros2_bag::read_bag(&bag).expect("the bag");
+    assert!(bag.damage.is_none(), "{:?}", bag.damage);
+    use ros2_bag::msg;
+    let filtered: Vec<(f64, msg::Odometry)> = bag.decode("/odometry/filtered").unwrap();
+    assert!(filtered.len() > 100, "{}", filtered.len());
+    assert!(filtered.windows(2).all(|w| w[0].0 <= w[1].0));
+    assert_eq!(filtered[0].1.header.frame_id, "odom");
+    let cmds: Vec<(f64, msg::AckermannDriveStamped)> = bag.decode("/cmd").unwrap();
+    assert!(cmds.iter().any(|(_, c)| c.speed > 0.1));
+    assert!(
+        bag.decode::<msg::Odometry>("/odometry/wheel")
+            .unwrap()
+            .len()
+            > 100
+    );
+    assert!(
+        !bag.decode::<msg::Odometry>("/odometry/vio")
+            .unwrap()
+            .is_empty()
+    );
+    assert!(!bag.decode::<msg::Imu>("/imu").unwrap().is_empty());
+    assert!(
+        !bag.decode::<msg::Path>("/nmpc/predicted_path")
+            .unwrap()
+            .is_empty()
+    );
+    let diag: Vec<(f64, msg::DiagnosticArray)> = bag.decode("/diagnostics").unwrap();
+    assert!(diag.iter().any(|(_, d)| {
+        d.status
+            .iter()
+            .any(|s| s.name == "pcu" && s.message == "autonomous")
+    }));
+    assert!(
+        bag.topic("/ground_truth").is_err(),
+        "no truth on a real drive"
     );
 }
 

@@ -56,6 +56,13 @@ struct Args {
     /// No status lines while driving.
     #[arg(long)]
     quiet: bool,
+    /// Also write the run as a ROS 2 bag (rosbag2 MCAP): fused, wheel and VIO odometry, IMU, tf,
+    /// the NMPC's predicted path and commands, diagnostics. See docs/ros2.md.
+    #[arg(long, value_name = "OUT.mcap")]
+    bag: Option<PathBuf>,
+    /// Put the camera images in the bag too (about 6 MB/s).
+    #[arg(long, requires = "bag")]
+    bag_images: bool,
 }
 
 /// Writes to stdout; a closed pipe (`| head`) is not an error.
@@ -134,6 +141,8 @@ fn main() -> ExitCode {
         stop,
         status_every: if args.quiet { None } else { Some(5.0) },
         mode: if args.dry_run { "dry-run" } else { "drive" },
+        bag: args.bag.clone(),
+        bag_images: args.bag_images,
     };
     let mut msg = std::io::stderr();
     if args.dry_run {

@@ -84,6 +84,14 @@ struct Args {
     /// Write the built-in course as CSV to this file and exit.
     #[arg(long, value_name = "FILE")]
     write_course: Option<PathBuf>,
+    /// Also write the run as a ROS 2 bag (rosbag2 MCAP, for Foxglove, PlotJuggler or `ros2 bag
+    /// play`): fused, wheel and VIO odometry, ground truth, IMU, tf, the NMPC's predicted path
+    /// and commands, diagnostics. See docs/ros2.md.
+    #[arg(long, value_name = "OUT.mcap")]
+    bag: Option<PathBuf>,
+    /// Put the rendered stereo images in the bag too (`--vision images`; about 6 MB/s).
+    #[arg(long, requires = "bag")]
+    bag_images: bool,
 }
 
 fn main() -> ExitCode {
@@ -149,6 +157,8 @@ fn run(args: &Args) -> Result<ExitCode, AppError> {
     options.duration = args.duration;
     options.faults = faults(args)?;
     options.stack.vio_latency = args.vio_latency;
+    options.bag = args.bag.clone();
+    options.bag_images = args.bag_images;
     std::fs::create_dir_all(&args.out).map_err(|e| AppError::Io {
         path: args.out.display().to_string(),
         source: e,
@@ -189,6 +199,9 @@ fn run(args: &Args) -> Result<ExitCode, AppError> {
         for p in plots(&record, &args.out)? {
             written.push(p);
         }
+    }
+    if let Some(b) = &args.bag {
+        written.push(format!("bag {}", b.display()));
     }
     let mut out = std::io::stdout().lock();
     let text = format!(

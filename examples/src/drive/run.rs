@@ -66,6 +66,10 @@ pub struct DriveOptions {
     pub status_every: Option<f64>,
     /// `drive` or `dry-run`, recorded in `summary.json`.
     pub mode: &'static str,
+    /// Also write the run as a ROS 2 bag here (see [`crate::rosbag`]).
+    pub bag: Option<std::path::PathBuf>,
+    /// Put the camera images in the bag.
+    pub bag_images: bool,
 }
 
 impl Default for DriveOptions {
@@ -74,6 +78,8 @@ impl Default for DriveOptions {
             stop: Arc::new(AtomicBool::new(false)),
             status_every: Some(5.0),
             mode: "drive",
+            bag: None,
+            bag_images: false,
         }
     }
 }
@@ -376,6 +382,7 @@ struct Loop<'a> {
     last_estimate: f64,
     camera_end_said: bool,
     frame_cost: f64,
+    bag: Option<crate::rosbag::RunBag>,
 }
 
 impl Loop<'_> {
@@ -406,10 +413,17 @@ impl Loop<'_> {
         self.imu.poll(t, &mut self.imu_buf)?;
         for s in &self.imu_buf {
             self.stack.on_imu(s);
+            if let Some(b) = self.bag.as_mut() {
+                let c = self.stack.config();
+                b.on_imu(s, c.gyro_variance, c.accel_variance)?;
+            }
         }
         self.imu_samples += self.imu_buf.len() as u64;
         self.stack.poll(t);
         self.count_estimates(t);
+        if let Some(b) = self.bag.as_mut() {
+            b.on_tick(t, &self.stack)?;
+        }
         Ok(())
     }
 
@@ -427,6 +441,9 @@ impl Loop<'_> {
                 let start = Instant::now();
                 self.stack.on_stereo(frame.t, &frame.left, &frame.right);
                 self.camera_used += 1;
+                if let Some(b) = self.bag.as_mut() {
+                    b.on_images(frame.t, &frame.left, &frame.right)?;
+                }
                 let cost = start.elapsed().as_secs_f64();
                 // The recent cost, rising at once and decaying slowly.
                 self.frame_cost = cost.max(0.9 * self.frame_cost + 0.1 * cost);
@@ -610,6 +627,9 @@ impl Loop<'_> {
             }
         }
         self.rows.push(self.row(t, output.as_ref(), sent));
+        if let Some(b) = self.bag.as_mut() {
+            b.on_control(t, &self.stack, output.as_ref(), sent, self.pcu.status())?;
+        }
         Ok(done)
     }
 
@@ -835,7 +855,15 @@ pub fn run(
         last_estimate: f64::NEG_INFINITY,
         camera_end_said: false,
         frame_cost: 0.02,
+        bag: None,
     };
+    if let Some(p) = &options.bag {
+        lp.bag = Some(crate::rosbag::RunBag::create(
+            p,
+            &lp.stack,
+            options.bag_images,
+        )?);
+    }
     let _ = lp.encoders.connect();
     let _ = lp.pcu.poll();
 
@@ -947,6 +975,9 @@ pub fn run(
         options,
         (cycles, overruns, skipped),
     );
+    if let Some(b) = lp.bag.take() {
+        b.finish()?;
+    }
     let out = config.run.out.clone();
     record::write_log(&rows, &out.join("log.csv"))?;
     write_json(&summary, &out.join("summary.json"))?;
