@@ -23,9 +23,10 @@ use crate::glue::Planar;
 use crate::stack::{ControlOutput, Stack};
 use ekf_fusion::sensor::{PoseData, TwistData};
 use image::GrayImage;
-use nalgebra::{Isometry3, Matrix6, UnitQuaternion};
+use nalgebra::{Isometry3, UnitQuaternion};
 use ros2_bag::bag::{BagWriter, LATCHED_QOS};
 use ros2_bag::msg::{self, Header};
+use ros2_bag::na::{row_major, transform};
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::Path;
@@ -52,38 +53,6 @@ impl std::fmt::Debug for RunBag {
     }
 }
 
-fn quat(r: &UnitQuaternion<f64>) -> msg::Quaternion {
-    msg::Quaternion {
-        x: r.i,
-        y: r.j,
-        z: r.k,
-        w: r.w,
-    }
-}
-
-fn vec3(v: &nalgebra::Vector3<f64>) -> msg::Vector3 {
-    msg::Vector3::new(v.x, v.y, v.z)
-}
-
-fn row_major(m: &Matrix6<f64>) -> [f64; 36] {
-    let mut out = [0.0; 36];
-    for r in 0..6 {
-        for c in 0..6 {
-            out[r * 6 + c] = m[(r, c)];
-        }
-    }
-    out
-}
-
-fn transform(t: f64, parent: &str, child: &str, pose: &Isometry3<f64>) -> msg::TransformStamped {
-    msg::TransformStamped {
-        header: Header::new(t, parent),
-        child_frame_id: child.into(),
-        translation: vec3(&pose.translation.vector),
-        rotation: quat(&pose.rotation),
-    }
-}
-
 /// `nav_msgs/Odometry` from ekf-fusion's pose and twist with covariance.
 pub fn odometry(t: f64, frame: &str, pose: &PoseData, twist: &TwistData) -> msg::Odometry {
     let q = UnitQuaternion::from_quaternion(pose.orientation);
@@ -92,11 +61,11 @@ pub fn odometry(t: f64, frame: &str, pose: &PoseData, twist: &TwistData) -> msg:
         child_frame_id: BASE.into(),
         ..Default::default()
     };
-    m.pose.pose.position = vec3(&pose.position);
-    m.pose.pose.orientation = quat(&q);
+    m.pose.pose.position = pose.position.into();
+    m.pose.pose.orientation = q.into();
     m.pose.covariance = row_major(&pose.covariance);
-    m.twist.twist.linear = vec3(&twist.linear);
-    m.twist.twist.angular = vec3(&twist.angular);
+    m.twist.twist.linear = twist.linear.into();
+    m.twist.twist.angular = twist.angular.into();
     m.twist.covariance = row_major(&twist.covariance);
     m
 }

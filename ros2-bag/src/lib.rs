@@ -9,7 +9,9 @@
 //!   `diagnostic_msgs/DiagnosticArray` — each with its schema text;
 //! * [`bag`]: [`bag::BagWriter`] and [`bag::read_bag`] over Foxglove's `mcap` crate (zstd and
 //!   lz4 chunks). A truncated or corrupt file keeps every message before the damage and says
-//!   where it is.
+//!   where it is;
+//! * `na` (feature `nalgebra`): conversions between the messages' vectors, quaternions, poses and
+//!   covariances and nalgebra's types.
 //!
 //! # Example
 //!
@@ -46,6 +48,8 @@ pub mod bag;
 pub mod cdr;
 pub mod error;
 pub mod msg;
+#[cfg(feature = "nalgebra")]
+pub mod na;
 
 pub use bag::{Bag, BagWriter, read_bag};
 pub use error::{BagError, CdrError};

@@ -53,6 +53,84 @@ pub trait Message: Cdr {
     }
 }
 
+/// Implements [`Cdr`] for a struct whose fields are encoded in order, each by its kind: `msg`
+/// (a nested [`Cdr`] type), a primitive (`f64`, `f32`, `u32`, `i32`, `u8`), `string`, `bytes`
+/// (`uint8[]`), `array` (`float64[N]`), `f64seq` (`float64[]`), `strings` (`string[]`) or
+/// `seq` (a sequence of a nested type). Struct expressions evaluate their fields in the order
+/// written, so decoding reads them in the declared order.
+macro_rules! cdr_struct {
+    ($ty:ident { $($field:ident: $kind:ident),* $(,)? }) => {
+        impl Cdr for $ty {
+            fn encode(&self, w: &mut Writer) {
+                $( cdr_field!(encode $kind, w, self.$field); )*
+            }
+            fn decode(r: &mut Reader) -> Result<Self, CdrError> {
+                Ok(Self { $( $field: cdr_field!(decode $kind, r), )* })
+            }
+        }
+    };
+}
+
+/// One field of [`cdr_struct!`].
+macro_rules! cdr_field {
+    (encode msg, $w:ident, $v:expr) => {
+        $v.encode($w)
+    };
+    (decode msg, $r:ident) => {
+        Cdr::decode($r)?
+    };
+    (encode string, $w:ident, $v:expr) => {
+        $w.string(&$v)
+    };
+    (decode string, $r:ident) => {
+        $r.string()?
+    };
+    (encode bytes, $w:ident, $v:expr) => {
+        $w.bytes(&$v)
+    };
+    (decode bytes, $r:ident) => {
+        $r.bytes()?
+    };
+    (encode array, $w:ident, $v:expr) => {
+        $w.f64_array(&$v)
+    };
+    (decode array, $r:ident) => {
+        $r.f64_array()?
+    };
+    (encode f64seq, $w:ident, $v:expr) => {
+        $w.f64_seq(&$v)
+    };
+    (decode f64seq, $r:ident) => {
+        $r.f64_seq()?
+    };
+    (encode strings, $w:ident, $v:expr) => {{
+        $w.sequence_len($v.len());
+        for x in &$v {
+            $w.string(x);
+        }
+    }};
+    (decode strings, $r:ident) => {{
+        let n = $r.sequence_len(4)?;
+        (0..n).map(|_| $r.string()).collect::<Result<_, _>>()?
+    }};
+    (encode seq, $w:ident, $v:expr) => {{
+        $w.sequence_len($v.len());
+        for x in &$v {
+            x.encode($w);
+        }
+    }};
+    (decode seq, $r:ident) => {{
+        let n = $r.sequence_len(4)?;
+        (0..n).map(|_| Cdr::decode($r)).collect::<Result<_, _>>()?
+    }};
+    (encode $prim:ident, $w:ident, $v:expr) => {
+        $w.$prim($v)
+    };
+    (decode $prim:ident, $r:ident) => {
+        $r.$prim()?
+    };
+}
+
 const SEPARATOR: &str =
     "================================================================================";
 
@@ -161,18 +239,10 @@ impl Time {
     }
 }
 
-impl Cdr for Time {
-    fn encode(&self, w: &mut Writer) {
-        w.i32(self.sec);
-        w.u32(self.nanosec);
-    }
-    fn decode(r: &mut Reader) -> Result<Self, CdrError> {
-        Ok(Self {
-            sec: r.i32()?,
-            nanosec: r.u32()?,
-        })
-    }
-}
+cdr_struct!(Time {
+    sec: i32,
+    nanosec: u32
+});
 
 /// `std_msgs/Header`.
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -193,18 +263,10 @@ impl Header {
     }
 }
 
-impl Cdr for Header {
-    fn encode(&self, w: &mut Writer) {
-        self.stamp.encode(w);
-        w.string(&self.frame_id);
-    }
-    fn decode(r: &mut Reader) -> Result<Self, CdrError> {
-        Ok(Self {
-            stamp: Time::decode(r)?,
-            frame_id: r.string()?,
-        })
-    }
-}
+cdr_struct!(Header {
+    stamp: msg,
+    frame_id: string
+});
 
 /// `geometry_msgs/Vector3` (also `Point`: the same three `float64`).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -224,20 +286,11 @@ impl Vector3 {
     }
 }
 
-impl Cdr for Vector3 {
-    fn encode(&self, w: &mut Writer) {
-        w.f64(self.x);
-        w.f64(self.y);
-        w.f64(self.z);
-    }
-    fn decode(r: &mut Reader) -> Result<Self, CdrError> {
-        Ok(Self {
-            x: r.f64()?,
-            y: r.f64()?,
-            z: r.f64()?,
-        })
-    }
-}
+cdr_struct!(Vector3 {
+    x: f64,
+    y: f64,
+    z: f64
+});
 
 /// `geometry_msgs/Quaternion`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -285,22 +338,12 @@ impl Quaternion {
     }
 }
 
-impl Cdr for Quaternion {
-    fn encode(&self, w: &mut Writer) {
-        w.f64(self.x);
-        w.f64(self.y);
-        w.f64(self.z);
-        w.f64(self.w);
-    }
-    fn decode(r: &mut Reader) -> Result<Self, CdrError> {
-        Ok(Self {
-            x: r.f64()?,
-            y: r.f64()?,
-            z: r.f64()?,
-            w: r.f64()?,
-        })
-    }
-}
+cdr_struct!(Quaternion {
+    x: f64,
+    y: f64,
+    z: f64,
+    w: f64
+});
 
 /// `geometry_msgs/Pose`.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -311,18 +354,10 @@ pub struct Pose {
     pub orientation: Quaternion,
 }
 
-impl Cdr for Pose {
-    fn encode(&self, w: &mut Writer) {
-        self.position.encode(w);
-        self.orientation.encode(w);
-    }
-    fn decode(r: &mut Reader) -> Result<Self, CdrError> {
-        Ok(Self {
-            position: Vector3::decode(r)?,
-            orientation: Quaternion::decode(r)?,
-        })
-    }
-}
+cdr_struct!(Pose {
+    position: msg,
+    orientation: msg
+});
 
 /// `geometry_msgs/PoseWithCovariance`: covariance of (x, y, z, roll, pitch, yaw), row-major.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -342,18 +377,10 @@ impl Default for PoseWithCovariance {
     }
 }
 
-impl Cdr for PoseWithCovariance {
-    fn encode(&self, w: &mut Writer) {
-        self.pose.encode(w);
-        w.f64_array(&self.covariance);
-    }
-    fn decode(r: &mut Reader) -> Result<Self, CdrError> {
-        Ok(Self {
-            pose: Pose::decode(r)?,
-            covariance: r.f64_array()?,
-        })
-    }
-}
+cdr_struct!(PoseWithCovariance {
+    pose: msg,
+    covariance: array
+});
 
 /// `geometry_msgs/Twist`.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -364,18 +391,10 @@ pub struct Twist {
     pub angular: Vector3,
 }
 
-impl Cdr for Twist {
-    fn encode(&self, w: &mut Writer) {
-        self.linear.encode(w);
-        self.angular.encode(w);
-    }
-    fn decode(r: &mut Reader) -> Result<Self, CdrError> {
-        Ok(Self {
-            linear: Vector3::decode(r)?,
-            angular: Vector3::decode(r)?,
-        })
-    }
-}
+cdr_struct!(Twist {
+    linear: msg,
+    angular: msg
+});
 
 /// `geometry_msgs/TwistWithCovariance`: covariance of (vx, vy, vz, ωx, ωy, ωz), row-major.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -395,18 +414,10 @@ impl Default for TwistWithCovariance {
     }
 }
 
-impl Cdr for TwistWithCovariance {
-    fn encode(&self, w: &mut Writer) {
-        self.twist.encode(w);
-        w.f64_array(&self.covariance);
-    }
-    fn decode(r: &mut Reader) -> Result<Self, CdrError> {
-        Ok(Self {
-            twist: Twist::decode(r)?,
-            covariance: r.f64_array()?,
-        })
-    }
-}
+cdr_struct!(TwistWithCovariance {
+    twist: msg,
+    covariance: array
+});
 
 /// `nav_msgs/Odometry`: pose in `header.frame_id`, twist in `child_frame_id`.
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -421,22 +432,12 @@ pub struct Odometry {
     pub twist: TwistWithCovariance,
 }
 
-impl Cdr for Odometry {
-    fn encode(&self, w: &mut Writer) {
-        self.header.encode(w);
-        w.string(&self.child_frame_id);
-        self.pose.encode(w);
-        self.twist.encode(w);
-    }
-    fn decode(r: &mut Reader) -> Result<Self, CdrError> {
-        Ok(Self {
-            header: Header::decode(r)?,
-            child_frame_id: r.string()?,
-            pose: PoseWithCovariance::decode(r)?,
-            twist: TwistWithCovariance::decode(r)?,
-        })
-    }
-}
+cdr_struct!(Odometry {
+    header: msg,
+    child_frame_id: string,
+    pose: msg,
+    twist: msg
+});
 
 impl Message for Odometry {
     const TYPE: &'static str = "nav_msgs/msg/Odometry";
@@ -459,18 +460,10 @@ pub struct PoseWithCovarianceStamped {
     pub pose: PoseWithCovariance,
 }
 
-impl Cdr for PoseWithCovarianceStamped {
-    fn encode(&self, w: &mut Writer) {
-        self.header.encode(w);
-        self.pose.encode(w);
-    }
-    fn decode(r: &mut Reader) -> Result<Self, CdrError> {
-        Ok(Self {
-            header: Header::decode(r)?,
-            pose: PoseWithCovariance::decode(r)?,
-        })
-    }
-}
+cdr_struct!(PoseWithCovarianceStamped {
+    header: msg,
+    pose: msg
+});
 
 impl Message for PoseWithCovarianceStamped {
     const TYPE: &'static str = "geometry_msgs/msg/PoseWithCovarianceStamped";
@@ -491,18 +484,10 @@ pub struct TwistWithCovarianceStamped {
     pub twist: TwistWithCovariance,
 }
 
-impl Cdr for TwistWithCovarianceStamped {
-    fn encode(&self, w: &mut Writer) {
-        self.header.encode(w);
-        self.twist.encode(w);
-    }
-    fn decode(r: &mut Reader) -> Result<Self, CdrError> {
-        Ok(Self {
-            header: Header::decode(r)?,
-            twist: TwistWithCovariance::decode(r)?,
-        })
-    }
-}
+cdr_struct!(TwistWithCovarianceStamped {
+    header: msg,
+    twist: msg
+});
 
 impl Message for TwistWithCovarianceStamped {
     const TYPE: &'static str = "geometry_msgs/msg/TwistWithCovarianceStamped";
@@ -523,18 +508,10 @@ pub struct PoseStamped {
     pub pose: Pose,
 }
 
-impl Cdr for PoseStamped {
-    fn encode(&self, w: &mut Writer) {
-        self.header.encode(w);
-        self.pose.encode(w);
-    }
-    fn decode(r: &mut Reader) -> Result<Self, CdrError> {
-        Ok(Self {
-            header: Header::decode(r)?,
-            pose: Pose::decode(r)?,
-        })
-    }
-}
+cdr_struct!(PoseStamped {
+    header: msg,
+    pose: msg
+});
 
 impl Message for PoseStamped {
     const TYPE: &'static str = "geometry_msgs/msg/PoseStamped";
@@ -552,23 +529,10 @@ pub struct Path {
     pub poses: Vec<PoseStamped>,
 }
 
-impl Cdr for Path {
-    fn encode(&self, w: &mut Writer) {
-        self.header.encode(w);
-        w.sequence_len(self.poses.len());
-        for p in &self.poses {
-            p.encode(w);
-        }
-    }
-    fn decode(r: &mut Reader) -> Result<Self, CdrError> {
-        let header = Header::decode(r)?;
-        let n = r.sequence_len(64)?;
-        let poses = (0..n)
-            .map(|_| PoseStamped::decode(r))
-            .collect::<Result<_, _>>()?;
-        Ok(Self { header, poses })
-    }
-}
+cdr_struct!(Path {
+    header: msg,
+    poses: seq
+});
 
 impl Message for Path {
     const TYPE: &'static str = "nav_msgs/msg/Path";
@@ -599,28 +563,15 @@ pub struct Imu {
     pub linear_acceleration_covariance: [f64; 9],
 }
 
-impl Cdr for Imu {
-    fn encode(&self, w: &mut Writer) {
-        self.header.encode(w);
-        self.orientation.encode(w);
-        w.f64_array(&self.orientation_covariance);
-        self.angular_velocity.encode(w);
-        w.f64_array(&self.angular_velocity_covariance);
-        self.linear_acceleration.encode(w);
-        w.f64_array(&self.linear_acceleration_covariance);
-    }
-    fn decode(r: &mut Reader) -> Result<Self, CdrError> {
-        Ok(Self {
-            header: Header::decode(r)?,
-            orientation: Quaternion::decode(r)?,
-            orientation_covariance: r.f64_array()?,
-            angular_velocity: Vector3::decode(r)?,
-            angular_velocity_covariance: r.f64_array()?,
-            linear_acceleration: Vector3::decode(r)?,
-            linear_acceleration_covariance: r.f64_array()?,
-        })
-    }
-}
+cdr_struct!(Imu {
+    header: msg,
+    orientation: msg,
+    orientation_covariance: array,
+    angular_velocity: msg,
+    angular_velocity_covariance: array,
+    linear_acceleration: msg,
+    linear_acceleration_covariance: array
+});
 
 impl Message for Imu {
     const TYPE: &'static str = "sensor_msgs/msg/Imu";
@@ -651,28 +602,15 @@ pub struct Image {
     pub data: Vec<u8>,
 }
 
-impl Cdr for Image {
-    fn encode(&self, w: &mut Writer) {
-        self.header.encode(w);
-        w.u32(self.height);
-        w.u32(self.width);
-        w.string(&self.encoding);
-        w.u8(self.is_bigendian);
-        w.u32(self.step);
-        w.bytes(&self.data);
-    }
-    fn decode(r: &mut Reader) -> Result<Self, CdrError> {
-        Ok(Self {
-            header: Header::decode(r)?,
-            height: r.u32()?,
-            width: r.u32()?,
-            encoding: r.string()?,
-            is_bigendian: r.u8()?,
-            step: r.u32()?,
-            data: r.bytes()?,
-        })
-    }
-}
+cdr_struct!(Image {
+    header: msg,
+    height: u32,
+    width: u32,
+    encoding: string,
+    is_bigendian: u8,
+    step: u32,
+    data: bytes
+});
 
 impl Message for Image {
     const TYPE: &'static str = "sensor_msgs/msg/Image";
@@ -696,20 +634,11 @@ pub struct CompressedImage {
     pub data: Vec<u8>,
 }
 
-impl Cdr for CompressedImage {
-    fn encode(&self, w: &mut Writer) {
-        self.header.encode(w);
-        w.string(&self.format);
-        w.bytes(&self.data);
-    }
-    fn decode(r: &mut Reader) -> Result<Self, CdrError> {
-        Ok(Self {
-            header: Header::decode(r)?,
-            format: r.string()?,
-            data: r.bytes()?,
-        })
-    }
-}
+cdr_struct!(CompressedImage {
+    header: msg,
+    format: string,
+    data: bytes
+});
 
 impl Message for CompressedImage {
     const TYPE: &'static str = "sensor_msgs/msg/CompressedImage";
@@ -737,30 +666,13 @@ pub struct JointState {
     pub effort: Vec<f64>,
 }
 
-impl Cdr for JointState {
-    fn encode(&self, w: &mut Writer) {
-        self.header.encode(w);
-        w.sequence_len(self.name.len());
-        for n in &self.name {
-            w.string(n);
-        }
-        w.f64_seq(&self.position);
-        w.f64_seq(&self.velocity);
-        w.f64_seq(&self.effort);
-    }
-    fn decode(r: &mut Reader) -> Result<Self, CdrError> {
-        let header = Header::decode(r)?;
-        let n = r.sequence_len(4)?;
-        let name = (0..n).map(|_| r.string()).collect::<Result<_, _>>()?;
-        Ok(Self {
-            header,
-            name,
-            position: r.f64_seq()?,
-            velocity: r.f64_seq()?,
-            effort: r.f64_seq()?,
-        })
-    }
-}
+cdr_struct!(JointState {
+    header: msg,
+    name: strings,
+    position: f64seq,
+    velocity: f64seq,
+    effort: f64seq
+});
 
 impl Message for JointState {
     const TYPE: &'static str = "sensor_msgs/msg/JointState";
@@ -785,22 +697,12 @@ pub struct TransformStamped {
     pub rotation: Quaternion,
 }
 
-impl Cdr for TransformStamped {
-    fn encode(&self, w: &mut Writer) {
-        self.header.encode(w);
-        w.string(&self.child_frame_id);
-        self.translation.encode(w);
-        self.rotation.encode(w);
-    }
-    fn decode(r: &mut Reader) -> Result<Self, CdrError> {
-        Ok(Self {
-            header: Header::decode(r)?,
-            child_frame_id: r.string()?,
-            translation: Vector3::decode(r)?,
-            rotation: Quaternion::decode(r)?,
-        })
-    }
-}
+cdr_struct!(TransformStamped {
+    header: msg,
+    child_frame_id: string,
+    translation: msg,
+    rotation: msg
+});
 
 /// `tf2_msgs/TFMessage` (`/tf`, `/tf_static`).
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -809,22 +711,7 @@ pub struct TfMessage {
     pub transforms: Vec<TransformStamped>,
 }
 
-impl Cdr for TfMessage {
-    fn encode(&self, w: &mut Writer) {
-        w.sequence_len(self.transforms.len());
-        for t in &self.transforms {
-            t.encode(w);
-        }
-    }
-    fn decode(r: &mut Reader) -> Result<Self, CdrError> {
-        let n = r.sequence_len(64)?;
-        Ok(Self {
-            transforms: (0..n)
-                .map(|_| TransformStamped::decode(r))
-                .collect::<Result<_, _>>()?,
-        })
-    }
-}
+cdr_struct!(TfMessage { transforms: seq });
 
 impl Message for TfMessage {
     const TYPE: &'static str = "tf2_msgs/msg/TFMessage";
@@ -860,26 +747,14 @@ pub struct AckermannDriveStamped {
     pub jerk: f32,
 }
 
-impl Cdr for AckermannDriveStamped {
-    fn encode(&self, w: &mut Writer) {
-        self.header.encode(w);
-        w.f32(self.steering_angle);
-        w.f32(self.steering_angle_velocity);
-        w.f32(self.speed);
-        w.f32(self.acceleration);
-        w.f32(self.jerk);
-    }
-    fn decode(r: &mut Reader) -> Result<Self, CdrError> {
-        Ok(Self {
-            header: Header::decode(r)?,
-            steering_angle: r.f32()?,
-            steering_angle_velocity: r.f32()?,
-            speed: r.f32()?,
-            acceleration: r.f32()?,
-            jerk: r.f32()?,
-        })
-    }
-}
+cdr_struct!(AckermannDriveStamped {
+    header: msg,
+    steering_angle: f32,
+    steering_angle_velocity: f32,
+    speed: f32,
+    acceleration: f32,
+    jerk: f32
+});
 
 impl Message for AckermannDriveStamped {
     const TYPE: &'static str = "ackermann_msgs/msg/AckermannDriveStamped";
@@ -977,25 +852,10 @@ pub struct DiagnosticArray {
     pub status: Vec<DiagnosticStatus>,
 }
 
-impl Cdr for DiagnosticArray {
-    fn encode(&self, w: &mut Writer) {
-        self.header.encode(w);
-        w.sequence_len(self.status.len());
-        for s in &self.status {
-            s.encode(w);
-        }
-    }
-    fn decode(r: &mut Reader) -> Result<Self, CdrError> {
-        let header = Header::decode(r)?;
-        let n = r.sequence_len(16)?;
-        Ok(Self {
-            header,
-            status: (0..n)
-                .map(|_| DiagnosticStatus::decode(r))
-                .collect::<Result<_, _>>()?,
-        })
-    }
-}
+cdr_struct!(DiagnosticArray {
+    header: msg,
+    status: seq
+});
 
 impl Message for DiagnosticArray {
     const TYPE: &'static str = "diagnostic_msgs/msg/DiagnosticArray";

@@ -7,23 +7,24 @@ use ekf_fusion::{Estimate, EstimatorConfig, Health, SensorKind, StaticTransform}
 use nalgebra::{Isometry3, Matrix3, Matrix6, Quaternion, Translation3, UnitQuaternion, Vector3};
 use ros2_bag::bag::{Bag, BagWriter, LATCHED_QOS};
 use ros2_bag::msg::{self, Header};
+use ros2_bag::na::{from_row_major, row_major, transform};
 use std::fs::File;
 use std::io::BufWriter;
 
 fn m6(c: &[f64; 36]) -> Matrix6<f64> {
-    Matrix6::from_row_slice(c)
+    from_row_major(c)
 }
 
 fn m3(c: &[f64; 9]) -> Matrix3<f64> {
-    Matrix3::from_row_slice(c)
+    from_row_major(c)
 }
 
 fn q(q: &msg::Quaternion) -> Quaternion<f64> {
-    Quaternion::new(q.w, q.x, q.y, q.z)
+    (*q).into()
 }
 
 fn v(v: &msg::Vector3) -> Vector3<f64> {
-    Vector3::new(v.x, v.y, v.z)
+    (*v).into()
 }
 
 fn pose_data(p: &msg::PoseWithCovariance) -> PoseData {
@@ -224,25 +225,6 @@ pub struct OutputBag {
     last_health: Option<(Health, f64)>,
 }
 
-fn quat(r: &UnitQuaternion<f64>) -> msg::Quaternion {
-    msg::Quaternion {
-        x: r.i,
-        y: r.j,
-        z: r.k,
-        w: r.w,
-    }
-}
-
-fn row_major6(m: &Matrix6<f64>) -> [f64; 36] {
-    let mut out = [0.0; 36];
-    for r in 0..6 {
-        for c in 0..6 {
-            out[r * 6 + c] = m[(r, c)];
-        }
-    }
-    out
-}
-
 impl OutputBag {
     /// Creates the bag and writes `/tf_static`.
     pub fn create(path: &std::path::Path, config: &EstimatorConfig) -> Result<Self, String> {
@@ -252,16 +234,7 @@ impl OutputBag {
         let transforms = config
             .transforms
             .iter()
-            .map(|t| msg::TransformStamped {
-                header: Header::new(0.0, &t.parent),
-                child_frame_id: t.child.clone(),
-                translation: msg::Vector3::new(
-                    t.transform.translation.x,
-                    t.transform.translation.y,
-                    t.transform.translation.z,
-                ),
-                rotation: quat(&t.transform.rotation),
-            })
+            .map(|t| transform(0.0, &t.parent, &t.child, &t.transform))
             .collect();
         bag.write("/tf_static", 0.0, &msg::TfMessage { transforms })
             .map_err(|e| e.to_string())?;
@@ -276,30 +249,22 @@ impl OutputBag {
     /// One estimate.
     pub fn write(&mut self, e: &Estimate) -> Result<(), String> {
         let pose = e.pose();
-        let t = pose.translation.vector;
         let mut odom = msg::Odometry {
             header: Header::new(e.stamp, &self.world),
             child_frame_id: self.base.clone(),
             ..Default::default()
         };
-        odom.pose.pose.position = msg::Vector3::new(t.x, t.y, t.z);
-        odom.pose.pose.orientation = quat(&pose.rotation);
-        odom.pose.covariance = row_major6(&e.pose_covariance());
-        let (lin, ang) = (e.linear_velocity(), e.angular_velocity());
-        odom.twist.twist.linear = msg::Vector3::new(lin.x, lin.y, lin.z);
-        odom.twist.twist.angular = msg::Vector3::new(ang.x, ang.y, ang.z);
-        odom.twist.covariance = row_major6(&e.twist_covariance());
+        odom.pose.pose = pose.into();
+        odom.pose.covariance = row_major(&e.pose_covariance());
+        odom.twist.twist.linear = e.linear_velocity().into();
+        odom.twist.twist.angular = e.angular_velocity().into();
+        odom.twist.covariance = row_major(&e.twist_covariance());
         let err = |e: ros2_bag::BagError| e.to_string();
         self.bag
             .write("/odometry/filtered", e.stamp, &odom)
             .map_err(err)?;
         let tf = msg::TfMessage {
-            transforms: vec![msg::TransformStamped {
-                header: Header::new(e.stamp, &self.world),
-                child_frame_id: self.base.clone(),
-                translation: odom.pose.pose.position,
-                rotation: odom.pose.pose.orientation,
-            }],
+            transforms: vec![transform(e.stamp, &self.world, &self.base, &pose)],
         };
         self.bag.write("/tf", e.stamp, &tf).map_err(err)?;
         let due = match self.last_health {
