@@ -1,38 +1,132 @@
-//! Runs the stereo VIO (front end + MSCKF) on a EuRoC MAV folder and writes the body (IMU)
-//! trajectory as TUM.
+//! Runs the stereo VIO (front end + MSCKF) on a EuRoC MAV folder or a ROS 2 bag and writes the
+//! body (IMU) trajectory as TUM and/or as a ROS 2 bag.
 //!
 //! ```text
 //! cargo run --release -p msckf --example euroc -- path/to/mav0 --out traj.tum [--config msckf.yaml] [--max-frames N]
+//! cargo run --release -p msckf --example euroc -- path/to/mav0 --out traj.tum --bag run.mcap
+//! cargo run --release -p msckf --example euroc -- --bag recorded.mcap --calibration path/to/mav0 \
+//!     [--left-topic /cam0/image_raw --right-topic /cam1/image_raw --imu-topic /imu0] \
+//!     --out traj.tum [--bag-out run.mcap [--bag-images]]
 //! ```
 //!
-//! Reads `cam0/`, `cam1/`, `imu0/` and the two `sensor.yaml`. The filter initialises itself
-//! from the first still second of IMU data; poses are written from then on, one per stereo
-//! frame (`t x y z qx qy qz qw`, world z up). Prints the per-frame time (median, p99) of the
-//! front end and of the filter and the mean number of tracked features.
+//! A EuRoC folder: reads `cam0/`, `cam1/`, `imu0/` and the two `sensor.yaml`. A ROS 2 bag
+//! (rosbag2 MCAP, `--bag` without a folder): reads two image topics (`sensor_msgs/Image` in
+//! `mono8`, `8UC1`, `mono16`, `16UC1`, `rgb8`, `bgr8`, `rgba8`, `bgra8`, or
+//! `sensor_msgs/CompressedImage` jpeg/png) and a `sensor_msgs/Imu` topic by their header stamps,
+//! pairing left and right images within `--stereo-tolerance-ms`; the cameras come from the
+//! EuRoC-style `sensor.yaml` files of `--calibration DIR` (`DIR/cam0/sensor.yaml` and
+//! `DIR/cam1/sensor.yaml`, `DIR` a `mav0` folder or a folder laid out like one). A truncated
+//! bag is used up to the damage, which is reported.
+//!
+//! The filter initialises itself from the first still second of IMU data; poses are written
+//! from then on, one per stereo frame (`t x y z qx qy qz qw`, world z up). Prints the
+//! per-frame time (median, p99) of the front end and of the filter and the mean number of
+//! tracked features.
+//!
+//! The bag output (`--bag-out FILE`, or `--bag FILE` after a EuRoC folder) holds
+//! `/odometry/vio` (`nav_msgs/Odometry`, `odom` → body, with the filter's covariances), `/tf`
+//! (`odom` → body), `/tf_static` (body → `cam0`, body → `cam1`, latched), `/imu`
+//! (`sensor_msgs/Imu`) and, with `--bag-images`, `/cam0/image_raw` and `/cam1/image_raw`
+//! (`mono8`).
 //!
 //! `--config` takes a YAML file with an optional `frontend:` map (see
 //! `FrontEndConfig::from_yaml_str`) and an optional `filter:` map (see
 //! `FilterConfig::from_yaml_str`); a file with neither is read as a filter configuration. The
 //! camera–IMU extrinsics always come from the `sensor.yaml` files.
+
+#[path = "vio/bag_input.rs"]
+mod bag_input;
+#[path = "vio/bag_output.rs"]
+mod bag_output;
+#[path = "vio/runner.rs"]
+mod runner;
+
+use bag_input::{Topics, open_bag};
+use bag_output::BagOutput;
 use clap::Parser;
 use indicatif::{ProgressBar, ProgressStyle};
 use msckf::dataset::load_euroc_sequence;
-use msckf::{Filter, FilterConfig, FrontEnd, FrontEndConfig, StereoRig, Vio};
+use msckf::{CameraModel, FilterConfig, FrontEndConfig};
+use nalgebra::Vector3;
+use runner::{
+    Calibration, FolderFrames, FrameSource, Sink, StereoVio, build_vio, folder_imu,
+    load_calibration,
+};
 use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::time::Instant;
 use yaml_rust2::{Yaml, YamlEmitter, YamlLoader};
 
-/// Stereo VIO on a EuRoC sequence.
+const ABOUT: &str = "Stereo visual-inertial odometry (FAST/KLT front end + MSCKF) on a EuRoC MAV \
+folder or a ROS 2 bag (rosbag2 MCAP); writes the IMU (body) trajectory as TUM and/or as a ROS 2 bag.";
+
+const LONG_ABOUT: &str = "Stereo visual-inertial odometry (FAST/KLT front end + MSCKF) on a EuRoC MAV \
+folder or a ROS 2 bag (rosbag2 MCAP); writes the IMU (body) trajectory as TUM (`t x y z qx qy qz \
+qw`, world z up, one pose per stereo frame once the filter has initialised from a still second \
+of IMU data) and/or as a ROS 2 bag.
+
+Input, one of:
+  MAV0                 a EuRoC `mav0` folder (cam0/, cam1/, imu0/, cam0/sensor.yaml, cam1/sensor.yaml)
+  --bag IN.mcap        a ROS 2 bag with two image topics (sensor_msgs/Image: mono8, 8UC1, mono16,
+                       16UC1, rgb8, bgr8, rgba8, bgra8; or sensor_msgs/CompressedImage: jpeg, png)
+                       and a sensor_msgs/Imu topic, read by header stamp; left and right images are
+                       paired within --stereo-tolerance-ms. Needs --calibration DIR: the cameras
+                       (intrinsics, distortion, resolution, T_BS) come from the EuRoC-style
+                       DIR/cam0/sensor.yaml and DIR/cam1/sensor.yaml (DIR a `mav0` folder, its parent,
+                       or any folder laid out so); the IMU noise comes from --config, as for a folder.
+
+Output, any of:
+  --out FILE           the TUM trajectory
+  --bag-out OUT.mcap   a ROS 2 bag: /odometry/vio (nav_msgs/Odometry, odom -> body frame, with the
+                       filter's pose and twist covariance), /tf (odom -> body), /tf_static (body ->
+                       cam0, body -> cam1 from the calibration, latched), /imu (sensor_msgs/Imu),
+                       and with --bag-images /cam0/image_raw and /cam1/image_raw (mono8)
+  --bag OUT.mcap       after a MAV0 folder, --bag names the bag to write (the same as --bag-out)";
+
+const AFTER_HELP: &str = "Examples:
+  euroc mav0 --out traj.tum
+  euroc mav0 --out traj.tum --bag run.mcap
+  euroc --bag recorded.mcap --calibration mav0 --left-topic /cam0/image_raw \
+        --right-topic /cam1/image_raw --imu-topic /imu0 --out traj.tum --bag-out run.mcap";
+
+/// Stereo VIO on a EuRoC sequence or a ROS 2 bag.
 #[derive(Parser, Debug)]
-#[command(version, about)]
+#[command(version, about = ABOUT, long_about = LONG_ABOUT, after_help = AFTER_HELP)]
 struct Args {
-    /// The `mav0` folder.
-    mav0: PathBuf,
+    /// The `mav0` folder of a EuRoC sequence (omit it to read a bag given with --bag).
+    mav0: Option<PathBuf>,
     /// Output trajectory (TUM).
     #[arg(long)]
-    out: PathBuf,
+    out: Option<PathBuf>,
+    /// Without MAV0: the ROS 2 bag (MCAP) to read. After MAV0: the bag to write (as --bag-out).
+    #[arg(long, value_name = "FILE")]
+    bag: Option<PathBuf>,
+    /// Write the run as a ROS 2 bag (MCAP).
+    #[arg(long, value_name = "FILE")]
+    bag_out: Option<PathBuf>,
+    /// Also write the camera images (mono8) to the output bag (large).
+    #[arg(long)]
+    bag_images: bool,
+    /// Frame of the body (the IMU) in the output bag: `imu`, or `base_link` when the IMU is
+    /// the robot's base frame.
+    #[arg(long, value_name = "NAME", default_value = "imu")]
+    body_frame: String,
+    /// Bag input: the folder holding cam0/sensor.yaml and cam1/sensor.yaml (EuRoC/Kalibr
+    /// format), e.g. the sequence's `mav0`.
+    #[arg(long, value_name = "DIR")]
+    calibration: Option<PathBuf>,
+    /// Bag input: the left (cam0) image topic.
+    #[arg(long, value_name = "TOPIC", default_value = "/cam0/image_raw")]
+    left_topic: String,
+    /// Bag input: the right (cam1) image topic.
+    #[arg(long, value_name = "TOPIC", default_value = "/cam1/image_raw")]
+    right_topic: String,
+    /// Bag input: the IMU topic.
+    #[arg(long, value_name = "TOPIC", default_value = "/imu0")]
+    imu_topic: String,
+    /// Bag input: the largest stamp difference of a left and a right image taken together, ms.
+    #[arg(long, value_name = "MS", default_value_t = 3.0)]
+    stereo_tolerance_ms: f64,
     /// YAML configuration (`frontend:` and `filter:` sections).
     #[arg(long)]
     config: Option<PathBuf>,
@@ -87,7 +181,7 @@ fn configs(path: Option<&PathBuf>) -> Result<(FrontEndConfig, FilterConfig), Str
 }
 
 /// `(median, p99)` of a sample, milliseconds.
-fn stats(v: &mut [f64]) -> (f64, f64) {
+fn stats_ms(v: &mut [f64]) -> (f64, f64) {
     if v.is_empty() {
         return (f64::NAN, f64::NAN);
     }
@@ -96,108 +190,252 @@ fn stats(v: &mut [f64]) -> (f64, f64) {
     (at(0.5), at(0.99))
 }
 
-fn run(args: &Args) -> Result<(), String> {
-    let (frontend_cfg, mut filter_cfg) = configs(args.config.as_ref())?;
-    let seq = load_euroc_sequence(&args.mav0).map_err(|e| e.to_string())?;
-    let t_c1_c0 = seq.cam1.t_body_sensor.inverse() * seq.cam0.t_body_sensor;
-    filter_cfg.t_body_cam0 = seq.cam0.t_body_sensor;
-    filter_cfg.t_cam1_cam0 = t_c1_c0;
-    let rig =
-        StereoRig::new(seq.cam0.camera, seq.cam1.camera, t_c1_c0).map_err(|e| e.to_string())?;
-    let frontend = FrontEnd::new(rig, frontend_cfg).map_err(|e| e.to_string())?;
-    let filter = Filter::new(filter_cfg).map_err(|e| e.to_string())?;
-    let mut vio = Vio::new(frontend, filter);
-    let frames = &seq.frames[..seq.frames.len().min(args.max_frames.unwrap_or(usize::MAX))];
-    if seq.missing_images > 0 {
-        eprintln!(
-            "note: {} listed images are missing; skipped",
-            seq.missing_images
+/// Where the run goes: the TUM file, the bag, the progress bar.
+struct CliSink {
+    tum: Option<(PathBuf, std::io::BufWriter<std::fs::File>)>,
+    bag: Option<BagOutput>,
+    bar: ProgressBar,
+}
+
+impl Sink for CliSink {
+    fn warn(&mut self, message: &str) {
+        self.bar.suspend(|| eprintln!("{message}"));
+    }
+    fn imu(&mut self, ns: i64, s: &msckf::ImuSample, vio: &StereoVio) -> Result<(), String> {
+        match &mut self.bag {
+            Some(b) => b.imu(ns, s, &vio.filter().config().noise),
+            None => Ok(()),
+        }
+    }
+    fn images(
+        &mut self,
+        ns: i64,
+        left: &image::GrayImage,
+        right: &image::GrayImage,
+    ) -> Result<(), String> {
+        match &mut self.bag {
+            Some(b) => b.images(ns, left, right),
+            None => Ok(()),
+        }
+    }
+    fn estimate(&mut self, ns: i64, vio: &StereoVio, gyro: &Vector3<f64>) -> Result<(), String> {
+        let f = vio.filter();
+        if let Some((path, out)) = &mut self.tum {
+            let t = ns as f64 * 1e-9;
+            let p = f.pose();
+            let (v, q) = (p.translation.vector, p.rotation.coords);
+            writeln!(
+                out,
+                "{t:.9} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9}",
+                v.x, v.y, v.z, q.x, q.y, q.z, q.w
+            )
+            .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+        }
+        match &mut self.bag {
+            Some(b) => b.estimate(ns, f, gyro),
+            None => Ok(()),
+        }
+    }
+    fn progress(&mut self, features: usize) {
+        self.bar.set_message(format!("{features} features"));
+        self.bar.inc(1);
+    }
+}
+
+/// The input and output the arguments name.
+struct Plan {
+    /// A bag to read (else the `mav0` folder).
+    bag_in: Option<PathBuf>,
+    bag_out: Option<PathBuf>,
+}
+
+fn plan(args: &Args) -> Result<Plan, String> {
+    let plan = match (&args.mav0, &args.bag, &args.bag_out) {
+        (Some(_), Some(_), Some(_)) => {
+            return Err(
+                "after a EuRoC folder --bag names the output bag, as --bag-out does: \
+                        give one of them"
+                    .into(),
+            );
+        }
+        (Some(_), bag, out) => Plan {
+            bag_in: None,
+            bag_out: bag.clone().or(out.clone()),
+        },
+        (None, Some(bag), out) => Plan {
+            bag_in: Some(bag.clone()),
+            bag_out: out.clone(),
+        },
+        (None, None, _) => {
+            return Err("no input: give a EuRoC `mav0` folder or --bag IN.mcap".into());
+        }
+    };
+    if args.mav0.is_some() && args.calibration.is_some() {
+        return Err(
+            "--calibration is for a bag input; a EuRoC folder has its own sensor.yaml".into(),
         );
     }
-    let file = std::fs::File::create(&args.out)
-        .map_err(|e| format!("cannot create {}: {e}", args.out.display()))?;
-    let mut out = std::io::BufWriter::new(file);
+    if plan.bag_in.is_some() && args.calibration.is_none() {
+        return Err(
+            "a bag input needs --calibration DIR (cam0/sensor.yaml, cam1/sensor.yaml)".into(),
+        );
+    }
+    if args.out.is_none() && plan.bag_out.is_none() {
+        return Err("no output: give --out FILE (TUM) and/or --bag-out FILE (ROS 2 bag)".into());
+    }
+    if args.bag_images && plan.bag_out.is_none() {
+        return Err("--bag-images needs an output bag (--bag-out)".into());
+    }
+    if !(args.stereo_tolerance_ms.is_finite() && args.stereo_tolerance_ms >= 0.0) {
+        return Err(format!(
+            "--stereo-tolerance-ms {} must be a non-negative number",
+            args.stereo_tolerance_ms
+        ));
+    }
+    Ok(plan)
+}
+
+/// Prints to stdout; a closed pipe (`| head`) ends the printing quietly.
+fn print(text: &str) {
+    let _ = std::io::stdout().lock().write_all(text.as_bytes());
+}
+
+fn run(args: &Args) -> Result<(), String> {
+    let plan = plan(args)?;
+    let (frontend_cfg, filter_cfg) = configs(args.config.as_ref())?;
+    // The input: calibration, IMU samples, frames.
+    let folder;
+    let mut folder_frames;
+    let mut bag_frames;
+    let (cal, imu, frames): (Calibration, _, &mut dyn FrameSource) = match &plan.bag_in {
+        None => {
+            let mav0 = args.mav0.as_ref().ok_or("no input")?;
+            folder = load_euroc_sequence(mav0).map_err(|e| e.to_string())?;
+            if folder.missing_images > 0 {
+                eprintln!(
+                    "note: {} listed images are missing; skipped",
+                    folder.missing_images
+                );
+            }
+            let cal = Calibration {
+                cam0: folder.cam0.clone(),
+                cam1: folder.cam1.clone(),
+            };
+            folder_frames = FolderFrames(&folder);
+            (cal, folder_imu(&folder, mav0), &mut folder_frames)
+        }
+        Some(path) => {
+            let dir = args.calibration.as_ref().ok_or("no calibration")?;
+            let cal = load_calibration(dir)?;
+            let topics = Topics {
+                left: args.left_topic.clone(),
+                right: args.right_topic.clone(),
+                imu: args.imu_topic.clone(),
+            };
+            let tolerance = (args.stereo_tolerance_ms * 1e6).round() as i64;
+            let seq = open_bag(
+                path,
+                &topics,
+                tolerance,
+                [cal.cam0.camera.resolution(), cal.cam1.camera.resolution()],
+            )?;
+            for n in &seq.notes {
+                eprintln!("note: {n}");
+            }
+            bag_frames = seq.frames;
+            (cal, seq.imu, &mut bag_frames)
+        }
+    };
+    let mut vio = build_vio(&cal, frontend_cfg, filter_cfg)?;
+    let n_frames = frames.len().min(args.max_frames.unwrap_or(usize::MAX));
+
+    let tum = match &args.out {
+        Some(path) => {
+            let file = std::fs::File::create(path)
+                .map_err(|e| format!("cannot create {}: {e}", path.display()))?;
+            Some((path.clone(), std::io::BufWriter::new(file)))
+        }
+        None => None,
+    };
+    let bag = match &plan.bag_out {
+        Some(path) => Some(BagOutput::create(
+            path,
+            &args.body_frame,
+            [cal.cam0.t_body_sensor, cal.cam1.t_body_sensor],
+            args.bag_images,
+        )?),
+        None => None,
+    };
     let bar = if args.quiet {
         ProgressBar::hidden()
     } else {
-        ProgressBar::new(frames.len() as u64)
+        ProgressBar::new(n_frames as u64)
     };
     bar.set_style(
         ProgressStyle::with_template("{bar:40} {pos}/{len} frames {elapsed} {msg}")
             .map_err(|e| e.to_string())?,
     );
-    let (mut t_front, mut t_filter) = (Vec::new(), Vec::new());
-    let (mut features, mut written) = (0usize, 0usize);
-    let mut imu = seq.imu.iter().peekable();
-    for frame in frames {
-        let t = frame.timestamp();
-        while let Some(s) = imu.next_if(|s| s.timestamp <= t) {
-            if let Err(e) = vio.process_imu(s) {
-                bar.suspend(|| eprintln!("IMU sample at {:.6} s skipped: {e}", s.timestamp));
-            }
-        }
-        let read = |p: &PathBuf| {
-            image::open(p)
-                .map(|i| i.into_luma8())
-                .map_err(|e| format!("cannot read {}: {e}", p.display()))
-        };
-        let (left, right) = (read(&frame.left)?, read(&frame.right)?);
-        let start = Instant::now();
-        let obs = match vio.track(t, &left, &right) {
-            Ok(obs) => obs,
-            Err(e) => {
-                bar.suspend(|| eprintln!("frame {} skipped: {e}", frame.timestamp_ns));
-                bar.inc(1);
-                continue;
-            }
-        };
-        let mid = Instant::now();
-        let report = vio.update(&obs);
-        t_front.push((mid - start).as_secs_f64());
-        t_filter.push(mid.elapsed().as_secs_f64());
-        features += obs.observations.len();
-        match report {
-            Ok(r) if r.filter.initialized => {
-                let p = vio.filter().pose();
-                let (v, q) = (p.translation.vector, p.rotation.coords);
-                writeln!(
-                    out,
-                    "{t:.9} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9}",
-                    v.x, v.y, v.z, q.x, q.y, q.z, q.w
-                )
-                .map_err(|e| format!("cannot write {}: {e}", args.out.display()))?;
-                written += 1;
-            }
-            Ok(_) => {}
-            Err(e) => bar.suspend(|| eprintln!("frame {} not fused: {e}", frame.timestamp_ns)),
-        }
-        bar.set_message(format!("{} features", obs.observations.len()));
-        bar.inc(1);
+    let mut sink = CliSink { tum, bag, bar };
+    let mut stats = runner::run(&mut vio, &imu, frames, args.max_frames, &mut sink)?;
+    sink.bar.finish_and_clear();
+    if let Some((path, mut out)) = sink.tum.take() {
+        out.flush()
+            .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
     }
-    bar.finish_and_clear();
-    out.flush()
-        .map_err(|e| format!("cannot write {}: {e}", args.out.display()))?;
-    let n = t_front.len();
-    let (fm, f99) = stats(&mut t_front);
-    let (km, k99) = stats(&mut t_filter);
-    println!(
-        "frames          {n} processed, {written} poses written to {}",
-        args.out.display()
+    let bag_counts = match sink.bag.take() {
+        Some(b) => {
+            let counts = b.counts;
+            b.finish()?;
+            Some(counts)
+        }
+        None => None,
+    };
+
+    let n = stats.t_front.len();
+    let written = stats.written;
+    let (fm, f99) = stats_ms(&mut stats.t_front);
+    let (km, k99) = stats_ms(&mut stats.t_filter);
+    let mut report = String::new();
+    use std::fmt::Write as _;
+    let to = match (&args.out, &plan.bag_out) {
+        (Some(out), _) => out.display().to_string(),
+        (None, Some(bag)) => bag.display().to_string(),
+        (None, None) => String::new(),
+    };
+    let _ = writeln!(
+        report,
+        "frames          {n} processed, {written} poses written to {to}"
     );
-    println!("front end       median {fm:.2} ms, p99 {f99:.2} ms");
-    println!("filter          median {km:.2} ms, p99 {k99:.2} ms");
-    println!(
+    let _ = writeln!(report, "front end       median {fm:.2} ms, p99 {f99:.2} ms");
+    let _ = writeln!(report, "filter          median {km:.2} ms, p99 {k99:.2} ms");
+    let _ = writeln!(
+        report,
         "features        {:.1} tracked per frame (mean)",
-        features as f64 / n.max(1) as f64
+        stats.features as f64 / n.max(1) as f64
     );
+    if let (Some(path), Some([odom, imu, images])) = (&plan.bag_out, bag_counts) {
+        let _ = writeln!(
+            report,
+            "bag             {}: {odom} odometry and tf, {imu} imu, {images} stereo images",
+            path.display()
+        );
+    }
     let f = vio.filter();
     if f.is_initialized() {
         let (p, bg) = (f.position(), f.gyro_bias());
-        println!("final position  {:.4} {:.4} {:.4} m", p.x, p.y, p.z);
-        println!("gyro bias       {:.5} {:.5} {:.5} rad/s", bg.x, bg.y, bg.z);
+        let _ = writeln!(report, "final position  {:.4} {:.4} {:.4} m", p.x, p.y, p.z);
+        let _ = writeln!(
+            report,
+            "gyro bias       {:.5} {:.5} {:.5} rad/s",
+            bg.x, bg.y, bg.z
+        );
     } else {
-        println!("the filter never initialised (no still second of IMU data)");
+        let _ = writeln!(
+            report,
+            "the filter never initialised (no still second of IMU data)"
+        );
     }
+    print(&report);
     Ok(())
 }
 

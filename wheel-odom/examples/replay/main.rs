@@ -3,14 +3,24 @@
 //! ```text
 //! cargo run --release -p wheel-odom --example replay -- [geometry flags] < ticks.csv > poses.csv
 //! cargo run --release -p wheel-odom --example replay -- --sample --output poses.csv
+//! cargo run --release -p wheel-odom --example replay -- --bag run.mcap --topic /joint_states \
+//!     --left-joint left_wheel_joint --right-joint right_wheel_joint [--bag-out odom.mcap] > poses.csv
 //! ```
 //!
 //! Input: CSV with a header naming the columns `t,left,right` (seconds; cumulative counts as
-//! the counters report them); other columns are ignored. Output: CSV with the header
+//! the counters report them); other columns are ignored. Or (`--bag`) a ROS 2 bag (rosbag2
+//! MCAP) whose `sensor_msgs/JointState` topic holds the wheel joints' positions in radians, as
+//! ros2_control's joint_state_broadcaster publishes them: each message is a row, its header
+//! stamp the time, each wheel's position `round(rad · ticks_per_rev · gear_ratio / 2π)` counts.
+//! Output: CSV with the header
 //! `t,x,y,yaw,v,omega,cov_xx,cov_xy,cov_xyaw,cov_yy,cov_yyaw,cov_yawyaw`, one row per accepted
-//! input row. A bad row is reported on stderr with its line number and reason; with `--strict`
-//! the run stops there (exit code 1), otherwise the row is skipped.
+//! input row. A bad row (message) is reported on stderr with its line (message) number and
+//! reason; with `--strict` the run stops there (exit code 1), otherwise the row is skipped. A
+//! truncated bag is replayed up to the damage, which is reported (with `--strict`, exit code 1).
+//! `--bag-out` also writes the odometry as a ROS 2 bag: `/odometry/wheel` (`nav_msgs/Odometry`,
+//! `odom` → `--base-frame`, with the odometer's covariances) and `/tf`.
 
+mod bag;
 mod sample;
 
 use std::fs::File;
@@ -23,10 +33,35 @@ use wheel_odom::{
     CounterWidth, ErrorModel, Geometry, Odometer, OdometerConfig, OdometryError, TickSample,
 };
 
-/// Replay cumulative encoder counts (`t,left,right` CSV on stdin) through the differential-arc
-/// odometer; poses go to stdout.
+const ABOUT: &str = "Replays wheel encoder counts through the differential-arc odometer: a \
+`t,left,right` CSV on stdin, or the wheel joints of a ROS 2 bag (--bag); the poses go to stdout \
+as CSV, and with --bag-out to a ROS 2 bag.";
+
+const LONG_ABOUT: &str = "Replays wheel encoder counts through the differential-arc odometer.
+
+Input, one of:
+  stdin            CSV with a header naming the columns t,left,right (seconds; cumulative counts
+                   as the counters report them; other columns are ignored)
+  --bag IN.mcap    a ROS 2 bag (rosbag2 MCAP): the sensor_msgs/JointState messages of --topic, as
+                   ros2_control's joint_state_broadcaster publishes them. The wheels are the joints
+                   --left-joint and --right-joint; a position of p rad is
+                   round(p * ticks_per_rev * gear_ratio / 2 pi) counts (modulo 2^counter_bits), the
+                   time is the header stamp. Each message is a row; a truncated bag is replayed up
+                   to the damage, which is reported
+  --sample         the built-in sample drive
+
+Output: CSV on stdout (or --output), header
+t,x,y,yaw,v,omega,cov_xx,cov_xy,cov_xyaw,cov_yy,cov_yyaw,cov_yawyaw, one row per accepted input
+row; a summary on stderr. --bag-out OUT.mcap also writes /odometry/wheel (nav_msgs/Odometry,
+odom -> --base-frame, with the odometer's 6x6 pose and twist covariances) and /tf (odom ->
+--base-frame), one of each per accepted row.
+
+A bad row (message) is reported on stderr with its line (message) number and reason and skipped;
+with --strict the run stops there with exit code 1.";
+
+/// Replay wheel encoder counts through the differential-arc odometer.
 #[derive(Debug, Parser)]
-#[command(version, about)]
+#[command(version, about = ABOUT, long_about = LONG_ABOUT)]
 struct Args {
     /// Left wheel rolling radius, m.
     #[arg(long, default_value_t = 0.27)]
@@ -82,6 +117,26 @@ struct Args {
     /// Write the poses to this file instead of stdout.
     #[arg(long, short, value_name = "FILE")]
     output: Option<PathBuf>,
+    /// Read the wheels from this ROS 2 bag (rosbag2 MCAP; sensor_msgs/JointState, positions in
+    /// rad, times from the header stamps) instead of CSV on stdin.
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["sample", "write_sample_ticks"])]
+    bag: Option<PathBuf>,
+    /// The bag's sensor_msgs/JointState topic.
+    #[arg(long, value_name = "TOPIC", default_value = "/joint_states")]
+    topic: String,
+    /// The left wheel's joint name in the JointState messages.
+    #[arg(long, value_name = "NAME", default_value = "left_wheel_joint")]
+    left_joint: String,
+    /// The right wheel's joint name in the JointState messages.
+    #[arg(long, value_name = "NAME", default_value = "right_wheel_joint")]
+    right_joint: String,
+    /// Also write the odometry to this ROS 2 bag: /odometry/wheel (nav_msgs/Odometry, odom →
+    /// the base frame, with the odometer's covariances) and /tf (odom → the base frame).
+    #[arg(long, value_name = "FILE")]
+    bag_out: Option<PathBuf>,
+    /// Child frame of the written odometry and transforms.
+    #[arg(long, value_name = "NAME", default_value = "base_link")]
+    base_frame: String,
 }
 
 impl Args {
@@ -224,26 +279,37 @@ struct Policy {
     resync_after: u32,
 }
 
-/// Replays `(line number, line)` pairs; a line that could not be read is `Err(reason)`.
-/// Returns the summary, or the line and reason of the row that stopped a strict run.
-fn replay(
-    odom: &mut Odometer,
+/// An input row: its number (line, or message of a bag) and its sample, or why it is bad.
+type Row = (usize, Result<TickSample, String>);
+
+/// The rows of `(line number, line)` pairs (a line that could not be read is `Err(reason)`):
+/// blank lines skipped, the others parsed by `columns`.
+fn csv_rows(
     columns: Columns,
     lines: impl Iterator<Item = (usize, Result<String, String>)>,
+) -> impl Iterator<Item = Row> {
+    lines
+        .filter(|(_, line)| !line.as_ref().is_ok_and(|l| l.trim().is_empty()))
+        .map(move |(number, line)| (number, line.and_then(|l| columns.parse(&l))))
+}
+
+/// Replays `rows`, numbered as `unit`s (`line`, `message`) in the messages; `accepted` is told
+/// of each accepted row after its output row is written. Returns the summary, or the number
+/// and reason of the row that stopped a strict run.
+fn replay(
+    odom: &mut Odometer,
+    rows: impl Iterator<Item = Row>,
     policy: Policy,
+    unit: &str,
     out: &mut impl Write,
     errors: &mut impl Write,
+    accepted: &mut dyn FnMut(usize, &Odometer) -> io::Result<()>,
 ) -> io::Result<Result<Summary, (usize, RowError)>> {
     let mut summary = Summary::default();
     let mut refused_in_a_row = 0u32;
-    for (number, line) in lines {
-        if line.as_ref().is_ok_and(|l| l.trim().is_empty()) {
-            continue;
-        }
+    for (number, sample) in rows {
         summary.rows += 1;
-        let sample = line
-            .and_then(|l| columns.parse(&l))
-            .map_err(RowError::Parse);
+        let sample = sample.map_err(RowError::Parse);
         let result = sample.and_then(|s| match odom.update(s) {
             Ok(_) => {
                 refused_in_a_row = 0;
@@ -257,7 +323,7 @@ fn replay(
                 refused_in_a_row = 0;
                 summary.resyncs += 1;
                 // Reported, but the row is accepted as the new reference.
-                let _ = writeln!(errors, "line {number}: resynchronised after {e}");
+                let _ = writeln!(errors, "{unit} {number}: resynchronised after {e}");
                 Ok(())
             }
             Err(e) => {
@@ -272,9 +338,10 @@ fn replay(
             Ok(()) => {
                 summary.accepted += 1;
                 write_row(out, odom)?;
+                accepted(number, odom)?;
             }
             Err(e) => {
-                writeln!(errors, "line {number}: {e}")?;
+                writeln!(errors, "{unit} {number}: {e}")?;
                 if policy.strict {
                     return Ok(Err((number, e)));
                 }
@@ -283,6 +350,51 @@ fn replay(
         }
     }
     Ok(Ok(summary))
+}
+
+/// Standard output that survives a reader who stops early (`| head`): once the pipe is closed,
+/// what is written is dropped and the run goes on (its summary is on stderr, a bag output is
+/// still completed).
+struct PipeSafe<W> {
+    inner: W,
+    closed: bool,
+}
+
+impl<W: Write> PipeSafe<W> {
+    fn new(inner: W) -> Self {
+        Self {
+            inner,
+            closed: false,
+        }
+    }
+
+    fn guard(&mut self, r: io::Result<()>) -> io::Result<()> {
+        match r {
+            Err(e) if e.kind() == io::ErrorKind::BrokenPipe => {
+                self.closed = true;
+                Ok(())
+            }
+            r => r,
+        }
+    }
+}
+
+impl<W: Write> Write for PipeSafe<W> {
+    fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+        if !self.closed {
+            let r = self.inner.write_all(buf);
+            self.guard(r)?;
+        }
+        Ok(buf.len())
+    }
+
+    fn flush(&mut self) -> io::Result<()> {
+        if self.closed {
+            return Ok(());
+        }
+        let r = self.inner.flush();
+        self.guard(r)
+    }
 }
 
 /// Lines of `input` as `(line number, text)`, one at a time; a line that is not UTF-8 is an
@@ -341,7 +453,7 @@ fn run(args: &Args) -> Result<ExitCode, String> {
         Some(path) => Box::new(BufWriter::new(
             File::create(path).map_err(|e| format!("{}: {e}", path.display()))?,
         )),
-        None => Box::new(BufWriter::new(io::stdout().lock())),
+        None => Box::new(PipeSafe::new(BufWriter::new(io::stdout().lock()))),
     };
     let mut stderr = io::stderr().lock();
 
@@ -349,6 +461,39 @@ fn run(args: &Args) -> Result<ExitCode, String> {
         strict: args.strict,
         resync_after: args.resync_after,
     };
+    // The bag input is read whole before anything is written.
+    let joints = match &args.bag {
+        Some(path) => {
+            let conversion =
+                bag::Conversion::new(args.ticks_per_rev, args.gear_ratio, args.counter_bits);
+            Some(bag::joint_rows(
+                path,
+                &args.topic,
+                &args.left_joint,
+                &args.right_joint,
+                conversion,
+            )?)
+        }
+        None => None,
+    };
+    let mut bag_out = match &args.bag_out {
+        Some(path) => Some(bag::OdometryBag::create(path, &args.base_frame)?),
+        None => None,
+    };
+    let stamps = joints.as_ref().map(|j| j.stamps.clone());
+    let mut accepted = |number: usize, odom: &Odometer| -> io::Result<()> {
+        let Some(b) = &mut bag_out else {
+            return Ok(());
+        };
+        // A bag's own stamps; a CSV time rounded to the nanosecond.
+        let stamp = match &stamps {
+            Some(s) => s.get(number.wrapping_sub(1)).copied().unwrap_or_default(),
+            None => ros2_bag::msg::Time::from_secs_f64(odom.time().unwrap_or(0.0)),
+        };
+        b.write(stamp, odom).map_err(io::Error::other)
+    };
+    let unit = if joints.is_some() { "message" } else { "line" };
+    let mut damage = None;
     let outcome = if args.sample {
         let columns = Columns::from_header("t,left,right")?;
         write_header(&mut out).map_err(|e| e.to_string())?;
@@ -356,7 +501,27 @@ fn run(args: &Args) -> Result<ExitCode, String> {
             .iter()
             .enumerate()
             .map(|(i, (t, l, r))| (i + 2, Ok(format!("{t},{l},{r}"))));
-        replay(&mut odom, columns, lines, policy, &mut out, &mut stderr)
+        replay(
+            &mut odom,
+            csv_rows(columns, lines),
+            policy,
+            unit,
+            &mut out,
+            &mut stderr,
+            &mut accepted,
+        )
+    } else if let Some(joints) = joints {
+        write_header(&mut out).map_err(|e| e.to_string())?;
+        damage = joints.damage;
+        replay(
+            &mut odom,
+            joints.rows.into_iter(),
+            policy,
+            unit,
+            &mut out,
+            &mut stderr,
+            &mut accepted,
+        )
     } else {
         let mut lines = numbered_lines(BufReader::new(io::stdin().lock()));
         let header = loop {
@@ -370,18 +535,49 @@ fn run(args: &Args) -> Result<ExitCode, String> {
         // A spreadsheet may start the file with a byte-order mark.
         let columns = Columns::from_header(header.1.trim_start_matches('\u{feff}'))?;
         write_header(&mut out).map_err(|e| e.to_string())?;
-        replay(&mut odom, columns, lines, policy, &mut out, &mut stderr)
+        replay(
+            &mut odom,
+            csv_rows(columns, lines),
+            policy,
+            unit,
+            &mut out,
+            &mut stderr,
+            &mut accepted,
+        )
     }
     .map_err(|e| format!("writing output: {e}"))?;
     out.flush().map_err(|e| format!("writing output: {e}"))?;
+    let written = match bag_out {
+        Some(b) => {
+            let n = b.written;
+            b.finish()?;
+            n
+        }
+        None => 0,
+    };
 
     let summary = match outcome {
         Ok(s) => s,
         Err((line, _)) => {
-            eprintln!("stopped at line {line} (--strict)");
+            eprintln!("stopped at {unit} {line} (--strict)");
             return Ok(ExitCode::from(1));
         }
     };
+    if let Some(damage) = damage {
+        eprintln!("{damage}");
+        if policy.strict {
+            eprintln!("stopped at the damage (--strict)");
+            return Ok(ExitCode::from(1));
+        }
+    }
+    if let Some(path) = &args.bag_out {
+        eprintln!(
+            "wrote {written} odometry messages ({}, {}) to {}",
+            bag::ODOMETRY_TOPIC,
+            bag::TF_TOPIC,
+            path.display()
+        );
+    }
     let p = odom.pose();
     let (dl, dr) = odom.distance_rolled();
     let c = odom.covariance();
@@ -441,7 +637,16 @@ mod tests {
         let columns = Columns::from_header(header.unwrap().trim_start_matches('\u{feff}')).unwrap();
         let (mut out, mut err) = (Vec::new(), Vec::new());
         write_header(&mut out).unwrap();
-        let r = replay(&mut odom, columns, lines, policy, &mut out, &mut err).unwrap();
+        let r = replay(
+            &mut odom,
+            csv_rows(columns, lines),
+            policy,
+            "line",
+            &mut out,
+            &mut err,
+            &mut |_, _| Ok(()),
+        )
+        .unwrap();
         (
             String::from_utf8(out).unwrap(),
             String::from_utf8(err).unwrap(),

@@ -1,0 +1,223 @@
+//! The VIO runner's core, shared by the EuRoC folder and the ROS 2 bag inputs: the calibration,
+//! the VIO built from it, and the loop that feeds IMU samples and stereo frames in time order
+//! and hands every estimate to a [`Sink`].
+
+use image::GrayImage;
+use msckf::dataset::EurocSequence;
+use msckf::{
+    Camera, EurocCamera, Filter, FilterConfig, FrontEnd, FrontEndConfig, ImuSample, StereoRig, Vio,
+    load_euroc_camera,
+};
+use nalgebra::Vector3;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// The VIO over the cameras of `sensor.yaml` files.
+pub type StereoVio = Vio<Camera, Camera>;
+
+/// The two cameras of a EuRoC-style calibration.
+#[derive(Debug, Clone)]
+pub struct Calibration {
+    /// cam0 (left): model and `T_BS`.
+    pub cam0: EurocCamera,
+    /// cam1 (right).
+    pub cam1: EurocCamera,
+}
+
+/// Reads `cam0/sensor.yaml` and `cam1/sensor.yaml` from `dir`, or from `dir/mav0` when `dir`
+/// is a EuRoC sequence's root. (`imu0/sensor.yaml` is not read: the IMU noise comes from
+/// `--config`, as for a EuRoC folder.)
+pub fn load_calibration(dir: &Path) -> Result<Calibration, String> {
+    let base: PathBuf = if dir.join("cam0/sensor.yaml").is_file() {
+        dir.to_path_buf()
+    } else if dir.join("mav0/cam0/sensor.yaml").is_file() {
+        dir.join("mav0")
+    } else {
+        return Err(format!(
+            "calibration {}: no cam0/sensor.yaml (nor mav0/cam0/sensor.yaml) there",
+            dir.display()
+        ));
+    };
+    let cam = |name: &str| {
+        let path = base.join(name).join("sensor.yaml");
+        load_euroc_camera(&path).map_err(|e| format!("calibration {}: {e}", path.display()))
+    };
+    Ok(Calibration {
+        cam0: cam("cam0")?,
+        cam1: cam("cam1")?,
+    })
+}
+
+/// The front end and filter for `cal`, with the extrinsics of its `sensor.yaml` files.
+pub fn build_vio(
+    cal: &Calibration,
+    frontend_cfg: FrontEndConfig,
+    mut filter_cfg: FilterConfig,
+) -> Result<StereoVio, String> {
+    let t_c1_c0 = cal.cam1.t_body_sensor.inverse() * cal.cam0.t_body_sensor;
+    filter_cfg.t_body_cam0 = cal.cam0.t_body_sensor;
+    filter_cfg.t_cam1_cam0 = t_c1_c0;
+    let rig =
+        StereoRig::new(cal.cam0.camera, cal.cam1.camera, t_c1_c0).map_err(|e| e.to_string())?;
+    let frontend = FrontEnd::new(rig, frontend_cfg).map_err(|e| e.to_string())?;
+    let filter = Filter::new(filter_cfg).map_err(|e| e.to_string())?;
+    Ok(Vio::new(frontend, filter))
+}
+
+/// Why a frame's images could not be had.
+#[derive(Debug, Clone, PartialEq)]
+pub enum LoadError {
+    /// This frame is skipped (reported), the run goes on.
+    Skip(String),
+    /// The run stops.
+    Fatal(String),
+}
+
+/// Stereo frames in time order, their images loaded on demand.
+pub trait FrameSource {
+    /// Number of frames.
+    fn len(&self) -> usize;
+    /// Exposure time of frame `i`, ns.
+    fn timestamp_ns(&self, i: usize) -> i64;
+    /// The left and right images of frame `i`, 8-bit gray.
+    fn load(&mut self, i: usize) -> Result<(GrayImage, GrayImage), LoadError>;
+}
+
+/// The frames of a EuRoC folder (PNG files).
+pub struct FolderFrames<'a>(pub &'a EurocSequence);
+
+impl FrameSource for FolderFrames<'_> {
+    fn len(&self) -> usize {
+        self.0.frames.len()
+    }
+    fn timestamp_ns(&self, i: usize) -> i64 {
+        i64::try_from(self.0.frames[i].timestamp_ns).unwrap_or(i64::MAX)
+    }
+    fn load(&mut self, i: usize) -> Result<(GrayImage, GrayImage), LoadError> {
+        let read = |p: &PathBuf| {
+            image::open(p)
+                .map(|i| i.into_luma8())
+                .map_err(|e| LoadError::Fatal(format!("cannot read {}: {e}", p.display())))
+        };
+        let frame = &self.0.frames[i];
+        Ok((read(&frame.left)?, read(&frame.right)?))
+    }
+}
+
+/// The IMU samples of the EuRoC folder `mav0` with their stamps in ns, as `imu0/data.csv`
+/// lists them (the samples hold seconds only; should the file have changed since it was read,
+/// the stamps are rounded back from the seconds).
+pub fn folder_imu(seq: &EurocSequence, mav0: &Path) -> Vec<(i64, ImuSample)> {
+    let listed: Option<Vec<i64>> = std::fs::read_to_string(mav0.join("imu0/data.csv"))
+        .ok()
+        .and_then(|text| {
+            text.lines()
+                .map(|l| l.trim_start_matches('\u{feff}').trim())
+                .filter(|l| !l.is_empty() && !l.starts_with('#'))
+                .map(|l| l.split(',').next().and_then(|f| f.trim().parse().ok()))
+                .collect()
+        });
+    match listed {
+        Some(ns) if ns.len() == seq.imu.len() => {
+            ns.into_iter().zip(seq.imu.iter().copied()).collect()
+        }
+        _ => seq
+            .imu
+            .iter()
+            .map(|s| ((s.timestamp * 1e9).round() as i64, *s))
+            .collect(),
+    }
+}
+
+/// Receives what the run does. Every method but [`Sink::estimate`] defaults to nothing.
+pub trait Sink {
+    /// A frame skipped or not fused, an IMU sample refused.
+    fn warn(&mut self, message: &str);
+    /// An IMU sample the filter accepted (`ns`: its stamp).
+    fn imu(&mut self, _ns: i64, _sample: &ImuSample, _vio: &StereoVio) -> Result<(), String> {
+        Ok(())
+    }
+    /// The images of a frame about to be tracked.
+    fn images(&mut self, _ns: i64, _left: &GrayImage, _right: &GrayImage) -> Result<(), String> {
+        Ok(())
+    }
+    /// The filter's estimate after the frame at `ns` (only once it is initialised); `gyro` is
+    /// the last accepted gyro reading (rad/s, body frame, bias not removed).
+    fn estimate(&mut self, ns: i64, vio: &StereoVio, gyro: &Vector3<f64>) -> Result<(), String>;
+    /// A frame is done (tracked or skipped); `features` tracked in it.
+    fn progress(&mut self, _features: usize) {}
+}
+
+/// What a run did.
+#[derive(Debug, Default, Clone)]
+pub struct RunStats {
+    /// Front-end time per tracked frame, s.
+    pub t_front: Vec<f64>,
+    /// Filter time per tracked frame, s.
+    pub t_filter: Vec<f64>,
+    /// Features tracked, summed over the frames.
+    pub features: usize,
+    /// Estimates handed to [`Sink::estimate`].
+    pub written: usize,
+}
+
+/// Runs `vio` over the first `max_frames` frames of `frames`, feeding each frame the IMU
+/// samples up to its time first.
+pub fn run(
+    vio: &mut StereoVio,
+    imu: &[(i64, ImuSample)],
+    frames: &mut dyn FrameSource,
+    max_frames: Option<usize>,
+    sink: &mut dyn Sink,
+) -> Result<RunStats, String> {
+    let mut stats = RunStats::default();
+    let mut imu = imu.iter().peekable();
+    let mut gyro = Vector3::zeros();
+    for i in 0..frames.len().min(max_frames.unwrap_or(usize::MAX)) {
+        let ns = frames.timestamp_ns(i);
+        let t = ns as f64 * 1e-9;
+        while let Some((sns, s)) = imu.next_if(|(_, s)| s.timestamp <= t) {
+            match vio.process_imu(s) {
+                Ok(()) => {
+                    gyro = s.gyro;
+                    sink.imu(*sns, s, vio)?;
+                }
+                Err(e) => sink.warn(&format!("IMU sample at {:.6} s skipped: {e}", s.timestamp)),
+            }
+        }
+        let (left, right) = match frames.load(i) {
+            Ok(images) => images,
+            Err(LoadError::Skip(why)) => {
+                sink.warn(&format!("frame {ns} skipped: {why}"));
+                sink.progress(0);
+                continue;
+            }
+            Err(LoadError::Fatal(why)) => return Err(why),
+        };
+        sink.images(ns, &left, &right)?;
+        let start = Instant::now();
+        let obs = match vio.track(t, &left, &right) {
+            Ok(obs) => obs,
+            Err(e) => {
+                sink.warn(&format!("frame {ns} skipped: {e}"));
+                sink.progress(0);
+                continue;
+            }
+        };
+        let mid = Instant::now();
+        let report = vio.update(&obs);
+        stats.t_front.push((mid - start).as_secs_f64());
+        stats.t_filter.push(mid.elapsed().as_secs_f64());
+        stats.features += obs.observations.len();
+        match report {
+            Ok(r) if r.filter.initialized => {
+                sink.estimate(ns, vio, &gyro)?;
+                stats.written += 1;
+            }
+            Ok(_) => {}
+            Err(e) => sink.warn(&format!("frame {ns} not fused: {e}")),
+        }
+        sink.progress(obs.observations.len());
+    }
+    Ok(stats)
+}
