@@ -17,8 +17,7 @@ use msckf::{Filter, ImuSample};
 use nalgebra::{Isometry3, Matrix3, SMatrix, Vector3};
 use ros2_bag::bag::{BagWriter, LATCHED_QOS};
 use ros2_bag::msg::{
-    Header, Image, Imu, Odometry, Quaternion, TfMessage, Time, TransformStamped,
-    Vector3 as RosVector3,
+    Header, Image, Imu, Odometry, TfMessage, Time, TransformStamped, Vector3 as RosVector3,
 };
 use std::fs::File;
 use std::io::BufWriter;
@@ -40,25 +39,14 @@ pub const ODOM_FRAME: &str = "odom";
 pub const CAMERA_FRAMES: [&str; 2] = ["cam0", "cam1"];
 
 fn vector(v: &Vector3<f64>) -> RosVector3 {
-    RosVector3::new(v.x, v.y, v.z)
+    (*v).into()
 }
 
 fn transform(ns: i64, parent: &str, child: &str, t: &Isometry3<f64>) -> TransformStamped {
-    let q = t.rotation.coords;
-    TransformStamped {
-        header: Header {
-            stamp: Time::from_nanos(ns),
-            frame_id: parent.into(),
-        },
-        child_frame_id: child.into(),
-        translation: vector(&t.translation.vector),
-        rotation: Quaternion {
-            x: q.x,
-            y: q.y,
-            z: q.z,
-            w: q.w,
-        },
-    }
+    // Stamped to the nanosecond of the input (ros2_bag::na::transform takes seconds).
+    let mut m = ros2_bag::na::transform(0.0, parent, child, t);
+    m.header.stamp = Time::from_nanos(ns);
+    m
 }
 
 fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
@@ -79,7 +67,6 @@ pub fn odometry_message(
 ) -> Odometry {
     let pose = filter.pose();
     let p = filter.imu_covariance();
-    let q = pose.rotation.coords;
     let r_t = pose.rotation.to_rotation_matrix().matrix().transpose();
     let v_w = filter.velocity();
     // Pose: (x, y, z, rot x, rot y, rot z) ← error-state indices.
@@ -126,13 +113,7 @@ pub fn odometry_message(
         child_frame_id: body_frame.into(),
         ..Odometry::default()
     };
-    m.pose.pose.position = vector(&pose.translation.vector);
-    m.pose.pose.orientation = Quaternion {
-        x: q.x,
-        y: q.y,
-        z: q.z,
-        w: q.w,
-    };
+    m.pose.pose = pose.into();
     m.pose.covariance = pose_cov;
     m.twist.twist.linear = vector(&(r_t * v_w));
     m.twist.twist.angular = vector(&(gyro - filter.gyro_bias()));
