@@ -14,14 +14,20 @@ fn replay_binary() -> Option<PathBuf> {
     bin.exists().then_some(bin)
 }
 
-#[test]
-fn replay_tool_writes_the_documented_csv() {
-    let Some(bin) = replay_binary() else {
-        // `cargo test` builds examples; only a custom runner would get here.
+/// The binary, or `None` after saying why not (`cargo test` builds examples; only a custom
+/// runner would get here, and never under CI).
+fn replay_or_skip() -> Option<PathBuf> {
+    let bin = replay_binary();
+    if bin.is_none() {
         assert!(std::env::var_os("CI").is_none(), "replay example not built");
         println!("skipped: the replay example binary was not built by this test run");
-        return;
-    };
+    }
+    bin
+}
+
+#[test]
+fn replay_tool_writes_the_documented_csv() {
+    let Some(bin) = replay_or_skip() else { return };
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     let data = root.join("tests/data/test2");
     let tum = std::env::temp_dir().join(format!("ekf-fusion-replay-{}.tum", std::process::id()));
@@ -96,11 +102,7 @@ fn replay_tool_writes_the_documented_csv() {
 /// file and line of each refusal, and the final position is the clean run's.
 #[test]
 fn replay_tool_reports_refusals_with_their_line() {
-    let Some(bin) = replay_binary() else {
-        assert!(std::env::var_os("CI").is_none(), "replay example not built");
-        println!("skipped: the replay example binary was not built by this test run");
-        return;
-    };
+    let Some(bin) = replay_or_skip() else { return };
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     let data = root.join("tests/data/test2");
     let odom_text =
@@ -172,11 +174,7 @@ fn replay_tool_reports_refusals_with_their_line() {
 fn replay_tool_reads_a_bag_like_the_csvs() {
     use ekf_fusion::recording::{RecordData, read_csv};
     use ros2_bag::msg;
-    let Some(bin) = replay_binary() else {
-        assert!(std::env::var_os("CI").is_none(), "replay example not built");
-        println!("skipped: the replay example binary was not built by this test run");
-        return;
-    };
+    let Some(bin) = replay_or_skip() else { return };
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     let data = root.join("tests/data/test2");
     let dir = std::env::temp_dir().join(format!("ekf-fusion-bag-{}", std::process::id()));

@@ -8,27 +8,10 @@ use nmpc::problem_file::{FileModel, Problem};
 use nmpc::{ClarabelSqp, Model, RiccatiSqp, SolveOptions, SolveStatus, Solver};
 use serde_json::Value;
 
+mod common;
+
 fn fixtures() -> Option<Vec<Value>> {
-    let path = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/tests/fixtures/ipopt_problems.json"
-    );
-    match std::fs::read_to_string(path) {
-        Ok(text) => {
-            let v: Value = serde_json::from_str(&text).expect("fixture file is JSON");
-            Some(v["problems"].as_array().expect("problems array").clone())
-        }
-        Err(e) => {
-            assert!(
-                std::env::var("CI").is_err(),
-                "fixture {path} missing under CI: {e}"
-            );
-            println!(
-                "skipped: {path} not found ({e}); it ships with the repository, not the package"
-            );
-            None
-        }
-    }
+    common::fixtures("ipopt_problems.json")
 }
 
 /// Whether the IPOPT solution has an input or rate bound active, or a soft bound violated.

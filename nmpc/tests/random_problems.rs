@@ -19,6 +19,8 @@ use proptest::prelude::*;
 use proptest::test_runner::{Config, RngSeed};
 use serde_json::Value;
 
+mod common;
+
 /// Problems of the fixture on which the SQP may converge to another stationary point than
 /// IPOPT's optimum (both back ends to the same one): 16 to a distinct local minimum 8 % higher
 /// (IPOPT started there stays), 23 — depending on rounding — to a KKT point 5e-5 higher where
@@ -35,26 +37,7 @@ fn options() -> SolveOptions {
 }
 
 fn fixtures() -> Option<Vec<Value>> {
-    let path = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/tests/fixtures/ipopt_random.json"
-    );
-    match std::fs::read_to_string(path) {
-        Ok(text) => {
-            let v: Value = serde_json::from_str(&text).expect("fixture file is JSON");
-            Some(v["problems"].as_array().expect("problems array").clone())
-        }
-        Err(e) => {
-            assert!(
-                std::env::var("CI").is_err(),
-                "fixture {path} missing under CI: {e}"
-            );
-            println!(
-                "skipped: {path} not found ({e}); it ships with the repository, not the package"
-            );
-            None
-        }
-    }
+    common::fixtures("ipopt_random.json")
 }
 
 fn solve_file(problem: &Problem, clarabel: bool) -> (Trajectory, SolveReport) {
