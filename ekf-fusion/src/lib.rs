@@ -115,3 +115,8 @@ pub use sensor::{
     SensorKind, TwistData,
 };
 pub use state::{StateIndex, StateMask, StateMatrix, StateVector};
+
+/// The README's examples, compiled (and run where they can be) as doctests.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+struct ReadmeDoctests;

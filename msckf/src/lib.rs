@@ -91,3 +91,8 @@ pub use observation::{FeatureFrame, StereoObservation};
 pub use pyramid::Pyramid;
 pub use ransac::{RansacConfig, TwoPointRansac};
 pub use vio::{Vio, VioReport, ZeroVelocityConfig};
+
+/// The README's examples, compiled (and run where they can be) as doctests.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+struct ReadmeDoctests;

@@ -105,3 +105,8 @@ pub use sqp::{
     ClarabelSqp, Hessian, RiccatiSqp, SolveMode, SolveOptions, SolveReport, SolveStatus, Solver,
     Sqp,
 };
+
+/// The README's examples, compiled (and run where they can be) as doctests.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+struct ReadmeDoctests;

@@ -75,3 +75,8 @@ pub use error_model::ErrorModel;
 pub use geometry::Geometry;
 pub use odometer::{Odometer, OdometerConfig, TickSample, Update};
 pub use pose::{Odometry6, Pose2, Twist2, UNOBSERVED_VARIANCE, wrap_angle};
+
+/// The README's examples, compiled (and run where they can be) as doctests.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+struct ReadmeDoctests;
