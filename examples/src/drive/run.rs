@@ -383,9 +383,25 @@ struct Loop<'a> {
     camera_end_said: bool,
     frame_cost: f64,
     bag: Option<crate::rosbag::RunBag>,
+    /// Why the recording stopped early, if it did.
+    bag_error: Option<String>,
 }
 
 impl Loop<'_> {
+    /// Writes to the bag, if there is one. A write that fails ends the recording, not the
+    /// drive: the bag is dropped and the error kept for the end of the run.
+    fn record(
+        &mut self,
+        write: impl FnOnce(&mut crate::rosbag::RunBag, &Stack) -> Result<(), AppError>,
+    ) {
+        if let Some(b) = self.bag.as_mut()
+            && let Err(e) = write(b, &self.stack)
+        {
+            self.bag = None;
+            self.bag_error = Some(e.to_string());
+        }
+    }
+
     fn now(&self) -> f64 {
         self.clock.now().as_secs_f64()
     }
@@ -413,17 +429,20 @@ impl Loop<'_> {
         self.imu.poll(t, &mut self.imu_buf)?;
         for s in &self.imu_buf {
             self.stack.on_imu(s);
-            if let Some(b) = self.bag.as_mut() {
-                let c = self.stack.config();
-                b.on_imu(s, c.gyro_variance, c.accel_variance)?;
-            }
+        }
+        if self.bag.is_some() {
+            let samples = std::mem::take(&mut self.imu_buf);
+            let (gyro, accel) = (
+                self.stack.config().gyro_variance,
+                self.stack.config().accel_variance,
+            );
+            self.record(|b, _| samples.iter().try_for_each(|s| b.on_imu(s, gyro, accel)));
+            self.imu_buf = samples;
         }
         self.imu_samples += self.imu_buf.len() as u64;
         self.stack.poll(t);
         self.count_estimates(t);
-        if let Some(b) = self.bag.as_mut() {
-            b.on_tick(t, &self.stack)?;
-        }
+        self.record(|b, stack| b.on_tick(t, stack));
         Ok(())
     }
 
@@ -441,9 +460,7 @@ impl Loop<'_> {
                 let start = Instant::now();
                 self.stack.on_stereo(frame.t, &frame.left, &frame.right);
                 self.camera_used += 1;
-                if let Some(b) = self.bag.as_mut() {
-                    b.on_images(frame.t, &frame.left, &frame.right)?;
-                }
+                self.record(|b, _| b.on_images(frame.t, &frame.left, &frame.right));
                 let cost = start.elapsed().as_secs_f64();
                 // The recent cost, rising at once and decaying slowly.
                 self.frame_cost = cost.max(0.9 * self.frame_cost + 0.1 * cost);
@@ -627,9 +644,8 @@ impl Loop<'_> {
             }
         }
         self.rows.push(self.row(t, output.as_ref(), sent));
-        if let Some(b) = self.bag.as_mut() {
-            b.on_control(t, &self.stack, output.as_ref(), sent, self.pcu.status())?;
-        }
+        let pcu = self.pcu.status();
+        self.record(|b, stack| b.on_control(t, stack, output.as_ref(), sent, pcu));
         Ok(done)
     }
 
@@ -856,6 +872,7 @@ pub fn run(
         camera_end_said: false,
         frame_cost: 0.02,
         bag: None,
+        bag_error: None,
     };
     if let Some(p) = &options.bag {
         lp.bag = Some(crate::rosbag::RunBag::create(
@@ -975,8 +992,14 @@ pub fn run(
         options,
         (cycles, overruns, skipped),
     );
-    if let Some(b) = lp.bag.take() {
-        b.finish()?;
+    // A bag that cannot be written or finished does not cost the drive or the run folder.
+    if let Some(e) = &lp.bag_error {
+        say(msg, &format!("the bag stopped recording: {e}"));
+    }
+    if let Some(b) = lp.bag.take()
+        && let Err(e) = b.finish()
+    {
+        say(msg, &format!("the bag could not be finished: {e}"));
     }
     let out = config.run.out.clone();
     record::write_log(&rows, &out.join("log.csv"))?;
