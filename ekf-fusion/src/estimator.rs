@@ -187,8 +187,15 @@ impl<F: Filter> Estimator<F> {
             history_base: base,
             max_jump: config.max_time_jump(),
             pending_jump: None,
-            monitors: (0..config.sensors.len())
-                .map(|_| Monitor::new(config.health.window))
+            monitors: config
+                .sensors
+                .iter()
+                .map(|s| {
+                    // A differential pose becomes a twist: only an absolute pose checks the pose.
+                    let pose = !s.differential
+                        && !s.flags.only_blocks(&[POSITION, ORIENTATION]).is_empty();
+                    Monitor::new(config.health.window, pose)
+                })
                 .collect(),
             absurd_fused: None,
             config,
@@ -403,15 +410,6 @@ impl<F: Filter> Estimator<F> {
     /// count of agreeing time-jump refusals.
     pub fn process(&mut self, id: SensorId, stamp: f64, input: &Input) -> Result<Report> {
         let result = self.process_inner(id, stamp, input);
-        // A differential pose becomes a twist: only an absolute pose part checks the pose.
-        let measures_pose = self.sensors.get(id.0).is_some_and(|s| {
-            !s.config.differential
-                && !s
-                    .config
-                    .flags
-                    .only_blocks(&[POSITION, ORIENTATION])
-                    .is_empty()
-        });
         let absurd_limit = self.config.health.diverged_nis;
         let mut absurd = false;
         if let Some(m) = self.monitors.get_mut(id.0) {
@@ -419,7 +417,7 @@ impl<F: Filter> Estimator<F> {
                 Ok(report) => {
                     let parts = [&report.pose, &report.twist, &report.acceleration];
                     for (k, part) in parts.into_iter().enumerate() {
-                        let pose = k == 0 && measures_pose;
+                        let pose = k == 0;
                         match part {
                             Some(PartResult::Processed(c)) => match c.outcome {
                                 Outcome::Fused {
@@ -439,7 +437,7 @@ impl<F: Filter> Estimator<F> {
                         }
                     }
                 }
-                Err(_) => m.rejected(measures_pose),
+                Err(_) => m.rejected_message(),
             }
         }
         if absurd && self.absurd_fused.is_none() {

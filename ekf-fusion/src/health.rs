@@ -83,14 +83,17 @@ pub(crate) struct Monitor {
     samples: Vec<Sample>,
     next: usize,
     len: usize,
+    /// The sensor sends absolute poses (its pose parts check the filter's pose).
+    pose_sensor: bool,
 }
 
 impl Monitor {
-    pub fn new(window: usize) -> Self {
+    pub fn new(window: usize, pose_sensor: bool) -> Self {
         Self {
             samples: vec![Sample::default(); window.max(1)],
             next: 0,
             len: 0,
+            pose_sensor,
         }
     }
 
@@ -101,8 +104,10 @@ impl Monitor {
         self.len = (self.len + 1).min(w);
     }
 
-    /// A fused part with `dof` variables and distance `d2`.
-    pub fn fused(&mut self, d2: f64, dof: usize, pose: bool) {
+    /// A fused part with `dof` variables and distance `d2`; `pose_part`: the message's pose
+    /// part.
+    pub fn fused(&mut self, d2: f64, dof: usize, pose_part: bool) {
+        let pose = pose_part && self.pose_sensor;
         if dof > 0 {
             let d2 = if d2.is_finite() { d2 } else { f64::MAX };
             self.push(Sample {
@@ -113,13 +118,19 @@ impl Monitor {
         }
     }
 
-    /// A refused or gated part.
-    pub fn rejected(&mut self, pose: bool) {
+    /// A refused or gated part; `pose_part`: the message's pose part.
+    pub fn rejected(&mut self, pose_part: bool) {
+        let pose = pose_part && self.pose_sensor;
         self.push(Sample {
             d2: 0.0,
             dof: 0,
             pose,
         });
+    }
+
+    /// A whole message refused (its time, its sensor): a pose rejection for a pose sensor.
+    pub fn rejected_message(&mut self) {
+        self.rejected(true);
     }
 
     pub fn clear(&mut self) {
@@ -233,7 +244,7 @@ mod tests {
     #[test]
     fn verdicts() {
         let cfg = HealthConfig::default();
-        let mut m = Monitor::new(cfg.window);
+        let mut m = Monitor::new(cfg.window, true);
         for _ in 0..5 {
             m.rejected(false);
         }
@@ -265,7 +276,7 @@ mod tests {
     fn estimate_verdicts() {
         let cfg = HealthConfig::default();
         let judge = |fill: &dyn Fn(&mut Monitor)| {
-            let mut m = Monitor::new(cfg.window);
+            let mut m = Monitor::new(cfg.window, true);
             fill(&mut m);
             m.judge(&cfg)
         };

@@ -42,6 +42,14 @@ impl Planar {
         r.matrix() * cov * r.matrix().transpose()
     }
 
+    /// The pose as a 3-D isometry on the floor plane (z = 0, rotation about z).
+    pub fn isometry(&self) -> na::Isometry3<f64> {
+        na::Isometry3::from_parts(
+            na::Translation3::new(self.x, self.y, 0.0),
+            na::UnitQuaternion::from_euler_angles(0.0, 0.0, self.yaw),
+        )
+    }
+
     /// Distance between the positions of two poses, m.
     pub fn distance(&self, other: &Planar) -> f64 {
         (self.x - other.x).hypot(self.y - other.y)

@@ -70,13 +70,6 @@ pub fn odometry(t: f64, frame: &str, pose: &PoseData, twist: &TwistData) -> msg:
     m
 }
 
-fn planar_isometry(p: &Planar) -> Isometry3<f64> {
-    Isometry3::new(
-        nalgebra::Vector3::new(p.x, p.y, 0.0),
-        nalgebra::Vector3::new(0.0, 0.0, p.yaw),
-    )
-}
-
 impl RunBag {
     /// Creates the bag and writes `/tf_static`: `map → odom` (the car's start pose),
     /// `base_link → imu_link`, `base_link → cam0` (the camera mount), `cam0 → cam1`.
@@ -98,7 +91,7 @@ impl RunBag {
         let cam1 = crate::car::stereo_extrinsics().inverse();
         let statics = msg::TfMessage {
             transforms: vec![
-                transform(0.0, MAP, ODOM, &planar_isometry(&stack.map_from_odom())),
+                transform(0.0, MAP, ODOM, &stack.map_from_odom().isometry()),
                 transform(0.0, BASE, "imu_link", &Isometry3::identity()),
                 transform(0.0, BASE, "cam0", &cam0),
                 transform(0.0, "cam0", "cam1", &cam1),

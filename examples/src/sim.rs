@@ -18,7 +18,7 @@ use msckf::FeatureFrame;
 use msckf::sim::{
     CorridorConfig, ObserverConfig, RenderConfig, Scene, StereoObserver, StereoRenderer,
 };
-use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector2};
+use nalgebra::{Isometry3, Vector2};
 use vehicle_hal::clock::{Clock, ManualClock};
 use vehicle_hal::command::DriveCommand;
 use vehicle_hal::driver::{
@@ -191,13 +191,6 @@ pub fn scene_for(course: &Course, seed: u64) -> Result<Scene, AppError> {
 }
 
 /// `T_map_base` of a planar pose (z = 0 at the axle).
-fn base_pose(p: &Planar) -> Isometry3<f64> {
-    Isometry3::from_parts(
-        Translation3::new(p.x, p.y, 0.0),
-        UnitQuaternion::from_euler_angles(0.0, 0.0, p.yaw),
-    )
-}
-
 /// The plant: the car, its PCU and CAN devices, the encoder board, over in-memory links.
 struct Plant {
     clock: ManualClock,
@@ -514,7 +507,7 @@ pub fn run(
                 plant.car.state().y,
                 plant.car.state().yaw,
             ));
-            let t_map_cam0 = base_pose(&truth) * mount;
+            let t_map_cam0 = truth.isometry() * mount;
             let dark = faults.vio_dark(t1);
             vision.frame(&mut stack, &scene, &t_map_cam0, t1, dark, &mut render_times)?;
             if let (Some(b), Vision::Images { left, right, .. }) = (bag.as_mut(), &vision) {

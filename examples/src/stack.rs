@@ -213,8 +213,6 @@ pub struct Stack {
     observations: u64,
     progress: f64,
     finished: bool,
-    /// The last steering the NMPC commanded (rad), held while braking on a diverged EKF.
-    last_steering: f64,
     /// Encoder samples refused in a row as a discontinuity (see [`Stack::on_encoder`]).
     encoder_discontinuities: u32,
     /// The latest VIO estimate (stamp, pose, twist), before its latency.
@@ -343,7 +341,6 @@ impl Stack {
             observations: 0,
             progress: 0.0,
             finished: false,
-            last_steering: 0.0,
             encoder_discontinuities: 0,
             latest_vio: None,
         })
@@ -561,21 +558,25 @@ impl Stack {
     /// The fused pose at `t` in `map`, with the standard deviations of x, y (map axes) and
     /// heading.
     pub fn fused_pose(&self, t: f64) -> Option<(Planar, [f64; 3])> {
-        let e = self.estimate(t)?;
+        self.estimate(t).map(|e| self.in_map(&e))
+    }
+
+    /// An estimate's pose in `map`, with the standard deviations of x, y (map axes) and heading.
+    fn in_map(&self, e: &Estimate) -> (Planar, [f64; 3]) {
         let p = e.position();
         let rpy = e.orientation_rpy();
         let pose = self.map_from_odom.compose(&Planar::new(p.x, p.y, rpy.z));
         let c = e.pose_covariance();
         let xy = nalgebra::Matrix2::new(c[(0, 0)], c[(0, 1)], c[(1, 0)], c[(1, 1)]);
         let xy = self.map_from_odom.rotate_covariance(&xy);
-        Some((
+        (
             pose,
             [
                 xy[(0, 0)].max(0.0).sqrt(),
                 xy[(1, 1)].max(0.0).sqrt(),
                 c[(5, 5)].max(0.0).sqrt(),
             ],
-        ))
+        )
     }
 
     /// The latest VIO estimate as the EKF receives it (stamp s, pose in `vio_odom` = `odom`
@@ -619,6 +620,21 @@ impl Stack {
         self.vio.filter().is_initialized()
     }
 
+    /// The reference's current point, whether it dwells, whether it is finished, and the
+    /// progress along it.
+    fn reference_state(&self) -> Result<(nmpc::PathSample, bool, bool, f64), AppError> {
+        let r = self.reference.lock().map_err(|_| AppError::Device {
+            device: "nmpc reference".into(),
+            reason: "the reference's lock is poisoned".into(),
+        })?;
+        Ok((
+            r.reference_point(),
+            r.is_dwelling(),
+            r.is_finished(),
+            r.progress(),
+        ))
+    }
+
     /// One NMPC step at `t` from the fused estimate.
     ///
     /// # Errors
@@ -628,23 +644,16 @@ impl Stack {
     /// pose sensors or absurd innovations were fused) the NMPC is not asked: the car is braked
     /// to a stop with the wheels as they are, status `ekf-diverged`.
     pub fn control(&mut self, t: f64) -> Result<ControlOutput, AppError> {
-        let (state, _) = self.fused_pose(t).ok_or_else(|| AppError::Device {
+        let estimate = self.estimate(t).ok_or_else(|| AppError::Device {
             device: "ekf".into(),
             reason: "no estimate yet".into(),
         })?;
-        if self.estimator.health() == ekf_fusion::Health::Diverged {
+        let (state, _) = self.in_map(&estimate);
+        if estimate.health == ekf_fusion::Health::Diverged {
             self.counters.ekf_diverged_steps += 1;
-            let point = match self.reference.lock() {
-                Ok(r) => r.reference_point(),
-                Err(_) => {
-                    return Err(AppError::Device {
-                        device: "nmpc reference".into(),
-                        reason: "the reference's lock is poisoned".into(),
-                    });
-                }
-            };
+            let (point, ..) = self.reference_state()?;
             return Ok(ControlOutput {
-                command: DriveCommand::new(0.0, self.last_steering, 1.0),
+                command: DriveCommand::new(0.0, self.controller.last_input()[1], 1.0),
                 status: "ekf-diverged",
                 solve_time: 0.0,
                 iterations: 0,
@@ -669,21 +678,7 @@ impl Stack {
             self.counters.nmpc_fallbacks += 1;
         }
         let u = command.input();
-        self.last_steering = u[1];
-        let (point, dwelling, finished, progress) = match self.reference.lock() {
-            Ok(r) => (
-                r.reference_point(),
-                r.is_dwelling(),
-                r.is_finished(),
-                r.progress(),
-            ),
-            Err(_) => {
-                return Err(AppError::Device {
-                    device: "nmpc reference".into(),
-                    reason: "the reference's lock is poisoned".into(),
-                });
-            }
-        };
+        let (point, dwelling, finished, progress) = self.reference_state()?;
         let stopped = dwelling || finished;
         // Hold the car with the brake where the reference stops it.
         let brake = if stopped && u[0] < 0.05 { 1.0 } else { 0.0 };

@@ -207,15 +207,7 @@ impl OdometryBag {
 /// pitch and the unobserved twist axes carry its large "unobserved" variance).
 pub fn odom_message(stamp: Time, base_frame: &str, odom: &Odometer) -> Odometry {
     let o = odom.odometry();
-    let row_major = |m: &nalgebra::Matrix6<f64>| {
-        let mut a = [0.0; 36];
-        for i in 0..6 {
-            for j in 0..6 {
-                a[6 * i + j] = m[(i, j)];
-            }
-        }
-        a
-    };
+    let row_major = ros2_bag::na::row_major::<6, 36>;
     let mut m = Odometry {
         header: Header {
             stamp,
