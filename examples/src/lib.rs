@@ -66,14 +66,9 @@ pub enum AppError {
         /// What is wrong (the key, the value, why).
         reason: String,
     },
-    /// An output (the run's bag) could not be written.
-    #[error("{path}: {reason}")]
-    Output {
-        /// The file.
-        path: String,
-        /// What failed.
-        reason: String,
-    },
+    /// The run's ROS 2 bag could not be written (the error names the file).
+    #[error("{0}")]
+    Bag(#[from] ros2_bag::BagError),
     /// A component refused its set-up.
     #[error("{component}: {reason}")]
     Setup {

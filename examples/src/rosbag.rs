@@ -75,17 +75,10 @@ impl RunBag {
     /// `base_link → imu_link`, `base_link → cam0` (the camera mount), `cam0 → cam1`.
     ///
     /// # Errors
-    /// [`AppError::Output`] when the file cannot be created.
+    /// [`AppError::Bag`] when the file cannot be created.
     pub fn create(path: &Path, stack: &Stack, images: bool) -> Result<Self, AppError> {
-        let name = path.display().to_string();
-        let err = |e: ros2_bag::BagError| AppError::Output {
-            path: name.clone(),
-            reason: e.to_string(),
-        };
-        let mut writer = BagWriter::create(path).map_err(err)?;
-        writer
-            .declare::<msg::TfMessage>("/tf_static", Some(LATCHED_QOS))
-            .map_err(err)?;
+        let mut writer = BagWriter::create(path)?;
+        writer.declare::<msg::TfMessage>("/tf_static", Some(LATCHED_QOS))?;
         let cam0 = crate::car::camera_mount();
         // cam1's pose in cam0 is the inverse of the cam0 → cam1 point transform.
         let cam1 = crate::car::stereo_extrinsics().inverse();
@@ -97,32 +90,25 @@ impl RunBag {
                 transform(0.0, "cam0", "cam1", &cam1),
             ],
         };
-        writer.write("/tf_static", 0.0, &statics).map_err(err)?;
+        writer.write("/tf_static", 0.0, &statics)?;
         Ok(Self {
             writer,
-            path: name,
+            path: path.display().to_string(),
             images,
             next_filtered: 0.0,
             last_vio: None,
         })
     }
 
-    fn err(&self, e: ros2_bag::BagError) -> AppError {
-        AppError::Output {
-            path: self.path.clone(),
-            reason: e.to_string(),
-        }
-    }
-
     fn put<M: ros2_bag::Message>(&mut self, topic: &str, t: f64, m: &M) -> Result<(), AppError> {
-        self.writer.write(topic, t, m).map_err(|e| self.err(e))
+        Ok(self.writer.write(topic, t, m)?)
     }
 
     /// Called every tick at `t`: the filtered and wheel odometry and `/tf` at 50 Hz, and each
     /// new VIO estimate.
     ///
     /// # Errors
-    /// [`AppError::Output`] when the bag cannot be written.
+    /// [`AppError::Bag`] when the bag cannot be written.
     pub fn on_tick(&mut self, t: f64, stack: &Stack) -> Result<(), AppError> {
         if t + 1e-9 >= self.next_filtered {
             self.next_filtered = (t / 0.02).round() * 0.02 + 0.02;
@@ -168,7 +154,7 @@ impl RunBag {
     /// One IMU sample (orientation absent: covariance −1).
     ///
     /// # Errors
-    /// [`AppError::Output`].
+    /// [`AppError::Bag`].
     pub fn on_imu(
         &mut self,
         s: &vehicle_hal::hardware::ImuSample,
@@ -202,7 +188,7 @@ impl RunBag {
     /// A stereo pair, written only with `--bag-images`.
     ///
     /// # Errors
-    /// [`AppError::Output`].
+    /// [`AppError::Bag`].
     pub fn on_images(
         &mut self,
         t: f64,
@@ -233,7 +219,7 @@ impl RunBag {
     /// The true pose and speed (`map`), simulation only.
     ///
     /// # Errors
-    /// [`AppError::Output`].
+    /// [`AppError::Bag`].
     pub fn on_truth(&mut self, t: f64, truth: &Planar, speed: f64) -> Result<(), AppError> {
         let mut m = msg::Odometry {
             header: Header::new(t, MAP),
@@ -250,7 +236,7 @@ impl RunBag {
     /// the NMPC and the EKF.
     ///
     /// # Errors
-    /// [`AppError::Output`].
+    /// [`AppError::Bag`].
     pub fn on_control(
         &mut self,
         t: f64,
@@ -371,12 +357,8 @@ impl RunBag {
     /// Writes the index and closes the file.
     ///
     /// # Errors
-    /// [`AppError::Output`].
+    /// [`AppError::Bag`].
     pub fn finish(self) -> Result<(), AppError> {
-        let path = self.path.clone();
-        self.writer.finish().map_err(|e| AppError::Output {
-            path,
-            reason: e.to_string(),
-        })
+        Ok(self.writer.finish()?)
     }
 }

@@ -31,6 +31,8 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 #[derive(Parser, Debug)]
+// The sensors come from CSVs (`--input`, repeatable) or from one bag (`--bag`), not both.
+#[command(group = clap::ArgGroup::new("source").required(true).multiple(false))]
 #[command(
     about = "Replay recorded sensor CSVs through ekf-fusion's EKF",
     long_about = "Replay recorded sensor CSVs (robot_localization's converted test bags: nav_msgs/Odometry \
@@ -45,14 +47,10 @@ struct Args {
     #[arg(long)]
     config: PathBuf,
     /// Sensor input as NAME=FILE.csv (NAME as in the YAML: odom0, imu0, …); repeatable.
-    #[arg(
-        long = "input",
-        value_name = "NAME=FILE",
-        required_unless_present = "bag"
-    )]
+    #[arg(long = "input", value_name = "NAME=FILE", group = "source")]
     inputs: Vec<String>,
     /// A ROS 2 bag (rosbag2 MCAP) holding the sensors' topics, instead of CSVs.
-    #[arg(long, value_name = "BAG.mcap", conflicts_with = "inputs")]
+    #[arg(long, value_name = "BAG.mcap", group = "source")]
     bag: Option<PathBuf>,
     /// Also write the output as a ROS 2 bag: /odometry/filtered, /tf, /tf_static, /diagnostics.
     #[arg(long, value_name = "OUT.mcap")]
