@@ -10,6 +10,11 @@ use crate::state::{StateMatrix, StateVector};
 
 /// What to do with a measurement older than the filter's last update.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(rename_all = "snake_case")
+)]
 pub enum LateMeasurements {
     /// Refuse it with [`Error::OutOfOrder`].
     Reject,
@@ -33,6 +38,11 @@ pub enum LateMeasurements {
 /// `confirmations` consecutive refused stamps within `limit` of each other re-anchor the clock
 /// at the last of them (see [`crate::Estimator::process`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(default, deny_unknown_fields)
+)]
 pub struct TimeGuard {
     /// The largest gap (s); `None`: `max(10 · sensor_timeout, 50 / frequency)` (1 s at
     /// robot_localization's usual 50 Hz and 0.1 s timeout). `f64::INFINITY` turns the check off.
@@ -52,6 +62,11 @@ impl Default for TimeGuard {
 
 /// Settings of the per-sensor innovation-consistency monitor (see [`crate::Health`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(default, deny_unknown_fields)
+)]
 pub struct HealthConfig {
     /// Number of recent measurement parts per sensor the monitor looks at (default 50).
     pub window: usize,
@@ -84,6 +99,11 @@ impl Default for HealthConfig {
 
 /// Everything an [`crate::Estimator`] needs.
 #[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(default, deny_unknown_fields)
+)]
 pub struct EstimatorConfig {
     /// `frequency` (Hz): rate of a periodic [`crate::Estimator::advance_to`] call. Informational
     /// (the estimator processes each measurement as it comes); also the default sensor timeout.

@@ -9,9 +9,15 @@
 
 use crate::error::{Error, Result};
 use crate::state::{LINEAR_VELOCITY, StateVector};
+use nalgebra::Vector6;
 
 /// Control settings (`use_control`, `control_config`, limits, gains, `control_timeout`).
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(default, deny_unknown_fields)
+)]
 pub struct ControlConfig {
     /// Axes the command acts on: vx vy vz vroll vpitch vyaw (`control_config`).
     pub axes: [bool; 6],
@@ -75,7 +81,7 @@ impl ControlConfig {
     pub fn acceleration(
         &self,
         state: &StateVector,
-        command: Option<&Command>,
+        command: Option<&VelocityCommand>,
         now: f64,
         disabled: [bool; 6],
     ) -> ControlAcceleration {
@@ -111,11 +117,11 @@ impl ControlConfig {
 
 /// A commanded body velocity (`cmd_vel`): vx vy vz (m/s), vroll vpitch vyaw (rad/s).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Command {
+pub struct VelocityCommand {
     /// Time the command was issued (s).
     pub stamp: f64,
     /// Commanded velocities.
-    pub velocity: [f64; 6],
+    pub velocity: Vector6<f64>,
 }
 
 /// Accelerations applied by the control input during one prediction.
@@ -148,9 +154,9 @@ mod tests {
             ..ControlConfig::default()
         };
         let x = StateVector::zeros();
-        let cmd = Command {
+        let cmd = VelocityCommand {
             stamp: 0.0,
-            velocity: [0.3, 0.0, 0.0, 0.0, 0.0, 1.0],
+            velocity: Vector6::new(0.3, 0.0, 0.0, 0.0, 0.0, 1.0),
         };
         let a = cfg.acceleration(&x, Some(&cmd), 0.1, [false; 6]);
         assert_eq!(a.axes, [true, false, false, false, false, true]);

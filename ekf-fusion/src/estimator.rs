@@ -4,7 +4,7 @@
 use std::collections::VecDeque;
 
 use crate::config::{EstimatorConfig, LateMeasurements};
-use crate::control::{Command, ControlAcceleration};
+use crate::control::{ControlAcceleration, VelocityCommand};
 use crate::ekf::Ekf;
 use crate::error::{Error, Result};
 use crate::filter::{Correction, Filter, Outcome};
@@ -24,6 +24,7 @@ pub struct SensorId(usize);
 
 /// What happened to one part (pose, twist or acceleration) of a message.
 #[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
 pub enum PartResult {
     /// The part reached the filter.
     Processed(Correction),
@@ -89,7 +90,7 @@ struct PendingJump {
 #[derive(Debug, Clone, Copy)]
 struct Entry {
     measurement: Measurement,
-    command: Option<Command>,
+    command: Option<VelocityCommand>,
     after: Snapshot,
 }
 
@@ -105,7 +106,7 @@ pub struct Estimator<F: Filter = Ekf> {
     sensors: Vec<Sensor>,
     initialized: bool,
     time: Option<f64>,
-    command: Option<Command>,
+    command: Option<VelocityCommand>,
     control_disabled: [bool; 6],
     history: VecDeque<Entry>,
     history_capacity: usize,
@@ -370,7 +371,7 @@ impl<F: Filter> Estimator<F> {
     ///
     /// # Errors
     /// [`Error::NonFiniteTime`] for a bad stamp, [`Error::Config`] for a non-finite velocity.
-    pub fn set_command(&mut self, command: Command) -> Result<()> {
+    pub fn set_command(&mut self, command: VelocityCommand) -> Result<()> {
         if !command.stamp.is_finite() {
             return Err(Error::NonFiniteTime {
                 value: command.stamp,
@@ -656,7 +657,11 @@ impl<F: Filter> Estimator<F> {
             .map(|s| s.config.name.as_str())
     }
 
-    fn control_acceleration(&self, command: Option<&Command>, now: f64) -> ControlAcceleration {
+    fn control_acceleration(
+        &self,
+        command: Option<&VelocityCommand>,
+        now: f64,
+    ) -> ControlAcceleration {
         match &self.config.control {
             Some(c) => c.acceleration(self.filter.state(), command, now, self.control_disabled),
             None => ControlAcceleration::NONE,
@@ -746,7 +751,7 @@ impl<F: Filter> Estimator<F> {
     fn record(
         &mut self,
         m: &Measurement,
-        command: Option<Command>,
+        command: Option<VelocityCommand>,
         after: Snapshot,
         at: Option<usize>,
     ) {
@@ -794,7 +799,7 @@ impl<F: Filter> Estimator<F> {
 
     /// Predict to the measurement's stamp, then correct (or initialise). On error the filter is
     /// exactly as before.
-    fn apply(&mut self, m: &Measurement, command: Option<Command>) -> Result<Correction> {
+    fn apply(&mut self, m: &Measurement, command: Option<VelocityCommand>) -> Result<Correction> {
         if !self.initialized {
             match self.config.initial_state {
                 Some(x0) => {

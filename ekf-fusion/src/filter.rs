@@ -60,6 +60,7 @@ pub struct Correction {
 
 /// Outcome of one correction.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
 pub enum Outcome {
     /// The measurement was fused; `mahalanobis_squared` is `νᵀ S⁻¹ ν`.
     Fused {
@@ -82,6 +83,11 @@ pub enum Outcome {
 
 /// Process noise: `Q` per second, optionally scaled with speed.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(deny_unknown_fields)
+)]
 pub struct ProcessNoise {
     /// `Q` (a rate: the prediction adds `Q·Δ`), symmetric positive semi-definite.
     pub covariance: StateMatrix,

@@ -11,6 +11,11 @@ use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 
 /// Names of the REP-105 frames.
 #[derive(Debug, Clone, PartialEq, Eq)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(default, deny_unknown_fields)
+)]
 pub struct Frames {
     /// `map_frame` (default `map`).
     pub map: String,
@@ -87,6 +92,11 @@ pub fn map_to_odom(map_to_base: &Isometry3<f64>, odom_to_base: &Isometry3<f64>) 
 /// A static transform `parent → child`: a point `p_child` in the child frame is
 /// `transform · p_child` in the parent frame.
 #[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(deny_unknown_fields)
+)]
 pub struct StaticTransform {
     /// Parent frame.
     pub parent: String,

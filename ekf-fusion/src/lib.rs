@@ -101,7 +101,7 @@ pub mod yaml;
 pub use nalgebra;
 
 pub use config::{EstimatorConfig, HealthConfig, LateMeasurements, TimeGuard};
-pub use control::{Command, ControlConfig};
+pub use control::{ControlConfig, VelocityCommand};
 pub use ekf::Ekf;
 pub use error::{Error, Result};
 pub use estimator::{Estimator, PartResult, Report, SensorId};

@@ -95,6 +95,7 @@ pub const LINEAR_ACCELERATION: usize = 12;
 
 /// Which state variables a measurement or sensor touches: robot_localization's 15-flag vector.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Hash)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct StateMask(pub [bool; STATE_SIZE]);
 
 impl StateMask {

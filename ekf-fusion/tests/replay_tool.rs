@@ -306,3 +306,91 @@ fn replay_tool_reads_a_bag_like_the_csvs() {
     assert!(err.contains("none of the YAML's sensor topics"), "{err}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// The test2 command line, with the IMU read from `imu`.
+fn test2_command(bin: &PathBuf, imu: &std::path::Path) -> Command {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let data = root.join("tests/data/test2");
+    let mut c = Command::new(bin);
+    c.arg("--config")
+        .arg(root.join("examples/replay/test2-jackal.yaml"))
+        .arg("--input")
+        .arg(format!(
+            "odom0={}",
+            data.join("jackal_velocity_controller_odom.csv").display()
+        ))
+        .arg("--input")
+        .arg(format!("imu0={}", imu.display()));
+    c
+}
+
+#[test]
+fn a_bad_csv_row_is_reported_and_skipped_and_strict_stops_at_it() {
+    let Some(bin) = replay_or_skip() else { return };
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let clean = std::fs::read_to_string(root.join("tests/data/test2/imu_data.csv")).unwrap();
+    // Line 5: a word where `qy` belongs; line 9: a row cut short.
+    let mut lines: Vec<String> = clean.lines().map(str::to_string).collect();
+    let mut f: Vec<&str> = lines[4].split(',').collect();
+    f[3] = "oops";
+    lines[4] = f.join(",");
+    lines[8] = lines[8].split(',').take(4).collect::<Vec<_>>().join(",");
+    let bad = std::env::temp_dir().join(format!("ekf-replay-bad-{}.csv", std::process::id()));
+    std::fs::write(&bad, lines.join("\n")).unwrap();
+
+    let out = test2_command(&bin, &bad).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    let name = bad.display().to_string();
+    assert!(
+        err.contains(&format!(
+            "{name} line 5: `qy` = `oops` is not a number; row skipped"
+        )),
+        "{err}"
+    );
+    assert!(
+        err.contains(&format!("{name} line 9: missing field")),
+        "{err}"
+    );
+    // Every other row was fused: one output row per message, two fewer than the clean run.
+    let clean_out = test2_command(&bin, &root.join("tests/data/test2/imu_data.csv"))
+        .output()
+        .unwrap();
+    assert_eq!(
+        String::from_utf8_lossy(&clean_out.stdout).lines().count(),
+        String::from_utf8_lossy(&out.stdout).lines().count() + 2
+    );
+
+    let strict = test2_command(&bin, &bad).arg("--strict").output().unwrap();
+    assert_eq!(strict.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&strict.stderr);
+    assert!(err.contains("line 5") && err.contains("--strict"), "{err}");
+    std::fs::remove_file(&bad).ok();
+}
+
+#[test]
+fn piping_into_head_ends_the_replay_quietly() {
+    use std::io::{BufRead, BufReader};
+    use std::process::Stdio;
+    let Some(bin) = replay_or_skip() else { return };
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let mut child = test2_command(&bin, &root.join("tests/data/test2/imu_data.csv"))
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut first = String::new();
+    {
+        let mut reader = BufReader::new(child.stdout.take().unwrap());
+        reader.read_line(&mut first).unwrap();
+        // The reader is dropped here: the pipe closes with most of the output unread.
+    }
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(first.starts_with("t,x,y,z"), "{first}");
+    assert!(out.status.success(), "{:?}: {err}", out.status);
+    assert!(
+        !err.contains("panicked") && !err.contains("Broken pipe"),
+        "{err}"
+    );
+}

@@ -579,9 +579,9 @@ fn control_shapes_the_prediction() {
     let mut est = Estimator::new(config).unwrap();
     let id = est.sensor_id("twist0").unwrap();
     est.process(id, 0.0, &twist([0.0; 6], 1e-6)).unwrap();
-    est.set_command(ekf_fusion::Command {
+    est.set_command(ekf_fusion::VelocityCommand {
         stamp: 0.0,
-        velocity: [1.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        velocity: ekf_fusion::nalgebra::Vector6::new(1.0, 0.0, 0.0, 0.0, 0.0, 0.0),
     })
     .unwrap();
     let e = est.predict_to(0.1).unwrap();

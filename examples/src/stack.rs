@@ -421,7 +421,7 @@ impl Stack {
                             _ => {}
                         },
                         ekf_fusion::PartResult::Failed(_) => self.counters.ekf_parts_refused += 1,
-                        ekf_fusion::PartResult::Absent => {}
+                        _ => {}
                     }
                 }
             }

@@ -24,7 +24,7 @@
 mod bag;
 
 use clap::Parser;
-use ekf_fusion::recording::{Stream, assign_frames, merged, read_csv};
+use ekf_fusion::recording::{BadRows, Stream, assign_frames, merged, read_csv_with};
 use ekf_fusion::{Estimate, Estimator, Health, Outcome, PartResult, Plausibility, yaml};
 use std::io::{BufWriter, Write};
 use std::path::PathBuf;
@@ -75,14 +75,47 @@ struct Args {
     /// sensor_timeout and frequency, max(10 · sensor_timeout, 50 / frequency)).
     #[arg(long, value_name = "SECONDS")]
     max_time_jump: Option<f64>,
+    /// Stop at the first CSV row that cannot be read (exit 2), instead of reporting it on stderr
+    /// with its file and line and skipping it.
+    #[arg(long)]
+    strict: bool,
+}
+
+/// Why a replay stopped early.
+enum Stop {
+    /// An input or output could not be used (exit 1).
+    Failed(String),
+    /// `--strict`: a CSV row could not be read (exit 2).
+    BadRow(String),
+    /// The reader of the output went away (`replay … | head`): a quiet, successful end.
+    ClosedPipe,
+}
+
+impl From<String> for Stop {
+    fn from(e: String) -> Self {
+        Stop::Failed(e)
+    }
+}
+
+/// An output error: a closed pipe ends the replay quietly, anything else fails it.
+fn output_error(e: std::io::Error) -> Stop {
+    if e.kind() == std::io::ErrorKind::BrokenPipe {
+        Stop::ClosedPipe
+    } else {
+        Stop::Failed(e.to_string())
+    }
 }
 
 fn main() -> ExitCode {
     match run(Args::parse()) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
+        Ok(()) | Err(Stop::ClosedPipe) => ExitCode::SUCCESS,
+        Err(Stop::Failed(e)) => {
             eprintln!("replay: {e}");
             ExitCode::FAILURE
+        }
+        Err(Stop::BadRow(e)) => {
+            eprintln!("replay: {e} (--strict)");
+            ExitCode::from(2)
         }
     }
 }
@@ -91,7 +124,7 @@ fn read(path: &PathBuf) -> Result<String, String> {
     std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))
 }
 
-fn run(args: Args) -> Result<(), String> {
+fn run(args: Args) -> Result<(), Stop> {
     let loaded = yaml::from_ros_yaml(&read(&args.config)?, args.node.as_deref())
         .map_err(|e| format!("{}: {e}", args.config.display()))?;
     // The loader's no-gate warning is judged again on the configuration as the flags leave it.
@@ -147,10 +180,25 @@ fn run(args: Args) -> Result<(), String> {
             return Err(format!(
                 "--input `{spec}`: no sensor `{name}` in the configuration (sensors: {})",
                 known.join(", ")
-            ));
+            )
+            .into());
         }
         let path = PathBuf::from(file);
-        let records = read_csv(file, &read(&path)?).map_err(|e| e.to_string())?;
+        let policy = if args.strict {
+            BadRows::Stop
+        } else {
+            BadRows::Skip
+        };
+        let read = read_csv_with(file, &read(&path)?, policy).map_err(|e| match e {
+            ekf_fusion::Error::Csv { line, .. } if args.strict && line > 1 => {
+                Stop::BadRow(e.to_string())
+            }
+            e => Stop::Failed(e.to_string()),
+        })?;
+        for bad in &read.skipped {
+            eprintln!("replay: warning: {bad}; row skipped");
+        }
+        let records = read.records;
         files.push((file.to_string(), "line"));
         streams.push(Stream {
             sensor: name.to_string(),
@@ -190,12 +238,11 @@ fn run(args: Args) -> Result<(), String> {
         )),
         None => None,
     };
-    let io = |e: std::io::Error| e.to_string();
     writeln!(
         out,
         "t,x,y,z,roll,pitch,yaw,vx,vy,vz,vroll,vpitch,vyaw,ax,ay,az"
     )
-    .map_err(io)?;
+    .map_err(output_error)?;
 
     let (mut rows, mut refused, mut failed_parts, mut gated) = (0usize, 0usize, 0usize, 0usize);
     let mut jumps = 0usize;
@@ -207,7 +254,8 @@ fn run(args: Args) -> Result<(), String> {
             return Err(format!(
                 "{}: its file holds rows that cannot feed a {kind:?} sensor",
                 streams[k].sensor
-            ));
+            )
+            .into());
         };
         let whence = format!(
             "{} ({} {} {}) at {}",
@@ -254,12 +302,12 @@ fn run(args: Args) -> Result<(), String> {
                 if report.fused() > 0
                     && let Some(e) = est.estimate()
                 {
-                    write_row(&mut out, &e).map_err(io)?;
+                    write_row(&mut out, &e).map_err(output_error)?;
                     if let Some(b) = bag_out.as_mut() {
                         b.write(&e)?;
                     }
                     if let Some(t) = tum.as_mut() {
-                        write_tum(t, &e).map_err(io)?;
+                        write_tum(t, &e).map_err(output_error)?;
                     }
                     rows += 1;
                 }
@@ -270,12 +318,12 @@ fn run(args: Args) -> Result<(), String> {
             }
         }
     }
-    out.flush().map_err(io)?;
+    out.flush().map_err(output_error)?;
     if let Some(b) = bag_out {
         b.finish()?;
     }
     if let Some(t) = tum.as_mut() {
-        t.flush().map_err(io)?;
+        t.flush().map_err(output_error)?;
     }
     match est.estimate() {
         Some(e) => eprintln!(

@@ -1,0 +1,73 @@
+//! Rotating flags, vectors and covariances from a sensor's frame into the filter's, with a
+//! non-finite input component spoiling only the outputs it feeds.
+
+use nalgebra::{Matrix3, Matrix6, Quaternion, Rotation3, UnitQuaternion, Vector3};
+
+pub(super) fn unit(q: &Quaternion<f64>) -> Option<UnitQuaternion<f64>> {
+    let n = q.norm();
+    if n.is_finite() && n > 1e-12 {
+        Some(UnitQuaternion::from_quaternion(*q))
+    } else {
+        None
+    }
+}
+
+pub(super) fn block_diag(a: &Matrix3<f64>, b: &Matrix3<f64>) -> Matrix6<f64> {
+    let mut m = Matrix6::zeros();
+    m.fixed_view_mut::<3, 3>(0, 0).copy_from(a);
+    m.fixed_view_mut::<3, 3>(3, 3).copy_from(b);
+    m
+}
+
+/// `|R_ij| ≥ 1e-6`: target axis `i` depends on source axis `j`.
+pub(super) fn feeds(r: &Rotation3<f64>, i: usize, j: usize) -> bool {
+    r[(i, j)].abs() >= 1e-6
+}
+
+/// Rotates sensor flags into the target frame (robot_localization's mask rotation).
+pub(super) fn rotate_flags(r: &Rotation3<f64>, flags: [bool; 3]) -> [bool; 3] {
+    let mut out = [false; 3];
+    for (i, o) in out.iter_mut().enumerate() {
+        *o = (0..3).any(|j| flags[j] && feeds(r, i, j));
+    }
+    out
+}
+
+/// `R v`, with a non-finite input component spoiling only the outputs it feeds.
+pub(super) fn rotate(r: &Rotation3<f64>, v: &Vector3<f64>) -> Vector3<f64> {
+    let clean = v.map(|c| if c.is_finite() { c } else { 0.0 });
+    let mut out = r * clean;
+    for i in 0..3 {
+        if (0..3).any(|j| !v[j].is_finite() && feeds(r, i, j)) {
+            out[i] = f64::NAN;
+        }
+    }
+    out
+}
+
+pub(super) fn rotate_cov3(r: &Rotation3<f64>, c: &Matrix3<f64>) -> Matrix3<f64> {
+    let bad: [bool; 3] =
+        std::array::from_fn(|k| (0..3).any(|l| !c[(k, l)].is_finite() || !c[(l, k)].is_finite()));
+    let clean = c.map(|v| if v.is_finite() { v } else { 0.0 });
+    let mut out = r.matrix() * clean * r.matrix().transpose();
+    for i in 0..3 {
+        if (0..3).any(|k| bad[k] && feeds(r, i, k)) {
+            out[(i, i)] = f64::NAN;
+        }
+    }
+    out
+}
+
+pub(super) fn rotate_cov6(r: &Rotation3<f64>, c: &Matrix6<f64>) -> Matrix6<f64> {
+    let bad: [bool; 6] =
+        std::array::from_fn(|k| (0..6).any(|l| !c[(k, l)].is_finite() || !c[(l, k)].is_finite()));
+    let clean = c.map(|v| if v.is_finite() { v } else { 0.0 });
+    let rr = block_diag(r.matrix(), r.matrix());
+    let mut out = rr * clean * rr.transpose();
+    for i in 0..6 {
+        if (0..6).any(|k| bad[k] && rr[(i, k)].abs() >= 1e-6) {
+            out[(i, i)] = f64::NAN;
+        }
+    }
+    out
+}
