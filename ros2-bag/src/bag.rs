@@ -274,7 +274,9 @@ pub fn parse_bag(bytes: &[u8], name: &str) -> Bag {
                     });
                     bag.topics.len() - 1
                 });
-                bag.topics[k].count += 1;
+                if let Some(t) = bag.topics.get_mut(k) {
+                    t.count += 1;
+                }
                 bag.messages.push(RawMessage {
                     topic: k,
                     log_time: m.log_time,
@@ -301,9 +303,15 @@ impl Bag {
     /// # Errors
     /// [`BagError::MissingTopic`] listing the bag's topics.
     pub fn topic(&self, topic: &str) -> Result<usize, BagError> {
+        self.find(topic).map(|(k, _)| k)
+    }
+
+    /// The index and description of `topic`.
+    fn find(&self, topic: &str) -> Result<(usize, &Topic), BagError> {
         self.topics
             .iter()
-            .position(|t| t.name == topic)
+            .enumerate()
+            .find(|(_, t)| t.name == topic)
             .ok_or_else(|| BagError::MissingTopic {
                 topic: topic.into(),
                 available: self
@@ -321,8 +329,7 @@ impl Bag {
     /// [`BagError::MissingTopic`], [`BagError::WrongType`] or [`BagError::Unsupported`] (not
     /// CDR).
     pub fn check<M: Message>(&self, topic: &str) -> Result<usize, BagError> {
-        let k = self.topic(topic)?;
-        let t = &self.topics[k];
+        let (k, t) = self.find(topic)?;
         if t.encoding != "cdr" {
             return Err(BagError::Unsupported {
                 topic: topic.into(),

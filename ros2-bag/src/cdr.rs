@@ -130,13 +130,13 @@ impl<'a> Reader<'a> {
     /// [`CdrError`] when the message is shorter than the header or its encapsulation is not
     /// plain CDR.
     pub fn new(data: &'a [u8]) -> Result<Self, CdrError> {
-        if data.len() < 4 {
+        let Some(&[e0, e1, _, _]) = data.first_chunk::<4>() else {
             return Err(CdrError::new(
                 0,
                 "shorter than the 4-byte encapsulation header",
             ));
-        }
-        let little = match (data[0], data[1]) {
+        };
+        let little = match (e0, e1) {
             (0x00, 0x01) => true,
             (0x00, 0x00) => false,
             (a, b) => {
