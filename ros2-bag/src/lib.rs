@@ -42,6 +42,8 @@
 //! # Ok::<(), ros2_bag::BagError>(())
 //! ```
 #![forbid(unsafe_code)]
+// It parses untrusted bytes: no index or slice that can panic, outside tests.
+#![cfg_attr(not(test), deny(clippy::indexing_slicing))]
 #![deny(missing_docs)]
 
 pub mod bag;
