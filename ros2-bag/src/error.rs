@@ -97,4 +97,14 @@ pub enum BagError {
         /// What the MCAP writer said.
         reason: String,
     },
+    /// One CDR payload decoded on its own, outside a bag (`Message::decode`).
+    #[error(transparent)]
+    Cdr(#[from] CdrError),
 }
+
+/// The crate's one top-level error (the evkit convention: `crate::Error`): every fallible call
+/// of the crate converts into it with `?`.
+pub type Error = BagError;
+
+/// `Result` with the crate's [`Error`].
+pub type Result<T> = std::result::Result<T, Error>;

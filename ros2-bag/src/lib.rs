@@ -53,8 +53,12 @@ pub mod msg;
 #[cfg(feature = "nalgebra")]
 pub mod na;
 
+/// The nalgebra the `na` conversions are written against (feature `nalgebra`).
+#[cfg(feature = "nalgebra")]
+pub use nalgebra;
+
 pub use bag::{Bag, BagWriter, read_bag};
-pub use error::{BagError, CdrError};
+pub use error::{BagError, CdrError, Error, Result};
 pub use msg::Message;
 
 /// The README's example, compiled and run as a doctest.

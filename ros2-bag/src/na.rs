@@ -56,8 +56,10 @@ impl From<na::Isometry3<f64>> for msg::Pose {
     }
 }
 
-/// An `N×N` matrix as a row-major array (a message's covariance).
+/// An `N×N` matrix as a row-major array (a message's covariance). `NN` must be `N·N` (checked
+/// at compile time).
 pub fn row_major<const N: usize, const NN: usize>(m: &na::SMatrix<f64, N, N>) -> [f64; NN] {
+    const { assert!(NN == N * N, "NN must be N·N") };
     let mut out = [0.0; NN];
     for (k, v) in out.iter_mut().enumerate() {
         *v = m[(k / N, k % N)];
@@ -65,9 +67,11 @@ pub fn row_major<const N: usize, const NN: usize>(m: &na::SMatrix<f64, N, N>) ->
     out
 }
 
-/// A row-major array (a message's covariance) as an `N×N` matrix.
+/// A row-major array (a message's covariance) as an `N×N` matrix. `NN` must be `N·N` (checked
+/// at compile time).
 pub fn from_row_major<const N: usize, const NN: usize>(c: &[f64; NN]) -> na::SMatrix<f64, N, N> {
-    na::SMatrix::<f64, N, N>::from_fn(|r, k| c[r * N + k])
+    const { assert!(NN == N * N, "NN must be N·N") };
+    na::SMatrix::<f64, N, N>::from_fn(|r, k| c.get(r * N + k).copied().unwrap_or(0.0))
 }
 
 /// `/tf` or `/tf_static` entry: the pose of `child` in `parent` at `t` seconds.
