@@ -42,7 +42,13 @@ fn messages(est_config: &mut ekf_fusion::EstimatorConfig) -> Vec<(String, f64, I
         .collect();
     merged(&streams)
         .into_iter()
-        .map(|(k, r)| (streams[k].sensor.clone(), r.stamp, r.input_for(kinds[k]).unwrap()))
+        .map(|(k, r)| {
+            (
+                streams[k].sensor.clone(),
+                r.stamp,
+                r.input_for(kinds[k]).unwrap(),
+            )
+        })
         .collect()
 }
 
@@ -110,7 +116,8 @@ fn check(late: bool) {
     outcomes.clear();
     let info = allocation_counter::measure(|| run(&mut est, &mut outcomes));
     assert_eq!(
-        info.count_total, 0,
+        info.count_total,
+        0,
         "{} allocations ({} bytes) over {} messages",
         info.count_total,
         info.bytes_total,
