@@ -10,6 +10,80 @@ use std::path::Path;
 
 use crate::AppError;
 
+/// What to do with a CSV row that cannot be read (the tools' one bad-row policy: report and skip,
+/// or stop with `--strict`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum BadRows {
+    /// The first bad row is an error.
+    #[default]
+    Stop,
+    /// Bad rows are skipped and returned.
+    Skip,
+}
+
+/// A row skipped under [`BadRows::Skip`].
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct BadRow {
+    /// The file, as named.
+    pub file: String,
+    /// 1-based line.
+    pub line: usize,
+    /// Why it could not be read.
+    pub reason: String,
+}
+
+impl std::fmt::Display for BadRow {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}:{}: {}", self.file, self.line, self.reason)
+    }
+}
+
+/// 1-based line numbers of records' byte offsets (offsets only grow). The csv crate's own line
+/// count does not count blank or comment lines.
+struct LineCounter<'a> {
+    text: &'a [u8],
+    offset: usize,
+    line: usize,
+}
+
+impl<'a> LineCounter<'a> {
+    fn new(text: &'a str) -> Self {
+        Self {
+            text: text.as_bytes(),
+            offset: 0,
+            line: 1,
+        }
+    }
+
+    /// The line of the first non-blank, non-comment byte at or after `byte`.
+    fn line_at(&mut self, byte: u64) -> usize {
+        let mut to = usize::try_from(byte)
+            .unwrap_or(usize::MAX)
+            .min(self.text.len());
+        // A record's position is where the reader started looking: skipped blank and comment
+        // lines come first.
+        loop {
+            match self.text.get(to) {
+                Some(b'\n' | b'\r' | b' ' | b'\t') => to += 1,
+                Some(b'#') => {
+                    while self.text.get(to).is_some_and(|&b| b != b'\n') {
+                        to += 1;
+                    }
+                }
+                _ => break,
+            }
+        }
+        if to > self.offset {
+            self.line += self.text[self.offset..to]
+                .iter()
+                .filter(|&&b| b == b'\n')
+                .count();
+            self.offset = to;
+        }
+        self.line
+    }
+}
+
 /// Spacing of the waypoints the built-in course's arcs are sampled at, m.
 const ARC_STEP: f64 = 0.1;
 
@@ -99,57 +173,103 @@ impl Course {
     }
 
     /// A course from CSV text with a header `x,y` and one waypoint per line (metres). Blank
-    /// lines and lines starting with `#` are skipped; extra columns are ignored.
+    /// lines and lines starting with `#` are skipped; extra columns are ignored. The first row
+    /// that cannot be read is an error ([`Course::from_csv_with`] can skip bad rows instead).
     ///
     /// # Errors
     /// [`AppError::Path`] naming the line for a missing header, a bad number, a non-finite
     /// value, or fewer than two distinct waypoints.
     pub fn from_csv(text: &str, name: &str) -> Result<Self, AppError> {
+        Self::from_csv_with(text, name, BadRows::Stop).map(|(c, _)| c)
+    }
+
+    /// A course from CSV text under a bad-row policy: with [`BadRows::Skip`] a row that cannot be
+    /// read is skipped and returned with its line and reason (the tools report it on stderr).
+    ///
+    /// # Errors
+    /// As [`Course::from_csv`]; a bad header, and too few waypoints, are errors under either
+    /// policy.
+    pub fn from_csv_with(
+        text: &str,
+        name: &str,
+        policy: BadRows,
+    ) -> Result<(Self, Vec<BadRow>), AppError> {
         let bad = |line: usize, reason: String| AppError::Path {
             file: name.to_string(),
             line,
             reason,
         };
-        let mut lines = text
-            .lines()
-            .enumerate()
-            .map(|(i, l)| (i + 1, l.trim()))
-            .filter(|(_, l)| !l.is_empty() && !l.starts_with('#'));
-        let (hl, header) = lines
-            .next()
-            .ok_or_else(|| bad(0, "empty file: expected a header `x,y`".into()))?;
-        let cols: Vec<&str> = header.split(',').map(str::trim).collect();
+        let mut reader = csv::ReaderBuilder::new()
+            .trim(csv::Trim::All)
+            .comment(Some(b'#'))
+            .flexible(true)
+            .from_reader(text.as_bytes());
+        let mut lines = LineCounter::new(text);
+        let header = reader.headers().map_err(|e| bad(1, e.to_string()))?.clone();
+        let header_line = lines.line_at(header.position().map_or(0, csv::Position::byte));
+        if header.iter().all(str::is_empty) {
+            return Err(bad(0, "empty file: expected a header `x,y`".into()));
+        }
         let (Some(ix), Some(iy)) = (
-            cols.iter().position(|c| *c == "x"),
-            cols.iter().position(|c| *c == "y"),
+            header.iter().position(|c| c == "x"),
+            header.iter().position(|c| c == "y"),
         ) else {
             return Err(bad(
-                hl,
-                format!("the header must name columns `x` and `y`, got `{header}`"),
+                header_line,
+                format!(
+                    "the header must name columns `x` and `y`, got `{}`",
+                    header.iter().collect::<Vec<_>>().join(",")
+                ),
             ));
         };
         let mut waypoints: Vec<[f64; 2]> = Vec::new();
-        for (ln, line) in lines {
-            let fields: Vec<&str> = line.split(',').map(str::trim).collect();
-            let get = |i: usize, what: &str| -> Result<f64, AppError> {
-                let s = fields
-                    .get(i)
-                    .ok_or_else(|| bad(ln, format!("missing column `{what}`")))?;
-                let v: f64 = s
-                    .parse()
-                    .map_err(|_| bad(ln, format!("`{what}` = `{s}` is not a number")))?;
-                if v.is_finite() {
-                    Ok(v)
-                } else {
-                    Err(bad(ln, format!("`{what}` = {v} is not finite")))
+        let mut skipped = Vec::new();
+        let mut row = csv::StringRecord::new();
+        loop {
+            let at = reader.position().byte();
+            let point = match reader.read_record(&mut row) {
+                Ok(false) => break,
+                Ok(true) => {
+                    let line = lines.line_at(row.position().map_or(at, csv::Position::byte));
+                    let get = |i: usize, what: &str| -> Result<f64, String> {
+                        let s = row
+                            .get(i)
+                            .ok_or_else(|| format!("missing column `{what}`"))?;
+                        let v: f64 = s
+                            .parse()
+                            .map_err(|_| format!("`{what}` = `{s}` is not a number"))?;
+                        if v.is_finite() {
+                            Ok(v)
+                        } else {
+                            Err(format!("`{what}` = {v} is not finite"))
+                        }
+                    };
+                    get(ix, "x")
+                        .and_then(|x| Ok([x, get(iy, "y")?]))
+                        .map_err(|reason| (line, reason))
                 }
+                Err(e) => Err((
+                    lines.line_at(e.position().map_or(at, csv::Position::byte)),
+                    e.to_string(),
+                )),
             };
-            let p = [get(ix, "x")?, get(iy, "y")?];
-            if waypoints
-                .last()
-                .is_none_or(|q| (q[0] - p[0]).hypot(q[1] - p[1]) > 1e-6)
-            {
-                waypoints.push(p);
+            match point {
+                Ok(p) => {
+                    if waypoints
+                        .last()
+                        .is_none_or(|q| (q[0] - p[0]).hypot(q[1] - p[1]) > 1e-6)
+                    {
+                        waypoints.push(p);
+                    }
+                }
+                Err((line, reason)) => match policy {
+                    BadRows::Stop => return Err(bad(line, reason)),
+                    BadRows::Skip => skipped.push(BadRow {
+                        file: name.to_string(),
+                        line,
+                        reason,
+                    }),
+                },
             }
         }
         if waypoints.len() < 2 {
@@ -158,10 +278,13 @@ impl Course {
                 "a course needs at least two distinct waypoints".into(),
             ));
         }
-        Ok(Self {
-            waypoints,
-            stops: Vec::new(),
-        })
+        Ok((
+            Self {
+                waypoints,
+                stops: Vec::new(),
+            },
+            skipped,
+        ))
     }
 
     /// Reads [`Course::from_csv`] from a file.
@@ -169,11 +292,19 @@ impl Course {
     /// # Errors
     /// [`AppError::Io`] when the file cannot be read, then as [`Course::from_csv`].
     pub fn load(path: &Path) -> Result<Self, AppError> {
+        Self::load_with(path, BadRows::Stop).map(|(c, _)| c)
+    }
+
+    /// Reads [`Course::from_csv_with`] from a file.
+    ///
+    /// # Errors
+    /// [`AppError::Io`] when the file cannot be read, then as [`Course::from_csv_with`].
+    pub fn load_with(path: &Path, policy: BadRows) -> Result<(Self, Vec<BadRow>), AppError> {
         let text = std::fs::read_to_string(path).map_err(|e| AppError::Io {
             path: path.display().to_string(),
             source: e,
         })?;
-        Self::from_csv(&text, &path.display().to_string())
+        Self::from_csv_with(&text, &path.display().to_string(), policy)
     }
 
     /// The CSV text of the waypoints (header `x,y`), as [`Course::from_csv`] reads it.
@@ -278,6 +409,28 @@ mod tests {
         assert!(e.to_string().contains("two distinct"), "{e}");
         let ok = Course::from_csv("# a comment\ny,x,z\n\n0,0,9\n1,2,9\n", "p.csv").unwrap();
         assert_eq!(ok.waypoints, vec![[0.0, 0.0], [2.0, 1.0]]);
+    }
+
+    #[test]
+    fn skipping_reports_each_bad_row_with_its_line_and_keeps_the_rest() {
+        // Line 4 is a word, line 6 (after a blank and a comment line) is short, line 7 is inf.
+        let text = "# course\nx,y\n0,0\n1,abc\n\n# note\n2\n3,inf\n4,0\n";
+        let (c, bad) = Course::from_csv_with(text, "p.csv", BadRows::Skip).unwrap();
+        assert_eq!(c.waypoints, vec![[0.0, 0.0], [4.0, 0.0]]);
+        let lines: Vec<usize> = bad.iter().map(|b| b.line).collect();
+        assert_eq!(lines, [4, 7, 8], "{bad:?}");
+        assert!(
+            bad[0].to_string().starts_with("p.csv:4: `y` = `abc`"),
+            "{}",
+            bad[0]
+        );
+        assert!(bad[1].reason.contains("missing column `y`"), "{bad:?}");
+        assert!(bad[2].reason.contains("not finite"), "{bad:?}");
+        let e = Course::from_csv(text, "p.csv").unwrap_err();
+        assert!(e.to_string().contains("p.csv:4"), "{e}");
+        // The header's line is counted past leading comments.
+        let e = Course::from_csv("# c\n\na,b\n0,0\n", "p.csv").unwrap_err();
+        assert!(e.to_string().contains("p.csv:3"), "{e}");
     }
 
     #[test]

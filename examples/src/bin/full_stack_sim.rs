@@ -9,7 +9,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, ValueEnum};
 use evkit_apps::AppError;
-use evkit_apps::course::Course;
+use evkit_apps::course::{BadRows, Course};
 use evkit_apps::faults::{Fault, parse_flags, parse_scenario};
 use evkit_apps::plots::{FaultWindow, ModuleTiming, RunPlotData, write_run_plots};
 use evkit_apps::record::{self, RunRecord};
@@ -92,6 +92,10 @@ struct Args {
     /// Put the rendered stereo images in the bag too (`--vision images`; about 6 MB/s).
     #[arg(long, requires = "bag")]
     bag_images: bool,
+    /// Stop at the first row of the --path CSV that cannot be read (exit 2), instead of
+    /// reporting it on stderr with its line and skipping it.
+    #[arg(long)]
+    strict: bool,
 }
 
 fn main() -> ExitCode {
@@ -132,7 +136,18 @@ fn run(args: &Args) -> Result<ExitCode, AppError> {
         return Ok(ExitCode::SUCCESS);
     }
     let course = match &args.path {
-        Some(p) => Course::load(p)?,
+        Some(p) => {
+            let policy = if args.strict {
+                BadRows::Stop
+            } else {
+                BadRows::Skip
+            };
+            let (course, skipped) = Course::load_with(p, policy)?;
+            for row in skipped {
+                eprintln!("full-stack-sim: warning: {row}; waypoint skipped");
+            }
+            course
+        }
         None => Course::builtin(),
     };
     if let Some(d) = args.duration
