@@ -67,26 +67,26 @@ pub fn wrap(a: f64) -> f64 {
 }
 
 /// A vehicle-hal IMU reading as msckf's [`msckf::ImuSample`] (time in seconds).
-pub fn imu_for_msckf(s: &vehicle_hal::hardware::ImuSample) -> msckf::ImuSample {
-    msckf::ImuSample::new(
-        s.time.as_secs_f64(),
-        nalgebra::Vector3::from(s.angular_velocity),
-        nalgebra::Vector3::from(s.linear_acceleration),
-    )
+pub fn imu_for_msckf(s: &vehicle_hal::hardware::ImuReading) -> msckf::ImuSample {
+    msckf::ImuSample::new(s.stamp, s.angular_velocity, s.linear_acceleration)
 }
 
 /// A vehicle-hal IMU reading as an ekf-fusion [`ImuData`] with no orientation (the Ellipse2-N
 /// gives none without a magnetometer or GNSS), the angular velocity with variance `gyro_var`
 /// (rad/s)² per axis and the acceleration with variance `accel_var` (m/s²)² per axis.
-pub fn imu_for_ekf(s: &vehicle_hal::hardware::ImuSample, gyro_var: f64, accel_var: f64) -> ImuData {
+pub fn imu_for_ekf(
+    s: &vehicle_hal::hardware::ImuReading,
+    gyro_var: f64,
+    accel_var: f64,
+) -> ImuData {
     let mut absent = Matrix3::zeros();
     absent[(0, 0)] = -1.0;
     ImuData {
         orientation: Quaternion::identity(),
         orientation_covariance: absent,
-        angular_velocity: Vector3::from(s.angular_velocity),
+        angular_velocity: s.angular_velocity,
         angular_velocity_covariance: Matrix3::from_diagonal_element(gyro_var),
-        linear_acceleration: Vector3::from(s.linear_acceleration),
+        linear_acceleration: s.linear_acceleration,
         linear_acceleration_covariance: Matrix3::from_diagonal_element(accel_var),
     }
 }

@@ -157,11 +157,11 @@ impl RunBag {
     /// [`AppError::Bag`].
     pub fn on_imu(
         &mut self,
-        s: &vehicle_hal::hardware::ImuSample,
+        s: &vehicle_hal::hardware::ImuReading,
         gyro_variance: f64,
         accel_variance: f64,
     ) -> Result<(), AppError> {
-        let t = s.time.as_secs_f64();
+        let t = s.stamp;
         let diag = |v: f64| [v, 0.0, 0.0, 0.0, v, 0.0, 0.0, 0.0, v];
         let mut absent = [0.0; 9];
         absent[0] = -1.0;

@@ -18,8 +18,8 @@ use msckf::FeatureFrame;
 use msckf::sim::{
     CorridorConfig, ObserverConfig, RenderConfig, Scene, StereoObserver, StereoRenderer,
 };
-use nalgebra::{Isometry3, Vector2};
-use vehicle_hal::clock::{Clock, ManualClock};
+use nalgebra::{Isometry3, Vector2, Vector3};
+use vehicle_hal::clock::{Clock, ManualClock, to_duration};
 use vehicle_hal::command::DriveCommand;
 use vehicle_hal::driver::{
     CanDevices, CanDevicesConfig, EncoderBoard, EncoderBoardConfig, LinkState, PcuConfig, PcuDriver,
@@ -30,7 +30,9 @@ use vehicle_hal::memory_can::{MemoryCanBus, MemoryCanPort};
 use vehicle_hal::memory_link::{LinkEnd, MemoryConnector, MemoryLink};
 use vehicle_hal::protocol::can_map::CanMap;
 use vehicle_hal::protocol::pcu::{Mode, StatusFlags};
-use vehicle_hal::sim::{EncoderErrors, ImuNoise, SimConfig, SimulatedCanDevices, SimulatedVehicle};
+use vehicle_hal::sim::{
+    EncoderErrors, ImuNoise, SimulatedCanDevices, SimulatedVehicle, SimulatedVehicleConfig,
+};
 use wheel_odom::TickSample;
 
 use crate::AppError;
@@ -219,11 +221,11 @@ impl Plant {
         let devices = SimulatedCanDevices::new(bus.port(), CanMap::default())
             .map_err(|e| AppError::setup("vehicle-hal simulated devices", e))?;
         let base_errors = car::encoder_errors();
-        let config = SimConfig {
+        let config = SimulatedVehicleConfig {
             seed,
             encoder: base_errors,
             imu: ImuNoise::ellipse2_n(),
-            ..SimConfig::default()
+            ..SimulatedVehicleConfig::default()
         };
         let car = SimulatedVehicle::new(car::vehicle_params(), config)
             .map_err(|e| AppError::setup("vehicle-hal simulated vehicle", e))?;
@@ -249,12 +251,12 @@ impl Plant {
     }
 
     fn now(&self) -> f64 {
-        self.clock.now().as_secs_f64()
+        self.clock.now()
     }
 
     /// Applies the faults active at `t` to the car.
     fn apply_faults(&mut self, faults: &FaultSchedule, t: f64) -> Result<(), AppError> {
-        let refused = |e: vehicle_hal::sim::SimError| AppError::Device {
+        let refused = |e: vehicle_hal::sim::SimulatedVehicleError| AppError::Device {
             device: "simulated vehicle".into(),
             reason: format!("fault refused: {e}"),
         };
@@ -269,7 +271,7 @@ impl Plant {
             .map_err(refused)?;
         let (gz, ax) = faults.imu_bias_step(t);
         self.car
-            .set_imu_bias_offset([0.0, 0.0, gz], [ax, 0.0, 0.0])
+            .set_imu_bias_offset(Vector3::new(0.0, 0.0, gz), Vector3::new(ax, 0.0, 0.0))
             .map_err(refused)?;
         self.car.set_encoder_dropout(faults.encoder_dropout(t));
         Ok(())
@@ -289,26 +291,24 @@ impl Plant {
 
     /// Advances the car by one tick and the clock with it.
     fn step(&mut self) -> Result<(), AppError> {
-        self.car
-            .step(Duration::from_secs_f64(TICK))
-            .map_err(|e| AppError::Device {
-                device: "simulated vehicle".into(),
-                reason: e.to_string(),
-            })?;
-        self.clock.set(self.car.state().time);
+        self.car.step(TICK).map_err(|e| AppError::Device {
+            device: "simulated vehicle".into(),
+            reason: e.to_string(),
+        })?;
+        self.clock.set(to_duration(self.car.state().stamp));
         Ok(())
     }
 
     /// The encoder board's frame of this tick, through its link, as the host driver reads it.
     fn encoder_sample(&mut self) -> Option<TickSample> {
         let counts = self.car.read_counts().ok().flatten()?;
-        let us = u32::try_from(counts.board_time.as_micros() % (1u128 << 32)).ok()?;
+        let us = u32::try_from(to_duration(counts.board_stamp).as_micros() % (1u128 << 32)).ok()?;
         self.board
             .send(us, counts.left as i32, counts.right as i32)
             .ok()?;
         self.encoders.poll();
         let s = self.encoders.read_counts().ok().flatten()?;
-        Some(TickSample::new(s.board_time.as_secs_f64(), s.left, s.right))
+        Some(TickSample::new(s.board_stamp, s.left, s.right))
     }
 }
 

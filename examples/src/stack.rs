@@ -476,7 +476,7 @@ impl Stack {
     }
 
     /// One IMU reading.
-    pub fn on_imu(&mut self, s: &vehicle_hal::hardware::ImuSample) {
+    pub fn on_imu(&mut self, s: &vehicle_hal::hardware::ImuReading) {
         let start = Instant::now();
         if self.vio.process_imu(&glue::imu_for_msckf(s)).is_err() {
             self.counters.imu_refused += 1;
@@ -486,7 +486,7 @@ impl Stack {
         let start = Instant::now();
         let r = self
             .estimator
-            .process(self.ids[IMU0], s.time.as_secs_f64(), &Input::Imu(data));
+            .process(self.ids[IMU0], s.stamp, &Input::Imu(data));
         self.timings.push(Module::Ekf, start);
         self.count(IMU0, r);
     }
@@ -700,17 +700,16 @@ impl Stack {
 mod tests {
     use super::*;
     use crate::course::Course;
-    use std::time::Duration;
 
     fn at_rest(stack: &mut Stack, from: f64, to: f64) {
         let mut t = from;
         while t < to {
             stack.on_encoder(TickSample::new(t, 0, 0));
             if ((t * 1000.0).round() as i64) % 10 == 0 {
-                stack.on_imu(&vehicle_hal::hardware::ImuSample {
-                    time: Duration::from_secs_f64(t),
-                    angular_velocity: [0.0; 3],
-                    linear_acceleration: [0.0, 0.0, 9.80665],
+                stack.on_imu(&vehicle_hal::hardware::ImuReading {
+                    stamp: t,
+                    angular_velocity: nalgebra::Vector3::zeros(),
+                    linear_acceleration: nalgebra::Vector3::new(0.0, 0.0, 9.80665),
                 });
             }
             t += 0.005;
@@ -744,10 +743,10 @@ mod tests {
     }
 
     fn gyro(stack: &mut Stack, t: f64, yaw_rate: f64) {
-        stack.on_imu(&vehicle_hal::hardware::ImuSample {
-            time: Duration::from_secs_f64(t),
-            angular_velocity: [0.0, 0.0, yaw_rate],
-            linear_acceleration: [0.0, 0.0, 9.80665],
+        stack.on_imu(&vehicle_hal::hardware::ImuReading {
+            stamp: t,
+            angular_velocity: nalgebra::Vector3::new(0.0, 0.0, yaw_rate),
+            linear_acceleration: nalgebra::Vector3::new(0.0, 0.0, 9.80665),
         });
     }
 

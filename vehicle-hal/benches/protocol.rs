@@ -111,13 +111,13 @@ fn can(c: &mut Criterion) {
 }
 
 fn sim(c: &mut Criterion) {
-    use std::time::Duration;
     use vehicle_hal::driver::ActuatorSetpoints;
     use vehicle_hal::hardware::Imu;
-    use vehicle_hal::sim::{SimConfig, SimulatedVehicle, VehicleParams};
+    use vehicle_hal::sim::{SimulatedVehicle, SimulatedVehicleConfig, VehicleParams};
     let mut g = c.benchmark_group("sim");
     g.throughput(Throughput::Elements(1));
-    let mut car = SimulatedVehicle::new(VehicleParams::default(), SimConfig::default()).unwrap();
+    let mut car =
+        SimulatedVehicle::new(VehicleParams::default(), SimulatedVehicleConfig::default()).unwrap();
     car.set_setpoints(ActuatorSetpoints {
         speed: 0.8,
         steering_angle: 0.2,
@@ -126,7 +126,7 @@ fn sim(c: &mut Criterion) {
     });
     g.bench_function("vehicle step 10 ms (10 sub-steps, 1 IMU sample)", |b| {
         b.iter(|| {
-            car.step(Duration::from_millis(10)).unwrap();
+            car.step(0.01).unwrap();
             black_box(car.read_imu().unwrap())
         })
     });

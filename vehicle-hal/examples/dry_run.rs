@@ -76,11 +76,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     };
 
     // Wait for the link.
-    let wait = Duration::from_secs_f64(args.wait);
+    let wait = args.wait;
     while pcu.poll() != LinkState::Up {
         if clock.now() > wait {
             return Err(format!(
-                "{} is open but no PCU answered within {:?} (is the emulator running, the baud rate right?)",
+                "{} is open but no PCU answered within {} s (is the emulator running, the baud rate right?)",
                 args.pcu_port, wait
             )
             .into());
@@ -93,7 +93,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     pcu.engage()?;
     let start = clock.now();
     let mut next_print = start;
-    while clock.now() - start < Duration::from_secs_f64(args.seconds) {
+    while clock.now() - start < args.seconds {
         pcu.poll();
         let sent = pcu.drive(DriveCommand::new(0.6, 0.2, 0.0))?;
         if let Some(enc) = encoders.as_mut() {
@@ -106,7 +106,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 .and_then(|e| e.latest())
                 .map(|c| (c.left, c.right));
             println!("sent {sent:?}  status {s:?}  counts {counts:?}");
-            next_print += Duration::from_secs(1);
+            next_print += 1.0;
         }
         std::thread::sleep(Duration::from_millis(20));
     }

@@ -2,6 +2,8 @@
 
 use std::time::Duration;
 
+use crate::clock::to_duration;
+
 /// A drive command in physical units (REP-103: positive steering turns left).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DriveCommand {
@@ -204,7 +206,9 @@ impl CommandLimiter {
 
     /// Sets the steering angle the next command's rate limit starts from (for example the
     /// measured angle reported by the vehicle), or forgets the history with `None`.
-    pub fn reset(&mut self, steering_angle: Option<f64>, now: Duration) {
+    /// `now` is in seconds.
+    pub fn reset(&mut self, steering_angle: Option<f64>, now: f64) {
+        let now = to_duration(now);
         self.last = steering_angle.filter(|a| a.is_finite()).map(|a| {
             (
                 a.clamp(
@@ -216,13 +220,11 @@ impl CommandLimiter {
         });
     }
 
-    /// Clamps `command` issued at time `now`. A command that does not move time forward
-    /// (`now` ≤ the previous command's time) may not change the steering angle at all.
-    pub fn limit(
-        &mut self,
-        command: DriveCommand,
-        now: Duration,
-    ) -> Result<DriveCommand, CommandError> {
+    /// Clamps `command` issued at time `now` (s; rounded to whole nanoseconds, as every deadline
+    /// in the crate). A command that does not move time forward (`now` ≤ the previous command's
+    /// time) may not change the steering angle at all.
+    pub fn limit(&mut self, command: DriveCommand, now: f64) -> Result<DriveCommand, CommandError> {
+        let now = to_duration(now);
         let mut out = self.limits.clamp(command)?;
         if let Some((previous, t)) = self.last {
             let dt = now.saturating_sub(t).as_secs_f64();
@@ -267,23 +269,17 @@ mod tests {
     #[test]
     fn steering_rate_is_limited_between_commands() {
         let mut lim = CommandLimiter::new(CommandLimits::default()).unwrap();
-        let t0 = Duration::from_secs(1);
+        let t0 = 1.0;
         let c = lim.limit(DriveCommand::new(0.5, 0.0, 0.0), t0).unwrap();
         assert_eq!(c.steering_angle, 0.0);
         // 100 ms later at most 0.042 rad.
         let c = lim
-            .limit(
-                DriveCommand::new(0.5, 0.6, 0.0),
-                t0 + Duration::from_millis(100),
-            )
+            .limit(DriveCommand::new(0.5, 0.6, 0.0), t0 + 0.1)
             .unwrap();
         assert!((c.steering_angle - 0.042).abs() < 1e-12);
         // Same instant: no change allowed.
         let c = lim
-            .limit(
-                DriveCommand::new(0.5, -0.6, 0.0),
-                t0 + Duration::from_millis(100),
-            )
+            .limit(DriveCommand::new(0.5, -0.6, 0.0), t0 + 0.1)
             .unwrap();
         assert!((c.steering_angle - 0.042).abs() < 1e-12);
     }

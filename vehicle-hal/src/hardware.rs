@@ -4,7 +4,7 @@
 //! ([`PcuDriver`](crate::driver::PcuDriver), [`EncoderBoard`](crate::driver::EncoderBoard)) and
 //! on the [`SimulatedVehicle`](crate::sim::SimulatedVehicle).
 
-use std::time::Duration;
+use nalgebra::Vector3;
 
 use crate::command::DriveCommand;
 
@@ -41,14 +41,15 @@ pub trait Actuators {
 }
 
 /// One reading of the two rear-wheel encoders.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct EncoderSample {
     /// The board's sequence number of this reading (wraps at 256).
     pub seq: u8,
-    /// Time of the reading on the board's clock, unwrapped (µs resolution).
-    pub board_time: Duration,
-    /// Time the host received the reading, on the driver's clock.
-    pub received_at: Duration,
+    /// Time the host received the reading, on the driver's [`Clock`](crate::clock::Clock), s.
+    pub stamp: f64,
+    /// Time of the reading on the board's own clock, unwrapped, s (µs resolution; its epoch is
+    /// the board's start, not the host's).
+    pub board_stamp: f64,
     /// Cumulative signed count of the left wheel (forward = positive), unwrapped.
     pub left: i64,
     /// Cumulative signed count of the right wheel (forward = positive), unwrapped.
@@ -68,13 +69,13 @@ pub trait WheelEncoders {
 
 /// One IMU reading in the IMU's body frame (REP-103: x forward, y left, z up).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ImuSample {
-    /// Time of the reading.
-    pub time: Duration,
+pub struct ImuReading {
+    /// Time of the reading, s.
+    pub stamp: f64,
     /// Angular velocity, rad/s.
-    pub angular_velocity: [f64; 3],
+    pub angular_velocity: Vector3<f64>,
     /// Specific force (acceleration minus gravity; +9.81 m/s² on z at rest), m/s².
-    pub linear_acceleration: [f64; 3],
+    pub linear_acceleration: Vector3<f64>,
 }
 
 /// An inertial measurement unit.
@@ -84,5 +85,5 @@ pub trait Imu {
 
     /// The oldest reading not returned before, or `None` if there is none. Readings are
     /// returned in time order, each once.
-    fn read_imu(&mut self) -> Result<Option<ImuSample>, Self::Error>;
+    fn read_imu(&mut self) -> Result<Option<ImuReading>, Self::Error>;
 }

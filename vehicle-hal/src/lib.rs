@@ -35,22 +35,21 @@
 //! ## Example: a controller on the simulated vehicle
 //!
 //! ```
-//! use std::time::Duration;
 //! use vehicle_hal::command::DriveCommand;
 //! use vehicle_hal::hardware::{Actuators, WheelEncoders};
-//! use vehicle_hal::sim::{SimConfig, SimulatedVehicle, VehicleParams};
+//! use vehicle_hal::sim::{SimulatedVehicleConfig, SimulatedVehicle, VehicleParams};
 //!
 //! /// Any controller written against the traits runs on the real vehicle unchanged.
 //! fn arc<A: Actuators>(vehicle: &mut A) -> Result<DriveCommand, A::Error> {
 //!     vehicle.drive(DriveCommand::new(0.8, 0.2, 0.0))
 //! }
 //!
-//! let config = SimConfig { seed: 42, ..SimConfig::default() };
+//! let config = SimulatedVehicleConfig { seed: 42, ..SimulatedVehicleConfig::default() };
 //! let mut car = SimulatedVehicle::new(VehicleParams::default(), config)?;
 //! car.engage()?;
 //! for _ in 0..400 {
 //!     arc(&mut car)?; // clamped: the steering ramps at 0.42 rad/s
-//!     car.step(Duration::from_millis(10))?;
+//!     car.step(0.01)?; // seconds
 //! }
 //! let state = car.state();
 //! assert!((state.speed - 0.8).abs() < 0.01);
@@ -61,7 +60,7 @@
 //!
 //! car.emergency_stop()?;
 //! assert!(car.drive(DriveCommand::new(0.8, 0.0, 0.0)).is_err(), "latched");
-//! # Ok::<(), vehicle_hal::sim::SimError>(())
+//! # Ok::<(), vehicle_hal::sim::SimulatedVehicleError>(())
 //! ```
 //!
 //! ## Example: the PCU's logic, with an injected clock
@@ -99,6 +98,8 @@ pub mod sim;
 pub mod system;
 
 pub use error::{Error, ErrorKind};
+/// The nalgebra this crate was built with (its IMU vectors are `nalgebra::Vector3<f64>`).
+pub use nalgebra;
 
 /// The README's example, compiled and run as a doc test.
 #[cfg(doctest)]

@@ -18,8 +18,6 @@
 //!   which must bring the hardware to a safe state; if that works the manager returns to
 //!   `Unconfigured` (the device can be configured again), otherwise it is `Finalized`.
 
-use std::time::Duration;
-
 /// Where a managed piece of hardware is in its lifecycle.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum LifecycleState {
@@ -67,11 +65,11 @@ pub trait HardwareInterface {
     fn on_cleanup(&mut self) -> Result<(), Self::Error>;
     /// Brings the hardware to a safe state after a failure.
     fn on_error(&mut self) -> Result<(), Self::Error>;
-    /// Reads the hardware's states; `now` is the current time, `period` the time since the last
-    /// cycle.
-    fn read(&mut self, now: Duration, period: Duration) -> Result<(), Self::Error>;
+    /// Reads the hardware's states; `now` is the current time, s, `period` the time since the
+    /// last cycle, s.
+    fn read(&mut self, now: f64, period: f64) -> Result<(), Self::Error>;
     /// Writes the commands.
-    fn write(&mut self, now: Duration, period: Duration) -> Result<(), Self::Error>;
+    fn write(&mut self, now: f64, period: f64) -> Result<(), Self::Error>;
 }
 
 /// Errors of a [`Lifecycle`].
@@ -189,11 +187,7 @@ where
     }
 
     /// One cyclic read (Inactive or Active).
-    pub fn read(
-        &mut self,
-        now: Duration,
-        period: Duration,
-    ) -> Result<(), LifecycleError<H::Error>> {
+    pub fn read(&mut self, now: f64, period: f64) -> Result<(), LifecycleError<H::Error>> {
         match self.state {
             LifecycleState::Inactive | LifecycleState::Active => {
                 let result = self.hardware.read(now, period);
@@ -207,11 +201,7 @@ where
     }
 
     /// One cyclic write (Active only).
-    pub fn write(
-        &mut self,
-        now: Duration,
-        period: Duration,
-    ) -> Result<(), LifecycleError<H::Error>> {
+    pub fn write(&mut self, now: f64, period: f64) -> Result<(), LifecycleError<H::Error>> {
         if self.state != LifecycleState::Active {
             return Err(LifecycleError::InvalidTransition {
                 state: self.state,
@@ -311,15 +301,15 @@ mod tests {
                 Ok(())
             }
         }
-        fn read(&mut self, _: Duration, _: Duration) -> Result<(), ErrorKind> {
+        fn read(&mut self, _: f64, _: f64) -> Result<(), ErrorKind> {
             self.call("read")
         }
-        fn write(&mut self, _: Duration, _: Duration) -> Result<(), ErrorKind> {
+        fn write(&mut self, _: f64, _: f64) -> Result<(), ErrorKind> {
             self.call("write")
         }
     }
 
-    const T: Duration = Duration::from_millis(10);
+    const T: f64 = 0.01;
 
     #[test]
     fn follows_the_ros2_control_state_machine() {

@@ -5,8 +5,6 @@
 //! It is also the template for another vehicle: compose its drivers, implement
 //! [`HardwareInterface`] by delegating, and map each driver's error into one enum.
 
-use std::time::Duration;
-
 use crate::clock::Clock;
 use crate::command::DriveCommand;
 use crate::driver::{Connector, EncoderBoard, EncoderError, PcuDriver, PcuError};
@@ -141,7 +139,7 @@ impl<P: Connector, E: Connector, C: Clock> HardwareInterface for VehicleSystem<P
         Ok(())
     }
 
-    fn read(&mut self, now: Duration, period: Duration) -> Result<(), SystemError> {
+    fn read(&mut self, now: f64, period: f64) -> Result<(), SystemError> {
         let pcu = self.pcu.read(now, period);
         let encoders = self.read_encoders();
         pcu?;
@@ -151,7 +149,7 @@ impl<P: Connector, E: Connector, C: Clock> HardwareInterface for VehicleSystem<P
         Ok(())
     }
 
-    fn write(&mut self, now: Duration, period: Duration) -> Result<(), SystemError> {
+    fn write(&mut self, now: f64, period: f64) -> Result<(), SystemError> {
         Ok(self.pcu.write(now, period)?)
     }
 }

@@ -9,7 +9,7 @@ use vehicle_hal::memory_can::{MemoryCanBus, MemoryCanPort};
 use vehicle_hal::protocol::can_map::CanMap;
 use vehicle_hal::protocol::pcu::FaultFlags;
 use vehicle_hal::sim::{
-    Device, ImuNoise, SimConfig, SimulatedCanDevices, SimulatedVehicle, VehicleParams,
+    Device, ImuNoise, SimulatedCanDevices, SimulatedVehicle, SimulatedVehicleConfig, VehicleParams,
 };
 use vehicle_hal::{Error, ErrorKind};
 
@@ -28,9 +28,9 @@ impl Bench {
         let bus = MemoryCanBus::default();
         let pcu = CanDevices::new(bus.port(), CanDevicesConfig::default()).unwrap();
         let devices = SimulatedCanDevices::new(bus.port(), CanMap::default()).unwrap();
-        let config = SimConfig {
+        let config = SimulatedVehicleConfig {
             imu: ImuNoise::none(),
-            ..SimConfig::default()
+            ..SimulatedVehicleConfig::default()
         };
         let car = SimulatedVehicle::new(VehicleParams::default(), config).unwrap();
         Self {
@@ -47,9 +47,9 @@ impl Bench {
         if let Some(sp) = setpoints {
             self.pcu.send(sp).unwrap();
         }
-        self.devices.poll(self.now, &mut self.car);
-        self.pcu.poll(self.now);
-        self.car.step(10 * MS).unwrap();
+        self.devices.poll(self.now.as_secs_f64(), &mut self.car);
+        self.pcu.poll(self.now.as_secs_f64());
+        self.car.step((10 * MS).as_secs_f64()).unwrap();
         self.now += 10 * MS;
     }
 }
@@ -85,7 +85,7 @@ fn setpoints_arrive_quantised_and_measurements_come_back() {
     assert!((fb.asm.unwrap().value - s.speed).abs() < 0.002);
     assert!((fb.eps.unwrap().value - s.steering_angle).abs() < 0.005);
     assert!(fb.brake.unwrap().value < 1e-3);
-    assert!(b.pcu.faults(b.now).is_empty());
+    assert!(b.pcu.faults((b.now).as_secs_f64()).is_empty());
     assert_eq!(b.pcu.stats().decode_errors, 0);
 }
 
@@ -93,7 +93,7 @@ fn setpoints_arrive_quantised_and_measurements_come_back() {
 fn a_silent_device_times_out_at_exactly_its_timeout_and_a_fault_code_is_reported() {
     let mut b = Bench::new();
     b.cycle(Some(GO)); // statuses sent at t = 0
-    assert!(b.pcu.faults(b.now).is_empty());
+    assert!(b.pcu.faults((b.now).as_secs_f64()).is_empty());
     b.devices.set_silent(Device::Eps, true);
     b.devices.set_fault(Device::Brake, 7);
     for _ in 0..9 {
@@ -101,10 +101,26 @@ fn a_silent_device_times_out_at_exactly_its_timeout_and_a_fault_code_is_reported
     }
     // The EPS's last status arrived at t = 0; now = 100 ms.
     assert_eq!(b.now, 100 * MS);
-    assert!(b.pcu.faults(99 * MS).contains(FaultFlags::BRAKE_FAULT));
-    assert!(!b.pcu.faults(99 * MS).contains(FaultFlags::EPS_TIMEOUT));
-    assert!(b.pcu.faults(100 * MS).contains(FaultFlags::EPS_TIMEOUT));
-    assert!(!b.pcu.faults(100 * MS).contains(FaultFlags::ASM_TIMEOUT));
+    assert!(
+        b.pcu
+            .faults((99 * MS).as_secs_f64())
+            .contains(FaultFlags::BRAKE_FAULT)
+    );
+    assert!(
+        !b.pcu
+            .faults((99 * MS).as_secs_f64())
+            .contains(FaultFlags::EPS_TIMEOUT)
+    );
+    assert!(
+        b.pcu
+            .faults((100 * MS).as_secs_f64())
+            .contains(FaultFlags::EPS_TIMEOUT)
+    );
+    assert!(
+        !b.pcu
+            .faults((100 * MS).as_secs_f64())
+            .contains(FaultFlags::ASM_TIMEOUT)
+    );
     assert_eq!(b.pcu.feedback().brake.unwrap().fault, 7);
 }
 

@@ -6,7 +6,7 @@ mod common;
 use std::time::Duration;
 
 use common::{LinkEnd, pair};
-use vehicle_hal::clock::ManualClock;
+use vehicle_hal::clock::{ManualClock, to_duration};
 use vehicle_hal::driver::{EncoderBoard, EncoderBoardConfig, EncoderError};
 use vehicle_hal::emulator::EncoderBoardEmulator;
 use vehicle_hal::hardware::WheelEncoders;
@@ -45,12 +45,12 @@ fn board_time_and_counts_unwrap_across_their_wrap() {
     clock.advance(5 * MS);
     let second = enc.read_counts().unwrap().unwrap();
     assert_eq!(
-        second.board_time - first.board_time,
+        to_duration(second.board_stamp) - to_duration(first.board_stamp),
         Duration::from_micros(5000)
     );
     assert_eq!(second.left - first.left, 10);
     assert_eq!(second.right - first.right, -10);
-    assert_eq!(second.received_at, 5 * MS);
+    assert_eq!(second.stamp, (5 * MS).as_secs_f64());
     assert_eq!(enc.read_counts().unwrap(), None, "no new sample");
 }
 
@@ -83,8 +83,8 @@ fn a_board_reset_keeps_the_totals_continuous() {
     assert_eq!(enc.stats().resets, 1);
     assert_eq!((s.left, s.right), (510, 490));
     assert_eq!(
-        s.board_time,
-        Duration::from_micros(1_000_000) + 1500 * MS + Duration::from_micros(5000)
+        s.board_stamp,
+        (Duration::from_micros(1_000_000) + 1500 * MS + Duration::from_micros(5000)).as_secs_f64()
     );
 }
 
@@ -151,7 +151,10 @@ mod board_clock {
             let s = enc.stats();
             prop_assert_eq!((s.frames, s.dropped_frames, s.duplicates), (sent, 0, 0));
             let last = enc.latest().unwrap();
-            prop_assert_eq!(last.board_time, Duration::from_micros((sent - 1) * 5000));
+            prop_assert_eq!(
+                last.board_stamp,
+                Duration::from_micros((sent - 1) * 5000).as_secs_f64()
+            );
             prop_assert_eq!(last.seq, ((sent - 1) % 256) as u8);
             prop_assert_eq!(board.skipped(), 0);
         }
@@ -178,7 +181,10 @@ mod board_clock {
         let s = enc.stats();
         assert_eq!((s.frames, s.dropped_frames), (4, 4));
         let last = enc.latest().unwrap();
-        assert_eq!((last.board_time, last.seq, last.left), (35 * MS, 7, 9));
+        assert_eq!(
+            (last.board_stamp, last.seq, last.left),
+            ((35 * MS).as_secs_f64(), 7, 9)
+        );
         // A 10 s stall: only the last MAX_CATCH_UP ticks are sent, the rest lost.
         let t = Duration::from_secs(10) + 35 * MS;
         assert_eq!(board.send_due(t, 10, 10).unwrap(), MAX_CATCH_UP);

@@ -9,7 +9,7 @@
 use std::time::{Duration, Instant};
 
 use serialport::{SerialPort, TTYPort};
-use vehicle_hal::clock::{Clock, ManualClock};
+use vehicle_hal::clock::{Clock, ManualClock, to_duration};
 use vehicle_hal::command::DriveCommand;
 use vehicle_hal::driver::{
     ActuatorSetpoints, CanDevices, CanDevicesConfig, LinkState, PcuConfig, PcuDriver,
@@ -19,7 +19,9 @@ use vehicle_hal::hardware::Actuators;
 use vehicle_hal::memory_can::{MemoryCanBus, MemoryCanPort};
 use vehicle_hal::protocol::can_map::CanMap;
 use vehicle_hal::protocol::pcu::{AckResult, Mode, StatusFlags};
-use vehicle_hal::sim::{ImuNoise, SimConfig, SimulatedCanDevices, SimulatedVehicle, VehicleParams};
+use vehicle_hal::sim::{
+    ImuNoise, SimulatedCanDevices, SimulatedVehicle, SimulatedVehicleConfig, VehicleParams,
+};
 
 const TICK: Duration = Duration::from_millis(10);
 const WAIT: Duration = Duration::from_secs(5);
@@ -48,9 +50,9 @@ impl Rig {
         let pcu_can = CanDevices::new(bus.port(), CanDevicesConfig::default()).unwrap();
         let emu = PcuEmulator::new(master, pcu_can, clock.clone(), PcuEmulatorConfig::default());
         let devices = SimulatedCanDevices::new(bus.port(), CanMap::default()).unwrap();
-        let config = SimConfig {
+        let config = SimulatedVehicleConfig {
             imu: ImuNoise::none(),
-            ..SimConfig::default()
+            ..SimulatedVehicleConfig::default()
         };
         let car = SimulatedVehicle::new(VehicleParams::default(), config).unwrap();
         let reference = SimulatedVehicle::new(VehicleParams::default(), config).unwrap();
@@ -109,13 +111,14 @@ impl Rig {
         self.sync();
         // Two 5 ms halves, sampled like the encoder board.
         for _ in 0..2 {
-            self.car.step(TICK / 2).unwrap();
+            self.car.step((TICK / 2).as_secs_f64()).unwrap();
             if let Some(samples) = self.encoder_samples.as_mut() {
                 let (l, r) = self.car.encoder_counts();
-                samples.push((self.car.state().time.as_micros() as u32, l as i32, r as i32));
+                let t = to_duration(self.car.state().stamp).as_micros() as u32;
+                samples.push((t, l as i32, r as i32));
             }
         }
-        self.reference.step(TICK).unwrap();
+        self.reference.step(TICK.as_secs_f64()).unwrap();
     }
 
     fn run(&mut self, seconds: f64, command: Option<DriveCommand>) {
@@ -257,7 +260,7 @@ fn the_vehicle_stops_when_the_host_program_dies() {
         clock.advance(TICK);
         devices.poll(clock.now(), &mut car);
         let _ = emu.poll(); // the pty reports the closed peer; the PCU keeps running
-        car.step(TICK).unwrap();
+        car.step(TICK.as_secs_f64()).unwrap();
     }
     assert_eq!(car.state().speed, 0.0);
     assert_eq!(emu.controller().mode(), Mode::Standby);

@@ -258,13 +258,13 @@ fn the_driver_runs_under_the_lifecycle_manager() {
     lc.configure().unwrap();
     assert_eq!(lc.state(), LifecycleState::Inactive);
     pcu.send(status(Mode::Standby, StatusFlags::default()));
-    lc.read(clock.now(), 10 * MS).unwrap();
+    lc.read(clock.now(), 0.010).unwrap();
     lc.activate().unwrap();
     assert!(pcu.receive().iter().any(|(_, m)| *m == HostMessage::Engage));
     lc.hardware_mut()
         .unwrap()
         .set_command(DriveCommand::new(0.4, 0.0, 0.0));
-    lc.write(clock.now(), 10 * MS).unwrap();
+    lc.write(clock.now(), 0.010).unwrap();
     assert!(
         pcu.receive()
             .iter()
@@ -272,7 +272,7 @@ fn the_driver_runs_under_the_lifecycle_manager() {
     );
     // The PCU falls silent: the cyclic read fails, on_error disengages, back to Unconfigured.
     clock.advance(200 * MS);
-    let err = lc.read(clock.now(), 10 * MS).unwrap_err();
+    let err = lc.read(clock.now(), 0.010).unwrap_err();
     assert_eq!(err.kind(), ErrorKind::LinkLost);
     assert_eq!(lc.state(), LifecycleState::Unconfigured);
     assert!(

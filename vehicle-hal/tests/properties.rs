@@ -180,7 +180,7 @@ proptest! {
         let mut prev: Option<f64> = None;
         for (v, d, b, dt_ms) in cmds {
             t += Duration::from_millis(dt_ms);
-            let c = lim.limit(DriveCommand::new(v, d, b), t).unwrap();
+            let c = lim.limit(DriveCommand::new(v, d, b), t.as_secs_f64()).unwrap();
             prop_assert!(c.speed >= limits.min_speed && c.speed <= limits.max_speed);
             prop_assert!(c.steering_angle.abs() <= limits.max_steering_angle);
             prop_assert!((0.0..=limits.max_brake).contains(&c.brake));

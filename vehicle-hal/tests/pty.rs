@@ -22,7 +22,9 @@ use vehicle_hal::hardware::{Actuators, WheelEncoders};
 use vehicle_hal::memory_can::MemoryCanBus;
 use vehicle_hal::protocol::can_map::CanMap;
 use vehicle_hal::protocol::pcu::{AckResult, Mode};
-use vehicle_hal::sim::{SimConfig, SimulatedCanDevices, SimulatedVehicle, VehicleParams};
+use vehicle_hal::sim::{
+    SimulatedCanDevices, SimulatedVehicle, SimulatedVehicleConfig, VehicleParams,
+};
 
 const MS: Duration = Duration::from_millis(1);
 const WAIT: Duration = Duration::from_secs(5);
@@ -62,7 +64,8 @@ fn pcu_driver_talks_to_the_emulator_over_a_pty() {
     let devices = CanDevices::new(bus.port(), CanDevicesConfig::default()).unwrap();
     let mut emu = PcuEmulator::new(master, devices, clock.clone(), PcuEmulatorConfig::default());
     let mut sim_devices = SimulatedCanDevices::new(bus.port(), CanMap::default()).unwrap();
-    let mut car = SimulatedVehicle::new(VehicleParams::default(), SimConfig::default()).unwrap();
+    let mut car =
+        SimulatedVehicle::new(VehicleParams::default(), SimulatedVehicleConfig::default()).unwrap();
     let mut host = PcuDriver::new(single_use(slave), clock.clone(), PcuConfig::default()).unwrap();
 
     // Let the devices report once so the PCU sees them healthy.
@@ -130,7 +133,10 @@ fn encoder_board_streams_over_a_pty() {
     let s = enc.latest().unwrap();
     assert_eq!(s.left, i64::from(i32::MAX - 100) + 39 * 7);
     assert_eq!(s.right, -39 * 3);
-    assert_eq!(s.board_time, Duration::from_micros(39 * 5000));
+    assert_eq!(
+        s.board_stamp,
+        Duration::from_micros(39 * 5000).as_secs_f64()
+    );
     assert_eq!(enc.stats().dropped_frames, 0);
 
     // A frame lost on the line: the next one arrives 10 ms of board time later.

@@ -3,16 +3,18 @@
 //! bias step, and an encoder dropout that loses no counts.
 
 use std::f64::consts::PI;
-use std::time::Duration;
+use vehicle_hal::nalgebra::Vector3;
 
 use approx::assert_relative_eq;
 use vehicle_hal::driver::ActuatorSetpoints;
 use vehicle_hal::hardware::{Imu, WheelEncoders};
 use vehicle_hal::sim::{
-    EncoderErrors, G, ImuNoise, SimConfig, SimError, SimulatedVehicle, VehicleParams,
+    EncoderErrors, G, ImuNoise, SimulatedVehicle, SimulatedVehicleConfig, SimulatedVehicleError,
+    VehicleParams,
 };
 
-const DT: Duration = Duration::from_millis(10);
+/// The control period, s.
+const DT: f64 = 0.01;
 
 fn straight(v: f64) -> ActuatorSetpoints {
     ActuatorSetpoints {
@@ -32,9 +34,9 @@ fn run(car: &mut SimulatedVehicle, ticks: usize) {
 #[test]
 fn slip_set_mid_run_scales_the_counted_travel_by_its_factor() {
     let p = VehicleParams::default();
-    let quiet = SimConfig {
+    let quiet = SimulatedVehicleConfig {
         imu: ImuNoise::none(),
-        ..SimConfig::default()
+        ..SimulatedVehicleConfig::default()
     };
     let mut car = SimulatedVehicle::new(p, quiet).unwrap();
     car.set_setpoints(straight(1.0));
@@ -65,7 +67,8 @@ fn slip_set_mid_run_scales_the_counted_travel_by_its_factor() {
 
 #[test]
 fn invalid_encoder_errors_and_bias_offsets_are_refused_and_change_nothing() {
-    let mut car = SimulatedVehicle::new(VehicleParams::default(), SimConfig::default()).unwrap();
+    let mut car =
+        SimulatedVehicle::new(VehicleParams::default(), SimulatedVehicleConfig::default()).unwrap();
     let before = car.encoder_errors();
     for bad in [
         EncoderErrors {
@@ -83,19 +86,19 @@ fn invalid_encoder_errors_and_bias_offsets_are_refused_and_change_nothing() {
     ] {
         assert!(matches!(
             car.set_encoder_errors(bad),
-            Err(SimError::InvalidParameter { .. })
+            Err(SimulatedVehicleError::InvalidParameter { .. })
         ));
     }
     assert_eq!(car.encoder_errors(), before);
     assert!(
-        car.set_imu_bias_offset([0.0, f64::INFINITY, 0.0], [0.0; 3])
+        car.set_imu_bias_offset(Vector3::new(0.0, f64::INFINITY, 0.0), Vector3::zeros())
             .is_err()
     );
     assert!(
-        car.set_imu_bias_offset([0.0; 3], [f64::NAN, 0.0, 0.0])
+        car.set_imu_bias_offset(Vector3::zeros(), Vector3::new(f64::NAN, 0.0, 0.0))
             .is_err()
     );
-    assert_eq!(car.imu_bias_offset(), ([0.0; 3], [0.0; 3]));
+    assert_eq!(car.imu_bias_offset(), (Vector3::zeros(), Vector3::zeros()));
 }
 
 #[test]
@@ -103,9 +106,9 @@ fn an_imu_bias_step_shifts_every_later_reading_by_exactly_the_step() {
     // Two vehicles with the same seed and the Ellipse2-N's noise; one gets a bias step at 1 s.
     // The offset draws no random numbers, so every later reading differs by exactly the step
     // (hence so does the mean), and the reported total bias by the same amount.
-    let cfg = SimConfig {
+    let cfg = SimulatedVehicleConfig {
         seed: 5,
-        ..SimConfig::default()
+        ..SimulatedVehicleConfig::default()
     };
     let mut car = SimulatedVehicle::new(VehicleParams::default(), cfg).unwrap();
     let mut reference = SimulatedVehicle::new(VehicleParams::default(), cfg).unwrap();
@@ -114,8 +117,8 @@ fn an_imu_bias_step_shifts_every_later_reading_by_exactly_the_step() {
         run(c, 100);
         while c.read_imu().unwrap().is_some() {}
     }
-    let gyro_step = [1e-3, -2e-3, 5e-3];
-    let accel_step = [0.05, 0.0, -0.1];
+    let gyro_step = Vector3::new(1e-3, -2e-3, 5e-3);
+    let accel_step = Vector3::new(0.05, 0.0, -0.1);
     car.set_imu_bias_offset(gyro_step, accel_step).unwrap();
     let (gb, ab) = car.imu_biases();
     let (gr, ar) = reference.imu_biases();
@@ -130,7 +133,7 @@ fn an_imu_bias_step_shifts_every_later_reading_by_exactly_the_step() {
         reference.step(DT).unwrap();
         while let Some(s) = car.read_imu().unwrap() {
             let r = reference.read_imu().unwrap().unwrap();
-            assert_eq!(s.time, r.time);
+            assert_eq!(s.stamp, r.stamp);
             for i in 0..3 {
                 let dg = s.angular_velocity[i] - r.angular_velocity[i];
                 let da = s.linear_acceleration[i] - r.linear_acceleration[i];
@@ -146,10 +149,11 @@ fn an_imu_bias_step_shifts_every_later_reading_by_exactly_the_step() {
         assert_relative_eq!(mean_shift[i] / n as f64, gyro_step[i], epsilon = 1e-12);
     }
     // Zeros remove the step.
-    car.set_imu_bias_offset([0.0; 3], [0.0; 3]).unwrap();
-    let quiet = SimConfig {
+    car.set_imu_bias_offset(Vector3::zeros(), Vector3::zeros())
+        .unwrap();
+    let quiet = SimulatedVehicleConfig {
         imu: ImuNoise::none(),
-        ..SimConfig::default()
+        ..SimulatedVehicleConfig::default()
     };
     let mut still = SimulatedVehicle::new(VehicleParams::default(), quiet).unwrap();
     still.set_imu_bias_offset(gyro_step, accel_step).unwrap();
@@ -158,15 +162,15 @@ fn an_imu_bias_step_shifts_every_later_reading_by_exactly_the_step() {
     assert_eq!(s.angular_velocity, gyro_step);
     assert_eq!(
         s.linear_acceleration,
-        [accel_step[0], accel_step[1], G + accel_step[2]]
+        Vector3::new(accel_step[0], accel_step[1], G + accel_step[2])
     );
 }
 
 #[test]
 fn an_encoder_dropout_sends_nothing_and_the_counts_jump_on_recovery() {
-    let quiet = SimConfig {
+    let quiet = SimulatedVehicleConfig {
         imu: ImuNoise::none(),
-        ..SimConfig::default()
+        ..SimulatedVehicleConfig::default()
     };
     let mut car = SimulatedVehicle::new(VehicleParams::default(), quiet).unwrap();
     let mut reference = SimulatedVehicle::new(VehicleParams::default(), quiet).unwrap();
@@ -192,7 +196,7 @@ fn an_encoder_dropout_sends_nothing_and_the_counts_jump_on_recovery() {
     let truth = reference.read_counts().unwrap().unwrap();
     assert_eq!((after.left, after.right), (truth.left, truth.right));
     assert_eq!((after.left, after.right), car.encoder_counts());
-    assert_eq!(after.board_time, truth.board_time);
+    assert_eq!(after.board_stamp, truth.board_stamp);
     assert_eq!(
         car.state(),
         reference.state(),

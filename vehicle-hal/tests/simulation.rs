@@ -3,22 +3,23 @@
 //! distance, IMU noise statistics, and bit-for-bit determinism per seed.
 
 use std::f64::consts::PI;
-use std::time::Duration;
 
 use approx::assert_relative_eq;
 use vehicle_hal::command::DriveCommand;
 use vehicle_hal::driver::ActuatorSetpoints;
 use vehicle_hal::hardware::{Actuators, Imu, WheelEncoders};
 use vehicle_hal::sim::{
-    EncoderErrors, G, ImuNoise, SimConfig, SimError, SimulatedVehicle, VehicleParams,
+    EncoderErrors, G, ImuNoise, SimulatedVehicle, SimulatedVehicleConfig, SimulatedVehicleError,
+    VehicleParams,
 };
 
-const DT: Duration = Duration::from_millis(10);
+/// The control period, s.
+const DT: f64 = 0.01;
 
-fn quiet() -> SimConfig {
-    SimConfig {
+fn quiet() -> SimulatedVehicleConfig {
+    SimulatedVehicleConfig {
         imu: ImuNoise::none(),
-        ..SimConfig::default()
+        ..SimulatedVehicleConfig::default()
     }
 }
 
@@ -32,7 +33,7 @@ fn drive(v: f64, delta: f64) -> ActuatorSetpoints {
 }
 
 fn run(car: &mut SimulatedVehicle, seconds: f64) {
-    for _ in 0..(seconds / DT.as_secs_f64()).round() as usize {
+    for _ in 0..(seconds / DT).round() as usize {
         car.step(DT).unwrap();
     }
 }
@@ -139,7 +140,7 @@ fn full_brake_stops_within_the_closed_form_distance() {
 
 #[test]
 fn slip_inflates_the_counts_by_its_ratio() {
-    let cfg = SimConfig {
+    let cfg = SimulatedVehicleConfig {
         encoder: EncoderErrors {
             slip_left: 0.05,
             ..EncoderErrors::default()
@@ -156,16 +157,16 @@ fn slip_inflates_the_counts_by_its_ratio() {
 #[test]
 fn imu_noise_matches_the_ellipse2_n_figures() {
     // At rest: gyro z reads bias + white noise with σ = N_g √f_s.
-    let cfg = SimConfig {
+    let cfg = SimulatedVehicleConfig {
         seed: 11,
-        ..SimConfig::default()
+        ..SimulatedVehicleConfig::default()
     };
     let mut car = SimulatedVehicle::new(VehicleParams::default(), cfg).unwrap();
     let noise = ImuNoise::ellipse2_n();
     let mut gz = Vec::new();
     let mut az = Vec::new();
     for _ in 0..200 {
-        car.step(Duration::from_secs(1)).unwrap();
+        car.step(1.0).unwrap();
         while let Some(s) = car.read_imu().unwrap() {
             gz.push(s.angular_velocity[2]);
             az.push(s.linear_acceleration[2]);
@@ -191,14 +192,14 @@ fn imu_noise_matches_the_ellipse2_n_figures() {
 
 #[test]
 fn the_same_seed_gives_the_same_run_and_another_seed_another() {
-    let cfg = |seed| SimConfig {
+    let cfg = |seed| SimulatedVehicleConfig {
         seed,
         encoder: EncoderErrors {
             slip_left: 0.01,
             slip_right: 0.0,
             distance_noise: 0.01,
         },
-        ..SimConfig::default()
+        ..SimulatedVehicleConfig::default()
     };
     let trace = |seed| {
         let mut car = SimulatedVehicle::new(VehicleParams::default(), cfg(seed)).unwrap();
@@ -224,7 +225,7 @@ fn the_mock_vehicle_follows_the_actuator_rules() {
     let mut car = SimulatedVehicle::new(VehicleParams::default(), quiet()).unwrap();
     assert!(matches!(
         car.drive(DriveCommand::new(0.5, 0.0, 0.0)),
-        Err(SimError::NotEngaged)
+        Err(SimulatedVehicleError::NotEngaged)
     ));
     car.engage().unwrap();
     let c = car.drive(DriveCommand::new(5.0, 0.0, 0.0)).unwrap();
@@ -234,7 +235,7 @@ fn the_mock_vehicle_follows_the_actuator_rules() {
     car.emergency_stop().unwrap();
     assert!(matches!(
         car.drive(DriveCommand::new(0.5, 0.0, 0.0)),
-        Err(SimError::EmergencyStopLatched)
+        Err(SimulatedVehicleError::EmergencyStopLatched)
     ));
     assert!(car.engage().is_err());
     run(&mut car, 2.0);
@@ -256,7 +257,7 @@ fn invalid_parameters_and_steps_are_rejected() {
     };
     assert!(matches!(
         SimulatedVehicle::new(bad, quiet()),
-        Err(SimError::InvalidParameter {
+        Err(SimulatedVehicleError::InvalidParameter {
             name: "wheelbase",
             ..
         })
@@ -268,12 +269,12 @@ fn invalid_parameters_and_steps_are_rejected() {
     assert!(SimulatedVehicle::new(bad, quiet()).is_err());
     let mut car = SimulatedVehicle::new(VehicleParams::default(), quiet()).unwrap();
     assert!(matches!(
-        car.step_secs(f64::NAN),
-        Err(SimError::InvalidStep(_))
+        car.step(f64::NAN),
+        Err(SimulatedVehicleError::InvalidStep(_))
     ));
     assert!(matches!(
-        car.step(Duration::ZERO),
-        Err(SimError::InvalidStep(_))
+        car.step(0.0),
+        Err(SimulatedVehicleError::InvalidStep(_))
     ));
     // NaN set-points fall back to safe values instead of corrupting the state.
     car.set_setpoints(ActuatorSetpoints {

@@ -54,7 +54,7 @@ fn configure_activate_cycle_and_fail_safe_when_the_encoders_fall_silent() {
 
     lc.configure().unwrap();
     fake_pcu.send(status());
-    lc.read(clock.now(), 10 * MS).unwrap(); // a silent encoder board is fine while inactive
+    lc.read(clock.now(), 0.010).unwrap(); // a silent encoder board is fine while inactive
     // Not streaming yet: activation is refused and the system goes through on_error.
     let err = lc.activate().unwrap_err();
     assert!(matches!(
@@ -72,7 +72,7 @@ fn configure_activate_cycle_and_fail_safe_when_the_encoders_fall_silent() {
     let mut counts = 0i32;
     board.send(t_us, 0, 0).unwrap();
     fake_pcu.send(status());
-    lc.read(clock.now(), 10 * MS).unwrap();
+    lc.read(clock.now(), 0.010).unwrap();
     lc.activate().unwrap();
     assert!(
         fake_pcu
@@ -89,11 +89,11 @@ fn configure_activate_cycle_and_fail_safe_when_the_encoders_fall_silent() {
             board.send(t_us, counts, counts + 1).unwrap();
         }
         fake_pcu.send(status());
-        lc.read(clock.now(), 10 * MS).unwrap();
+        lc.read(clock.now(), 0.010).unwrap();
         lc.hardware_mut()
             .unwrap()
             .set_command(DriveCommand::new(0.5, 0.0, 0.0));
-        lc.write(clock.now(), 10 * MS).unwrap();
+        lc.write(clock.now(), 0.010).unwrap();
     }
     let counts_now = lc.hardware().counts().unwrap();
     assert_eq!((counts_now.left, counts_now.right), (120, 121));
@@ -107,7 +107,7 @@ fn configure_activate_cycle_and_fail_safe_when_the_encoders_fall_silent() {
     // The encoder board falls silent for 50 ms while active: odometry is blind, stop.
     clock.advance(50 * MS);
     fake_pcu.send(status());
-    let err = lc.read(clock.now(), 10 * MS).unwrap_err();
+    let err = lc.read(clock.now(), 0.010).unwrap_err();
     assert!(matches!(
         err,
         LifecycleError::Hardware {

@@ -25,7 +25,7 @@ use std::time::{Duration, Instant};
 use image::GrayImage;
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 use serialport::{SerialPort, TTYPort};
-use vehicle_hal::clock::{Clock, MonotonicClock};
+use vehicle_hal::clock::{Clock, MonotonicClock, to_duration};
 use vehicle_hal::command::DriveCommand;
 use vehicle_hal::driver::{CanDevices, CanDevicesConfig};
 use vehicle_hal::emulator::{EncoderBoardEmulator, PcuEmulator, PcuEmulatorConfig};
@@ -34,7 +34,8 @@ use vehicle_hal::memory_can::MemoryCanBus;
 use vehicle_hal::protocol::can_map::CanMap;
 use vehicle_hal::protocol::pcu::Mode;
 use vehicle_hal::sim::{
-    EncoderErrors, ImuNoise, SimConfig, SimulatedCanDevices, SimulatedVehicle, VehicleParams,
+    EncoderErrors, ImuNoise, SimulatedCanDevices, SimulatedVehicle, SimulatedVehicleConfig,
+    VehicleParams,
 };
 
 use super::config::{CameraSource, DriveConfig, ImuChoice, Port};
@@ -144,7 +145,7 @@ pub fn vehicle_params(config: &DriveConfig) -> VehicleParams {
     }
 }
 
-fn sim_error(what: &'static str) -> impl Fn(vehicle_hal::sim::SimError) -> AppError {
+fn sim_error(what: &'static str) -> impl Fn(vehicle_hal::sim::SimulatedVehicleError) -> AppError {
     move |e| AppError::setup(what, e)
 }
 
@@ -205,10 +206,10 @@ fn write_dataset(
     let params = vehicle_params(config);
     let mut car = SimulatedVehicle::new(
         params,
-        SimConfig {
+        SimulatedVehicleConfig {
             seed,
             imu: ImuNoise::ellipse2_n(),
-            ..SimConfig::default()
+            ..SimulatedVehicleConfig::default()
         },
     )
     .map_err(sim_error("dry-run planner"))?;
@@ -218,7 +219,7 @@ fn write_dataset(
     const TICK: f64 = 0.005;
     let frame_ticks = (1.0 / (DATASET_RATE * TICK)).round() as u64;
     let base_ns: u64 = 1_000_000_000;
-    let ns = |t: Duration| base_ns + t.as_nanos() as u64;
+    let ns = |t: f64| base_ns + to_duration(t).as_nanos() as u64;
     let mut imu_csv = String::from(
         "#timestamp [ns],w_RS_S_x [rad s^-1],w_RS_S_y [rad s^-1],w_RS_S_z [rad s^-1],a_RS_S_x [m s^-2],a_RS_S_y [m s^-2],a_RS_S_z [m s^-2]\n",
     );
@@ -265,18 +266,17 @@ fn write_dataset(
                 Translation3::new(pose.x, pose.y, 0.0),
                 UnitQuaternion::from_euler_angles(0.0, 0.0, pose.yaw),
             );
-            let stamp = ns(s.time);
+            let stamp = ns(s.stamp);
             shots.push((k, stamp, t_map_base * config.t_base_cam0));
             cam_csv.push_str(&format!("{stamp},{stamp}.png\n"));
         }
-        car.step(Duration::from_secs_f64(TICK))
-            .map_err(sim_error("dry-run planner"))?;
+        car.step(TICK).map_err(sim_error("dry-run planner"))?;
         while let Ok(Some(m)) = car.read_imu() {
             let w = m.angular_velocity;
             let a = m.linear_acceleration;
             imu_csv.push_str(&format!(
                 "{},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9}\n",
-                ns(m.time),
+                ns(m.stamp),
                 w[0],
                 w[1],
                 w[2],
@@ -445,14 +445,14 @@ fn emulate(
         .map_err(|e| AppError::setup("vehicle-hal simulated devices", e))?;
     let mut car = SimulatedVehicle::new(
         params,
-        SimConfig {
+        SimulatedVehicleConfig {
             seed: seed ^ 0xd1e,
             encoder: EncoderErrors {
                 slip_left: 0.001,
                 slip_right: 0.0,
                 distance_noise: 0.002,
             },
-            ..SimConfig::default()
+            ..SimulatedVehicleConfig::default()
         },
     )
     .map_err(sim_error("emulated car"))?;
@@ -478,7 +478,7 @@ fn emulate(
     // After the host is done, the car runs on until it is at rest (at most 3 s).
     let mut host_done: Option<Duration> = None;
     loop {
-        let now = clock.now();
+        let now = to_duration(clock.now());
         if host_done.is_none() && stop.load(Ordering::Relaxed) {
             host_done = Some(now);
         }
@@ -489,12 +489,12 @@ fn emulate(
                 break;
             }
         }
-        sim_devices.poll(now, &mut car);
+        sim_devices.poll(now.as_secs_f64(), &mut car);
         // Serial errors (the host not connected yet, a full buffer) are the host's business.
         let _ = emu.poll();
-        let sim_time = car.state().time;
+        let sim_time = to_duration(car.state().stamp);
         if now > sim_time {
-            car.step(now - sim_time)
+            car.step((now - sim_time).as_secs_f64())
                 .map_err(sim_error("emulated car"))?;
         }
         if encoder_board && now >= next_encoder {
@@ -530,7 +530,7 @@ fn emulate(
     report.final_to_end_m = (p.x - end[0]).hypot(p.y - end[1]);
     report.final_mode = emu.controller().mode();
     report.pcu_messages = emu.stats().messages;
-    report.duration_s = clock.now().as_secs_f64();
+    report.duration_s = clock.now();
     Ok(report)
 }
 

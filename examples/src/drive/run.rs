@@ -34,13 +34,13 @@ use std::time::{Duration, Instant};
 
 use serde::Serialize;
 use serialport::SerialPort;
-use vehicle_hal::clock::{Clock, MonotonicClock};
+use vehicle_hal::clock::{Clock, MonotonicClock, to_duration};
 use vehicle_hal::command::DriveCommand;
 use vehicle_hal::driver::{
     Connector, EncoderBoard, EncoderBoardConfig, EncoderError, LinkState, PcuConfig, PcuDriver,
     SerialConnector,
 };
-use vehicle_hal::hardware::{Actuators, ImuSample, WheelEncoders};
+use vehicle_hal::hardware::{Actuators, ImuReading, WheelEncoders};
 use vehicle_hal::protocol::pcu::{AckResult, Mode, StatusFlags, kind};
 use wheel_odom::TickSample;
 
@@ -359,7 +359,7 @@ struct Loop<'a> {
     camera: Box<dyn StereoSource>,
     imu: Box<dyn ImuSource>,
     vio_on: bool,
-    imu_buf: Vec<ImuSample>,
+    imu_buf: Vec<ImuReading>,
     rows: Vec<Row>,
     cycle_times: Vec<f64>,
     hal_times: Vec<f64>,
@@ -403,7 +403,7 @@ impl Loop<'_> {
     }
 
     fn now(&self) -> f64 {
-        self.clock.now().as_secs_f64()
+        self.clock.now()
     }
 
     /// The sensors of one cycle.
@@ -414,9 +414,7 @@ impl Loop<'_> {
         self.hal_times.push(start.elapsed().as_secs_f64());
         match encoder {
             Ok(Some(s)) => {
-                let tt = self
-                    .board_clock
-                    .map(s.board_time.as_secs_f64(), s.received_at.as_secs_f64());
+                let tt = self.board_clock.map(s.board_stamp, s.stamp);
                 self.first_encoder_at.get_or_insert(t);
                 self.last_encoder_at = Some(t);
                 self.stack.on_encoder(TickSample::new(tt, s.left, s.right));
@@ -790,7 +788,7 @@ pub fn run(
     )
     .map_err(|e| AppError::setup("vehicle-hal PCU driver", e))?;
     let encoders = EncoderBoard::new(encoder_port, clock, EncoderBoardConfig::default());
-    let mut camera = open_camera(config, clock, clock.now().as_secs_f64())?;
+    let mut camera = open_camera(config, clock, clock.now())?;
     let imu: Box<dyn ImuSource> = match config.imu {
         ImuChoice::Camera => camera.take_imu().ok_or_else(|| {
             AppError::setup("IMU", format!("{} carries no IMU", camera.describe()))
@@ -885,7 +883,7 @@ pub fn run(
     let _ = lp.pcu.poll();
 
     let period = Duration::from_secs_f64(CYCLE);
-    let mut deadline = clock.now();
+    let mut deadline = to_duration(clock.now());
     let (mut cycles, mut overruns, mut skipped) = (0u64, 0u64, 0u64);
     let mut next_status = options.status_every.unwrap_or(f64::INFINITY);
     let mut next_control = 0.0;
@@ -934,7 +932,7 @@ pub fn run(
         lp.cycle_times.push(work.elapsed().as_secs_f64());
         cycles += 1;
         deadline += period;
-        let now = clock.now();
+        let now = to_duration(clock.now());
         if now > deadline {
             overruns += 1;
             if now - deadline > period {

@@ -30,10 +30,10 @@
 use std::path::Path;
 use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, sync_channel};
 use std::thread::JoinHandle;
-use std::time::Duration;
 
 use image::GrayImage;
-use vehicle_hal::hardware::ImuSample;
+use vehicle_hal::hardware::ImuReading;
+use vehicle_hal::nalgebra::Vector3;
 
 use crate::AppError;
 
@@ -93,7 +93,7 @@ pub trait ImuSource {
     ///
     /// # Errors
     /// [`AppError::Device`] when the IMU has failed for good.
-    fn poll(&mut self, now: f64, out: &mut Vec<ImuSample>) -> Result<(), AppError>;
+    fn poll(&mut self, now: f64, out: &mut Vec<ImuReading>) -> Result<(), AppError>;
 }
 
 /// No IMU at all.
@@ -105,7 +105,7 @@ impl ImuSource for NoImu {
         "none".into()
     }
 
-    fn poll(&mut self, _now: f64, _out: &mut Vec<ImuSample>) -> Result<(), AppError> {
+    fn poll(&mut self, _now: f64, _out: &mut Vec<ImuReading>) -> Result<(), AppError> {
         Ok(())
     }
 }
@@ -114,7 +114,7 @@ impl ImuSource for NoImu {
 #[derive(Debug)]
 pub struct EurocImu {
     name: String,
-    samples: Vec<ImuSample>,
+    samples: Vec<ImuReading>,
     next: usize,
 }
 
@@ -123,9 +123,9 @@ impl ImuSource for EurocImu {
         format!("{} ({} samples)", self.name, self.samples.len())
     }
 
-    fn poll(&mut self, now: f64, out: &mut Vec<ImuSample>) -> Result<(), AppError> {
+    fn poll(&mut self, now: f64, out: &mut Vec<ImuReading>) -> Result<(), AppError> {
         while let Some(s) = self.samples.get(self.next) {
-            if s.time.as_secs_f64() > now {
+            if s.stamp > now {
                 break;
             }
             out.push(*s);
@@ -290,10 +290,10 @@ impl EurocReplay {
             samples: seq
                 .imu
                 .iter()
-                .map(|s| ImuSample {
-                    time: Duration::from_secs_f64(host_time(s.timestamp, t0, host_start).max(0.0)),
-                    angular_velocity: [s.gyro.x, s.gyro.y, s.gyro.z],
-                    linear_acceleration: [s.accel.x, s.accel.y, s.accel.z],
+                .map(|s| ImuReading {
+                    stamp: host_time(s.timestamp, t0, host_start).max(0.0),
+                    angular_velocity: Vector3::new(s.gyro.x, s.gyro.y, s.gyro.z),
+                    linear_acceleration: Vector3::new(s.accel.x, s.accel.y, s.accel.z),
                 })
                 .collect(),
             next: 0,
@@ -475,11 +475,11 @@ mod tests {
     /// Polls until the decoder thread has the frame due at `now` ready (bounded wait).
     fn poll_until(r: &mut EurocReplay, now: f64) -> Option<StereoFrame> {
         let start = std::time::Instant::now();
-        while start.elapsed() < Duration::from_secs(5) {
+        while start.elapsed() < std::time::Duration::from_secs(5) {
             if let Some(f) = r.poll(now).unwrap() {
                 return Some(f);
             }
-            std::thread::sleep(Duration::from_millis(1));
+            std::thread::sleep(std::time::Duration::from_millis(1));
         }
         None
     }
@@ -505,17 +505,17 @@ mod tests {
         let mut samples = Vec::new();
         imu.poll(20.05, &mut samples).unwrap();
         assert_eq!(samples.len(), 6);
-        assert!((samples[5].time.as_secs_f64() - 20.05).abs() < 1e-9);
-        assert_eq!(samples[0].angular_velocity, [0.0, 0.0, 0.1]);
+        assert!((samples[5].stamp - 20.05).abs() < 1e-9);
+        assert_eq!(samples[0].angular_velocity, Vector3::new(0.0, 0.0, 0.1));
         // The loop falls behind: at 20.35 s frames 1, 2 and 3 are due (all decoded: the four
         // left fit the queue); the newest comes, the older ones are dropped and counted.
         let start = std::time::Instant::now();
         while !r.worker.as_ref().is_some_and(|w| w.is_finished()) {
             assert!(
-                start.elapsed() < Duration::from_secs(5),
+                start.elapsed() < std::time::Duration::from_secs(5),
                 "the decoder finishes"
             );
-            std::thread::sleep(Duration::from_millis(1));
+            std::thread::sleep(std::time::Duration::from_millis(1));
         }
         let f = poll_until(&mut r, 20.35).unwrap();
         assert!((f.t - 20.3).abs() < 1e-9, "{}", f.t);
@@ -550,10 +550,10 @@ mod tests {
         let mut imu = EurocImu {
             name: "t".into(),
             samples: (0..10)
-                .map(|k| ImuSample {
-                    time: Duration::from_millis(100 + 10 * k),
-                    angular_velocity: [0.0; 3],
-                    linear_acceleration: [0.0, 0.0, 9.8],
+                .map(|k| ImuReading {
+                    stamp: 0.1 + 0.01 * k as f64,
+                    angular_velocity: Vector3::zeros(),
+                    linear_acceleration: Vector3::new(0.0, 0.0, 9.8),
                 })
                 .collect(),
             next: 0,
@@ -567,7 +567,7 @@ mod tests {
         assert_eq!(out.len(), 3, "each sample once");
         imu.poll(10.0, &mut out).unwrap();
         assert_eq!(out.len(), 10);
-        assert!(out.windows(2).all(|w| w[0].time < w[1].time));
+        assert!(out.windows(2).all(|w| w[0].stamp < w[1].stamp));
         assert!((host_time(5.0, 4.0, 1.5) - 2.5).abs() < 1e-12);
     }
 }

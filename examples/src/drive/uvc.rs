@@ -17,7 +17,7 @@
 //! let clock = MonotonicClock::new();
 //! let config = UvcConfig { device: "/dev/video0".into(), width: 1344, height: 376, fps: 30, max_rate: 20.0, latency: 0.033 };
 //! let mut camera = UvcStereo::open(&config, clock)?;
-//! let frame = camera.poll(clock.now().as_secs_f64())?;
+//! let frame = camera.poll(clock.now())?;
 //! # Ok::<(), evkit_apps::AppError>(())
 //! ```
 
@@ -127,7 +127,7 @@ impl UvcStereo {
                         },
                     };
                     let result = stream.dequeue(|buf| {
-                        let t = clock.now().as_secs_f64() - latency;
+                        let t = clock.now() - latency;
                         if t - last < min_gap {
                             return Ok(false);
                         }

@@ -16,14 +16,16 @@ use std::time::Duration;
 
 use clap::Parser;
 use serialport::{SerialPort, TTYPort};
-use vehicle_hal::clock::{Clock, MonotonicClock};
+use vehicle_hal::clock::{Clock, MonotonicClock, to_duration};
 use vehicle_hal::driver::{CanDevices, CanDevicesConfig};
 use vehicle_hal::emulator::{
     ControllerConfig, EncoderBoardEmulator, PcuEmulator, PcuEmulatorConfig,
 };
 use vehicle_hal::memory_can::MemoryCanBus;
 use vehicle_hal::protocol::can_map::CanMap;
-use vehicle_hal::sim::{SimConfig, SimulatedCanDevices, SimulatedVehicle, VehicleParams};
+use vehicle_hal::sim::{
+    SimulatedCanDevices, SimulatedVehicle, SimulatedVehicleConfig, VehicleParams,
+};
 
 /// Emulates the PCU (protocol 1 on a serial port or pty), the ASM, brake driver and EPS
 /// (protocol 3 on an in-memory CAN bus), the vehicle, and optionally the encoder board
@@ -151,18 +153,25 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut sim_devices = SimulatedCanDevices::new(bus.port(), CanMap::default())?;
     let mut car = SimulatedVehicle::new(
         VehicleParams::default(),
-        SimConfig {
+        SimulatedVehicleConfig {
             seed: args.seed,
-            ..SimConfig::default()
+            ..SimulatedVehicleConfig::default()
         },
     )?;
 
     let end = args
         .duration
-        .map(Duration::try_from_secs_f64)
-        .transpose()
-        .map_err(|e| format!("--duration: {e}"))?;
-    let mut next_print = Duration::ZERO;
+        .map(|d| {
+            if d.is_finite() && d >= 0.0 {
+                Ok(d)
+            } else {
+                Err(format!(
+                    "--duration {d}: must be a finite number of seconds ≥ 0"
+                ))
+            }
+        })
+        .transpose()?;
+    let mut next_print = 0.0;
     let mut serial_error_reported = false;
     while running.load(Ordering::SeqCst) {
         let now = clock.now();
@@ -180,7 +189,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 std::thread::sleep(Duration::from_millis(1));
             }
         }
-        let sim_time = car.state().time;
+        let sim_time = car.state().stamp;
         if now > sim_time {
             car.step(now - sim_time)?;
         }
@@ -188,13 +197,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             // The board stamps its own 5 ms ticks, however late this loop runs; its counters
             // are 32-bit and wrap, like the firmware's.
             let (l, r) = car.encoder_counts();
-            let _ = board.send_due(now, l, r);
+            let _ = board.send_due(to_duration(now), l, r);
         }
         if !args.quiet && now >= next_print {
             let s = car.state();
             println!(
                 "t={:7.2}s mode={:?} x={:+.3} y={:+.3} yaw={:+.3} v={:.3} delta={:+.3} brake={:.2}",
-                now.as_secs_f64(),
+                now,
                 emu.controller().mode(),
                 s.x,
                 s.y,
@@ -203,7 +212,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 s.steering_angle,
                 s.brake
             );
-            next_print += Duration::from_secs(1);
+            next_print += 1.0;
         }
     }
     drop(keep);

@@ -4,6 +4,8 @@ use std::time::Duration;
 
 use embedded_can::Frame;
 
+use crate::clock::to_duration;
+
 use crate::protocol::can_map::{CanMap, CanMapError, CanMessage, CanPayload};
 use crate::protocol::pcu::FaultFlags;
 use crate::{Error, ErrorKind};
@@ -40,8 +42,8 @@ pub struct Measured {
     pub value: f64,
     /// The device's fault code (0 = healthy).
     pub fault: u8,
-    /// When it arrived (caller's clock).
-    pub at: Duration,
+    /// When it arrived (the `now` given to [`CanDevices::poll`]), s.
+    pub stamp: f64,
 }
 
 /// The latest measurements from the three devices.
@@ -182,7 +184,9 @@ where
 
     /// Drains received frames and updates the feedback; returns the number of status frames
     /// decoded. Receive errors are counted, not returned: one bad frame must not stop the loop.
-    pub fn poll(&mut self, now: Duration) -> usize {
+    ///
+    /// `now` is the caller's clock, s; it becomes the [`Measured::stamp`] of every status decoded.
+    pub fn poll(&mut self, now: f64) -> usize {
         let mut decoded = 0;
         for _ in 0..MAX_FRAMES_PER_POLL {
             let frame = match self.bus.receive() {
@@ -211,7 +215,7 @@ where
                     *slot.1 = Some(Measured {
                         value,
                         fault,
-                        at: now,
+                        stamp: now,
                     });
                     self.stats.received += 1;
                     decoded += 1;
@@ -227,8 +231,10 @@ where
         self.feedback
     }
 
-    /// Timeouts and faults of the devices at time `now`.
-    pub fn faults(&self, now: Duration) -> FaultFlags {
+    /// Timeouts and faults of the devices at time `now`, s (on the clock given to
+    /// [`poll`](Self::poll); compared in whole nanoseconds).
+    pub fn faults(&self, now: f64) -> FaultFlags {
+        let now = to_duration(now);
         let mut flags = FaultFlags::default();
         let timeout = self.config.status_timeout;
         for (m, timeout_flag, fault_flag) in [
@@ -249,7 +255,7 @@ where
             ),
         ] {
             match m {
-                Some(m) if now.saturating_sub(m.at) < timeout => {
+                Some(m) if now.saturating_sub(to_duration(m.stamp)) < timeout => {
                     flags.set(fault_flag, m.fault != 0)
                 }
                 _ => flags.set(timeout_flag, true),

@@ -3,7 +3,7 @@
 use std::time::Duration;
 
 use super::{Connector, Link, LinkStats};
-use crate::clock::Clock;
+use crate::clock::{Clock, now_duration};
 use crate::hardware::{EncoderSample, WheelEncoders};
 use crate::protocol::encoder::{EncoderFrame, SAMPLE_PERIOD_US};
 use crate::protocol::frame::{DEFAULT_INTER_BYTE_TIMEOUT, DecoderStats, RawFrame};
@@ -85,10 +85,32 @@ pub struct EncoderBoardStats {
     pub seq_mismatches: u64,
 }
 
+/// The unwrapped state behind the newest sample, in whole nanoseconds and `i64` totals.
+#[derive(Debug, Clone, Copy)]
+struct Unwrapped {
+    seq: u8,
+    board_time: Duration,
+    received_at: Duration,
+    left: i64,
+    right: i64,
+}
+
+impl Unwrapped {
+    fn sample(&self) -> EncoderSample {
+        EncoderSample {
+            seq: self.seq,
+            stamp: self.received_at.as_secs_f64(),
+            board_stamp: self.board_time.as_secs_f64(),
+            left: self.left,
+            right: self.right,
+        }
+    }
+}
+
 #[derive(Debug, Default)]
 struct Unwrapper {
     last: Option<(EncoderFrame, Duration)>,
-    sample: Option<EncoderSample>,
+    sample: Option<Unwrapped>,
     fresh: bool,
     last_rx: Option<Duration>,
     reset_slack: Duration,
@@ -122,7 +144,7 @@ impl Unwrapper {
                     // between the last frame and the reset are unknowable; keep the cumulative
                     // totals continuous and continue board time by the host-measured gap.
                     self.stats.resets += 1;
-                    EncoderSample {
+                    Unwrapped {
                         seq: f.seq,
                         board_time: s.board_time.saturating_add(now.saturating_sub(prev_rx)),
                         received_at: now,
@@ -136,7 +158,7 @@ impl Unwrapper {
                     if f.seq != prev.seq.wrapping_add(periods as u8) {
                         self.stats.seq_mismatches += 1;
                     }
-                    EncoderSample {
+                    Unwrapped {
                         seq: f.seq,
                         board_time: s
                             .board_time
@@ -151,7 +173,7 @@ impl Unwrapper {
                     }
                 }
             }
-            _ => EncoderSample {
+            _ => Unwrapped {
                 seq: f.seq,
                 board_time: Duration::from_micros(f.board_time_us.into()),
                 received_at: now,
@@ -168,8 +190,8 @@ impl Unwrapper {
 
 /// Reads the encoder board over any byte stream (the board's USB serial port in production).
 ///
-/// Board time (`u32` µs) and counts (`i32`) are unwrapped into a monotonic [`Duration`] and
-/// `i64` totals, so they never wrap on the host. Lost frames are counted; a board reset keeps the
+/// Board time (`u32` µs) and counts (`i32`) are unwrapped into a monotonic board stamp (f64 s,
+/// kept in whole microseconds internally) and `i64` totals, so they never wrap on the host. Lost frames are counted; a board reset keeps the
 /// totals continuous (see [`EncoderBoardStats::resets`]).
 ///
 /// Each frame's board-time step `dt = (t − t_prev) mod 2³²`, read as a signed 32-bit number,
@@ -205,7 +227,7 @@ impl<K: Connector, C: Clock> EncoderBoard<K, C> {
 
     /// Reconnects if needed and processes received frames; returns how many arrived.
     pub fn poll(&mut self) -> u64 {
-        let now = self.clock.now();
+        let now = now_duration(&self.clock);
         self.link.maintain(now);
         let before = self.rx.stats.frames;
         let rx = &mut self.rx;
@@ -217,7 +239,7 @@ impl<K: Connector, C: Clock> EncoderBoard<K, C> {
 
     /// Opens the port now (regardless of the reconnect interval).
     pub fn connect(&mut self) -> Result<(), EncoderError> {
-        let now = self.clock.now();
+        let now = now_duration(&self.clock);
         if self.link.is_connected() {
             return Ok(());
         }
@@ -233,7 +255,7 @@ impl<K: Connector, C: Clock> EncoderBoard<K, C> {
 
     /// The newest sample, whether or not it was returned before.
     pub fn latest(&self) -> Option<EncoderSample> {
-        self.rx.sample
+        self.rx.sample.map(|s| s.sample())
     }
 
     /// Counters of the driver.
@@ -266,14 +288,14 @@ impl<K: Connector, C: Clock> WheelEncoders for EncoderBoard<K, C> {
         if !self.link.is_connected() {
             return Err(EncoderError::Disconnected);
         }
-        let now = self.clock.now();
+        let now = now_duration(&self.clock);
         let since = self.rx.last_rx.max(self.link.connected_at()).unwrap_or(now);
         let silent_for = now.saturating_sub(since);
         if silent_for >= self.config.stale_after {
             return Err(EncoderError::Stale { silent_for });
         }
         Ok(if std::mem::take(&mut self.rx.fresh) {
-            self.rx.sample
+            self.rx.sample.map(|s| s.sample())
         } else {
             None
         })

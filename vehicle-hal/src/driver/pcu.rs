@@ -4,7 +4,7 @@ use std::io;
 use std::time::Duration;
 
 use super::{Connector, Link, LinkStats};
-use crate::clock::Clock;
+use crate::clock::{Clock, now_duration};
 use crate::command::{CommandError, CommandLimiter, CommandLimits, DriveCommand};
 use crate::hardware::Actuators;
 use crate::lifecycle::HardwareInterface;
@@ -213,7 +213,7 @@ impl<K: Connector, C: Clock> PcuDriver<K, C> {
 
     /// Reconnects if needed, processes received replies and sends a heartbeat when due.
     pub fn poll(&mut self) -> LinkState {
-        let now = self.clock.now();
+        let now = now_duration(&self.clock);
         let was_connected = self.link.is_connected();
         self.link.maintain(now);
         if self.link.is_connected() && !was_connected {
@@ -225,7 +225,8 @@ impl<K: Connector, C: Clock> PcuDriver<K, C> {
         let rx = &mut self.rx;
         self.link.receive(now, |f| rx.handle(f, now));
         if let (false, Some(s)) = (had_status, self.rx.status) {
-            self.limiter.reset(Some(s.steering_angle), now);
+            self.limiter
+                .reset(Some(s.steering_angle), now.as_secs_f64());
         }
         // Checked after reading, so replies buffered during a long gap between polls count.
         self.link
@@ -243,7 +244,7 @@ impl<K: Connector, C: Clock> PcuDriver<K, C> {
 
     /// The link's state now.
     pub fn link_state(&self) -> LinkState {
-        let now = self.clock.now();
+        let now = now_duration(&self.clock);
         let Some(since) = self.rx.last_rx.or(self.link.connected_at()) else {
             return LinkState::Disconnected;
         };
@@ -262,7 +263,7 @@ impl<K: Connector, C: Clock> PcuDriver<K, C> {
         match self.link_state() {
             LinkState::Disconnected => Err(PcuError::Disconnected),
             LinkState::Lost => Err(PcuError::LinkLost {
-                silent_for: self.clock.now().saturating_sub(
+                silent_for: now_duration(&self.clock).saturating_sub(
                     self.rx
                         .last_rx
                         .or(self.link.connected_at())
@@ -378,7 +379,7 @@ impl<K: Connector, C: Clock> HardwareInterface for PcuDriver<K, C> {
     type Error = PcuError;
 
     fn on_configure(&mut self) -> Result<(), PcuError> {
-        let now = self.clock.now();
+        let now = now_duration(&self.clock);
         if !self.link.is_connected() {
             self.link.connect_now(now)?;
         }
@@ -406,12 +407,12 @@ impl<K: Connector, C: Clock> HardwareInterface for PcuDriver<K, C> {
         Ok(())
     }
 
-    fn read(&mut self, _now: Duration, _period: Duration) -> Result<(), PcuError> {
+    fn read(&mut self, _now: f64, _period: f64) -> Result<(), PcuError> {
         self.poll();
         self.check_link()
     }
 
-    fn write(&mut self, _now: Duration, _period: Duration) -> Result<(), PcuError> {
+    fn write(&mut self, _now: f64, _period: f64) -> Result<(), PcuError> {
         match self.pending {
             Some(c) => self.drive(c).map(drop),
             None => Ok(()),

@@ -4,7 +4,7 @@ use std::io::{self, ErrorKind as Io, Read, Write};
 use std::time::Duration;
 
 use super::controller::{ControllerConfig, PcuController};
-use crate::clock::Clock;
+use crate::clock::{Clock, now_duration};
 use crate::command::DriveCommand;
 use crate::driver::{CanDevices, CanDevicesError};
 use crate::protocol::MessageError;
@@ -175,8 +175,8 @@ where
     /// handled and the CAN cycle runs even when a reply cannot be sent; the first error is
     /// returned.
     pub fn poll(&mut self) -> Result<(), EmulatorError<B::Error>> {
-        let now = self.clock.now();
-        self.devices.poll(now);
+        let now = now_duration(&self.clock);
+        self.devices.poll(now.as_secs_f64());
         self.update_faults(now);
         let mut buf = [0u8; READ_CHUNK];
         let mut result = Ok(());
@@ -233,7 +233,7 @@ where
     }
 
     fn update_faults(&mut self, now: Duration) {
-        let mut faults = self.devices.faults(now);
+        let mut faults = self.devices.faults(now.as_secs_f64());
         faults.set(FaultFlags::CAN_BUS, self.can_failing);
         self.controller.set_faults(faults);
     }

@@ -2,6 +2,8 @@
 
 use std::time::Duration;
 
+use crate::clock::to_duration;
+
 use embedded_can::Frame;
 
 use super::SimulatedVehicle;
@@ -93,8 +95,10 @@ impl<B: embedded_can::nb::Can> SimulatedCanDevices<B> {
     }
 
     /// Receives commands, applies them (or the safe fallback) to `vehicle`, and sends the status
-    /// frames when due. Call it before each [`SimulatedVehicle::step`].
-    pub fn poll(&mut self, now: Duration, vehicle: &mut SimulatedVehicle) {
+    /// frames when due. Call it before each [`SimulatedVehicle::step`]. `now` is the caller's
+    /// clock, s (timeouts are compared in whole nanoseconds).
+    pub fn poll(&mut self, now: f64, vehicle: &mut SimulatedVehicle) {
+        let now = to_duration(now);
         for _ in 0..64 {
             let frame = match self.bus.receive() {
                 Ok(f) => f,

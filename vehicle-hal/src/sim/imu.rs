@@ -1,5 +1,6 @@
 //! IMU noise: white noise plus first-order Gauss–Markov bias drift.
 
+use nalgebra::Vector3;
 use rand_distr::{Distribution, StandardNormal};
 use rand_xoshiro::Xoshiro256PlusPlus;
 
@@ -16,11 +17,11 @@ pub const G: f64 = 9.80665;
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ImuNoise {
     /// Gyro white-noise density per axis, rad/s/√Hz (0.16 °/√h = 4.65e-5).
-    pub gyro_noise_density: [f64; 3],
+    pub gyro_noise_density: Vector3<f64>,
     /// Gyro bias instability (standard deviation of the Gauss–Markov bias), rad/s (8 °/h).
     pub gyro_bias_instability: f64,
     /// Accelerometer white-noise density per axis, m/s²/√Hz.
-    pub accel_noise_density: [f64; 3],
+    pub accel_noise_density: Vector3<f64>,
     /// Accelerometer bias instability, m/s² (20 µg).
     pub accel_bias_instability: f64,
     /// Correlation time of the bias drift, s.
@@ -33,9 +34,9 @@ impl ImuNoise {
         let arw = 0.16 * DEG / 60.0; // °/√h → rad/s/√Hz
         let ug = 1e-6 * G;
         Self {
-            gyro_noise_density: [arw; 3],
+            gyro_noise_density: Vector3::repeat(arw),
             gyro_bias_instability: 8.0 * DEG / 3600.0,
-            accel_noise_density: [100.0 * ug, 100.0 * ug, 150.0 * ug],
+            accel_noise_density: Vector3::new(100.0 * ug, 100.0 * ug, 150.0 * ug),
             accel_bias_instability: 20.0 * ug,
             bias_correlation_time: 100.0,
         }
@@ -44,9 +45,9 @@ impl ImuNoise {
     /// No noise and no bias.
     pub fn none() -> Self {
         Self {
-            gyro_noise_density: [0.0; 3],
+            gyro_noise_density: Vector3::zeros(),
             gyro_bias_instability: 0.0,
-            accel_noise_density: [0.0; 3],
+            accel_noise_density: Vector3::zeros(),
             accel_bias_instability: 0.0,
             bias_correlation_time: 100.0,
         }
@@ -56,7 +57,7 @@ impl ImuNoise {
         let all = self
             .gyro_noise_density
             .iter()
-            .chain(&self.accel_noise_density)
+            .chain(self.accel_noise_density.iter())
             .chain([&self.gyro_bias_instability, &self.accel_bias_instability]);
         for v in all {
             if !(v.is_finite() && *v >= 0.0) {
@@ -166,8 +167,8 @@ mod tests {
         // Bias only, τ = 1 s, sampled at 100 Hz for 2000 τ: the stationary standard deviation is
         // σ_b and the lag-1 autocorrelation is e^{−Δt/τ}.
         let noise = ImuNoise {
-            gyro_noise_density: [0.0; 3],
-            accel_noise_density: [0.0; 3],
+            gyro_noise_density: Vector3::zeros(),
+            accel_noise_density: Vector3::zeros(),
             gyro_bias_instability: 1e-3,
             accel_bias_instability: 0.0,
             bias_correlation_time: 1.0,

@@ -7,5 +7,6 @@ mod vehicle;
 pub use can_devices::{Device, SimulatedCanDevices, SimulatedDevicesStats};
 pub use imu::{G, ImuNoise};
 pub use vehicle::{
-    EncoderErrors, SimConfig, SimError, SimulatedVehicle, VehicleParams, VehicleState,
+    EncoderErrors, SimulatedVehicle, SimulatedVehicleConfig, SimulatedVehicleError, VehicleParams,
+    VehicleState,
 };

@@ -4,6 +4,9 @@ use std::collections::VecDeque;
 use std::f64::consts::PI;
 use std::time::Duration;
 
+use crate::clock::to_duration;
+use nalgebra::Vector3;
+
 use rand_core::SeedableRng;
 use rand_distr::{Distribution, StandardNormal};
 use rand_xoshiro::Xoshiro256PlusPlus;
@@ -11,7 +14,7 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 use super::imu::{G, ImuErrors, ImuNoise};
 use crate::command::{CommandError, CommandLimiter, CommandLimits, DriveCommand};
 use crate::driver::ActuatorSetpoints;
-use crate::hardware::{Actuators, EncoderSample, Imu, ImuSample, WheelEncoders};
+use crate::hardware::{Actuators, EncoderSample, Imu, ImuReading, WheelEncoders};
 use crate::{Error, ErrorKind};
 
 /// Physical parameters. Defaults are this vehicle's numbers (NOTES); the wheelbase, actuator
@@ -71,7 +74,7 @@ pub struct EncoderErrors {
 
 /// Simulation settings.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SimConfig {
+pub struct SimulatedVehicleConfig {
     /// Seed of every random stream; the same seed gives the same run, bit for bit.
     pub seed: u64,
     /// Encoder imperfections.
@@ -86,7 +89,7 @@ pub struct SimConfig {
     pub limits: CommandLimits,
 }
 
-impl Default for SimConfig {
+impl Default for SimulatedVehicleConfig {
     fn default() -> Self {
         Self {
             seed: 0,
@@ -102,8 +105,8 @@ impl Default for SimConfig {
 /// The true state of the simulated vehicle (REP-105: x, y in the start frame, yaw from x).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct VehicleState {
-    /// Simulated time since start.
-    pub time: Duration,
+    /// Simulated time since start, s.
+    pub stamp: f64,
     /// Rear-axle position x, m.
     pub x: f64,
     /// Rear-axle position y, m.
@@ -124,7 +127,7 @@ pub struct VehicleState {
 
 /// Errors of the simulated vehicle.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
-pub enum SimError {
+pub enum SimulatedVehicleError {
     /// A parameter is invalid.
     #[error("invalid simulation parameter {name}: {reason}")]
     InvalidParameter {
@@ -147,14 +150,14 @@ pub enum SimError {
     NotEngaged,
 }
 
-impl Error for SimError {
+impl Error for SimulatedVehicleError {
     fn kind(&self) -> ErrorKind {
         match self {
-            SimError::InvalidParameter { .. } => ErrorKind::Config,
-            SimError::InvalidStep(_) => ErrorKind::OutOfRange,
-            SimError::Command(e) => e.kind(),
-            SimError::EmergencyStopLatched => ErrorKind::EmergencyStop,
-            SimError::NotEngaged => ErrorKind::InvalidState,
+            SimulatedVehicleError::InvalidParameter { .. } => ErrorKind::Config,
+            SimulatedVehicleError::InvalidStep(_) => ErrorKind::OutOfRange,
+            SimulatedVehicleError::Command(e) => e.kind(),
+            SimulatedVehicleError::EmergencyStopLatched => ErrorKind::EmergencyStop,
+            SimulatedVehicleError::NotEngaged => ErrorKind::InvalidState,
         }
     }
 }
@@ -175,12 +178,12 @@ const IMU_QUEUE: usize = 256;
 /// [`Imu`] with ideal links (see the crate example).
 pub struct SimulatedVehicle {
     params: VehicleParams,
-    config: SimConfig,
+    config: SimulatedVehicleConfig,
     state: VehicleState,
     setpoints: ActuatorSetpoints,
     wheel_angle: [f64; 2],
     imu: ImuErrors,
-    imu_queue: VecDeque<ImuSample>,
+    imu_queue: VecDeque<ImuReading>,
     next_imu: Duration,
     imu_period: Duration,
     enc_rng: Xoshiro256PlusPlus,
@@ -189,20 +192,27 @@ pub struct SimulatedVehicle {
     engaged: bool,
     estop: bool,
     last_read: Option<Duration>,
+    /// Simulated time since start, in whole nanoseconds ([`VehicleState::stamp`] is this in s).
+    time: Duration,
     reads: u8,
     // Fault injection.
     encoder_dropout: bool,
 }
 
-fn check(name: &'static str, value: f64, ok: bool, reason: &'static str) -> Result<(), SimError> {
+fn check(
+    name: &'static str,
+    value: f64,
+    ok: bool,
+    reason: &'static str,
+) -> Result<(), SimulatedVehicleError> {
     if value.is_finite() && ok {
         Ok(())
     } else {
-        Err(SimError::InvalidParameter { name, reason })
+        Err(SimulatedVehicleError::InvalidParameter { name, reason })
     }
 }
 
-fn validate_encoder(e: &EncoderErrors) -> Result<(), SimError> {
+fn validate_encoder(e: &EncoderErrors) -> Result<(), SimulatedVehicleError> {
     check(
         "encoder.slip_left",
         e.slip_left,
@@ -225,7 +235,10 @@ fn validate_encoder(e: &EncoderErrors) -> Result<(), SimError> {
 
 impl SimulatedVehicle {
     /// A vehicle at rest at the origin, heading along x, brake applied.
-    pub fn new(params: VehicleParams, config: SimConfig) -> Result<Self, SimError> {
+    pub fn new(
+        params: VehicleParams,
+        config: SimulatedVehicleConfig,
+    ) -> Result<Self, SimulatedVehicleError> {
         let p = &params;
         check("wheelbase", p.wheelbase, p.wheelbase > 0.0, "must be > 0")?;
         check("track", p.track, p.track > 0.0, "must be > 0")?;
@@ -293,7 +306,7 @@ impl SimulatedVehicle {
         config
             .imu
             .validate()
-            .map_err(|reason| SimError::InvalidParameter {
+            .map_err(|reason| SimulatedVehicleError::InvalidParameter {
                 name: "imu",
                 reason,
             })?;
@@ -322,6 +335,7 @@ impl SimulatedVehicle {
             last_read: None,
             reads: 0,
             encoder_dropout: false,
+            time: Duration::ZERO,
         })
     }
 
@@ -360,15 +374,19 @@ impl SimulatedVehicle {
 
     /// The current IMU biases (gyro rad/s, accelerometer m/s²), for tests of estimators: the
     /// Gauss–Markov bias plus the offset set by [`set_imu_bias_offset`](Self::set_imu_bias_offset).
-    pub fn imu_biases(&self) -> ([f64; 3], [f64; 3]) {
-        self.imu.biases()
+    pub fn imu_biases(&self) -> (Vector3<f64>, Vector3<f64>) {
+        let (g, a) = self.imu.biases();
+        (g.into(), a.into())
     }
 
     /// Fault injection: replaces the encoder imperfections from now on (the counts already
     /// accumulated stay). With slip `s` on a wheel, the counted travel of every later sub-step is
     /// `(1 + s)` times the wheel's true travel. Rejected (and nothing changes) unless each slip is
     /// finite and `> −1` and the distance noise finite and `≥ 0`.
-    pub fn set_encoder_errors(&mut self, errors: EncoderErrors) -> Result<(), SimError> {
+    pub fn set_encoder_errors(
+        &mut self,
+        errors: EncoderErrors,
+    ) -> Result<(), SimulatedVehicleError> {
         validate_encoder(&errors)?;
         self.config.encoder = errors;
         Ok(())
@@ -383,20 +401,25 @@ impl SimulatedVehicle {
     /// `accel` (m/s²) are added to every reading on top of the Gauss–Markov bias (which keeps
     /// drifting); a later call replaces the offset (zeros remove it). Rejected (and nothing
     /// changes) if a component is not finite.
-    pub fn set_imu_bias_offset(&mut self, gyro: [f64; 3], accel: [f64; 3]) -> Result<(), SimError> {
-        if !gyro.iter().chain(&accel).all(|v| v.is_finite()) {
-            return Err(SimError::InvalidParameter {
+    pub fn set_imu_bias_offset(
+        &mut self,
+        gyro: Vector3<f64>,
+        accel: Vector3<f64>,
+    ) -> Result<(), SimulatedVehicleError> {
+        if !gyro.iter().chain(accel.iter()).all(|v| v.is_finite()) {
+            return Err(SimulatedVehicleError::InvalidParameter {
                 name: "imu_bias_offset",
                 reason: "must be finite",
             });
         }
-        self.imu.set_offset(gyro, accel);
+        self.imu.set_offset(gyro.into(), accel.into());
         Ok(())
     }
 
     /// The IMU bias offset in force (gyro rad/s, accelerometer m/s²).
-    pub fn imu_bias_offset(&self) -> ([f64; 3], [f64; 3]) {
-        self.imu.offset()
+    pub fn imu_bias_offset(&self) -> (Vector3<f64>, Vector3<f64>) {
+        let (g, a) = self.imu.offset();
+        (g.into(), a.into())
     }
 
     /// Fault injection: while `on`, the encoder board sends nothing —
@@ -413,40 +436,37 @@ impl SimulatedVehicle {
         self.encoder_dropout
     }
 
-    /// Advances the simulation by `dt` (sub-stepped at most [`SimConfig::max_substep`]).
-    pub fn step(&mut self, dt: Duration) -> Result<(), SimError> {
-        if dt.is_zero() {
-            return Err(SimError::InvalidStep(0.0));
+    /// Advances the simulation by `dt` seconds (sub-stepped at most
+    /// [`SimulatedVehicleConfig::max_substep`]). Simulated time is kept in whole nanoseconds: `dt`
+    /// is rounded to the nearest nanosecond, and a step that rounds to zero does nothing.
+    ///
+    /// ## Errors
+    /// [`SimulatedVehicleError::InvalidStep`] unless `dt` is finite, > 0 and < 10⁹ s.
+    pub fn step(&mut self, dt: f64) -> Result<(), SimulatedVehicleError> {
+        if !(dt.is_finite() && dt > 0.0 && dt < 1e9) {
+            return Err(SimulatedVehicleError::InvalidStep(dt));
         }
         let end = self
-            .state
             .time
-            .checked_add(dt)
-            .ok_or(SimError::InvalidStep(dt.as_secs_f64()))?;
-        while self.state.time < end {
-            let remaining = end - self.state.time;
+            .checked_add(to_duration(dt))
+            .ok_or(SimulatedVehicleError::InvalidStep(dt))?;
+        while self.time < end {
+            let remaining = end - self.time;
             let h = remaining.min(Duration::from_secs_f64(self.config.max_substep));
             let h = h.min(
                 self.next_imu
-                    .saturating_sub(self.state.time)
+                    .saturating_sub(self.time)
                     .max(Duration::from_nanos(1)),
             );
             self.substep(h.as_secs_f64());
-            self.state.time += h;
-            if self.state.time >= self.next_imu {
+            self.time += h;
+            self.state.stamp = self.time.as_secs_f64();
+            if self.time >= self.next_imu {
                 self.sample_imu();
                 self.next_imu += self.imu_period;
             }
         }
         Ok(())
-    }
-
-    /// Advances by `dt` seconds; see [`step`](Self::step).
-    pub fn step_secs(&mut self, dt: f64) -> Result<(), SimError> {
-        if !(dt.is_finite() && dt > 0.0 && dt < 1e9) {
-            return Err(SimError::InvalidStep(dt));
-        }
-        self.step(Duration::from_secs_f64(dt))
     }
 
     fn substep(&mut self, h: f64) {
@@ -521,10 +541,10 @@ impl SimulatedVehicle {
         if self.imu_queue.len() >= IMU_QUEUE {
             self.imu_queue.pop_front();
         }
-        self.imu_queue.push_back(ImuSample {
-            time: s.time,
-            angular_velocity: g,
-            linear_acceleration: a,
+        self.imu_queue.push_back(ImuReading {
+            stamp: self.time.as_secs_f64(),
+            angular_velocity: g.into(),
+            linear_acceleration: a.into(),
         });
     }
 
@@ -536,16 +556,16 @@ impl SimulatedVehicle {
 /// Ideal links: commands apply immediately (after the limiter), with the same engage /
 /// e-stop rules as the PCU (no watchdog: there is no link to lose).
 impl Actuators for SimulatedVehicle {
-    type Error = SimError;
+    type Error = SimulatedVehicleError;
 
-    fn drive(&mut self, command: DriveCommand) -> Result<DriveCommand, SimError> {
+    fn drive(&mut self, command: DriveCommand) -> Result<DriveCommand, SimulatedVehicleError> {
         if self.estop {
-            return Err(SimError::EmergencyStopLatched);
+            return Err(SimulatedVehicleError::EmergencyStopLatched);
         }
         if !self.engaged {
-            return Err(SimError::NotEngaged);
+            return Err(SimulatedVehicleError::NotEngaged);
         }
-        let c = self.limiter.limit(command, self.state.time)?;
+        let c = self.limiter.limit(command, self.state.stamp)?;
         self.set_setpoints(ActuatorSetpoints {
             speed: c.speed,
             steering_angle: c.steering_angle,
@@ -555,47 +575,47 @@ impl Actuators for SimulatedVehicle {
         Ok(c)
     }
 
-    fn engage(&mut self) -> Result<(), SimError> {
+    fn engage(&mut self) -> Result<(), SimulatedVehicleError> {
         if self.estop {
-            return Err(SimError::EmergencyStopLatched);
+            return Err(SimulatedVehicleError::EmergencyStopLatched);
         }
         if !self.engaged {
             self.engaged = true;
             self.limiter
-                .reset(Some(self.state.steering_angle), self.state.time);
+                .reset(Some(self.state.steering_angle), self.state.stamp);
         }
         Ok(())
     }
 
-    fn disengage(&mut self) -> Result<(), SimError> {
+    fn disengage(&mut self) -> Result<(), SimulatedVehicleError> {
         self.engaged = false;
         self.apply_stop();
         Ok(())
     }
 
-    fn emergency_stop(&mut self) -> Result<(), SimError> {
+    fn emergency_stop(&mut self) -> Result<(), SimulatedVehicleError> {
         self.estop = true;
         self.engaged = false;
         self.apply_stop();
         Ok(())
     }
 
-    fn clear_emergency_stop(&mut self) -> Result<(), SimError> {
+    fn clear_emergency_stop(&mut self) -> Result<(), SimulatedVehicleError> {
         self.estop = false;
         Ok(())
     }
 }
 
 impl WheelEncoders for SimulatedVehicle {
-    type Error = SimError;
+    type Error = SimulatedVehicleError;
 
     /// A sample whenever simulated time has advanced since the last call, except during an
     /// [encoder dropout](SimulatedVehicle::set_encoder_dropout).
-    fn read_counts(&mut self) -> Result<Option<EncoderSample>, SimError> {
+    fn read_counts(&mut self) -> Result<Option<EncoderSample>, SimulatedVehicleError> {
         if self.encoder_dropout {
             return Ok(None);
         }
-        let t = self.state.time;
+        let t = self.time;
         if self.last_read == Some(t) {
             return Ok(None);
         }
@@ -605,8 +625,8 @@ impl WheelEncoders for SimulatedVehicle {
         self.reads = self.reads.wrapping_add(1);
         Ok(Some(EncoderSample {
             seq,
-            board_time: t,
-            received_at: t,
+            stamp: t.as_secs_f64(),
+            board_stamp: t.as_secs_f64(),
             left,
             right,
         }))
@@ -614,9 +634,9 @@ impl WheelEncoders for SimulatedVehicle {
 }
 
 impl Imu for SimulatedVehicle {
-    type Error = SimError;
+    type Error = SimulatedVehicleError;
 
-    fn read_imu(&mut self) -> Result<Option<ImuSample>, SimError> {
+    fn read_imu(&mut self) -> Result<Option<ImuReading>, SimulatedVehicleError> {
         Ok(self.imu_queue.pop_front())
     }
 }

@@ -13,7 +13,9 @@ use vehicle_hal::memory_link::{MemoryLink, Side};
 use vehicle_hal::protocol::can_map::CanMap;
 use vehicle_hal::protocol::frame::{FrameDecoder, MAX_FRAME, RawFrame, encode_frame};
 use vehicle_hal::protocol::pcu::{HostMessage, PcuMessage};
-use vehicle_hal::sim::{ImuNoise, SimConfig, SimulatedCanDevices, SimulatedVehicle, VehicleParams};
+use vehicle_hal::sim::{
+    ImuNoise, SimulatedCanDevices, SimulatedVehicle, SimulatedVehicleConfig, VehicleParams,
+};
 
 #[allow(unused_imports)]
 pub use vehicle_hal::memory_link::{LinkEnd, pair};
@@ -78,9 +80,9 @@ impl EmulatorRig {
         let can = CanDevices::new(bus.port(), CanDevicesConfig::default()).unwrap();
         let emu = PcuEmulator::new(link.device_end(), can, clock.clone(), config);
         let devices = SimulatedCanDevices::new(bus.port(), CanMap::default()).unwrap();
-        let sim = SimConfig {
+        let sim = SimulatedVehicleConfig {
             imu: ImuNoise::none(),
-            ..SimConfig::default()
+            ..SimulatedVehicleConfig::default()
         };
         let car = SimulatedVehicle::new(VehicleParams::default(), sim).unwrap();
         let mut rig = Self {
@@ -103,7 +105,7 @@ impl EmulatorRig {
         self.clock.advance(dt);
         self.devices.poll(self.clock.now(), &mut self.car);
         self.emu.poll().unwrap();
-        self.car.step(dt).unwrap();
+        self.car.step(dt.as_secs_f64()).unwrap();
     }
 
     /// Polls (without moving time) until everything written has been read.

@@ -24,7 +24,9 @@ use vehicle_hal::memory_link::{LinkEnd, MemoryLink, Side};
 use vehicle_hal::protocol::can_map::CanMap;
 use vehicle_hal::protocol::frame::FrameDecoder;
 use vehicle_hal::protocol::pcu::PcuMessage;
-use vehicle_hal::sim::{ImuNoise, SimConfig, SimulatedCanDevices, SimulatedVehicle, VehicleParams};
+use vehicle_hal::sim::{
+    ImuNoise, SimulatedCanDevices, SimulatedVehicle, SimulatedVehicleConfig, VehicleParams,
+};
 
 struct Rig {
     clock: ManualClock,
@@ -47,9 +49,9 @@ impl Rig {
             PcuEmulatorConfig::default(),
         );
         let devices = SimulatedCanDevices::new(bus.port(), CanMap::default()).expect("valid map");
-        let sim = SimConfig {
+        let sim = SimulatedVehicleConfig {
             imu: ImuNoise::none(),
-            ..SimConfig::default()
+            ..SimulatedVehicleConfig::default()
         };
         let car = SimulatedVehicle::new(VehicleParams::default(), sim).expect("valid vehicle");
         let mut rig = Self {
@@ -68,7 +70,7 @@ impl Rig {
     fn advance(&mut self, dt: Duration) {
         if !dt.is_zero() {
             self.clock.advance(dt);
-            self.car.step(dt).expect("a positive step");
+            self.car.step(dt.as_secs_f64()).expect("a positive step");
         }
         self.devices.poll(self.clock.now(), &mut self.car);
         self.emu.poll().expect("the memory link never fails here");
