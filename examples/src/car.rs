@@ -71,9 +71,7 @@ pub fn encoder_errors() -> EncoderErrors {
 ///
 /// # Errors
 /// Never for vehicle-hal's valid parameters; as [`wheel_odom::Geometry::new`] otherwise.
-pub fn odometer_geometry(
-    p: &VehicleParams,
-) -> Result<wheel_odom::Geometry, wheel_odom::OdometryError> {
+pub fn odometer_geometry(p: &VehicleParams) -> Result<wheel_odom::Geometry, wheel_odom::Error> {
     wheel_odom::Geometry::new(
         p.wheel_radius,
         p.wheel_radius,

@@ -438,15 +438,17 @@ impl Stack {
         self.timings.push(Module::WheelOdom, start);
         match update {
             Ok(Update::Integrated) => {
-                self.last_encoder = Some(sample.t);
+                self.last_encoder = Some(sample.stamp);
                 let input = glue::wheel_odometry_for_ekf(&self.odometer.odometry());
                 let start = Instant::now();
-                let r = self.estimator.process(self.ids[ODOM0], sample.t, &input);
+                let r = self
+                    .estimator
+                    .process(self.ids[ODOM0], sample.stamp, &input);
                 self.timings.push(Module::Ekf, start);
                 self.count(ODOM0, r);
             }
-            Ok(Update::Reference) => self.last_encoder = Some(sample.t),
-            Ok(Update::Duplicate) => {}
+            Ok(Update::Reference) => self.last_encoder = Some(sample.stamp),
+            Ok(_) => {} // a duplicate: nothing changed
             Err(e) => {
                 self.counters.encoder_refused += 1;
                 // A count or clock discontinuity (a corrupted frame the checksum missed, the
@@ -455,9 +457,9 @@ impl Stack {
                 // discontinuity is lost; a single bad frame is just dropped.
                 let discontinuity = matches!(
                     e,
-                    wheel_odom::OdometryError::ImplausibleJump { .. }
-                        | wheel_odom::OdometryError::TimeWentBackwards { .. }
-                        | wheel_odom::OdometryError::ConflictingRepeat { .. }
+                    wheel_odom::Error::ImplausibleJump { .. }
+                        | wheel_odom::Error::TimeWentBackwards { .. }
+                        | wheel_odom::Error::ConflictingRepeat { .. }
                 );
                 self.encoder_discontinuities = if discontinuity {
                     self.encoder_discontinuities + 1
@@ -467,7 +469,7 @@ impl Stack {
                 if self.encoder_discontinuities >= 3 && self.odometer.resync(sample).is_ok() {
                     self.encoder_discontinuities = 0;
                     self.counters.encoder_resyncs += 1;
-                    self.last_encoder = Some(sample.t);
+                    self.last_encoder = Some(sample.stamp);
                 }
                 return;
             }
@@ -590,7 +592,7 @@ impl Stack {
     pub fn wheel_odometry(&self) -> Option<(f64, PoseData, TwistData)> {
         let o = self.odometer.odometry();
         match (self.last_encoder, glue::wheel_odometry_for_ekf(&o)) {
-            (Some(_), Input::Odometry(p, t)) => Some((o.t, p, t)),
+            (Some(_), Input::Odometry(p, t)) => Some((o.stamp, p, t)),
             _ => None,
         }
     }

@@ -52,6 +52,7 @@ impl core::fmt::Display for CommandField {
 
 /// Errors of command validation.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+#[non_exhaustive]
 pub enum CommandError {
     /// A component is NaN or infinite; such a command is never clamped into something "valid".
     #[error("{field} is {value}, not a finite number")]
@@ -73,7 +74,7 @@ pub enum CommandError {
     },
 }
 
-impl crate::Error for CommandError {
+impl crate::HalError for CommandError {
     fn kind(&self) -> crate::ErrorKind {
         match self {
             CommandError::NotFinite { .. } => crate::ErrorKind::OutOfRange,

@@ -12,13 +12,13 @@ use crate::command::DriveCommand;
 ///
 /// ## Errors
 /// Every method returns the implementation's error type, classified by
-/// [`Error::kind`](crate::Error::kind): [`EmergencyStop`](crate::ErrorKind::EmergencyStop) while
+/// [`HalError::kind`](crate::HalError::kind): [`EmergencyStop`](crate::ErrorKind::EmergencyStop) while
 /// the emergency stop is latched, [`LinkLost`](crate::ErrorKind::LinkLost) /
 /// [`Disconnected`](crate::ErrorKind::Disconnected) when the command cannot reach the vehicle,
 /// [`OutOfRange`](crate::ErrorKind::OutOfRange) for NaN or infinite components.
 pub trait Actuators {
     /// The implementation's error.
-    type Error: crate::Error;
+    type Error: crate::HalError;
 
     /// Sends a drive command. The command is clamped to the configured limits first; the
     /// command actually sent is returned.
@@ -61,7 +61,7 @@ pub struct EncoderSample {
 /// Counts are cumulative, so a consumer that only reads the newest sample loses no distance.
 pub trait WheelEncoders {
     /// The implementation's error.
-    type Error: crate::Error;
+    type Error: crate::HalError;
 
     /// The newest sample not returned before, or `None` if none arrived since the last call.
     fn read_counts(&mut self) -> Result<Option<EncoderSample>, Self::Error>;
@@ -81,7 +81,7 @@ pub struct ImuReading {
 /// An inertial measurement unit.
 pub trait Imu {
     /// The implementation's error.
-    type Error: crate::Error;
+    type Error: crate::HalError;
 
     /// The oldest reading not returned before, or `None` if there is none. Readings are
     /// returned in time order, each once.

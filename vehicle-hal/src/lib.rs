@@ -10,7 +10,8 @@
 //!   timestamps), [`Imu`](hardware::Imu); a ros2_control-style [`lifecycle`]
 //!   (configure → activate → read/write → deactivate, with an error state), with this vehicle's
 //!   PCU and encoder board composed into one [`VehicleSystem`](system::VehicleSystem). Every
-//!   error maps to a portable [`ErrorKind`], in the style of embedded-hal.
+//!   error maps to a portable [`ErrorKind`] through [`HalError`], in the style of embedded-hal, and
+//!   converts into the crate's one [`Error`].
 //! * **Protocols** ([`protocol`], byte layouts in `docs/protocols.md`): 1. computer ↔ PCU,
 //!   2. encoder board → computer (both framed, versioned, CRC-16), 3. PCU ↔ CAN devices
 //!   (a configurable frame map).
@@ -97,7 +98,7 @@ pub mod protocol;
 pub mod sim;
 pub mod system;
 
-pub use error::{Error, ErrorKind};
+pub use error::{Error, ErrorKind, HalError, Result};
 /// The nalgebra this crate was built with (its IMU vectors are `nalgebra::Vector3<f64>`).
 pub use nalgebra;
 

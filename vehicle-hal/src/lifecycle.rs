@@ -20,6 +20,7 @@
 
 /// Where a managed piece of hardware is in its lifecycle.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[non_exhaustive]
 pub enum LifecycleState {
     /// Created, no communication yet.
     Unconfigured,
@@ -53,7 +54,7 @@ pub enum Transition {
 /// The callbacks a piece of hardware implements to be managed by a [`Lifecycle`].
 pub trait HardwareInterface {
     /// The hardware's error.
-    type Error: crate::Error;
+    type Error: crate::HalError;
 
     /// Establishes communication (Unconfigured → Inactive).
     fn on_configure(&mut self) -> Result<(), Self::Error>;
@@ -74,6 +75,7 @@ pub trait HardwareInterface {
 
 /// Errors of a [`Lifecycle`].
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum LifecycleError<E: std::error::Error + 'static> {
     /// The transition is not allowed from the current state.
     #[error("{transition:?} is not allowed in state {state:?}")]
@@ -96,7 +98,7 @@ pub enum LifecycleError<E: std::error::Error + 'static> {
     },
 }
 
-impl<E: crate::Error + 'static> crate::Error for LifecycleError<E> {
+impl<E: crate::HalError + 'static> crate::HalError for LifecycleError<E> {
     fn kind(&self) -> crate::ErrorKind {
         match self {
             LifecycleError::InvalidTransition { .. } => crate::ErrorKind::InvalidState,
@@ -355,7 +357,7 @@ mod tests {
         lc.activate().unwrap();
         lc.hardware_mut().unwrap().fail = Some("read");
         let err = lc.read(T, T).unwrap_err();
-        assert_eq!(crate::Error::kind(&err), ErrorKind::LinkLost);
+        assert_eq!(crate::HalError::kind(&err), ErrorKind::LinkLost);
         assert_eq!(lc.state(), LifecycleState::Unconfigured);
         assert_eq!(lc.hardware().calls.last(), Some(&"error"));
     }

@@ -74,6 +74,7 @@ impl Frame for MemoryFrame {
 
 /// Errors of the in-memory bus.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[non_exhaustive]
 pub enum MemoryCanError {
     /// The bus is off (set by [`MemoryCanBus::set_bus_off`]); nothing can be sent.
     #[error("CAN bus off")]

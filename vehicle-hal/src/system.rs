@@ -11,10 +11,11 @@ use crate::driver::{Connector, EncoderBoard, EncoderError, PcuDriver, PcuError};
 use crate::hardware::{EncoderSample, WheelEncoders};
 use crate::lifecycle::HardwareInterface;
 use crate::protocol::pcu::PcuStatus;
-use crate::{Error, ErrorKind};
+use crate::{ErrorKind, HalError};
 
 /// Errors of [`VehicleSystem`]: which device failed, and why.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum SystemError {
     /// The PCU link failed.
     #[error("PCU: {0}")]
@@ -24,7 +25,7 @@ pub enum SystemError {
     Encoders(#[from] EncoderError),
 }
 
-impl Error for SystemError {
+impl HalError for SystemError {
     fn kind(&self) -> ErrorKind {
         match self {
             SystemError::Pcu(e) => e.kind(),

@@ -11,7 +11,7 @@ use vehicle_hal::protocol::pcu::FaultFlags;
 use vehicle_hal::sim::{
     Device, ImuNoise, SimulatedCanDevices, SimulatedVehicle, SimulatedVehicleConfig, VehicleParams,
 };
-use vehicle_hal::{Error, ErrorKind};
+use vehicle_hal::{ErrorKind, HalError};
 
 const MS: Duration = Duration::from_millis(1);
 

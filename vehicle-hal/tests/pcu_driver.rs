@@ -14,7 +14,7 @@ use vehicle_hal::hardware::Actuators;
 use vehicle_hal::protocol::pcu::{
     FaultFlags, HostMessage, Mode, PcuMessage, PcuStatus, StatusFlags,
 };
-use vehicle_hal::{Error, ErrorKind};
+use vehicle_hal::{ErrorKind, HalError};
 
 const MS: Duration = Duration::from_millis(1);
 

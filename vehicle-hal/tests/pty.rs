@@ -221,7 +221,7 @@ fn the_pcu_driver_reconnects_when_the_serial_device_disappears_and_comes_back() 
 
 #[test]
 fn a_pcu_that_stops_reading_fills_the_line_without_dropping_the_port() {
-    use vehicle_hal::{Error, ErrorKind};
+    use vehicle_hal::{ErrorKind, HalError};
     let clock = ManualClock::new();
     let (mut master, slave) = pty_pair();
     let mut host = PcuDriver::new(single_use(slave), clock.clone(), PcuConfig::default()).unwrap();

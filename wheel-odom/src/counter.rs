@@ -1,6 +1,6 @@
 //! Encoder counters of a fixed bit width and their wraparound.
 
-use crate::{OdometryError, Wheel};
+use crate::{Error, Wheel};
 
 /// The width of the hardware counter that produces the cumulative counts.
 ///
@@ -45,12 +45,12 @@ impl CounterWidth {
     /// A counter of `bits` bits, 2 to 64 (a 1-bit counter cannot tell forwards from back).
     ///
     /// # Errors
-    /// [`OdometryError::InvalidCounterWidth`] outside 2..=64.
-    pub fn new(bits: u32) -> Result<Self, OdometryError> {
+    /// [`Error::InvalidCounterWidth`] outside 2..=64.
+    pub fn new(bits: u32) -> Result<Self, Error> {
         if (2..=64).contains(&bits) {
             Ok(Self::of(bits))
         } else {
-            Err(OdometryError::InvalidCounterWidth { bits })
+            Err(Error::InvalidCounterWidth { bits })
         }
     }
 
@@ -62,12 +62,12 @@ impl CounterWidth {
     /// Checks that `count` can be a reading of this counter (unsigned or signed form).
     ///
     /// # Errors
-    /// [`OdometryError::CountOutOfRange`] when it cannot.
-    pub fn check(&self, wheel: Wheel, count: i64) -> Result<(), OdometryError> {
+    /// [`Error::CountOutOfRange`] when it cannot.
+    pub fn check(&self, wheel: Wheel, count: i64) -> Result<(), Error> {
         if (self.low..=self.high).contains(&count) {
             Ok(())
         } else {
-            Err(OdometryError::CountOutOfRange {
+            Err(Error::CountOutOfRange {
                 wheel,
                 count,
                 bits: self.bits,

@@ -1,6 +1,7 @@
 //! The crate's error type.
 
-use thiserror::Error;
+/// `Result` with the crate's [`Error`].
+pub type Result<T> = std::result::Result<T, Error>;
 
 /// Which rear wheel a value belongs to.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -20,14 +21,17 @@ impl core::fmt::Display for Wheel {
     }
 }
 
-/// Everything that can go wrong when configuring or feeding an [`Odometer`](crate::Odometer).
+/// Everything that can go wrong in this crate: configuring or feeding an
+/// [`Odometer`](crate::Odometer), building a [`Geometry`](crate::Geometry) or an
+/// [`ErrorModel`](crate::ErrorModel).
 ///
 /// Every variant names the offending value and the reason. When [`Odometer::update`]
 /// returns an error the odometer's state is exactly what it was before the call.
 ///
 /// [`Odometer::update`]: crate::Odometer::update
-#[derive(Debug, Clone, PartialEq, Error)]
-pub enum OdometryError {
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum Error {
     /// A configuration value is zero, negative, NaN or infinite where it must be a positive
     /// finite number (or otherwise out of its documented range).
     #[error("invalid {parameter} = {value}: {reason}")]

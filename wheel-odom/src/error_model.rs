@@ -2,7 +2,7 @@
 
 use nalgebra::RealField;
 
-use crate::OdometryError;
+use crate::Error;
 use crate::scalar::{non_negative_finite, to_scalar};
 
 /// Per-wheel odometry error model.
@@ -45,14 +45,14 @@ impl<T: RealField + Copy> ErrorModel<T> {
     ///   `v_y = 0` reported in the fusion output (side slip).
     ///
     /// # Errors
-    /// [`OdometryError::InvalidParameter`] naming the first bad value.
+    /// [`Error::InvalidParameter`] naming the first bad value.
     pub fn new(
         left_variance_per_metre: T,
         right_variance_per_metre: T,
         left_scale_std: T,
         right_scale_std: T,
         lateral_velocity_std: T,
-    ) -> Result<Self, OdometryError> {
+    ) -> Result<Self, Error> {
         Ok(Self {
             left_variance_per_metre: non_negative_finite(
                 "left_variance_per_metre",

@@ -2,7 +2,7 @@
 
 use nalgebra::RealField;
 
-use crate::OdometryError;
+use crate::Error;
 use crate::scalar::{positive_finite, to_f64, to_scalar};
 
 /// The geometry of two incremental encoders on the two wheels of a differential axle.
@@ -31,7 +31,7 @@ impl<T: RealField + Copy> Geometry<T> {
     /// Builds a geometry, refusing any value that is zero, negative, NaN or infinite.
     ///
     /// # Errors
-    /// [`OdometryError::InvalidParameter`] naming the first bad value, or the derived distance
+    /// [`Error::InvalidParameter`] naming the first bad value, or the derived distance
     /// per tick (or heading change per tick) when that overflows or underflows.
     pub fn new(
         left_radius: T,
@@ -39,7 +39,7 @@ impl<T: RealField + Copy> Geometry<T> {
         track_width: T,
         ticks_per_rev: T,
         gear_ratio: T,
-    ) -> Result<Self, OdometryError> {
+    ) -> Result<Self, Error> {
         let g = Self {
             left_radius: positive_finite("left_radius", left_radius)?,
             right_radius: positive_finite("right_radius", right_radius)?,
@@ -62,7 +62,7 @@ impl<T: RealField + Copy> Geometry<T> {
         ] {
             let v = to_f64(value);
             if !(v.is_finite() && v > 0.0) {
-                return Err(OdometryError::InvalidParameter {
+                return Err(Error::InvalidParameter {
                     parameter,
                     value: v,
                     reason: "derived from the geometry, must be finite and greater than zero",

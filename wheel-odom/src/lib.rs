@@ -9,7 +9,7 @@
 //!   [`Geometry::paper_vehicle`] is the paper's car.
 //! * [`CounterWidth`]: counter wraparound of any width from 2 to 64 bits.
 //! * [`Odometer`]: validates each [`TickSample`] (time going backwards, conflicting repeats,
-//!   implausible jumps, out-of-range counts are typed [`OdometryError`]s that leave the state
+//!   implausible jumps, out-of-range counts are typed [`Error`]s that leave the state
 //!   untouched) and integrates it.
 //! * [`ErrorModel`]: per-wheel random and systematic error, propagated to the pose covariance.
 //! * [`Odometry6`]: pose and twist with 6×6 covariances, unobserved axes flagged.
@@ -25,7 +25,7 @@
 //! ```
 //! use wheel_odom::{Odometer, OdometerConfig, TickSample};
 //!
-//! # fn main() -> Result<(), wheel_odom::OdometryError> {
+//! # fn main() -> Result<(), wheel_odom::Error> {
 //! let mut odom: Odometer = Odometer::new(OdometerConfig::default())?;
 //! odom.update(TickSample::new(0.0, 0, 0))?; // the first reading is the reference
 //!
@@ -69,8 +69,11 @@ mod pose;
 mod scalar;
 mod velocity;
 
+/// The nalgebra this crate was built with (its covariances are `nalgebra::Matrix3`/`Matrix6`).
+pub use nalgebra;
+
 pub use counter::CounterWidth;
-pub use error::{OdometryError, Wheel};
+pub use error::{Error, Result, Wheel};
 pub use error_model::ErrorModel;
 pub use geometry::Geometry;
 pub use odometer::{Odometer, OdometerConfig, TickSample, Update};

@@ -6,13 +6,13 @@ use crate::arc::{ArcStep, StepDisplacement};
 use crate::pose::{Odometry6, Pose2, Twist2, UNOBSERVED_VARIANCE, wrap_angle};
 use crate::scalar::{to_f64, to_scalar};
 use crate::velocity::{VelocityWindow, WindowSample};
-use crate::{CounterWidth, ErrorModel, Geometry, OdometryError, Wheel};
+use crate::{CounterWidth, Error, ErrorModel, Geometry, Wheel};
 
 /// One reading of the encoder board: a timestamp and the two cumulative counts.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TickSample {
     /// Time of the reading, s, on a clock that never goes backwards.
-    pub t: f64,
+    pub stamp: f64,
     /// Cumulative count of the left encoder, as the counter reports it.
     pub left: i64,
     /// Cumulative count of the right encoder, as the counter reports it.
@@ -20,9 +20,9 @@ pub struct TickSample {
 }
 
 impl TickSample {
-    /// A reading at `t` seconds with cumulative counts `left`, `right`.
-    pub fn new(t: f64, left: i64, right: i64) -> Self {
-        Self { t, left, right }
+    /// A reading at `stamp` seconds with cumulative counts `left`, `right`.
+    pub fn new(stamp: f64, left: i64, right: i64) -> Self {
+        Self { stamp, left, right }
     }
 }
 
@@ -94,6 +94,7 @@ fn propagate<T: RealField + Copy>(
 
 /// What [`Odometer::update`] did with an accepted reading.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[non_exhaustive]
 pub enum Update {
     /// The first reading (or the first after [`Odometer::reset`]): it fixes the reference counts.
     Reference,
@@ -187,12 +188,12 @@ impl<T: RealField + Copy> Odometer<T> {
     /// An odometer with `config`.
     ///
     /// # Errors
-    /// [`OdometryError::InvalidParameter`] for a bad `max_wheel_speed`, `velocity_window`,
+    /// [`Error::InvalidParameter`] for a bad `max_wheel_speed`, `velocity_window`,
     /// `velocity_capacity`, initial pose or initial covariance (not finite, not symmetric, or not
     /// positive semi-definite). Geometry and error model are validated by their constructors.
-    pub fn new(config: OdometerConfig<T>) -> Result<Self, OdometryError> {
+    pub fn new(config: OdometerConfig<T>) -> Result<Self, Error> {
         let bad = |parameter, value, reason| {
-            Err(OdometryError::InvalidParameter {
+            Err(Error::InvalidParameter {
                 parameter,
                 value,
                 reason,
@@ -286,23 +287,23 @@ impl<T: RealField + Copy> Odometer<T> {
     ///
     /// # Errors
     /// On any error the odometer is left exactly as it was:
-    /// * [`OdometryError::NonFiniteTimestamp`]: `t` is NaN or infinite;
-    /// * [`OdometryError::CountOutOfRange`]: a count cannot come from the configured counter;
-    /// * [`OdometryError::TimeWentBackwards`]: `t` is older than the last accepted reading;
-    /// * [`OdometryError::TimeGapTooLarge`]: the time since the last reading is not finite;
-    /// * [`OdometryError::ConflictingRepeat`]: same timestamp, different counts;
-    /// * [`OdometryError::ImplausibleJump`]: a wheel would have moved faster than
+    /// * [`Error::NonFiniteTimestamp`]: `t` is NaN or infinite;
+    /// * [`Error::CountOutOfRange`]: a count cannot come from the configured counter;
+    /// * [`Error::TimeWentBackwards`]: `t` is older than the last accepted reading;
+    /// * [`Error::TimeGapTooLarge`]: the time since the last reading is not finite;
+    /// * [`Error::ConflictingRepeat`]: same timestamp, different counts;
+    /// * [`Error::ImplausibleJump`]: a wheel would have moved faster than
     ///   `max_wheel_speed`;
-    /// * [`OdometryError::CountOverflow`]: an unwrapped total would overflow `i64`;
-    /// * [`OdometryError::NonFiniteResult`]: the step would make the pose or covariance
+    /// * [`Error::CountOverflow`]: an unwrapped total would overflow `i64`;
+    /// * [`Error::NonFiniteResult`]: the step would make the pose or covariance
     ///   non-finite (only reachable with absurd counts, e.g. in `f32`).
     ///
     /// After a discontinuity the caller knows about — the encoder board rebooted, the clock was
     /// set — call [`Odometer::resync`] to take a reading as the new reference.
-    pub fn update(&mut self, sample: TickSample) -> Result<Update, OdometryError> {
-        let t = sample.t;
+    pub fn update(&mut self, sample: TickSample) -> Result<Update, Error> {
+        let t = sample.stamp;
         if !t.is_finite() {
-            return Err(OdometryError::NonFiniteTimestamp { t });
+            return Err(Error::NonFiniteTimestamp { t });
         }
         let counter = self.config.counter;
         counter.check(Wheel::Left, sample.left)?;
@@ -313,13 +314,13 @@ impl<T: RealField + Copy> Odometer<T> {
         };
         let dt = t - last.t;
         if dt < 0.0 {
-            return Err(OdometryError::TimeWentBackwards {
+            return Err(Error::TimeWentBackwards {
                 previous: last.t,
                 t,
             });
         }
         if !dt.is_finite() {
-            return Err(OdometryError::TimeGapTooLarge {
+            return Err(Error::TimeGapTooLarge {
                 previous: last.t,
                 t,
             });
@@ -330,7 +331,7 @@ impl<T: RealField + Copy> Odometer<T> {
             return if dticks_l == 0 && dticks_r == 0 {
                 Ok(Update::Duplicate)
             } else {
-                Err(OdometryError::ConflictingRepeat {
+                Err(Error::ConflictingRepeat {
                     t,
                     previous_left: last.left,
                     previous_right: last.right,
@@ -349,7 +350,7 @@ impl<T: RealField + Copy> Odometer<T> {
             let n = ticks.unsigned_abs() as f64;
             let (excess, allowed) = ((n - 1.0).max(0.0) * q, max_speed * dt);
             if excess > allowed || excess.is_nan() || allowed.is_nan() {
-                return Err(OdometryError::ImplausibleJump {
+                return Err(Error::ImplausibleJump {
                     wheel,
                     ticks,
                     dt,
@@ -362,12 +363,12 @@ impl<T: RealField + Copy> Odometer<T> {
             .ticks
             .0
             .checked_add(dticks_l)
-            .ok_or(OdometryError::CountOverflow { wheel: Wheel::Left })?;
+            .ok_or(Error::CountOverflow { wheel: Wheel::Left })?;
         let ticks_r = self
             .ticks
             .1
             .checked_add(dticks_r)
-            .ok_or(OdometryError::CountOverflow {
+            .ok_or(Error::CountOverflow {
                 wheel: Wheel::Right,
             })?;
 
@@ -379,7 +380,7 @@ impl<T: RealField + Copy> Odometer<T> {
             let d_r = to_scalar::<T>(dticks_r as f64) * q_r;
             let step = self.integrate(d_l, d_r, (ticks_l, ticks_r));
             if !step.is_finite() {
-                return Err(OdometryError::NonFiniteResult);
+                return Err(Error::NonFiniteResult);
             }
             // Every check has passed: commit.
             self.x = step.x;
@@ -412,11 +413,11 @@ impl<T: RealField + Copy> Odometer<T> {
     /// [`Odometer::update`] would keep refusing samples as jumps or as going back in time.
     ///
     /// # Errors
-    /// [`OdometryError::NonFiniteTimestamp`] or [`OdometryError::CountOutOfRange`]; the
+    /// [`Error::NonFiniteTimestamp`] or [`Error::CountOutOfRange`]; the
     /// odometer is then left as it was.
-    pub fn resync(&mut self, sample: TickSample) -> Result<(), OdometryError> {
-        if !sample.t.is_finite() {
-            return Err(OdometryError::NonFiniteTimestamp { t: sample.t });
+    pub fn resync(&mut self, sample: TickSample) -> Result<(), Error> {
+        if !sample.stamp.is_finite() {
+            return Err(Error::NonFiniteTimestamp { t: sample.stamp });
         }
         self.config.counter.check(Wheel::Left, sample.left)?;
         self.config.counter.check(Wheel::Right, sample.right)?;
@@ -428,12 +429,12 @@ impl<T: RealField + Copy> Odometer<T> {
     /// Makes `sample` the reading that the next deltas are taken from (validated by the caller).
     fn set_reference(&mut self, sample: TickSample) {
         self.last = Some(LastReading {
-            t: sample.t,
+            t: sample.stamp,
             left: sample.left,
             right: sample.right,
         });
         self.window.push(WindowSample {
-            t: sample.t,
+            t: sample.stamp,
             left: self.ticks.0,
             right: self.ticks.1,
         });

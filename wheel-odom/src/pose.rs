@@ -93,8 +93,8 @@ pub const UNOBSERVED_VARIANCE: f64 = 1e6;
 /// covariances 0 and their `*_observed` flags `false` — configure a filter to ignore them.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Odometry6<T: RealField + Copy = f64> {
-    /// Time of validity, s (the timestamp of the last accepted sample).
-    pub t: f64,
+    /// Time of validity, s (the stamp of the last accepted sample).
+    pub stamp: f64,
     /// `(x, y, z, roll, pitch, yaw)`: m and rad.
     pub pose: Vector6<T>,
     /// Covariance of `pose`, same ordering.
@@ -115,7 +115,7 @@ const POSE_AXES: [usize; 3] = [0, 1, 5];
 impl<T: RealField + Copy> Odometry6<T> {
     /// Lays a planar pose and twist out in the 6-DoF form.
     pub(crate) fn from_planar(
-        t: f64,
+        stamp: f64,
         pose: Pose2<T>,
         pose_cov: &Matrix3<T>,
         twist: &Twist2<T>,
@@ -137,7 +137,7 @@ impl<T: RealField + Copy> Odometry6<T> {
         twist_covariance[(1, 1)] = lateral_variance;
         let zero = T::zero();
         Self {
-            t,
+            stamp,
             pose: Vector6::new(pose.x, pose.y, zero, zero, zero, pose.yaw),
             pose_covariance,
             pose_observed: [true, true, false, false, false, true],

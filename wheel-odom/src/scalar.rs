@@ -3,7 +3,7 @@
 
 use nalgebra::RealField;
 
-use crate::OdometryError;
+use crate::Error;
 
 /// Converts an `f64` into the scalar type.
 pub(crate) fn to_scalar<T: RealField + Copy>(v: f64) -> T {
@@ -19,7 +19,7 @@ pub(crate) fn to_f64<T: RealField + Copy>(v: T) -> f64 {
 pub(crate) fn positive_finite<T: RealField + Copy>(
     parameter: &'static str,
     value: T,
-) -> Result<T, OdometryError> {
+) -> Result<T, Error> {
     checked(parameter, value, false)
 }
 
@@ -27,7 +27,7 @@ pub(crate) fn positive_finite<T: RealField + Copy>(
 pub(crate) fn non_negative_finite<T: RealField + Copy>(
     parameter: &'static str,
     value: T,
-) -> Result<T, OdometryError> {
+) -> Result<T, Error> {
     checked(parameter, value, true)
 }
 
@@ -35,7 +35,7 @@ fn checked<T: RealField + Copy>(
     parameter: &'static str,
     value: T,
     zero_allowed: bool,
-) -> Result<T, OdometryError> {
+) -> Result<T, Error> {
     let v = to_f64(value);
     let reason = if !v.is_finite() {
         "must be finite"
@@ -48,7 +48,7 @@ fn checked<T: RealField + Copy>(
     } else {
         return Ok(value);
     };
-    Err(OdometryError::InvalidParameter {
+    Err(Error::InvalidParameter {
         parameter,
         value: v,
         reason,

@@ -1,8 +1,7 @@
 //! Bad input is refused with a typed error and leaves the odometer exactly as it was.
 
 use wheel_odom::{
-    CounterWidth, ErrorModel, Geometry, Odometer, OdometerConfig, OdometryError, TickSample,
-    Update, Wheel,
+    CounterWidth, Error, ErrorModel, Geometry, Odometer, OdometerConfig, TickSample, Update, Wheel,
 };
 
 /// Everything about an odometer, internal state included (its `Debug` form), for
@@ -38,7 +37,7 @@ fn geometry_refuses_zero_negative_and_non_finite_values() {
     ];
     for (name, v) in cases {
         match Geometry::new(v[0], v[1], v[2], v[3], v[4]) {
-            Err(OdometryError::InvalidParameter { parameter, .. }) => assert_eq!(parameter, name),
+            Err(Error::InvalidParameter { parameter, .. }) => assert_eq!(parameter, name),
             other => panic!("{name}: expected an error, got {other:?}"),
         }
     }
@@ -64,7 +63,7 @@ fn geometry_refuses_zero_negative_and_non_finite_values() {
     ] {
         assert!(matches!(
             Odometer::<f64>::new(bad),
-            Err(OdometryError::InvalidParameter { .. })
+            Err(Error::InvalidParameter { .. })
         ));
     }
 }
@@ -86,15 +85,15 @@ fn each_bad_sample_is_a_typed_error_that_changes_nothing() {
     for (sample, what) in cases {
         let err = o.update(sample).expect_err(what);
         let ok = match (what, &err) {
-            ("non-finite", OdometryError::NonFiniteTimestamp { .. }) => true,
-            ("backwards", OdometryError::TimeWentBackwards { previous, t: got }) => {
+            ("non-finite", Error::NonFiniteTimestamp { .. }) => true,
+            ("backwards", Error::TimeWentBackwards { previous, t: got }) => {
                 *previous == t && *got == t - 0.001
             }
-            ("repeat", OdometryError::ConflictingRepeat { left, .. }) => *left == 34,
-            ("jump", OdometryError::ImplausibleJump { wheel, ticks, .. }) => {
+            ("repeat", Error::ConflictingRepeat { left, .. }) => *left == 34,
+            ("jump", Error::ImplausibleJump { wheel, ticks, .. }) => {
                 *wheel == Wheel::Left && *ticks == 10
             }
-            ("range", OdometryError::CountOutOfRange { bits, .. }) => *bits == 16,
+            ("range", Error::CountOutOfRange { bits, .. }) => *bits == 16,
             _ => false,
         };
         assert!(ok, "{what}: unexpected {err:?}");
@@ -148,7 +147,7 @@ fn fusion_output_marks_unobserved_axes() {
     assert_eq!(f.pose_covariance[(5, 5)], p[(2, 2)]);
     assert_eq!(f.pose[5], o.pose().yaw);
     assert_eq!(f.twist[0], o.twist().v);
-    assert_eq!(f.t, o.time().unwrap());
+    assert_eq!(f.stamp, o.time().unwrap());
     assert_eq!(f.pose_covariance, f.pose_covariance.transpose());
 }
 
@@ -163,7 +162,7 @@ fn geometry_whose_derived_values_overflow_is_refused() {
         ),
     ] {
         match Geometry::new(args[0], args[1], args[2], args[3], args[4]) {
-            Err(OdometryError::InvalidParameter { parameter, .. }) => assert_eq!(parameter, name),
+            Err(Error::InvalidParameter { parameter, .. }) => assert_eq!(parameter, name),
             other => panic!("{args:?}: expected an error, got {other:?}"),
         }
     }
@@ -176,7 +175,7 @@ fn a_time_gap_that_overflows_is_refused() {
     let before = snapshot(&o);
     assert!(matches!(
         o.update(TickSample::new(1e308, 0, 0)),
-        Err(OdometryError::TimeGapTooLarge { .. })
+        Err(Error::TimeGapTooLarge { .. })
     ));
     assert_eq!(snapshot(&o), before);
 }
@@ -193,7 +192,7 @@ fn the_jump_check_grants_one_tick_of_quantisation() {
     );
     assert!(matches!(
         o.update(TickSample::new(0.005, 4, 1)),
-        Err(OdometryError::ImplausibleJump {
+        Err(Error::ImplausibleJump {
             wheel: Wheel::Left,
             ticks: 3,
             ..

@@ -37,8 +37,7 @@ use serialport::SerialPort;
 use vehicle_hal::clock::{Clock, MonotonicClock, to_duration};
 use vehicle_hal::command::DriveCommand;
 use vehicle_hal::driver::{
-    Connector, EncoderBoard, EncoderBoardConfig, EncoderError, LinkState, PcuConfig, PcuDriver,
-    SerialConnector,
+    Connector, EncoderBoard, EncoderBoardConfig, LinkState, PcuConfig, PcuDriver, SerialConnector,
 };
 use vehicle_hal::hardware::{Actuators, ImuReading, WheelEncoders};
 use vehicle_hal::protocol::pcu::{AckResult, Mode, StatusFlags, kind};
@@ -419,9 +418,9 @@ impl Loop<'_> {
                 self.last_encoder_at = Some(t);
                 self.stack.on_encoder(TickSample::new(tt, s.left, s.right));
             }
-            Ok(None)
-            | Err(EncoderError::NoData | EncoderError::Stale { .. } | EncoderError::Disconnected) =>
-                {}
+            // No new sample, or none at all (silent, not yet streaming, disconnected): the
+            // watchdog decides what that means.
+            Ok(None) | Err(_) => {}
         }
         self.imu_buf.clear();
         self.imu.poll(t, &mut self.imu_buf)?;

@@ -8,7 +8,7 @@ use crate::clock::to_duration;
 
 use crate::protocol::can_map::{CanMap, CanMapError, CanMessage, CanPayload};
 use crate::protocol::pcu::FaultFlags;
-use crate::{Error, ErrorKind};
+use crate::{ErrorKind, HalError};
 
 /// Set-points for the three devices, in physical units.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -77,6 +77,7 @@ impl Default for CanDevicesConfig {
 
 /// Errors of [`CanDevices`].
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum CanDevicesError<E: embedded_can::Error> {
     /// A set-point is outside its frame's range, or the map is invalid.
     #[error(transparent)]
@@ -92,7 +93,7 @@ pub enum CanDevicesError<E: embedded_can::Error> {
     UnsupportedFrame(embedded_can::Id),
 }
 
-impl<E: embedded_can::Error> Error for CanDevicesError<E> {
+impl<E: embedded_can::Error> HalError for CanDevicesError<E> {
     fn kind(&self) -> ErrorKind {
         match self {
             CanDevicesError::Map(e) => e.kind(),

@@ -7,7 +7,7 @@ use crate::clock::{Clock, now_duration};
 use crate::hardware::{EncoderSample, WheelEncoders};
 use crate::protocol::encoder::{EncoderFrame, SAMPLE_PERIOD_US};
 use crate::protocol::frame::{DEFAULT_INTER_BYTE_TIMEOUT, DecoderStats, RawFrame};
-use crate::{Error, ErrorKind};
+use crate::{ErrorKind, HalError};
 
 /// Configuration of an [`EncoderBoard`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -42,6 +42,7 @@ impl Default for EncoderBoardConfig {
 
 /// Errors of the [`EncoderBoard`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[non_exhaustive]
 pub enum EncoderError {
     /// No port is open (the driver keeps trying to reopen it).
     #[error("encoder board not connected")]
@@ -57,7 +58,7 @@ pub enum EncoderError {
     },
 }
 
-impl Error for EncoderError {
+impl HalError for EncoderError {
     fn kind(&self) -> ErrorKind {
         match self {
             EncoderError::Disconnected => ErrorKind::Disconnected,

@@ -13,7 +13,7 @@ use crate::protocol::frame::{DEFAULT_INTER_BYTE_TIMEOUT, DecoderStats, MAX_FRAME
 use crate::protocol::pcu::{
     Ack, AckResult, HostMessage, Mode, PcuMessage, PcuStatus, StatusFlags, quantize,
 };
-use crate::{Error, ErrorKind};
+use crate::{ErrorKind, HalError};
 
 /// Configuration of a [`PcuDriver`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -48,6 +48,7 @@ impl Default for PcuConfig {
 
 /// State of the link to the PCU.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[non_exhaustive]
 pub enum LinkState {
     /// No port is open.
     Disconnected,
@@ -61,6 +62,7 @@ pub enum LinkState {
 
 /// Errors of the [`PcuDriver`].
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum PcuError {
     /// No port is open (the device is absent or vanished; the driver keeps trying).
     #[error("PCU not connected")]
@@ -91,7 +93,7 @@ pub enum PcuError {
     Config(&'static str),
 }
 
-impl Error for PcuError {
+impl HalError for PcuError {
     fn kind(&self) -> ErrorKind {
         match self {
             PcuError::Disconnected => ErrorKind::Disconnected,

@@ -30,6 +30,7 @@ pub fn open_devices(
 
 /// Errors opening the SocketCAN devices.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum SocketCanError {
     /// The interface could not be opened (absent, down, no SocketCAN in the kernel).
     #[error("cannot open SocketCAN interface: {0}")]
@@ -39,7 +40,7 @@ pub enum SocketCanError {
     Devices(#[from] CanDevicesError<socketcan::Error>),
 }
 
-impl crate::Error for SocketCanError {
+impl crate::HalError for SocketCanError {
     fn kind(&self) -> crate::ErrorKind {
         match self {
             SocketCanError::Open(e) => crate::error::io_error_kind(e),

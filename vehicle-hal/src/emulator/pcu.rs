@@ -12,7 +12,7 @@ use crate::protocol::frame::{
     DEFAULT_INTER_BYTE_TIMEOUT, DecoderStats, FrameDecoder, MAX_FRAME, RawFrame,
 };
 use crate::protocol::pcu::{Ack, AckResult, FaultFlags, HostMessage, PcuMessage, PcuStatus, kind};
-use crate::{Error, ErrorKind};
+use crate::{ErrorKind, HalError};
 
 /// Configuration of a [`PcuEmulator`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -38,6 +38,7 @@ impl Default for PcuEmulatorConfig {
 
 /// Errors of the emulator's I/O.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum EmulatorError<E: embedded_can::Error> {
     /// The serial port failed.
     #[error("PCU emulator serial I/O: {0}")]
@@ -50,7 +51,7 @@ pub enum EmulatorError<E: embedded_can::Error> {
     Can(#[from] CanDevicesError<E>),
 }
 
-impl<E: embedded_can::Error> Error for EmulatorError<E> {
+impl<E: embedded_can::Error> HalError for EmulatorError<E> {
     fn kind(&self) -> ErrorKind {
         match self {
             EmulatorError::Io(e) => crate::error::io_error_kind(e),

@@ -288,6 +288,7 @@ impl CanMessage {
 
 /// Errors of the CAN frame map.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+#[non_exhaustive]
 pub enum CanMapError {
     /// A value outside its signal's valid range (or NaN).
     #[error("{message:?}.{signal} = {value} is outside [{min}, {max}]")]
@@ -325,7 +326,7 @@ pub enum CanMapError {
     },
 }
 
-impl crate::Error for CanMapError {
+impl crate::HalError for CanMapError {
     fn kind(&self) -> crate::ErrorKind {
         match self {
             CanMapError::OutOfRange { .. } => crate::ErrorKind::OutOfRange,

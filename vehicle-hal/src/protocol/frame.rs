@@ -91,6 +91,7 @@ impl RawFrame {
 
 /// Errors of frame encoding.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[non_exhaustive]
 pub enum FrameError {
     /// The payload does not fit a frame.
     #[error("payload of {len} bytes exceeds the maximum of {MAX_PAYLOAD}")]
@@ -108,7 +109,7 @@ pub enum FrameError {
     },
 }
 
-impl crate::Error for FrameError {
+impl crate::HalError for FrameError {
     fn kind(&self) -> crate::ErrorKind {
         crate::ErrorKind::OutOfRange
     }

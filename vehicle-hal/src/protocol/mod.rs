@@ -12,6 +12,7 @@ pub mod pcu;
 
 /// Errors decoding or encoding a message of protocol 1 or 2.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+#[non_exhaustive]
 pub enum MessageError {
     /// The frame's type byte is not a message of this protocol.
     #[error("unknown message type 0x{kind:02X}")]
@@ -44,7 +45,7 @@ pub enum MessageError {
     Frame(#[from] frame::FrameError),
 }
 
-impl crate::Error for MessageError {
+impl crate::HalError for MessageError {
     fn kind(&self) -> crate::ErrorKind {
         match self {
             MessageError::UnknownType { .. } | MessageError::PayloadLength { .. } => {

@@ -193,7 +193,8 @@ impl HostMessage {
     }
 }
 
-/// The PCU's operating mode.
+/// The PCU's operating mode. Exhaustive on purpose: it is a wire value of protocol 1 (a new mode
+/// is a new protocol version), so a `match` over it stays complete.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Mode {
     /// Not autonomous: zero speed, brake held, commands from the host refused.
@@ -307,6 +308,7 @@ impl PcuStatus {
 
 /// Outcome of a host request, carried by an [`Ack`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[non_exhaustive]
 pub enum AckResult {
     /// Accepted and applied.
     Accepted = 0,

@@ -15,7 +15,7 @@ use super::imu::{G, ImuErrors, ImuNoise};
 use crate::command::{CommandError, CommandLimiter, CommandLimits, DriveCommand};
 use crate::driver::ActuatorSetpoints;
 use crate::hardware::{Actuators, EncoderSample, Imu, ImuReading, WheelEncoders};
-use crate::{Error, ErrorKind};
+use crate::{ErrorKind, HalError};
 
 /// Physical parameters. Defaults are this vehicle's numbers (NOTES); the wheelbase, actuator
 /// time constants and brake deceleration are not given by the paper and are assumptions.
@@ -127,6 +127,7 @@ pub struct VehicleState {
 
 /// Errors of the simulated vehicle.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+#[non_exhaustive]
 pub enum SimulatedVehicleError {
     /// A parameter is invalid.
     #[error("invalid simulation parameter {name}: {reason}")]
@@ -150,7 +151,7 @@ pub enum SimulatedVehicleError {
     NotEngaged,
 }
 
-impl Error for SimulatedVehicleError {
+impl HalError for SimulatedVehicleError {
     fn kind(&self) -> ErrorKind {
         match self {
             SimulatedVehicleError::InvalidParameter { .. } => ErrorKind::Config,

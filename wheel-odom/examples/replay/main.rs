@@ -29,9 +29,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Parser;
-use wheel_odom::{
-    CounterWidth, ErrorModel, Geometry, Odometer, OdometerConfig, OdometryError, TickSample,
-};
+use wheel_odom::{CounterWidth, Error, ErrorModel, Geometry, Odometer, OdometerConfig, TickSample};
 
 const ABOUT: &str = "Replays wheel encoder counts through the differential-arc odometer: a \
 `t,left,right` CSV on stdin, or the wheel joints of a ROS 2 bag (--bag); the poses go to stdout \
@@ -140,7 +138,7 @@ struct Args {
 }
 
 impl Args {
-    fn config(&self) -> Result<OdometerConfig, OdometryError> {
+    fn config(&self) -> Result<OdometerConfig, Error> {
         let defaults = ErrorModel::<f64>::default();
         Ok(OdometerConfig {
             geometry: Geometry::new(
@@ -169,7 +167,7 @@ impl Args {
 #[derive(Debug, PartialEq)]
 enum RowError {
     Parse(String),
-    Odometry(OdometryError),
+    Odometry(Error),
 }
 
 impl std::fmt::Display for RowError {
@@ -315,10 +313,9 @@ fn replay(
                 refused_in_a_row = 0;
                 Ok(())
             }
-            Err(
-                e @ (OdometryError::ImplausibleJump { .. }
-                | OdometryError::TimeWentBackwards { .. }),
-            ) if policy.resync_after > 0 && refused_in_a_row >= policy.resync_after => {
+            Err(e @ (Error::ImplausibleJump { .. } | Error::TimeWentBackwards { .. }))
+                if policy.resync_after > 0 && refused_in_a_row >= policy.resync_after =>
+            {
                 odom.resync(s).map_err(RowError::Odometry)?;
                 refused_in_a_row = 0;
                 summary.resyncs += 1;
@@ -329,7 +326,7 @@ fn replay(
             Err(e) => {
                 refused_in_a_row = refused_in_a_row.saturating_add(u32::from(matches!(
                     e,
-                    OdometryError::ImplausibleJump { .. } | OdometryError::TimeWentBackwards { .. }
+                    Error::ImplausibleJump { .. } | Error::TimeWentBackwards { .. }
                 )));
                 Err(RowError::Odometry(e))
             }
