@@ -70,15 +70,15 @@ pub fn encoder_errors() -> EncoderErrors {
 /// what the host knows, not the true (slightly different) radii.
 ///
 /// # Errors
-/// Never for vehicle-hal's valid parameters; as [`wheel_odom::Geometry::new`] otherwise.
+/// Never for vehicle-hal's valid parameters; as [`wheel_odom::Geometry::try_from`] otherwise.
 pub fn odometer_geometry(p: &VehicleParams) -> Result<wheel_odom::Geometry, wheel_odom::Error> {
-    wheel_odom::Geometry::new(
-        p.wheel_radius,
-        p.wheel_radius,
-        p.track,
-        p.counts_per_rev,
-        1.0,
-    )
+    wheel_odom::Geometry::try_from(wheel_odom::GeometryParams {
+        left_radius: p.wheel_radius,
+        right_radius: p.wheel_radius,
+        track_width: p.track,
+        ticks_per_rev: p.counts_per_rev,
+        gear_ratio: 1.0,
+    })
 }
 
 #[cfg(test)]

@@ -128,8 +128,14 @@ pub fn default_stack_config(course: &Course) -> Result<StackConfig, AppError> {
         geometry,
         // Each wheel's travel: 2 mm/√m random error (what the simulator draws), and a scale
         // uncertainty of 0.2 % (the radius calibration).
-        error_model: wheel_odom::ErrorModel::new(4e-6, 4e-6, 2e-3, 2e-3, 0.01)
-            .map_err(|e| AppError::setup("wheel-odom", e))?,
+        error_model: wheel_odom::ErrorModel::try_from(wheel_odom::ErrorModelParams {
+            left_variance_per_metre: 4e-6,
+            right_variance_per_metre: 4e-6,
+            left_scale_std: 2e-3,
+            right_scale_std: 2e-3,
+            lateral_velocity_std: 0.01,
+        })
+        .map_err(|e| AppError::setup("wheel-odom", e))?,
         velocity_window: 0.25,
         ..wheel_odom::OdometerConfig::default()
     };

@@ -27,7 +27,22 @@ use crate::scalar::{non_negative_finite, to_scalar};
 /// long straight the lateral variance is two thirds of a constant error's, and on a retraced
 /// path the error is never allowed to cancel. In exchange no step ever removes uncertainty.
 /// `docs/wheel-odom.md` gives the derivation and tuning advice.
+///
+/// Construct with [`ErrorModel::try_from`] an [`ErrorModelParams`]; with the `serde` feature an
+/// `ErrorModel` deserialises from the same fields, through the same check.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(
+    feature = "serde",
+    serde(
+        try_from = "ErrorModelParams<T>",
+        into = "ErrorModelParams<T>",
+        bound(
+            serialize = "T: serde::Serialize",
+            deserialize = "T: serde::Deserialize<'de>"
+        )
+    )
+)]
 pub struct ErrorModel<T: RealField + Copy = f64> {
     left_variance_per_metre: T,
     right_variance_per_metre: T,
@@ -36,39 +51,86 @@ pub struct ErrorModel<T: RealField + Copy = f64> {
     lateral_velocity_std: T,
 }
 
-impl<T: RealField + Copy> ErrorModel<T> {
+/// The five numbers of an [`ErrorModel`], by name, unchecked: fill them in and convert with
+/// [`ErrorModel::try_from`], which validates them. The default is [`ErrorModel::default`]'s.
+///
+/// ```
+/// use wheel_odom::{ErrorModel, ErrorModelParams};
+///
+/// let model = ErrorModel::try_from(ErrorModelParams {
+///     left_variance_per_metre: 4e-6,
+///     right_variance_per_metre: 4e-6,
+///     ..ErrorModelParams::default()
+/// })?;
+/// assert_eq!(model.left_scale_std(), 0.002);
+/// # Ok::<(), wheel_odom::Error>(())
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(default, deny_unknown_fields))]
+pub struct ErrorModelParams<T: RealField + Copy = f64> {
+    /// `k_l`, m²/m: the random part of the left wheel's distance error.
+    pub left_variance_per_metre: T,
+    /// `k_r`, m²/m.
+    pub right_variance_per_metre: T,
+    /// `ε_l`, relative (0.002 = 0.2 %): the systematic part (rolling radius uncertainty).
+    pub left_scale_std: T,
+    /// `ε_r`, relative.
+    pub right_scale_std: T,
+    /// Standard deviation, m/s, of the non-holonomic constraint `v_y = 0` reported in the
+    /// fusion output (side slip).
+    pub lateral_velocity_std: T,
+}
+
+impl<T: RealField + Copy> Default for ErrorModelParams<T> {
+    fn default() -> Self {
+        ErrorModel::default().params()
+    }
+}
+
+impl<T: RealField + Copy> TryFrom<ErrorModelParams<T>> for ErrorModel<T> {
+    type Error = Error;
+
     /// Builds an error model; every value must be finite and non-negative.
-    ///
-    /// * `left_variance_per_metre`, `right_variance_per_metre`: `k_l`, `k_r` in m²/m.
-    /// * `left_scale_std`, `right_scale_std`: `ε_l`, `ε_r`, relative (0.002 = 0.2 %).
-    /// * `lateral_velocity_std`: standard deviation, m/s, of the non-holonomic constraint
-    ///   `v_y = 0` reported in the fusion output (side slip).
     ///
     /// # Errors
     /// [`Error::InvalidParameter`] naming the first bad value.
-    pub fn new(
-        left_variance_per_metre: T,
-        right_variance_per_metre: T,
-        left_scale_std: T,
-        right_scale_std: T,
-        lateral_velocity_std: T,
-    ) -> Result<Self, Error> {
+    fn try_from(p: ErrorModelParams<T>) -> Result<Self, Error> {
         Ok(Self {
             left_variance_per_metre: non_negative_finite(
                 "left_variance_per_metre",
-                left_variance_per_metre,
+                p.left_variance_per_metre,
             )?,
             right_variance_per_metre: non_negative_finite(
                 "right_variance_per_metre",
-                right_variance_per_metre,
+                p.right_variance_per_metre,
             )?,
-            left_scale_std: non_negative_finite("left_scale_std", left_scale_std)?,
-            right_scale_std: non_negative_finite("right_scale_std", right_scale_std)?,
+            left_scale_std: non_negative_finite("left_scale_std", p.left_scale_std)?,
+            right_scale_std: non_negative_finite("right_scale_std", p.right_scale_std)?,
             lateral_velocity_std: non_negative_finite(
                 "lateral_velocity_std",
-                lateral_velocity_std,
+                p.lateral_velocity_std,
             )?,
         })
+    }
+}
+
+impl<T: RealField + Copy> From<ErrorModel<T>> for ErrorModelParams<T> {
+    fn from(m: ErrorModel<T>) -> Self {
+        m.params()
+    }
+}
+
+impl<T: RealField + Copy> ErrorModel<T> {
+    /// The five numbers, by name.
+    pub fn params(&self) -> ErrorModelParams<T> {
+        ErrorModelParams {
+            left_variance_per_metre: self.left_variance_per_metre,
+            right_variance_per_metre: self.right_variance_per_metre,
+            left_scale_std: self.left_scale_std,
+            right_scale_std: self.right_scale_std,
+            lateral_velocity_std: self.lateral_velocity_std,
+        }
     }
 
     /// A model with no error at all: the covariance stays at its initial value.

@@ -5,6 +5,44 @@ use nalgebra::RealField;
 use crate::Error;
 use crate::scalar::{positive_finite, to_f64, to_scalar};
 
+/// The five numbers of a [`Geometry`], by name, unchecked: fill them in and convert with
+/// [`Geometry::try_from`], which validates them.
+///
+/// ```
+/// use wheel_odom::{Geometry, GeometryParams};
+///
+/// let geometry = Geometry::try_from(GeometryParams {
+///     left_radius: 0.27,
+///     right_radius: 0.2702,
+///     ..GeometryParams::default()
+/// })?;
+/// assert_eq!(geometry.track_width(), 0.975);
+/// # Ok::<(), wheel_odom::Error>(())
+/// ```
+///
+/// The default is the paper's vehicle ([`Geometry::paper_vehicle`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(default, deny_unknown_fields))]
+pub struct GeometryParams<T: RealField + Copy = f64> {
+    /// Rolling radius of the left wheel, m.
+    pub left_radius: T,
+    /// Rolling radius of the right wheel, m.
+    pub right_radius: T,
+    /// Distance between the two wheels' contact points, m.
+    pub track_width: T,
+    /// Counts per revolution of the *encoder* shaft (after quadrature decoding, if any).
+    pub ticks_per_rev: T,
+    /// Encoder revolutions per wheel revolution (1 when coupled 1:1).
+    pub gear_ratio: T,
+}
+
+impl<T: RealField + Copy> Default for GeometryParams<T> {
+    fn default() -> Self {
+        Geometry::paper_vehicle().params()
+    }
+}
+
 /// The geometry of two incremental encoders on the two wheels of a differential axle.
 ///
 /// | field | unit | meaning |
@@ -17,8 +55,22 @@ use crate::scalar::{positive_finite, to_f64, to_scalar};
 /// One tick of the left wheel is `2π · left_radius / (ticks_per_rev · gear_ratio)` metres
 /// (the paper's eqs. 23–24 with the gear ratio added).
 ///
-/// Construct with [`Geometry::new`], which refuses zero, negative and non-finite values.
+/// Construct with [`Geometry::try_from`] a [`GeometryParams`], which refuses zero, negative and
+/// non-finite values; with the `serde` feature a `Geometry` deserialises from the same fields,
+/// through the same check.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(
+    feature = "serde",
+    serde(
+        try_from = "GeometryParams<T>",
+        into = "GeometryParams<T>",
+        bound(
+            serialize = "T: serde::Serialize",
+            deserialize = "T: serde::Deserialize<'de>"
+        )
+    )
+)]
 pub struct Geometry<T: RealField + Copy = f64> {
     left_radius: T,
     right_radius: T,
@@ -27,25 +79,21 @@ pub struct Geometry<T: RealField + Copy = f64> {
     gear_ratio: T,
 }
 
-impl<T: RealField + Copy> Geometry<T> {
+impl<T: RealField + Copy> TryFrom<GeometryParams<T>> for Geometry<T> {
+    type Error = Error;
+
     /// Builds a geometry, refusing any value that is zero, negative, NaN or infinite.
     ///
     /// # Errors
-    /// [`Error::InvalidParameter`] naming the first bad value, or the derived distance
-    /// per tick (or heading change per tick) when that overflows or underflows.
-    pub fn new(
-        left_radius: T,
-        right_radius: T,
-        track_width: T,
-        ticks_per_rev: T,
-        gear_ratio: T,
-    ) -> Result<Self, Error> {
+    /// [`Error::InvalidParameter`] naming the first bad value, or the derived distance per tick
+    /// (or heading change per tick) when that overflows or underflows.
+    fn try_from(p: GeometryParams<T>) -> Result<Self, Error> {
         let g = Self {
-            left_radius: positive_finite("left_radius", left_radius)?,
-            right_radius: positive_finite("right_radius", right_radius)?,
-            track_width: positive_finite("track_width", track_width)?,
-            ticks_per_rev: positive_finite("ticks_per_rev", ticks_per_rev)?,
-            gear_ratio: positive_finite("gear_ratio", gear_ratio)?,
+            left_radius: positive_finite("left_radius", p.left_radius)?,
+            right_radius: positive_finite("right_radius", p.right_radius)?,
+            track_width: positive_finite("track_width", p.track_width)?,
+            ticks_per_rev: positive_finite("ticks_per_rev", p.ticks_per_rev)?,
+            gear_ratio: positive_finite("gear_ratio", p.gear_ratio)?,
         };
         // Each value can be fine on its own and the derived ones still overflow or vanish.
         for (parameter, value) in [
@@ -70,6 +118,25 @@ impl<T: RealField + Copy> Geometry<T> {
             }
         }
         Ok(g)
+    }
+}
+
+impl<T: RealField + Copy> From<Geometry<T>> for GeometryParams<T> {
+    fn from(g: Geometry<T>) -> Self {
+        g.params()
+    }
+}
+
+impl<T: RealField + Copy> Geometry<T> {
+    /// The five numbers, by name (feed them back through [`Geometry::try_from`] after a change).
+    pub fn params(&self) -> GeometryParams<T> {
+        GeometryParams {
+            left_radius: self.left_radius,
+            right_radius: self.right_radius,
+            track_width: self.track_width,
+            ticks_per_rev: self.ticks_per_rev,
+            gear_ratio: self.gear_ratio,
+        }
     }
 
     /// The paper's vehicle: rear wheels of 0.27 m radius, 0.975 m apart, encoders of 100 ticks

@@ -5,8 +5,8 @@
 //! directly. It implements eqs. (23)–(33) of Barzegar et al. (2021) with eq. (30)'s sign
 //! corrected, in the singularity-free chord form that is exact for constant-curvature motion.
 //!
-//! * [`Geometry`]: wheel radii, track width, encoder resolution and gear ratio, validated;
-//!   [`Geometry::paper_vehicle`] is the paper's car.
+//! * [`Geometry`]: wheel radii, track width, encoder resolution and gear ratio, validated from
+//!   a [`GeometryParams`] by name; [`Geometry::paper_vehicle`] is the paper's car.
 //! * [`CounterWidth`]: counter wraparound of any width from 2 to 64 bits.
 //! * [`Odometer`]: validates each [`TickSample`] (time going backwards, conflicting repeats,
 //!   implausible jumps, out-of-range counts are typed [`Error`]s that leave the state
@@ -74,8 +74,8 @@ pub use nalgebra;
 
 pub use counter::CounterWidth;
 pub use error::{Error, Result, Wheel};
-pub use error_model::ErrorModel;
-pub use geometry::Geometry;
+pub use error_model::{ErrorModel, ErrorModelParams};
+pub use geometry::{Geometry, GeometryParams};
 pub use odometer::{Odometer, OdometerConfig, TickSample, Update};
 pub use pose::{Odometry6, Pose2, Twist2, UNOBSERVED_VARIANCE, wrap_angle};
 

@@ -1,7 +1,8 @@
 //! Bad input is refused with a typed error and leaves the odometer exactly as it was.
 
 use wheel_odom::{
-    CounterWidth, Error, ErrorModel, Geometry, Odometer, OdometerConfig, TickSample, Update, Wheel,
+    CounterWidth, Error, ErrorModel, ErrorModelParams, Geometry, GeometryParams, Odometer,
+    OdometerConfig, TickSample, Update, Wheel,
 };
 
 /// Everything about an odometer, internal state included (its `Debug` form), for
@@ -23,10 +24,22 @@ fn running() -> Odometer {
     o
 }
 
+/// The five geometry numbers in their documented order, by name.
+fn geometry(v: [f64; 5]) -> Result<Geometry, Error> {
+    Geometry::try_from(GeometryParams {
+        left_radius: v[0],
+        right_radius: v[1],
+        track_width: v[2],
+        ticks_per_rev: v[3],
+        gear_ratio: v[4],
+    })
+}
+
 #[test]
 fn geometry_refuses_zero_negative_and_non_finite_values() {
-    let ok = Geometry::new(0.27, 0.27, 0.975, 100.0, 1.0);
-    assert!(ok.is_ok());
+    let ok = geometry([0.27, 0.27, 0.975, 100.0, 1.0]);
+    assert_eq!(ok, Ok(Geometry::paper_vehicle()));
+    assert_eq!(ok.unwrap().params(), GeometryParams::default());
     let cases: [(&str, [f64; 5]); 6] = [
         ("left_radius", [0.0, 0.27, 0.975, 100.0, 1.0]),
         ("right_radius", [0.27, -0.27, 0.975, 100.0, 1.0]),
@@ -36,13 +49,35 @@ fn geometry_refuses_zero_negative_and_non_finite_values() {
         ("track_width", [0.27, 0.27, -0.0, 100.0, 1.0]),
     ];
     for (name, v) in cases {
-        match Geometry::new(v[0], v[1], v[2], v[3], v[4]) {
-            Err(Error::InvalidParameter { parameter, .. }) => assert_eq!(parameter, name),
+        match geometry(v) {
+            Err(e @ Error::InvalidParameter { parameter, .. }) => {
+                assert_eq!(parameter, name);
+                assert!(e.to_string().contains(name), "{e}");
+            }
             other => panic!("{name}: expected an error, got {other:?}"),
         }
     }
-    assert!(ErrorModel::new(1e-4, -1e-4, 0.0, 0.0, 0.0).is_err());
-    assert!(ErrorModel::new(1e-4, 1e-4, f64::NAN, 0.0, 0.0).is_err());
+    let model = |p: ErrorModelParams| ErrorModel::try_from(p);
+    assert_eq!(
+        model(ErrorModelParams::default()),
+        Ok(ErrorModel::default())
+    );
+    match model(ErrorModelParams {
+        right_variance_per_metre: -1e-4,
+        ..ErrorModelParams::default()
+    }) {
+        Err(Error::InvalidParameter {
+            parameter, value, ..
+        }) => assert_eq!((parameter, value), ("right_variance_per_metre", -1e-4)),
+        other => panic!("expected an error, got {other:?}"),
+    }
+    match model(ErrorModelParams {
+        left_scale_std: f64::NAN,
+        ..ErrorModelParams::default()
+    }) {
+        Err(Error::InvalidParameter { parameter, .. }) => assert_eq!(parameter, "left_scale_std"),
+        other => panic!("expected an error, got {other:?}"),
+    }
     for bad in [
         OdometerConfig {
             velocity_window: 0.0,
@@ -161,7 +196,7 @@ fn geometry_whose_derived_values_overflow_is_refused() {
             "left_metres_per_tick / track_width",
         ),
     ] {
-        match Geometry::new(args[0], args[1], args[2], args[3], args[4]) {
+        match geometry(args) {
             Err(Error::InvalidParameter { parameter, .. }) => assert_eq!(parameter, name),
             other => panic!("{args:?}: expected an error, got {other:?}"),
         }

@@ -1096,13 +1096,13 @@ impl DriveConfig {
         let file = self.name.as_str();
         let mut s = crate::sim::default_stack_config(&self.course)?;
         let v = &self.vehicle;
-        s.odometer.geometry = wheel_odom::Geometry::new(
-            v.wheel_radius_left,
-            v.wheel_radius_right,
-            v.track,
-            v.counts_per_rev,
-            1.0,
-        )
+        s.odometer.geometry = wheel_odom::Geometry::try_from(wheel_odom::GeometryParams {
+            left_radius: v.wheel_radius_left,
+            right_radius: v.wheel_radius_right,
+            track_width: v.track,
+            ticks_per_rev: v.counts_per_rev,
+            gear_ratio: 1.0,
+        })
         .map_err(|e| AppError::Config {
             file: file.to_string(),
             reason: format!("`vehicle`: {e}"),

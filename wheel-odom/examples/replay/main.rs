@@ -29,7 +29,10 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Parser;
-use wheel_odom::{CounterWidth, Error, ErrorModel, Geometry, Odometer, OdometerConfig, TickSample};
+use wheel_odom::{
+    CounterWidth, Error, ErrorModel, ErrorModelParams, Geometry, GeometryParams, Odometer,
+    OdometerConfig, TickSample,
+};
 
 const ABOUT: &str = "Replays wheel encoder counts through the differential-arc odometer: a \
 `t,left,right` CSV on stdin, or the wheel joints of a ROS 2 bag (--bag); the poses go to stdout \
@@ -139,25 +142,24 @@ struct Args {
 
 impl Args {
     fn config(&self) -> Result<OdometerConfig, Error> {
-        let defaults = ErrorModel::<f64>::default();
         Ok(OdometerConfig {
-            geometry: Geometry::new(
-                self.left_radius,
-                self.right_radius,
-                self.track_width,
-                self.ticks_per_rev,
-                self.gear_ratio,
-            )?,
+            geometry: Geometry::try_from(GeometryParams {
+                left_radius: self.left_radius,
+                right_radius: self.right_radius,
+                track_width: self.track_width,
+                ticks_per_rev: self.ticks_per_rev,
+                gear_ratio: self.gear_ratio,
+            })?,
             counter: CounterWidth::new(self.counter_bits)?,
             max_wheel_speed: self.max_wheel_speed,
             velocity_window: self.velocity_window,
-            error_model: ErrorModel::new(
-                self.left_variance_per_metre,
-                self.right_variance_per_metre,
-                self.left_scale_std,
-                self.right_scale_std,
-                defaults.lateral_velocity_std(),
-            )?,
+            error_model: ErrorModel::try_from(ErrorModelParams {
+                left_variance_per_metre: self.left_variance_per_metre,
+                right_variance_per_metre: self.right_variance_per_metre,
+                left_scale_std: self.left_scale_std,
+                right_scale_std: self.right_scale_std,
+                ..ErrorModelParams::default()
+            })?,
             ..OdometerConfig::default()
         })
     }
