@@ -86,6 +86,8 @@ impl crate::HalError for CommandError {
 /// The envelope a command must stay in. Defaults are this vehicle's numbers (NOTES):
 /// 0 ≤ v ≤ 1 m/s, |δ| ≤ 0.6 rad, |δ̇| ≤ 0.42 rad/s, brake 0..1.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(default, deny_unknown_fields))]
 pub struct CommandLimits {
     /// Lowest speed set-point, m/s (0 forbids reversing).
     pub min_speed: f64,

@@ -95,6 +95,8 @@ pub mod lifecycle;
 pub mod memory_can;
 pub mod memory_link;
 pub mod protocol;
+#[cfg(feature = "serde")]
+mod serde_impl;
 pub mod sim;
 pub mod system;
 

@@ -12,7 +12,11 @@ use crate::{Error, Wheel};
 ///
 /// Raw counts may be given as the counter's unsigned value (`0..2ⁿ`) or as its two's-complement
 /// signed value (`-2ⁿ⁻¹..2ⁿ⁻¹`); both denote the same residue.
+///
+/// With the `serde` feature it is written as its number of bits, checked when read.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(try_from = "u32", into = "u32"))]
 pub struct CounterWidth {
     bits: u32,
     /// Smallest accepted raw count, −2ⁿ⁻¹.
@@ -134,5 +138,20 @@ mod tests {
         assert!(c2.check(Wheel::Left, 4).is_err() && c2.check(Wheel::Left, -3).is_err());
         assert_eq!(c2.delta(3, 0), 1);
         assert!(CounterWidth::BITS_64.check(Wheel::Left, i64::MIN).is_ok());
+    }
+}
+
+impl TryFrom<u32> for CounterWidth {
+    type Error = Error;
+
+    /// [`CounterWidth::new`].
+    fn try_from(bits: u32) -> Result<Self, Error> {
+        Self::new(bits)
+    }
+}
+
+impl From<CounterWidth> for u32 {
+    fn from(c: CounterWidth) -> Self {
+        c.bits()
     }
 }

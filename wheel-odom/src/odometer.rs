@@ -32,7 +32,23 @@ const MAX_VELOCITY_CAPACITY: usize = 1 << 16;
 /// Everything an [`Odometer`] is configured with.
 ///
 /// [`OdometerConfig::default`] is the paper's vehicle with a 32-bit counter.
+///
+/// With the `serde` feature it (de)serialises field by field, every field optional (the default
+/// fills in), unknown fields refused; the geometry, error model and counter width are checked as
+/// they are read, the rest by [`Odometer::new`].
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(
+    feature = "serde",
+    serde(
+        default,
+        deny_unknown_fields,
+        bound(
+            serialize = "T: serde::Serialize",
+            deserialize = "T: serde::Deserialize<'de>"
+        )
+    )
+)]
 pub struct OdometerConfig<T: RealField + Copy = f64> {
     /// Wheel and encoder geometry.
     pub geometry: Geometry<T>,

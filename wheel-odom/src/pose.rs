@@ -5,6 +5,18 @@ use nalgebra::{Matrix2, Matrix3, Matrix6, RealField, Vector6};
 /// A planar pose in the odometry frame (REP-105 `odom`): x forward and y left at the start,
 /// yaw counter-clockwise.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(
+    feature = "serde",
+    serde(
+        default,
+        deny_unknown_fields,
+        bound(
+            serialize = "T: serde::Serialize",
+            deserialize = "T: serde::Deserialize<'de>"
+        )
+    )
+)]
 pub struct Pose2<T: RealField + Copy = f64> {
     /// Position x, m.
     pub x: T,

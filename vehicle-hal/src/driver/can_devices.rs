@@ -59,10 +59,13 @@ pub struct DeviceFeedback {
 
 /// Configuration of [`CanDevices`].
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(default, deny_unknown_fields))]
 pub struct CanDevicesConfig {
     /// The frame map.
     pub map: CanMap,
     /// A device whose last status is older than this is reported as timed out.
+    #[cfg_attr(feature = "serde", serde(with = "crate::serde_impl::seconds"))]
     pub status_timeout: Duration,
 }
 

@@ -11,20 +11,27 @@ use crate::{ErrorKind, HalError};
 
 /// Configuration of an [`EncoderBoard`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(default, deny_unknown_fields))]
 pub struct EncoderBoardConfig {
     /// Silence after which [`WheelEncoders::read_counts`] fails with [`EncoderError::Stale`]
     /// (10 board periods by default).
+    #[cfg_attr(feature = "serde", serde(with = "crate::serde_impl::seconds"))]
     pub stale_after: Duration,
     /// Minimum time between two reconnection attempts.
+    #[cfg_attr(feature = "serde", serde(with = "crate::serde_impl::seconds"))]
     pub reconnect_interval: Duration,
     /// Close and reopen a port that has been silent this long (3 s by default, longer than the
     /// Uno's boot after the port is opened; `None` never).
+    #[cfg_attr(feature = "serde", serde(with = "crate::serde_impl::optional_seconds"))]
     pub reopen_after: Option<Duration>,
     /// A partial frame with no byte for this long is given up (20 ms by default; `None` never),
     /// see [`FrameDecoder::expire`](crate::protocol::frame::FrameDecoder::expire).
+    #[cfg_attr(feature = "serde", serde(with = "crate::serde_impl::optional_seconds"))]
     pub inter_byte_timeout: Option<Duration>,
     /// A forward step of the board's clock longer than the host's own clock saw elapse plus this
     /// slack is a board reset, not a gap (1 s by default): see [`EncoderBoard`].
+    #[cfg_attr(feature = "serde", serde(with = "crate::serde_impl::seconds"))]
     pub reset_slack: Duration,
 }
 

@@ -17,19 +17,26 @@ use crate::{ErrorKind, HalError};
 
 /// Configuration of a [`PcuDriver`].
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(default, deny_unknown_fields))]
 pub struct PcuConfig {
     /// Period of the heartbeat the driver sends (and of the status replies it expects).
+    #[cfg_attr(feature = "serde", serde(with = "crate::serde_impl::seconds"))]
     pub heartbeat_period: Duration,
     /// Silence after which the link is reported lost; two heartbeat periods by default.
+    #[cfg_attr(feature = "serde", serde(with = "crate::serde_impl::seconds"))]
     pub link_timeout: Duration,
     /// Minimum time between two reconnection attempts.
+    #[cfg_attr(feature = "serde", serde(with = "crate::serde_impl::seconds"))]
     pub reconnect_interval: Duration,
     /// Close and reopen a port that has been silent this long (1 s by default; `None` never).
+    #[cfg_attr(feature = "serde", serde(with = "crate::serde_impl::optional_seconds"))]
     pub reopen_after: Option<Duration>,
     /// Limits every command is clamped to before it is sent.
     pub limits: CommandLimits,
     /// A partial reply with no byte for this long is given up (20 ms by default; `None` never),
     /// see [`FrameDecoder::expire`](crate::protocol::frame::FrameDecoder::expire).
+    #[cfg_attr(feature = "serde", serde(with = "crate::serde_impl::optional_seconds"))]
     pub inter_byte_timeout: Option<Duration>,
 }
 

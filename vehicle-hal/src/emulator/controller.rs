@@ -10,9 +10,12 @@ use crate::protocol::pcu::{
 
 /// Configuration of the PCU's logic.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(default, deny_unknown_fields))]
 pub struct ControllerConfig {
     /// In autonomous mode, the PCU stops the vehicle (speed 0, full brake) and drops to standby
     /// if no valid drive command arrived for this long (200 ms by default).
+    #[cfg_attr(feature = "serde", serde(with = "crate::serde_impl::seconds"))]
     pub watchdog_timeout: Duration,
     /// Commands outside these limits are refused with [`AckResult::OutOfRange`] (the host clamps
     /// first; this is the second line of defence).

@@ -16,13 +16,17 @@ use crate::{ErrorKind, HalError};
 
 /// Configuration of a [`PcuEmulator`].
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(default, deny_unknown_fields))]
 pub struct PcuEmulatorConfig {
     /// The decision logic (watchdog, limits).
     pub controller: ControllerConfig,
     /// Period of the CAN command frames (10 ms by default).
+    #[cfg_attr(feature = "serde", serde(with = "crate::serde_impl::seconds"))]
     pub can_period: Duration,
     /// A partial host frame with no byte for this long is given up (20 ms by default; `None`
     /// never), see [`FrameDecoder::expire`].
+    #[cfg_attr(feature = "serde", serde(with = "crate::serde_impl::optional_seconds"))]
     pub inter_byte_timeout: Option<Duration>,
 }
 

@@ -16,6 +16,7 @@ use embedded_can::{ExtendedId, Id, StandardId};
 
 /// Byte order of a multi-byte signal.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub enum ByteOrder {
     /// Least significant byte first ("Intel").
     LittleEndian,
@@ -25,6 +26,7 @@ pub enum ByteOrder {
 
 /// Integer type of a signal on the wire.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub enum Width {
     /// Unsigned 8 bits.
     U8,
@@ -69,6 +71,8 @@ impl Width {
 
 /// Where and how one signal sits in a frame: `physical = raw · scale + offset`.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(deny_unknown_fields))]
 pub struct SignalSpec {
     /// First byte of the signal in the data field.
     pub start: u8,
@@ -230,8 +234,11 @@ impl SignalSpec {
 
 /// One frame of the map: identifier, data length, a value signal and a flags signal.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(deny_unknown_fields))]
 pub struct MessageLayout {
     /// CAN identifier.
+    #[cfg_attr(feature = "serde", serde(with = "crate::serde_impl::can_id"))]
     pub id: Id,
     /// Data length code (bytes sent, 1..=8).
     pub dlc: u8,
@@ -338,6 +345,8 @@ impl crate::HalError for CanMapError {
 
 /// The configurable frame map of protocol 3.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(default, deny_unknown_fields))]
 pub struct CanMap {
     /// PCU → ASM.
     pub asm_command: MessageLayout,

@@ -15,6 +15,8 @@ pub const G: f64 = 9.80665;
 /// The datasheet gives no bias correlation time; [`bias_correlation_time`](Self::bias_correlation_time)
 /// defaults to 100 s, an assumption.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(default, deny_unknown_fields))]
 pub struct ImuNoise {
     /// Gyro white-noise density per axis, rad/s/√Hz (0.16 °/√h = 4.65e-5).
     pub gyro_noise_density: Vector3<f64>,

@@ -20,6 +20,8 @@ use crate::{ErrorKind, HalError};
 /// Physical parameters. Defaults are this vehicle's numbers (NOTES); the wheelbase, actuator
 /// time constants and brake deceleration are not given by the paper and are assumptions.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(default, deny_unknown_fields))]
 pub struct VehicleParams {
     /// Wheelbase L, m (not given: 1.0).
     pub wheelbase: f64,
@@ -63,6 +65,8 @@ impl Default for VehicleParams {
 /// Encoder imperfections: `θ̇_wheel = (1 + slip) · v_wheel / r`, plus a random walk of the
 /// wheel's travelled distance with standard deviation `distance_noise · √|Δs|`.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(default, deny_unknown_fields))]
 pub struct EncoderErrors {
     /// Fractional slip of the left wheel (0.02 = the wheel turns 2 % more than it travels).
     pub slip_left: f64,
@@ -74,6 +78,8 @@ pub struct EncoderErrors {
 
 /// Simulation settings.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(default, deny_unknown_fields))]
 pub struct SimulatedVehicleConfig {
     /// Seed of every random stream; the same seed gives the same run, bit for bit.
     pub seed: u64,
