@@ -228,7 +228,7 @@ pub fn odom_message(stamp: Time, base_frame: &str, odom: &Odometer) -> Odometry 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::{Policy, csv_rows, numbered_lines, replay, sample, write_header};
+    use crate::{Policy, csv_rows, replay, sample, write_header};
     use wheel_odom::{Geometry, OdometerConfig};
 
     const LEFT: &str = "left_wheel_joint";
@@ -313,10 +313,11 @@ mod tests {
     }
 
     fn run_csv(csv: &str) -> (String, String) {
-        let mut lines = numbered_lines(csv.as_bytes());
-        let (_, header) = lines.next().unwrap();
-        let columns = crate::Columns::from_header(&header.unwrap()).unwrap();
-        run(csv_rows(columns, lines), "line", &mut |_, _| Ok(()))
+        run(
+            csv_rows(csv.as_bytes()).unwrap(),
+            "line",
+            &mut |_, _| Ok(()),
+        )
     }
 
     #[test]

@@ -1,7 +1,7 @@
 //! Replays a log of cumulative encoder counts through the odometer.
 //!
 //! ```text
-//! cargo run --release -p wheel-odom --example replay -- [geometry flags] < ticks.csv > poses.csv
+//! cargo run --release -p wheel-odom --example replay -- --input wheel-odom/examples/replay/ticks.csv > poses.csv
 //! cargo run --release -p wheel-odom --example replay -- --sample --output poses.csv
 //! cargo run --release -p wheel-odom --example replay -- --bag run.mcap --topic /joint_states \
 //!     --left-joint left_wheel_joint --right-joint right_wheel_joint [--bag-out odom.mcap] > poses.csv
@@ -14,9 +14,9 @@
 //! stamp the time, each wheel's position `round(rad · ticks_per_rev · gear_ratio / 2π)` counts.
 //! Output: CSV with the header
 //! `t,x,y,yaw,v,omega,cov_xx,cov_xy,cov_xyaw,cov_yy,cov_yyaw,cov_yawyaw`, one row per accepted
-//! input row. A bad row (message) is reported on stderr with its line (message) number and
-//! reason; with `--strict` the run stops there (exit code 1), otherwise the row is skipped. A
-//! truncated bag is replayed up to the damage, which is reported (with `--strict`, exit code 1).
+//! input row. A bad row (message) is reported on stderr as `FILE: line N: reason` (`message N`
+//! of a bag); with `--strict` the run stops there (exit code 2), otherwise the row is skipped. A
+//! truncated bag is replayed up to the damage, which is reported (with `--strict`, exit code 2).
 //! `--bag-out` also writes the odometry as a ROS 2 bag: `/odometry/wheel` (`nav_msgs/Odometry`,
 //! `odom` → `--base-frame`, with the odometer's covariances) and `/tf`.
 
@@ -24,7 +24,7 @@ mod bag;
 mod sample;
 
 use std::fs::File;
-use std::io::{self, BufRead, BufReader, BufWriter, Write};
+use std::io::{self, BufReader, BufWriter, Write};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -57,8 +57,12 @@ row; a summary on stderr. --bag-out OUT.mcap also writes /odometry/wheel (nav_ms
 odom -> --base-frame, with the odometer's 6x6 pose and twist covariances) and /tf (odom ->
 --base-frame), one of each per accepted row.
 
-A bad row (message) is reported on stderr with its line (message) number and reason and skipped;
-with --strict the run stops there with exit code 1.";
+A bad row (message) is reported on stderr as `FILE: line N: reason` (`message N` in a bag) and
+skipped; with --strict the run stops there with exit code 2. Writing into a closed pipe (`| head`)
+drops the rest of the poses quietly; the run still ends with exit code 0.
+
+Example:
+  replay --input wheel-odom/examples/replay/ticks.csv | head -3";
 
 /// Replay wheel encoder counts through the differential-arc odometer.
 #[derive(Debug, Parser)]
@@ -100,7 +104,7 @@ struct Args {
     /// Systematic relative error of the right wheel's radius.
     #[arg(long, default_value_t = 0.002)]
     right_scale_std: f64,
-    /// Stop at the first bad row (exit code 1) instead of skipping it.
+    /// Stop at the first bad row (exit code 2) instead of skipping it.
     #[arg(long)]
     strict: bool,
     /// After this many consecutive rows refused as jumps or as going back in time, take the
@@ -115,6 +119,9 @@ struct Args {
     /// Write the built-in sample's `t,left,right` rows to this file and exit.
     #[arg(long, value_name = "FILE")]
     write_sample_ticks: Option<PathBuf>,
+    /// Read the `t,left,right` CSV from this file instead of stdin.
+    #[arg(long, short, value_name = "FILE", conflicts_with_all = ["sample", "bag"])]
+    input: Option<PathBuf>,
     /// Write the poses to this file instead of stdout.
     #[arg(long, short, value_name = "FILE")]
     output: Option<PathBuf>,
@@ -181,55 +188,90 @@ impl std::fmt::Display for RowError {
     }
 }
 
-/// Column positions of `t`, `left`, `right` in the header.
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct Columns {
-    t: usize,
-    left: usize,
-    right: usize,
-    count: usize,
+/// The rows of a `t,left,right` CSV (`csv` crate: quoting, CRLF, a byte-order mark, blank lines;
+/// columns found by name in the header, others ignored, fields trimmed), each numbered by its line.
+/// A row that cannot be read (wrong number of fields, not a number, not UTF-8) is an `Err` with
+/// the reason, for the one bad-row policy of [`replay`].
+///
+/// # Errors
+/// The header is missing or lacks one of the three columns.
+fn csv_rows<R: io::Read>(mut input: R) -> Result<impl Iterator<Item = Row>, String> {
+    // Read whole, so that a row's line number can be taken past the blank lines (and the `\n` of
+    // a `\r\n`) that the csv reader skips before the record it reports the start of.
+    let mut data = Vec::new();
+    input
+        .read_to_end(&mut data)
+        .map_err(|e| format!("read error: {e}"))?;
+    let data: std::rc::Rc<[u8]> = data.into();
+    let mut reader = csv::ReaderBuilder::new()
+        .trim(csv::Trim::All)
+        .from_reader(io::Cursor::new(data.clone()));
+    let header = reader
+        .byte_headers()
+        .map_err(|e| format!("header: {e}"))?
+        .clone();
+    if header.is_empty() {
+        return Err("empty input: expected a header `t,left,right`".into());
+    }
+    let find = |name: &str| {
+        header
+            .iter()
+            .position(|h| h == name.as_bytes())
+            .ok_or_else(|| format!("the header has no column `{name}` (expected t,left,right)"))
+    };
+    let columns = [find("t")?, find("left")?, find("right")?];
+    let line_of = move |p: Option<&csv::Position>| {
+        let Some(p) = p else { return 0 };
+        let mut line = p.line();
+        let start = usize::try_from(p.byte()).unwrap_or(usize::MAX);
+        for &b in data.get(start..).unwrap_or_default() {
+            match b {
+                b'\n' => line += 1,
+                b'\r' => {}
+                _ => break,
+            }
+        }
+        usize::try_from(line).unwrap_or(usize::MAX)
+    };
+    let mut record = csv::ByteRecord::new();
+    Ok(std::iter::from_fn(move || {
+        match reader.read_byte_record(&mut record) {
+            Ok(false) => None,
+            Ok(true) => Some((line_of(record.position()), parse_row(&record, columns))),
+            Err(e) => {
+                let why = match e.kind() {
+                    csv::ErrorKind::UnequalLengths {
+                        expected_len, len, ..
+                    } => format!("expected {expected_len} fields, found {len}"),
+                    _ => e.to_string(),
+                };
+                Some((line_of(e.position()), Err(why)))
+            }
+        }
+    }))
 }
 
-impl Columns {
-    fn from_header(header: &str) -> Result<Self, String> {
-        let names: Vec<&str> = header.split(',').map(str::trim).collect();
-        let find = |name: &str| {
-            names
-                .iter()
-                .position(|n| *n == name)
-                .ok_or_else(|| format!("the header has no column `{name}` (expected t,left,right)"))
-        };
-        Ok(Self {
-            t: find("t")?,
-            left: find("left")?,
-            right: find("right")?,
-            count: names.len(),
-        })
-    }
-
-    fn parse(&self, line: &str) -> Result<TickSample, String> {
-        let fields: Vec<&str> = line.split(',').map(str::trim).collect();
-        if fields.len() != self.count {
-            return Err(format!(
-                "expected {} fields, found {}",
-                self.count,
-                fields.len()
-            ));
-        }
-        let t: f64 = fields[self.t]
-            .parse()
-            .map_err(|_| format!("t = `{}` is not a number", fields[self.t]))?;
-        let count = |name: &str, i: usize| {
-            fields[i]
-                .parse::<i64>()
-                .map_err(|_| format!("{name} = `{}` is not an integer count", fields[i]))
-        };
-        Ok(TickSample::new(
-            t,
-            count("left", self.left)?,
-            count("right", self.right)?,
-        ))
-    }
+/// One record's sample from its `t`, `left` and `right` fields.
+fn parse_row(record: &csv::ByteRecord, [t, left, right]: [usize; 3]) -> Result<TickSample, String> {
+    let field = |name: &str, i: usize| {
+        let bytes = record.get(i).unwrap_or_default();
+        std::str::from_utf8(bytes)
+            .map_err(|e| format!("{name} is not valid UTF-8 (byte {})", e.valid_up_to() + 1))
+    };
+    let stamp = field("t", t)?;
+    let stamp: f64 = stamp
+        .parse()
+        .map_err(|_| format!("t = `{stamp}` is not a number"))?;
+    let count = |name: &str, i: usize| {
+        let text = field(name, i)?;
+        text.parse::<i64>()
+            .map_err(|_| format!("{name} = `{text}` is not an integer count"))
+    };
+    Ok(TickSample::new(
+        stamp,
+        count("left", left)?,
+        count("right", right)?,
+    ))
 }
 
 /// Writes the output header.
@@ -281,17 +323,6 @@ struct Policy {
 
 /// An input row: its number (line, or message of a bag) and its sample, or why it is bad.
 type Row = (usize, Result<TickSample, String>);
-
-/// The rows of `(line number, line)` pairs (a line that could not be read is `Err(reason)`):
-/// blank lines skipped, the others parsed by `columns`.
-fn csv_rows(
-    columns: Columns,
-    lines: impl Iterator<Item = (usize, Result<String, String>)>,
-) -> impl Iterator<Item = Row> {
-    lines
-        .filter(|(_, line)| !line.as_ref().is_ok_and(|l| l.trim().is_empty()))
-        .map(move |(number, line)| (number, line.and_then(|l| columns.parse(&l))))
-}
 
 /// Replays `rows`, numbered as `unit`s (`line`, `message`) in the messages; `accepted` is told
 /// of each accepted row after its output row is written. Returns the summary, or the number
@@ -396,39 +427,9 @@ impl<W: Write> Write for PipeSafe<W> {
     }
 }
 
-/// Lines of `input` as `(line number, text)`, one at a time; a line that is not UTF-8 is an
-/// `Err` for that line only. Line endings (`\n` or `\r\n`) are removed.
-fn numbered_lines(
-    mut input: impl BufRead,
-) -> impl Iterator<Item = (usize, Result<String, String>)> {
-    let mut number = 0;
-    let mut buf = Vec::new();
-    std::iter::from_fn(move || {
-        buf.clear();
-        match input.read_until(b'\n', &mut buf) {
-            Ok(0) => None,
-            Ok(_) => {
-                number += 1;
-                while buf.last().is_some_and(|&b| b == b'\n' || b == b'\r') {
-                    buf.pop();
-                }
-                let line = String::from_utf8(buf.clone()).map_err(|e| {
-                    format!(
-                        "not valid UTF-8 (byte {})",
-                        e.utf8_error().valid_up_to() + 1
-                    )
-                });
-                Some((number, line))
-            }
-            Err(e) => {
-                number += 1;
-                Some((number, Err(format!("read error: {e}"))))
-            }
-        }
-    })
-}
-
-fn run(args: &Args) -> Result<ExitCode, String> {
+/// The replay, writing the poses to `stdout` (unless `--output`) and the reports to `stderr`.
+fn run(args: &Args, stdout: impl Write, stderr: impl Write) -> Result<ExitCode, String> {
+    let mut stderr = PipeSafe::new(stderr);
     let config = args.config().map_err(|e| e.to_string())?;
     let g = config.geometry;
     let ticks = sample::ticks(
@@ -443,7 +444,7 @@ fn run(args: &Args) -> Result<ExitCode, String> {
             body.push_str(&format!("{t},{l},{r}\n"));
         }
         w.write_all(body.as_bytes()).map_err(|e| e.to_string())?;
-        eprintln!("wrote {} rows to {}", ticks.len(), path.display());
+        let _ = writeln!(stderr, "wrote {} rows to {}", ticks.len(), path.display());
         return Ok(ExitCode::SUCCESS);
     }
 
@@ -452,9 +453,8 @@ fn run(args: &Args) -> Result<ExitCode, String> {
         Some(path) => Box::new(BufWriter::new(
             File::create(path).map_err(|e| format!("{}: {e}", path.display()))?,
         )),
-        None => Box::new(PipeSafe::new(BufWriter::new(io::stdout().lock()))),
+        None => Box::new(PipeSafe::new(BufWriter::new(stdout))),
     };
-    let mut stderr = io::stderr().lock();
 
     let policy = Policy {
         strict: args.strict,
@@ -491,18 +491,24 @@ fn run(args: &Args) -> Result<ExitCode, String> {
         };
         b.write(stamp, odom).map_err(io::Error::other)
     };
-    let unit = if joints.is_some() { "message" } else { "line" };
+    // Each bad row is reported as `<file>: line <n>: <reason>` (`message <n>` in a bag).
+    let unit = match (&args.bag, &args.input) {
+        (Some(path), _) => format!("{}: message", path.display()),
+        (None, Some(path)) => format!("{}: line", path.display()),
+        (None, None) if args.sample => "built-in sample: line".to_string(),
+        (None, None) => "<stdin>: line".to_string(),
+    };
+    let unit = unit.as_str();
     let mut damage = None;
     let outcome = if args.sample {
-        let columns = Columns::from_header("t,left,right")?;
         write_header(&mut out).map_err(|e| e.to_string())?;
-        let lines = ticks
+        let rows = ticks
             .iter()
             .enumerate()
-            .map(|(i, (t, l, r))| (i + 2, Ok(format!("{t},{l},{r}"))));
+            .map(|(i, &(t, l, r))| (i + 2, Ok(TickSample::new(t, l, r))));
         replay(
             &mut odom,
-            csv_rows(columns, lines),
+            rows,
             policy,
             unit,
             &mut out,
@@ -522,21 +528,17 @@ fn run(args: &Args) -> Result<ExitCode, String> {
             &mut accepted,
         )
     } else {
-        let mut lines = numbered_lines(BufReader::new(io::stdin().lock()));
-        let header = loop {
-            match lines.next() {
-                None => return Err("empty input: expected a header `t,left,right`".into()),
-                Some((_, Ok(l))) if l.trim().is_empty() => continue,
-                Some((n, Ok(l))) => break (n, l),
-                Some((n, Err(e))) => return Err(format!("line {n}: header {e}")),
-            }
+        let input: Box<dyn io::Read> = match &args.input {
+            Some(path) => Box::new(BufReader::new(
+                File::open(path).map_err(|e| format!("{}: {e}", path.display()))?,
+            )),
+            None => Box::new(io::stdin().lock()),
         };
-        // A spreadsheet may start the file with a byte-order mark.
-        let columns = Columns::from_header(header.1.trim_start_matches('\u{feff}'))?;
+        let rows = csv_rows(input).map_err(|e| format!("{}: {e}", &unit[..unit.len() - 6]))?;
         write_header(&mut out).map_err(|e| e.to_string())?;
         replay(
             &mut odom,
-            csv_rows(columns, lines),
+            rows,
             policy,
             unit,
             &mut out,
@@ -558,19 +560,20 @@ fn run(args: &Args) -> Result<ExitCode, String> {
     let summary = match outcome {
         Ok(s) => s,
         Err((line, _)) => {
-            eprintln!("stopped at {unit} {line} (--strict)");
-            return Ok(ExitCode::from(1));
+            let _ = writeln!(stderr, "stopped at {unit} {line} (--strict)");
+            return Ok(ExitCode::from(2));
         }
     };
     if let Some(damage) = damage {
-        eprintln!("{damage}");
+        let _ = writeln!(stderr, "{damage}");
         if policy.strict {
-            eprintln!("stopped at the damage (--strict)");
-            return Ok(ExitCode::from(1));
+            let _ = writeln!(stderr, "stopped at the damage (--strict)");
+            return Ok(ExitCode::from(2));
         }
     }
     if let Some(path) = &args.bag_out {
-        eprintln!(
+        let _ = writeln!(
+            stderr,
             "wrote {written} odometry messages ({}, {}) to {}",
             bag::ODOMETRY_TOPIC,
             bag::TF_TOPIC,
@@ -581,10 +584,15 @@ fn run(args: &Args) -> Result<ExitCode, String> {
     let (dl, dr) = odom.distance_rolled();
     let c = odom.covariance();
     if summary.rows > 0 && summary.accepted == 0 {
-        eprintln!("error: none of the {} rows was accepted", summary.rows);
+        let _ = writeln!(
+            stderr,
+            "error: none of the {} rows was accepted",
+            summary.rows
+        );
         return Ok(ExitCode::from(1));
     }
-    eprintln!(
+    let _ = writeln!(
+        stderr,
         "{} rows: {} accepted, {} skipped, {} resynchronisations; end pose x = {:.4} m, y = {:.4} m, yaw = {:.4} rad \
          (unwrapped {:.4}); wheels rolled {:.2} m / {:.2} m; 1-sigma x {:.3} m, y {:.3} m, yaw {:.4} rad",
         summary.rows,
@@ -604,7 +612,8 @@ fn run(args: &Args) -> Result<ExitCode, String> {
     if args.sample {
         let (x, y, _) = sample::EXPECTED_END;
         let miss = ((p.x - x).powi(2) + (p.y - y).powi(2)).sqrt();
-        eprintln!(
+        let _ = writeln!(
+            stderr,
             "built-in sample: the drive ends at ({x:.3}, {y:.3}) m, heading turned {:.4} rad; \
              odometry is {miss:.4} m and {:.4} rad off (tick quantisation only)",
             sample::EXPECTED_YAW_UNWRAPPED,
@@ -616,7 +625,7 @@ fn run(args: &Args) -> Result<ExitCode, String> {
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    match run(&args) {
+    match run(&args, io::stdout().lock(), io::stderr().lock()) {
         Ok(code) => code,
         Err(e) => {
             eprintln!("error: {e}");
@@ -631,14 +640,11 @@ mod tests {
 
     fn replay_with(input: &[u8], policy: Policy) -> (String, String, Result<Summary, usize>) {
         let mut odom: Odometer = Odometer::new(OdometerConfig::default()).unwrap();
-        let mut lines = numbered_lines(input);
-        let (_, header) = lines.next().unwrap();
-        let columns = Columns::from_header(header.unwrap().trim_start_matches('\u{feff}')).unwrap();
         let (mut out, mut err) = (Vec::new(), Vec::new());
         write_header(&mut out).unwrap();
         let r = replay(
             &mut odom,
-            csv_rows(columns, lines),
+            csv_rows(input).unwrap(),
             policy,
             "line",
             &mut out,
@@ -719,7 +725,7 @@ mod tests {
             },
         );
         assert_eq!(summary.unwrap().accepted, 2);
-        assert!(err.starts_with("line 3: not valid UTF-8"), "{err}");
+        assert!(err.starts_with("line 3: right is not valid UTF-8"), "{err}");
         assert_eq!(out.lines().count(), 3);
     }
 
@@ -758,10 +764,20 @@ mod tests {
 
     #[test]
     fn columns_are_found_by_name_and_counted() {
-        let c = Columns::from_header("right, t ,extra,left").unwrap();
-        assert_eq!(c.parse("5,0.1,z,7").unwrap(), TickSample::new(0.1, 7, 5));
-        assert!(c.parse("5,0.1,7").is_err());
-        assert!(Columns::from_header("time,left,right").is_err());
+        let rows: Vec<Row> =
+            csv_rows(&b"right, t ,extra,left\n5,0.1,z,7\n\n5,0.1,7\n\"5\",0.2,\"a,b\",8\n"[..])
+                .unwrap()
+                .collect();
+        assert_eq!(rows[0], (2, Ok(TickSample::new(0.1, 7, 5))));
+        assert_eq!(rows[1], (4, Err("expected 4 fields, found 3".into())));
+        assert_eq!(
+            rows[2],
+            (5, Ok(TickSample::new(0.2, 8, 5))),
+            "quoted fields"
+        );
+        assert_eq!(rows.len(), 3);
+        assert!(csv_rows(&b"time,left,right\n"[..]).is_err());
+        assert!(csv_rows(&b""[..]).is_err());
     }
 
     #[test]
@@ -783,5 +799,67 @@ mod tests {
             "{p:?}"
         );
         assert!((odom.yaw_unwrapped() - sample::EXPECTED_YAW_UNWRAPPED).abs() < 0.04);
+    }
+
+    fn args(extra: &[&str]) -> Args {
+        Args::parse_from(std::iter::once("replay").chain(extra.iter().copied()))
+    }
+
+    fn temp_csv(name: &str, body: &str) -> PathBuf {
+        let path =
+            std::env::temp_dir().join(format!("wheel-odom-replay-{}-{name}", std::process::id()));
+        std::fs::write(&path, body).unwrap();
+        path
+    }
+
+    #[test]
+    fn a_bad_row_is_reported_with_file_line_and_reason_and_strict_exits_2() {
+        let path = temp_csv("bad.csv", INPUT);
+        let input = path.to_str().unwrap();
+        let (mut out, mut err) = (Vec::new(), Vec::new());
+        let code = run(&args(&["--input", input]), &mut out, &mut err).unwrap();
+        assert_eq!(code, ExitCode::SUCCESS);
+        let err = String::from_utf8(err).unwrap();
+        assert!(
+            err.contains(&format!("{input}: line 4: t = `bad` is not a number")),
+            "{err}"
+        );
+        assert_eq!(String::from_utf8(out).unwrap().lines().count(), 4);
+
+        let (mut out, mut err) = (Vec::new(), Vec::new());
+        let code = run(&args(&["--input", input, "--strict"]), &mut out, &mut err).unwrap();
+        assert_eq!(code, ExitCode::from(2));
+        let err = String::from_utf8(err).unwrap();
+        assert!(
+            err.contains(&format!("stopped at {input}: line 4 (--strict)")),
+            "{err}"
+        );
+        let _ = std::fs::remove_file(&path);
+    }
+
+    #[test]
+    fn a_reader_that_stops_after_one_line_ends_the_run_quietly_with_success() {
+        // `replay --sample | head -1`: read one line, close the pipe, the tool writes on.
+        let (reader, writer) = io::pipe().unwrap();
+        let run = std::thread::spawn(move || {
+            let mut err = Vec::new();
+            let code = run(&args(&["--sample"]), writer, &mut err);
+            (code, String::from_utf8(err).unwrap())
+        });
+        let mut first = String::new();
+        io::BufRead::read_line(&mut BufReader::new(reader), &mut first).unwrap();
+        assert!(first.starts_with("t,x,y,yaw"), "{first}");
+        let (code, err) = run.join().expect("no panic");
+        assert_eq!(code, Ok(ExitCode::SUCCESS));
+        assert!(!err.contains("error"), "{err}");
+    }
+
+    #[test]
+    fn the_committed_sample_input_replays_without_a_bad_row() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/replay/ticks.csv");
+        let (mut out, mut err) = (Vec::new(), Vec::new());
+        let code = run(&args(&["--input", path, "--strict"]), &mut out, &mut err).unwrap();
+        assert_eq!(code, ExitCode::SUCCESS, "{}", String::from_utf8_lossy(&err));
+        assert_eq!(String::from_utf8(out).unwrap().lines().count(), 2001);
     }
 }
