@@ -10,6 +10,14 @@
 use std::time::Duration;
 
 use clap::Parser;
+
+const LONG_ABOUT: &str = "Dry-runs a vehicle program against the PCU emulator (or the real \
+PCU): opens PCU_PORT, engages, drives a gentle left arc for --seconds, reads the encoder board on \
+ENCODER_PORT if given, disengages and stops. One line a second on stdout; when stdout is closed \
+(`| head`) it stops driving, disengages and ends with exit code 0.
+
+Example (with `pcu-emulator --link /tmp/pcu --encoder-link /tmp/enc` running):
+  dry_run /tmp/pcu /tmp/enc --seconds 5";
 use vehicle_hal::clock::{Clock, MonotonicClock};
 use vehicle_hal::command::DriveCommand;
 use vehicle_hal::driver::{
@@ -21,7 +29,7 @@ use vehicle_hal::lifecycle::HardwareInterface;
 /// Engages the PCU on PCU_PORT, drives a gentle left arc for SECONDS, reads the encoder board on
 /// ENCODER_PORT if given, and stops.
 #[derive(Parser, Debug)]
-#[command(about)]
+#[command(about, long_about = LONG_ABOUT)]
 struct Args {
     /// The PCU's serial port (e.g. the emulator's --link path).
     pcu_port: String,
@@ -44,6 +52,18 @@ fn positive_seconds(s: &str) -> Result<f64, String> {
     } else {
         Err(format!("{v} is not a duration in seconds (0 < s < 10⁶)"))
     }
+}
+
+/// Writes one line to stdout; `false` once the reader has gone (`| head` closed the pipe) or
+/// stdout fails otherwise — the lines are status, so the run then ends quietly instead of
+/// panicking as `println!` would.
+fn say(line: std::fmt::Arguments<'_>) -> bool {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    out.write_fmt(line)
+        .and_then(|()| out.write_all(b"\n"))
+        .and_then(|()| out.flush())
+        .is_ok()
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -105,17 +125,21 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 .as_ref()
                 .and_then(|e| e.latest())
                 .map(|c| (c.left, c.right));
-            println!("sent {sent:?}  status {s:?}  counts {counts:?}");
+            if !say(format_args!(
+                "sent {sent:?}  status {s:?}  counts {counts:?}"
+            )) {
+                break; // the reader has gone: stop driving, disengage, end with exit code 0
+            }
             next_print += 1.0;
         }
         std::thread::sleep(Duration::from_millis(20));
     }
     pcu.disengage()?;
     pcu.poll();
-    println!(
+    let _ = say(format_args!(
         "stopped; link {:?}, decoder {:?}",
         pcu.link_state(),
         pcu.decoder_stats()
-    );
+    ));
     Ok(())
 }

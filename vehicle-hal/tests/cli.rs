@@ -151,3 +151,41 @@ fn the_emulated_encoder_board_stamps_its_own_5_ms_ticks() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_reader_that_stops_after_one_line_ends_the_run_quietly_with_success() {
+    // `pcu-emulator | head -1`: read one line, close the pipe; the next status line ends the
+    // run (long before --duration) with exit code 0, no panic, and the link removed.
+    let dir = scratch("head");
+    let pcu = dir.join("pcu");
+    let mut child = emulator()
+        .args(["--duration", "30", "--link"])
+        .arg(&pcu)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stdout = std::io::BufReader::new(child.stdout.take().unwrap());
+    let mut first = String::new();
+    std::io::BufRead::read_line(&mut stdout, &mut first).unwrap();
+    assert!(first.starts_with("PCU port: "), "{first}");
+    drop(stdout);
+    let status = wait_exit(&mut child);
+    let mut stderr = String::new();
+    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut stderr).unwrap();
+    assert!(status.success(), "{status:?}: {stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert!(!is_link(&pcu));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn help_says_what_the_tool_does() {
+    let out = emulator().arg("--help").output().unwrap();
+    let help = String::from_utf8(out.stdout).unwrap();
+    assert!(
+        help.contains("Emulates the platform control unit"),
+        "{help}"
+    );
+    assert!(help.contains("Example:"), "{help}");
+}

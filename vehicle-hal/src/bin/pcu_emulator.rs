@@ -15,6 +15,16 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use clap::Parser;
+
+const LONG_ABOUT: &str = "Emulates the platform control unit (protocol 1 on a serial port or a \
+pseudo-terminal), its CAN devices (ASM, brake driver, EPS) and the vehicle, and optionally the \
+encoder board (protocol 2 on a second pseudo-terminal), so a vehicle program can be dry-run with \
+no hardware. It prints the pseudo-terminals' names, then one status line a second (--quiet: none; \
+when stdout is closed, e.g. by `| head`, the run ends quietly with exit code 0); --link paths are \
+removed when it ends.
+
+Example:
+  pcu-emulator --link /tmp/pcu --encoder-link /tmp/enc --duration 60";
 use serialport::{SerialPort, TTYPort};
 use vehicle_hal::clock::{Clock, MonotonicClock, to_duration};
 use vehicle_hal::driver::{CanDevices, CanDevicesConfig};
@@ -31,7 +41,7 @@ use vehicle_hal::sim::{
 /// (protocol 3 on an in-memory CAN bus), the vehicle, and optionally the encoder board
 /// (protocol 2 on a second pty).
 #[derive(Parser, Debug)]
-#[command(version, about)]
+#[command(version, about, long_about = LONG_ABOUT)]
 struct Args {
     /// Serve on this serial device instead of creating a pseudo-terminal.
     #[arg(long)]
@@ -101,12 +111,25 @@ fn pty(
     master.set_timeout(Duration::from_millis(1))?;
     let slave_name = slave.name().ok_or("the pseudo-terminal has no name")?;
     links.create(path, &slave_name)?;
-    println!(
+    // The name is also in the link; a reader that has gone already is no reason to stop.
+    let _ = say(format_args!(
         "{name}: {}",
         path.as_ref()
             .map_or(slave_name.clone(), |p| p.display().to_string())
-    );
+    ));
     Ok((master, slave))
+}
+
+/// Writes one line to stdout; `false` once the reader has gone (`| head` closed the pipe) or
+/// stdout fails otherwise — the lines are status, so the run then ends quietly instead of
+/// panicking as `println!` would.
+fn say(line: std::fmt::Arguments<'_>) -> bool {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    out.write_fmt(line)
+        .and_then(|()| out.write_all(b"\n"))
+        .and_then(|()| out.flush())
+        .is_ok()
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -201,7 +224,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
         if !args.quiet && now >= next_print {
             let s = car.state();
-            println!(
+            let said = say(format_args!(
                 "t={:7.2}s mode={:?} x={:+.3} y={:+.3} yaw={:+.3} v={:.3} delta={:+.3} brake={:.2}",
                 now,
                 emu.controller().mode(),
@@ -211,7 +234,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 s.speed,
                 s.steering_angle,
                 s.brake
-            );
+            ));
+            if !said {
+                break; // the reader has gone: end like --duration does
+            }
             next_print += 1.0;
         }
     }
