@@ -97,6 +97,21 @@ impl Default for CounterWidth {
     }
 }
 
+impl TryFrom<u32> for CounterWidth {
+    type Error = Error;
+
+    /// [`CounterWidth::new`].
+    fn try_from(bits: u32) -> Result<Self, Error> {
+        Self::new(bits)
+    }
+}
+
+impl From<CounterWidth> for u32 {
+    fn from(c: CounterWidth) -> Self {
+        c.bits()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -138,20 +153,5 @@ mod tests {
         assert!(c2.check(Wheel::Left, 4).is_err() && c2.check(Wheel::Left, -3).is_err());
         assert_eq!(c2.delta(3, 0), 1);
         assert!(CounterWidth::BITS_64.check(Wheel::Left, i64::MIN).is_ok());
-    }
-}
-
-impl TryFrom<u32> for CounterWidth {
-    type Error = Error;
-
-    /// [`CounterWidth::new`].
-    fn try_from(bits: u32) -> Result<Self, Error> {
-        Self::new(bits)
-    }
-}
-
-impl From<CounterWidth> for u32 {
-    fn from(c: CounterWidth) -> Self {
-        c.bits()
     }
 }
