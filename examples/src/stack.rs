@@ -438,15 +438,17 @@ impl Stack {
         self.timings.push(Module::WheelOdom, start);
         match update {
             Ok(Update::Integrated) => {
-                self.last_encoder = Some(sample.t);
+                self.last_encoder = Some(sample.stamp);
                 let input = glue::wheel_odometry_for_ekf(&self.odometer.odometry());
                 let start = Instant::now();
-                let r = self.estimator.process(self.ids[ODOM0], sample.t, &input);
+                let r = self
+                    .estimator
+                    .process(self.ids[ODOM0], sample.stamp, &input);
                 self.timings.push(Module::Ekf, start);
                 self.count(ODOM0, r);
             }
-            Ok(Update::Reference) => self.last_encoder = Some(sample.t),
-            Ok(Update::Duplicate) => {}
+            Ok(Update::Reference) => self.last_encoder = Some(sample.stamp),
+            Ok(_) => {} // a duplicate: nothing changed
             Err(e) => {
                 self.counters.encoder_refused += 1;
                 // A count or clock discontinuity (a corrupted frame the checksum missed, the
@@ -455,9 +457,9 @@ impl Stack {
                 // discontinuity is lost; a single bad frame is just dropped.
                 let discontinuity = matches!(
                     e,
-                    wheel_odom::OdometryError::ImplausibleJump { .. }
-                        | wheel_odom::OdometryError::TimeWentBackwards { .. }
-                        | wheel_odom::OdometryError::ConflictingRepeat { .. }
+                    wheel_odom::Error::ImplausibleJump { .. }
+                        | wheel_odom::Error::TimeWentBackwards { .. }
+                        | wheel_odom::Error::ConflictingRepeat { .. }
                 );
                 self.encoder_discontinuities = if discontinuity {
                     self.encoder_discontinuities + 1
@@ -467,7 +469,7 @@ impl Stack {
                 if self.encoder_discontinuities >= 3 && self.odometer.resync(sample).is_ok() {
                     self.encoder_discontinuities = 0;
                     self.counters.encoder_resyncs += 1;
-                    self.last_encoder = Some(sample.t);
+                    self.last_encoder = Some(sample.stamp);
                 }
                 return;
             }
@@ -476,7 +478,7 @@ impl Stack {
     }
 
     /// One IMU reading.
-    pub fn on_imu(&mut self, s: &vehicle_hal::hardware::ImuSample) {
+    pub fn on_imu(&mut self, s: &vehicle_hal::hardware::ImuReading) {
         let start = Instant::now();
         if self.vio.process_imu(&glue::imu_for_msckf(s)).is_err() {
             self.counters.imu_refused += 1;
@@ -486,7 +488,7 @@ impl Stack {
         let start = Instant::now();
         let r = self
             .estimator
-            .process(self.ids[IMU0], s.time.as_secs_f64(), &Input::Imu(data));
+            .process(self.ids[IMU0], s.stamp, &Input::Imu(data));
         self.timings.push(Module::Ekf, start);
         self.count(IMU0, r);
     }
@@ -590,7 +592,7 @@ impl Stack {
     pub fn wheel_odometry(&self) -> Option<(f64, PoseData, TwistData)> {
         let o = self.odometer.odometry();
         match (self.last_encoder, glue::wheel_odometry_for_ekf(&o)) {
-            (Some(_), Input::Odometry(p, t)) => Some((o.t, p, t)),
+            (Some(_), Input::Odometry(p, t)) => Some((o.stamp, p, t)),
             _ => None,
         }
     }
@@ -700,17 +702,16 @@ impl Stack {
 mod tests {
     use super::*;
     use crate::course::Course;
-    use std::time::Duration;
 
     fn at_rest(stack: &mut Stack, from: f64, to: f64) {
         let mut t = from;
         while t < to {
             stack.on_encoder(TickSample::new(t, 0, 0));
             if ((t * 1000.0).round() as i64) % 10 == 0 {
-                stack.on_imu(&vehicle_hal::hardware::ImuSample {
-                    time: Duration::from_secs_f64(t),
-                    angular_velocity: [0.0; 3],
-                    linear_acceleration: [0.0, 0.0, 9.80665],
+                stack.on_imu(&vehicle_hal::hardware::ImuReading {
+                    stamp: t,
+                    angular_velocity: nalgebra::Vector3::zeros(),
+                    linear_acceleration: nalgebra::Vector3::new(0.0, 0.0, 9.80665),
                 });
             }
             t += 0.005;
@@ -744,10 +745,10 @@ mod tests {
     }
 
     fn gyro(stack: &mut Stack, t: f64, yaw_rate: f64) {
-        stack.on_imu(&vehicle_hal::hardware::ImuSample {
-            time: Duration::from_secs_f64(t),
-            angular_velocity: [0.0, 0.0, yaw_rate],
-            linear_acceleration: [0.0, 0.0, 9.80665],
+        stack.on_imu(&vehicle_hal::hardware::ImuReading {
+            stamp: t,
+            angular_velocity: nalgebra::Vector3::new(0.0, 0.0, yaw_rate),
+            linear_acceleration: nalgebra::Vector3::new(0.0, 0.0, 9.80665),
         });
     }
 

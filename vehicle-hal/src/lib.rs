@@ -10,7 +10,8 @@
 //!   timestamps), [`Imu`](hardware::Imu); a ros2_control-style [`lifecycle`]
 //!   (configure → activate → read/write → deactivate, with an error state), with this vehicle's
 //!   PCU and encoder board composed into one [`VehicleSystem`](system::VehicleSystem). Every
-//!   error maps to a portable [`ErrorKind`], in the style of embedded-hal.
+//!   error maps to a portable [`ErrorKind`] through [`HalError`], in the style of embedded-hal, and
+//!   converts into the crate's one [`Error`].
 //! * **Protocols** ([`protocol`], byte layouts in `docs/protocols.md`): 1. computer ↔ PCU,
 //!   2. encoder board → computer (both framed, versioned, CRC-16), 3. PCU ↔ CAN devices
 //!   (a configurable frame map).
@@ -35,22 +36,21 @@
 //! ## Example: a controller on the simulated vehicle
 //!
 //! ```
-//! use std::time::Duration;
 //! use vehicle_hal::command::DriveCommand;
 //! use vehicle_hal::hardware::{Actuators, WheelEncoders};
-//! use vehicle_hal::sim::{SimConfig, SimulatedVehicle, VehicleParams};
+//! use vehicle_hal::sim::{SimulatedVehicleConfig, SimulatedVehicle, VehicleParams};
 //!
 //! /// Any controller written against the traits runs on the real vehicle unchanged.
 //! fn arc<A: Actuators>(vehicle: &mut A) -> Result<DriveCommand, A::Error> {
 //!     vehicle.drive(DriveCommand::new(0.8, 0.2, 0.0))
 //! }
 //!
-//! let config = SimConfig { seed: 42, ..SimConfig::default() };
+//! let config = SimulatedVehicleConfig { seed: 42, ..SimulatedVehicleConfig::default() };
 //! let mut car = SimulatedVehicle::new(VehicleParams::default(), config)?;
 //! car.engage()?;
 //! for _ in 0..400 {
 //!     arc(&mut car)?; // clamped: the steering ramps at 0.42 rad/s
-//!     car.step(Duration::from_millis(10))?;
+//!     car.step(0.01)?; // seconds
 //! }
 //! let state = car.state();
 //! assert!((state.speed - 0.8).abs() < 0.01);
@@ -61,7 +61,7 @@
 //!
 //! car.emergency_stop()?;
 //! assert!(car.drive(DriveCommand::new(0.8, 0.0, 0.0)).is_err(), "latched");
-//! # Ok::<(), vehicle_hal::sim::SimError>(())
+//! # Ok::<(), vehicle_hal::sim::SimulatedVehicleError>(())
 //! ```
 //!
 //! ## Example: the PCU's logic, with an injected clock
@@ -95,10 +95,14 @@ pub mod lifecycle;
 pub mod memory_can;
 pub mod memory_link;
 pub mod protocol;
+#[cfg(feature = "serde")]
+mod serde_impl;
 pub mod sim;
 pub mod system;
 
-pub use error::{Error, ErrorKind};
+pub use error::{Error, ErrorKind, HalError, Result};
+/// The nalgebra this crate was built with (its IMU vectors are `nalgebra::Vector3<f64>`).
+pub use nalgebra;
 
 /// The README's example, compiled and run as a doc test.
 #[cfg(doctest)]

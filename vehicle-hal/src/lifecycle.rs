@@ -18,10 +18,9 @@
 //!   which must bring the hardware to a safe state; if that works the manager returns to
 //!   `Unconfigured` (the device can be configured again), otherwise it is `Finalized`.
 
-use std::time::Duration;
-
 /// Where a managed piece of hardware is in its lifecycle.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[non_exhaustive]
 pub enum LifecycleState {
     /// Created, no communication yet.
     Unconfigured,
@@ -55,7 +54,7 @@ pub enum Transition {
 /// The callbacks a piece of hardware implements to be managed by a [`Lifecycle`].
 pub trait HardwareInterface {
     /// The hardware's error.
-    type Error: crate::Error;
+    type Error: crate::HalError;
 
     /// Establishes communication (Unconfigured → Inactive).
     fn on_configure(&mut self) -> Result<(), Self::Error>;
@@ -67,15 +66,16 @@ pub trait HardwareInterface {
     fn on_cleanup(&mut self) -> Result<(), Self::Error>;
     /// Brings the hardware to a safe state after a failure.
     fn on_error(&mut self) -> Result<(), Self::Error>;
-    /// Reads the hardware's states; `now` is the current time, `period` the time since the last
-    /// cycle.
-    fn read(&mut self, now: Duration, period: Duration) -> Result<(), Self::Error>;
+    /// Reads the hardware's states; `now` is the current time, s, `period` the time since the
+    /// last cycle, s.
+    fn read(&mut self, now: f64, period: f64) -> Result<(), Self::Error>;
     /// Writes the commands.
-    fn write(&mut self, now: Duration, period: Duration) -> Result<(), Self::Error>;
+    fn write(&mut self, now: f64, period: f64) -> Result<(), Self::Error>;
 }
 
 /// Errors of a [`Lifecycle`].
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum LifecycleError<E: std::error::Error + 'static> {
     /// The transition is not allowed from the current state.
     #[error("{transition:?} is not allowed in state {state:?}")]
@@ -98,7 +98,7 @@ pub enum LifecycleError<E: std::error::Error + 'static> {
     },
 }
 
-impl<E: crate::Error + 'static> crate::Error for LifecycleError<E> {
+impl<E: crate::HalError + 'static> crate::HalError for LifecycleError<E> {
     fn kind(&self) -> crate::ErrorKind {
         match self {
             LifecycleError::InvalidTransition { .. } => crate::ErrorKind::InvalidState,
@@ -189,11 +189,7 @@ where
     }
 
     /// One cyclic read (Inactive or Active).
-    pub fn read(
-        &mut self,
-        now: Duration,
-        period: Duration,
-    ) -> Result<(), LifecycleError<H::Error>> {
+    pub fn read(&mut self, now: f64, period: f64) -> Result<(), LifecycleError<H::Error>> {
         match self.state {
             LifecycleState::Inactive | LifecycleState::Active => {
                 let result = self.hardware.read(now, period);
@@ -207,11 +203,7 @@ where
     }
 
     /// One cyclic write (Active only).
-    pub fn write(
-        &mut self,
-        now: Duration,
-        period: Duration,
-    ) -> Result<(), LifecycleError<H::Error>> {
+    pub fn write(&mut self, now: f64, period: f64) -> Result<(), LifecycleError<H::Error>> {
         if self.state != LifecycleState::Active {
             return Err(LifecycleError::InvalidTransition {
                 state: self.state,
@@ -311,15 +303,15 @@ mod tests {
                 Ok(())
             }
         }
-        fn read(&mut self, _: Duration, _: Duration) -> Result<(), ErrorKind> {
+        fn read(&mut self, _: f64, _: f64) -> Result<(), ErrorKind> {
             self.call("read")
         }
-        fn write(&mut self, _: Duration, _: Duration) -> Result<(), ErrorKind> {
+        fn write(&mut self, _: f64, _: f64) -> Result<(), ErrorKind> {
             self.call("write")
         }
     }
 
-    const T: Duration = Duration::from_millis(10);
+    const T: f64 = 0.01;
 
     #[test]
     fn follows_the_ros2_control_state_machine() {
@@ -365,7 +357,7 @@ mod tests {
         lc.activate().unwrap();
         lc.hardware_mut().unwrap().fail = Some("read");
         let err = lc.read(T, T).unwrap_err();
-        assert_eq!(crate::Error::kind(&err), ErrorKind::LinkLost);
+        assert_eq!(crate::HalError::kind(&err), ErrorKind::LinkLost);
         assert_eq!(lc.state(), LifecycleState::Unconfigured);
         assert_eq!(lc.hardware().calls.last(), Some(&"error"));
     }

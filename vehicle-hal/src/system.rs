@@ -5,18 +5,17 @@
 //! It is also the template for another vehicle: compose its drivers, implement
 //! [`HardwareInterface`] by delegating, and map each driver's error into one enum.
 
-use std::time::Duration;
-
 use crate::clock::Clock;
 use crate::command::DriveCommand;
 use crate::driver::{Connector, EncoderBoard, EncoderError, PcuDriver, PcuError};
 use crate::hardware::{EncoderSample, WheelEncoders};
 use crate::lifecycle::HardwareInterface;
 use crate::protocol::pcu::PcuStatus;
-use crate::{Error, ErrorKind};
+use crate::{ErrorKind, HalError};
 
 /// Errors of [`VehicleSystem`]: which device failed, and why.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum SystemError {
     /// The PCU link failed.
     #[error("PCU: {0}")]
@@ -26,7 +25,7 @@ pub enum SystemError {
     Encoders(#[from] EncoderError),
 }
 
-impl Error for SystemError {
+impl HalError for SystemError {
     fn kind(&self) -> ErrorKind {
         match self {
             SystemError::Pcu(e) => e.kind(),
@@ -141,7 +140,7 @@ impl<P: Connector, E: Connector, C: Clock> HardwareInterface for VehicleSystem<P
         Ok(())
     }
 
-    fn read(&mut self, now: Duration, period: Duration) -> Result<(), SystemError> {
+    fn read(&mut self, now: f64, period: f64) -> Result<(), SystemError> {
         let pcu = self.pcu.read(now, period);
         let encoders = self.read_encoders();
         pcu?;
@@ -151,7 +150,7 @@ impl<P: Connector, E: Connector, C: Clock> HardwareInterface for VehicleSystem<P
         Ok(())
     }
 
-    fn write(&mut self, now: Duration, period: Duration) -> Result<(), SystemError> {
+    fn write(&mut self, now: f64, period: f64) -> Result<(), SystemError> {
         Ok(self.pcu.write(now, period)?)
     }
 }

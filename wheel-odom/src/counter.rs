@@ -1,6 +1,6 @@
 //! Encoder counters of a fixed bit width and their wraparound.
 
-use crate::{OdometryError, Wheel};
+use crate::{Error, Wheel};
 
 /// The width of the hardware counter that produces the cumulative counts.
 ///
@@ -12,7 +12,11 @@ use crate::{OdometryError, Wheel};
 ///
 /// Raw counts may be given as the counter's unsigned value (`0..2ⁿ`) or as its two's-complement
 /// signed value (`-2ⁿ⁻¹..2ⁿ⁻¹`); both denote the same residue.
+///
+/// With the `serde` feature it is written as its number of bits, checked when read.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(try_from = "u32", into = "u32"))]
 pub struct CounterWidth {
     bits: u32,
     /// Smallest accepted raw count, −2ⁿ⁻¹.
@@ -45,12 +49,12 @@ impl CounterWidth {
     /// A counter of `bits` bits, 2 to 64 (a 1-bit counter cannot tell forwards from back).
     ///
     /// # Errors
-    /// [`OdometryError::InvalidCounterWidth`] outside 2..=64.
-    pub fn new(bits: u32) -> Result<Self, OdometryError> {
+    /// [`Error::InvalidCounterWidth`] outside 2..=64.
+    pub fn new(bits: u32) -> Result<Self, Error> {
         if (2..=64).contains(&bits) {
             Ok(Self::of(bits))
         } else {
-            Err(OdometryError::InvalidCounterWidth { bits })
+            Err(Error::InvalidCounterWidth { bits })
         }
     }
 
@@ -62,12 +66,12 @@ impl CounterWidth {
     /// Checks that `count` can be a reading of this counter (unsigned or signed form).
     ///
     /// # Errors
-    /// [`OdometryError::CountOutOfRange`] when it cannot.
-    pub fn check(&self, wheel: Wheel, count: i64) -> Result<(), OdometryError> {
+    /// [`Error::CountOutOfRange`] when it cannot.
+    pub fn check(&self, wheel: Wheel, count: i64) -> Result<(), Error> {
         if (self.low..=self.high).contains(&count) {
             Ok(())
         } else {
-            Err(OdometryError::CountOutOfRange {
+            Err(Error::CountOutOfRange {
                 wheel,
                 count,
                 bits: self.bits,
@@ -90,6 +94,21 @@ impl Default for CounterWidth {
     /// 32 bits.
     fn default() -> Self {
         Self::BITS_32
+    }
+}
+
+impl TryFrom<u32> for CounterWidth {
+    type Error = Error;
+
+    /// [`CounterWidth::new`].
+    fn try_from(bits: u32) -> Result<Self, Error> {
+        Self::new(bits)
+    }
+}
+
+impl From<CounterWidth> for u32 {
+    fn from(c: CounterWidth) -> Self {
+        c.bits()
     }
 }
 

@@ -5,11 +5,11 @@
 //! directly. It implements eqs. (23)–(33) of Barzegar et al. (2021) with eq. (30)'s sign
 //! corrected, in the singularity-free chord form that is exact for constant-curvature motion.
 //!
-//! * [`Geometry`]: wheel radii, track width, encoder resolution and gear ratio, validated;
-//!   [`Geometry::paper_vehicle`] is the paper's car.
+//! * [`Geometry`]: wheel radii, track width, encoder resolution and gear ratio, validated from
+//!   a [`GeometryParams`] by name; [`Geometry::paper_vehicle`] is the paper's car.
 //! * [`CounterWidth`]: counter wraparound of any width from 2 to 64 bits.
 //! * [`Odometer`]: validates each [`TickSample`] (time going backwards, conflicting repeats,
-//!   implausible jumps, out-of-range counts are typed [`OdometryError`]s that leave the state
+//!   implausible jumps, out-of-range counts are typed [`Error`]s that leave the state
 //!   untouched) and integrates it.
 //! * [`ErrorModel`]: per-wheel random and systematic error, propagated to the pose covariance.
 //! * [`Odometry6`]: pose and twist with 6×6 covariances, unobserved axes flagged.
@@ -25,7 +25,7 @@
 //! ```
 //! use wheel_odom::{Odometer, OdometerConfig, TickSample};
 //!
-//! # fn main() -> Result<(), wheel_odom::OdometryError> {
+//! # fn main() -> Result<(), wheel_odom::Error> {
 //! let mut odom: Odometer = Odometer::new(OdometerConfig::default())?;
 //! odom.update(TickSample::new(0.0, 0, 0))?; // the first reading is the reference
 //!
@@ -69,10 +69,13 @@ mod pose;
 mod scalar;
 mod velocity;
 
+/// The nalgebra this crate was built with (its covariances are `nalgebra::Matrix3`/`Matrix6`).
+pub use nalgebra;
+
 pub use counter::CounterWidth;
-pub use error::{OdometryError, Wheel};
-pub use error_model::ErrorModel;
-pub use geometry::Geometry;
+pub use error::{Error, Result, Wheel};
+pub use error_model::{ErrorModel, ErrorModelParams};
+pub use geometry::{Geometry, GeometryParams};
 pub use odometer::{Odometer, OdometerConfig, TickSample, Update};
 pub use pose::{Odometry6, Pose2, Twist2, UNOBSERVED_VARIANCE, wrap_angle};
 

@@ -1,8 +1,8 @@
 //! Bad input is refused with a typed error and leaves the odometer exactly as it was.
 
 use wheel_odom::{
-    CounterWidth, ErrorModel, Geometry, Odometer, OdometerConfig, OdometryError, TickSample,
-    Update, Wheel,
+    CounterWidth, Error, ErrorModel, ErrorModelParams, Geometry, GeometryParams, Odometer,
+    OdometerConfig, TickSample, Update, Wheel,
 };
 
 /// Everything about an odometer, internal state included (its `Debug` form), for
@@ -24,10 +24,22 @@ fn running() -> Odometer {
     o
 }
 
+/// The five geometry numbers in their documented order, by name.
+fn geometry(v: [f64; 5]) -> Result<Geometry, Error> {
+    Geometry::try_from(GeometryParams {
+        left_radius: v[0],
+        right_radius: v[1],
+        track_width: v[2],
+        ticks_per_rev: v[3],
+        gear_ratio: v[4],
+    })
+}
+
 #[test]
 fn geometry_refuses_zero_negative_and_non_finite_values() {
-    let ok = Geometry::new(0.27, 0.27, 0.975, 100.0, 1.0);
-    assert!(ok.is_ok());
+    let ok = geometry([0.27, 0.27, 0.975, 100.0, 1.0]);
+    assert_eq!(ok, Ok(Geometry::paper_vehicle()));
+    assert_eq!(ok.unwrap().params(), GeometryParams::default());
     let cases: [(&str, [f64; 5]); 6] = [
         ("left_radius", [0.0, 0.27, 0.975, 100.0, 1.0]),
         ("right_radius", [0.27, -0.27, 0.975, 100.0, 1.0]),
@@ -37,13 +49,35 @@ fn geometry_refuses_zero_negative_and_non_finite_values() {
         ("track_width", [0.27, 0.27, -0.0, 100.0, 1.0]),
     ];
     for (name, v) in cases {
-        match Geometry::new(v[0], v[1], v[2], v[3], v[4]) {
-            Err(OdometryError::InvalidParameter { parameter, .. }) => assert_eq!(parameter, name),
+        match geometry(v) {
+            Err(e @ Error::InvalidParameter { parameter, .. }) => {
+                assert_eq!(parameter, name);
+                assert!(e.to_string().contains(name), "{e}");
+            }
             other => panic!("{name}: expected an error, got {other:?}"),
         }
     }
-    assert!(ErrorModel::new(1e-4, -1e-4, 0.0, 0.0, 0.0).is_err());
-    assert!(ErrorModel::new(1e-4, 1e-4, f64::NAN, 0.0, 0.0).is_err());
+    let model = |p: ErrorModelParams| ErrorModel::try_from(p);
+    assert_eq!(
+        model(ErrorModelParams::default()),
+        Ok(ErrorModel::default())
+    );
+    match model(ErrorModelParams {
+        right_variance_per_metre: -1e-4,
+        ..ErrorModelParams::default()
+    }) {
+        Err(Error::InvalidParameter {
+            parameter, value, ..
+        }) => assert_eq!((parameter, value), ("right_variance_per_metre", -1e-4)),
+        other => panic!("expected an error, got {other:?}"),
+    }
+    match model(ErrorModelParams {
+        left_scale_std: f64::NAN,
+        ..ErrorModelParams::default()
+    }) {
+        Err(Error::InvalidParameter { parameter, .. }) => assert_eq!(parameter, "left_scale_std"),
+        other => panic!("expected an error, got {other:?}"),
+    }
     for bad in [
         OdometerConfig {
             velocity_window: 0.0,
@@ -64,7 +98,7 @@ fn geometry_refuses_zero_negative_and_non_finite_values() {
     ] {
         assert!(matches!(
             Odometer::<f64>::new(bad),
-            Err(OdometryError::InvalidParameter { .. })
+            Err(Error::InvalidParameter { .. })
         ));
     }
 }
@@ -86,15 +120,15 @@ fn each_bad_sample_is_a_typed_error_that_changes_nothing() {
     for (sample, what) in cases {
         let err = o.update(sample).expect_err(what);
         let ok = match (what, &err) {
-            ("non-finite", OdometryError::NonFiniteTimestamp { .. }) => true,
-            ("backwards", OdometryError::TimeWentBackwards { previous, t: got }) => {
+            ("non-finite", Error::NonFiniteTimestamp { .. }) => true,
+            ("backwards", Error::TimeWentBackwards { previous, t: got }) => {
                 *previous == t && *got == t - 0.001
             }
-            ("repeat", OdometryError::ConflictingRepeat { left, .. }) => *left == 34,
-            ("jump", OdometryError::ImplausibleJump { wheel, ticks, .. }) => {
+            ("repeat", Error::ConflictingRepeat { left, .. }) => *left == 34,
+            ("jump", Error::ImplausibleJump { wheel, ticks, .. }) => {
                 *wheel == Wheel::Left && *ticks == 10
             }
-            ("range", OdometryError::CountOutOfRange { bits, .. }) => *bits == 16,
+            ("range", Error::CountOutOfRange { bits, .. }) => *bits == 16,
             _ => false,
         };
         assert!(ok, "{what}: unexpected {err:?}");
@@ -148,7 +182,7 @@ fn fusion_output_marks_unobserved_axes() {
     assert_eq!(f.pose_covariance[(5, 5)], p[(2, 2)]);
     assert_eq!(f.pose[5], o.pose().yaw);
     assert_eq!(f.twist[0], o.twist().v);
-    assert_eq!(f.t, o.time().unwrap());
+    assert_eq!(f.stamp, o.time().unwrap());
     assert_eq!(f.pose_covariance, f.pose_covariance.transpose());
 }
 
@@ -162,8 +196,8 @@ fn geometry_whose_derived_values_overflow_is_refused() {
             "left_metres_per_tick / track_width",
         ),
     ] {
-        match Geometry::new(args[0], args[1], args[2], args[3], args[4]) {
-            Err(OdometryError::InvalidParameter { parameter, .. }) => assert_eq!(parameter, name),
+        match geometry(args) {
+            Err(Error::InvalidParameter { parameter, .. }) => assert_eq!(parameter, name),
             other => panic!("{args:?}: expected an error, got {other:?}"),
         }
     }
@@ -176,7 +210,7 @@ fn a_time_gap_that_overflows_is_refused() {
     let before = snapshot(&o);
     assert!(matches!(
         o.update(TickSample::new(1e308, 0, 0)),
-        Err(OdometryError::TimeGapTooLarge { .. })
+        Err(Error::TimeGapTooLarge { .. })
     ));
     assert_eq!(snapshot(&o), before);
 }
@@ -193,7 +227,7 @@ fn the_jump_check_grants_one_tick_of_quantisation() {
     );
     assert!(matches!(
         o.update(TickSample::new(0.005, 4, 1)),
-        Err(OdometryError::ImplausibleJump {
+        Err(Error::ImplausibleJump {
             wheel: Wheel::Left,
             ticks: 3,
             ..

@@ -15,21 +15,33 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use clap::Parser;
+
+const LONG_ABOUT: &str = "Emulates the platform control unit (protocol 1 on a serial port or a \
+pseudo-terminal), its CAN devices (ASM, brake driver, EPS) and the vehicle, and optionally the \
+encoder board (protocol 2 on a second pseudo-terminal), so a vehicle program can be dry-run with \
+no hardware. It prints the pseudo-terminals' names, then one status line a second (--quiet: none; \
+when stdout is closed, e.g. by `| head`, the run ends quietly with exit code 0); --link paths are \
+removed when it ends.
+
+Example:
+  pcu-emulator --link /tmp/pcu --encoder-link /tmp/enc --duration 60";
 use serialport::{SerialPort, TTYPort};
-use vehicle_hal::clock::{Clock, MonotonicClock};
+use vehicle_hal::clock::{Clock, MonotonicClock, to_duration};
 use vehicle_hal::driver::{CanDevices, CanDevicesConfig};
 use vehicle_hal::emulator::{
     ControllerConfig, EncoderBoardEmulator, PcuEmulator, PcuEmulatorConfig,
 };
 use vehicle_hal::memory_can::MemoryCanBus;
 use vehicle_hal::protocol::can_map::CanMap;
-use vehicle_hal::sim::{SimConfig, SimulatedCanDevices, SimulatedVehicle, VehicleParams};
+use vehicle_hal::sim::{
+    SimulatedCanDevices, SimulatedVehicle, SimulatedVehicleConfig, VehicleParams,
+};
 
 /// Emulates the PCU (protocol 1 on a serial port or pty), the ASM, brake driver and EPS
 /// (protocol 3 on an in-memory CAN bus), the vehicle, and optionally the encoder board
 /// (protocol 2 on a second pty).
 #[derive(Parser, Debug)]
-#[command(version, about)]
+#[command(version, about, long_about = LONG_ABOUT)]
 struct Args {
     /// Serve on this serial device instead of creating a pseudo-terminal.
     #[arg(long)]
@@ -99,12 +111,25 @@ fn pty(
     master.set_timeout(Duration::from_millis(1))?;
     let slave_name = slave.name().ok_or("the pseudo-terminal has no name")?;
     links.create(path, &slave_name)?;
-    println!(
+    // The name is also in the link; a reader that has gone already is no reason to stop.
+    let _ = say(format_args!(
         "{name}: {}",
         path.as_ref()
             .map_or(slave_name.clone(), |p| p.display().to_string())
-    );
+    ));
     Ok((master, slave))
+}
+
+/// Writes one line to stdout; `false` once the reader has gone (`| head` closed the pipe) or
+/// stdout fails otherwise — the lines are status, so the run then ends quietly instead of
+/// panicking as `println!` would.
+fn say(line: std::fmt::Arguments<'_>) -> bool {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    out.write_fmt(line)
+        .and_then(|()| out.write_all(b"\n"))
+        .and_then(|()| out.flush())
+        .is_ok()
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -151,18 +176,25 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut sim_devices = SimulatedCanDevices::new(bus.port(), CanMap::default())?;
     let mut car = SimulatedVehicle::new(
         VehicleParams::default(),
-        SimConfig {
+        SimulatedVehicleConfig {
             seed: args.seed,
-            ..SimConfig::default()
+            ..SimulatedVehicleConfig::default()
         },
     )?;
 
     let end = args
         .duration
-        .map(Duration::try_from_secs_f64)
-        .transpose()
-        .map_err(|e| format!("--duration: {e}"))?;
-    let mut next_print = Duration::ZERO;
+        .map(|d| {
+            if d.is_finite() && d >= 0.0 {
+                Ok(d)
+            } else {
+                Err(format!(
+                    "--duration {d}: must be a finite number of seconds ≥ 0"
+                ))
+            }
+        })
+        .transpose()?;
+    let mut next_print = 0.0;
     let mut serial_error_reported = false;
     while running.load(Ordering::SeqCst) {
         let now = clock.now();
@@ -180,7 +212,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 std::thread::sleep(Duration::from_millis(1));
             }
         }
-        let sim_time = car.state().time;
+        let sim_time = car.state().stamp;
         if now > sim_time {
             car.step(now - sim_time)?;
         }
@@ -188,13 +220,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             // The board stamps its own 5 ms ticks, however late this loop runs; its counters
             // are 32-bit and wrap, like the firmware's.
             let (l, r) = car.encoder_counts();
-            let _ = board.send_due(now, l, r);
+            let _ = board.send_due(to_duration(now), l, r);
         }
         if !args.quiet && now >= next_print {
             let s = car.state();
-            println!(
+            let said = say(format_args!(
                 "t={:7.2}s mode={:?} x={:+.3} y={:+.3} yaw={:+.3} v={:.3} delta={:+.3} brake={:.2}",
-                now.as_secs_f64(),
+                now,
                 emu.controller().mode(),
                 s.x,
                 s.y,
@@ -202,8 +234,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 s.speed,
                 s.steering_angle,
                 s.brake
-            );
-            next_print += Duration::from_secs(1);
+            ));
+            if !said {
+                break; // the reader has gone: end like --duration does
+            }
+            next_print += 1.0;
         }
     }
     drop(keep);

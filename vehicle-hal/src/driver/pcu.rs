@@ -4,7 +4,7 @@ use std::io;
 use std::time::Duration;
 
 use super::{Connector, Link, LinkStats};
-use crate::clock::Clock;
+use crate::clock::{Clock, now_duration};
 use crate::command::{CommandError, CommandLimiter, CommandLimits, DriveCommand};
 use crate::hardware::Actuators;
 use crate::lifecycle::HardwareInterface;
@@ -13,23 +13,30 @@ use crate::protocol::frame::{DEFAULT_INTER_BYTE_TIMEOUT, DecoderStats, MAX_FRAME
 use crate::protocol::pcu::{
     Ack, AckResult, HostMessage, Mode, PcuMessage, PcuStatus, StatusFlags, quantize,
 };
-use crate::{Error, ErrorKind};
+use crate::{ErrorKind, HalError};
 
 /// Configuration of a [`PcuDriver`].
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(default, deny_unknown_fields))]
 pub struct PcuConfig {
     /// Period of the heartbeat the driver sends (and of the status replies it expects).
+    #[cfg_attr(feature = "serde", serde(with = "crate::serde_impl::seconds"))]
     pub heartbeat_period: Duration,
     /// Silence after which the link is reported lost; two heartbeat periods by default.
+    #[cfg_attr(feature = "serde", serde(with = "crate::serde_impl::seconds"))]
     pub link_timeout: Duration,
     /// Minimum time between two reconnection attempts.
+    #[cfg_attr(feature = "serde", serde(with = "crate::serde_impl::seconds"))]
     pub reconnect_interval: Duration,
     /// Close and reopen a port that has been silent this long (1 s by default; `None` never).
+    #[cfg_attr(feature = "serde", serde(with = "crate::serde_impl::optional_seconds"))]
     pub reopen_after: Option<Duration>,
     /// Limits every command is clamped to before it is sent.
     pub limits: CommandLimits,
     /// A partial reply with no byte for this long is given up (20 ms by default; `None` never),
     /// see [`FrameDecoder::expire`](crate::protocol::frame::FrameDecoder::expire).
+    #[cfg_attr(feature = "serde", serde(with = "crate::serde_impl::optional_seconds"))]
     pub inter_byte_timeout: Option<Duration>,
 }
 
@@ -48,6 +55,7 @@ impl Default for PcuConfig {
 
 /// State of the link to the PCU.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[non_exhaustive]
 pub enum LinkState {
     /// No port is open.
     Disconnected,
@@ -61,6 +69,7 @@ pub enum LinkState {
 
 /// Errors of the [`PcuDriver`].
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum PcuError {
     /// No port is open (the device is absent or vanished; the driver keeps trying).
     #[error("PCU not connected")]
@@ -91,7 +100,7 @@ pub enum PcuError {
     Config(&'static str),
 }
 
-impl Error for PcuError {
+impl HalError for PcuError {
     fn kind(&self) -> ErrorKind {
         match self {
             PcuError::Disconnected => ErrorKind::Disconnected,
@@ -213,7 +222,7 @@ impl<K: Connector, C: Clock> PcuDriver<K, C> {
 
     /// Reconnects if needed, processes received replies and sends a heartbeat when due.
     pub fn poll(&mut self) -> LinkState {
-        let now = self.clock.now();
+        let now = now_duration(&self.clock);
         let was_connected = self.link.is_connected();
         self.link.maintain(now);
         if self.link.is_connected() && !was_connected {
@@ -225,7 +234,8 @@ impl<K: Connector, C: Clock> PcuDriver<K, C> {
         let rx = &mut self.rx;
         self.link.receive(now, |f| rx.handle(f, now));
         if let (false, Some(s)) = (had_status, self.rx.status) {
-            self.limiter.reset(Some(s.steering_angle), now);
+            self.limiter
+                .reset(Some(s.steering_angle), now.as_secs_f64());
         }
         // Checked after reading, so replies buffered during a long gap between polls count.
         self.link
@@ -243,7 +253,7 @@ impl<K: Connector, C: Clock> PcuDriver<K, C> {
 
     /// The link's state now.
     pub fn link_state(&self) -> LinkState {
-        let now = self.clock.now();
+        let now = now_duration(&self.clock);
         let Some(since) = self.rx.last_rx.or(self.link.connected_at()) else {
             return LinkState::Disconnected;
         };
@@ -262,7 +272,7 @@ impl<K: Connector, C: Clock> PcuDriver<K, C> {
         match self.link_state() {
             LinkState::Disconnected => Err(PcuError::Disconnected),
             LinkState::Lost => Err(PcuError::LinkLost {
-                silent_for: self.clock.now().saturating_sub(
+                silent_for: now_duration(&self.clock).saturating_sub(
                     self.rx
                         .last_rx
                         .or(self.link.connected_at())
@@ -378,7 +388,7 @@ impl<K: Connector, C: Clock> HardwareInterface for PcuDriver<K, C> {
     type Error = PcuError;
 
     fn on_configure(&mut self) -> Result<(), PcuError> {
-        let now = self.clock.now();
+        let now = now_duration(&self.clock);
         if !self.link.is_connected() {
             self.link.connect_now(now)?;
         }
@@ -406,12 +416,12 @@ impl<K: Connector, C: Clock> HardwareInterface for PcuDriver<K, C> {
         Ok(())
     }
 
-    fn read(&mut self, _now: Duration, _period: Duration) -> Result<(), PcuError> {
+    fn read(&mut self, _now: f64, _period: f64) -> Result<(), PcuError> {
         self.poll();
         self.check_link()
     }
 
-    fn write(&mut self, _now: Duration, _period: Duration) -> Result<(), PcuError> {
+    fn write(&mut self, _now: f64, _period: f64) -> Result<(), PcuError> {
         match self.pending {
             Some(c) => self.drive(c).map(drop),
             None => Ok(()),

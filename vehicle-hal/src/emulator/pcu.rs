@@ -4,7 +4,7 @@ use std::io::{self, ErrorKind as Io, Read, Write};
 use std::time::Duration;
 
 use super::controller::{ControllerConfig, PcuController};
-use crate::clock::Clock;
+use crate::clock::{Clock, now_duration};
 use crate::command::DriveCommand;
 use crate::driver::{CanDevices, CanDevicesError};
 use crate::protocol::MessageError;
@@ -12,17 +12,21 @@ use crate::protocol::frame::{
     DEFAULT_INTER_BYTE_TIMEOUT, DecoderStats, FrameDecoder, MAX_FRAME, RawFrame,
 };
 use crate::protocol::pcu::{Ack, AckResult, FaultFlags, HostMessage, PcuMessage, PcuStatus, kind};
-use crate::{Error, ErrorKind};
+use crate::{ErrorKind, HalError};
 
 /// Configuration of a [`PcuEmulator`].
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(default, deny_unknown_fields))]
 pub struct PcuEmulatorConfig {
     /// The decision logic (watchdog, limits).
     pub controller: ControllerConfig,
     /// Period of the CAN command frames (10 ms by default).
+    #[cfg_attr(feature = "serde", serde(with = "crate::serde_impl::seconds"))]
     pub can_period: Duration,
     /// A partial host frame with no byte for this long is given up (20 ms by default; `None`
     /// never), see [`FrameDecoder::expire`].
+    #[cfg_attr(feature = "serde", serde(with = "crate::serde_impl::optional_seconds"))]
     pub inter_byte_timeout: Option<Duration>,
 }
 
@@ -38,6 +42,7 @@ impl Default for PcuEmulatorConfig {
 
 /// Errors of the emulator's I/O.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum EmulatorError<E: embedded_can::Error> {
     /// The serial port failed.
     #[error("PCU emulator serial I/O: {0}")]
@@ -50,7 +55,7 @@ pub enum EmulatorError<E: embedded_can::Error> {
     Can(#[from] CanDevicesError<E>),
 }
 
-impl<E: embedded_can::Error> Error for EmulatorError<E> {
+impl<E: embedded_can::Error> HalError for EmulatorError<E> {
     fn kind(&self) -> ErrorKind {
         match self {
             EmulatorError::Io(e) => crate::error::io_error_kind(e),
@@ -175,8 +180,8 @@ where
     /// handled and the CAN cycle runs even when a reply cannot be sent; the first error is
     /// returned.
     pub fn poll(&mut self) -> Result<(), EmulatorError<B::Error>> {
-        let now = self.clock.now();
-        self.devices.poll(now);
+        let now = now_duration(&self.clock);
+        self.devices.poll(now.as_secs_f64());
         self.update_faults(now);
         let mut buf = [0u8; READ_CHUNK];
         let mut result = Ok(());
@@ -233,7 +238,7 @@ where
     }
 
     fn update_faults(&mut self, now: Duration) {
-        let mut faults = self.devices.faults(now);
+        let mut faults = self.devices.faults(now.as_secs_f64());
         faults.set(FaultFlags::CAN_BUS, self.can_failing);
         self.controller.set_faults(faults);
     }
