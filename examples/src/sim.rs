@@ -163,7 +163,7 @@ pub fn default_stack_config(course: &Course) -> Result<StackConfig, AppError> {
         solve: nmpc::SolveOptions {
             tol: 1e-6,
             max_iter: 20,
-            time_limit: Some(Duration::from_millis(50)),
+            time_limit: Some(0.05),
             ..nmpc::SolveOptions::default()
         },
         speed: 1.0,

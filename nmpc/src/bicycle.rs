@@ -3,12 +3,12 @@
 
 use crate::model::{AdWorkspace, Integrator, Model, PathSample, PathTracking};
 use crate::scalar::Scalar;
-use crate::{NmpcError, error::check_finite};
+use crate::{Error, error::check_finite};
 
-fn check_wheelbase(wheelbase: f64) -> Result<(), NmpcError> {
+fn check_wheelbase(wheelbase: f64) -> Result<(), Error> {
     check_finite("wheelbase", &[wheelbase])?;
     if wheelbase <= 0.0 {
-        return Err(NmpcError::Invalid {
+        return Err(Error::Invalid {
             name: "wheelbase",
             value: wheelbase,
             reason: "must be positive",
@@ -33,9 +33,9 @@ impl KinematicBicycle {
     /// A bicycle with wheelbase `wheelbase` (m, > 0).
     ///
     /// # Errors
-    /// [`NmpcError::Invalid`] or [`NmpcError::NotFinite`] for a non-positive or non-finite
+    /// [`Error::Invalid`] or [`Error::NotFinite`] for a non-positive or non-finite
     /// wheelbase.
-    pub fn new(wheelbase: f64, integrator: Integrator) -> Result<Self, NmpcError> {
+    pub fn new(wheelbase: f64, integrator: Integrator) -> Result<Self, Error> {
         check_wheelbase(wheelbase)?;
         Ok(Self {
             wheelbase,
@@ -194,8 +194,8 @@ impl ActuatedBicycle {
     /// 1 m/s² (see [`ActuatedBicycle::with_stop_deceleration`]).
     ///
     /// # Errors
-    /// [`NmpcError::Invalid`] or [`NmpcError::NotFinite`] for a bad wheelbase.
-    pub fn new(wheelbase: f64, integrator: Integrator) -> Result<Self, NmpcError> {
+    /// [`Error::Invalid`] or [`Error::NotFinite`] for a bad wheelbase.
+    pub fn new(wheelbase: f64, integrator: Integrator) -> Result<Self, Error> {
         check_wheelbase(wheelbase)?;
         Ok(Self {
             wheelbase,
@@ -206,10 +206,10 @@ impl ActuatedBicycle {
     /// Sets the deceleration (m/s², finite, > 0) requested for a controlled stop.
     ///
     /// # Errors
-    /// [`NmpcError::Invalid`] for a non-positive or non-finite value.
-    pub fn with_stop_deceleration(mut self, decel: f64) -> Result<Self, NmpcError> {
+    /// [`Error::Invalid`] for a non-positive or non-finite value.
+    pub fn with_stop_deceleration(mut self, decel: f64) -> Result<Self, Error> {
         if !(decel.is_finite() && decel > 0.0) {
-            return Err(NmpcError::Invalid {
+            return Err(Error::Invalid {
                 name: "stop_deceleration",
                 value: decel,
                 reason: "must be finite and positive",

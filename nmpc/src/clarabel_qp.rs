@@ -13,7 +13,7 @@ use clarabel::solver::{
     DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
 };
 
-use crate::NmpcError;
+use crate::Error;
 use crate::qp::{OcpQp, QpBackend, QpShape, QpSolution, QpStatus, RowKind};
 use crate::riccati::RiccatiQp;
 
@@ -267,7 +267,7 @@ impl std::fmt::Debug for ClarabelQp {
     }
 }
 
-fn settings(time_limit: f64) -> Result<DefaultSettings<f64>, NmpcError> {
+fn settings(time_limit: f64) -> Result<DefaultSettings<f64>, Error> {
     DefaultSettingsBuilder::default()
         .verbose(false)
         .presolve_enable(false)
@@ -277,7 +277,7 @@ fn settings(time_limit: f64) -> Result<DefaultSettings<f64>, NmpcError> {
         .tol_gap_rel(1e-10)
         .tol_feas(1e-10)
         .build()
-        .map_err(|e| NmpcError::QpSetup(e.to_string()))
+        .map_err(|e| Error::QpSetup(e.to_string()))
 }
 
 impl ClarabelQp {
@@ -341,13 +341,13 @@ impl ClarabelQp {
     /// Sets Clarabel's own time limit (s) for each QP (default: none).
     ///
     /// # Errors
-    /// [`NmpcError::QpSetup`] if Clarabel rejects the setting.
-    pub fn set_time_limit(&mut self, seconds: f64) -> Result<(), NmpcError> {
+    /// [`Error::QpSetup`] if Clarabel rejects the setting.
+    pub fn set_time_limit(&mut self, seconds: f64) -> Result<(), Error> {
         if seconds != self.time_limit {
             for inst in [&mut self.gn, &mut self.dense] {
                 inst.solver
                     .update_settings(settings(seconds)?)
-                    .map_err(|e| NmpcError::QpSetup(e.to_string()))?;
+                    .map_err(|e| Error::QpSetup(e.to_string()))?;
             }
             self.time_limit = seconds;
         }
@@ -358,7 +358,7 @@ impl ClarabelQp {
 impl QpBackend for ClarabelQp {
     const NAME: &'static str = "clarabel";
 
-    fn new(shape: &QpShape) -> Result<Self, NmpcError> {
+    fn new(shape: &QpShape) -> Result<Self, Error> {
         let (nx, nu, n, hc) = (shape.nx, shape.nu, shape.n, shape.hc);
         let n_soft = shape.n_soft();
         let u0 = (n + 1) * nx;
@@ -387,7 +387,7 @@ impl QpBackend for ClarabelQp {
         let b = vec![0.0; layout.nrow];
         let mut a_init = a.clone();
         a_init.nzval.fill(1.0);
-        let instance = |pattern: &[(usize, usize)]| -> Result<Instance, NmpcError> {
+        let instance = |pattern: &[(usize, usize)]| -> Result<Instance, Error> {
             let (p, p_pos) = csc_pattern(layout.nvar, layout.nvar, pattern);
             // Set up with a positive diagonal so the set-up factorisation is well posed; the
             // values are overwritten before every solve.
@@ -399,7 +399,7 @@ impl QpBackend for ClarabelQp {
             }
             let solver =
                 DefaultSolver::new(&p_init, &q, &a_init, &b, &cones, settings(f64::INFINITY)?)
-                    .map_err(|e| NmpcError::QpSetup(e.to_string()))?;
+                    .map_err(|e| Error::QpSetup(e.to_string()))?;
             Ok(Instance {
                 solver,
                 p_val: vec![0.0; p.nzval.len()],

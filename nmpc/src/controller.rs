@@ -2,7 +2,7 @@
 
 use std::time::Duration;
 
-use crate::NmpcError;
+use crate::Error;
 use crate::error::check_vector;
 use crate::model::Model;
 use crate::ocp::{MAX_DIM, Ocp, Preview, Trajectory};
@@ -11,6 +11,7 @@ use crate::sqp::{SolveOptions, SolveStatus, Solver};
 
 /// Where a command came from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
 pub enum CommandStatus {
     /// From a solve that converged.
     Converged,
@@ -52,7 +53,7 @@ pub struct Command {
     pub iterations: usize,
     /// QP (interior-point) iterations of this step's solve.
     pub qp_iterations: usize,
-    /// Wall-clock time of this step's solve.
+    /// Wall-clock compute time of this step's solve (see [`crate::SolveReport::solve_time`]).
     pub solve_time: Duration,
     /// Cost of the plan the solve returned (NaN if it failed).
     pub cost: f64,
@@ -107,20 +108,20 @@ impl<M: Model> Controller<M> {
     /// before the first step (it must lie in the input box).
     ///
     /// # Errors
-    /// [`NmpcError`] if `u_initial` has the wrong length, is not finite or is outside the box.
+    /// [`Error`] if `u_initial` has the wrong length, is not finite or is outside the box.
     pub fn new(
         ocp: Ocp<M>,
         solver: Box<dyn Solver<M>>,
         reference: Box<dyn Reference<M>>,
         u_initial: &[f64],
         options: ControllerOptions,
-    ) -> Result<Self, NmpcError> {
+    ) -> Result<Self, Error> {
         let nu = ocp.nu();
         check_vector("u_initial", u_initial, nu)?;
         let b = &ocp.config().bounds;
         for i in 0..nu {
             if u_initial[i] < b.u_min[i] || u_initial[i] > b.u_max[i] {
-                return Err(NmpcError::Invalid {
+                return Err(Error::Invalid {
                     name: "u_initial",
                     value: u_initial[i],
                     reason: "must lie inside the input box",
@@ -164,14 +165,14 @@ impl<M: Model> Controller<M> {
     /// One control step at `time` (s) with the measured state `state`.
     ///
     /// # Errors
-    /// [`NmpcError`] for a state of the wrong length or not finite, a time that is not finite
+    /// [`Error`] for a state of the wrong length or not finite, a time that is not finite
     /// or earlier than the previous one, or a reference that cannot be evaluated. The
     /// controller's state is unchanged on error.
-    pub fn step(&mut self, state: &[f64], time: f64) -> Result<Command, NmpcError> {
+    pub fn step(&mut self, state: &[f64], time: f64) -> Result<Command, Error> {
         let (nu, n) = (self.ocp.nu(), self.ocp.horizon());
         check_vector("state", state, self.ocp.nx())?;
         if !time.is_finite() {
-            return Err(NmpcError::NotFinite {
+            return Err(Error::NotFinite {
                 name: "time",
                 index: 0,
                 value: time,
@@ -180,7 +181,7 @@ impl<M: Model> Controller<M> {
         if let Some(prev) = self.last_time
             && time < prev
         {
-            return Err(NmpcError::TimeNotIncreasing {
+            return Err(Error::TimeNotIncreasing {
                 time,
                 previous: prev,
             });

@@ -1,14 +1,14 @@
 //! The crate's error type.
 
-use thiserror::Error;
-
-/// Everything that can go wrong when setting up or running the NMPC.
+/// Everything that can go wrong when setting up or running the NMPC: the one error of the crate
+/// (every fallible call returns [`crate::Result`]).
 ///
 /// Every variant names the offending value and says why it was rejected. Numerical trouble
 /// *inside* a solve (a QP that fails, an iteration or time limit) is not an error: it is reported
 /// through [`crate::SolveStatus`] and handled by the [`crate::Controller`]'s fallbacks.
-#[derive(Debug, Clone, PartialEq, Error)]
-pub enum NmpcError {
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum Error {
     /// A vector has the wrong number of entries.
     #[error("`{name}` has {actual} entries, expected {expected}")]
     Dimension {
@@ -61,16 +61,19 @@ pub enum NmpcError {
         /// The shape it was given.
         actual: String,
     },
+    /// A problem file of the `ocp_solve` format was rejected (feature `json`).
+    #[cfg(feature = "json")]
+    #[error(transparent)]
+    ProblemFile(#[from] crate::problem_file::ProblemFileError),
 }
 
+/// `Result` with the crate's [`Error`].
+pub type Result<T> = std::result::Result<T, Error>;
+
 /// Checks that `v` has `expected` entries, all finite.
-pub(crate) fn check_vector(
-    name: &'static str,
-    v: &[f64],
-    expected: usize,
-) -> Result<(), NmpcError> {
+pub(crate) fn check_vector(name: &'static str, v: &[f64], expected: usize) -> Result<()> {
     if v.len() != expected {
-        return Err(NmpcError::Dimension {
+        return Err(Error::Dimension {
             name,
             expected,
             actual: v.len(),
@@ -80,9 +83,9 @@ pub(crate) fn check_vector(
 }
 
 /// Checks that every entry of `v` is finite.
-pub(crate) fn check_finite(name: &'static str, v: &[f64]) -> Result<(), NmpcError> {
+pub(crate) fn check_finite(name: &'static str, v: &[f64]) -> Result<()> {
     match v.iter().position(|x| !x.is_finite()) {
-        Some(index) => Err(NmpcError::NotFinite {
+        Some(index) => Err(Error::NotFinite {
             name,
             index,
             value: v[index],

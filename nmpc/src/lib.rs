@@ -34,7 +34,7 @@
 //! use nmpc::reference::{CurveReference, PaperTrajectoryA, Curve};
 //! use nmpc::{paper_preset, Controller, ControllerOptions, Model, RiccatiSqp};
 //!
-//! # fn main() -> Result<(), nmpc::NmpcError> {
+//! # fn main() -> nmpc::Result<()> {
 //! let ocp = paper_preset();
 //! let solver = RiccatiSqp::new(&ocp)?;
 //! let curve = PaperTrajectoryA::new(0.8)?;
@@ -89,11 +89,13 @@ mod sqp;
 pub use bicycle::{ActuatedBicycle, KinematicBicycle};
 pub use clarabel_qp::ClarabelQp;
 pub use controller::{Command, CommandStatus, Controller, ControllerOptions};
-pub use error::NmpcError;
+pub use error::{Error, Result};
 pub use model::{
     AdWorkspace, Integrator, Model, PathSample, PathTracking, jacobian_error, linearize_forward_ad,
     weighted_hessian_forward_ad,
 };
+/// The nalgebra this crate was built with (for the shipped models' typed states and inputs).
+pub use nalgebra;
 pub use ocp::{
     Bounds, MAX_DIM, Ocp, OcpConfig, Preview, SoftStateBounds, Trajectory, Weights, paper_preset,
     wrap_angle,

@@ -16,7 +16,7 @@
 //! where `‖e‖²_W = Σ_i W_i e_i²`. With `Hc = N` this is exactly the cost of the `ocp_solve`
 //! tool's problem files.
 
-use crate::NmpcError;
+use crate::Error;
 use crate::bicycle::KinematicBicycle;
 use crate::error::{check_finite, check_vector};
 use crate::model::Model;
@@ -86,10 +86,10 @@ pub struct Ocp<M> {
     hc: usize,
 }
 
-fn check_nonneg(name: &'static str, v: &[f64], n: usize) -> Result<(), NmpcError> {
+fn check_nonneg(name: &'static str, v: &[f64], n: usize) -> Result<(), Error> {
     check_vector(name, v, n)?;
     if let Some(&w) = v.iter().find(|w| **w < 0.0) {
-        return Err(NmpcError::Invalid {
+        return Err(Error::Invalid {
             name,
             value: w,
             reason: "weights and penalties must be ≥ 0",
@@ -104,17 +104,17 @@ fn check_box(
     hi_name: &'static str,
     hi: &[f64],
     n: usize,
-) -> Result<(), NmpcError> {
+) -> Result<(), Error> {
     for (name, v) in [(lo_name, lo), (hi_name, hi)] {
         if v.len() != n {
-            return Err(NmpcError::Dimension {
+            return Err(Error::Dimension {
                 name,
                 expected: n,
                 actual: v.len(),
             });
         }
         if let Some(i) = v.iter().position(|x| x.is_nan()) {
-            return Err(NmpcError::NotFinite {
+            return Err(Error::NotFinite {
                 name,
                 index: i,
                 value: v[i],
@@ -123,7 +123,7 @@ fn check_box(
     }
     for i in 0..n {
         if lo[i] > hi[i] || lo[i] == f64::INFINITY || hi[i] == f64::NEG_INFINITY {
-            return Err(NmpcError::Invalid {
+            return Err(Error::Invalid {
                 name: lo_name,
                 value: lo[i],
                 reason: "lower bound must be below the upper bound and not +∞",
@@ -137,13 +137,13 @@ impl<M: Model> Ocp<M> {
     /// Validates `config` against `model`.
     ///
     /// # Errors
-    /// An [`NmpcError`] naming the first bad field: wrong lengths, NaN, negative weights, empty
+    /// An [`Error`] naming the first bad field: wrong lengths, NaN, negative weights, empty
     /// boxes, non-positive rate limits or time step, horizons out of range.
-    pub fn new(model: M, config: OcpConfig) -> Result<Self, NmpcError> {
+    pub fn new(model: M, config: OcpConfig) -> Result<Self, Error> {
         let (nx, nu) = (model.nx(), model.nu());
         for (name, n) in [("model.nx", nx), ("model.nu", nu)] {
             if n == 0 || n > MAX_DIM {
-                return Err(NmpcError::Invalid {
+                return Err(Error::Invalid {
                     name,
                     value: n as f64,
                     reason: "dimensions must be between 1 and MAX_DIM (16)",
@@ -152,14 +152,14 @@ impl<M: Model> Ocp<M> {
         }
         check_finite("dt", &[config.dt])?;
         if config.dt <= 0.0 {
-            return Err(NmpcError::Invalid {
+            return Err(Error::Invalid {
                 name: "dt",
                 value: config.dt,
                 reason: "must be positive",
             });
         }
         if config.horizon == 0 {
-            return Err(NmpcError::Invalid {
+            return Err(Error::Invalid {
                 name: "horizon",
                 value: 0.0,
                 reason: "must be at least 1",
@@ -167,7 +167,7 @@ impl<M: Model> Ocp<M> {
         }
         let hc = config.control_horizon.unwrap_or(config.horizon);
         if hc == 0 || hc > config.horizon {
-            return Err(NmpcError::Invalid {
+            return Err(Error::Invalid {
                 name: "control_horizon",
                 value: hc as f64,
                 reason: "must be between 1 and the prediction horizon",
@@ -181,7 +181,7 @@ impl<M: Model> Ocp<M> {
         let b = &config.bounds;
         check_box("bounds.u_min", &b.u_min, "bounds.u_max", &b.u_max, nu)?;
         if b.rate_max.len() != nu {
-            return Err(NmpcError::Dimension {
+            return Err(Error::Dimension {
                 name: "bounds.rate_max",
                 expected: nu,
                 actual: b.rate_max.len(),
@@ -189,7 +189,7 @@ impl<M: Model> Ocp<M> {
         }
         for r in b.rate_max.iter().flatten() {
             if !(r.is_finite() && *r > 0.0) {
-                return Err(NmpcError::Invalid {
+                return Err(Error::Invalid {
                     name: "bounds.rate_max",
                     value: *r,
                     reason: "rate limits must be finite and positive (use null for none)",
@@ -209,7 +209,7 @@ impl<M: Model> Ocp<M> {
             for i in 0..nx {
                 let finite_side = s.lower[i].is_finite() || s.upper[i].is_finite();
                 if finite_side && s.l1[i] == 0.0 && s.l2[i] == 0.0 {
-                    return Err(NmpcError::Invalid {
+                    return Err(Error::Invalid {
                         name: "bounds.state.l1",
                         value: 0.0,
                         reason: "a bounded state needs a positive l1 or l2 penalty",
@@ -408,9 +408,9 @@ impl Preview {
             self.input_mut(k).copy_from_slice(u_ref);
         }
     }
-    pub(crate) fn check<M: Model>(&self, ocp: &Ocp<M>) -> Result<(), NmpcError> {
+    pub(crate) fn check<M: Model>(&self, ocp: &Ocp<M>) -> Result<(), Error> {
         if self.nx != ocp.nx() || self.nu != ocp.nu() || self.n != ocp.horizon() {
-            return Err(NmpcError::ShapeMismatch {
+            return Err(Error::ShapeMismatch {
                 expected: format!("nx={} nu={} N={}", ocp.nx(), ocp.nu(), ocp.horizon()),
                 actual: format!("nx={} nu={} N={}", self.nx, self.nu, self.n),
             });

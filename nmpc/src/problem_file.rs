@@ -17,16 +17,16 @@
 //! no bound). Unknown fields are ignored. Errors name the offending field.
 
 use serde_json::{Map, Value, json};
-use thiserror::Error;
 
 use crate::model::{AdWorkspace, Integrator, Model, PathSample, PathTracking};
 use crate::ocp::{Bounds, Ocp, OcpConfig, Preview, SoftStateBounds, Trajectory, Weights};
 use crate::scalar::Scalar;
 use crate::sqp::{SolveReport, Solver};
-use crate::{ActuatedBicycle, KinematicBicycle, NmpcError};
+use crate::{ActuatedBicycle, Error, KinematicBicycle};
 
-/// Why a problem file was rejected.
-#[derive(Debug, Clone, PartialEq, Error)]
+/// Why a problem file was rejected (converts into [`crate::Error::ProblemFile`]).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
 pub enum ProblemFileError {
     /// Not JSON at all.
     #[error("not valid JSON: {0}")]
@@ -41,7 +41,13 @@ pub enum ProblemFileError {
     },
     /// The values are well-formed but the problem is invalid.
     #[error("invalid problem: {0}")]
-    Invalid(#[from] NmpcError),
+    Invalid(Box<Error>),
+}
+
+impl From<Error> for ProblemFileError {
+    fn from(e: Error) -> Self {
+        ProblemFileError::Invalid(Box::new(e))
+    }
 }
 
 fn field_err(field: &str, reason: impl Into<String>) -> ProblemFileError {
@@ -369,7 +375,7 @@ impl Problem {
         &self,
         solver: &mut dyn Solver<FileModel>,
         options: &crate::SolveOptions,
-    ) -> Result<(Trajectory, SolveReport), NmpcError> {
+    ) -> Result<(Trajectory, SolveReport), Error> {
         let mut traj = self.initial_guess();
         let report = solver.solve(
             &self.ocp,

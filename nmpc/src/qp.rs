@@ -246,6 +246,7 @@ impl OcpQp {
 
 /// How a QP solve ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
 pub enum QpStatus {
     /// Solved to tolerance.
     Solved,
@@ -295,8 +296,8 @@ pub trait QpBackend: Sized {
     /// Sets the back end up for QPs of `shape`.
     ///
     /// # Errors
-    /// [`crate::NmpcError::QpSetup`] if the back end rejects the structure.
-    fn new(shape: &QpShape) -> Result<Self, crate::NmpcError>;
+    /// [`crate::Error::QpSetup`] if the back end rejects the structure.
+    fn new(shape: &QpShape) -> Result<Self, crate::Error>;
     /// Solves `qp` into `sol`, stopping at `deadline` if given.
     fn solve(&mut self, qp: &OcpQp, sol: &mut QpSolution, deadline: Option<Instant>) -> QpStatus;
 }

@@ -17,7 +17,7 @@
 
 use std::f64::consts::PI;
 
-use crate::NmpcError;
+use crate::Error;
 use crate::model::{PathSample, PathTracking};
 use crate::ocp::{MAX_DIM, Preview};
 
@@ -30,7 +30,7 @@ pub trait Reference<M> {
     /// `dt`.
     ///
     /// # Errors
-    /// [`NmpcError::Reference`] if the reference cannot be evaluated (for example it gives a
+    /// [`Error::Reference`] if the reference cannot be evaluated (for example it gives a
     /// non-finite point).
     fn fill(
         &mut self,
@@ -39,14 +39,14 @@ pub trait Reference<M> {
         state: &[f64],
         dt: f64,
         preview: &mut Preview,
-    ) -> Result<(), NmpcError>;
+    ) -> Result<(), Error>;
 }
 
 /// A reference shared with the caller: the controller owns one handle, the caller keeps
 /// another to read the reference's state between steps (e.g. [`ProfiledPath::progress`]).
 ///
 /// # Errors
-/// As the inner reference's, and [`NmpcError::Reference`] if the reference is borrowed
+/// As the inner reference's, and [`Error::Reference`] if the reference is borrowed
 /// elsewhere during the fill.
 impl<M, R: Reference<M>> Reference<M> for std::rc::Rc<std::cell::RefCell<R>> {
     fn fill(
@@ -56,9 +56,9 @@ impl<M, R: Reference<M>> Reference<M> for std::rc::Rc<std::cell::RefCell<R>> {
         state: &[f64],
         dt: f64,
         preview: &mut Preview,
-    ) -> Result<(), NmpcError> {
+    ) -> Result<(), Error> {
         self.try_borrow_mut()
-            .map_err(|_| NmpcError::Reference("the shared reference is borrowed elsewhere"))?
+            .map_err(|_| Error::Reference("the shared reference is borrowed elsewhere"))?
             .fill(model, time, state, dt, preview)
     }
 }
@@ -66,7 +66,7 @@ impl<M, R: Reference<M>> Reference<M> for std::rc::Rc<std::cell::RefCell<R>> {
 /// As for `Rc<RefCell<R>>`, across threads.
 ///
 /// # Errors
-/// As the inner reference's, and [`NmpcError::Reference`] if the mutex is poisoned.
+/// As the inner reference's, and [`Error::Reference`] if the mutex is poisoned.
 impl<M, R: Reference<M>> Reference<M> for std::sync::Arc<std::sync::Mutex<R>> {
     fn fill(
         &mut self,
@@ -75,9 +75,9 @@ impl<M, R: Reference<M>> Reference<M> for std::sync::Arc<std::sync::Mutex<R>> {
         state: &[f64],
         dt: f64,
         preview: &mut Preview,
-    ) -> Result<(), NmpcError> {
+    ) -> Result<(), Error> {
         self.lock()
-            .map_err(|_| NmpcError::Reference("the shared reference's mutex is poisoned"))?
+            .map_err(|_| Error::Reference("the shared reference's mutex is poisoned"))?
             .fill(model, time, state, dt, preview)
     }
 }
@@ -109,11 +109,11 @@ fn check_shapes<M: PathTracking>(
     state: &[f64],
     preview: &Preview,
     fixed_input: Option<&[f64]>,
-) -> Result<(), NmpcError> {
+) -> Result<(), Error> {
     if let Some(u) = fixed_input
         && u.len() != model.nu()
     {
-        return Err(NmpcError::Dimension {
+        return Err(Error::Dimension {
             name: "input reference",
             expected: model.nu(),
             actual: u.len(),
@@ -125,7 +125,7 @@ fn check_shapes<M: PathTracking>(
     ];
     for (name, actual, expected) in pairs {
         if actual != expected {
-            return Err(NmpcError::Dimension {
+            return Err(Error::Dimension {
                 name,
                 expected,
                 actual,
@@ -133,7 +133,7 @@ fn check_shapes<M: PathTracking>(
         }
     }
     if preview.horizon() > 0 && preview.input(0).len() != model.nu() {
-        return Err(NmpcError::Dimension {
+        return Err(Error::Dimension {
             name: "preview input",
             expected: model.nu(),
             actual: preview.input(0).len(),
@@ -145,12 +145,12 @@ fn check_shapes<M: PathTracking>(
 /// The waypoints with repeated consecutive points dropped.
 ///
 /// # Errors
-/// [`NmpcError::Reference`] for a non-finite coordinate or fewer than two distinct points.
-fn distinct_waypoints(waypoints: &[[f64; 2]]) -> Result<Vec<[f64; 2]>, NmpcError> {
+/// [`Error::Reference`] for a non-finite coordinate or fewer than two distinct points.
+fn distinct_waypoints(waypoints: &[[f64; 2]]) -> Result<Vec<[f64; 2]>, Error> {
     let mut xy: Vec<[f64; 2]> = Vec::with_capacity(waypoints.len());
     for p in waypoints {
         if !(p[0].is_finite() && p[1].is_finite()) {
-            return Err(NmpcError::Reference("a waypoint is not finite"));
+            return Err(Error::Reference("a waypoint is not finite"));
         }
         if xy
             .last()
@@ -160,7 +160,7 @@ fn distinct_waypoints(waypoints: &[[f64; 2]]) -> Result<Vec<[f64; 2]>, NmpcError
         }
     }
     if xy.len() < 2 {
-        return Err(NmpcError::Reference(
+        return Err(Error::Reference(
             "a polyline needs at least two distinct waypoints",
         ));
     }
@@ -178,12 +178,12 @@ fn write_sample<M: PathTracking>(
     psi_prev: &mut f64,
     fixed_input: Option<&[f64]>,
     preview: &mut Preview,
-) -> Result<(), NmpcError> {
+) -> Result<(), Error> {
     if ![s.x, s.y, s.psi, s.speed, s.curvature]
         .iter()
         .all(|v| v.is_finite())
     {
-        return Err(NmpcError::Reference("the curve gave a non-finite point"));
+        return Err(Error::Reference("the curve gave a non-finite point"));
     }
     let mut s = *s;
     s.psi = unwrap_near(s.psi, *psi_prev);
@@ -287,7 +287,7 @@ impl<M: PathTracking, C: Curve> Reference<M> for CurveReference<C> {
         state: &[f64],
         dt: f64,
         preview: &mut Preview,
-    ) -> Result<(), NmpcError> {
+    ) -> Result<(), Error> {
         check_shapes(model, state, preview, self.fixed_input.as_deref())?;
         let pose = model.pose(state);
         let tau = match self.progress {
@@ -321,10 +321,10 @@ impl PaperTrajectoryA {
     /// Trajectory (a) with peak speed `v_max` (m/s, finite, > 0; the paper's runs use 0.8).
     ///
     /// # Errors
-    /// [`NmpcError::Invalid`] for a non-positive or non-finite speed.
-    pub fn new(v_max: f64) -> Result<Self, NmpcError> {
+    /// [`Error::Invalid`] for a non-positive or non-finite speed.
+    pub fn new(v_max: f64) -> Result<Self, Error> {
         if !(v_max.is_finite() && v_max > 0.0) {
-            return Err(NmpcError::Invalid {
+            return Err(Error::Invalid {
                 name: "v_max",
                 value: v_max,
                 reason: "must be finite and positive",
@@ -414,11 +414,11 @@ impl SampledCurve {
     /// A curve through `samples` = `[t, x, y, ψ]` rows with strictly increasing `t`.
     ///
     /// # Errors
-    /// [`NmpcError::Reference`] for fewer than two samples or non-finite values,
-    /// [`NmpcError::TimeNotIncreasing`] for times that do not increase.
-    pub fn new(samples: &[[f64; 4]]) -> Result<Self, NmpcError> {
+    /// [`Error::Reference`] for fewer than two samples or non-finite values,
+    /// [`Error::TimeNotIncreasing`] for times that do not increase.
+    pub fn new(samples: &[[f64; 4]]) -> Result<Self, Error> {
         if samples.len() < 2 {
-            return Err(NmpcError::Reference(
+            return Err(Error::Reference(
                 "a sampled curve needs at least two samples",
             ));
         }
@@ -426,12 +426,12 @@ impl SampledCurve {
         let mut pose: Vec<[f64; 3]> = Vec::with_capacity(samples.len());
         for s in samples {
             if !s.iter().all(|v| v.is_finite()) {
-                return Err(NmpcError::Reference("a sample is not finite"));
+                return Err(Error::Reference("a sample is not finite"));
             }
             if let Some(&prev) = t.last()
                 && s[0] <= prev
             {
-                return Err(NmpcError::TimeNotIncreasing {
+                return Err(Error::TimeNotIncreasing {
                     time: s[0],
                     previous: prev,
                 });
@@ -492,11 +492,11 @@ impl PolylineReference {
     /// points are dropped) followed at `speed` m/s.
     ///
     /// # Errors
-    /// [`NmpcError::Reference`] for fewer than two distinct points or non-finite coordinates,
-    /// [`NmpcError::Invalid`] for a non-positive or non-finite speed.
-    pub fn new(waypoints: &[[f64; 2]], speed: f64) -> Result<Self, NmpcError> {
+    /// [`Error::Reference`] for fewer than two distinct points or non-finite coordinates,
+    /// [`Error::Invalid`] for a non-positive or non-finite speed.
+    pub fn new(waypoints: &[[f64; 2]], speed: f64) -> Result<Self, Error> {
         if !(speed.is_finite() && speed > 0.0) {
-            return Err(NmpcError::Invalid {
+            return Err(Error::Invalid {
                 name: "speed",
                 value: speed,
                 reason: "must be finite and positive",
@@ -603,7 +603,7 @@ impl<M: PathTracking> Reference<M> for PolylineReference {
         state: &[f64],
         dt: f64,
         preview: &mut Preview,
-    ) -> Result<(), NmpcError> {
+    ) -> Result<(), Error> {
         check_shapes(model, state, preview, self.fixed_input.as_deref())?;
         let pose = model.pose(state);
         let n = preview.horizon();

@@ -1148,7 +1148,7 @@ fn cholesky_solve(l: &[f64], n: usize, b: &mut [f64]) {
 impl QpBackend for RiccatiQp {
     const NAME: &'static str = "riccati";
 
-    fn new(shape: &QpShape) -> Result<Self, crate::NmpcError> {
+    fn new(shape: &QpShape) -> Result<Self, crate::Error> {
         let (nx, nu, n, hc) = (shape.nx, shape.nu, shape.n, shape.hc);
         let na = nx + nu;
         let nzm = na + nu;

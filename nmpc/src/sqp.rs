@@ -21,7 +21,7 @@
 
 use std::time::{Duration, Instant};
 
-use crate::NmpcError;
+use crate::Error;
 use crate::error::check_vector;
 use crate::model::{AdWorkspace, Model};
 use crate::ocp::{Ocp, Preview, Trajectory};
@@ -61,8 +61,8 @@ pub struct SolveOptions {
     /// Converged mode stops when the ∞-norm of the full QP step and the largest shooting gap
     /// are at most `tol` (the gap test at most `max(tol, 1e-9)`). Default: 1e-9.
     pub tol: f64,
-    /// Wall-clock budget of the solve, if any. Default: none.
-    pub time_limit: Option<Duration>,
+    /// Wall-clock budget of the solve in seconds (finite, > 0), if any. Default: none.
+    pub time_limit: Option<f64>,
     /// The Hessian in converged mode. Default: [`Hessian::Exact`].
     pub hessian: Hessian,
 }
@@ -91,6 +91,7 @@ impl SolveOptions {
 
 /// How a solve ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
 pub enum SolveStatus {
     /// Converged to the tolerance.
     Converged,
@@ -128,7 +129,8 @@ pub struct SolveReport {
     pub iterations: usize,
     /// Interior-point iterations summed over the QPs.
     pub qp_iterations: usize,
-    /// Wall-clock time of the solve.
+    /// Wall-clock compute time of the solve. The crate's only `Duration`: it measures compute
+    /// time; points in time and intervals (the time limit included) are `f64` seconds.
     pub solve_time: Duration,
     /// Cost `J` of the returned trajectory.
     pub cost: f64,
@@ -145,7 +147,7 @@ pub trait Solver<M: Model> {
     /// Solves; see the trait docs.
     ///
     /// # Errors
-    /// [`NmpcError`] for inputs of the wrong shape or non-finite inputs; numerical trouble is a
+    /// [`Error`] for inputs of the wrong shape or non-finite inputs; numerical trouble is a
     /// [`SolveStatus`] instead.
     fn solve(
         &mut self,
@@ -155,7 +157,7 @@ pub trait Solver<M: Model> {
         preview: &Preview,
         traj: &mut Trajectory,
         options: &SolveOptions,
-    ) -> Result<SolveReport, NmpcError>;
+    ) -> Result<SolveReport, Error>;
 }
 
 /// Gauss–Newton SQP / RTI over a QP back end `B`.
@@ -186,8 +188,8 @@ impl<B: QpBackend> Sqp<B> {
     /// Sets the solver up for `ocp` (all memory is allocated here).
     ///
     /// # Errors
-    /// [`NmpcError::QpSetup`] if the back end rejects the structure.
-    pub fn new<M: Model>(ocp: &Ocp<M>) -> Result<Self, NmpcError> {
+    /// [`Error::QpSetup`] if the back end rejects the structure.
+    pub fn new<M: Model>(ocp: &Ocp<M>) -> Result<Self, Error> {
         let shape = QpShape::of(ocp);
         let backend = B::new(&shape)?;
         Ok(Self {
@@ -474,10 +476,10 @@ impl<M: Model, B: QpBackend> Solver<M> for Sqp<B> {
         preview: &Preview,
         traj: &mut Trajectory,
         options: &SolveOptions,
-    ) -> Result<SolveReport, NmpcError> {
+    ) -> Result<SolveReport, Error> {
         let start = Instant::now();
         if !self.shape.matches(ocp) || !traj.shape_matches(ocp) {
-            return Err(NmpcError::ShapeMismatch {
+            return Err(Error::ShapeMismatch {
                 expected: format!(
                     "nx={} nu={} N={} Hc={} with {} inequality rows",
                     self.shape.nx,
@@ -499,19 +501,32 @@ impl<M: Model, B: QpBackend> Solver<M> for Sqp<B> {
         check_vector("u_prev", u_prev, ocp.nu())?;
         preview.check(ocp)?;
         if options.tol.is_nan() || options.tol <= 0.0 {
-            return Err(NmpcError::Invalid {
+            return Err(Error::Invalid {
                 name: "options.tol",
                 value: options.tol,
                 reason: "must be positive",
             });
         }
+        let budget = match options.time_limit {
+            None => None,
+            Some(limit) => match Duration::try_from_secs_f64(limit) {
+                Ok(d) if limit > 0.0 => Some(d),
+                _ => {
+                    return Err(Error::Invalid {
+                        name: "options.time_limit",
+                        value: limit,
+                        reason: "must be a finite, positive number of seconds",
+                    });
+                }
+            },
+        };
         if !traj.is_finite() {
             rollout(ocp, x0, u_prev, traj);
         }
         traj.state_mut(0).copy_from_slice(x0);
         hold_inputs(ocp, traj);
 
-        let deadline = options.time_limit.map(|d| start + d);
+        let deadline = budget.and_then(|d| start.checked_add(d));
         let converged_mode = options.mode == SolveMode::Converged;
         let max_iter = if converged_mode {
             options.max_iter.max(1)
@@ -698,4 +713,54 @@ fn take_step<M: Model>(
         }
     }
     hold_inputs(ocp, out);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ocp::paper_preset;
+
+    #[test]
+    fn a_time_limit_that_is_not_a_positive_number_of_seconds_is_rejected_by_name() {
+        let ocp = paper_preset();
+        let mut solver = crate::RiccatiSqp::new(&ocp).unwrap();
+        let preview = Preview::for_ocp(&ocp);
+        let x0 = [0.0; 3];
+        let u = [0.0; 2];
+        for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+            let mut traj = Trajectory::from_reference(&x0, &preview, &u);
+            let options = SolveOptions {
+                time_limit: Some(bad),
+                ..SolveOptions::default()
+            };
+            let e = solver
+                .solve(&ocp, &x0, &u, &preview, &mut traj, &options)
+                .unwrap_err();
+            assert!(
+                matches!(
+                    e,
+                    Error::Invalid {
+                        name: "options.time_limit",
+                        ..
+                    }
+                ),
+                "{bad}: {e}"
+            );
+        }
+        // A generous budget (seconds) changes nothing on this easy problem.
+        let mut a = Trajectory::from_reference(&x0, &preview, &u);
+        let mut b = a.clone();
+        let limited = SolveOptions {
+            time_limit: Some(60.0),
+            ..SolveOptions::default()
+        };
+        let ra = solver
+            .solve(&ocp, &x0, &u, &preview, &mut a, &limited)
+            .unwrap();
+        let rb = solver
+            .solve(&ocp, &x0, &u, &preview, &mut b, &SolveOptions::default())
+            .unwrap();
+        assert_eq!(ra.status, rb.status);
+        assert_eq!(a, b);
+    }
 }

@@ -8,7 +8,6 @@ use nmpc::{
     OcpConfig, RiccatiSqp, SoftStateBounds, SolveOptions, Solver, Weights,
 };
 use proptest::prelude::*;
-use std::time::Duration;
 
 #[derive(Debug, Clone)]
 struct Case {
@@ -122,7 +121,7 @@ proptest! {
         };
         let mut solve = if c.rti { SolveOptions::rti() } else { SolveOptions::default() };
         solve.max_iter = 20;
-        solve.time_limit = c.time_limit_us.map(Duration::from_micros);
+        solve.time_limit = c.time_limit_us.map(|us| us as f64 * 1e-6);
         let mut ctrl = Controller::new(ocp, solver, reference, &[0.0, 0.0], ControllerOptions { solve }).unwrap();
         let mut u_prev = [0.0, 0.0];
         for (j, x) in c.states.iter().enumerate() {
@@ -165,7 +164,7 @@ fn a_failing_solver_falls_back_then_stops() {
             preview: &nmpc::Preview,
             traj: &mut nmpc::Trajectory,
             options: &SolveOptions,
-        ) -> Result<nmpc::SolveReport, nmpc::NmpcError> {
+        ) -> Result<nmpc::SolveReport, nmpc::Error> {
             self.1 += 1;
             let mut r = self.0.solve(ocp, x0, u_prev, preview, traj, options)?;
             if self.1 > 30 {

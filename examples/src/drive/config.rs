@@ -35,7 +35,6 @@
 //! ```
 
 use std::path::{Path, PathBuf};
-use std::time::Duration;
 
 use nalgebra::Isometry3;
 use serde::Deserialize;
@@ -1141,7 +1140,7 @@ impl DriveConfig {
             reason: format!("`nmpc`: {e}"),
         })?;
         s.solve.max_iter = n.max_iterations;
-        s.solve.time_limit = Some(Duration::from_secs_f64(n.time_limit));
+        s.solve.time_limit = Some(n.time_limit);
         s.speed = n.speed;
         s.max_lateral_acceleration = n.max_lateral_acceleration;
         Ok(s)
@@ -1205,7 +1204,7 @@ waypoints = [[0.0, 0.0], [8.0, 0.0], [12.0, 2.0]]
         let s = c.stack_config().unwrap();
         assert_eq!(s.odometer.geometry.right_radius(), 0.271);
         assert_eq!(s.ocp.horizon(), 10);
-        assert_eq!(s.solve.time_limit, Some(Duration::from_millis(50)));
+        assert_eq!(s.solve.time_limit, Some(0.05));
     }
 
     #[test]

@@ -3,7 +3,7 @@
 use std::f64::consts::FRAC_PI_2;
 
 use super::{Reference, check_shapes, distinct_waypoints, write_sample};
-use crate::NmpcError;
+use crate::Error;
 use crate::bicycle::KinematicBicycle;
 use crate::model::{PathSample, PathTracking};
 use crate::ocp::{Ocp, Preview, wrap_angle};
@@ -74,9 +74,9 @@ impl SpeedLimits {
     /// wheelbase; the other fields as in [`SpeedLimits::paper`].
     ///
     /// # Errors
-    /// [`NmpcError::Invalid`] if the problem's bounds give an invalid limit (an infinite top
+    /// [`Error::Invalid`] if the problem's bounds give an invalid limit (an infinite top
     /// speed, a steering box that does not contain 0 strictly, …).
-    pub fn from_ocp(ocp: &Ocp<KinematicBicycle>) -> Result<Self, NmpcError> {
+    pub fn from_ocp(ocp: &Ocp<KinematicBicycle>) -> Result<Self, Error> {
         let b = &ocp.config().bounds;
         let limits = Self {
             max_speed: b.u_max[0],
@@ -93,8 +93,8 @@ impl SpeedLimits {
     /// Checks every field (see the field docs).
     ///
     /// # Errors
-    /// [`NmpcError::Invalid`] naming the first bad field.
-    pub fn validate(&self) -> Result<(), NmpcError> {
+    /// [`Error::Invalid`] naming the first bad field.
+    pub fn validate(&self) -> Result<(), Error> {
         let positive_finite = [
             ("max_speed", self.max_speed),
             ("min_speed", self.min_speed),
@@ -105,7 +105,7 @@ impl SpeedLimits {
         ];
         for (name, value) in positive_finite {
             if !(value.is_finite() && value > 0.0) {
-                return Err(NmpcError::Invalid {
+                return Err(Error::Invalid {
                     name,
                     value,
                     reason: "must be finite and positive",
@@ -120,7 +120,7 @@ impl SpeedLimits {
         ];
         for (name, value) in positive {
             if value.is_nan() || value <= 0.0 {
-                return Err(NmpcError::Invalid {
+                return Err(Error::Invalid {
                     name,
                     value,
                     reason: "must be positive (+∞ for no limit)",
@@ -128,21 +128,21 @@ impl SpeedLimits {
             }
         }
         if !(self.stop_approach_time.is_finite() && self.stop_approach_time >= 0.0) {
-            return Err(NmpcError::Invalid {
+            return Err(Error::Invalid {
                 name: "stop_approach_time",
                 value: self.stop_approach_time,
                 reason: "must be finite and ≥ 0",
             });
         }
         if self.min_speed > self.max_speed {
-            return Err(NmpcError::Invalid {
+            return Err(Error::Invalid {
                 name: "min_speed",
                 value: self.min_speed,
                 reason: "must not exceed max_speed",
             });
         }
         if self.max_steering_angle >= FRAC_PI_2 {
-            return Err(NmpcError::Invalid {
+            return Err(Error::Invalid {
                 name: "max_steering_angle",
                 value: self.max_steering_angle,
                 reason: "must be below π/2",
@@ -198,6 +198,7 @@ impl Default for ArrivalTolerance {
 
 /// Where a [`ProfiledPath`] is in its course.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
 pub enum PathState {
     /// Following the profile towards the next stop (or the end).
     Driving,
@@ -297,7 +298,7 @@ pub enum PathState {
 /// assert!((path.lateral_error() - 0.1).abs() < 1e-9);
 /// // The preview advances at the profile's speed, u_ref = (v, 0).
 /// assert!(preview.state(10)[0] > 2.5 && preview.input(0)[0] > 0.5);
-/// # Ok::<(), nmpc::NmpcError>(())
+/// # Ok::<(), nmpc::Error>(())
 /// ```
 #[derive(Debug, Clone)]
 pub struct ProfiledPath {
@@ -359,10 +360,10 @@ impl ProfiledPath {
     /// are dropped) with a profile for `limits`, starting from rest, stopping at the end.
     ///
     /// # Errors
-    /// [`NmpcError::Reference`] for fewer than two distinct points or non-finite coordinates,
-    /// [`NmpcError::Invalid`] for bad limits (see [`SpeedLimits::validate`]) or a path too long
+    /// [`Error::Reference`] for fewer than two distinct points or non-finite coordinates,
+    /// [`Error::Invalid`] for bad limits (see [`SpeedLimits::validate`]) or a path too long
     /// for the resolution (more than 2 000 000 nodes).
-    pub fn new(waypoints: &[[f64; 2]], limits: SpeedLimits) -> Result<Self, NmpcError> {
+    pub fn new(waypoints: &[[f64; 2]], limits: SpeedLimits) -> Result<Self, Error> {
         limits.validate()?;
         let xy = distinct_waypoints(waypoints)?;
         let mut s = Vec::with_capacity(xy.len());
@@ -374,7 +375,7 @@ impl ProfiledPath {
             headings.push(dy.atan2(dx));
         }
         if !s[s.len() - 1].is_finite() {
-            return Err(NmpcError::Reference("the path length is not finite"));
+            return Err(Error::Reference("the path length is not finite"));
         }
         let half = 0.5 * limits.curvature_window;
         let mut box_a = Vec::with_capacity(xy.len() - 2);
@@ -423,17 +424,17 @@ impl ProfiledPath {
     /// Rebuilds the profile and resets the run-time state.
     ///
     /// # Errors
-    /// [`NmpcError::Invalid`] for an arc length outside the path or a bad dwell.
-    pub fn with_stop(mut self, arc_length: f64, dwell: f64) -> Result<Self, NmpcError> {
+    /// [`Error::Invalid`] for an arc length outside the path or a bad dwell.
+    pub fn with_stop(mut self, arc_length: f64, dwell: f64) -> Result<Self, Error> {
         if !(arc_length >= 0.0 && arc_length <= self.length()) {
-            return Err(NmpcError::Invalid {
+            return Err(Error::Invalid {
                 name: "arc_length",
                 value: arc_length,
                 reason: "a stop must lie on the path (0 ≤ s ≤ length)",
             });
         }
         if !(dwell.is_finite() && dwell >= 0.0) {
-            return Err(NmpcError::Invalid {
+            return Err(Error::Invalid {
                 name: "dwell",
                 value: dwell,
                 reason: "must be finite and ≥ 0",
@@ -449,10 +450,10 @@ impl ProfiledPath {
     /// Rebuilds the profile and resets the run-time state.
     ///
     /// # Errors
-    /// [`NmpcError::Invalid`] for a negative or non-finite speed.
-    pub fn with_start_speed(mut self, speed: f64) -> Result<Self, NmpcError> {
+    /// [`Error::Invalid`] for a negative or non-finite speed.
+    pub fn with_start_speed(mut self, speed: f64) -> Result<Self, Error> {
         if !(speed.is_finite() && speed >= 0.0) {
-            return Err(NmpcError::Invalid {
+            return Err(Error::Invalid {
                 name: "start_speed",
                 value: speed,
                 reason: "must be finite and ≥ 0",
@@ -467,21 +468,18 @@ impl ProfiledPath {
     /// [`ArrivalTolerance::default`]). Resets the run-time state.
     ///
     /// # Errors
-    /// [`NmpcError::Invalid`] for a negative or non-finite distance or a non-positive or
+    /// [`Error::Invalid`] for a negative or non-finite distance or a non-positive or
     /// non-finite speed.
-    pub fn with_arrival_tolerance(
-        mut self,
-        tolerance: ArrivalTolerance,
-    ) -> Result<Self, NmpcError> {
+    pub fn with_arrival_tolerance(mut self, tolerance: ArrivalTolerance) -> Result<Self, Error> {
         if !(tolerance.distance.is_finite() && tolerance.distance >= 0.0) {
-            return Err(NmpcError::Invalid {
+            return Err(Error::Invalid {
                 name: "tolerance.distance",
                 value: tolerance.distance,
                 reason: "must be finite and ≥ 0",
             });
         }
         if !(tolerance.speed.is_finite() && tolerance.speed > 0.0) {
-            return Err(NmpcError::Invalid {
+            return Err(Error::Invalid {
                 name: "tolerance.speed",
                 value: tolerance.speed,
                 reason: "must be finite and positive",
@@ -671,7 +669,7 @@ impl ProfiledPath {
     }
 
     /// Nodes, speed limits, passes and the time schedule; resets the run-time state.
-    fn build_profile(&mut self) -> Result<(), NmpcError> {
+    fn build_profile(&mut self) -> Result<(), Error> {
         let lim = self.limits;
         let len = self.length();
         let w = lim.curvature_window;
@@ -679,7 +677,7 @@ impl ProfiledPath {
         let uniform = (len / h).ceil();
         let extra = 6 * self.box_a.len() + self.stops.len();
         if !(uniform.is_finite() && uniform + (extra as f64) < MAX_NODES as f64) {
-            return Err(NmpcError::Invalid {
+            return Err(Error::Invalid {
                 name: "resolution",
                 value: lim.resolution,
                 reason: "gives more than 2 000 000 profile nodes for this path",
@@ -878,8 +876,8 @@ impl<M: PathTracking> Reference<M> for ProfiledPath {
     /// `time`, then writes the preview (see [`ProfiledPath`]).
     ///
     /// # Errors
-    /// [`NmpcError::Dimension`] for mis-shaped inputs, [`NmpcError::NotFinite`] for a
-    /// non-finite time or pose, [`NmpcError::TimeNotIncreasing`] for a time earlier than the
+    /// [`Error::Dimension`] for mis-shaped inputs, [`Error::NotFinite`] for a
+    /// non-finite time or pose, [`Error::TimeNotIncreasing`] for a time earlier than the
     /// previous call's; the path's state is unchanged then.
     fn fill(
         &mut self,
@@ -888,17 +886,17 @@ impl<M: PathTracking> Reference<M> for ProfiledPath {
         state: &[f64],
         dt: f64,
         preview: &mut Preview,
-    ) -> Result<(), NmpcError> {
+    ) -> Result<(), Error> {
         check_shapes(model, state, preview, self.fixed_input.as_deref())?;
         if !time.is_finite() {
-            return Err(NmpcError::NotFinite {
+            return Err(Error::NotFinite {
                 name: "time",
                 index: 0,
                 value: time,
             });
         }
         if !(dt.is_finite() && dt > 0.0) {
-            return Err(NmpcError::Invalid {
+            return Err(Error::Invalid {
                 name: "dt",
                 value: dt,
                 reason: "must be finite and positive",
@@ -907,11 +905,11 @@ impl<M: PathTracking> Reference<M> for ProfiledPath {
         if let Some((_, previous)) = self.last_pose
             && time < previous
         {
-            return Err(NmpcError::TimeNotIncreasing { time, previous });
+            return Err(Error::TimeNotIncreasing { time, previous });
         }
         let pose = model.pose(state);
         if let Some(index) = pose.iter().position(|v| !v.is_finite()) {
-            return Err(NmpcError::NotFinite {
+            return Err(Error::NotFinite {
                 name: "pose",
                 index,
                 value: pose[index],
