@@ -23,7 +23,10 @@ use msckf::{
     StereoRig, Vio,
 };
 use nmpc::reference::{ProfiledPath, SpeedLimits};
-use nmpc::{Controller, ControllerOptions, KinematicBicycle, Ocp, RiccatiSqp, SolveOptions};
+use nmpc::{
+    BicycleState, Controller, ControllerOptions, ControllerSetup, KinematicBicycle, Ocp,
+    RiccatiSqp, SolveOptions,
+};
 use std::sync::{Arc, Mutex};
 use vehicle_hal::command::DriveCommand;
 use wheel_odom::{Odometer, OdometerConfig, TickSample, Update};
@@ -313,15 +316,15 @@ impl Stack {
             config.speed,
             config.max_lateral_acceleration,
         )?));
-        let controller = Controller::new(
+        let controller = Controller::new(ControllerSetup {
             ocp,
-            Box::new(solver),
-            Box::new(Arc::clone(&reference)),
-            &[0.0, 0.0],
-            ControllerOptions {
+            solver: Box::new(solver),
+            reference: Box::new(Arc::clone(&reference)),
+            initial_input: vec![0.0, 0.0],
+            options: ControllerOptions {
                 solve: config.solve,
             },
-        )
+        })
         .map_err(|e| AppError::setup("nmpc controller", e))?;
         let (x0, y0, yaw0) = config.course.start_pose();
         Ok(Self {
@@ -653,7 +656,7 @@ impl Stack {
             self.counters.ekf_diverged_steps += 1;
             let (point, ..) = self.reference_state()?;
             return Ok(ControlOutput {
-                command: DriveCommand::new(0.0, self.controller.last_input()[1], 1.0),
+                command: DriveCommand::new(0.0, self.controller.last_input_typed().steering, 1.0),
                 status: "ekf-diverged",
                 solve_time: 0.0,
                 iterations: 0,
@@ -665,27 +668,27 @@ impl Stack {
         let start = Instant::now();
         let command = self
             .controller
-            .step(&[state.x, state.y, state.yaw], t)
+            .step_typed(&BicycleState::new(state.x, state.y, state.yaw), t)
             .map_err(|e| AppError::Device {
                 device: "nmpc".into(),
                 reason: e.to_string(),
             })?;
         self.timings.push(Module::Nmpc, start);
+        let (u, command) = (command.input, command.command);
         if matches!(
             command.status,
             nmpc::CommandStatus::Fallback | nmpc::CommandStatus::Stopping
         ) {
             self.counters.nmpc_fallbacks += 1;
         }
-        let u = command.input();
         let (point, dwelling, finished, progress) = self.reference_state()?;
         let stopped = dwelling || finished;
         // Hold the car with the brake where the reference stops it.
-        let brake = if stopped && u[0] < 0.05 { 1.0 } else { 0.0 };
+        let brake = if stopped && u.speed < 0.05 { 1.0 } else { 0.0 };
         self.progress = progress;
         self.finished = finished;
         Ok(ControlOutput {
-            command: DriveCommand::new(u[0], u[1], brake),
+            command: DriveCommand::new(u.speed, u.steering, brake),
             status: command.status.as_str(),
             solve_time: command.solve_time.as_secs_f64(),
             iterations: command.iterations,

@@ -18,6 +18,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::{Parser, ValueEnum};
+use nmpc::ControllerSetup;
 use nmpc::reference::{
     Curve, CurveReference, HeadingReference, PaperTrajectoryA, PaperTrajectoryB, PolylineReference,
     Reference, SampledCurve,
@@ -330,13 +331,13 @@ fn run(args: &Args) -> Result<(), String> {
         start,
     } = setup(args)?;
     let dt = args.dt;
-    let mut ctrl = Controller::new(
+    let mut ctrl = Controller::new(ControllerSetup {
         ocp,
         solver,
         reference,
-        &[0.0, 0.0],
-        ControllerOptions { solve },
-    )
+        initial_input: vec![0.0, 0.0],
+        options: ControllerOptions { solve },
+    })
     .map_err(|e| e.to_string())?;
     let steps = (duration / dt).round() as usize;
     let mut x = start;

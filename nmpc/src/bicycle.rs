@@ -1,9 +1,130 @@
 //! Bicycle models of a car-like vehicle, referenced at the rear axle (REP-103: x forward, y left,
 //! heading ψ counter-clockwise; SI units).
 
-use crate::model::{AdWorkspace, Integrator, Model, PathSample, PathTracking};
+use nalgebra::{Vector2, Vector3, Vector5};
+
+use crate::model::{
+    AdWorkspace, Coordinates, Integrator, Model, PathSample, PathTracking, TypedModel,
+};
+use crate::ocp::MAX_DIM;
 use crate::scalar::Scalar;
 use crate::{Error, error::check_finite};
+
+/// The state of a [`KinematicBicycle`]: the rear axle's planar pose (m, m, rad; REP-103).
+/// Converts to and from the model's state vector `[x, y, ψ]` ([`Vector3`]).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(default, deny_unknown_fields))]
+pub struct BicycleState {
+    /// Position x (m).
+    pub x: f64,
+    /// Position y (m).
+    pub y: f64,
+    /// Heading ψ (rad, counter-clockwise from the x axis).
+    pub yaw: f64,
+}
+
+impl BicycleState {
+    /// The pose `(x, y, yaw)`.
+    pub fn new(x: f64, y: f64, yaw: f64) -> Self {
+        Self { x, y, yaw }
+    }
+}
+
+/// The input of a [`KinematicBicycle`]: speed (m/s) and front steering angle (rad). Converts
+/// to and from the model's input vector `[v, δ]` ([`Vector2`]).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(default, deny_unknown_fields))]
+pub struct BicycleInput {
+    /// Speed v (m/s).
+    pub speed: f64,
+    /// Front steering angle δ (rad, positive turning left).
+    pub steering: f64,
+}
+
+/// The state of an [`ActuatedBicycle`]: the pose and the actuators. Converts to and from the
+/// model's state vector `[x, y, ψ, v, δ]` ([`Vector5`]).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(default, deny_unknown_fields))]
+pub struct ActuatedState {
+    /// Position x (m).
+    pub x: f64,
+    /// Position y (m).
+    pub y: f64,
+    /// Heading ψ (rad).
+    pub yaw: f64,
+    /// Speed v (m/s).
+    pub speed: f64,
+    /// Front steering angle δ (rad).
+    pub steering: f64,
+}
+
+/// The input of an [`ActuatedBicycle`]: longitudinal acceleration (m/s²) and steering rate
+/// (rad/s). Converts to and from the model's input vector `[a, ω]` ([`Vector2`]).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(default, deny_unknown_fields))]
+pub struct ActuatedInput {
+    /// Acceleration a (m/s²).
+    pub acceleration: f64,
+    /// Steering rate ω (rad/s).
+    pub steering_rate: f64,
+}
+
+/// `Coordinates` and the nalgebra conversions of a named vector type.
+macro_rules! coordinates {
+    ($ty:ident, $vec:ident, $dim:literal, [$($field:ident),+]) => {
+        impl Coordinates for $ty {
+            const DIM: usize = $dim;
+            fn write(&self, out: &mut [f64; MAX_DIM]) {
+                let v = [$(self.$field),+];
+                out[..$dim].copy_from_slice(&v);
+            }
+            fn read(v: &[f64; MAX_DIM]) -> Self {
+                let mut it = v.iter().copied();
+                Self { $($field: it.next().unwrap_or(0.0)),+ }
+            }
+        }
+        impl From<$vec<f64>> for $ty {
+            fn from(v: $vec<f64>) -> Self {
+                let mut it = v.iter().copied();
+                Self { $($field: it.next().unwrap_or(0.0)),+ }
+            }
+        }
+        impl From<$ty> for $vec<f64> {
+            fn from(s: $ty) -> Self {
+                $vec::new($(s.$field),+)
+            }
+        }
+        impl $ty {
+            /// As the model's vector (the order of its slices).
+            pub fn to_vector(&self) -> $vec<f64> {
+                (*self).into()
+            }
+            /// From the model's vector.
+            pub fn from_vector(v: &$vec<f64>) -> Self {
+                (*v).into()
+            }
+        }
+    };
+}
+
+coordinates!(BicycleState, Vector3, 3, [x, y, yaw]);
+coordinates!(BicycleInput, Vector2, 2, [speed, steering]);
+coordinates!(ActuatedState, Vector5, 5, [x, y, yaw, speed, steering]);
+coordinates!(ActuatedInput, Vector2, 2, [acceleration, steering_rate]);
+
+impl TypedModel for KinematicBicycle {
+    type State = BicycleState;
+    type Input = BicycleInput;
+}
+
+impl TypedModel for ActuatedBicycle {
+    type State = ActuatedState;
+    type Input = ActuatedInput;
+}
 
 fn check_wheelbase(wheelbase: f64) -> Result<(), Error> {
     check_finite("wheelbase", &[wheelbase])?;
@@ -382,6 +503,42 @@ mod tests {
         assert!((x[0] - radius * psi.sin()).abs() < 1e-9);
         assert!((x[1] - radius * (1.0 - psi.cos())).abs() < 1e-9);
         assert!((x[2] - psi).abs() < 1e-12);
+    }
+
+    #[test]
+    fn named_states_and_inputs_are_the_slices_in_order() {
+        // The typed step is the slice step, component by component, and the nalgebra
+        // conversions keep the model's order.
+        let m = KinematicBicycle::new(1.3, Integrator::Rk4).unwrap();
+        let x = BicycleState::new(0.3, -1.2, 2.5);
+        let u = BicycleInput {
+            speed: 0.8,
+            steering: -0.35,
+        };
+        let mut next = [0.0; 3];
+        m.step(&[0.3, -1.2, 2.5], &[0.8, -0.35], 0.1, &mut next);
+        let typed = m.step_typed(&x, &u, 0.1);
+        assert_eq!([typed.x, typed.y, typed.yaw], next);
+        assert_eq!(x.to_vector(), Vector3::new(0.3, -1.2, 2.5));
+        assert_eq!(BicycleState::from_vector(&x.to_vector()), x);
+        assert_eq!(Vector2::from(u), Vector2::new(0.8, -0.35));
+        let a = ActuatedBicycle::new(1.3, Integrator::Euler).unwrap();
+        let xa = ActuatedState {
+            x: 0.3,
+            y: -1.2,
+            yaw: 2.5,
+            speed: 0.7,
+            steering: 0.2,
+        };
+        let ua = ActuatedInput {
+            acceleration: 0.5,
+            steering_rate: -0.1,
+        };
+        let mut next = [0.0; 5];
+        a.step(&[0.3, -1.2, 2.5, 0.7, 0.2], &[0.5, -0.1], 0.1, &mut next);
+        let typed = a.step_typed(&xa, &ua, 0.1);
+        assert_eq!(typed.to_vector(), Vector5::from_row_slice(&next));
+        assert_eq!(ActuatedInput::from(Vector2::from(ua)), ua);
     }
 
     #[test]

@@ -4,7 +4,7 @@ use std::time::Duration;
 
 use crate::Error;
 use crate::error::check_vector;
-use crate::model::Model;
+use crate::model::{Coordinates, Model, TypedModel};
 use crate::ocp::{MAX_DIM, Ocp, Preview, Trajectory};
 use crate::reference::Reference;
 use crate::sqp::{SolveOptions, SolveStatus, Solver};
@@ -74,6 +74,57 @@ pub struct ControllerOptions {
     pub solve: SolveOptions,
 }
 
+/// What a [`Controller`] is made of, by name (`Controller::new(ControllerSetup { .. })` or
+/// `ControllerSetup { .. }.build()`).
+pub struct ControllerSetup<M: Model> {
+    /// The problem.
+    pub ocp: Ocp<M>,
+    /// The solver, set up for `ocp` (e.g. [`crate::RiccatiSqp::new`]).
+    pub solver: Box<dyn Solver<M>>,
+    /// The reference the preview is filled from.
+    pub reference: Box<dyn Reference<M>>,
+    /// The input applied before the first step (nu entries, inside the input box).
+    pub initial_input: Vec<f64>,
+    /// Options of each solve.
+    pub options: ControllerOptions,
+}
+
+impl<M: Model> ControllerSetup<M> {
+    /// The controller: [`Controller::new`].
+    ///
+    /// # Errors
+    /// As [`Controller::new`].
+    pub fn build(self) -> Result<Controller<M>, Error> {
+        Controller::new(self)
+    }
+}
+
+impl<M: Model> std::fmt::Debug for ControllerSetup<M> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ControllerSetup")
+            .field("solver", &self.solver.name())
+            .field("initial_input", &self.initial_input)
+            .field("options", &self.options)
+            .finish()
+    }
+}
+
+impl<M: Model> TryFrom<ControllerSetup<M>> for Controller<M> {
+    type Error = Error;
+    fn try_from(setup: ControllerSetup<M>) -> Result<Self, Error> {
+        Controller::new(setup)
+    }
+}
+
+/// A [`Command`] of a [`TypedModel`] with its input named (from [`Controller::step_typed`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TypedCommand<I> {
+    /// The input to apply (the same values as `command.input()`).
+    pub input: I,
+    /// The command: status, iterations, solve time, cost.
+    pub command: Command,
+}
+
 /// Receding-horizon controller: at each [`Controller::step`] it fills the reference preview,
 /// solves from the shifted previous plan, and returns a command that is always finite and
 /// inside the input box and rate limits. When a solve fails it applies the next input of the
@@ -104,32 +155,33 @@ impl<M: Model> std::fmt::Debug for Controller<M> {
 }
 
 impl<M: Model> Controller<M> {
-    /// A controller for `ocp` using `solver` and `reference`; `u_initial` is the input applied
-    /// before the first step (it must lie in the input box).
+    /// The controller `setup` describes (see [`ControllerSetup`]).
     ///
     /// # Errors
-    /// [`Error`] if `u_initial` has the wrong length, is not finite or is outside the box.
-    pub fn new(
-        ocp: Ocp<M>,
-        solver: Box<dyn Solver<M>>,
-        reference: Box<dyn Reference<M>>,
-        u_initial: &[f64],
-        options: ControllerOptions,
-    ) -> Result<Self, Error> {
+    /// [`Error`] if `setup.initial_input` has the wrong length, is not finite or is outside
+    /// the input box (the error names `initial_input` and the value).
+    pub fn new(setup: ControllerSetup<M>) -> Result<Self, Error> {
+        let ControllerSetup {
+            ocp,
+            solver,
+            reference,
+            initial_input,
+            options,
+        } = setup;
         let nu = ocp.nu();
-        check_vector("u_initial", u_initial, nu)?;
+        check_vector("initial_input", &initial_input, nu)?;
         let b = &ocp.config().bounds;
         for i in 0..nu {
-            if u_initial[i] < b.u_min[i] || u_initial[i] > b.u_max[i] {
+            if initial_input[i] < b.u_min[i] || initial_input[i] > b.u_max[i] {
                 return Err(Error::Invalid {
-                    name: "u_initial",
-                    value: u_initial[i],
+                    name: "initial_input",
+                    value: initial_input[i],
                     reason: "must lie inside the input box",
                 });
             }
         }
         let mut u_last = [0.0; MAX_DIM];
-        u_last[..nu].copy_from_slice(u_initial);
+        u_last[..nu].copy_from_slice(&initial_input);
         Ok(Self {
             preview: Preview::for_ocp(&ocp),
             plan: Trajectory::for_ocp(&ocp),
@@ -260,7 +312,36 @@ impl<M: Model> Controller<M> {
             cost: if usable { report.cost } else { f64::NAN },
         })
     }
+}
 
+impl<M: TypedModel> Controller<M> {
+    /// [`Controller::step`] from a named state (e.g. [`crate::BicycleState`]); the command's
+    /// input comes back named too.
+    ///
+    /// # Errors
+    /// As [`Controller::step`].
+    pub fn step_typed(
+        &mut self,
+        state: &M::State,
+        time: f64,
+    ) -> Result<TypedCommand<M::Input>, Error> {
+        let mut x = [0.0; MAX_DIM];
+        state.write(&mut x);
+        let nx = M::State::DIM.min(MAX_DIM);
+        let command = self.step(&x[..nx], time)?;
+        Ok(TypedCommand {
+            input: M::Input::read(&command.input),
+            command,
+        })
+    }
+
+    /// The last command's input, named (before the first step: the initial input).
+    pub fn last_input_typed(&self) -> M::Input {
+        M::Input::read(&self.u_last)
+    }
+}
+
+impl<M: Model> Controller<M> {
     /// Clamps `u` into the input box and the rate box around `u_prev`; non-finite entries
     /// are replaced by the model's stop input first.
     fn project(&self, u: &mut [f64], u_prev: &[f64], state: &[f64]) {

@@ -4,7 +4,10 @@
 //!   generically over a [`Scalar`], with Jacobians analytic or by forward-mode automatic
 //!   differentiation ([`Dual`] numbers). Shipped: the [`KinematicBicycle`] (rear axle, states
 //!   `x y ψ`, inputs `v δ`, Euler or RK4) and the [`ActuatedBicycle`] (speed and steering as
-//!   states, acceleration and steering rate as inputs).
+//!   states, acceleration and steering rate as inputs). Their states and inputs also have named
+//!   types ([`BicycleState`], [`BicycleInput`], [`ActuatedState`], [`ActuatedInput`], each
+//!   converting to and from its nalgebra vector) through [`TypedModel`]; the slice path stays for
+//!   any model.
 //! * **The problem** ([`Ocp`]): prediction and control horizons, the least-squares cost on
 //!   state error (heading wrapped), input against a reference input, input rate and terminal
 //!   state; input boxes; input-rate boxes in units per second including the first move;
@@ -15,7 +18,7 @@
 //!   Gauss–Newton real-time iteration per step over a [`QpBackend`]: [`ClarabelQp`] (sparse interior point,
 //!   pattern built once, values updated in place) or [`RiccatiQp`] (an interior-point method
 //!   whose Newton steps are a Riccati recursion: O(N), allocation-free — the fast one).
-//! * **The [`Controller`]** shifts the previous solution as warm start, and always returns a
+//! * **The [`Controller`]** (built from a named [`ControllerSetup`]) shifts the previous solution as warm start, and always returns a
 //!   finite [`Command`] inside the input box and rate limits, falling back to the previous plan
 //!   and then to a controlled stop.
 //! * **References** ([`reference`](mod@reference)): time-parametrised curves or waypoint polylines, with
@@ -32,33 +35,33 @@
 //!
 //! ```
 //! use nmpc::reference::{CurveReference, PaperTrajectoryA, Curve};
-//! use nmpc::{paper_preset, Controller, ControllerOptions, Model, RiccatiSqp};
+//! use nmpc::{
+//!     paper_preset, BicycleState, Controller, ControllerOptions, ControllerSetup, RiccatiSqp,
+//!     TypedModel,
+//! };
 //!
 //! # fn main() -> nmpc::Result<()> {
 //! let ocp = paper_preset();
 //! let solver = RiccatiSqp::new(&ocp)?;
 //! let curve = PaperTrajectoryA::new(0.8)?;
 //! let start = curve.sample(0.0);
-//! let reference = CurveReference::time_indexed(curve);
 //! let model = *ocp.model();
-//! let mut controller = Controller::new(
+//! let mut controller = Controller::new(ControllerSetup {
 //!     ocp,
-//!     Box::new(solver),
-//!     Box::new(reference),
-//!     &[0.0, 0.0],
-//!     ControllerOptions::default(),
-//! )?;
-//! let mut x = [start.x, start.y, start.psi];
+//!     solver: Box::new(solver),
+//!     reference: Box::new(CurveReference::time_indexed(curve)),
+//!     initial_input: vec![0.0, 0.0],
+//!     options: ControllerOptions::default(),
+//! })?;
+//! let mut x = BicycleState::new(start.x, start.y, start.psi);
 //! for k in 0..50 {
-//!     let command = controller.step(&x, k as f64 * 0.1)?;
-//!     let u = command.input();
-//!     assert!(u[0] >= 0.0 && u[0] <= 1.0 && u[1].abs() <= 0.6);
-//!     let mut next = [0.0; 3];
-//!     model.step(&x, u, 0.1, &mut next);
-//!     x = next;
+//!     let command = controller.step_typed(&x, k as f64 * 0.1)?;
+//!     let u = command.input; // a BicycleInput { speed, steering }
+//!     assert!(u.speed >= 0.0 && u.speed <= 1.0 && u.steering.abs() <= 0.6);
+//!     x = model.step_typed(&x, &u, 0.1);
 //! }
 //! let target = curve_point(5.0);
-//! assert!((x[0] - target[0]).hypot(x[1] - target[1]) < 0.2);
+//! assert!((x.x - target[0]).hypot(x.y - target[1]) < 0.2);
 //! # Ok(())
 //! # }
 //! # fn curve_point(t: f64) -> [f64; 2] {
@@ -86,13 +89,17 @@ mod riccati;
 mod scalar;
 mod sqp;
 
-pub use bicycle::{ActuatedBicycle, KinematicBicycle};
+pub use bicycle::{
+    ActuatedBicycle, ActuatedInput, ActuatedState, BicycleInput, BicycleState, KinematicBicycle,
+};
 pub use clarabel_qp::ClarabelQp;
-pub use controller::{Command, CommandStatus, Controller, ControllerOptions};
+pub use controller::{
+    Command, CommandStatus, Controller, ControllerOptions, ControllerSetup, TypedCommand,
+};
 pub use error::{Error, Result};
 pub use model::{
-    AdWorkspace, Integrator, Model, PathSample, PathTracking, jacobian_error, linearize_forward_ad,
-    weighted_hessian_forward_ad,
+    AdWorkspace, Coordinates, Integrator, Model, PathSample, PathTracking, TypedModel,
+    jacobian_error, linearize_forward_ad, weighted_hessian_forward_ad,
 };
 /// The nalgebra this crate was built with (for the shipped models' typed states and inputs).
 pub use nalgebra;

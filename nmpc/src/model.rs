@@ -292,3 +292,44 @@ pub trait PathTracking: Model {
     /// The planar pose `[x, y, ψ]` of state `x`.
     fn pose(&self, x: &[f64]) -> [f64; 3];
 }
+
+/// A fixed-size vector with named components: the typed form of a model's state or input
+/// (for example [`crate::BicycleState`]), read from and written to the first [`Self::DIM`]
+/// entries of a `[f64; MAX_DIM]` buffer in the order of the model's slices.
+pub trait Coordinates: Copy + std::fmt::Debug {
+    /// Number of components (≤ [`crate::MAX_DIM`]).
+    const DIM: usize;
+    /// Writes the components to `out[..DIM]`.
+    fn write(&self, out: &mut [f64; crate::ocp::MAX_DIM]);
+    /// Reads the components from `v[..DIM]`.
+    fn read(v: &[f64; crate::ocp::MAX_DIM]) -> Self;
+}
+
+/// A model whose states and inputs have named, fixed-size types (the shipped bicycles), beside
+/// the generic slice path of [`Model`]. The controller's [`crate::Controller::step_typed`] and
+/// [`TypedModel::step_typed`] use them, so callers never index a state positionally.
+pub trait TypedModel: Model {
+    /// The state, named ([`Coordinates::DIM`] = [`Model::nx`]).
+    type State: Coordinates;
+    /// The input, named ([`Coordinates::DIM`] = [`Model::nu`]).
+    type Input: Coordinates;
+    /// The discrete step [`Model::step`] on named values.
+    fn step_typed(&self, x: &Self::State, u: &Self::Input, dt: f64) -> Self::State
+    where
+        Self: Sized,
+    {
+        let (mut xs, mut us, mut next) = (
+            [0.0; crate::ocp::MAX_DIM],
+            [0.0; crate::ocp::MAX_DIM],
+            [0.0; crate::ocp::MAX_DIM],
+        );
+        x.write(&mut xs);
+        u.write(&mut us);
+        let (nx, nu) = (
+            Self::State::DIM.min(crate::ocp::MAX_DIM),
+            Self::Input::DIM.min(crate::ocp::MAX_DIM),
+        );
+        self.step(&xs[..nx], &us[..nu], dt, &mut next[..nx]);
+        Self::State::read(&next)
+    }
+}

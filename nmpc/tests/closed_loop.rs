@@ -1,6 +1,7 @@
 //! Closed loop on the paper's trajectories with the paper's problem, against the CasADi/IPOPT
 //! peer's figures (`../shared/peers/casadi-nmpc/README.md`).
 
+use nmpc::ControllerSetup;
 use nmpc::reference::{
     Curve, CurveReference, HeadingReference, PaperTrajectoryA, PaperTrajectoryB, Reference,
 };
@@ -29,13 +30,13 @@ fn run<C: Curve + Clone + 'static>(
     let ocp = paper_preset();
     let model = *ocp.model();
     let dt = ocp.dt();
-    let mut c = Controller::new(
+    let mut c = Controller::new(ControllerSetup {
         ocp,
         solver,
         reference,
-        &[0.0, 0.0],
-        ControllerOptions { solve: options },
-    )
+        initial_input: vec![0.0, 0.0],
+        options: ControllerOptions { solve: options },
+    })
     .unwrap();
     let s0 = curve.sample(0.0);
     let mut x = [s0.x, s0.y, s0.psi];
@@ -115,13 +116,15 @@ fn clarabel_and_riccati_apply_the_same_commands() {
     let model = *ocp.model();
     let curve = PaperTrajectoryA::new(0.8).unwrap();
     let mk = |solver: Box<dyn Solver<KinematicBicycle>>| {
-        Controller::new(
-            paper_preset(),
+        Controller::new(ControllerSetup {
+            ocp: paper_preset(),
             solver,
-            Box::new(CurveReference::time_indexed(curve).with_input_reference(&[0.0, 0.0])),
-            &[0.0, 0.0],
-            ControllerOptions::default(),
-        )
+            reference: Box::new(
+                CurveReference::time_indexed(curve).with_input_reference(&[0.0, 0.0]),
+            ),
+            initial_input: vec![0.0, 0.0],
+            options: ControllerOptions::default(),
+        })
         .unwrap()
     };
     let mut a = mk(Box::new(ClarabelSqp::new(&ocp).unwrap()));
@@ -196,4 +199,61 @@ fn trajectory_b_paper_heading_is_unreachable() {
         r.rmse
     );
     assert!(r.worst_bound <= 1e-9, "bound violation {}", r.worst_bound);
+}
+
+#[test]
+fn the_typed_controller_applies_the_slice_controllers_commands() {
+    // `step_typed` with a `BicycleState` is `step` with `[x, y, ψ]`: same inputs, bit for bit.
+    use nmpc::{BicycleState, TypedModel};
+    let ocp = paper_preset();
+    let model = *ocp.model();
+    let curve = PaperTrajectoryA::new(0.8).unwrap();
+    let mk = || {
+        ControllerSetup {
+            ocp: paper_preset(),
+            solver: Box::new(RiccatiSqp::new(&ocp).unwrap()),
+            reference: Box::new(CurveReference::time_indexed(curve)),
+            initial_input: vec![0.0, 0.0],
+            options: ControllerOptions::default(),
+        }
+        .build()
+        .unwrap()
+    };
+    let (mut a, mut b) = (mk(), mk());
+    let s0 = curve.sample(0.0);
+    let mut x = BicycleState::new(s0.x, s0.y, s0.psi);
+    for j in 0..60 {
+        let t = j as f64 * 0.1;
+        let typed = a.step_typed(&x, t).unwrap();
+        let plain = b.step(&[x.x, x.y, x.yaw], t).unwrap();
+        assert_eq!(
+            [typed.input.speed, typed.input.steering],
+            plain.input(),
+            "step {j}"
+        );
+        assert_eq!(typed.command.status, plain.status);
+        assert_eq!(a.last_input_typed(), typed.input);
+        x = model.step_typed(&x, &typed.input, 0.1);
+    }
+}
+
+#[test]
+fn a_bad_initial_input_is_named() {
+    let ocp = paper_preset();
+    let solver = Box::new(RiccatiSqp::new(&ocp).unwrap());
+    let e = Controller::new(ControllerSetup {
+        ocp,
+        solver,
+        reference: Box::new(CurveReference::time_indexed(
+            PaperTrajectoryA::new(0.8).unwrap(),
+        )),
+        initial_input: vec![2.0, 0.0],
+        options: ControllerOptions::default(),
+    })
+    .unwrap_err();
+    let text = e.to_string();
+    assert!(
+        text.contains("initial_input") && text.contains('2'),
+        "{text}"
+    );
 }

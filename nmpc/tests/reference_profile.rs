@@ -8,6 +8,7 @@ use std::cell::RefCell;
 use std::f64::consts::{FRAC_PI_2, PI};
 use std::rc::Rc;
 
+use nmpc::ControllerSetup;
 use nmpc::reference::{
     ArrivalTolerance, PathState, PolylineReference, ProfiledPath, Reference, SpeedLimits,
 };
@@ -635,13 +636,13 @@ fn drive(
 ) -> Lap {
     let solver = RiccatiSqp::new(&ocp).unwrap();
     let dt = ocp.dt();
-    let mut ctrl = Controller::new(
+    let mut ctrl = Controller::new(ControllerSetup {
         ocp,
-        Box::new(solver),
+        solver: Box::new(solver),
         reference,
-        &[0.0, 0.0],
-        ControllerOptions::default(),
-    )
+        initial_input: vec![0.0, 0.0],
+        options: ControllerOptions::default(),
+    })
     .unwrap();
     let mut plant = Plant {
         x: [pts[0][0], pts[0][1], 0.0],

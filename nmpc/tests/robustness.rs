@@ -2,6 +2,7 @@
 //! panic, and its commands are always finite and inside the input box and rate limits. Bad
 //! inputs give errors and leave the controller usable.
 
+use nmpc::ControllerSetup;
 use nmpc::reference::{CurveReference, PaperTrajectoryA, PolylineReference, Reference};
 use nmpc::{
     Bounds, ClarabelSqp, Controller, ControllerOptions, Integrator, KinematicBicycle, Ocp,
@@ -122,7 +123,7 @@ proptest! {
         let mut solve = if c.rti { SolveOptions::rti() } else { SolveOptions::default() };
         solve.max_iter = 20;
         solve.time_limit = c.time_limit_us.map(|us| us as f64 * 1e-6);
-        let mut ctrl = Controller::new(ocp, solver, reference, &[0.0, 0.0], ControllerOptions { solve }).unwrap();
+        let mut ctrl = Controller::new(ControllerSetup { ocp, solver, reference, initial_input: vec![0.0, 0.0], options: ControllerOptions { solve } }).unwrap();
         let mut u_prev = [0.0, 0.0];
         for (j, x) in c.states.iter().enumerate() {
             let cmd = ctrl.step(x, j as f64 * 0.1).unwrap();
@@ -180,13 +181,13 @@ fn a_failing_solver_falls_back_then_stops() {
     let solver = Failing(RiccatiSqp::new(&ocp).unwrap(), 0);
     let curve = PaperTrajectoryA::new(0.8).unwrap();
     let model = *ocp.model();
-    let mut ctrl = Controller::new(
+    let mut ctrl = Controller::new(ControllerSetup {
         ocp,
-        Box::new(solver),
-        Box::new(CurveReference::time_indexed(curve)),
-        &[0.0, 0.0],
-        ControllerOptions::default(),
-    )
+        solver: Box::new(solver),
+        reference: Box::new(CurveReference::time_indexed(curve)),
+        initial_input: vec![0.0, 0.0],
+        options: ControllerOptions::default(),
+    })
     .unwrap();
     let s0 = nmpc::reference::Curve::sample(&curve, 0.0);
     let mut x = [s0.x, s0.y, s0.psi];
