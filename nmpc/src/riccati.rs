@@ -99,26 +99,50 @@ impl RowStep {
 }
 
 /// The structure-exploiting interior-point QP solver (see the module docs).
+///
+/// Its workspace, all allocated by [`QpBackend::new`], in named parts: the QP's [`Layout`], the
+/// loaded [`StageData`], the interior-point [`Iterate`] and its [`Residuals`], the Riccati
+/// [`Factor`] kept per stage, the [`Recursion`]'s scratch, the Newton [`Direction`], and the
+/// [`Convexification`] of QPs with curvature.
 #[derive(Debug, Clone)]
 pub struct RiccatiQp {
     settings: IpmSettings,
+    layout: Layout,
+    data: StageData,
+    it: Iterate,
+    res: Residuals,
+    fac: Factor,
+    rec: Recursion,
+    dir: Direction,
+    conv: Convexification,
+}
+
+/// The QP's structure in the augmented stage form: fixed at set-up.
+#[derive(Debug, Clone)]
+struct Layout {
     nx: usize,
     nu: usize,
+    /// Augmented state dimension `nx + nu`.
     na: usize,
     n: usize,
+    /// Inputs of each stage (nu before Hc, 0 after).
     nv: Vec<usize>,
+    /// Offset of stage k's `(ξ_k, v_k)` in the stacked primal vector.
     z_off: Vec<usize>,
     rows: Vec<IpmRow>,
     specs: Vec<crate::qp::RowSpec>,
     n_soft: usize,
-    // problem data, augmented form
-    amat: Vec<f64>,
-    /// `A_kᵀ` (nz × na per stage), so columns of A are contiguous.
-    amat_t: Vec<f64>,
     /// Columns of each stage's A that are not structurally zero, ascending.
     act: Vec<usize>,
     act_off: Vec<usize>,
-    ap: Vec<f64>,
+}
+
+/// The loaded QP in the augmented stage form.
+#[derive(Debug, Clone)]
+struct StageData {
+    amat: Vec<f64>,
+    /// `A_kᵀ` (nz × na per stage), so columns of A are contiguous.
+    amat_t: Vec<f64>,
     caug: Vec<f64>,
     hbase: Vec<f64>,
     gbase: Vec<f64>,
@@ -127,7 +151,12 @@ pub struct RiccatiQp {
     l2h: Vec<f64>,
     /// `max(1, ‖g‖∞, ‖c‖∞)` of the loaded QP: the accuracy floor's scale.
     scale: f64,
-    // iterate
+}
+
+/// The primal-dual iterate: primal `z`, dynamics multipliers `mu`, row slacks `t` and
+/// multipliers `lam`, soft slacks `sig` with their bound's slack `t2` and multiplier `lam2`.
+#[derive(Debug, Clone)]
+struct Iterate {
     z: Vec<f64>,
     mu: Vec<f64>,
     t: Vec<f64>,
@@ -135,33 +164,61 @@ pub struct RiccatiQp {
     sig: Vec<f64>,
     t2: Vec<f64>,
     lam2: Vec<f64>,
-    // residuals
+}
+
+/// Residuals of the KKT conditions at the iterate: stationarity `rd`, dynamics `rdyn`, rows
+/// `rp`, soft rows `rp2`, soft stationarity `rsig`.
+#[derive(Debug, Clone)]
+struct Residuals {
     rd: Vec<f64>,
     rdyn: Vec<f64>,
     rp: Vec<f64>,
     rp2: Vec<f64>,
     rsig: Vec<f64>,
-    // Newton system
-    e1: Vec<f64>,
-    /// `1/t` and `1/t₂` of the current iterate (set by `factor`).
-    inv_t: Vec<f64>,
-    inv_t2: Vec<f64>,
-    e2: Vec<f64>,
+}
+
+/// The Riccati factorisation, per stage: barrier-weighted Hessians `hbar`, cost-to-go `pmat`,
+/// input-block Cholesky factors `lchol` and feedback gains `kmat`; the barrier weights `1/t`,
+/// `1/t₂` of the factorised iterate.
+#[derive(Debug, Clone)]
+struct Factor {
     hbar: Vec<f64>,
-    qbar: Vec<f64>,
     pmat: Vec<f64>,
-    pvec: Vec<f64>,
     lchol: Vec<f64>,
     kmat: Vec<f64>,
-    kff: Vec<f64>,
+    inv_t: Vec<f64>,
+    inv_t2: Vec<f64>,
+}
+
+/// Scratch of the recursion: one stage's `Aᵀ P` and `M`, the linear terms `qbar`, cost-to-go
+/// vectors `pvec`, feed-forwards `kff`, the backward pass's vectors and the rows' eliminated
+/// complementarity terms `e1`, `e2`.
+#[derive(Debug, Clone)]
+struct Recursion {
+    ap: Vec<f64>,
     mmat: Vec<f64>,
+    qbar: Vec<f64>,
+    pvec: Vec<f64>,
+    kff: Vec<f64>,
     wvec: Vec<f64>,
     mvec: Vec<f64>,
+    e1: Vec<f64>,
+    e2: Vec<f64>,
+}
+
+/// The Newton direction: primal `dz`, multipliers `dmu`, and the rows' affine (`aff`) and
+/// combined (`step`) steps.
+#[derive(Debug, Clone)]
+struct Direction {
     dz: Vec<f64>,
     dmu: Vec<f64>,
     aff: RowStep,
     step: RowStep,
-    // convexification (QPs with curvature)
+}
+
+/// The convexification of a QP with curvature (`docs/nmpc.md` §3).
+#[derive(Debug, Clone)]
+struct Convexification {
     /// Whether the loaded QP was convexified (`hbase`, `gbase` hold the transformed stages).
     convexified: bool,
     /// The convexification's cost-to-go matrices `P_0…P_N` (na × na each).
@@ -245,9 +302,9 @@ impl RiccatiQp {
     #[inline(always)]
     fn dims<const NA: usize, const NU: usize>(&self) -> (usize, usize) {
         if NA == 0 {
-            (self.na, self.nu)
+            (self.layout.na, self.layout.nu)
         } else {
-            debug_assert_eq!((NA, NU), (self.na, self.nu));
+            debug_assert_eq!((NA, NU), (self.layout.na, self.layout.nu));
             (NA, NU)
         }
     }
@@ -255,11 +312,11 @@ impl RiccatiQp {
     /// Loads `qp` into the augmented stage matrices.
     fn load<const NA: usize, const NU: usize>(&mut self, qp: &OcpQp) {
         let (na, nu) = self.dims::<NA, NU>();
-        let (nx, nzm, n) = (na - nu, na + nu, self.n);
+        let (nx, nzm, n) = (na - nu, na + nu, self.layout.n);
         for k in 0..n {
-            let a = &mut self.amat[k * na * nzm..(k + 1) * na * nzm];
+            let a = &mut self.data.amat[k * na * nzm..(k + 1) * na * nzm];
             a.fill(0.0);
-            let has_input = self.nv[k] > 0;
+            let has_input = self.layout.nv[k] > 0;
             let bcol = if has_input { na } else { nx };
             for r in 0..nx {
                 for c in 0..nx {
@@ -272,26 +329,26 @@ impl RiccatiQp {
             for i in 0..nu {
                 a[(nx + i) * nzm + bcol + i] = 1.0;
             }
-            let at = &mut self.amat_t[k * na * nzm..(k + 1) * na * nzm];
+            let at = &mut self.data.amat_t[k * na * nzm..(k + 1) * na * nzm];
             for r in 0..na {
                 for c in 0..nzm {
                     at[c * na + r] = a[r * nzm + c];
                 }
             }
-            let ca = &mut self.caug[k * na..(k + 1) * na];
+            let ca = &mut self.data.caug[k * na..(k + 1) * na];
             ca.fill(0.0);
             ca[..nx].copy_from_slice(&qp.c[k * nx..(k + 1) * nx]);
         }
         for k in 0..=n {
-            let h = &mut self.hbase[k * nzm * nzm..(k + 1) * nzm * nzm];
-            let g = &mut self.gbase[k * nzm..(k + 1) * nzm];
+            let h = &mut self.data.hbase[k * nzm * nzm..(k + 1) * nzm * nzm];
+            let g = &mut self.data.gbase[k * nzm..(k + 1) * nzm];
             h.fill(0.0);
             g.fill(0.0);
             for i in 0..nx {
                 h[i * nzm + i] = qp.hx[k * nx + i];
                 g[i] = qp.gx[k * nx + i];
             }
-            if self.nv[k] > 0 {
+            if self.layout.nv[k] > 0 {
                 for i in 0..nu {
                     let (p, u) = (nx + i, na + i);
                     let hr = qp.hr[i];
@@ -305,43 +362,44 @@ impl RiccatiQp {
                 }
             }
         }
-        for (r, spec) in self.rhs.iter_mut().zip(&self.specs) {
+        for (r, spec) in self.data.rhs.iter_mut().zip(&self.layout.specs) {
             *r = qp.row_rhs(spec, nx, nu);
         }
-        self.scale = self
+        self.data.scale = self
+            .data
             .gbase
             .iter()
-            .chain(&self.caug)
+            .chain(&self.data.caug)
             .fold(1.0_f64, |m, v| m.max(v.abs()));
-        for (row, spec) in self.rows.iter().zip(&self.specs) {
+        for (row, spec) in self.layout.rows.iter().zip(&self.layout.specs) {
             if let Some(s) = row.soft {
-                self.l1[s] = qp.l1[spec.component];
-                self.l2h[s] = 2.0 * qp.l2[spec.component];
+                self.data.l1[s] = qp.l1[spec.component];
+                self.data.l2h[s] = 2.0 * qp.l2[spec.component];
             }
         }
     }
 
     fn initialize(&mut self, qp: &OcpQp) {
-        self.z.fill(0.0);
-        self.z[..self.nx].copy_from_slice(&qp.dx0);
-        self.mu.fill(0.0);
+        self.it.z.fill(0.0);
+        self.it.z[..self.layout.nx].copy_from_slice(&qp.dx0);
+        self.it.mu.fill(0.0);
         let (t0, l0) = (
             self.settings.initial_slack,
             self.settings.initial_complementarity,
         );
-        for (r, row) in self.rows.iter().enumerate() {
-            let slack = self.rhs[r] - row.dot(&self.z[self.z_off[row.stage]..]);
+        for (r, row) in self.layout.rows.iter().enumerate() {
+            let slack = self.data.rhs[r] - row.dot(&self.it.z[self.layout.z_off[row.stage]..]);
             match row.soft {
                 None => {
-                    self.t[r] = slack.max(t0);
-                    self.lam[r] = l0 / self.t[r];
+                    self.it.t[r] = slack.max(t0);
+                    self.it.lam[r] = l0 / self.it.t[r];
                 }
                 Some(s) => {
-                    self.sig[s] = (-slack).max(0.0) + t0;
-                    self.t[r] = slack + self.sig[s];
-                    self.t2[s] = self.sig[s];
-                    self.lam[r] = l0 / self.t[r];
-                    self.lam2[s] = l0 / self.t2[s];
+                    self.it.sig[s] = (-slack).max(0.0) + t0;
+                    self.it.t[r] = slack + self.it.sig[s];
+                    self.it.t2[s] = self.it.sig[s];
+                    self.it.lam[r] = l0 / self.it.t[r];
+                    self.it.lam2[s] = l0 / self.it.t2[s];
                 }
             }
         }
@@ -350,14 +408,14 @@ impl RiccatiQp {
     /// Maps the stage curvature blocks of `qp` into the augmented stage layout (`hcurv`; the
     /// input of a stage after the control horizon is the held input `p`).
     fn load_curvature(&mut self, qp: &OcpQp) {
-        let (nx, nu, na) = (self.nx, self.nu, self.na);
+        let (nx, nu, na) = (self.layout.nx, self.layout.nu, self.layout.na);
         let (nzm, nv) = (na + nu, nx + nu);
-        self.hcurv.fill(0.0);
-        for k in 0..self.n {
+        self.conv.hcurv.fill(0.0);
+        for k in 0..self.layout.n {
             let c = &qp.curvature[k * nv * nv..(k + 1) * nv * nv];
-            let ucol = if self.nv[k] > 0 { na } else { nx };
+            let ucol = if self.layout.nv[k] > 0 { na } else { nx };
             let map = |i: usize| if i < nx { i } else { ucol + i - nx };
-            let h = &mut self.hcurv[k * nzm * nzm..(k + 1) * nzm * nzm];
+            let h = &mut self.conv.hcurv[k * nzm * nzm..(k + 1) * nzm * nzm];
             for i in 0..nv {
                 for j in 0..nv {
                     h[map(i) * nzm + map(j)] += c[i * nv + j];
@@ -367,24 +425,24 @@ impl RiccatiQp {
         // Hard rows at their bound: curvature ρ a aᵀ along the row. A Hessian modification keeps
         // the SQP's fixed points, and while the row stays active it does not change the QP's
         // solution at all (docs/nmpc.md §3).
-        self.hpen.fill(0.0);
-        self.gpen.fill(0.0);
-        for (r, row) in self.rows.iter().enumerate() {
-            let b = self.rhs[r];
+        self.conv.hpen.fill(0.0);
+        self.conv.gpen.fill(0.0);
+        for (r, row) in self.layout.rows.iter().enumerate() {
+            let b = self.data.rhs[r];
             if row.soft.is_some() || b > ACTIVE_TOL {
                 continue;
             }
             let k = row.stage;
             let (h, hc) = (
-                &self.hbase[k * nzm * nzm..(k + 1) * nzm * nzm],
-                &self.hcurv[k * nzm * nzm..(k + 1) * nzm * nzm],
+                &self.data.hbase[k * nzm * nzm..(k + 1) * nzm * nzm],
+                &self.conv.hcurv[k * nzm * nzm..(k + 1) * nzm * nzm],
             );
             let mut scale: f64 = 1.0;
             for i in 0..nzm {
                 scale = scale.max(h[i * nzm + i].abs()).max(hc[i * nzm + i].abs());
             }
             let rho = ACTIVE_PENALTY * scale;
-            let hp = &mut self.hpen[k * nzm * nzm..(k + 1) * nzm * nzm];
+            let hp = &mut self.conv.hpen[k * nzm * nzm..(k + 1) * nzm * nzm];
             for e in 0..row.nnz {
                 for f in 0..row.nnz {
                     hp[row.idx[e] * nzm + row.idx[f]] += rho * row.coef[e] * row.coef[f];
@@ -398,11 +456,11 @@ impl RiccatiQp {
     /// then the QP made convex on its feasible set without changing its solution. With none of
     /// them the QP stays the Gauss–Newton one (β = 0).
     fn select_curvature(&mut self) {
-        self.beta = 0.0;
+        self.conv.beta = 0.0;
         let mut beta = 1.0;
         for _ in 0..5 {
             if self.cost_to_go(beta, false) {
-                self.beta = beta;
+                self.conv.beta = beta;
                 return;
             }
             beta *= 0.5;
@@ -412,23 +470,23 @@ impl RiccatiQp {
     /// The QP with curvature weight [`RiccatiQp::select_curvature`] chose, as it is (what the
     /// interior-point iteration solves: its reduced Hessian is positive definite).
     fn apply_curvature(&mut self) {
-        if self.beta == 0.0 {
+        if self.conv.beta == 0.0 {
             return;
         }
-        for ((h, p), c) in self.hbase.iter_mut().zip(&self.hpen).zip(&self.hcurv) {
-            *h += p + self.beta * c;
+        for ((h, p), c) in self.data.hbase.iter_mut().zip(&self.conv.hpen).zip(&self.conv.hcurv) {
+            *h += p + self.conv.beta * c;
         }
-        for (g, p) in self.gbase.iter_mut().zip(&self.gpen) {
+        for (g, p) in self.data.gbase.iter_mut().zip(&self.conv.gpen) {
             *g += p;
         }
     }
 
     /// The same QP made convex on its feasible set (`cost_to_go` with `write`), for Clarabel.
     fn convexify(&mut self) {
-        self.convexified = false;
-        if self.beta > 0.0 {
-            self.cost_to_go(self.beta, true);
-            self.convexified = true;
+        self.conv.convexified = false;
+        if self.conv.beta > 0.0 {
+            self.cost_to_go(self.conv.beta, true);
+            self.conv.convexified = true;
         }
     }
 
@@ -441,11 +499,11 @@ impl RiccatiQp {
     /// `ξ̂ = A_k z_k + c_k`, which differs from the original only by a constant on the dynamics
     /// and is positive semidefinite.
     fn cost_to_go(&mut self, beta: f64, write: bool) -> bool {
-        let (na, nu, n) = (self.na, self.nu, self.n);
+        let (na, nu, n) = (self.layout.na, self.layout.nu, self.layout.n);
         let nzm = na + nu;
         {
-            let pn = &mut self.pconv[n * na * na..(n + 1) * na * na];
-            let hn = &mut self.hbase[n * nzm * nzm..(n + 1) * nzm * nzm];
+            let pn = &mut self.conv.pconv[n * na * na..(n + 1) * na * na];
+            let hn = &mut self.data.hbase[n * nzm * nzm..(n + 1) * nzm * nzm];
             for i in 0..na {
                 for j in 0..na {
                     pn[i * na + j] = hn[i * nzm + j];
@@ -456,9 +514,9 @@ impl RiccatiQp {
             }
         }
         for k in (0..n).rev() {
-            let nz = if self.nv[k] > 0 { nzm } else { na };
-            let a = &self.amat[k * na * nzm..(k + 1) * na * nzm];
-            let (head, tail) = self.pconv.split_at_mut((k + 1) * na * na);
+            let nz = if self.layout.nv[k] > 0 { nzm } else { na };
+            let a = &self.data.amat[k * na * nzm..(k + 1) * na * nzm];
+            let (head, tail) = self.conv.pconv.split_at_mut((k + 1) * na * na);
             let p = &tail[..na * na];
             for c in 0..nz {
                 for i in 0..na {
@@ -466,18 +524,18 @@ impl RiccatiQp {
                     for r in 0..na {
                         s += a[r * nzm + c] * p[r * na + i];
                     }
-                    self.ap_conv[c * na + i] = s;
+                    self.conv.ap_conv[c * na + i] = s;
                 }
             }
-            let h = &mut self.hbase[k * nzm * nzm..(k + 1) * nzm * nzm];
-            let hc = &self.hcurv[k * nzm * nzm..(k + 1) * nzm * nzm];
-            let hp = &self.hpen[k * nzm * nzm..(k + 1) * nzm * nzm];
-            let m = &mut self.m_conv;
+            let h = &mut self.data.hbase[k * nzm * nzm..(k + 1) * nzm * nzm];
+            let hc = &self.conv.hcurv[k * nzm * nzm..(k + 1) * nzm * nzm];
+            let hp = &self.conv.hpen[k * nzm * nzm..(k + 1) * nzm * nzm];
+            let m = &mut self.conv.m_conv;
             for c in 0..nz {
                 for d in 0..nz {
                     let mut s = h[c * nzm + d] + hp[c * nzm + d] + beta * hc[c * nzm + d];
                     for i in 0..na {
-                        s += self.ap_conv[c * na + i] * a[i * nzm + d];
+                        s += self.conv.ap_conv[c * na + i] * a[i * nzm + d];
                     }
                     m[c * nzm + d] = s;
                 }
@@ -490,7 +548,7 @@ impl RiccatiQp {
                 }
             }
             let pk = &mut head[k * na * na..];
-            if self.nv[k] > 0 {
+            if self.layout.nv[k] > 0 {
                 let mut l = [0.0; crate::ocp::MAX_DIM * crate::ocp::MAX_DIM];
                 let mut scale: f64 = 1.0;
                 for i in 0..nu {
@@ -533,14 +591,14 @@ impl RiccatiQp {
                 }
             }
             if write {
-                let g = &mut self.gbase[k * nzm..(k + 1) * nzm];
-                let cv = &self.caug[k * na..(k + 1) * na];
+                let g = &mut self.data.gbase[k * nzm..(k + 1) * nzm];
+                let cv = &self.data.caug[k * na..(k + 1) * na];
                 for c in 0..nz {
                     let mut s = 0.0;
                     for i in 0..na {
-                        s += self.ap_conv[c * na + i] * cv[i];
+                        s += self.conv.ap_conv[c * na + i] * cv[i];
                     }
-                    g[c] += s + self.gpen[k * nzm + c];
+                    g[c] += s + self.conv.gpen[k * nzm + c];
                     for d in 0..nz {
                         let pv = if c < na && d < na {
                             pk[c * na + d]
@@ -558,15 +616,15 @@ impl RiccatiQp {
     /// Writes the dynamics multipliers of the QP as given (undoing the convexification:
     /// `μ_k = μ̃_k + P_k ξ_k`) to `sol.mu`; returns their largest magnitude.
     fn multipliers(&self, sol: &mut QpSolution) -> f64 {
-        let (nx, na) = (self.nx, self.na);
+        let (nx, na) = (self.layout.nx, self.layout.na);
         let mut mm: f64 = 0.0;
-        for k in 1..=self.n {
-            let zo = self.z_off[k];
+        for k in 1..=self.layout.n {
+            let zo = self.layout.z_off[k];
             for i in 0..nx {
-                let mut v = self.mu[k * na + i];
-                if self.convexified {
-                    let p = &self.pconv[k * na * na + i * na..k * na * na + (i + 1) * na];
-                    v += dot(p, &self.z[zo..zo + na]);
+                let mut v = self.it.mu[k * na + i];
+                if self.conv.convexified {
+                    let p = &self.conv.pconv[k * na * na + i * na..k * na * na + (i + 1) * na];
+                    v += dot(p, &self.it.z[zo..zo + na]);
                 }
                 sol.mu[(k - 1) * nx + i] = v;
                 mm = mm.max(v.abs());
@@ -579,7 +637,7 @@ impl RiccatiQp {
     /// for [`crate::ClarabelQp`].
     pub(crate) fn load_for_clarabel(&mut self, qp: &OcpQp) {
         self.load::<0, 0>(qp);
-        self.convexified = false;
+        self.conv.convexified = false;
         if qp.use_curvature {
             self.load_curvature(qp);
             self.select_curvature();
@@ -590,24 +648,24 @@ impl RiccatiQp {
     /// Stage k's Hessian block (nzm × nzm over `(Δx_k, Δp_k, Δu_k)`, `Δp_k = Δu_{k−1}`) and
     /// gradient after [`RiccatiQp::load_for_clarabel`].
     pub(crate) fn stage(&self, k: usize) -> (&[f64], &[f64]) {
-        let nzm = self.na + self.nu;
+        let nzm = self.layout.na + self.layout.nu;
         (
-            &self.hbase[k * nzm * nzm..(k + 1) * nzm * nzm],
-            &self.gbase[k * nzm..(k + 1) * nzm],
+            &self.data.hbase[k * nzm * nzm..(k + 1) * nzm * nzm],
+            &self.data.gbase[k * nzm..(k + 1) * nzm],
         )
     }
 
     /// Recovers the given QP's dynamics multipliers from Clarabel's (`mu_x` holds the
     /// transformed QP's `μ̃_{k+1}`, N × nx, overwritten) and the primal step.
     pub(crate) fn recover_multipliers(&self, dx: &[f64], du: &[f64], mu_x: &mut [f64]) -> f64 {
-        let (nx, nu, na) = (self.nx, self.nu, self.na);
-        let hc = self.nv.iter().filter(|v| **v > 0).count();
+        let (nx, nu, na) = (self.layout.nx, self.layout.nu, self.layout.na);
+        let hc = self.layout.nv.iter().filter(|v| **v > 0).count();
         let mut mm: f64 = 0.0;
-        for k in 1..=self.n {
+        for k in 1..=self.layout.n {
             for i in 0..nx {
                 let mut v = mu_x[(k - 1) * nx + i];
-                if self.convexified {
-                    let p = &self.pconv[k * na * na + i * na..k * na * na + (i + 1) * na];
+                if self.conv.convexified {
+                    let p = &self.conv.pconv[k * na * na + i * na..k * na * na + (i + 1) * na];
                     let j = (k - 1).min(hc - 1);
                     v += dot(&p[..nx], &dx[k * nx..(k + 1) * nx])
                         + dot(&p[nx..], &du[j * nu..(j + 1) * nu]);
@@ -626,50 +684,51 @@ impl RiccatiQp {
         &mut self,
         qp: &OcpQp,
     ) -> bool {
-        self.z.fill(0.0);
-        self.z[..self.nx].copy_from_slice(&qp.dx0);
-        self.mu.fill(0.0);
-        self.t.fill(1.0);
-        self.lam.fill(1.0);
-        self.sig.fill(1.0);
-        self.t2.fill(1.0);
-        self.lam2.fill(1.0);
+        self.it.z.fill(0.0);
+        self.it.z[..self.layout.nx].copy_from_slice(&qp.dx0);
+        self.it.mu.fill(0.0);
+        self.it.t.fill(1.0);
+        self.it.lam.fill(1.0);
+        self.it.sig.fill(1.0);
+        self.it.t2.fill(1.0);
+        self.it.lam2.fill(1.0);
         let _ = self.residuals::<NA, NU, NZ>();
         if !self.factor::<NA, NU, NZ>() {
             return false;
         }
         self.newton_step::<NA, NU, NZ>(Some((0.0, 0.0)));
-        if !self.dz.iter().chain(&self.dmu).all(|v| v.is_finite()) {
+        if !self.dir.dz.iter().chain(&self.dir.dmu).all(|v| v.is_finite()) {
             return false;
         }
-        for (z, dz) in self.z.iter_mut().zip(&self.dz) {
+        for (z, dz) in self.it.z.iter_mut().zip(&self.dir.dz) {
             *z += dz;
         }
-        for (v, dv) in self.mu.iter_mut().zip(&self.dmu) {
+        for (v, dv) in self.it.mu.iter_mut().zip(&self.dir.dmu) {
             *v += dv;
         }
         let (mut t_min, mut l_min) = (f64::INFINITY, f64::INFINITY);
-        for r in 0..self.rows.len() {
-            self.t[r] += self.step.dt[r];
-            self.lam[r] += self.step.dlam[r];
-            t_min = t_min.min(self.t[r]);
-            l_min = l_min.min(self.lam[r]);
+        for r in 0..self.layout.rows.len() {
+            self.it.t[r] += self.dir.step.dt[r];
+            self.it.lam[r] += self.dir.step.dlam[r];
+            t_min = t_min.min(self.it.t[r]);
+            l_min = l_min.min(self.it.lam[r]);
         }
-        for s in 0..self.n_soft {
-            self.sig[s] += self.step.dsig[s];
-            self.t2[s] += self.step.dt2[s];
-            self.lam2[s] += self.step.dlam2[s];
-            t_min = t_min.min(self.t2[s]);
-            l_min = l_min.min(self.lam2[s]);
+        for s in 0..self.layout.n_soft {
+            self.it.sig[s] += self.dir.step.dsig[s];
+            self.it.t2[s] += self.dir.step.dt2[s];
+            self.it.lam2[s] += self.dir.step.dlam2[s];
+            t_min = t_min.min(self.it.t2[s]);
+            l_min = l_min.min(self.it.lam2[s]);
         }
         let dt = (-1.5 * t_min).max(0.0);
         let dl = (-1.5 * l_min).max(0.0);
         let (mut prod, mut st, mut sl) = (0.0, 0.0, 0.0);
         let pairs = self
+            .it
             .t
             .iter_mut()
-            .zip(self.lam.iter_mut())
-            .chain(self.t2.iter_mut().zip(self.lam2.iter_mut()));
+            .zip(self.it.lam.iter_mut())
+            .chain(self.it.t2.iter_mut().zip(self.it.lam2.iter_mut()));
         for (t, l) in pairs {
             *t += dt;
             *l += dl;
@@ -683,10 +742,11 @@ impl RiccatiQp {
             (1.0, 1.0)
         };
         let pairs = self
+            .it
             .t
             .iter_mut()
-            .zip(self.lam.iter_mut())
-            .chain(self.t2.iter_mut().zip(self.lam2.iter_mut()));
+            .zip(self.it.lam.iter_mut())
+            .chain(self.it.t2.iter_mut().zip(self.it.lam2.iter_mut()));
         for (t, l) in pairs {
             *t = (*t + dt2).max(1e-8);
             *l = (*l + dl2).max(1e-8);
@@ -698,21 +758,21 @@ impl RiccatiQp {
     /// keeps every complementarity product at least `neighborhood` times their average.
     fn neighborhood_step(&self, mut alpha: f64) -> f64 {
         let gamma = self.settings.neighborhood;
-        let m = self.rows.len() + self.n_soft;
+        let m = self.layout.rows.len() + self.layout.n_soft;
         if gamma <= 0.0 || m == 0 {
             return alpha;
         }
         for _ in 0..20 {
             let (mut sum, mut min) = (0.0, f64::INFINITY);
-            for r in 0..self.rows.len() {
-                let p = (self.t[r] + alpha * self.step.dt[r])
-                    * (self.lam[r] + alpha * self.step.dlam[r]);
+            for r in 0..self.layout.rows.len() {
+                let p = (self.it.t[r] + alpha * self.dir.step.dt[r])
+                    * (self.it.lam[r] + alpha * self.dir.step.dlam[r]);
                 sum += p;
                 min = min.min(p);
             }
-            for s in 0..self.n_soft {
-                let p = (self.t2[s] + alpha * self.step.dt2[s])
-                    * (self.lam2[s] + alpha * self.step.dlam2[s]);
+            for s in 0..self.layout.n_soft {
+                let p = (self.it.t2[s] + alpha * self.dir.step.dt2[s])
+                    * (self.it.lam2[s] + alpha * self.dir.step.dlam2[s]);
                 sum += p;
                 min = min.min(p);
             }
@@ -727,64 +787,64 @@ impl RiccatiQp {
     /// Residuals at the current iterate; returns (max residual, average complementarity).
     fn residuals<const NA: usize, const NU: usize, const NZ: usize>(&mut self) -> (f64, f64) {
         let (na, nu) = self.dims::<NA, NU>();
-        let (nzm, n) = (na + nu, self.n);
+        let (nzm, n) = (na + nu, self.layout.n);
         let mut worst: f64 = 0.0;
         for k in 0..=n {
-            let nz = if self.nv[k] > 0 { nzm } else { na };
-            let zo = self.z_off[k];
-            let h = &self.hbase[k * nzm * nzm..];
-            let z = &self.z[zo..zo + nz];
+            let nz = if self.layout.nv[k] > 0 { nzm } else { na };
+            let zo = self.layout.z_off[k];
+            let h = &self.data.hbase[k * nzm * nzm..];
+            let z = &self.it.z[zo..zo + nz];
             for i in 0..nz {
-                self.rd[zo + i] =
-                    self.gbase[k * nzm + i] + dot2::<NA, NZ>(&h[i * nzm..i * nzm + nz], z);
+                self.res.rd[zo + i] =
+                    self.data.gbase[k * nzm + i] + dot2::<NA, NZ>(&h[i * nzm..i * nzm + nz], z);
             }
             if k < n {
-                let a = &self.amat[k * na * nzm..];
-                let at = &self.amat_t[k * na * nzm..];
-                let mu_next = &self.mu[(k + 1) * na..(k + 2) * na];
-                for &j in &self.act[self.act_off[k]..self.act_off[k + 1]] {
-                    self.rd[zo + j] += dot2::<NA, NZ>(&at[j * na..(j + 1) * na], mu_next);
+                let a = &self.data.amat[k * na * nzm..];
+                let at = &self.data.amat_t[k * na * nzm..];
+                let mu_next = &self.it.mu[(k + 1) * na..(k + 2) * na];
+                for &j in &self.layout.act[self.layout.act_off[k]..self.layout.act_off[k + 1]] {
+                    self.res.rd[zo + j] += dot2::<NA, NZ>(&at[j * na..(j + 1) * na], mu_next);
                 }
-                let zn = self.z_off[k + 1];
+                let zn = self.layout.z_off[k + 1];
                 for r in 0..na {
-                    let s = self.caug[k * na + r] + dot2::<NA, NZ>(&a[r * nzm..r * nzm + nz], z);
-                    let v = s - self.z[zn + r];
-                    self.rdyn[k * na + r] = v;
+                    let s = self.data.caug[k * na + r] + dot2::<NA, NZ>(&a[r * nzm..r * nzm + nz], z);
+                    let v = s - self.it.z[zn + r];
+                    self.res.rdyn[k * na + r] = v;
                     worst = worst.max(v.abs());
                 }
             }
             if k >= 1 {
                 for r in 0..na {
-                    self.rd[zo + r] -= self.mu[k * na + r];
+                    self.res.rd[zo + r] -= self.it.mu[k * na + r];
                 }
             }
         }
         let mut comp = 0.0;
-        for (r, row) in self.rows.iter().enumerate() {
-            let zo = self.z_off[row.stage];
-            row.axpy(self.lam[r], &mut self.rd[zo..]);
-            let az = row.dot(&self.z[zo..]);
-            comp += self.t[r] * self.lam[r];
+        for (r, row) in self.layout.rows.iter().enumerate() {
+            let zo = self.layout.z_off[row.stage];
+            row.axpy(self.it.lam[r], &mut self.res.rd[zo..]);
+            let az = row.dot(&self.it.z[zo..]);
+            comp += self.it.t[r] * self.it.lam[r];
             match row.soft {
-                None => self.rp[r] = az + self.t[r] - self.rhs[r],
+                None => self.res.rp[r] = az + self.it.t[r] - self.data.rhs[r],
                 Some(s) => {
-                    self.rp[r] = az - self.sig[s] + self.t[r] - self.rhs[r];
-                    self.rp2[s] = self.t2[s] - self.sig[s];
-                    self.rsig[s] =
-                        self.l1[s] + self.l2h[s] * self.sig[s] - self.lam[r] - self.lam2[s];
-                    comp += self.t2[s] * self.lam2[s];
-                    worst = worst.max(self.rp2[s].abs()).max(self.rsig[s].abs());
+                    self.res.rp[r] = az - self.it.sig[s] + self.it.t[r] - self.data.rhs[r];
+                    self.res.rp2[s] = self.it.t2[s] - self.it.sig[s];
+                    self.res.rsig[s] =
+                        self.data.l1[s] + self.data.l2h[s] * self.it.sig[s] - self.it.lam[r] - self.it.lam2[s];
+                    comp += self.it.t2[s] * self.it.lam2[s];
+                    worst = worst.max(self.res.rp2[s].abs()).max(self.res.rsig[s].abs());
                 }
             }
-            worst = worst.max(self.rp[r].abs());
+            worst = worst.max(self.res.rp[r].abs());
         }
         // Stage 0's ξ is fixed: its stationarity rows are not conditions.
-        for (i, v) in self.rd.iter().enumerate() {
-            if i >= self.na {
+        for (i, v) in self.res.rd.iter().enumerate() {
+            if i >= self.layout.na {
                 worst = worst.max(v.abs());
             }
         }
-        let m = self.rows.len() + self.n_soft;
+        let m = self.layout.rows.len() + self.layout.n_soft;
         let mu_avg = if m > 0 { comp / m as f64 } else { 0.0 };
         (worst, mu_avg)
     }
@@ -792,20 +852,20 @@ impl RiccatiQp {
     /// Barrier weights and the Riccati factorisation; false if a pivot is not positive.
     fn factor<const NA: usize, const NU: usize, const NZ: usize>(&mut self) -> bool {
         let (na, nu) = self.dims::<NA, NU>();
-        let (nzm, n) = (na + nu, self.n);
-        self.hbar.copy_from_slice(&self.hbase);
-        for (r, row) in self.rows.iter().enumerate() {
-            self.inv_t[r] = 1.0 / self.t[r];
-            let w1 = self.lam[r] * self.inv_t[r];
+        let (nzm, n) = (na + nu, self.layout.n);
+        self.fac.hbar.copy_from_slice(&self.data.hbase);
+        for (r, row) in self.layout.rows.iter().enumerate() {
+            self.fac.inv_t[r] = 1.0 / self.it.t[r];
+            let w1 = self.it.lam[r] * self.fac.inv_t[r];
             let w = match row.soft {
                 None => w1,
                 Some(s) => {
-                    self.inv_t2[s] = 1.0 / self.t2[s];
-                    let w2 = self.lam2[s] * self.inv_t2[s];
-                    w1 * (w2 + self.l2h[s]) / (self.l2h[s] + w1 + w2)
+                    self.fac.inv_t2[s] = 1.0 / self.it.t2[s];
+                    let w2 = self.it.lam2[s] * self.fac.inv_t2[s];
+                    w1 * (w2 + self.data.l2h[s]) / (self.data.l2h[s] + w1 + w2)
                 }
             };
-            let h = &mut self.hbar[row.stage * nzm * nzm..];
+            let h = &mut self.fac.hbar[row.stage * nzm * nzm..];
             for a in 0..row.nnz {
                 for b in 0..row.nnz {
                     h[row.idx[a] * nzm + row.idx[b]] += w * row.coef[a] * row.coef[b];
@@ -815,50 +875,50 @@ impl RiccatiQp {
         // P_N
         for i in 0..na {
             for j in 0..na {
-                self.pmat[n * na * na + i * na + j] = self.hbar[n * nzm * nzm + i * nzm + j];
+                self.fac.pmat[n * na * na + i * na + j] = self.fac.hbar[n * nzm * nzm + i * nzm + j];
             }
         }
         for k in (0..n).rev() {
-            let nz = if self.nv[k] > 0 { nzm } else { na };
-            let nv = self.nv[k];
-            let at = &self.amat_t[k * na * nzm..(k + 1) * na * nzm];
-            let p = &self.pmat[(k + 1) * na * na..(k + 2) * na * na];
-            let act = &self.act[self.act_off[k]..self.act_off[k + 1]];
+            let nz = if self.layout.nv[k] > 0 { nzm } else { na };
+            let nv = self.layout.nv[k];
+            let at = &self.data.amat_t[k * na * nzm..(k + 1) * na * nzm];
+            let p = &self.fac.pmat[(k + 1) * na * na..(k + 2) * na * na];
+            let act = &self.layout.act[self.layout.act_off[k]..self.layout.act_off[k + 1]];
             // ap = Aᵀ P on the active columns (P symmetric: rows of P are its columns).
             for &j in act {
                 let atj = &at[j * na..(j + 1) * na];
                 for i in 0..na {
-                    self.ap[j * na + i] = dot2::<NA, NZ>(atj, &p[i * na..(i + 1) * na]);
+                    self.rec.ap[j * na + i] = dot2::<NA, NZ>(atj, &p[i * na..(i + 1) * na]);
                 }
             }
             // M = H̃ + Aᵀ P A
-            let h = &self.hbar[k * nzm * nzm..];
+            let h = &self.fac.hbar[k * nzm * nzm..];
             for i in 0..nz {
-                self.mmat[i * nzm..i * nzm + nz].copy_from_slice(&h[i * nzm..i * nzm + nz]);
+                self.rec.mmat[i * nzm..i * nzm + nz].copy_from_slice(&h[i * nzm..i * nzm + nz]);
             }
             for (ai, &i) in act.iter().enumerate() {
                 let ati = &at[i * na..(i + 1) * na];
                 for &j in &act[ai..] {
-                    let v = dot2::<NA, NZ>(ati, &self.ap[j * na..(j + 1) * na]);
-                    self.mmat[i * nzm + j] += v;
+                    let v = dot2::<NA, NZ>(ati, &self.rec.ap[j * na..(j + 1) * na]);
+                    self.rec.mmat[i * nzm + j] += v;
                     if i != j {
-                        self.mmat[j * nzm + i] += v;
+                        self.rec.mmat[j * nzm + i] += v;
                     }
                 }
             }
-            let pk = &mut self.pmat[k * na * na..(k + 1) * na * na];
+            let pk = &mut self.fac.pmat[k * na * na..(k + 1) * na * na];
             if nv == 0 {
                 for i in 0..na {
                     for j in 0..na {
-                        pk[i * na + j] = self.mmat[i * nzm + j];
+                        pk[i * na + j] = self.rec.mmat[i * nzm + j];
                     }
                 }
                 continue;
             }
-            let l = &mut self.lchol[k * nu * nu..(k + 1) * nu * nu];
+            let l = &mut self.fac.lchol[k * nu * nu..(k + 1) * nu * nu];
             for i in 0..nu {
                 for j in 0..nu {
-                    l[i * nu + j] = self.mmat[(na + i) * nzm + na + j];
+                    l[i * nu + j] = self.rec.mmat[(na + i) * nzm + na + j];
                 }
                 l[i * nu + i] += REGULARIZATION;
             }
@@ -867,11 +927,11 @@ impl RiccatiQp {
             }
             // K = −R̂⁻¹ Ŝ, Ŝ = M[v, ξ] (solves with the factor: explicit inverses lose accuracy
             // when the barrier weights grow).
-            let kk = &mut self.kmat[k * nu * na..(k + 1) * nu * na];
+            let kk = &mut self.fac.kmat[k * nu * na..(k + 1) * nu * na];
             for c in 0..na {
                 let mut col = [0.0; crate::ocp::MAX_DIM];
                 for i in 0..nu {
-                    col[i] = self.mmat[(na + i) * nzm + c];
+                    col[i] = self.rec.mmat[(na + i) * nzm + c];
                 }
                 cholesky_solve(l, nu, &mut col[..nu]);
                 for i in 0..nu {
@@ -881,9 +941,9 @@ impl RiccatiQp {
             // P_k = M[ξ,ξ] + Ŝᵀ K
             for i in 0..na {
                 for j in i..na {
-                    let mut s = self.mmat[i * nzm + j];
+                    let mut s = self.rec.mmat[i * nzm + j];
                     for v in 0..nu {
-                        s += self.mmat[(na + v) * nzm + i] * kk[v * na + j];
+                        s += self.rec.mmat[(na + v) * nzm + i] * kk[v * na + j];
                     }
                     pk[i * na + j] = s;
                     pk[j * na + i] = s;
@@ -900,140 +960,140 @@ impl RiccatiQp {
         corrector: Option<(f64, f64)>,
     ) {
         let (na, nu) = self.dims::<NA, NU>();
-        let (nzm, n) = (na + nu, self.n);
-        self.qbar.fill(0.0);
+        let (nzm, n) = (na + nu, self.layout.n);
+        self.rec.qbar.fill(0.0);
         for k in 0..=n {
-            let nz = if self.nv[k] > 0 { nzm } else { na };
-            let zo = self.z_off[k];
-            self.qbar[k * nzm..k * nzm + nz].copy_from_slice(&self.rd[zo..zo + nz]);
+            let nz = if self.layout.nv[k] > 0 { nzm } else { na };
+            let zo = self.layout.z_off[k];
+            self.rec.qbar[k * nzm..k * nzm + nz].copy_from_slice(&self.res.rd[zo..zo + nz]);
         }
-        for (r, row) in self.rows.iter().enumerate() {
+        for (r, row) in self.layout.rows.iter().enumerate() {
             let rc1 = match corrector {
-                None => self.t[r] * self.lam[r],
+                None => self.it.t[r] * self.it.lam[r],
                 Some((target, so)) if so != 0.0 => {
-                    self.t[r] * self.lam[r] + so * self.aff.dt[r] * self.aff.dlam[r] - target
+                    self.it.t[r] * self.it.lam[r] + so * self.dir.aff.dt[r] * self.dir.aff.dlam[r] - target
                 }
-                Some((target, _)) => self.t[r] * self.lam[r] - target,
+                Some((target, _)) => self.it.t[r] * self.it.lam[r] - target,
             };
-            let e1 = (self.lam[r] * self.rp[r] - rc1) * self.inv_t[r];
-            self.e1[r] = e1;
+            let e1 = (self.it.lam[r] * self.res.rp[r] - rc1) * self.fac.inv_t[r];
+            self.rec.e1[r] = e1;
             let ee = match row.soft {
                 None => e1,
                 Some(s) => {
                     let rc2 = match corrector {
-                        None => self.t2[s] * self.lam2[s],
+                        None => self.it.t2[s] * self.it.lam2[s],
                         Some((target, so)) if so != 0.0 => {
-                            self.t2[s] * self.lam2[s] + so * self.aff.dt2[s] * self.aff.dlam2[s]
+                            self.it.t2[s] * self.it.lam2[s] + so * self.dir.aff.dt2[s] * self.dir.aff.dlam2[s]
                                 - target
                         }
-                        Some((target, _)) => self.t2[s] * self.lam2[s] - target,
+                        Some((target, _)) => self.it.t2[s] * self.it.lam2[s] - target,
                     };
-                    let e2 = (self.lam2[s] * self.rp2[s] - rc2) * self.inv_t2[s];
-                    self.e2[s] = e2;
-                    let w1 = self.lam[r] * self.inv_t[r];
-                    let w2 = self.lam2[s] * self.inv_t2[s];
-                    let d = self.l2h[s] + w1 + w2;
-                    e1 - w1 * (e1 + e2 - self.rsig[s]) / d
+                    let e2 = (self.it.lam2[s] * self.res.rp2[s] - rc2) * self.fac.inv_t2[s];
+                    self.rec.e2[s] = e2;
+                    let w1 = self.it.lam[r] * self.fac.inv_t[r];
+                    let w2 = self.it.lam2[s] * self.fac.inv_t2[s];
+                    let d = self.data.l2h[s] + w1 + w2;
+                    e1 - w1 * (e1 + e2 - self.res.rsig[s]) / d
                 }
             };
-            row.axpy(ee, &mut self.qbar[row.stage * nzm..]);
+            row.axpy(ee, &mut self.rec.qbar[row.stage * nzm..]);
         }
         // Backward vector pass.
         for i in 0..na {
-            self.pvec[n * na + i] = self.qbar[n * nzm + i];
+            self.rec.pvec[n * na + i] = self.rec.qbar[n * nzm + i];
         }
         for k in (0..n).rev() {
-            let nz = if self.nv[k] > 0 { nzm } else { na };
-            let nv = self.nv[k];
-            let p = &self.pmat[(k + 1) * na * na..];
-            let b = &self.rdyn[k * na..(k + 1) * na];
+            let nz = if self.layout.nv[k] > 0 { nzm } else { na };
+            let nv = self.layout.nv[k];
+            let p = &self.fac.pmat[(k + 1) * na * na..];
+            let b = &self.res.rdyn[k * na..(k + 1) * na];
             for i in 0..na {
-                self.wvec[i] =
-                    self.pvec[(k + 1) * na + i] + dot2::<NA, NZ>(&p[i * na..(i + 1) * na], b);
+                self.rec.wvec[i] =
+                    self.rec.pvec[(k + 1) * na + i] + dot2::<NA, NZ>(&p[i * na..(i + 1) * na], b);
             }
-            self.mvec[..nz].copy_from_slice(&self.qbar[k * nzm..k * nzm + nz]);
-            let at = &self.amat_t[k * na * nzm..];
-            for &j in &self.act[self.act_off[k]..self.act_off[k + 1]] {
-                self.mvec[j] += dot2::<NA, NZ>(&at[j * na..(j + 1) * na], &self.wvec[..na]);
+            self.rec.mvec[..nz].copy_from_slice(&self.rec.qbar[k * nzm..k * nzm + nz]);
+            let at = &self.data.amat_t[k * na * nzm..];
+            for &j in &self.layout.act[self.layout.act_off[k]..self.layout.act_off[k + 1]] {
+                self.rec.mvec[j] += dot2::<NA, NZ>(&at[j * na..(j + 1) * na], &self.rec.wvec[..na]);
             }
             if nv > 0 {
                 let mut kf = [0.0; crate::ocp::MAX_DIM];
-                kf[..nu].copy_from_slice(&self.mvec[na..na + nu]);
+                kf[..nu].copy_from_slice(&self.rec.mvec[na..na + nu]);
                 cholesky_solve(
-                    &self.lchol[k * nu * nu..(k + 1) * nu * nu],
+                    &self.fac.lchol[k * nu * nu..(k + 1) * nu * nu],
                     nu,
                     &mut kf[..nu],
                 );
                 for i in 0..nu {
-                    self.kff[k * nu + i] = -kf[i];
+                    self.rec.kff[k * nu + i] = -kf[i];
                 }
-                let kk = &self.kmat[k * nu * na..];
+                let kk = &self.fac.kmat[k * nu * na..];
                 for i in 0..na {
-                    let mut s = self.mvec[i];
+                    let mut s = self.rec.mvec[i];
                     for v in 0..nu {
-                        s += kk[v * na + i] * self.mvec[na + v];
+                        s += kk[v * na + i] * self.rec.mvec[na + v];
                     }
-                    self.pvec[k * na + i] = s;
+                    self.rec.pvec[k * na + i] = s;
                 }
             } else {
-                self.pvec[k * na..(k + 1) * na].copy_from_slice(&self.mvec[..na]);
+                self.rec.pvec[k * na..(k + 1) * na].copy_from_slice(&self.rec.mvec[..na]);
             }
         }
         // Forward pass.
-        self.dz[..na].fill(0.0);
+        self.dir.dz[..na].fill(0.0);
         for k in 0..n {
-            let nz = if self.nv[k] > 0 { nzm } else { na };
-            let nv = self.nv[k];
-            let zo = self.z_off[k];
+            let nz = if self.layout.nv[k] > 0 { nzm } else { na };
+            let nv = self.layout.nv[k];
+            let zo = self.layout.z_off[k];
             if nv > 0 {
-                let kk = &self.kmat[k * nu * na..];
+                let kk = &self.fac.kmat[k * nu * na..];
                 for i in 0..nu {
-                    let s = self.kff[k * nu + i]
-                        + dot2::<NA, NZ>(&kk[i * na..(i + 1) * na], &self.dz[zo..zo + na]);
-                    self.dz[zo + na + i] = s;
+                    let s = self.rec.kff[k * nu + i]
+                        + dot2::<NA, NZ>(&kk[i * na..(i + 1) * na], &self.dir.dz[zo..zo + na]);
+                    self.dir.dz[zo + na + i] = s;
                 }
             }
-            let a = &self.amat[k * na * nzm..];
-            let zn = self.z_off[k + 1];
+            let a = &self.data.amat[k * na * nzm..];
+            let zn = self.layout.z_off[k + 1];
             for r in 0..na {
-                let s = self.rdyn[k * na + r]
-                    + dot2::<NA, NZ>(&a[r * nzm..r * nzm + nz], &self.dz[zo..zo + nz]);
-                self.dz[zn + r] = s;
+                let s = self.res.rdyn[k * na + r]
+                    + dot2::<NA, NZ>(&a[r * nzm..r * nzm + nz], &self.dir.dz[zo..zo + nz]);
+                self.dir.dz[zn + r] = s;
             }
             // The dynamics multipliers only move with the combined step; the predictor needs
             // just the primal and row steps.
             if corrector.is_some() {
-                let p = &self.pmat[(k + 1) * na * na..];
+                let p = &self.fac.pmat[(k + 1) * na * na..];
                 for r in 0..na {
-                    let s = self.pvec[(k + 1) * na + r]
-                        + dot2::<NA, NZ>(&p[r * na..(r + 1) * na], &self.dz[zn..zn + na]);
-                    self.dmu[(k + 1) * na + r] = s;
+                    let s = self.rec.pvec[(k + 1) * na + r]
+                        + dot2::<NA, NZ>(&p[r * na..(r + 1) * na], &self.dir.dz[zn..zn + na]);
+                    self.dir.dmu[(k + 1) * na + r] = s;
                 }
             }
         }
         // Row steps.
         let out = if corrector.is_some() {
-            &mut self.step
+            &mut self.dir.step
         } else {
-            &mut self.aff
+            &mut self.dir.aff
         };
-        for (r, row) in self.rows.iter().enumerate() {
-            let adz = row.dot(&self.dz[self.z_off[row.stage]..]);
-            let w1 = self.lam[r] * self.inv_t[r];
+        for (r, row) in self.layout.rows.iter().enumerate() {
+            let adz = row.dot(&self.dir.dz[self.layout.z_off[row.stage]..]);
+            let w1 = self.it.lam[r] * self.fac.inv_t[r];
             match row.soft {
                 None => {
-                    out.dt[r] = -self.rp[r] - adz;
-                    out.dlam[r] = self.e1[r] + w1 * adz;
+                    out.dt[r] = -self.res.rp[r] - adz;
+                    out.dlam[r] = self.rec.e1[r] + w1 * adz;
                 }
                 Some(s) => {
-                    let w2 = self.lam2[s] * self.inv_t2[s];
-                    let d = self.l2h[s] + w1 + w2;
-                    let ds = (-self.rsig[s] + self.e1[r] + self.e2[s] + w1 * adz) / d;
+                    let w2 = self.it.lam2[s] * self.fac.inv_t2[s];
+                    let d = self.data.l2h[s] + w1 + w2;
+                    let ds = (-self.res.rsig[s] + self.rec.e1[r] + self.rec.e2[s] + w1 * adz) / d;
                     out.dsig[s] = ds;
-                    out.dt[r] = -self.rp[r] - adz + ds;
-                    out.dlam[r] = self.e1[r] + w1 * (adz - ds);
-                    out.dt2[s] = -self.rp2[s] + ds;
-                    out.dlam2[s] = self.e2[s] - w2 * ds;
+                    out.dt[r] = -self.res.rp[r] - adz + ds;
+                    out.dlam[r] = self.rec.e1[r] + w1 * (adz - ds);
+                    out.dt2[s] = -self.res.rp2[s] + ds;
+                    out.dlam2[s] = self.rec.e2[s] - w2 * ds;
                 }
             }
         }
@@ -1046,13 +1106,13 @@ impl RiccatiQp {
                 alpha = alpha.min(-v / dv);
             }
         };
-        for r in 0..self.rows.len() {
-            limit(self.t[r], st.dt[r]);
-            limit(self.lam[r], st.dlam[r]);
+        for r in 0..self.layout.rows.len() {
+            limit(self.it.t[r], st.dt[r]);
+            limit(self.it.lam[r], st.dlam[r]);
         }
-        for s in 0..self.n_soft {
-            limit(self.t2[s], st.dt2[s]);
-            limit(self.lam2[s], st.dlam2[s]);
+        for s in 0..self.layout.n_soft {
+            limit(self.it.t2[s], st.dt2[s]);
+            limit(self.it.lam2[s], st.dlam2[s]);
         }
         alpha
     }
@@ -1202,65 +1262,81 @@ impl QpBackend for RiccatiQp {
         let m = rows.len();
         Ok(Self {
             settings: IpmSettings::default(),
-            nx,
-            nu,
-            na,
-            n,
-            nv,
-            z_off,
-            rows,
-            specs: shape.rows.clone(),
-            n_soft,
-            amat: vec![0.0; n * na * nzm],
-            amat_t: vec![0.0; n * na * nzm],
-            act,
-            act_off,
-            ap: vec![0.0; nzm * na],
-            caug: vec![0.0; n * na],
-            hbase: vec![0.0; (n + 1) * nzm * nzm],
-            gbase: vec![0.0; (n + 1) * nzm],
-            rhs: vec![0.0; m],
-            l1: vec![0.0; n_soft],
-            l2h: vec![0.0; n_soft],
-            scale: 1.0,
-            z: vec![0.0; nzt],
-            mu: vec![0.0; (n + 1) * na],
-            t: vec![0.0; m],
-            lam: vec![0.0; m],
-            sig: vec![0.0; n_soft],
-            t2: vec![0.0; n_soft],
-            lam2: vec![0.0; n_soft],
-            rd: vec![0.0; nzt],
-            rdyn: vec![0.0; n * na],
-            rp: vec![0.0; m],
-            rp2: vec![0.0; n_soft],
-            rsig: vec![0.0; n_soft],
-            e1: vec![0.0; m],
-            inv_t: vec![0.0; m],
-            inv_t2: vec![0.0; n_soft],
-            e2: vec![0.0; n_soft],
-            hbar: vec![0.0; (n + 1) * nzm * nzm],
-            qbar: vec![0.0; (n + 1) * nzm],
-            pmat: vec![0.0; (n + 1) * na * na],
-            pvec: vec![0.0; (n + 1) * na],
-            lchol: vec![0.0; n * nu * nu],
-            kmat: vec![0.0; n * nu * na],
-            kff: vec![0.0; n * nu],
-            mmat: vec![0.0; nzm * nzm],
-            wvec: vec![0.0; na],
-            mvec: vec![0.0; nzm],
-            dz: vec![0.0; nzt],
-            dmu: vec![0.0; (n + 1) * na],
-            aff: RowStep::new(m, n_soft),
-            step: RowStep::new(m, n_soft),
-            convexified: false,
-            pconv: vec![0.0; (n + 1) * na * na],
-            ap_conv: vec![0.0; nzm * na],
-            m_conv: vec![0.0; nzm * nzm],
-            hcurv: vec![0.0; (n + 1) * nzm * nzm],
-            beta: 0.0,
-            hpen: vec![0.0; (n + 1) * nzm * nzm],
-            gpen: vec![0.0; (n + 1) * nzm],
+            layout: Layout {
+                nx,
+                nu,
+                na,
+                n,
+                nv,
+                z_off,
+                rows,
+                specs: shape.rows.clone(),
+                n_soft,
+                act,
+                act_off,
+            },
+            data: StageData {
+                amat: vec![0.0; n * na * nzm],
+                amat_t: vec![0.0; n * na * nzm],
+                caug: vec![0.0; n * na],
+                hbase: vec![0.0; (n + 1) * nzm * nzm],
+                gbase: vec![0.0; (n + 1) * nzm],
+                rhs: vec![0.0; m],
+                l1: vec![0.0; n_soft],
+                l2h: vec![0.0; n_soft],
+                scale: 1.0,
+            },
+            it: Iterate {
+                z: vec![0.0; nzt],
+                mu: vec![0.0; (n + 1) * na],
+                t: vec![0.0; m],
+                lam: vec![0.0; m],
+                sig: vec![0.0; n_soft],
+                t2: vec![0.0; n_soft],
+                lam2: vec![0.0; n_soft],
+            },
+            res: Residuals {
+                rd: vec![0.0; nzt],
+                rdyn: vec![0.0; n * na],
+                rp: vec![0.0; m],
+                rp2: vec![0.0; n_soft],
+                rsig: vec![0.0; n_soft],
+            },
+            fac: Factor {
+                hbar: vec![0.0; (n + 1) * nzm * nzm],
+                pmat: vec![0.0; (n + 1) * na * na],
+                lchol: vec![0.0; n * nu * nu],
+                kmat: vec![0.0; n * nu * na],
+                inv_t: vec![0.0; m],
+                inv_t2: vec![0.0; n_soft],
+            },
+            rec: Recursion {
+                ap: vec![0.0; nzm * na],
+                mmat: vec![0.0; nzm * nzm],
+                qbar: vec![0.0; (n + 1) * nzm],
+                pvec: vec![0.0; (n + 1) * na],
+                kff: vec![0.0; n * nu],
+                wvec: vec![0.0; na],
+                mvec: vec![0.0; nzm],
+                e1: vec![0.0; m],
+                e2: vec![0.0; n_soft],
+            },
+            dir: Direction {
+                dz: vec![0.0; nzt],
+                dmu: vec![0.0; (n + 1) * na],
+                aff: RowStep::new(m, n_soft),
+                step: RowStep::new(m, n_soft),
+            },
+            conv: Convexification {
+                convexified: false,
+                pconv: vec![0.0; (n + 1) * na * na],
+                ap_conv: vec![0.0; nzm * na],
+                m_conv: vec![0.0; nzm * nzm],
+                hcurv: vec![0.0; (n + 1) * nzm * nzm],
+                beta: 0.0,
+                hpen: vec![0.0; (n + 1) * nzm * nzm],
+                gpen: vec![0.0; (n + 1) * nzm],
+            },
         })
     }
 
@@ -1268,7 +1344,7 @@ impl QpBackend for RiccatiQp {
         // Size-specialised instances for the shipped models (kinematic bicycle: nx = 3, nu = 2;
         // actuated bicycle: nx = 5, nu = 2): the same code with the stage dimensions known at
         // compile time, so the small loops unroll. Any other size runs the generic instance.
-        match (self.na, self.nu) {
+        match (self.layout.na, self.layout.nu) {
             (5, 2) => self.run::<5, 2, 7>(qp, sol, deadline),
             (7, 2) => self.run::<7, 2, 9>(qp, sol, deadline),
             _ => self.run::<0, 0, 0>(qp, sol, deadline),
@@ -1286,14 +1362,14 @@ impl RiccatiQp {
         deadline: Option<Instant>,
     ) -> QpStatus {
         self.load::<NA, NU>(qp);
-        self.convexified = false;
+        self.conv.convexified = false;
         if qp.use_curvature {
             self.load_curvature(qp);
             self.select_curvature();
             self.apply_curvature();
         }
         self.initialize(qp);
-        let m = (self.rows.len() + self.n_soft) as f64;
+        let m = (self.layout.rows.len() + self.layout.n_soft) as f64;
         let mut status = QpStatus::IterationLimit;
         let mut iterations = 0;
         let (mut short_steps, mut restarted) = (0, false);
@@ -1344,15 +1420,15 @@ impl RiccatiQp {
             }
             // Predictor (affine scaling) step.
             self.newton_step::<NA, NU, NZ>(None);
-            let alpha_aff = self.max_step(&self.aff);
+            let alpha_aff = self.max_step(&self.dir.aff);
             let mut comp_aff = 0.0;
-            for r in 0..self.rows.len() {
-                comp_aff += (self.t[r] + alpha_aff * self.aff.dt[r])
-                    * (self.lam[r] + alpha_aff * self.aff.dlam[r]);
+            for r in 0..self.layout.rows.len() {
+                comp_aff += (self.it.t[r] + alpha_aff * self.dir.aff.dt[r])
+                    * (self.it.lam[r] + alpha_aff * self.dir.aff.dlam[r]);
             }
-            for s in 0..self.n_soft {
-                comp_aff += (self.t2[s] + alpha_aff * self.aff.dt2[s])
-                    * (self.lam2[s] + alpha_aff * self.aff.dlam2[s]);
+            for s in 0..self.layout.n_soft {
+                comp_aff += (self.it.t2[s] + alpha_aff * self.dir.aff.dt2[s])
+                    * (self.it.lam2[s] + alpha_aff * self.dir.aff.dlam2[s]);
             }
             let target = if m > 0.0 && mu_avg > 0.0 {
                 let mu_aff = comp_aff / m;
@@ -1366,7 +1442,7 @@ impl RiccatiQp {
             // Fraction to the boundary τ = max(0.995, 1 − μ): near the solution the steps become
             // (almost) full, so μ falls superlinearly and weakly active rows end accurate.
             let tau = 0.995_f64.max(1.0 - mu_avg);
-            let alpha = (tau * self.max_step(&self.step)).min(1.0);
+            let alpha = (tau * self.max_step(&self.dir.step)).min(1.0);
             let alpha = self.neighborhood_step(alpha);
             short_steps = if alpha < 0.1 { short_steps + 1 } else { 0 };
             if !restarted && short_steps >= self.settings.restart_after.max(1) {
@@ -1378,7 +1454,7 @@ impl RiccatiQp {
                 self.initialize(qp);
                 continue;
             }
-            if !alpha.is_finite() || !self.dz.iter().all(|v| v.is_finite()) {
+            if !alpha.is_finite() || !self.dir.dz.iter().all(|v| v.is_finite()) {
                 status = if res <= 1e2 * self.settings.tol_residual && mu_avg <= 1e-9 {
                     QpStatus::Solved
                 } else {
@@ -1386,28 +1462,28 @@ impl RiccatiQp {
                 };
                 break;
             }
-            for (z, dz) in self.z.iter_mut().zip(&self.dz) {
+            for (z, dz) in self.it.z.iter_mut().zip(&self.dir.dz) {
                 *z += alpha * dz;
             }
-            for (v, dv) in self.mu.iter_mut().zip(&self.dmu) {
+            for (v, dv) in self.it.mu.iter_mut().zip(&self.dir.dmu) {
                 *v += alpha * dv;
             }
-            for r in 0..self.rows.len() {
-                self.t[r] += alpha * self.step.dt[r];
-                self.lam[r] += alpha * self.step.dlam[r];
+            for r in 0..self.layout.rows.len() {
+                self.it.t[r] += alpha * self.dir.step.dt[r];
+                self.it.lam[r] += alpha * self.dir.step.dlam[r];
             }
-            for s in 0..self.n_soft {
-                self.sig[s] += alpha * self.step.dsig[s];
-                self.t2[s] += alpha * self.step.dt2[s];
-                self.lam2[s] += alpha * self.step.dlam2[s];
+            for s in 0..self.layout.n_soft {
+                self.it.sig[s] += alpha * self.dir.step.dsig[s];
+                self.it.t2[s] += alpha * self.dir.step.dt2[s];
+                self.it.lam2[s] += alpha * self.dir.step.dlam2[s];
             }
         }
-        let (nx, nu, na) = (self.nx, self.nu, self.na);
-        for k in 0..=self.n {
-            let zo = self.z_off[k];
-            sol.dx[k * nx..(k + 1) * nx].copy_from_slice(&self.z[zo..zo + nx]);
-            if self.nv[k] > 0 {
-                sol.du[k * nu..(k + 1) * nu].copy_from_slice(&self.z[zo + na..zo + na + nu]);
+        let (nx, nu, na) = (self.layout.nx, self.layout.nu, self.layout.na);
+        for k in 0..=self.layout.n {
+            let zo = self.layout.z_off[k];
+            sol.dx[k * nx..(k + 1) * nx].copy_from_slice(&self.it.z[zo..zo + nx]);
+            if self.layout.nv[k] > 0 {
+                sol.du[k * nu..(k + 1) * nu].copy_from_slice(&self.it.z[zo + na..zo + na + nu]);
             }
         }
         sol.max_multiplier = self.multipliers(sol);
