@@ -69,6 +69,8 @@ impl Command {
 
 /// Options of the controller.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(default, deny_unknown_fields))]
 pub struct ControllerOptions {
     /// Options of each solve (mode, iteration and time limits).
     pub solve: SolveOptions,

@@ -87,6 +87,8 @@ pub mod qp;
 pub mod reference;
 mod riccati;
 mod scalar;
+#[cfg(feature = "serde")]
+mod serde_util;
 mod sqp;
 
 pub use bicycle::{

@@ -13,6 +13,8 @@ use crate::scalar::{Dual, HyperDual, Scalar};
 
 /// How continuous dynamics `ẋ = g(x, u)` are turned into a discrete step.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(rename_all = "snake_case"))]
 pub enum Integrator {
     /// Explicit Euler, `x⁺ = x + dt·g(x, u)` (the paper's eqs. 40–42).
     #[default]
@@ -271,6 +273,8 @@ pub fn jacobian_error<M: Model>(model: &M, x: &[f64], u: &[f64], dt: f64, h: f64
 
 /// One point of a planar path to follow: pose, speed along the path and curvature.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(default, deny_unknown_fields))]
 pub struct PathSample {
     /// Position x (m, world frame, x forward/east).
     pub x: f64,

@@ -23,6 +23,8 @@ use crate::model::Model;
 
 /// Diagonal cost weights (all finite and ≥ 0).
 #[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(deny_unknown_fields))]
 pub struct Weights {
     /// State-error weights `Qe` (nx) on stages 0…N−1.
     pub state: Vec<f64>,
@@ -37,10 +39,14 @@ pub struct Weights {
 /// Soft state bounds: violating them costs `l1·s + l2·s²` per component and stage, so the problem
 /// stays feasible whatever the measured state. Use ±∞ for a side that is absent.
 #[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(deny_unknown_fields))]
 pub struct SoftStateBounds {
     /// Lower bounds (nx, may be −∞).
+    #[cfg_attr(feature = "serde", serde(with = "crate::serde_util::lower"))]
     pub lower: Vec<f64>,
     /// Upper bounds (nx, may be +∞).
+    #[cfg_attr(feature = "serde", serde(with = "crate::serde_util::upper"))]
     pub upper: Vec<f64>,
     /// Linear (L1) penalty per unit of violation (nx, ≥ 0). An L1 weight larger than the
     /// constraint's multiplier makes the soft bound exact when it can be met.
@@ -51,26 +57,34 @@ pub struct SoftStateBounds {
 
 /// Input box, input-rate box and optional soft state bounds.
 #[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(deny_unknown_fields))]
 pub struct Bounds {
     /// Lower input bounds (nu, may be −∞).
+    #[cfg_attr(feature = "serde", serde(with = "crate::serde_util::lower"))]
     pub u_min: Vec<f64>,
     /// Upper input bounds (nu, may be +∞).
+    #[cfg_attr(feature = "serde", serde(with = "crate::serde_util::upper"))]
     pub u_max: Vec<f64>,
     /// Rate limits in input units per second (nu); `None` = unbounded. The first move is limited
     /// against the last applied input.
     pub rate_max: Vec<Option<f64>>,
     /// Soft state bounds, if any.
+    #[cfg_attr(feature = "serde", serde(default))]
     pub state: Option<SoftStateBounds>,
 }
 
 /// Everything that defines the problem apart from the model.
 #[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(deny_unknown_fields))]
 pub struct OcpConfig {
     /// Shooting interval (s, > 0).
     pub dt: f64,
     /// Prediction horizon N (≥ 1 steps).
     pub horizon: usize,
     /// Control horizon Hc (1…N); inputs after it are held. `None` = N.
+    #[cfg_attr(feature = "serde", serde(default))]
     pub control_horizon: Option<usize>,
     /// Cost weights.
     pub weights: Weights,

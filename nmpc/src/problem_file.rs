@@ -14,9 +14,13 @@
 //! (states `x y ψ v δ`, inputs `a ω`), `"integrator": "rk4"`, `null` in `u_min`/`u_max` for an
 //! unbounded side, and soft state bounds
 //! `"bounds": {"state": {"lower": [...], "upper": [...], "l1": [...], "l2": [...]}}` (`null` =
-//! no bound). Unknown fields are ignored. Errors name the offending field.
+//! no bound). Unknown fields at the root are ignored (a file may carry annotations, like the
+//! fixtures' `ipopt` solution); inside `model`, `weights`, `bounds` and `bounds.state` they are
+//! errors. The file is read with serde and `serde_path_to_error`: every error names the field's
+//! path (`weights.state[2]`, `bounds.u_max`) and why.
 
-use serde_json::{Map, Value, json};
+use serde::Deserialize;
+use serde_json::{Value, json};
 
 use crate::model::{AdWorkspace, Integrator, Model, PathSample, PathTracking};
 use crate::ocp::{Bounds, Ocp, OcpConfig, Preview, SoftStateBounds, Trajectory, Weights};
@@ -57,91 +61,143 @@ fn field_err(field: &str, reason: impl Into<String>) -> ProblemFileError {
     }
 }
 
-fn get<'a>(
-    obj: &'a Map<String, Value>,
-    key: &str,
-    path: &str,
-) -> Result<&'a Value, ProblemFileError> {
-    obj.get(key)
-        .ok_or_else(|| field_err(&join(path, key), "missing"))
+/// The file as written: deserialised by serde (through `serde_path_to_error`, so a type error
+/// names its field's path), then checked for lengths and finiteness against the model.
+/// Unknown fields at the root are ignored (files may carry annotations, such as the fixtures'
+/// `ipopt` solution); inside `model`, `weights` and `bounds` they are errors (a misspelt bound
+/// would otherwise be dropped silently).
+#[derive(Deserialize)]
+struct RawProblem {
+    model: RawModel,
+    dt: f64,
+    horizon: usize,
+    #[serde(default)]
+    control_horizon: Option<usize>,
+    x0: Vec<f64>,
+    u_prev: Vec<f64>,
+    reference: Vec<Vec<f64>>,
+    /// One row for every stage, or one row for all of them.
+    u_ref: Value,
+    weights: RawWeights,
+    bounds: RawBounds,
 }
 
-fn join(path: &str, key: &str) -> String {
-    if path.is_empty() {
-        key.to_string()
-    } else {
-        format!("{path}.{key}")
-    }
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawModel {
+    kind: RawKind,
+    wheelbase: f64,
+    #[serde(default)]
+    integrator: Option<RawIntegrator>,
 }
 
-fn object<'a>(v: &'a Value, path: &str) -> Result<&'a Map<String, Value>, ProblemFileError> {
-    v.as_object()
-        .ok_or_else(|| field_err(path, "expected an object"))
+#[derive(Deserialize)]
+#[serde(rename_all = "snake_case")]
+enum RawKind {
+    KinematicBicycle,
+    ActuatedBicycle,
 }
 
-fn number(v: &Value, path: &str) -> Result<f64, ProblemFileError> {
-    let x = v
-        .as_f64()
-        .ok_or_else(|| field_err(path, "expected a number"))?;
-    if !x.is_finite() {
-        return Err(field_err(path, "must be finite"));
-    }
-    Ok(x)
+#[derive(Deserialize)]
+#[serde(rename_all = "snake_case")]
+enum RawIntegrator {
+    Euler,
+    Rk4,
 }
 
-fn count(v: &Value, path: &str) -> Result<usize, ProblemFileError> {
-    v.as_u64()
-        .and_then(|n| usize::try_from(n).ok())
-        .ok_or_else(|| field_err(path, "expected a non-negative integer"))
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawWeights {
+    state: Vec<f64>,
+    input: Vec<f64>,
+    rate: Vec<f64>,
+    terminal: Vec<f64>,
 }
 
-/// A vector of `len` numbers (`null` allowed when `nullable`, giving `None`).
-fn vector(
-    v: &Value,
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawBounds {
+    u_min: Vec<Option<f64>>,
+    u_max: Vec<Option<f64>>,
+    rate_max: Vec<Option<f64>>,
+    #[serde(default)]
+    state: Option<RawStateBounds>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawStateBounds {
+    lower: Vec<Option<f64>>,
+    upper: Vec<Option<f64>>,
+    l1: Vec<f64>,
+    l2: Vec<f64>,
+}
+
+/// Deserialises `T` from `v`, an error naming the field path under `prefix`.
+fn typed<T: serde::de::DeserializeOwned>(v: &Value, prefix: &str) -> Result<T, ProblemFileError> {
+    serde_path_to_error::deserialize(v).map_err(|e| {
+        let path = e.path().to_string();
+        let field = match (prefix, path.as_str()) {
+            ("", ".") => "(root)".to_string(),
+            ("", p) => p.to_string(),
+            (pre, ".") => pre.to_string(),
+            (pre, p) if p.starts_with('[') => format!("{pre}{p}"),
+            (pre, p) => format!("{pre}.{p}"),
+        };
+        field_err(&field, e.into_inner().to_string())
+    })
+}
+
+/// Checks the length of `v` (`len` entries) and that its numbers are finite.
+fn sized<T: Copy>(
+    v: Vec<T>,
     path: &str,
     len: usize,
-    nullable: bool,
-) -> Result<Vec<Option<f64>>, ProblemFileError> {
-    let a = v
-        .as_array()
-        .ok_or_else(|| field_err(path, format!("expected an array of {len} numbers")))?;
-    if a.len() != len {
+    value: impl Fn(T) -> Option<f64>,
+) -> Result<Vec<T>, ProblemFileError> {
+    if v.len() != len {
         return Err(field_err(
             path,
-            format!("has {} entries, expected {len}", a.len()),
+            format!("has {} entries, expected {len}", v.len()),
         ));
     }
-    a.iter()
-        .enumerate()
-        .map(|(i, x)| {
-            let p = format!("{path}[{i}]");
-            if x.is_null() && nullable {
-                Ok(None)
-            } else {
-                number(x, &p).map(Some)
-            }
-        })
-        .collect()
+    if let Some(i) = v
+        .iter()
+        .position(|x| value(*x).is_some_and(|x| !x.is_finite()))
+    {
+        return Err(field_err(&format!("{path}[{i}]"), "must be finite"));
+    }
+    Ok(v)
 }
 
-fn numbers(v: &Value, path: &str, len: usize) -> Result<Vec<f64>, ProblemFileError> {
-    Ok(vector(v, path, len, false)?.into_iter().flatten().collect())
+fn numbers(v: Vec<f64>, path: &str, len: usize) -> Result<Vec<f64>, ProblemFileError> {
+    sized(v, path, len, Some)
 }
 
-fn rows(v: &Value, path: &str, n: usize, len: usize) -> Result<Vec<Vec<f64>>, ProblemFileError> {
-    let a = v
-        .as_array()
-        .ok_or_else(|| field_err(path, format!("expected {n} rows of {len} numbers")))?;
-    if a.len() != n {
+fn rows(
+    v: Vec<Vec<f64>>,
+    path: &str,
+    n: usize,
+    len: usize,
+) -> Result<Vec<Vec<f64>>, ProblemFileError> {
+    if v.len() != n {
         return Err(field_err(
             path,
-            format!("has {} rows, expected {n}", a.len()),
+            format!("has {} rows, expected {n}", v.len()),
         ));
     }
-    a.iter()
+    v.into_iter()
         .enumerate()
         .map(|(k, r)| numbers(r, &format!("{path}[{k}]"), len))
         .collect()
+}
+
+fn finite(x: f64, path: &str) -> Result<f64, ProblemFileError> {
+    if x.is_finite() {
+        Ok(x)
+    } else {
+        Err(field_err(path, "must be finite"))
+    }
 }
 
 /// The models a problem file can name.
@@ -236,100 +292,63 @@ impl Problem {
     /// # Errors
     /// [`ProblemFileError`] naming the first bad field.
     pub fn from_value(v: &Value) -> Result<Self, ProblemFileError> {
-        let root = object(v, "(root)")?;
-        let m = object(get(root, "model", "")?, "model")?;
-        let kind = get(m, "kind", "model")?
-            .as_str()
-            .ok_or_else(|| field_err("model.kind", "expected a string"))?;
-        let wheelbase = number(get(m, "wheelbase", "model")?, "model.wheelbase")?;
-        let integrator = match m.get("integrator") {
-            None => Integrator::Euler,
-            Some(i) => match i.as_str() {
-                Some("euler") => Integrator::Euler,
-                Some("rk4") => Integrator::Rk4,
-                _ => {
-                    return Err(field_err(
-                        "model.integrator",
-                        "expected \"euler\" or \"rk4\"",
-                    ));
-                }
-            },
+        let raw: RawProblem = typed(v, "")?;
+        let wheelbase = finite(raw.model.wheelbase, "model.wheelbase")?;
+        let integrator = match raw.model.integrator {
+            None | Some(RawIntegrator::Euler) => Integrator::Euler,
+            Some(RawIntegrator::Rk4) => Integrator::Rk4,
         };
-        let model = match kind {
-            "kinematic_bicycle" => FileModel::Kinematic(
+        let model = match raw.model.kind {
+            RawKind::KinematicBicycle => FileModel::Kinematic(
                 KinematicBicycle::new(wheelbase, integrator)
                     .map_err(|e| field_err("model.wheelbase", e.to_string()))?,
             ),
-            "actuated_bicycle" => FileModel::Actuated(
+            RawKind::ActuatedBicycle => FileModel::Actuated(
                 ActuatedBicycle::new(wheelbase, integrator)
                     .map_err(|e| field_err("model.wheelbase", e.to_string()))?,
             ),
-            _ => {
-                return Err(field_err(
-                    "model.kind",
-                    format!("unknown model {kind:?} (kinematic_bicycle, actuated_bicycle)"),
-                ));
-            }
         };
         let (nx, nu) = (model.nx(), model.nu());
-        let dt = number(get(root, "dt", "")?, "dt")?;
-        let n = count(get(root, "horizon", "")?, "horizon")?;
+        let dt = finite(raw.dt, "dt")?;
+        let n = raw.horizon;
         if n == 0 {
             return Err(field_err("horizon", "must be at least 1"));
         }
-        let control_horizon = match root.get("control_horizon") {
-            None | Some(Value::Null) => None,
-            Some(h) => Some(count(h, "control_horizon")?),
+        let control_horizon = raw.control_horizon;
+        let x0 = numbers(raw.x0, "x0", nx)?;
+        let u_prev = numbers(raw.u_prev, "u_prev", nu)?;
+        let reference = rows(raw.reference, "reference", n + 1, nx)?;
+        let u_ref = match raw.u_ref.as_array().and_then(|a| a.first()) {
+            Some(Value::Array(_)) => rows(typed(&raw.u_ref, "u_ref")?, "u_ref", n, nu)?,
+            _ => vec![numbers(typed(&raw.u_ref, "u_ref")?, "u_ref", nu)?; n],
         };
-        let x0 = numbers(get(root, "x0", "")?, "x0", nx)?;
-        let u_prev = numbers(get(root, "u_prev", "")?, "u_prev", nu)?;
-        let reference = rows(get(root, "reference", "")?, "reference", n + 1, nx)?;
-        let u_ref_v = get(root, "u_ref", "")?;
-        let u_ref = match u_ref_v.as_array().and_then(|a| a.first()) {
-            Some(Value::Array(_)) => rows(u_ref_v, "u_ref", n, nu)?,
-            _ => vec![numbers(u_ref_v, "u_ref", nu)?; n],
-        };
-        let w = object(get(root, "weights", "")?, "weights")?;
+        let w = raw.weights;
         let weights = Weights {
-            state: numbers(get(w, "state", "weights")?, "weights.state", nx)?,
-            input: numbers(get(w, "input", "weights")?, "weights.input", nu)?,
-            rate: numbers(get(w, "rate", "weights")?, "weights.rate", nu)?,
-            terminal: numbers(get(w, "terminal", "weights")?, "weights.terminal", nx)?,
+            state: numbers(w.state, "weights.state", nx)?,
+            input: numbers(w.input, "weights.input", nu)?,
+            rate: numbers(w.rate, "weights.rate", nu)?,
+            terminal: numbers(w.terminal, "weights.terminal", nx)?,
         };
-        let b = object(get(root, "bounds", "")?, "bounds")?;
-        let side = |key: &str, default: f64| -> Result<Vec<f64>, ProblemFileError> {
-            Ok(
-                vector(get(b, key, "bounds")?, &format!("bounds.{key}"), nu, true)?
+        let b = raw.bounds;
+        let side = |v: Vec<Option<f64>>, path: &str, len: usize, default: f64| {
+            Ok::<_, ProblemFileError>(
+                sized(v, path, len, |x| x)?
                     .into_iter()
                     .map(|v| v.unwrap_or(default))
-                    .collect(),
+                    .collect::<Vec<f64>>(),
             )
         };
-        let u_min = side("u_min", f64::NEG_INFINITY)?;
-        let u_max = side("u_max", f64::INFINITY)?;
-        let rate_max = vector(get(b, "rate_max", "bounds")?, "bounds.rate_max", nu, true)?;
-        let state = match b.get("state") {
-            None | Some(Value::Null) => None,
-            Some(s) => {
-                let s = object(s, "bounds.state")?;
-                let bound = |key: &str, default: f64| -> Result<Vec<f64>, ProblemFileError> {
-                    Ok(vector(
-                        get(s, key, "bounds.state")?,
-                        &format!("bounds.state.{key}"),
-                        nx,
-                        true,
-                    )?
-                    .into_iter()
-                    .map(|v| v.unwrap_or(default))
-                    .collect())
-                };
-                Some(SoftStateBounds {
-                    lower: bound("lower", f64::NEG_INFINITY)?,
-                    upper: bound("upper", f64::INFINITY)?,
-                    l1: numbers(get(s, "l1", "bounds.state")?, "bounds.state.l1", nx)?,
-                    l2: numbers(get(s, "l2", "bounds.state")?, "bounds.state.l2", nx)?,
-                })
-            }
+        let u_min = side(b.u_min, "bounds.u_min", nu, f64::NEG_INFINITY)?;
+        let u_max = side(b.u_max, "bounds.u_max", nu, f64::INFINITY)?;
+        let rate_max = sized(b.rate_max, "bounds.rate_max", nu, |x| x)?;
+        let state = match b.state {
+            None => None,
+            Some(s) => Some(SoftStateBounds {
+                lower: side(s.lower, "bounds.state.lower", nx, f64::NEG_INFINITY)?,
+                upper: side(s.upper, "bounds.state.upper", nx, f64::INFINITY)?,
+                l1: numbers(s.l1, "bounds.state.l1", nx)?,
+                l2: numbers(s.l2, "bounds.state.l2", nx)?,
+            }),
         };
         let ocp = Ocp::new(
             model,
@@ -417,4 +436,82 @@ pub fn solution_json(
         "max_gap": report.max_gap,
         "solver": solver,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const SAMPLE: &str = include_str!("../examples/data/problem.json");
+
+    fn edited(edit: impl Fn(&mut Value)) -> Result<Problem, ProblemFileError> {
+        let mut v: Value = serde_json::from_str(SAMPLE).unwrap();
+        edit(&mut v);
+        Problem::from_value(&v)
+    }
+
+    fn field_of(e: ProblemFileError) -> String {
+        match e {
+            ProblemFileError::Field { field, .. } => field,
+            other => panic!("not a field error: {other}"),
+        }
+    }
+
+    #[test]
+    fn the_committed_sample_loads_and_root_annotations_are_ignored() {
+        let p = Problem::from_json(SAMPLE).unwrap();
+        assert_eq!((p.ocp.nx(), p.ocp.nu(), p.ocp.horizon()), (3, 2, 10));
+        assert_eq!(p.x0, [0.0, -0.3, 0.0]);
+        assert_eq!(p.ocp.config().bounds.rate_max, [None, Some(0.42)]);
+        assert_eq!(p.preview.input(9), [0.8, 0.0]);
+        assert!(edited(|v| v["note"] = json!({"anything": 1})).is_ok());
+    }
+
+    #[test]
+    fn errors_name_the_field_path() {
+        let e = edited(|v| v["weights"]["state"][1] = json!("one")).unwrap_err();
+        assert_eq!(field_of(e), "weights.state[1]");
+        let e = edited(|v| v["reference"][3] = json!([0.0, 0.0])).unwrap_err();
+        assert_eq!(field_of(e), "reference[3]");
+        let e = edited(|v| v["bounds"]["u_max"] = json!([1.0])).unwrap_err();
+        assert_eq!(field_of(e), "bounds.u_max");
+        let e = edited(|v| v["horizon"] = json!(-1)).unwrap_err();
+        assert_eq!(field_of(e), "horizon");
+        let e = edited(|v| v["model"]["kind"] = json!("unicycle")).unwrap_err();
+        let text = e.to_string();
+        assert!(
+            text.contains("model.kind") && text.contains("unicycle"),
+            "{text}"
+        );
+        let e = edited(|v| {
+            v.as_object_mut().unwrap().remove("dt");
+        })
+        .unwrap_err();
+        assert!(e.to_string().contains("`dt`"), "{e}");
+        // A misspelt bound inside `bounds` is an error, not silently dropped.
+        let e = edited(|v| v["bounds"]["rate_maxx"] = json!([null, 1.0])).unwrap_err();
+        let text = e.to_string();
+        assert!(
+            text.contains("bounds") && text.contains("rate_maxx"),
+            "{text}"
+        );
+        assert!(matches!(
+            Problem::from_json("{\"dt\": "),
+            Err(ProblemFileError::Json(_))
+        ));
+    }
+
+    #[test]
+    fn an_invalid_problem_is_named_and_converts_into_the_crate_error() {
+        fn load(text: &str) -> crate::Result<Problem> {
+            Ok(Problem::from_json(text)?)
+        }
+        let text = SAMPLE.replace("\"rate\": [0.1, 1.0]", "\"rate\": [0.1, -1.0]");
+        let e = load(&text).unwrap_err();
+        assert!(matches!(
+            e,
+            Error::ProblemFile(ProblemFileError::Invalid(_))
+        ));
+        assert!(e.to_string().contains("weights.rate"), "{e}");
+    }
 }

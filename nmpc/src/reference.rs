@@ -90,6 +90,8 @@ pub trait Curve {
 
 /// How progress along a [`CurveReference`] is measured.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(rename_all = "snake_case"))]
 pub enum Progress {
     /// The preview starts at the current time: `r_k = c(t + k·dt)`.
     TimeIndexed,
@@ -361,6 +363,8 @@ impl Curve for PaperTrajectoryA {
 
 /// Which heading trajectory (b) asks for.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(rename_all = "snake_case"))]
 pub enum HeadingReference {
     /// The path tangent `atan(cos(0.1 t))` (what we use; NOTES item 7).
     Tangent,

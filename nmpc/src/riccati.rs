@@ -16,6 +16,8 @@ use crate::qp::{OcpQp, QpBackend, QpShape, QpSolution, QpStatus, RowKind};
 
 /// Iteration limit and tolerances of [`RiccatiQp`].
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(default, deny_unknown_fields))]
 pub struct IpmSettings {
     /// Maximum interior-point iterations.
     pub max_iter: usize,
@@ -473,7 +475,13 @@ impl RiccatiQp {
         if self.conv.beta == 0.0 {
             return;
         }
-        for ((h, p), c) in self.data.hbase.iter_mut().zip(&self.conv.hpen).zip(&self.conv.hcurv) {
+        for ((h, p), c) in self
+            .data
+            .hbase
+            .iter_mut()
+            .zip(&self.conv.hpen)
+            .zip(&self.conv.hcurv)
+        {
             *h += p + self.conv.beta * c;
         }
         for (g, p) in self.data.gbase.iter_mut().zip(&self.conv.gpen) {
@@ -697,7 +705,13 @@ impl RiccatiQp {
             return false;
         }
         self.newton_step::<NA, NU, NZ>(Some((0.0, 0.0)));
-        if !self.dir.dz.iter().chain(&self.dir.dmu).all(|v| v.is_finite()) {
+        if !self
+            .dir
+            .dz
+            .iter()
+            .chain(&self.dir.dmu)
+            .all(|v| v.is_finite())
+        {
             return false;
         }
         for (z, dz) in self.it.z.iter_mut().zip(&self.dir.dz) {
@@ -807,7 +821,8 @@ impl RiccatiQp {
                 }
                 let zn = self.layout.z_off[k + 1];
                 for r in 0..na {
-                    let s = self.data.caug[k * na + r] + dot2::<NA, NZ>(&a[r * nzm..r * nzm + nz], z);
+                    let s =
+                        self.data.caug[k * na + r] + dot2::<NA, NZ>(&a[r * nzm..r * nzm + nz], z);
                     let v = s - self.it.z[zn + r];
                     self.res.rdyn[k * na + r] = v;
                     worst = worst.max(v.abs());
@@ -830,8 +845,9 @@ impl RiccatiQp {
                 Some(s) => {
                     self.res.rp[r] = az - self.it.sig[s] + self.it.t[r] - self.data.rhs[r];
                     self.res.rp2[s] = self.it.t2[s] - self.it.sig[s];
-                    self.res.rsig[s] =
-                        self.data.l1[s] + self.data.l2h[s] * self.it.sig[s] - self.it.lam[r] - self.it.lam2[s];
+                    self.res.rsig[s] = self.data.l1[s] + self.data.l2h[s] * self.it.sig[s]
+                        - self.it.lam[r]
+                        - self.it.lam2[s];
                     comp += self.it.t2[s] * self.it.lam2[s];
                     worst = worst.max(self.res.rp2[s].abs()).max(self.res.rsig[s].abs());
                 }
@@ -875,7 +891,8 @@ impl RiccatiQp {
         // P_N
         for i in 0..na {
             for j in 0..na {
-                self.fac.pmat[n * na * na + i * na + j] = self.fac.hbar[n * nzm * nzm + i * nzm + j];
+                self.fac.pmat[n * na * na + i * na + j] =
+                    self.fac.hbar[n * nzm * nzm + i * nzm + j];
             }
         }
         for k in (0..n).rev() {
@@ -971,7 +988,8 @@ impl RiccatiQp {
             let rc1 = match corrector {
                 None => self.it.t[r] * self.it.lam[r],
                 Some((target, so)) if so != 0.0 => {
-                    self.it.t[r] * self.it.lam[r] + so * self.dir.aff.dt[r] * self.dir.aff.dlam[r] - target
+                    self.it.t[r] * self.it.lam[r] + so * self.dir.aff.dt[r] * self.dir.aff.dlam[r]
+                        - target
                 }
                 Some((target, _)) => self.it.t[r] * self.it.lam[r] - target,
             };
@@ -983,7 +1001,8 @@ impl RiccatiQp {
                     let rc2 = match corrector {
                         None => self.it.t2[s] * self.it.lam2[s],
                         Some((target, so)) if so != 0.0 => {
-                            self.it.t2[s] * self.it.lam2[s] + so * self.dir.aff.dt2[s] * self.dir.aff.dlam2[s]
+                            self.it.t2[s] * self.it.lam2[s]
+                                + so * self.dir.aff.dt2[s] * self.dir.aff.dlam2[s]
                                 - target
                         }
                         Some((target, _)) => self.it.t2[s] * self.it.lam2[s] - target,

@@ -29,6 +29,8 @@ use crate::qp::{OcpQp, QpBackend, QpShape, QpSolution, QpStatus};
 
 /// How far to iterate.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(rename_all = "snake_case"))]
 pub enum SolveMode {
     /// SQP iterations until the step is below the tolerance.
     #[default]
@@ -39,6 +41,8 @@ pub enum SolveMode {
 
 /// The Hessian of the converged-mode SQP (real-time iterations always use Gauss–Newton).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(rename_all = "snake_case"))]
 pub enum Hessian {
     /// The Hessian of the Lagrangian: the cost's (Gauss–Newton) part plus the dynamics'
     /// curvature `Σ_k Σ_i μ_{k+1,i} ∇²f_{k,i}` with the last QP's multipliers (none in the first
@@ -53,6 +57,8 @@ pub enum Hessian {
 
 /// Options of one solve.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(default, deny_unknown_fields))]
 pub struct SolveOptions {
     /// Converged SQP or real-time iteration. Default: [`SolveMode::Converged`].
     pub mode: SolveMode,

@@ -18,6 +18,8 @@ const STANDSTILL: f64 = 1e-12;
 /// Acceleration, deceleration, lateral acceleration and steering-rate limits may be `+∞`
 /// (no limit); everything else must be finite.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(default, deny_unknown_fields))]
 pub struct SpeedLimits {
     /// Top speed `v_max` (m/s, > 0).
     pub max_speed: f64,
@@ -25,16 +27,20 @@ pub struct SpeedLimits {
     /// stops and the ends' braking and acceleration ramps.
     pub min_speed: f64,
     /// Lateral acceleration limit `a_lat` (m/s², > 0): `v ≤ √(a_lat / |κ|)`.
+    #[cfg_attr(feature = "serde", serde(with = "crate::serde_util::limit"))]
     pub max_lateral_acceleration: f64,
     /// Longitudinal acceleration limit `a_acc` (m/s², > 0).
+    #[cfg_attr(feature = "serde", serde(with = "crate::serde_util::limit"))]
     pub max_acceleration: f64,
     /// Deceleration limit `a_dec` (m/s², > 0, a magnitude).
+    #[cfg_attr(feature = "serde", serde(with = "crate::serde_util::limit"))]
     pub max_deceleration: f64,
     /// Wheelbase `L` (m, > 0) of the bicycle: steering `δ = atan(L κ)`.
     pub wheelbase: f64,
     /// Steering angle limit `δ_max` (rad, in (0, π/2)); steering beyond it is clamped.
     pub max_steering_angle: f64,
     /// Steering rate limit `δ̇_max` (rad/s, > 0).
+    #[cfg_attr(feature = "serde", serde(with = "crate::serde_util::limit"))]
     pub max_steering_rate: f64,
     /// Half-width `w` of the curvature smoothing kernel (m, > 0). A curvature step becomes a
     /// ramp of length `2w`; `2w ≈ v_max δ_max / δ̇_max` (the distance the wheel needs to reach
@@ -168,6 +174,8 @@ impl Default for SpeedLimits {
 /// A stop on a [`ProfiledPath`]: the profile brings the vehicle to rest at `arc_length` and it
 /// waits `dwell` seconds there once it has arrived.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(deny_unknown_fields))]
 pub struct Stop {
     /// Where (m of arc length from the first waypoint).
     pub arc_length: f64,
@@ -177,6 +185,8 @@ pub struct Stop {
 
 /// When a vehicle counts as arrived at a stop.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(default, deny_unknown_fields))]
 pub struct ArrivalTolerance {
     /// Its progress is at least the stop's arc length minus this (m, ≥ 0); a vehicle past the
     /// stop counts too.
