@@ -1,12 +1,18 @@
 //! Solves one open-loop problem file and prints the solution as JSON.
 //!
 //! ```text
-//! cargo run --release -p nmpc --example ocp_solve -- problem.json [--solver clarabel|riccati]
-//!     [--mode converged|rti] [--hessian exact|gauss-newton] > solution.json
+//! cargo run --release -p nmpc --example ocp_solve -- nmpc/examples/data/problem.json
+//!     [--solver clarabel|riccati] [--mode converged|rti] [--hessian exact|gauss-newton] > solution.json
 //! ```
 //!
 //! Output: `{"status", "u", "x", "cost", "iterations", "solve_time_us", …}`. A malformed
-//! problem prints an error naming the field and exits with code 2.
+//! problem prints an error naming the field's path and exits with code 2; a closed stdout
+//! (`| head`) ends it quietly with exit 0.
+
+// The tools share `tool_io`; this one reads no CSV.
+#[allow(dead_code)]
+mod tool_io;
+use tool_io::outln;
 
 use std::process::ExitCode;
 
@@ -38,9 +44,17 @@ enum Mode {
     Rti,
 }
 
-/// Solve one open-loop NMPC problem file.
+/// Solves one open-loop NMPC problem file (JSON) and prints the optimal inputs and states as JSON.
 #[derive(Debug, Parser)]
-#[command(version, about)]
+#[command(
+    version,
+    about = "Solve one open-loop NMPC problem file (JSON) and print the optimal inputs and states as JSON.",
+    long_about = "Solve one open-loop NMPC problem file (JSON) and print the optimal inputs and states as JSON: \
+{\"status\", \"u\", \"x\", \"cost\", \"iterations\", \"solve_time_us\", ...}. The file format is the \
+`problem_file` module's (docs/nmpc.md); a malformed file prints an error naming the field's path and exits with 2.\n\n\
+Example (from the repository root):\n  \
+cargo run --release -p nmpc --example ocp_solve -- nmpc/examples/data/problem.json --solver clarabel > solution.json"
+)]
 struct Args {
     /// Problem file (JSON).
     problem: std::path::PathBuf,
@@ -104,7 +118,7 @@ fn main() -> ExitCode {
     match problem.solve(solver.as_mut(), &options) {
         Ok((traj, report)) => {
             let (nx, nu) = (problem.ocp.nx(), problem.ocp.nu());
-            println!("{}", solution_json(solver.name(), &traj, &report, nx, nu));
+            outln!("{}", solution_json(solver.name(), &traj, &report, nx, nu));
             ExitCode::SUCCESS
         }
         Err(e) => {

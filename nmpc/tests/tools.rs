@@ -1,0 +1,185 @@
+//! The crate's tools as a user meets them: `--help` says what each does, both survive `| head`
+//! (a closed stdout ends them with exit 0, no panic), the bad-row policy of `track`'s CSV reader
+//! (report and skip; `--strict`: exit 2), and `track`'s warning when a run cannot follow its
+//! reference.
+//!
+//! The tools are the crate's examples, which `cargo test -p nmpc` builds next to this test.
+
+use std::io::{BufRead, BufReader, Read};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+
+fn tool(name: &str) -> PathBuf {
+    let exe = std::env::current_exe().unwrap();
+    let dir = exe.parent().unwrap().parent().unwrap().join("examples");
+    let path = dir.join(format!("{name}{}", std::env::consts::EXE_SUFFIX));
+    assert!(
+        path.exists(),
+        "{} is missing: run `cargo test -p nmpc` (it builds the examples)",
+        path.display()
+    );
+    path
+}
+
+fn data(file: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("examples/data")
+        .join(file)
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("nmpc-tools-{}-{name}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn run(name: &str, args: &[&str]) -> Output {
+    Command::new(tool(name)).args(args).output().unwrap()
+}
+
+fn text(b: &[u8]) -> String {
+    String::from_utf8_lossy(b).into_owned()
+}
+
+#[test]
+fn help_says_what_each_tool_does() {
+    let out = run("ocp_solve", &["--help"]);
+    assert!(out.status.success());
+    let help = text(&out.stdout);
+    assert!(
+        help.contains("Solve one open-loop NMPC problem file"),
+        "{help}"
+    );
+    assert!(help.contains("nmpc/examples/data/problem.json"), "{help}");
+    let out = run("track", &["--help"]);
+    assert!(out.status.success());
+    let help = text(&out.stdout);
+    assert!(help.contains("closed loop"), "{help}");
+    assert!(
+        help.contains("--max-steering-rate") && help.contains("--strict"),
+        "{help}"
+    );
+}
+
+/// Runs `name` with stdout piped, reads `lines` lines (0: none), closes the pipe, and checks
+/// the tool then ends with exit 0 and no panic.
+fn survives_a_closed_pipe(name: &str, args: &[&str], lines: usize) {
+    let mut child = Command::new(tool(name))
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stdout = child.stdout.take().unwrap();
+    if lines > 0 {
+        let mut reader = BufReader::new(stdout);
+        for _ in 0..lines {
+            let mut line = String::new();
+            reader.read_line(&mut line).unwrap();
+            assert!(!line.is_empty(), "{name}: no output");
+        }
+        drop(reader);
+    } else {
+        drop(stdout);
+    }
+    let mut err = String::new();
+    child
+        .stderr
+        .take()
+        .unwrap()
+        .read_to_string(&mut err)
+        .unwrap();
+    let status = child.wait().unwrap();
+    assert!(!err.contains("panicked"), "{name}: {err}");
+    assert_eq!(status.code(), Some(0), "{name}: {err}");
+}
+
+#[test]
+fn both_tools_survive_head() {
+    let problem = data("problem.json");
+    let problem = problem.to_str().unwrap();
+    survives_a_closed_pipe("ocp_solve", &[problem], 0);
+    let out = scratch("head");
+    let (csv, out) = (data("waypoints.csv"), out.to_str().unwrap().to_string());
+    let args = [
+        "--reference",
+        csv.to_str().unwrap(),
+        "--duration",
+        "3",
+        "--out",
+        &out,
+    ];
+    survives_a_closed_pipe("track", &args, 0);
+    // One line read, then the pipe closed: the summary's later lines (written after the plots)
+    // hit the closed pipe.
+    survives_a_closed_pipe("track", &args, 1);
+}
+
+#[test]
+fn a_bad_csv_row_is_reported_and_skipped_or_stops_a_strict_run() {
+    let dir = scratch("csv");
+    let csv = dir.join("bad.csv");
+    let mut rows = String::from("x,y\n");
+    for i in 0..12 {
+        rows.push_str(&format!("{},{}\n", 0.5 * i as f64, 0.0));
+        if i == 4 {
+            rows.push_str("2.25,oops\n"); // line 7
+        }
+    }
+    std::fs::write(&csv, rows).unwrap();
+    let (csv, out) = (csv.to_str().unwrap(), dir.to_str().unwrap());
+    let args = ["--reference", csv, "--duration", "2", "--out", out];
+    let o = run("track", &args);
+    let err = text(&o.stderr);
+    assert_eq!(o.status.code(), Some(0), "{err}");
+    assert!(
+        err.contains(&format!("{csv}:7:")) && err.contains("\"oops\"") && err.contains("skipped"),
+        "{err}"
+    );
+    let mut strict = args.to_vec();
+    strict.push("--strict");
+    let o = run("track", &strict);
+    let err = text(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains(&format!("{csv}:7:")), "{err}");
+}
+
+#[test]
+fn track_warns_when_the_run_cannot_follow_its_reference() {
+    let dir = scratch("warn");
+    let csv = data("waypoints.csv");
+    let (csv, out) = (csv.to_str().unwrap(), dir.to_str().unwrap());
+    let o = run("track", &["--reference", csv, "--speed", "2", "--out", out]);
+    let (stdout, stderr) = (text(&o.stdout), text(&o.stderr));
+    assert_eq!(o.status.code(), Some(0), "{stderr}");
+    for s in [&stdout, &stderr] {
+        assert!(
+            s.contains("warning: the reference asks for up to 2.000 m/s"),
+            "{s}"
+        );
+        assert!(
+            s.contains("warning: the run ends short of its reference"),
+            "{s}"
+        );
+    }
+    assert!(
+        stdout.contains("covered") && stdout.contains("of the reference's"),
+        "{stdout}"
+    );
+    // Within the limits: no warning, the whole reference covered.
+    let o = run("track", &["--reference", csv, "--out", out]);
+    let (stdout, stderr) = (text(&o.stdout), text(&o.stderr));
+    assert!(
+        !stdout.contains("warning") && !stderr.contains("warning"),
+        "{stdout}{stderr}"
+    );
+    assert!(stdout.contains("(100 %)"), "{stdout}");
+    for plot in [
+        "path.svg",
+        "lateral_error.svg",
+        "heading_error.svg",
+        "inputs.svg",
+    ] {
+        assert!(dir.join(plot).exists(), "{plot}");
+    }
+}
