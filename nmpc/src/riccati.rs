@@ -102,10 +102,10 @@ impl RowStep {
 
 /// The structure-exploiting interior-point QP solver (see the module docs).
 ///
-/// Its workspace, all allocated by [`QpBackend::new`], in named parts: the QP's [`Layout`], the
-/// loaded [`StageData`], the interior-point [`Iterate`] and its [`Residuals`], the Riccati
-/// [`Factor`] kept per stage, the [`Recursion`]'s scratch, the Newton [`Direction`], and the
-/// [`Convexification`] of QPs with curvature.
+/// Its workspace, all allocated by [`QpBackend::new`], in named parts: the QP's layout, the
+/// loaded stage data, the interior-point iterate and its residuals, the Riccati factor kept per
+/// stage, the recursion's scratch, the Newton direction, and the convexification of QPs with
+/// curvature.
 #[derive(Debug, Clone)]
 pub struct RiccatiQp {
     settings: IpmSettings,
