@@ -116,6 +116,74 @@ coordinates!(BicycleInput, Vector2, 2, [speed, steering]);
 coordinates!(ActuatedState, Vector5, 5, [x, y, yaw, speed, steering]);
 coordinates!(ActuatedInput, Vector2, 2, [acceleration, steering_rate]);
 
+/// The serialised form of a [`KinematicBicycle`] (validated by [`KinematicBicycle::new`]).
+#[cfg(feature = "serde")]
+#[derive(serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct KinematicBicycleFields {
+    wheelbase: f64,
+    #[serde(default)]
+    integrator: Integrator,
+    #[serde(default)]
+    steering_feedforward: bool,
+}
+
+#[cfg(feature = "serde")]
+impl TryFrom<KinematicBicycleFields> for KinematicBicycle {
+    type Error = Error;
+    fn try_from(f: KinematicBicycleFields) -> Result<Self, Error> {
+        Ok(KinematicBicycle::new(f.wheelbase, f.integrator)?
+            .with_steering_feedforward(f.steering_feedforward))
+    }
+}
+
+#[cfg(feature = "serde")]
+impl From<KinematicBicycle> for KinematicBicycleFields {
+    fn from(m: KinematicBicycle) -> Self {
+        Self {
+            wheelbase: m.wheelbase,
+            integrator: m.integrator,
+            steering_feedforward: m.steering_feedforward,
+        }
+    }
+}
+
+/// The serialised form of an [`ActuatedBicycle`] (validated by its constructors).
+#[cfg(feature = "serde")]
+#[derive(serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ActuatedBicycleFields {
+    wheelbase: f64,
+    #[serde(default)]
+    integrator: Integrator,
+    #[serde(default = "default_stop_deceleration")]
+    stop_deceleration: f64,
+}
+
+#[cfg(feature = "serde")]
+fn default_stop_deceleration() -> f64 {
+    1.0
+}
+
+#[cfg(feature = "serde")]
+impl TryFrom<ActuatedBicycleFields> for ActuatedBicycle {
+    type Error = Error;
+    fn try_from(f: ActuatedBicycleFields) -> Result<Self, Error> {
+        ActuatedBicycle::new(f.wheelbase, f.integrator)?.with_stop_deceleration(f.stop_deceleration)
+    }
+}
+
+#[cfg(feature = "serde")]
+impl From<ActuatedBicycle> for ActuatedBicycleFields {
+    fn from(m: ActuatedBicycle) -> Self {
+        Self {
+            wheelbase: m.wheelbase,
+            integrator: m.integrator,
+            stop_deceleration: m.stop_deceleration,
+        }
+    }
+}
+
 impl TypedModel for KinematicBicycle {
     type State = BicycleState;
     type Input = BicycleInput;
@@ -144,6 +212,11 @@ fn check_wheelbase(wheelbase: f64) -> Result<(), Error> {
 /// Jacobians are analytic for [`Integrator::Euler`] and by automatic differentiation for
 /// [`Integrator::Rk4`].
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(
+    feature = "serde",
+    serde(try_from = "KinematicBicycleFields", into = "KinematicBicycleFields")
+)]
 pub struct KinematicBicycle {
     wheelbase: f64,
     integrator: Integrator,
@@ -303,6 +376,11 @@ impl PathTracking for KinematicBicycle {
 ///
 /// Jacobians come from automatic differentiation (the default of [`Model::linearize`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(
+    feature = "serde",
+    serde(try_from = "ActuatedBicycleFields", into = "ActuatedBicycleFields")
+)]
 pub struct ActuatedBicycle {
     wheelbase: f64,
     integrator: Integrator,

@@ -92,12 +92,52 @@ pub struct OcpConfig {
     pub bounds: Bounds,
 }
 
-/// A validated optimal control problem for model `M`.
+/// A validated optimal control problem for model `M`. With the `serde` feature it is written as
+/// `{"model": …, "config": …}` and read back through [`Ocp::new`]'s validation.
 #[derive(Debug, Clone)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(
+    feature = "serde",
+    serde(
+        try_from = "OcpFields<M>",
+        into = "OcpFields<M>",
+        bound(
+            serialize = "M: Clone + serde::Serialize",
+            deserialize = "M: Model + serde::Deserialize<'de>"
+        )
+    )
+)]
 pub struct Ocp<M> {
     model: M,
     config: OcpConfig,
     hc: usize,
+}
+
+/// The serialised form of an [`Ocp`].
+#[cfg(feature = "serde")]
+#[derive(serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct OcpFields<M> {
+    model: M,
+    config: OcpConfig,
+}
+
+#[cfg(feature = "serde")]
+impl<M: Model> TryFrom<OcpFields<M>> for Ocp<M> {
+    type Error = Error;
+    fn try_from(f: OcpFields<M>) -> Result<Self, Error> {
+        Ocp::new(f.model, f.config)
+    }
+}
+
+#[cfg(feature = "serde")]
+impl<M> From<Ocp<M>> for OcpFields<M> {
+    fn from(o: Ocp<M>) -> Self {
+        Self {
+            model: o.model,
+            config: o.config,
+        }
+    }
 }
 
 fn check_nonneg(name: &'static str, v: &[f64], n: usize) -> Result<(), Error> {

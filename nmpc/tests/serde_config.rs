@@ -61,3 +61,23 @@ fn a_deserialised_config_is_still_validated() {
     let e = Ocp::new(*paper_preset().model(), config).unwrap_err();
     assert!(e.to_string().contains("weights.rate"), "{e}");
 }
+
+#[test]
+fn a_problem_round_trips_and_is_validated_on_the_way_back() {
+    use nmpc::{ActuatedBicycle, Integrator, KinematicBicycle};
+    let ocp = paper_preset();
+    let text = serde_json::to_string(&ocp).unwrap();
+    let back: Ocp<KinematicBicycle> = serde_json::from_str(&text).unwrap();
+    assert_eq!(back.model(), ocp.model());
+    assert_eq!(back.config(), ocp.config());
+    let bad = text.replace("\"wheelbase\":1.0", "\"wheelbase\":-1.0");
+    let e = serde_json::from_str::<Ocp<KinematicBicycle>>(&bad).unwrap_err();
+    assert!(e.to_string().contains("wheelbase"), "{e}");
+    let m: ActuatedBicycle =
+        serde_json::from_str(r#"{"wheelbase": 2.0, "integrator": "rk4"}"#).unwrap();
+    assert_eq!(m, ActuatedBicycle::new(2.0, Integrator::Rk4).unwrap());
+    let e =
+        serde_json::from_str::<ActuatedBicycle>(r#"{"wheelbase": 2.0, "stop_deceleration": 0}"#)
+            .unwrap_err();
+    assert!(e.to_string().contains("stop_deceleration"), "{e}");
+}
