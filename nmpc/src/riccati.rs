@@ -1279,6 +1279,57 @@ impl QpBackend for RiccatiQp {
             });
         }
         let m = rows.len();
+        // Allocated in the order of the flat workspace this was grouped from (the heap layout,
+        // and with it the cache behaviour of the hot loops, stays as measured).
+        let specs = shape.rows.clone();
+        let amat = vec![0.0; n * na * nzm];
+        let amat_t = vec![0.0; n * na * nzm];
+        let ap = vec![0.0; nzm * na];
+        let caug = vec![0.0; n * na];
+        let hbase = vec![0.0; (n + 1) * nzm * nzm];
+        let gbase = vec![0.0; (n + 1) * nzm];
+        let rhs = vec![0.0; m];
+        let l1 = vec![0.0; n_soft];
+        let l2h = vec![0.0; n_soft];
+        let scale = 1.0;
+        let z = vec![0.0; nzt];
+        let mu = vec![0.0; (n + 1) * na];
+        let t = vec![0.0; m];
+        let lam = vec![0.0; m];
+        let sig = vec![0.0; n_soft];
+        let t2 = vec![0.0; n_soft];
+        let lam2 = vec![0.0; n_soft];
+        let rd = vec![0.0; nzt];
+        let rdyn = vec![0.0; n * na];
+        let rp = vec![0.0; m];
+        let rp2 = vec![0.0; n_soft];
+        let rsig = vec![0.0; n_soft];
+        let e1 = vec![0.0; m];
+        let inv_t = vec![0.0; m];
+        let inv_t2 = vec![0.0; n_soft];
+        let e2 = vec![0.0; n_soft];
+        let hbar = vec![0.0; (n + 1) * nzm * nzm];
+        let qbar = vec![0.0; (n + 1) * nzm];
+        let pmat = vec![0.0; (n + 1) * na * na];
+        let pvec = vec![0.0; (n + 1) * na];
+        let lchol = vec![0.0; n * nu * nu];
+        let kmat = vec![0.0; n * nu * na];
+        let kff = vec![0.0; n * nu];
+        let mmat = vec![0.0; nzm * nzm];
+        let wvec = vec![0.0; na];
+        let mvec = vec![0.0; nzm];
+        let dz = vec![0.0; nzt];
+        let dmu = vec![0.0; (n + 1) * na];
+        let aff = RowStep::new(m, n_soft);
+        let step = RowStep::new(m, n_soft);
+        let convexified = false;
+        let pconv = vec![0.0; (n + 1) * na * na];
+        let ap_conv = vec![0.0; nzm * na];
+        let m_conv = vec![0.0; nzm * nzm];
+        let hcurv = vec![0.0; (n + 1) * nzm * nzm];
+        let beta = 0.0;
+        let hpen = vec![0.0; (n + 1) * nzm * nzm];
+        let gpen = vec![0.0; (n + 1) * nzm];
         Ok(Self {
             settings: IpmSettings::default(),
             layout: Layout {
@@ -1289,72 +1340,67 @@ impl QpBackend for RiccatiQp {
                 nv,
                 z_off,
                 rows,
-                specs: shape.rows.clone(),
+                specs,
                 n_soft,
                 act,
                 act_off,
             },
             data: StageData {
-                amat: vec![0.0; n * na * nzm],
-                amat_t: vec![0.0; n * na * nzm],
-                caug: vec![0.0; n * na],
-                hbase: vec![0.0; (n + 1) * nzm * nzm],
-                gbase: vec![0.0; (n + 1) * nzm],
-                rhs: vec![0.0; m],
-                l1: vec![0.0; n_soft],
-                l2h: vec![0.0; n_soft],
-                scale: 1.0,
+                amat,
+                amat_t,
+                caug,
+                hbase,
+                gbase,
+                rhs,
+                l1,
+                l2h,
+                scale,
             },
             it: Iterate {
-                z: vec![0.0; nzt],
-                mu: vec![0.0; (n + 1) * na],
-                t: vec![0.0; m],
-                lam: vec![0.0; m],
-                sig: vec![0.0; n_soft],
-                t2: vec![0.0; n_soft],
-                lam2: vec![0.0; n_soft],
+                z,
+                mu,
+                t,
+                lam,
+                sig,
+                t2,
+                lam2,
             },
             res: Residuals {
-                rd: vec![0.0; nzt],
-                rdyn: vec![0.0; n * na],
-                rp: vec![0.0; m],
-                rp2: vec![0.0; n_soft],
-                rsig: vec![0.0; n_soft],
+                rd,
+                rdyn,
+                rp,
+                rp2,
+                rsig,
             },
             fac: Factor {
-                hbar: vec![0.0; (n + 1) * nzm * nzm],
-                pmat: vec![0.0; (n + 1) * na * na],
-                lchol: vec![0.0; n * nu * nu],
-                kmat: vec![0.0; n * nu * na],
-                inv_t: vec![0.0; m],
-                inv_t2: vec![0.0; n_soft],
+                hbar,
+                pmat,
+                lchol,
+                kmat,
+                inv_t,
+                inv_t2,
             },
             rec: Recursion {
-                ap: vec![0.0; nzm * na],
-                mmat: vec![0.0; nzm * nzm],
-                qbar: vec![0.0; (n + 1) * nzm],
-                pvec: vec![0.0; (n + 1) * na],
-                kff: vec![0.0; n * nu],
-                wvec: vec![0.0; na],
-                mvec: vec![0.0; nzm],
-                e1: vec![0.0; m],
-                e2: vec![0.0; n_soft],
+                ap,
+                mmat,
+                qbar,
+                pvec,
+                kff,
+                wvec,
+                mvec,
+                e1,
+                e2,
             },
-            dir: Direction {
-                dz: vec![0.0; nzt],
-                dmu: vec![0.0; (n + 1) * na],
-                aff: RowStep::new(m, n_soft),
-                step: RowStep::new(m, n_soft),
-            },
+            dir: Direction { dz, dmu, aff, step },
             conv: Convexification {
-                convexified: false,
-                pconv: vec![0.0; (n + 1) * na * na],
-                ap_conv: vec![0.0; nzm * na],
-                m_conv: vec![0.0; nzm * nzm],
-                hcurv: vec![0.0; (n + 1) * nzm * nzm],
-                beta: 0.0,
-                hpen: vec![0.0; (n + 1) * nzm * nzm],
-                gpen: vec![0.0; (n + 1) * nzm],
+                convexified,
+                pconv,
+                ap_conv,
+                m_conv,
+                hcurv,
+                beta,
+                hpen,
+                gpen,
             },
         })
     }
