@@ -182,4 +182,36 @@ fn track_warns_when_the_run_cannot_follow_its_reference() {
     ] {
         assert!(dir.join(plot).exists(), "{plot}");
     }
+    let (px, py) = pixels_per_metre(&std::fs::read_to_string(dir.join("path.svg")).unwrap());
+    assert!(
+        (px / py - 1.0).abs() < 0.02,
+        "path.svg: {px} px/m in x, {py} px/m in y"
+    );
+}
+
+/// Pixels per metre of the path plot's x and y axes, from its tick labels (`<text x y>value`):
+/// the x labels are the bottom row, the y labels the left column.
+fn pixels_per_metre(svg: &str) -> (f64, f64) {
+    let mut labels = Vec::new();
+    for part in svg.split("<text ").skip(1) {
+        let attr = |name: &str| -> Option<f64> {
+            let rest = &part[part.find(&format!("{name}=\""))? + name.len() + 2..];
+            rest[..rest.find('"')?].parse().ok()
+        };
+        let body = &part[part.find('>').unwrap() + 1..part.find("</text>").unwrap()];
+        if let (Some(x), Some(y), Ok(v)) = (attr("x"), attr("y"), body.trim().parse::<f64>()) {
+            labels.push((x, y, v));
+        }
+    }
+    let bottom = labels.iter().map(|l| l.1).fold(f64::MIN, f64::max);
+    let left = labels.iter().map(|l| l.0).fold(f64::MAX, f64::min);
+    let xs: Vec<_> = labels.iter().filter(|l| l.1 == bottom).collect();
+    let ys: Vec<_> = labels.iter().filter(|l| l.0 == left).collect();
+    assert!(xs.len() >= 2 && ys.len() >= 2, "tick labels not found");
+    let (a, b) = (xs[0], xs[xs.len() - 1]);
+    let (c, d) = (ys[0], ys[ys.len() - 1]);
+    (
+        ((b.0 - a.0) / (b.2 - a.2)).abs(),
+        ((d.1 - c.1) / (d.2 - c.2)).abs(),
+    )
 }
