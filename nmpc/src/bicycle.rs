@@ -1,14 +1,203 @@
 //! Bicycle models of a car-like vehicle, referenced at the rear axle (REP-103: x forward, y left,
 //! heading ψ counter-clockwise; SI units).
 
-use crate::model::{AdWorkspace, Integrator, Model, PathSample, PathTracking};
-use crate::scalar::Scalar;
-use crate::{NmpcError, error::check_finite};
+use nalgebra::{Vector2, Vector3, Vector5};
 
-fn check_wheelbase(wheelbase: f64) -> Result<(), NmpcError> {
+use crate::model::{
+    AdWorkspace, Coordinates, Integrator, Model, PathSample, PathTracking, TypedModel,
+};
+use crate::ocp::MAX_DIM;
+use crate::scalar::Scalar;
+use crate::{Error, error::check_finite};
+
+/// The state of a [`KinematicBicycle`]: the rear axle's planar pose (m, m, rad; REP-103).
+/// Converts to and from the model's state vector `[x, y, ψ]` ([`Vector3`]).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(default, deny_unknown_fields))]
+pub struct BicycleState {
+    /// Position x (m).
+    pub x: f64,
+    /// Position y (m).
+    pub y: f64,
+    /// Heading ψ (rad, counter-clockwise from the x axis).
+    pub yaw: f64,
+}
+
+impl BicycleState {
+    /// The pose `(x, y, yaw)`.
+    pub fn new(x: f64, y: f64, yaw: f64) -> Self {
+        Self { x, y, yaw }
+    }
+}
+
+/// The input of a [`KinematicBicycle`]: speed (m/s) and front steering angle (rad). Converts
+/// to and from the model's input vector `[v, δ]` ([`Vector2`]).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(default, deny_unknown_fields))]
+pub struct BicycleInput {
+    /// Speed v (m/s).
+    pub speed: f64,
+    /// Front steering angle δ (rad, positive turning left).
+    pub steering: f64,
+}
+
+/// The state of an [`ActuatedBicycle`]: the pose and the actuators. Converts to and from the
+/// model's state vector `[x, y, ψ, v, δ]` ([`Vector5`]).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(default, deny_unknown_fields))]
+pub struct ActuatedState {
+    /// Position x (m).
+    pub x: f64,
+    /// Position y (m).
+    pub y: f64,
+    /// Heading ψ (rad).
+    pub yaw: f64,
+    /// Speed v (m/s).
+    pub speed: f64,
+    /// Front steering angle δ (rad).
+    pub steering: f64,
+}
+
+/// The input of an [`ActuatedBicycle`]: longitudinal acceleration (m/s²) and steering rate
+/// (rad/s). Converts to and from the model's input vector `[a, ω]` ([`Vector2`]).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(default, deny_unknown_fields))]
+pub struct ActuatedInput {
+    /// Acceleration a (m/s²).
+    pub acceleration: f64,
+    /// Steering rate ω (rad/s).
+    pub steering_rate: f64,
+}
+
+/// `Coordinates` and the nalgebra conversions of a named vector type.
+macro_rules! coordinates {
+    ($ty:ident, $vec:ident, $dim:literal, [$($field:ident),+]) => {
+        impl Coordinates for $ty {
+            const DIM: usize = $dim;
+            fn write(&self, out: &mut [f64; MAX_DIM]) {
+                let v = [$(self.$field),+];
+                out[..$dim].copy_from_slice(&v);
+            }
+            fn read(v: &[f64; MAX_DIM]) -> Self {
+                let mut it = v.iter().copied();
+                Self { $($field: it.next().unwrap_or(0.0)),+ }
+            }
+        }
+        impl From<$vec<f64>> for $ty {
+            fn from(v: $vec<f64>) -> Self {
+                let mut it = v.iter().copied();
+                Self { $($field: it.next().unwrap_or(0.0)),+ }
+            }
+        }
+        impl From<$ty> for $vec<f64> {
+            fn from(s: $ty) -> Self {
+                $vec::new($(s.$field),+)
+            }
+        }
+        impl $ty {
+            /// As the model's vector (the order of its slices).
+            pub fn to_vector(&self) -> $vec<f64> {
+                (*self).into()
+            }
+            /// From the model's vector.
+            pub fn from_vector(v: &$vec<f64>) -> Self {
+                (*v).into()
+            }
+        }
+    };
+}
+
+coordinates!(BicycleState, Vector3, 3, [x, y, yaw]);
+coordinates!(BicycleInput, Vector2, 2, [speed, steering]);
+coordinates!(ActuatedState, Vector5, 5, [x, y, yaw, speed, steering]);
+coordinates!(ActuatedInput, Vector2, 2, [acceleration, steering_rate]);
+
+/// The serialised form of a [`KinematicBicycle`] (validated by [`KinematicBicycle::new`]).
+#[cfg(feature = "serde")]
+#[derive(serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct KinematicBicycleFields {
+    wheelbase: f64,
+    #[serde(default)]
+    integrator: Integrator,
+    #[serde(default)]
+    steering_feedforward: bool,
+}
+
+#[cfg(feature = "serde")]
+impl TryFrom<KinematicBicycleFields> for KinematicBicycle {
+    type Error = Error;
+    fn try_from(f: KinematicBicycleFields) -> Result<Self, Error> {
+        Ok(KinematicBicycle::new(f.wheelbase, f.integrator)?
+            .with_steering_feedforward(f.steering_feedforward))
+    }
+}
+
+#[cfg(feature = "serde")]
+impl From<KinematicBicycle> for KinematicBicycleFields {
+    fn from(m: KinematicBicycle) -> Self {
+        Self {
+            wheelbase: m.wheelbase,
+            integrator: m.integrator,
+            steering_feedforward: m.steering_feedforward,
+        }
+    }
+}
+
+/// The serialised form of an [`ActuatedBicycle`] (validated by its constructors).
+#[cfg(feature = "serde")]
+#[derive(serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ActuatedBicycleFields {
+    wheelbase: f64,
+    #[serde(default)]
+    integrator: Integrator,
+    #[serde(default = "default_stop_deceleration")]
+    stop_deceleration: f64,
+}
+
+#[cfg(feature = "serde")]
+fn default_stop_deceleration() -> f64 {
+    1.0
+}
+
+#[cfg(feature = "serde")]
+impl TryFrom<ActuatedBicycleFields> for ActuatedBicycle {
+    type Error = Error;
+    fn try_from(f: ActuatedBicycleFields) -> Result<Self, Error> {
+        ActuatedBicycle::new(f.wheelbase, f.integrator)?.with_stop_deceleration(f.stop_deceleration)
+    }
+}
+
+#[cfg(feature = "serde")]
+impl From<ActuatedBicycle> for ActuatedBicycleFields {
+    fn from(m: ActuatedBicycle) -> Self {
+        Self {
+            wheelbase: m.wheelbase,
+            integrator: m.integrator,
+            stop_deceleration: m.stop_deceleration,
+        }
+    }
+}
+
+impl TypedModel for KinematicBicycle {
+    type State = BicycleState;
+    type Input = BicycleInput;
+}
+
+impl TypedModel for ActuatedBicycle {
+    type State = ActuatedState;
+    type Input = ActuatedInput;
+}
+
+fn check_wheelbase(wheelbase: f64) -> Result<(), Error> {
     check_finite("wheelbase", &[wheelbase])?;
     if wheelbase <= 0.0 {
-        return Err(NmpcError::Invalid {
+        return Err(Error::Invalid {
             name: "wheelbase",
             value: wheelbase,
             reason: "must be positive",
@@ -23,6 +212,11 @@ fn check_wheelbase(wheelbase: f64) -> Result<(), NmpcError> {
 /// Jacobians are analytic for [`Integrator::Euler`] and by automatic differentiation for
 /// [`Integrator::Rk4`].
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(
+    feature = "serde",
+    serde(try_from = "KinematicBicycleFields", into = "KinematicBicycleFields")
+)]
 pub struct KinematicBicycle {
     wheelbase: f64,
     integrator: Integrator,
@@ -33,9 +227,9 @@ impl KinematicBicycle {
     /// A bicycle with wheelbase `wheelbase` (m, > 0).
     ///
     /// # Errors
-    /// [`NmpcError::Invalid`] or [`NmpcError::NotFinite`] for a non-positive or non-finite
+    /// [`Error::Invalid`] or [`Error::NotFinite`] for a non-positive or non-finite
     /// wheelbase.
-    pub fn new(wheelbase: f64, integrator: Integrator) -> Result<Self, NmpcError> {
+    pub fn new(wheelbase: f64, integrator: Integrator) -> Result<Self, Error> {
         check_wheelbase(wheelbase)?;
         Ok(Self {
             wheelbase,
@@ -182,6 +376,11 @@ impl PathTracking for KinematicBicycle {
 ///
 /// Jacobians come from automatic differentiation (the default of [`Model::linearize`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(
+    feature = "serde",
+    serde(try_from = "ActuatedBicycleFields", into = "ActuatedBicycleFields")
+)]
 pub struct ActuatedBicycle {
     wheelbase: f64,
     integrator: Integrator,
@@ -194,8 +393,8 @@ impl ActuatedBicycle {
     /// 1 m/s² (see [`ActuatedBicycle::with_stop_deceleration`]).
     ///
     /// # Errors
-    /// [`NmpcError::Invalid`] or [`NmpcError::NotFinite`] for a bad wheelbase.
-    pub fn new(wheelbase: f64, integrator: Integrator) -> Result<Self, NmpcError> {
+    /// [`Error::Invalid`] or [`Error::NotFinite`] for a bad wheelbase.
+    pub fn new(wheelbase: f64, integrator: Integrator) -> Result<Self, Error> {
         check_wheelbase(wheelbase)?;
         Ok(Self {
             wheelbase,
@@ -206,10 +405,10 @@ impl ActuatedBicycle {
     /// Sets the deceleration (m/s², finite, > 0) requested for a controlled stop.
     ///
     /// # Errors
-    /// [`NmpcError::Invalid`] for a non-positive or non-finite value.
-    pub fn with_stop_deceleration(mut self, decel: f64) -> Result<Self, NmpcError> {
+    /// [`Error::Invalid`] for a non-positive or non-finite value.
+    pub fn with_stop_deceleration(mut self, decel: f64) -> Result<Self, Error> {
         if !(decel.is_finite() && decel > 0.0) {
-            return Err(NmpcError::Invalid {
+            return Err(Error::Invalid {
                 name: "stop_deceleration",
                 value: decel,
                 reason: "must be finite and positive",
@@ -382,6 +581,42 @@ mod tests {
         assert!((x[0] - radius * psi.sin()).abs() < 1e-9);
         assert!((x[1] - radius * (1.0 - psi.cos())).abs() < 1e-9);
         assert!((x[2] - psi).abs() < 1e-12);
+    }
+
+    #[test]
+    fn named_states_and_inputs_are_the_slices_in_order() {
+        // The typed step is the slice step, component by component, and the nalgebra
+        // conversions keep the model's order.
+        let m = KinematicBicycle::new(1.3, Integrator::Rk4).unwrap();
+        let x = BicycleState::new(0.3, -1.2, 2.5);
+        let u = BicycleInput {
+            speed: 0.8,
+            steering: -0.35,
+        };
+        let mut next = [0.0; 3];
+        m.step(&[0.3, -1.2, 2.5], &[0.8, -0.35], 0.1, &mut next);
+        let typed = m.step_typed(&x, &u, 0.1);
+        assert_eq!([typed.x, typed.y, typed.yaw], next);
+        assert_eq!(x.to_vector(), Vector3::new(0.3, -1.2, 2.5));
+        assert_eq!(BicycleState::from_vector(&x.to_vector()), x);
+        assert_eq!(Vector2::from(u), Vector2::new(0.8, -0.35));
+        let a = ActuatedBicycle::new(1.3, Integrator::Euler).unwrap();
+        let xa = ActuatedState {
+            x: 0.3,
+            y: -1.2,
+            yaw: 2.5,
+            speed: 0.7,
+            steering: 0.2,
+        };
+        let ua = ActuatedInput {
+            acceleration: 0.5,
+            steering_rate: -0.1,
+        };
+        let mut next = [0.0; 5];
+        a.step(&[0.3, -1.2, 2.5, 0.7, 0.2], &[0.5, -0.1], 0.1, &mut next);
+        let typed = a.step_typed(&xa, &ua, 0.1);
+        assert_eq!(typed.to_vector(), Vector5::from_row_slice(&next));
+        assert_eq!(ActuatedInput::from(Vector2::from(ua)), ua);
     }
 
     #[test]

@@ -16,13 +16,15 @@
 //! where `‖e‖²_W = Σ_i W_i e_i²`. With `Hc = N` this is exactly the cost of the `ocp_solve`
 //! tool's problem files.
 
-use crate::NmpcError;
+use crate::Error;
 use crate::bicycle::KinematicBicycle;
 use crate::error::{check_finite, check_vector};
 use crate::model::Model;
 
 /// Diagonal cost weights (all finite and ≥ 0).
 #[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(deny_unknown_fields))]
 pub struct Weights {
     /// State-error weights `Qe` (nx) on stages 0…N−1.
     pub state: Vec<f64>,
@@ -37,10 +39,14 @@ pub struct Weights {
 /// Soft state bounds: violating them costs `l1·s + l2·s²` per component and stage, so the problem
 /// stays feasible whatever the measured state. Use ±∞ for a side that is absent.
 #[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(deny_unknown_fields))]
 pub struct SoftStateBounds {
     /// Lower bounds (nx, may be −∞).
+    #[cfg_attr(feature = "serde", serde(with = "crate::serde_util::lower"))]
     pub lower: Vec<f64>,
     /// Upper bounds (nx, may be +∞).
+    #[cfg_attr(feature = "serde", serde(with = "crate::serde_util::upper"))]
     pub upper: Vec<f64>,
     /// Linear (L1) penalty per unit of violation (nx, ≥ 0). An L1 weight larger than the
     /// constraint's multiplier makes the soft bound exact when it can be met.
@@ -51,26 +57,34 @@ pub struct SoftStateBounds {
 
 /// Input box, input-rate box and optional soft state bounds.
 #[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(deny_unknown_fields))]
 pub struct Bounds {
     /// Lower input bounds (nu, may be −∞).
+    #[cfg_attr(feature = "serde", serde(with = "crate::serde_util::lower"))]
     pub u_min: Vec<f64>,
     /// Upper input bounds (nu, may be +∞).
+    #[cfg_attr(feature = "serde", serde(with = "crate::serde_util::upper"))]
     pub u_max: Vec<f64>,
     /// Rate limits in input units per second (nu); `None` = unbounded. The first move is limited
     /// against the last applied input.
     pub rate_max: Vec<Option<f64>>,
     /// Soft state bounds, if any.
+    #[cfg_attr(feature = "serde", serde(default))]
     pub state: Option<SoftStateBounds>,
 }
 
 /// Everything that defines the problem apart from the model.
 #[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(deny_unknown_fields))]
 pub struct OcpConfig {
     /// Shooting interval (s, > 0).
     pub dt: f64,
     /// Prediction horizon N (≥ 1 steps).
     pub horizon: usize,
     /// Control horizon Hc (1…N); inputs after it are held. `None` = N.
+    #[cfg_attr(feature = "serde", serde(default))]
     pub control_horizon: Option<usize>,
     /// Cost weights.
     pub weights: Weights,
@@ -78,18 +92,58 @@ pub struct OcpConfig {
     pub bounds: Bounds,
 }
 
-/// A validated optimal control problem for model `M`.
+/// A validated optimal control problem for model `M`. With the `serde` feature it is written as
+/// `{"model": …, "config": …}` and read back through [`Ocp::new`]'s validation.
 #[derive(Debug, Clone)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(
+    feature = "serde",
+    serde(
+        try_from = "OcpFields<M>",
+        into = "OcpFields<M>",
+        bound(
+            serialize = "M: Clone + serde::Serialize",
+            deserialize = "M: Model + serde::Deserialize<'de>"
+        )
+    )
+)]
 pub struct Ocp<M> {
     model: M,
     config: OcpConfig,
     hc: usize,
 }
 
-fn check_nonneg(name: &'static str, v: &[f64], n: usize) -> Result<(), NmpcError> {
+/// The serialised form of an [`Ocp`].
+#[cfg(feature = "serde")]
+#[derive(serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct OcpFields<M> {
+    model: M,
+    config: OcpConfig,
+}
+
+#[cfg(feature = "serde")]
+impl<M: Model> TryFrom<OcpFields<M>> for Ocp<M> {
+    type Error = Error;
+    fn try_from(f: OcpFields<M>) -> Result<Self, Error> {
+        Ocp::new(f.model, f.config)
+    }
+}
+
+#[cfg(feature = "serde")]
+impl<M> From<Ocp<M>> for OcpFields<M> {
+    fn from(o: Ocp<M>) -> Self {
+        Self {
+            model: o.model,
+            config: o.config,
+        }
+    }
+}
+
+fn check_nonneg(name: &'static str, v: &[f64], n: usize) -> Result<(), Error> {
     check_vector(name, v, n)?;
     if let Some(&w) = v.iter().find(|w| **w < 0.0) {
-        return Err(NmpcError::Invalid {
+        return Err(Error::Invalid {
             name,
             value: w,
             reason: "weights and penalties must be ≥ 0",
@@ -104,17 +158,17 @@ fn check_box(
     hi_name: &'static str,
     hi: &[f64],
     n: usize,
-) -> Result<(), NmpcError> {
+) -> Result<(), Error> {
     for (name, v) in [(lo_name, lo), (hi_name, hi)] {
         if v.len() != n {
-            return Err(NmpcError::Dimension {
+            return Err(Error::Dimension {
                 name,
                 expected: n,
                 actual: v.len(),
             });
         }
         if let Some(i) = v.iter().position(|x| x.is_nan()) {
-            return Err(NmpcError::NotFinite {
+            return Err(Error::NotFinite {
                 name,
                 index: i,
                 value: v[i],
@@ -123,7 +177,7 @@ fn check_box(
     }
     for i in 0..n {
         if lo[i] > hi[i] || lo[i] == f64::INFINITY || hi[i] == f64::NEG_INFINITY {
-            return Err(NmpcError::Invalid {
+            return Err(Error::Invalid {
                 name: lo_name,
                 value: lo[i],
                 reason: "lower bound must be below the upper bound and not +∞",
@@ -137,13 +191,13 @@ impl<M: Model> Ocp<M> {
     /// Validates `config` against `model`.
     ///
     /// # Errors
-    /// An [`NmpcError`] naming the first bad field: wrong lengths, NaN, negative weights, empty
+    /// An [`Error`] naming the first bad field: wrong lengths, NaN, negative weights, empty
     /// boxes, non-positive rate limits or time step, horizons out of range.
-    pub fn new(model: M, config: OcpConfig) -> Result<Self, NmpcError> {
+    pub fn new(model: M, config: OcpConfig) -> Result<Self, Error> {
         let (nx, nu) = (model.nx(), model.nu());
         for (name, n) in [("model.nx", nx), ("model.nu", nu)] {
             if n == 0 || n > MAX_DIM {
-                return Err(NmpcError::Invalid {
+                return Err(Error::Invalid {
                     name,
                     value: n as f64,
                     reason: "dimensions must be between 1 and MAX_DIM (16)",
@@ -152,14 +206,14 @@ impl<M: Model> Ocp<M> {
         }
         check_finite("dt", &[config.dt])?;
         if config.dt <= 0.0 {
-            return Err(NmpcError::Invalid {
+            return Err(Error::Invalid {
                 name: "dt",
                 value: config.dt,
                 reason: "must be positive",
             });
         }
         if config.horizon == 0 {
-            return Err(NmpcError::Invalid {
+            return Err(Error::Invalid {
                 name: "horizon",
                 value: 0.0,
                 reason: "must be at least 1",
@@ -167,7 +221,7 @@ impl<M: Model> Ocp<M> {
         }
         let hc = config.control_horizon.unwrap_or(config.horizon);
         if hc == 0 || hc > config.horizon {
-            return Err(NmpcError::Invalid {
+            return Err(Error::Invalid {
                 name: "control_horizon",
                 value: hc as f64,
                 reason: "must be between 1 and the prediction horizon",
@@ -181,7 +235,7 @@ impl<M: Model> Ocp<M> {
         let b = &config.bounds;
         check_box("bounds.u_min", &b.u_min, "bounds.u_max", &b.u_max, nu)?;
         if b.rate_max.len() != nu {
-            return Err(NmpcError::Dimension {
+            return Err(Error::Dimension {
                 name: "bounds.rate_max",
                 expected: nu,
                 actual: b.rate_max.len(),
@@ -189,7 +243,7 @@ impl<M: Model> Ocp<M> {
         }
         for r in b.rate_max.iter().flatten() {
             if !(r.is_finite() && *r > 0.0) {
-                return Err(NmpcError::Invalid {
+                return Err(Error::Invalid {
                     name: "bounds.rate_max",
                     value: *r,
                     reason: "rate limits must be finite and positive (use null for none)",
@@ -209,7 +263,7 @@ impl<M: Model> Ocp<M> {
             for i in 0..nx {
                 let finite_side = s.lower[i].is_finite() || s.upper[i].is_finite();
                 if finite_side && s.l1[i] == 0.0 && s.l2[i] == 0.0 {
-                    return Err(NmpcError::Invalid {
+                    return Err(Error::Invalid {
                         name: "bounds.state.l1",
                         value: 0.0,
                         reason: "a bounded state needs a positive l1 or l2 penalty",
@@ -408,9 +462,9 @@ impl Preview {
             self.input_mut(k).copy_from_slice(u_ref);
         }
     }
-    pub(crate) fn check<M: Model>(&self, ocp: &Ocp<M>) -> Result<(), NmpcError> {
+    pub(crate) fn check<M: Model>(&self, ocp: &Ocp<M>) -> Result<(), Error> {
         if self.nx != ocp.nx() || self.nu != ocp.nu() || self.n != ocp.horizon() {
-            return Err(NmpcError::ShapeMismatch {
+            return Err(Error::ShapeMismatch {
                 expected: format!("nx={} nu={} N={}", ocp.nx(), ocp.nu(), ocp.horizon()),
                 actual: format!("nx={} nu={} N={}", self.nx, self.nu, self.n),
             });
