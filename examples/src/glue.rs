@@ -111,7 +111,7 @@ pub fn wheel_odometry_for_ekf(o: &wheel_odom::Odometry6) -> Input {
 /// The MSCKF's pose of the body (IMU = `base_link`) in its world frame as an ekf-fusion pose,
 /// its covariance taken from the filter's error state — position `δp` and world-frame rotation
 /// `δθ`, which for a level vehicle is `(δroll, δpitch, δyaw)` — and scaled by `scale`.
-pub fn vio_pose_for_ekf(f: &msckf::Filter, scale: f64) -> PoseData {
+pub fn vio_pose_for_ekf(f: &msckf::Msckf, scale: f64) -> PoseData {
     let p = f.imu_covariance();
     // msckf's order: δθ 0..3, δb_g 3..6, δv 6..9, δb_a 9..12, δp 12..15.
     let mut c = Matrix6::zeros();
@@ -134,7 +134,7 @@ pub fn vio_pose_for_ekf(f: &msckf::Filter, scale: f64) -> PoseData {
 
 /// The MSCKF's velocity in the body frame as an ekf-fusion twist (angular part unobserved:
 /// variance 1e6), covariance `Rᵀ Σ_v R` scaled by `scale`.
-pub fn vio_twist_for_ekf(f: &msckf::Filter, scale: f64) -> TwistData {
+pub fn vio_twist_for_ekf(f: &msckf::Msckf, scale: f64) -> TwistData {
     let p = f.imu_covariance();
     let r = f.orientation().to_rotation_matrix();
     let rt = r.matrix().transpose();
@@ -156,7 +156,7 @@ pub fn vio_twist_for_ekf(f: &msckf::Filter, scale: f64) -> TwistData {
 }
 
 /// The yaw of an MSCKF orientation `R_wb`, rad.
-pub fn vio_yaw(f: &msckf::Filter) -> f64 {
+pub fn vio_yaw(f: &msckf::Msckf) -> f64 {
     f.orientation().euler_angles().2
 }
 

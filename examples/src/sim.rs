@@ -133,7 +133,7 @@ pub fn default_stack_config(course: &Course) -> Result<StackConfig, AppError> {
     };
     let cameras = msckf::sim::zed_vga_cameras().map_err(|e| AppError::setup("msckf camera", e))?;
     let mut filter =
-        msckf::FilterConfig::ground_vehicle(car::camera_mount(), car::stereo_extrinsics());
+        msckf::MsckfConfig::ground_vehicle(car::camera_mount(), car::stereo_extrinsics());
     // The datasheet's bias drift (8 °/h, 20 µg over τ = 100 s) is what a healthy IMU does, and
     // the filter is consistent with it; but a filter that believes it cannot follow a bias that
     // steps (a knock, a temperature jump): its visual updates then fight the gyro and get gated.
@@ -715,7 +715,7 @@ impl Vision {
                 let start = Instant::now();
                 let frame = if dark {
                     FeatureFrame {
-                        timestamp: t,
+                        stamp: t,
                         observations: Vec::new(),
                     }
                 } else {

@@ -19,7 +19,7 @@ use std::time::Instant;
 use ekf_fusion::{Estimate, Estimator, Input, PoseData, SensorId, TwistData};
 use image::GrayImage;
 use msckf::{
-    FeatureFrame, FilterConfig, FrontEnd, FrontEndConfig, PinholeCamera, RadialTangential,
+    FeatureFrame, MsckfConfig, FrontEnd, FrontEndConfig, PinholeCamera, RadialTangential,
     StereoRig, Vio,
 };
 use nmpc::reference::{ProfiledPath, SpeedLimits};
@@ -52,7 +52,7 @@ pub struct StackConfig {
     /// The two cameras and `T_cam1_cam0`.
     pub cameras: (Camera, Camera, nalgebra::Isometry3<f64>),
     /// The MSCKF's configuration.
-    pub filter: FilterConfig,
+    pub filter: MsckfConfig,
     /// The front end's configuration (images mode).
     pub frontend: FrontEndConfig,
     /// Time from a frame to its VIO result reaching the EKF, s.
@@ -278,7 +278,7 @@ impl Stack {
             .map_err(|e| AppError::setup("msckf camera rig", e))?;
         let frontend = FrontEnd::new(rig, config.frontend)
             .map_err(|e| AppError::setup("msckf front end", e))?;
-        let filter = msckf::Filter::new(config.filter.clone())
+        let filter = msckf::Msckf::new(config.filter.clone())
             .map_err(|e| AppError::setup("msckf filter", e))?;
         let vio = Vio::new(frontend, filter);
         let loaded = ekf_fusion::yaml::from_ros_yaml(&config.ekf_yaml, None).map_err(|e| {
@@ -518,8 +518,8 @@ impl Stack {
                 if r.filter.initialized && self.vio.filter().is_initialized() {
                     let f = self.vio.filter();
                     let p = PendingVio {
-                        available_at: frame.timestamp + self.config.vio_latency,
-                        stamp: f.timestamp(),
+                        available_at: frame.stamp + self.config.vio_latency,
+                        stamp: f.stamp(),
                         pose: glue::vio_pose_for_ekf(f, self.config.vio_pose_scale),
                         twist: glue::vio_twist_for_ekf(f, self.config.vio_twist_scale),
                     };

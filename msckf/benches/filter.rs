@@ -5,7 +5,7 @@
 //! `cargo bench -p msckf --bench filter -- --warm-up-time 1 --measurement-time 3`
 
 use criterion::{BatchSize, Criterion, criterion_group, criterion_main};
-use msckf::filter::{Filter, FilterConfig, ImuState};
+use msckf::filter::{ImuState, Msckf, MsckfConfig};
 use msckf::{FeatureFrame, ImuSample, StereoObservation};
 use nalgebra::{Point3, Vector3};
 use std::hint::black_box;
@@ -29,7 +29,7 @@ fn landmarks() -> Vec<Vector3<f64>> {
 /// Frame `k` (1-based) with the features whose track covers it: feature `i` is seen in the
 /// last `len(i)` frames of the window.
 fn frame(
-    cfg: &FilterConfig,
+    cfg: &MsckfConfig,
     k: usize,
     pts: &[Vector3<f64>],
     len: &dyn Fn(usize) -> usize,
@@ -56,12 +56,12 @@ fn frame(
         })
         .collect();
     FeatureFrame {
-        timestamp: t,
+        stamp: t,
         observations,
     }
 }
 
-fn imu_until(f: &mut Filter, t0: f64, t1: f64) {
+fn imu_until(f: &mut Msckf, t0: f64, t1: f64) {
     let mut t = t0;
     while t < t1 - 1e-9 {
         t += 0.005;
@@ -74,14 +74,14 @@ fn imu_until(f: &mut Filter, t0: f64, t1: f64) {
 }
 
 /// A filter with a full window: `CLONES` frames in which every feature was tracked.
-fn full_window(len: &dyn Fn(usize) -> usize) -> (Filter, FeatureFrame) {
-    let cfg = FilterConfig {
+fn full_window(len: &dyn Fn(usize) -> usize) -> (Msckf, FeatureFrame) {
+    let cfg = MsckfConfig {
         max_clones: CLONES,
-        ..FilterConfig::default()
+        ..MsckfConfig::default()
     };
     let pts = landmarks();
     let frames: Vec<_> = (1..=CLONES).map(|k| frame(&cfg, k, &pts, len)).collect();
-    let mut f = Filter::new(cfg).expect("valid config");
+    let mut f = Msckf::new(cfg).expect("valid config");
     f.initialize(
         0.0,
         ImuState {
@@ -92,14 +92,14 @@ fn full_window(len: &dyn Fn(usize) -> usize) -> (Filter, FeatureFrame) {
     .expect("init");
     let mut t = 0.0;
     for fr in &frames {
-        imu_until(&mut f, t, fr.timestamp);
-        t = fr.timestamp;
+        imu_until(&mut f, t, fr.stamp);
+        t = fr.stamp;
         f.process_frame(fr).expect("frame");
     }
     imu_until(&mut f, t, t + 1.0 / RATE);
     // The next frame sees none of them: all 150 tracks end and are used in one update.
     let lost = FeatureFrame {
-        timestamp: t + 1.0 / RATE,
+        stamp: t + 1.0 / RATE,
         observations: Vec::new(),
     };
     (f, lost)
@@ -137,7 +137,7 @@ fn bench(c: &mut Criterion) {
     }
 
     let (mut f, _) = full_window(&all);
-    let mut t = f.timestamp();
+    let mut t = f.stamp();
     c.bench_function("imu propagation step (with 20-clone covariance)", |b| {
         b.iter(|| {
             t += 0.005;
@@ -147,7 +147,7 @@ fn bench(c: &mut Criterion) {
                 Vector3::new(0.1, 0.0, 9.81),
             ));
             f.propagate_buffered();
-            black_box(f.timestamp())
+            black_box(f.stamp())
         })
     });
 }

@@ -3,7 +3,7 @@
 //! filtering; one streaming-observer frame of 5000 landmarks in the same scene with and without
 //! occlusion (goal ≤ ~0.3 ms); and ray casts.
 use criterion::{Criterion, criterion_group, criterion_main};
-use msckf::FilterConfig;
+use msckf::MsckfConfig;
 use msckf::sim::{
     CorridorConfig, ObserverConfig, RenderConfig, Scene, StereoObserver, StereoRenderer,
     euroc_cameras, zed_vga_cameras,
@@ -57,7 +57,7 @@ fn bench(c: &mut Criterion) {
     let Ok((e0, e1)) = euroc_cameras() else {
         panic!("EuRoC cameras");
     };
-    let (_, et) = FilterConfig::euroc_extrinsics();
+    let (_, et) = MsckfConfig::euroc_extrinsics();
     let at = pose(12.0);
     for anisotropic in [true, false] {
         let config = RenderConfig {

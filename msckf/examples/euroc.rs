@@ -31,7 +31,7 @@
 //!
 //! `--config` takes a YAML file with an optional `frontend:` map (see
 //! `FrontEndConfig::from_yaml_str`) and an optional `filter:` map (see
-//! `FilterConfig::from_yaml_str`); a file with neither is read as a filter configuration. The
+//! `MsckfConfig::from_yaml_str`); a file with neither is read as a filter configuration. The
 //! camera–IMU extrinsics always come from the `sensor.yaml` files.
 
 #[path = "vio/bag_input.rs"]
@@ -46,7 +46,7 @@ use bag_output::BagOutput;
 use clap::Parser;
 use indicatif::{ProgressBar, ProgressStyle};
 use msckf::dataset::load_euroc_sequence;
-use msckf::{CameraModel, FilterConfig, FrontEndConfig};
+use msckf::{CameraModel, FrontEndConfig, MsckfConfig};
 use nalgebra::Vector3;
 use runner::{
     Calibration, FolderFrames, FrameSource, Sink, StereoVio, build_vio, folder_imu,
@@ -147,9 +147,9 @@ fn emit(y: &Yaml) -> Result<String, String> {
     Ok(s)
 }
 
-fn configs(path: Option<&PathBuf>) -> Result<(FrontEndConfig, FilterConfig), String> {
+fn configs(path: Option<&PathBuf>) -> Result<(FrontEndConfig, MsckfConfig), String> {
     let Some(path) = path else {
-        return Ok((FrontEndConfig::default(), FilterConfig::default()));
+        return Ok((FrontEndConfig::default(), MsckfConfig::default()));
     };
     let text = std::fs::read_to_string(path)
         .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
@@ -157,7 +157,7 @@ fn configs(path: Option<&PathBuf>) -> Result<(FrontEndConfig, FilterConfig), Str
     let doc = docs.first().cloned().unwrap_or(Yaml::Null);
     let (fe, fi) = (&doc["frontend"], &doc["filter"]);
     if fe.is_badvalue() && fi.is_badvalue() {
-        let filter = FilterConfig::from_yaml_str(&text).map_err(|e| e.to_string())?;
+        let filter = MsckfConfig::from_yaml_str(&text).map_err(|e| e.to_string())?;
         return Ok((FrontEndConfig::default(), filter));
     }
     if let Yaml::Hash(h) = &doc
@@ -173,9 +173,9 @@ fn configs(path: Option<&PathBuf>) -> Result<(FrontEndConfig, FilterConfig), Str
         FrontEndConfig::from_yaml_str(&emit(fe)?).map_err(|e| e.to_string())?
     };
     let filter = if fi.is_badvalue() {
-        FilterConfig::default()
+        MsckfConfig::default()
     } else {
-        FilterConfig::from_yaml_str(&emit(fi)?).map_err(|e| e.to_string())?
+        MsckfConfig::from_yaml_str(&emit(fi)?).map_err(|e| e.to_string())?
     };
     Ok((frontend, filter))
 }

@@ -17,6 +17,7 @@ use thiserror::Error;
 
 /// Errors reading a EuRoC folder.
 #[derive(Debug, Error)]
+#[non_exhaustive]
 pub enum DatasetError {
     /// A file could not be read.
     #[error("cannot read {path}: {source}")]
@@ -47,7 +48,7 @@ pub enum DatasetError {
         source: CalibrationError,
     },
     /// Timestamps are not strictly increasing.
-    #[error("{path} line {line}: timestamp {got} ns is not after {previous} ns")]
+    #[error("{path} line {line}: stamp {got} ns is not after {previous} ns")]
     OutOfOrder {
         /// The file.
         path: String,
@@ -73,7 +74,7 @@ pub struct StereoFrame {
 
 impl StereoFrame {
     /// Exposure time, seconds.
-    pub fn timestamp(&self) -> f64 {
+    pub fn stamp(&self) -> f64 {
         self.timestamp_ns as f64 * 1e-9
     }
 }
@@ -124,7 +125,7 @@ pub fn load_euroc_sequence(mav0: impl AsRef<Path>) -> Result<EurocSequence, Data
         }
         let t: u64 = fields[0]
             .parse()
-            .map_err(|e| parse_err(format!("timestamp `{}`: {e}", fields[0])))?;
+            .map_err(|e| parse_err(format!("stamp `{}`: {e}", fields[0])))?;
         let v: Vec<f64> = fields[1..]
             .iter()
             .map(|f| {
@@ -166,7 +167,7 @@ pub fn load_euroc_sequence(mav0: impl AsRef<Path>) -> Result<EurocSequence, Data
             }
             let t: u64 = fields[0]
                 .parse()
-                .map_err(|e| parse_err(format!("timestamp `{}`: {e}", fields[0])))?;
+                .map_err(|e| parse_err(format!("stamp `{}`: {e}", fields[0])))?;
             if let Some(&(prev, _)) = out.last()
                 && t <= prev
             {

@@ -4,6 +4,7 @@ use thiserror::Error;
 
 /// Errors of the camera models and the stereo rig.
 #[derive(Debug, Clone, Copy, PartialEq, Error)]
+#[non_exhaustive]
 pub enum CameraError {
     /// An input coordinate or a point was NaN or infinite.
     #[error("{what} is not finite")]
@@ -58,6 +59,7 @@ pub enum CameraError {
 
 /// Errors when loading a calibration file.
 #[derive(Debug, Error)]
+#[non_exhaustive]
 pub enum CalibrationError {
     /// The file could not be read.
     #[error("cannot read calibration file {path}: {source}")]
@@ -99,6 +101,7 @@ pub enum CalibrationError {
 
 /// Errors of the image kernels (pyramid, corner detection).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Error)]
+#[non_exhaustive]
 pub enum ImageError {
     /// The image does not have the size the kernel was set up for.
     #[error(
@@ -176,10 +179,11 @@ pub enum ImageError {
     },
 }
 
-/// Errors of the MSCKF filter ([`crate::filter::Filter`]) and its configuration.
+/// Errors of the MSCKF filter ([`crate::filter::Msckf`]) and its configuration.
 ///
 /// Every rejected input leaves the filter state unchanged.
 #[derive(Debug, Clone, PartialEq, Error)]
+#[non_exhaustive]
 pub enum FilterError {
     /// An input value (IMU reading, timestamp, initial state) is NaN or infinite.
     #[error("{what} is not finite")]
@@ -250,10 +254,10 @@ pub enum FilterError {
         what: &'static str,
     },
     /// An IMU sample or a frame comes more than
-    /// [`max_imu_gap`](crate::filter::FilterConfig::max_imu_gap) after the latest IMU data:
+    /// [`max_imu_gap`](crate::filter::MsckfConfig::max_imu_gap) after the latest IMU data:
     /// bridging the gap would integrate motion nobody measured. The input is refused and the
     /// state is unchanged; the filter stays refused until it is re-initialised
-    /// ([`Filter::initialize`](crate::filter::Filter::initialize), `docs/msckf.md`, IMU gaps).
+    /// ([`Msckf::initialize`](crate::filter::Msckf::initialize), `docs/msckf.md`, IMU gaps).
     #[error(
         "{what} at t = {got} s is {gap} s after the latest IMU data at t = {previous} s, more than max_imu_gap = {limit} s"
     )]
@@ -273,7 +277,8 @@ pub enum FilterError {
 
 /// Errors of the simulator ([`crate::sim`]).
 #[derive(Debug, Clone, PartialEq, Error)]
-pub enum SimError {
+#[non_exhaustive]
+pub enum SimulationError {
     /// A parameter is invalid.
     #[error("invalid simulation parameter {name} = {value}: {reason}")]
     InvalidParameter {
@@ -332,3 +337,47 @@ pub enum SimError {
     #[error("camera: {0}")]
     Camera(#[from] CameraError),
 }
+
+/// Any error of the crate: each concern's error converts into it with `?`, so an application
+/// that calls several parts of the crate can return one type.
+///
+/// ```
+/// fn run() -> msckf::Result<()> {
+///     let _k = msckf::Intrinsics::new(458.654, 457.296, 367.215, 248.375)?; // CameraError
+///     let _f = msckf::Msckf::new(msckf::MsckfConfig::default())?; // FilterError
+///     Ok(())
+/// }
+/// run()?;
+/// # Ok::<(), msckf::Error>(())
+/// ```
+#[derive(Debug, Error)]
+#[non_exhaustive]
+pub enum Error {
+    /// A camera model or the stereo rig ([`CameraError`]).
+    #[error(transparent)]
+    Camera(#[from] CameraError),
+    /// A calibration file ([`CalibrationError`]).
+    #[error(transparent)]
+    Calibration(#[from] CalibrationError),
+    /// An image kernel or a front-end stage ([`ImageError`]).
+    #[error(transparent)]
+    Image(#[from] ImageError),
+    /// The stereo front end ([`crate::frontend::FrontEndError`]).
+    #[error(transparent)]
+    FrontEnd(#[from] crate::frontend::FrontEndError),
+    /// The MSCKF and its configuration ([`FilterError`]).
+    #[error(transparent)]
+    Filter(#[from] FilterError),
+    /// The simulator ([`SimulationError`]).
+    #[error(transparent)]
+    Simulation(#[from] SimulationError),
+    /// Trajectory evaluation ([`crate::eval::EvalError`]).
+    #[error(transparent)]
+    Eval(#[from] crate::eval::EvalError),
+    /// A EuRoC dataset folder ([`crate::dataset::DatasetError`]).
+    #[error(transparent)]
+    Dataset(#[from] crate::dataset::DatasetError),
+}
+
+/// `Result` with the crate's [`Error`].
+pub type Result<T> = std::result::Result<T, Error>;

@@ -30,6 +30,7 @@ use thiserror::Error;
 
 /// Errors of trajectory evaluation.
 #[derive(Debug, Error)]
+#[non_exhaustive]
 pub enum EvalError {
     /// A file could not be read.
     #[error("cannot read {path}: {source}")]
@@ -90,7 +91,7 @@ impl Trajectory {
             timestamps[k].partial_cmp(&timestamps[k - 1]) != Some(std::cmp::Ordering::Greater)
         }) {
             return Err(EvalError::Invalid(format!(
-                "timestamp {} at index {k} is not after {}",
+                "stamp {} at index {k} is not after {}",
                 timestamps[k],
                 timestamps[k - 1]
             )));

@@ -178,6 +178,7 @@ impl FrontEndConfig {
 
 /// Errors of the front end.
 #[derive(Debug, Clone, PartialEq, Error)]
+#[non_exhaustive]
 pub enum FrontEndError {
     /// An image or a kernel could not be used.
     #[error(transparent)]
@@ -378,7 +379,7 @@ impl<C0: CameraModel, C1: CameraModel> FrontEnd<C0, C1> {
         self.last_time = None;
     }
 
-    /// Processes one stereo frame taken at `timestamp` (seconds). `r_cur_prev`, when known, is
+    /// Processes one stereo frame taken at `stamp` (seconds). `r_cur_prev`, when known, is
     /// the rotation of the left camera since the previous frame (a direction `x` of the
     /// previous camera frame is `r_cur_prev · x` in the current one), integrated from the gyro.
     ///
@@ -390,15 +391,15 @@ impl<C0: CameraModel, C1: CameraModel> FrontEnd<C0, C1> {
     /// error.
     pub fn process(
         &mut self,
-        timestamp: f64,
+        stamp: f64,
         left: &GrayImage,
         right: &GrayImage,
         r_cur_prev: Option<&Rotation3<f64>>,
     ) -> Result<FeatureFrame, FrontEndError> {
         let previous = self.last_time.unwrap_or(f64::NEG_INFINITY);
-        if !(timestamp.is_finite() && timestamp > previous) {
+        if !(stamp.is_finite() && stamp > previous) {
             return Err(FrontEndError::Timestamp {
-                got: timestamp,
+                got: stamp,
                 previous,
             });
         }
@@ -433,8 +434,8 @@ impl<C0: CameraModel, C1: CameraModel> FrontEnd<C0, C1> {
         self.add_features()?;
         self.stats.after = self.features.len();
         std::mem::swap(&mut self.prev0, &mut self.cur0);
-        self.last_time = Some(timestamp);
-        Ok(self.observations(timestamp))
+        self.last_time = Some(stamp);
+        Ok(self.observations(stamp))
     }
 
     /// Temporal tracking, stereo matching and RANSAC of the existing features.
@@ -630,9 +631,9 @@ impl<C0: CameraModel, C1: CameraModel> FrontEnd<C0, C1> {
     }
 
     /// The current features as normalised stereo observations.
-    fn observations(&self, timestamp: f64) -> FeatureFrame {
+    fn observations(&self, stamp: f64) -> FeatureFrame {
         FeatureFrame {
-            timestamp,
+            stamp,
             observations: self
                 .features
                 .iter()

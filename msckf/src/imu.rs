@@ -3,31 +3,37 @@
 use nalgebra::Vector3;
 
 /// One IMU reading in the IMU (body) frame.
+///
+/// The field names are vehicle-hal's `ImuReading`'s, so a reading converts field by field.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ImuSample {
     /// Sample time, seconds, on the same clock as the camera frames.
-    pub timestamp: f64,
+    pub stamp: f64,
     /// Angular rate, rad/s, body frame.
-    pub gyro: Vector3<f64>,
+    pub angular_velocity: Vector3<f64>,
     /// Specific force (acceleration minus gravity, what an accelerometer measures), m/s², body
     /// frame. At rest with `z` up it reads about `(0, 0, +9.81)`.
-    pub accel: Vector3<f64>,
+    pub linear_acceleration: Vector3<f64>,
 }
 
 impl ImuSample {
-    /// A sample from its parts.
-    pub fn new(timestamp: f64, gyro: Vector3<f64>, accel: Vector3<f64>) -> Self {
+    /// A sample from its parts: time (s), angular rate (rad/s), specific force (m/s²).
+    pub fn new(
+        stamp: f64,
+        angular_velocity: Vector3<f64>,
+        linear_acceleration: Vector3<f64>,
+    ) -> Self {
         Self {
-            timestamp,
-            gyro,
-            accel,
+            stamp,
+            angular_velocity,
+            linear_acceleration,
         }
     }
 
-    /// Whether the timestamp and all six readings are finite.
+    /// Whether the stamp and all six readings are finite.
     pub fn is_finite(&self) -> bool {
-        self.timestamp.is_finite()
-            && self.gyro.iter().all(|x| x.is_finite())
-            && self.accel.iter().all(|x| x.is_finite())
+        self.stamp.is_finite()
+            && self.angular_velocity.iter().all(|x| x.is_finite())
+            && self.linear_acceleration.iter().all(|x| x.is_finite())
     }
 }

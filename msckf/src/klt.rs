@@ -81,6 +81,7 @@ impl Default for KltConfig {
 
 /// Outcome of tracking one point.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
 pub enum TrackStatus {
     /// The point was tracked.
     Tracked,

@@ -73,13 +73,21 @@ pub mod sim;
 pub mod vio;
 mod yaml;
 
+/// The nalgebra this crate is built with: its vectors, poses and covariances are in every
+/// signature, so depend on this one (`msckf::nalgebra`) to never pair two majors.
+pub use nalgebra;
+
 pub use camera::{
     Camera, CameraModel, Distortion, Equidistant, EurocCamera, Intrinsics, PinholeCamera,
     RadialTangential, StereoRig, load_euroc_camera, parse_euroc_camera,
 };
-pub use error::{CalibrationError, CameraError, FilterError, ImageError, SimError};
+pub use dataset::DatasetError;
+pub use error::{
+    CalibrationError, CameraError, Error, FilterError, ImageError, Result, SimulationError,
+};
+pub use eval::EvalError;
 pub use fast::{Corner, FastConfig, FastDetector};
-pub use filter::{Filter, FilterConfig, UpdateReport};
+pub use filter::{Msckf, MsckfConfig, UpdateReport};
 pub use frontend::{Feature, FrameStats, FrontEnd, FrontEndConfig, FrontEndError};
 pub use grid::{GridConfig, GridSelector};
 pub use imu::ImuSample;

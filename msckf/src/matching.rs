@@ -37,6 +37,7 @@ impl Default for StereoConfig {
 
 /// Outcome of matching one point.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
 pub enum MatchStatus {
     /// A valid match.
     Matched,

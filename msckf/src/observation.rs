@@ -32,7 +32,7 @@ impl StereoObservation {
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct FeatureFrame {
     /// Frame time, seconds, on the same clock as the IMU samples.
-    pub timestamp: f64,
+    pub stamp: f64,
     /// The observations, at most one per id.
     pub observations: Vec<StereoObservation>,
 }

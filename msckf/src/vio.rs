@@ -1,4 +1,4 @@
-//! Visual-inertial odometry: the stereo [`FrontEnd`] and the MSCKF [`Filter`] wired together,
+//! Visual-inertial odometry: the stereo [`FrontEnd`] and the MSCKF [`Msckf`] wired together,
 //! with the gyro's rotation between frames handed to the front end as its KLT prediction.
 //!
 //! Feed IMU samples with [`Vio::process_imu`] as they arrive and each stereo frame, once the IMU
@@ -7,7 +7,7 @@
 
 use crate::camera::CameraModel;
 use crate::error::FilterError;
-use crate::filter::{Filter, ImuState, UpdateReport};
+use crate::filter::{ImuState, Msckf, UpdateReport};
 use crate::frontend::{FrontEnd, FrontEndError};
 use crate::imu::ImuSample;
 use crate::observation::FeatureFrame;
@@ -56,7 +56,7 @@ pub struct VioReport {
 #[derive(Debug)]
 pub struct Vio<C0, C1> {
     frontend: FrontEnd<C0, C1>,
-    filter: Filter,
+    filter: Msckf,
     zero_velocity: Option<ZeroVelocityConfig>,
     /// Rotation of cam0 in the body frame.
     r_body_cam0: Rotation3<f64>,
@@ -72,14 +72,14 @@ pub struct Vio<C0, C1> {
 impl<C0: CameraModel, C1: CameraModel> Vio<C0, C1> {
     /// Wires `frontend` and `filter`, with zero-velocity updates at their defaults; the cam0
     /// mounting is the filter's `t_body_cam0`.
-    pub fn new(frontend: FrontEnd<C0, C1>, filter: Filter) -> Self {
+    pub fn new(frontend: FrontEnd<C0, C1>, filter: Msckf) -> Self {
         Self::with_zero_velocity(frontend, filter, Some(ZeroVelocityConfig::default()))
     }
 
     /// As [`Vio::new`], with zero-velocity updates configured or (`None`) off.
     pub fn with_zero_velocity(
         frontend: FrontEnd<C0, C1>,
-        filter: Filter,
+        filter: Msckf,
         zero_velocity: Option<ZeroVelocityConfig>,
     ) -> Self {
         let r_body_cam0 = filter.config().t_body_cam0.rotation.to_rotation_matrix();
@@ -95,16 +95,16 @@ impl<C0: CameraModel, C1: CameraModel> Vio<C0, C1> {
         }
     }
 
-    /// Re-initialises at `timestamp` with `state` ([`Filter::initialize`]: initial covariance,
-    /// no clones, IMU gaps measured from `timestamp`), and forgets the front end's tracks and
+    /// Re-initialises at `stamp` with `state` ([`Msckf::initialize`]: initial covariance,
+    /// no clones, IMU gaps measured from `stamp`), and forgets the front end's tracks and
     /// the gyro rotation since the last frame. This is how an application recovers after
     /// [`FilterError::ImuGap`] — e.g. with the filter's last pose and the wheel odometry's
     /// velocity, or, for a car standing still, its last pose at zero velocity.
     ///
     /// # Errors
-    /// As [`Filter::initialize`]; then nothing changes.
-    pub fn initialize(&mut self, timestamp: f64, state: ImuState) -> Result<(), FilterError> {
-        self.filter.initialize(timestamp, state)?;
+    /// As [`Msckf::initialize`]; then nothing changes.
+    pub fn initialize(&mut self, stamp: f64, state: ImuState) -> Result<(), FilterError> {
+        self.filter.initialize(stamp, state)?;
         self.frontend.reset();
         self.delta = Rotation3::identity();
         self.last_gyro = None;
@@ -119,7 +119,7 @@ impl<C0: CameraModel, C1: CameraModel> Vio<C0, C1> {
     }
 
     /// The filter.
-    pub fn filter(&self) -> &Filter {
+    pub fn filter(&self) -> &Msckf {
         &self.filter
     }
 
@@ -127,30 +127,32 @@ impl<C0: CameraModel, C1: CameraModel> Vio<C0, C1> {
     /// rate minus the filter's gyro-bias estimate).
     ///
     /// # Errors
-    /// As [`Filter::process_imu`]; a refused sample changes nothing.
+    /// As [`Msckf::process_imu`]; a refused sample changes nothing.
     pub fn process_imu(&mut self, sample: &ImuSample) -> Result<(), FilterError> {
         self.filter.process_imu(sample)?;
         if let Some((t0, w0)) = self.last_gyro {
-            let dt = sample.timestamp - t0;
-            let w = 0.5 * (w0 + sample.gyro) - self.filter.gyro_bias();
+            let dt = sample.stamp - t0;
+            let w = 0.5 * (w0 + sample.angular_velocity) - self.filter.gyro_bias();
             self.delta *= Rotation3::from_scaled_axis(w * dt);
         }
-        self.last_gyro = Some((sample.timestamp, sample.gyro));
+        self.last_gyro = Some((sample.stamp, sample.angular_velocity));
         let (n, sum, sq) = &mut self.gyro_stats;
         *n += 1;
-        *sum += sample.gyro;
-        *sq += sample.gyro.component_mul(&sample.gyro);
+        *sum += sample.angular_velocity;
+        *sq += sample
+            .angular_velocity
+            .component_mul(&sample.angular_velocity);
         Ok(())
     }
 
-    /// Runs the front end on a stereo frame taken at `timestamp`, predicting the features'
+    /// Runs the front end on a stereo frame taken at `stamp`, predicting the features'
     /// motion from the gyro rotation since the previous frame.
     ///
     /// # Errors
     /// As [`FrontEnd::process`].
     pub fn track(
         &mut self,
-        timestamp: f64,
+        stamp: f64,
         left: &GrayImage,
         right: &GrayImage,
     ) -> Result<FeatureFrame, FrontEndError> {
@@ -158,7 +160,7 @@ impl<C0: CameraModel, C1: CameraModel> Vio<C0, C1> {
         let r_cur_prev = self.r_body_cam0.inverse() * self.delta.inverse() * self.r_body_cam0;
         let frame = self
             .frontend
-            .process(timestamp, left, right, Some(&r_cur_prev))?;
+            .process(stamp, left, right, Some(&r_cur_prev))?;
         self.delta = Rotation3::identity();
         self.frame_gyro = std::mem::replace(
             &mut self.gyro_stats,
@@ -168,10 +170,10 @@ impl<C0: CameraModel, C1: CameraModel> Vio<C0, C1> {
     }
 
     /// Runs the filter on the front end's output, then, if the last frame was still, a
-    /// zero-motion update ([`Filter::zero_motion_update`]).
+    /// zero-motion update ([`Msckf::zero_motion_update`]).
     ///
     /// # Errors
-    /// As [`Filter::process_frame`] and [`Filter::zero_motion_update`].
+    /// As [`Msckf::process_frame`] and [`Msckf::zero_motion_update`].
     pub fn update(&mut self, frame: &FeatureFrame) -> Result<VioReport, FilterError> {
         let filter = self.filter.process_frame(frame)?;
         let stats = self.frontend.stats();

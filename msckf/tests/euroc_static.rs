@@ -5,7 +5,7 @@
 mod real_data;
 
 use msckf::dataset::load_euroc_sequence;
-use msckf::{Filter, FilterConfig, FrontEnd, FrontEndConfig, StereoRig, Vio};
+use msckf::{FrontEnd, FrontEndConfig, Msckf, MsckfConfig, StereoRig, Vio};
 use nalgebra::Vector3;
 use std::path::PathBuf;
 
@@ -33,21 +33,21 @@ fn standing_still_on_real_data() {
     let seq = load_euroc_sequence(dir.join("mav0")).expect("sequence");
     assert_eq!(seq.frames.len(), 95);
     let t_c1_c0 = seq.cam1.t_body_sensor.inverse() * seq.cam0.t_body_sensor;
-    let cfg = FilterConfig {
+    let cfg = MsckfConfig {
         t_body_cam0: seq.cam0.t_body_sensor,
         t_cam1_cam0: t_c1_c0,
-        ..FilterConfig::default()
+        ..MsckfConfig::default()
     };
     let rig = StereoRig::new(seq.cam0.camera, seq.cam1.camera, t_c1_c0).expect("rig");
     let mut vio = Vio::new(
         FrontEnd::new(rig, FrontEndConfig::default()).expect("front end"),
-        Filter::new(cfg).expect("filter"),
+        Msckf::new(cfg).expect("filter"),
     );
     let mut imu = seq.imu.iter().peekable();
     let (mut start, mut worst, mut fused) = (None, 0.0f64, 0);
     for frame in &seq.frames {
-        let t = frame.timestamp();
-        while let Some(s) = imu.next_if(|s| s.timestamp <= t) {
+        let t = frame.stamp();
+        while let Some(s) = imu.next_if(|s| s.stamp <= t) {
             vio.process_imu(s).expect("imu");
         }
         let load = |p: &PathBuf| image::open(p).expect("image").into_luma8();
@@ -63,7 +63,7 @@ fn standing_still_on_real_data() {
         }
     }
     let f = vio.filter();
-    let truth = true_gyro_bias(&dir, f.timestamp());
+    let truth = true_gyro_bias(&dir, f.stamp());
     let err = f.gyro_bias() - truth;
     println!(
         "{fused} frames fused; largest distance from the start {:.4} m; gyro bias {:?} vs {:?} (error {:?})",

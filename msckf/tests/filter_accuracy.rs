@@ -6,14 +6,14 @@ mod common;
 
 use common::{config_for, run_filter};
 use msckf::load_euroc_camera;
-use msckf::sim::{Gaussian, LoopConfig, SimConfig, Simulation};
+use msckf::sim::{Gaussian, LoopConfig, Simulation, SimulationConfig};
 
 #[test]
 fn ate_is_below_0p2_percent_of_distance_on_a_100m_run() {
     let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/euroc");
     let cam0 = load_euroc_camera(format!("{dir}/cam0/sensor.yaml")).expect("cam0 calibration");
     let cam1 = load_euroc_camera(format!("{dir}/cam1/sensor.yaml")).expect("cam1 calibration");
-    let sc = SimConfig {
+    let sc = SimulationConfig {
         seed: 42,
         duration: 60.0,
         camera_rate: 10.0,
@@ -23,7 +23,7 @@ fn ate_is_below_0p2_percent_of_distance_on_a_100m_run() {
             speed: 2.0,
             ..LoopConfig::default()
         },
-        ..SimConfig::default()
+        ..SimulationConfig::default()
     };
     let traj = sc
         .trajectory

@@ -4,8 +4,8 @@
 mod common;
 
 use msckf::FilterError;
-use msckf::filter::{Filter, FilterConfig};
-use msckf::sim::{SimConfig, Simulation};
+use msckf::filter::{Msckf, MsckfConfig};
+use msckf::sim::{Simulation, SimulationConfig};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
 #[test]
@@ -18,8 +18,8 @@ fn yaml_overrides_defaults_and_rejects_typos_and_bad_values() {
         triangulation:\n  max_depth: 40\n\
         initial_std: {velocity: 0.2}\n\
         static_init: {automatic: false}\n";
-    let cfg = FilterConfig::from_yaml_str(text).expect("valid YAML");
-    let d = FilterConfig::default();
+    let cfg = MsckfConfig::from_yaml_str(text).expect("valid YAML");
+    let d = MsckfConfig::default();
     assert_eq!(cfg.noise.gyro_noise_density, 2.0e-4);
     assert_eq!(cfg.noise.accel_noise_density, d.noise.accel_noise_density);
     assert_eq!(cfg.max_clones, 12);
@@ -33,33 +33,33 @@ fn yaml_overrides_defaults_and_rejects_typos_and_bad_values() {
     assert!(!cfg.static_init.automatic);
     assert_eq!(cfg.t_cam1_cam0, d.t_cam1_cam0);
     assert!(matches!(
-        FilterConfig::from_yaml_str("max_clone: 3"),
+        MsckfConfig::from_yaml_str("max_clone: 3"),
         Err(FilterError::Yaml(_))
     ));
     assert!(matches!(
-        FilterConfig::from_yaml_str("max_clones: -3"),
+        MsckfConfig::from_yaml_str("max_clones: -3"),
         Err(FilterError::Yaml(_))
     ));
     assert!(matches!(
-        FilterConfig::from_yaml_str("observation_sigma: -1.0"),
+        MsckfConfig::from_yaml_str("observation_sigma: -1.0"),
         Err(FilterError::InvalidConfig {
             name: "observation_sigma",
             ..
         })
     ));
     assert!(matches!(
-        FilterConfig::from_yaml_str("T_cam1_cam0: [1, 2, 3]"),
+        MsckfConfig::from_yaml_str("T_cam1_cam0: [1, 2, 3]"),
         Err(FilterError::Yaml(_))
     ));
     assert!(matches!(
-        FilterConfig::from_yaml_str("gravity: [1"),
+        MsckfConfig::from_yaml_str("gravity: [1"),
         Err(FilterError::Yaml(_))
     ));
 }
 
 #[test]
 fn defaults_are_the_euroc_datasheet_densities() {
-    let d = FilterConfig::default();
+    let d = MsckfConfig::default();
     assert_eq!(d.noise.gyro_noise_density, 1.6968e-4);
     assert_eq!(d.noise.gyro_random_walk, 1.9393e-5);
     assert_eq!(d.noise.accel_noise_density, 2.0e-3);
@@ -68,18 +68,18 @@ fn defaults_are_the_euroc_datasheet_densities() {
     assert_eq!(d.chi2_probability, 0.95);
     // EuRoC's stereo baseline is 11 cm.
     assert!((d.t_cam1_cam0.translation.vector.norm() - 0.110).abs() < 1e-3);
-    assert!(Filter::new(d).is_ok());
+    assert!(Msckf::new(d).is_ok());
 }
 
 #[test]
 fn online_extrinsic_calibration_learns_the_rotation_and_stays_consistent() {
-    let sc = SimConfig {
+    let sc = SimulationConfig {
         seed: 77,
         duration: 20.0,
         camera_rate: 10.0,
         max_features_per_frame: 60,
         landmarks: 600,
-        ..SimConfig::default()
+        ..SimulationConfig::default()
     };
     let sim = Simulation::run(&sc).expect("simulation");
     let mut cfg = common::config_for(&sim, &sc, true);
@@ -113,6 +113,6 @@ fn online_extrinsic_calibration_learns_the_rotation_and_stays_consistent() {
     );
     assert!(t1 < 3.0 * sd_t, "{t0} → {t1} m with σ {sd_t}");
     assert_eq!(f.covariance().nrows(), 21 + 6 * f.clones().len());
-    let truth = sim.ground_truth_at(f.timestamp()).expect("inside");
+    let truth = sim.ground_truth_at(f.stamp()).expect("inside");
     assert!((truth.position - f.position()).norm() < 0.2);
 }

@@ -9,21 +9,21 @@
 mod common;
 
 use common::{config_for, run_filter};
-use msckf::sim::{SimConfig, Simulation};
+use msckf::sim::{Simulation, SimulationConfig};
 
 const RUNS: usize = 20;
 
 /// One seed's runs: OC on, and OC off when compared.
 type Pair = (common::RunResult, Option<common::RunResult>);
 
-fn sim_config(seed: u64) -> SimConfig {
-    SimConfig {
+fn sim_config(seed: u64) -> SimulationConfig {
+    SimulationConfig {
         seed,
         duration: 20.0,
         camera_rate: 10.0,
         max_features_per_frame: 50,
         landmarks: 500,
-        ..SimConfig::default()
+        ..SimulationConfig::default()
     }
 }
 

@@ -1,4 +1,4 @@
-//! The ground-vehicle configuration (`FilterConfig::ground_vehicle`) on the paper's car:
+//! The ground-vehicle configuration (`MsckfConfig::ground_vehicle`) on the paper's car:
 //! consistency and accuracy on planar car motion, static initialisation at rest, IMU gaps
 //! (`max_imu_gap`) and the refusal of mirrored extrinsics.
 //!
@@ -15,8 +15,8 @@ mod common;
 use common::{RunResult, anees_bounds, on_two_threads, run_filter};
 use msckf::camera::{Intrinsics, PinholeCamera, RadialTangential};
 use msckf::filter::config::{STANDARD_GRAVITY, isometry_from_row_major};
-use msckf::filter::{Filter, FilterConfig, ImuNoise, ImuState};
-use msckf::sim::{BSplineTrajectory, Gaussian, SimConfig, Simulation};
+use msckf::filter::{ImuNoise, ImuState, Msckf, MsckfConfig};
+use msckf::sim::{BSplineTrajectory, Gaussian, Simulation, SimulationConfig};
 use msckf::{FeatureFrame, FilterError, FrontEnd, FrontEndConfig, ImuSample, StereoRig, Vio};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
@@ -155,9 +155,9 @@ fn course(seed: u64, duration: f64, start: f64) -> BSplineTrajectory {
 }
 
 /// The car's filter configuration.
-fn car_config() -> FilterConfig {
+fn car_config() -> MsckfConfig {
     let (b0, c1c0) = mount();
-    FilterConfig::ground_vehicle(b0, c1c0)
+    MsckfConfig::ground_vehicle(b0, c1c0)
 }
 
 /// The simulation of one car run: Ellipse2-N noise (x/y accelerometer at 100 µg/√Hz from the
@@ -165,9 +165,14 @@ fn car_config() -> FilterConfig {
 /// filter's gravity. Tracks are cut after 60 frames (3 s; the simulator's default of 15 frames
 /// is for a fast MAV: ahead of a car at ≤ 1 m/s, and at a stop, a tracker keeps its features for
 /// seconds), or lost with probability 0.03 per frame.
-fn simulate(seed: u64, duration: f64, start: f64, cfg: &FilterConfig) -> (Simulation, SimConfig) {
+fn simulate(
+    seed: u64,
+    duration: f64,
+    start: f64,
+    cfg: &MsckfConfig,
+) -> (Simulation, SimulationConfig) {
     let ug = 1e-6 * STANDARD_GRAVITY;
-    let sc = SimConfig {
+    let sc = SimulationConfig {
         seed,
         duration,
         imu_rate: IMU_RATE,
@@ -183,7 +188,7 @@ fn simulate(seed: u64, duration: f64, start: f64, cfg: &FilterConfig) -> (Simula
         max_features_per_frame: 60,
         max_track_length: 60,
         gravity: cfg.gravity,
-        ..SimConfig::default()
+        ..SimulationConfig::default()
     };
     let (c0, c1) = zed();
     let (b0, c1c0) = mount();
@@ -193,7 +198,7 @@ fn simulate(seed: u64, duration: f64, start: f64, cfg: &FilterConfig) -> (Simula
     let extra = (150.0f64.powi(2) - 100.0f64.powi(2)).sqrt() * ug * IMU_RATE.sqrt();
     let mut g = Gaussian::new(seed ^ 0x2a2a);
     for s in &mut sim.imu {
-        s.accel.z += extra * g.normal();
+        s.linear_acceleration.z += extra * g.normal();
     }
     (sim, sc)
 }
@@ -268,20 +273,21 @@ fn the_car_initialises_itself_at_rest_with_the_motor_running() {
     // Motor vibration: 0.05 m/s² at 23 Hz on every accelerometer axis, 0.003 rad/s at 31 Hz on
     // every gyro axis (both averaging out over the 2 s window).
     for s in &mut sim.imu {
-        let t = s.timestamp;
-        s.accel += Vector3::repeat(0.05 * (std::f64::consts::TAU * 23.0 * t).sin());
-        s.gyro += Vector3::repeat(0.003 * (std::f64::consts::TAU * 31.0 * t + 0.4).sin());
+        let t = s.stamp;
+        s.linear_acceleration += Vector3::repeat(0.05 * (std::f64::consts::TAU * 23.0 * t).sin());
+        s.angular_velocity +=
+            Vector3::repeat(0.003 * (std::f64::consts::TAU * 31.0 * t + 0.4).sin());
     }
-    let mut f = Filter::new(cfg.clone()).expect("config");
+    let mut f = Msckf::new(cfg.clone()).expect("config");
     let mut imu = sim.imu.iter().peekable();
     let mut init_time = None;
     let (mut est, mut truth) = (Vec::new(), Vec::new());
     for fr in &sim.frames {
-        while let Some(s) = imu.next_if(|s| s.timestamp <= fr.timestamp) {
+        while let Some(s) = imu.next_if(|s| s.stamp <= fr.stamp) {
             f.process_imu(s).expect("valid IMU");
             if init_time.is_none() && f.is_initialized() {
-                init_time = Some(f.timestamp());
-                let gt = sim.ground_truth_at(f.timestamp()).expect("inside the run");
+                init_time = Some(f.stamp());
+                let gt = sim.ground_truth_at(f.stamp()).expect("inside the run");
                 // Roll and pitch: the body's up direction.
                 let up_est = f.orientation().inverse() * Vector3::z();
                 let up_true = gt.orientation.inverse() * Vector3::z();
@@ -289,7 +295,7 @@ fn the_car_initialises_itself_at_rest_with_the_motor_running() {
                 let bias = (f.gyro_bias() - gt.gyro_bias).amax();
                 eprintln!(
                     "initialised at {:.2} s: tilt error {tilt:.5} rad, gyro bias error {bias:.2e} rad/s",
-                    f.timestamp()
+                    f.stamp()
                 );
                 // Tilt has two dof: 3σ of a 2-dof Rayleigh ~ 3.4σ.
                 assert!(tilt < 3.4 * cfg.initial_std.roll_pitch, "tilt error {tilt}");
@@ -302,7 +308,7 @@ fn the_car_initialises_itself_at_rest_with_the_motor_running() {
         }
         if f.process_frame(fr).expect("valid frame").initialized {
             est.push(f.position());
-            truth.push(sim.ground_truth_at(f.timestamp()).expect("inside").position);
+            truth.push(sim.ground_truth_at(f.stamp()).expect("inside").position);
         }
     }
     let t0 = init_time.expect("the filter initialised itself");
@@ -323,15 +329,15 @@ fn the_car_initialises_itself_at_rest_with_the_motor_running() {
 }
 
 /// A filter at rest at t = 10 s, with IMU samples at 100 Hz up to `t_end`.
-fn resting_filter(t_end: f64) -> Filter {
-    let mut f = Filter::new(car_config()).expect("config");
+fn resting_filter(t_end: f64) -> Msckf {
+    let mut f = Msckf::new(car_config()).expect("config");
     f.initialize(10.0, ImuState::default()).expect("init");
     feed_rest(&mut f, 10.0, t_end);
     f
 }
 
 /// Still IMU samples every 10 ms in `[t0, t1]`.
-fn feed_rest(f: &mut Filter, t0: f64, t1: f64) {
+fn feed_rest(f: &mut Msckf, t0: f64, t1: f64) {
     let n = ((t1 - t0) * IMU_RATE).round() as usize;
     for k in 0..=n {
         let t = t0 + k as f64 / IMU_RATE;
@@ -349,14 +355,14 @@ fn rest_sample(t: f64) -> ImuSample {
 
 fn empty_frame(t: f64) -> FeatureFrame {
     FeatureFrame {
-        timestamp: t,
+        stamp: t,
         observations: vec![],
     }
 }
 
 /// The state, covariance and time, to compare before and after a refused input.
-fn snapshot(f: &Filter) -> (ImuState, nalgebra::DMatrix<f64>, f64) {
-    (*f.state(), f.covariance().into_owned(), f.timestamp())
+fn snapshot(f: &Msckf) -> (ImuState, nalgebra::DMatrix<f64>, f64) {
+    (*f.state(), f.covariance().into_owned(), f.stamp())
 }
 
 #[test]
@@ -463,7 +469,7 @@ fn the_filter_recovers_from_a_gap_by_reinitialising() {
     feed_rest(&mut f, late, late + 1.0);
     f.process_frame(&empty_frame(late + 1.0))
         .expect("frame after recovery");
-    assert!((f.timestamp() - (late + 1.0)).abs() < 1e-12);
+    assert!((f.stamp() - (late + 1.0)).abs() < 1e-12);
     assert!(f.position().norm() < 1e-6, "at rest: {}", f.position());
 }
 
@@ -474,7 +480,7 @@ fn vio_recovers_from_a_gap_by_reinitialising() {
     let (_, c1c0) = mount();
     let rig = StereoRig::new(c0, c1, c1c0).expect("rig");
     let frontend = FrontEnd::new(rig, FrontEndConfig::default()).expect("front end");
-    let mut f = Filter::new(car_config()).expect("config");
+    let mut f = Msckf::new(car_config()).expect("config");
     f.initialize(10.0, ImuState::default()).expect("init");
     let mut vio = Vio::new(frontend, f);
     for k in 0..=100 {
@@ -506,7 +512,7 @@ fn vio_recovers_from_a_gap_by_reinitialising() {
 /// must not span it.
 #[test]
 fn a_gap_before_initialisation_restarts_the_still_window() {
-    let mut f = Filter::new(car_config()).expect("config");
+    let mut f = Msckf::new(car_config()).expect("config");
     let window = f.config().static_init.duration;
     // 1.5 s still, a 1 s gap, then still again.
     for k in 0..150 {
@@ -536,9 +542,8 @@ fn a_ten_second_camera_outage_is_bridged() {
     let cfg = car_config();
     let (mut sim, _) = simulate(91, 32.0, 3.0, &cfg);
     let (from, to) = (12.0, 22.0);
-    sim.frames
-        .retain(|fr| fr.timestamp < from || fr.timestamp > to);
-    let mut f = Filter::new(cfg).expect("config");
+    sim.frames.retain(|fr| fr.stamp < from || fr.stamp > to);
+    let mut f = Msckf::new(cfg).expect("config");
     f.initialize(sim.start_time, sim.initial_state)
         .expect("init");
     let mut imu = sim.imu.iter().peekable();
@@ -546,15 +551,15 @@ fn a_ten_second_camera_outage_is_bridged() {
     let mut worst_after = 0.0f64;
     let mut first_after = None;
     for fr in &sim.frames {
-        while let Some(s) = imu.next_if(|s| s.timestamp <= fr.timestamp) {
+        while let Some(s) = imu.next_if(|s| s.stamp <= fr.stamp) {
             f.process_imu(s).expect("IMU accepted during the outage");
         }
         let r = f
             .process_frame(fr)
             .expect("frame accepted after the outage");
-        if fr.timestamp > to {
+        if fr.stamp > to {
             used_after += r.features_used;
-            let gt = sim.ground_truth_at(f.timestamp()).expect("inside");
+            let gt = sim.ground_truth_at(f.stamp()).expect("inside");
             let e = gt.position - f.position();
             worst_after = worst_after.max(e.norm());
             if first_after.is_none() {
@@ -564,7 +569,7 @@ fn a_ten_second_camera_outage_is_bridged() {
             }
         }
     }
-    let gt = sim.ground_truth_at(f.timestamp()).expect("inside");
+    let gt = sim.ground_truth_at(f.stamp()).expect("inside");
     let err = (gt.position - f.position()).norm();
     let (e0, s0, nees0) = first_after.expect("frames after the outage");
     eprintln!(
@@ -620,10 +625,10 @@ fn reflections_are_refused_as_extrinsics() {
         format!("[{}]", v.join(", "))
     };
     for key in ["T_body_cam0", "T_cam1_cam0"] {
-        let ok = FilterConfig::from_yaml_str(&format!("{key}: {}", list(PROPER)));
+        let ok = MsckfConfig::from_yaml_str(&format!("{key}: {}", list(PROPER)));
         assert!(ok.is_ok(), "{key}: {ok:?}");
-        let flat = FilterConfig::from_yaml_str(&format!("{key}: {}", list(MIRRORED)));
-        let kalibr = FilterConfig::from_yaml_str(&format!(
+        let flat = MsckfConfig::from_yaml_str(&format!("{key}: {}", list(MIRRORED)));
+        let kalibr = MsckfConfig::from_yaml_str(&format!(
             "{key}:\n  rows: 4\n  cols: 4\n  data: {}\n",
             list(MIRRORED)
         ));
@@ -641,13 +646,13 @@ fn reflections_are_refused_as_extrinsics() {
 
 #[test]
 fn max_imu_gap_is_read_from_yaml_and_validated() {
-    let cfg = FilterConfig::from_yaml_str("max_imu_gap: 0.25").expect("valid");
+    let cfg = MsckfConfig::from_yaml_str("max_imu_gap: 0.25").expect("valid");
     assert_eq!(cfg.max_imu_gap, 0.25);
-    assert_eq!(FilterConfig::default().max_imu_gap, 1.0);
+    assert_eq!(MsckfConfig::default().max_imu_gap, 1.0);
     for bad in ["0", "-1.0", ".nan", ".inf"] {
         assert!(
             matches!(
-                FilterConfig::from_yaml_str(&format!("max_imu_gap: {bad}")),
+                MsckfConfig::from_yaml_str(&format!("max_imu_gap: {bad}")),
                 Err(FilterError::InvalidConfig {
                     name: "max_imu_gap",
                     ..

@@ -2,8 +2,8 @@
 //! updates and pruning) allocates nothing after set-up: a counting global allocator (test-only)
 //! wraps the system allocator.
 
-use msckf::filter::{Filter, FilterConfig};
-use msckf::sim::{SimConfig, Simulation};
+use msckf::filter::{Msckf, MsckfConfig};
+use msckf::sim::{Simulation, SimulationConfig};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -47,21 +47,21 @@ static GLOBAL: Counting = Counting;
 
 #[test]
 fn imu_and_frame_processing_do_not_allocate_after_set_up() {
-    let sim = Simulation::run(&SimConfig {
+    let sim = Simulation::run(&SimulationConfig {
         duration: 8.0,
         camera_rate: 10.0,
         max_features_per_frame: 60,
         landmarks: 500,
-        ..SimConfig::default()
+        ..SimulationConfig::default()
     })
     .expect("simulation");
-    let cfg = FilterConfig {
+    let cfg = MsckfConfig {
         t_body_cam0: sim.t_body_cam0,
         t_cam1_cam0: sim.t_cam1_cam0,
         max_clones: 10,
-        ..FilterConfig::default()
+        ..MsckfConfig::default()
     };
-    let mut f = Filter::new(cfg).expect("config");
+    let mut f = Msckf::new(cfg).expect("config");
     f.initialize(sim.start_time, sim.initial_state)
         .expect("init");
     COUNTING.with(|c| c.set(true));
@@ -69,7 +69,7 @@ fn imu_and_frame_processing_do_not_allocate_after_set_up() {
     let (mut updates, mut checked) = (0, 0);
     for (k, fr) in sim.frames.iter().enumerate() {
         let before = ALLOCATIONS.load(Ordering::Relaxed);
-        while let Some(s) = imu.next_if(|s| s.timestamp <= fr.timestamp) {
+        while let Some(s) = imu.next_if(|s| s.stamp <= fr.stamp) {
             f.process_imu(s).expect("valid");
         }
         let r = f.process_frame(fr).expect("valid");

@@ -14,8 +14,8 @@
 mod common;
 
 use common::{RunResult, config_for, run_filter};
-use msckf::filter::FilterConfig;
-use msckf::sim::{SimConfig, Simulation};
+use msckf::filter::MsckfConfig;
+use msckf::sim::{Simulation, SimulationConfig};
 
 const RUNS: usize = 20;
 /// A seed block of its own (the consistency test uses 1000–1019). `MSCKF_OC_FIRST_SEED=N` runs
@@ -34,18 +34,18 @@ const VELOCITY_STD: f64 = 0.075;
 /// either filter. After that yaw is unobservable.
 const SETTLED: f64 = 5.0;
 
-fn sim_config(seed: u64) -> SimConfig {
-    SimConfig {
+fn sim_config(seed: u64) -> SimulationConfig {
+    SimulationConfig {
         seed,
         duration: DURATION,
         camera_rate: CAMERA_RATE,
         max_features_per_frame: 50,
         landmarks: 500,
-        ..SimConfig::default()
+        ..SimulationConfig::default()
     }
 }
 
-fn filter_config(sim: &Simulation, sc: &SimConfig, oc: bool) -> FilterConfig {
+fn filter_config(sim: &Simulation, sc: &SimulationConfig, oc: bool) -> MsckfConfig {
     let mut cfg = config_for(sim, sc, oc);
     cfg.initial_std.yaw = YAW_STD;
     cfg.initial_std.velocity = VELOCITY_STD;

@@ -3,8 +3,8 @@
 //! initialisation; and a property test that the covariance stays symmetric PSD and the state
 //! finite under randomly corrupted input streams.
 
-use msckf::filter::{Filter, FilterConfig, ImuState};
-use msckf::sim::{Gaussian, SimConfig, Simulation};
+use msckf::filter::{ImuState, Msckf, MsckfConfig};
+use msckf::sim::{Gaussian, Simulation, SimulationConfig};
 use msckf::{FeatureFrame, FilterError, ImuSample, StereoObservation};
 use nalgebra::{UnitQuaternion, Vector3};
 use proptest::prelude::*;
@@ -36,7 +36,7 @@ fn static_initialisation_recovers_gravity_direction_and_gyro_bias() {
     let tilt = UnitQuaternion::from_euler_angles(0.2, -0.1, 0.7);
     let bias = Vector3::new(0.003, -0.002, 0.001);
     let samples = still_imu(3, tilt, bias, 10.0, 1.2);
-    let mut f = Filter::new(FilterConfig::default()).expect("default config");
+    let mut f = Msckf::new(MsckfConfig::default()).expect("default config");
     f.initialize_static(&samples).expect("still data");
     assert!(f.is_initialized());
     // The estimated and true body "up" directions agree (yaw is arbitrary).
@@ -44,15 +44,15 @@ fn static_initialisation_recovers_gravity_direction_and_gyro_bias() {
     let up_true = tilt.inverse() * Vector3::z();
     assert!((up_est - up_true).norm() < 1e-3, "{up_est} vs {up_true}");
     assert!((f.gyro_bias() - bias).norm() < 1e-3);
-    assert_eq!(f.timestamp(), samples.last().expect("samples").timestamp);
+    assert_eq!(f.stamp(), samples.last().expect("samples").stamp);
 }
 
 #[test]
 fn static_initialisation_rejects_motion_and_short_windows() {
-    let mut f = Filter::new(FilterConfig::default()).expect("default config");
+    let mut f = Msckf::new(MsckfConfig::default()).expect("default config");
     let mut moving = still_imu(4, UnitQuaternion::identity(), Vector3::zeros(), 0.0, 1.2);
     for (k, s) in moving.iter_mut().enumerate() {
-        s.accel.x += 2.0 * (k as f64 * 0.1).sin();
+        s.linear_acceleration.x += 2.0 * (k as f64 * 0.1).sin();
     }
     assert!(matches!(
         f.initialize_static(&moving),
@@ -68,10 +68,10 @@ fn static_initialisation_rejects_motion_and_short_windows() {
 
 #[test]
 fn automatic_static_initialisation_waits_for_a_still_window() {
-    let mut f = Filter::new(FilterConfig::default()).expect("default config");
+    let mut f = Msckf::new(MsckfConfig::default()).expect("default config");
     let mut moving = still_imu(5, UnitQuaternion::identity(), Vector3::zeros(), 0.0, 0.8);
     for (k, s) in moving.iter_mut().enumerate() {
-        s.gyro.z += 0.5 * (k as f64 * 0.2).sin();
+        s.angular_velocity.z += 0.5 * (k as f64 * 0.2).sin();
     }
     let still = still_imu(6, UnitQuaternion::identity(), Vector3::zeros(), 0.8, 1.5);
     for s in &moving {
@@ -81,7 +81,7 @@ fn automatic_static_initialisation_waits_for_a_still_window() {
     // Frames before initialisation are ignored, not errors.
     let r = f
         .process_frame(&FeatureFrame {
-            timestamp: 0.5,
+            stamp: 0.5,
             observations: vec![],
         })
         .expect("ignored");
@@ -92,14 +92,14 @@ fn automatic_static_initialisation_waits_for_a_still_window() {
     assert!(f.is_initialized());
     // The first window that is (almost entirely) still ends about 1 s after the motion.
     assert!(
-        f.timestamp() >= 1.6 && f.timestamp() <= 2.3,
+        f.stamp() >= 1.6 && f.stamp() <= 2.3,
         "initialised at {}",
-        f.timestamp()
+        f.stamp()
     );
 }
 
-fn initialized_filter() -> Filter {
-    let mut f = Filter::new(FilterConfig::default()).expect("default config");
+fn initialized_filter() -> Msckf {
+    let mut f = Msckf::new(MsckfConfig::default()).expect("default config");
     let samples = still_imu(7, UnitQuaternion::identity(), Vector3::zeros(), 0.0, 1.0);
     f.initialize_static(&samples).expect("still");
     f
@@ -108,20 +108,20 @@ fn initialized_filter() -> Filter {
 #[test]
 fn bad_imu_samples_are_typed_errors_and_leave_the_state_unchanged() {
     let mut f = initialized_filter();
-    let t = f.timestamp();
+    let t = f.stamp();
     let good = ImuSample::new(t + 0.005, Vector3::zeros(), Vector3::new(0.0, 0.0, 9.81));
     f.process_imu(&good).expect("good sample");
     let before = *f.state();
     let mut nan = good;
-    nan.timestamp += 0.005;
-    nan.gyro.y = f64::NAN;
+    nan.stamp += 0.005;
+    nan.angular_velocity.y = f64::NAN;
     assert!(matches!(
         f.process_imu(&nan),
         Err(FilterError::NonFinite { .. })
     ));
     let mut inf = nan;
-    inf.gyro.y = 0.0;
-    inf.accel.x = f64::INFINITY;
+    inf.angular_velocity.y = 0.0;
+    inf.linear_acceleration.x = f64::INFINITY;
     assert!(matches!(
         f.process_imu(&inf),
         Err(FilterError::NonFinite { .. })
@@ -131,7 +131,7 @@ fn bad_imu_samples_are_typed_errors_and_leave_the_state_unchanged() {
         "duplicate"
     );
     let mut older = good;
-    older.timestamp -= 0.001;
+    older.stamp -= 0.001;
     assert!(matches!(
         f.process_imu(&older),
         Err(FilterError::ImuOutOfOrder { .. })
@@ -142,7 +142,7 @@ fn bad_imu_samples_are_typed_errors_and_leave_the_state_unchanged() {
 #[test]
 fn bad_frames_are_typed_errors_and_bad_observations_are_skipped() {
     let mut f = initialized_filter();
-    let t = f.timestamp();
+    let t = f.stamp();
     for k in 1..=20 {
         f.process_imu(&ImuSample::new(
             t + k as f64 * 0.005,
@@ -159,7 +159,7 @@ fn bad_frames_are_typed_errors_and_bad_observations_are_skipped() {
         v1: 0.1,
     };
     let frame = FeatureFrame {
-        timestamp: t + 0.05,
+        stamp: t + 0.05,
         observations: vec![obs(1, 0.1), obs(1, 0.2), obs(2, f64::NAN), obs(3, 0.3)],
     };
     let r = f.process_frame(&frame).expect("valid frame");
@@ -168,7 +168,7 @@ fn bad_frames_are_typed_errors_and_bad_observations_are_skipped() {
     let p_before = f.covariance().into_owned();
     assert!(matches!(
         f.process_frame(&FeatureFrame {
-            timestamp: f64::NAN,
+            stamp: f64::NAN,
             observations: vec![]
         }),
         Err(FilterError::NonFinite { .. })
@@ -179,7 +179,7 @@ fn bad_frames_are_typed_errors_and_bad_observations_are_skipped() {
     ));
     assert!(matches!(
         f.process_frame(&FeatureFrame {
-            timestamp: t + 0.01,
+            stamp: t + 0.01,
             observations: vec![]
         }),
         Err(FilterError::FrameOutOfOrder { .. })
@@ -191,7 +191,7 @@ fn bad_frames_are_typed_errors_and_bad_observations_are_skipped() {
 #[test]
 fn gaps_and_empty_frames_propagate_on_the_imu_alone() {
     let mut f = initialized_filter();
-    let t = f.timestamp();
+    let t = f.stamp();
     let up = Vector3::new(0.0, 0.0, 9.81);
     f.process_imu(&ImuSample::new(t + 0.005, Vector3::zeros(), up))
         .expect("good");
@@ -201,17 +201,17 @@ fn gaps_and_empty_frames_propagate_on_the_imu_alone() {
     let p0 = f.covariance()[(12, 12)];
     let r = f
         .process_frame(&FeatureFrame {
-            timestamp: t + 0.6,
+            stamp: t + 0.6,
             observations: vec![],
         })
         .expect("empty frame");
     assert_eq!(r.updates, 0);
-    assert!((f.timestamp() - (t + 0.6)).abs() < 1e-12);
+    assert!((f.stamp() - (t + 0.6)).abs() < 1e-12);
     assert!(f.covariance()[(12, 12)] > p0);
     assert!(f.state().is_finite());
     // Frames with no IMU at all hold the last reading.
     f.process_frame(&FeatureFrame {
-        timestamp: t + 1.0,
+        stamp: t + 1.0,
         observations: vec![],
     })
     .expect("no IMU since");
@@ -224,18 +224,18 @@ fn gaps_and_empty_frames_propagate_on_the_imu_alone() {
 
 #[test]
 fn online_reset_when_position_uncertainty_exceeds_the_bound() {
-    let cfg = FilterConfig {
+    let cfg = MsckfConfig {
         position_std_threshold: 0.05,
-        ..FilterConfig::default()
+        ..MsckfConfig::default()
     };
-    let mut f = Filter::new(cfg).expect("config");
+    let mut f = Msckf::new(cfg).expect("config");
     f.initialize(0.0, ImuState::default()).expect("init");
     let mut reset = false;
     for k in 1..=200 {
         let t = k as f64 * 0.05;
         let r = f
             .process_frame(&FeatureFrame {
-                timestamp: t,
+                stamp: t,
                 observations: vec![],
             })
             .expect("frame");
@@ -252,19 +252,19 @@ fn online_reset_when_position_uncertainty_exceeds_the_bound() {
 fn short_sim() -> &'static Simulation {
     static SIM: OnceLock<Simulation> = OnceLock::new();
     SIM.get_or_init(|| {
-        Simulation::run(&SimConfig {
+        Simulation::run(&SimulationConfig {
             seed: 9,
             duration: 4.0,
             camera_rate: 5.0,
             max_features_per_frame: 30,
             landmarks: 400,
-            ..SimConfig::default()
+            ..SimulationConfig::default()
         })
         .expect("simulation")
     })
 }
 
-fn check_covariance(f: &Filter) {
+fn check_covariance(f: &Msckf) {
     let p = f.covariance().into_owned();
     assert!(p.iter().all(|x| x.is_finite()), "non-finite covariance");
     assert!(
@@ -314,22 +314,22 @@ proptest! {
         frame_bad in proptest::collection::vec(corruption(), 20),
     ) {
         let sim = short_sim();
-        let cfg = FilterConfig {
+        let cfg = MsckfConfig {
             t_body_cam0: sim.t_body_cam0,
             t_cam1_cam0: sim.t_cam1_cam0,
             max_clones: 6,
-            ..FilterConfig::default()
+            ..MsckfConfig::default()
         };
-        let mut f = Filter::new(cfg).expect("config");
+        let mut f = Msckf::new(cfg).expect("config");
         f.initialize(sim.start_time, sim.initial_state).expect("init");
         let mut imu = sim.imu.iter().enumerate().peekable();
         for (k, fr) in sim.frames.iter().enumerate() {
-            while let Some((i, s)) = imu.next_if(|(_, s)| s.timestamp <= fr.timestamp) {
+            while let Some((i, s)) = imu.next_if(|(_, s)| s.stamp <= fr.stamp) {
                 let mut s = *s;
                 match imu_bad[i % imu_bad.len()] {
-                    Corruption::NanGyro => s.gyro.x = f64::NAN,
+                    Corruption::NanGyro => s.angular_velocity.x = f64::NAN,
                     Corruption::Repeat => { let _ = f.process_imu(&s); }
-                    Corruption::Earlier => s.timestamp -= 0.05,
+                    Corruption::Earlier => s.stamp -= 0.05,
                     Corruption::Drop => continue,
                     _ => {}
                 }
@@ -340,7 +340,7 @@ proptest! {
                 Corruption::NanObservation => if let Some(o) = fr.observations.first_mut() { o.v1 = f64::NAN },
                 Corruption::JunkObservation(x) => for o in fr.observations.iter_mut().step_by(3) { o.u0 += x; o.v1 -= x; },
                 Corruption::EmptyFrame => fr.observations.clear(),
-                Corruption::Earlier => fr.timestamp -= 0.5,
+                Corruption::Earlier => fr.stamp -= 0.5,
                 _ => {}
             }
             let _ = f.process_frame(&fr);

@@ -10,13 +10,13 @@
 mod common;
 
 use common::{config_for, perturbed_initial};
-use msckf::filter::FilterConfig;
-use msckf::sim::{SimConfig, Simulation};
+use msckf::filter::MsckfConfig;
+use msckf::sim::{Simulation, SimulationConfig};
 use nalgebra::{UnitQuaternion, Vector3};
 
 fn final_estimate(
     sim: &Simulation,
-    cfg: FilterConfig,
+    cfg: MsckfConfig,
     seed: u64,
 ) -> (Vector3<f64>, UnitQuaternion<f64>, f64) {
     let init = perturbed_initial(sim, &cfg, seed);
@@ -28,13 +28,13 @@ fn final_estimate(
 fn a_few_ulp_of_observation_noise_change_nothing_beyond_round_off() {
     let seeds = [7011u64, 8008, 8018, 8019];
     let results = common::on_two_threads(&seeds, |seed| {
-        let sc = SimConfig {
+        let sc = SimulationConfig {
             seed,
             duration: 60.0,
             camera_rate: 10.0,
             max_features_per_frame: 50,
             landmarks: 500,
-            ..SimConfig::default()
+            ..SimulationConfig::default()
         };
         let sim = Simulation::run(&sc).expect("valid simulation");
         let mut cfg = config_for(&sim, &sc, true);

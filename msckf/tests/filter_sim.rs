@@ -7,11 +7,13 @@
 use msckf::CameraModel;
 use msckf::filter::ImuNoise;
 use msckf::filter::propagation::{ImuInterval, rk4_step};
-use msckf::sim::{BSplineTrajectory, Gaussian, LoopConfig, SimConfig, Simulation, euroc_cameras};
+use msckf::sim::{
+    BSplineTrajectory, Gaussian, LoopConfig, Simulation, SimulationConfig, euroc_cameras,
+};
 use nalgebra::{Isometry3, Point3, Vector2, Vector3};
 
-fn noise_free(duration: f64) -> SimConfig {
-    SimConfig {
+fn noise_free(duration: f64) -> SimulationConfig {
+    SimulationConfig {
         duration,
         noise: ImuNoise {
             gyro_noise_density: 0.0,
@@ -23,7 +25,7 @@ fn noise_free(duration: f64) -> SimConfig {
         initial_gyro_bias_std: 0.0,
         initial_accel_bias_std: 0.0,
         landmarks: 300,
-        ..SimConfig::default()
+        ..SimulationConfig::default()
     }
 }
 
@@ -34,11 +36,11 @@ fn noise_free_imu_integrates_back_onto_the_trajectory() {
     let mut x = sim.initial_state;
     for w in sim.imu.windows(2) {
         let u = ImuInterval {
-            dt: w[1].timestamp - w[0].timestamp,
-            gyro0: w[0].gyro,
-            gyro1: w[1].gyro,
-            accel0: w[0].accel,
-            accel1: w[1].accel,
+            dt: w[1].stamp - w[0].stamp,
+            gyro0: w[0].angular_velocity,
+            gyro1: w[1].angular_velocity,
+            accel0: w[0].linear_acceleration,
+            accel1: w[1].linear_acceleration,
         };
         x = rk4_step(&x, &g, &u).0;
     }
@@ -78,7 +80,7 @@ fn noise_free_observations_are_landmark_projections() {
     let (c0, c1) = euroc_cameras().expect("cameras");
     let mut checked = 0;
     for fr in &sim.frames {
-        let kin = sim.trajectory.kinematics(fr.timestamp);
+        let kin = sim.trajectory.kinematics(fr.stamp);
         let t_wb = Isometry3::from_parts(kin.position.into(), kin.orientation);
         let t_c0_w = sim.t_body_cam0.inverse() * t_wb.inverse();
         for o in &fr.observations {
@@ -101,14 +103,14 @@ fn noise_free_observations_are_landmark_projections() {
 
 #[test]
 fn runs_are_deterministic_per_seed() {
-    let cfg = SimConfig {
+    let cfg = SimulationConfig {
         duration: 2.0,
         landmarks: 300,
-        ..SimConfig::default()
+        ..SimulationConfig::default()
     };
     let a = Simulation::run(&cfg).expect("simulation");
     let b = Simulation::run(&cfg).expect("simulation");
-    let c = Simulation::run(&SimConfig { seed: 2, ..cfg }).expect("simulation");
+    let c = Simulation::run(&SimulationConfig { seed: 2, ..cfg }).expect("simulation");
     assert_eq!(a.imu, b.imu);
     assert_eq!(a.frames, b.frames);
     assert_ne!(a.imu, c.imu);

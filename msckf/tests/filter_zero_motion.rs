@@ -2,11 +2,11 @@
 //! selected states, and their gate and input checks.
 
 use msckf::filter::ImuState;
-use msckf::{Filter, FilterConfig, FilterError};
+use msckf::{FilterError, Msckf, MsckfConfig};
 use nalgebra::Vector3;
 
-fn filter_with(velocity: Vector3<f64>) -> Filter {
-    let mut f = Filter::new(FilterConfig::default()).expect("filter");
+fn filter_with(velocity: Vector3<f64>) -> Msckf {
+    let mut f = Msckf::new(MsckfConfig::default()).expect("filter");
     let state = ImuState {
         velocity,
         gyro_bias: Vector3::new(0.01, -0.02, 0.03),
@@ -63,7 +63,7 @@ fn zero_motion_pulls_the_gyro_bias_to_the_mean_rate() {
 
 #[test]
 fn bad_parameters_and_uninitialised_filters() {
-    let mut f = Filter::new(FilterConfig::default()).expect("filter");
+    let mut f = Msckf::new(MsckfConfig::default()).expect("filter");
     assert!(!f.zero_velocity_update(0.01).expect("no-op"));
     let mut f = filter_with(Vector3::zeros());
     for s in [0.0, -1.0, f64::NAN, f64::INFINITY] {

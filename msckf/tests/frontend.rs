@@ -56,7 +56,7 @@ fn features_keep_their_ids_over_consecutive_real_frames() {
         let out = fe
             .process(t, &l, &r, Some(&Rotation3::identity()))
             .expect("frame");
-        assert_eq!(out.timestamp, t);
+        assert_eq!(out.stamp, t);
         check_frame(&fe, &out);
         let stats = fe.stats();
         println!("frame {k}: {stats:?}");

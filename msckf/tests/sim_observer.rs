@@ -3,10 +3,11 @@
 //! feature-id semantics, errors) and the batch simulator's gravity.
 
 use msckf::sim::{
-    BSplineTrajectory, CorridorConfig, Gaussian, ObserverConfig, Scene, SimConfig, Simulation,
-    StereoObserver, Surface, SurfaceClass, VISIBILITY_TOLERANCE, euroc_cameras, zed_vga_cameras,
+    BSplineTrajectory, CorridorConfig, Gaussian, ObserverConfig, Scene, Simulation,
+    SimulationConfig, StereoObserver, Surface, SurfaceClass, VISIBILITY_TOLERANCE, euroc_cameras,
+    zed_vga_cameras,
 };
-use msckf::{CameraModel, FilterConfig, SimError};
+use msckf::{CameraModel, MsckfConfig, SimulationError};
 use nalgebra::{
     Isometry3, Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector2, Vector3,
 };
@@ -247,7 +248,7 @@ fn corridor_has_walls_pillars_boxes_and_markings() {
     // Errors.
     assert!(matches!(
         Scene::around_path(&[Vector2::zeros()], &CorridorConfig::default(), 0),
-        Err(SimError::DegenerateGeometry { .. })
+        Err(SimulationError::DegenerateGeometry { .. })
     ));
     assert!(matches!(
         Scene::around_path(
@@ -255,7 +256,7 @@ fn corridor_has_walls_pillars_boxes_and_markings() {
             &CorridorConfig::default(),
             0
         ),
-        Err(SimError::NonFinite { .. })
+        Err(SimulationError::NonFinite { .. })
     ));
     let bad = CorridorConfig {
         bay_occupancy: 2.0,
@@ -265,7 +266,7 @@ fn corridor_has_walls_pillars_boxes_and_markings() {
     let mut s = Scene::new(0.0, None).unwrap();
     assert!(matches!(
         s.add_wall(Vector2::zeros(), Vector2::zeros(), 0.0, 1.0),
-        Err(SimError::DegenerateGeometry { .. })
+        Err(SimulationError::DegenerateGeometry { .. })
     ));
     assert!(
         s.add_box(
@@ -290,7 +291,7 @@ fn corridor_has_walls_pillars_boxes_and_markings() {
     // Coordinates far beyond any car park (1e7 m) are rejected rather than building huge grids.
     assert!(matches!(
         s.add_wall(Vector2::new(1e9, 0.0), Vector2::new(1e9, 5.0), 0.0, 1.0),
-        Err(SimError::DegenerateGeometry { .. })
+        Err(SimulationError::DegenerateGeometry { .. })
     ));
     assert!(
         Scene::around_path(
@@ -547,15 +548,15 @@ fn observer_rejects_bad_input() {
     assert_eq!(o.observe(&pose, 1.0, None).unwrap().observations.len(), 1);
     assert!(matches!(
         o.observe(&pose, 1.0, None),
-        Err(SimError::Timestamp { .. })
+        Err(SimulationError::Timestamp { .. })
     ));
     assert!(matches!(
         o.observe(&pose, 0.5, None),
-        Err(SimError::Timestamp { .. })
+        Err(SimulationError::Timestamp { .. })
     ));
     assert!(matches!(
         o.observe(&pose, f64::NAN, None),
-        Err(SimError::Timestamp { .. })
+        Err(SimulationError::Timestamp { .. })
     ));
     let nan = Isometry3::from_parts(
         Translation3::new(f64::NAN, 0.0, 0.0),
@@ -563,7 +564,7 @@ fn observer_rejects_bad_input() {
     );
     assert!(matches!(
         o.observe(&nan, 2.0, None),
-        Err(SimError::NonFinite { .. })
+        Err(SimulationError::NonFinite { .. })
     ));
     // The failed calls changed nothing: the next frame continues the track.
     assert_eq!(o.observe(&pose, 2.0, None).unwrap().observations[0].id, 0);
@@ -576,7 +577,7 @@ fn observer_rejects_bad_input() {
             vec![Vector3::new(f64::NAN, 0.0, 0.0)],
             ObserverConfig::default()
         ),
-        Err(SimError::NonFinite { .. })
+        Err(SimulationError::NonFinite { .. })
     ));
     assert!(matches!(
         StereoObserver::new(
@@ -586,7 +587,7 @@ fn observer_rejects_bad_input() {
             vec![Vector3::new(1e12, 0.0, 0.0)],
             ObserverConfig::default()
         ),
-        Err(SimError::DegenerateGeometry { .. })
+        Err(SimulationError::DegenerateGeometry { .. })
     ));
     for bad in [
         ObserverConfig {
@@ -612,7 +613,7 @@ fn observer_rejects_bad_input() {
     ] {
         assert!(matches!(
             StereoObserver::new(c0, c1, t10, lm.clone(), bad),
-            Err(SimError::InvalidParameter { .. })
+            Err(SimulationError::InvalidParameter { .. })
         ));
     }
     // No landmarks at all: empty frames.
@@ -630,7 +631,7 @@ fn observer_rejects_bad_input() {
 #[test]
 fn batch_simulation_uses_the_configured_gravity() {
     let (c0, c1) = euroc_cameras().unwrap();
-    let (t_b_c0, t_c1_c0) = FilterConfig::euroc_extrinsics();
+    let (t_b_c0, t_c1_c0) = MsckfConfig::euroc_extrinsics();
     let traj = || {
         let mut g = Gaussian::new(5);
         msckf::sim::LoopConfig::default()
@@ -638,10 +639,10 @@ fn batch_simulation_uses_the_configured_gravity() {
             .unwrap()
     };
     let run = |gravity: f64, traj: BSplineTrajectory| {
-        let cfg = SimConfig {
+        let cfg = SimulationConfig {
             duration: 2.0,
             gravity,
-            ..SimConfig::default()
+            ..SimulationConfig::default()
         };
         Simulation::run_with(&cfg, traj, &c0, &c1, t_b_c0, t_c1_c0).unwrap()
     };
@@ -651,14 +652,14 @@ fn batch_simulation_uses_the_configured_gravity() {
     // Same noise draws: the accelerometer readings differ by R_wbᵀ (0, 0, Δg).
     for (sa, (sb, gt)) in a.imu.iter().zip(b.imu.iter().zip(&a.truth)).step_by(37) {
         let expected = gt.orientation.inverse() * Vector3::new(0.0, 0.0, 9.81 - 9.80665);
-        assert!((sa.accel - sb.accel - expected).norm() < 1e-12);
-        assert_eq!(sa.gyro, sb.gyro);
+        assert!((sa.linear_acceleration - sb.linear_acceleration - expected).norm() < 1e-12);
+        assert_eq!(sa.angular_velocity, sb.angular_velocity);
     }
-    assert_eq!(SimConfig::default().gravity, 9.81);
+    assert_eq!(SimulationConfig::default().gravity, 9.81);
     assert!(
-        Simulation::run(&SimConfig {
+        Simulation::run(&SimulationConfig {
             gravity: f64::NAN,
-            ..SimConfig::default()
+            ..SimulationConfig::default()
         })
         .is_err()
     );

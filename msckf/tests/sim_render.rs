@@ -7,7 +7,7 @@ use msckf::sim::{
     CorridorConfig, RenderConfig, Scene, StereoRenderer, SurfaceClass, Texture, TextureSet,
     euroc_cameras, zed_vga_cameras,
 };
-use msckf::{CameraModel, FrontEnd, FrontEndConfig, SimError, StereoRig};
+use msckf::{CameraModel, FrontEnd, FrontEndConfig, SimulationError, StereoRig};
 use nalgebra::{
     Isometry3, Matrix2, Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector2, Vector3,
 };
@@ -235,7 +235,7 @@ fn renderer_rejects_bad_input() {
     };
     assert!(matches!(
         StereoRenderer::new(cam0, cam1, t10, bad),
-        Err(SimError::InvalidParameter {
+        Err(SimulationError::InvalidParameter {
             name: "noise_sigma",
             ..
         })
@@ -251,7 +251,7 @@ fn renderer_rejects_bad_input() {
     );
     assert!(matches!(
         StereoRenderer::new(cam0, cam1, nan, RenderConfig::default()),
-        Err(SimError::NonFinite { .. })
+        Err(SimulationError::NonFinite { .. })
     ));
     let mut r = StereoRenderer::new(cam0, cam1, t10, RenderConfig::default()).unwrap();
     let (mut l, mut rr) = r.new_images();
@@ -259,17 +259,17 @@ fn renderer_rejects_bad_input() {
     let pose = camera_pose(Vector3::new(0.0, 0.0, 1.2), 0.0, 0.0, 0.0);
     assert!(matches!(
         r.render(&scene, &pose, 0, &mut small, &mut rr),
-        Err(SimError::ImageSize { got_width: 10, .. })
+        Err(SimulationError::ImageSize { got_width: 10, .. })
     ));
     assert!(matches!(
         r.render(&scene, &nan, 0, &mut l, &mut rr),
-        Err(SimError::NonFinite { .. })
+        Err(SimulationError::NonFinite { .. })
     ));
     // A scene with nothing but a floor and ceiling renders (fog beyond the planes' range).
     r.render(&scene, &pose, 0, &mut l, &mut rr).unwrap();
     // The EuRoC cameras (752 × 480, stronger distortion) work as well.
     let (e0, e1) = euroc_cameras().unwrap();
-    let (_, te) = msckf::FilterConfig::euroc_extrinsics();
+    let (_, te) = msckf::MsckfConfig::euroc_extrinsics();
     let mut re = StereoRenderer::new(e0, e1, te, RenderConfig::default()).unwrap();
     let (mut l, mut rr) = re.new_images();
     assert_eq!(l.dimensions(), (752, 480));

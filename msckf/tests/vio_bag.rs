@@ -28,7 +28,7 @@ use image::GrayImage;
 use msckf::dataset::load_euroc_sequence;
 use msckf::sim::{CorridorConfig, RenderConfig, Scene, StereoRenderer};
 use msckf::{
-    CameraModel, FilterConfig, FrontEndConfig, ImuSample, Intrinsics, PinholeCamera,
+    CameraModel, FrontEndConfig, ImuSample, Intrinsics, MsckfConfig, PinholeCamera,
     RadialTangential,
 };
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector2, Vector3};
@@ -147,7 +147,7 @@ fn write_folder(dir: &Path) -> PathBuf {
     for (k, cam) in ["cam0", "cam1"].iter().enumerate() {
         std::fs::create_dir_all(mav0.join(cam).join("data")).unwrap();
         std::fs::write(mav0.join(cam).join("sensor.yaml"), &seq.yaml[k]).unwrap();
-        let mut list = String::from("#timestamp [ns],filename\n");
+        let mut list = String::from("#stamp [ns],filename\n");
         for (ns, l, r) in &seq.frames {
             let img = if k == 0 { l } else { r };
             img.save(mav0.join(cam).join("data").join(format!("{ns}.png")))
@@ -157,9 +157,9 @@ fn write_folder(dir: &Path) -> PathBuf {
         std::fs::write(mav0.join(cam).join("data.csv"), list).unwrap();
     }
     std::fs::create_dir_all(mav0.join("imu0")).unwrap();
-    let mut csv = String::from("#timestamp [ns],wx,wy,wz,ax,ay,az\n");
+    let mut csv = String::from("#stamp [ns],wx,wy,wz,ax,ay,az\n");
     for (ns, s) in &seq.imu {
-        let (w, a) = (s.gyro, s.accel);
+        let (w, a) = (s.angular_velocity, s.linear_acceleration);
         csv.push_str(&format!(
             "{ns},{:?},{:?},{:?},{:?},{:?},{:?}\n",
             w.x, w.y, w.z, a.x, a.y, a.z
@@ -271,8 +271,16 @@ fn write_bag(path: &Path, spec: BagSpec) {
                     stamp: Time::from_nanos(stamp),
                     frame_id: "imu4".into(),
                 },
-                angular_velocity: ros2_bag::msg::Vector3::new(s.gyro.x, s.gyro.y, s.gyro.z),
-                linear_acceleration: ros2_bag::msg::Vector3::new(s.accel.x, s.accel.y, s.accel.z),
+                angular_velocity: ros2_bag::msg::Vector3::new(
+                    s.angular_velocity.x,
+                    s.angular_velocity.y,
+                    s.angular_velocity.z,
+                ),
+                linear_acceleration: ros2_bag::msg::Vector3::new(
+                    s.linear_acceleration.x,
+                    s.linear_acceleration.y,
+                    s.linear_acceleration.z,
+                ),
                 ..Imu::default()
             };
             bag.write("/imu0", *ins as f64 * 1e-9, &m).unwrap();
@@ -347,7 +355,7 @@ impl Sink for Collect {
 }
 
 fn vio(cal: &Calibration) -> StereoVio {
-    build_vio(cal, FrontEndConfig::default(), FilterConfig::default()).unwrap()
+    build_vio(cal, FrontEndConfig::default(), MsckfConfig::default()).unwrap()
 }
 
 fn sizes(cal: &Calibration) -> [(u32, u32); 2] {
@@ -843,7 +851,7 @@ fn the_output_bag_holds_the_trajectory_transforms_and_imu() {
             assert_eq!(m.header.stamp, Time::from_nanos(*ns));
             assert_eq!(m.header.frame_id, "imu");
             assert_eq!(m.orientation_covariance[0], -1.0);
-            assert_eq!(m.linear_acceleration.z, s.accel.z);
+            assert_eq!(m.linear_acceleration.z, s.linear_acceleration.z);
         }
         if images {
             let left: Vec<(f64, Image)> = bag.decode("/cam0/image_raw").unwrap();

@@ -1108,7 +1108,7 @@ impl DriveConfig {
             reason: format!("`vehicle`: {e}"),
         })?;
         s.cameras = self.cameras;
-        s.filter = msckf::FilterConfig::ground_vehicle(self.t_base_cam0, self.cameras.2);
+        s.filter = msckf::MsckfConfig::ground_vehicle(self.t_base_cam0, self.cameras.2);
         s.ekf_yaml = self.ekf_yaml.clone();
         s.ekf_yaml_name = self.ekf_yaml_name.clone();
         let n = &self.nmpc;

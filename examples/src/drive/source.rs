@@ -283,17 +283,17 @@ impl EurocReplay {
         let t0 = seq
             .imu
             .first()
-            .map_or(f64::INFINITY, |s| s.timestamp)
-            .min(first.timestamp());
+            .map_or(f64::INFINITY, |s| s.stamp)
+            .min(first.stamp());
         let imu = EurocImu {
             name: format!("imu0 of {}", mav0.display()),
             samples: seq
                 .imu
                 .iter()
                 .map(|s| ImuSample {
-                    time: Duration::from_secs_f64(host_time(s.timestamp, t0, host_start).max(0.0)),
-                    angular_velocity: [s.gyro.x, s.gyro.y, s.gyro.z],
-                    linear_acceleration: [s.accel.x, s.accel.y, s.accel.z],
+                    time: Duration::from_secs_f64(host_time(s.stamp, t0, host_start).max(0.0)),
+                    angular_velocity: [s.angular_velocity.x, s.angular_velocity.y, s.angular_velocity.z],
+                    linear_acceleration: [s.linear_acceleration.x, s.linear_acceleration.y, s.linear_acceleration.z],
                 })
                 .collect(),
             next: 0,
@@ -303,7 +303,7 @@ impl EurocReplay {
             .iter()
             .map(|f| {
                 (
-                    host_time(f.timestamp(), t0, host_start),
+                    host_time(f.stamp(), t0, host_start),
                     f.left.clone(),
                     f.right.clone(),
                 )

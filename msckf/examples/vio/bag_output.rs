@@ -13,7 +13,7 @@
 
 use image::GrayImage;
 use msckf::filter::{ImuNoise, state};
-use msckf::{Filter, ImuSample};
+use msckf::{ImuSample, Msckf};
 use nalgebra::{Isometry3, Matrix3, SMatrix, Vector3};
 use ros2_bag::bag::{BagWriter, LATCHED_QOS};
 use ros2_bag::msg::{
@@ -61,7 +61,7 @@ fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
 pub fn odometry_message(
     ns: i64,
     body_frame: &str,
-    filter: &Filter,
+    filter: &Msckf,
     gyro: &Vector3<f64>,
     imu_period: f64,
 ) -> Odometry {
@@ -182,15 +182,15 @@ impl BagOutput {
     /// sampling period (unknown, all 0, for the first sample).
     pub fn imu(&mut self, ns: i64, s: &ImuSample, noise: &ImuNoise) -> Result<(), String> {
         self.ensure_static(ns)?;
-        let dt = self.last_imu.map_or(0.0, |t| s.timestamp - t);
-        self.last_imu = Some(s.timestamp);
+        let dt = self.last_imu.map_or(0.0, |t| s.stamp - t);
+        self.last_imu = Some(s.stamp);
         let mut m = Imu {
             header: Header {
                 stamp: Time::from_nanos(ns),
                 frame_id: self.body_frame.clone(),
             },
-            angular_velocity: vector(&s.gyro),
-            linear_acceleration: vector(&s.accel),
+            angular_velocity: vector(&s.angular_velocity),
+            linear_acceleration: vector(&s.linear_acceleration),
             ..Imu::default()
         };
         m.orientation_covariance[0] = -1.0;
@@ -207,7 +207,7 @@ impl BagOutput {
         }
         self.counts[1] += 1;
         self.writer
-            .write(IMU_TOPIC, s.timestamp, &m)
+            .write(IMU_TOPIC, s.stamp, &m)
             .map_err(|e| e.to_string())
     }
 
@@ -239,12 +239,7 @@ impl BagOutput {
     }
 
     /// The estimate after the frame at `ns`: `/odometry/vio` and `/tf`.
-    pub fn estimate(
-        &mut self,
-        ns: i64,
-        filter: &Filter,
-        gyro: &Vector3<f64>,
-    ) -> Result<(), String> {
+    pub fn estimate(&mut self, ns: i64, filter: &Msckf, gyro: &Vector3<f64>) -> Result<(), String> {
         self.ensure_static(ns)?;
         let t = ns as f64 * 1e-9;
         let odom = odometry_message(ns, &self.body_frame, filter, gyro, self.imu_period);

@@ -5,7 +5,7 @@
 use image::GrayImage;
 use msckf::dataset::EurocSequence;
 use msckf::{
-    Camera, EurocCamera, Filter, FilterConfig, FrontEnd, FrontEndConfig, ImuSample, StereoRig, Vio,
+    Camera, EurocCamera, FrontEnd, FrontEndConfig, ImuSample, Msckf, MsckfConfig, StereoRig, Vio,
     load_euroc_camera,
 };
 use nalgebra::Vector3;
@@ -52,7 +52,7 @@ pub fn load_calibration(dir: &Path) -> Result<Calibration, String> {
 pub fn build_vio(
     cal: &Calibration,
     frontend_cfg: FrontEndConfig,
-    mut filter_cfg: FilterConfig,
+    mut filter_cfg: MsckfConfig,
 ) -> Result<StereoVio, String> {
     let t_c1_c0 = cal.cam1.t_body_sensor.inverse() * cal.cam0.t_body_sensor;
     filter_cfg.t_body_cam0 = cal.cam0.t_body_sensor;
@@ -60,7 +60,7 @@ pub fn build_vio(
     let rig =
         StereoRig::new(cal.cam0.camera, cal.cam1.camera, t_c1_c0).map_err(|e| e.to_string())?;
     let frontend = FrontEnd::new(rig, frontend_cfg).map_err(|e| e.to_string())?;
-    let filter = Filter::new(filter_cfg).map_err(|e| e.to_string())?;
+    let filter = Msckf::new(filter_cfg).map_err(|e| e.to_string())?;
     Ok(Vio::new(frontend, filter))
 }
 
@@ -124,7 +124,7 @@ pub fn folder_imu(seq: &EurocSequence, mav0: &Path) -> Vec<(i64, ImuSample)> {
         _ => seq
             .imu
             .iter()
-            .map(|s| ((s.timestamp * 1e9).round() as i64, *s))
+            .map(|s| ((s.stamp * 1e9).round() as i64, *s))
             .collect(),
     }
 }
@@ -176,13 +176,13 @@ pub fn run(
     for i in 0..frames.len().min(max_frames.unwrap_or(usize::MAX)) {
         let ns = frames.timestamp_ns(i);
         let t = ns as f64 * 1e-9;
-        while let Some((sns, s)) = imu.next_if(|(_, s)| s.timestamp <= t) {
+        while let Some((sns, s)) = imu.next_if(|(_, s)| s.stamp <= t) {
             match vio.process_imu(s) {
                 Ok(()) => {
-                    gyro = s.gyro;
+                    gyro = s.angular_velocity;
                     sink.imu(*sns, s, vio)?;
                 }
-                Err(e) => sink.warn(&format!("IMU sample at {:.6} s skipped: {e}", s.timestamp)),
+                Err(e) => sink.warn(&format!("IMU sample at {:.6} s skipped: {e}", s.stamp)),
             }
         }
         let (left, right) = match frames.load(i) {

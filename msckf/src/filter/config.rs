@@ -176,9 +176,9 @@ impl Default for StaticInitConfig {
     }
 }
 
-/// All parameters of [`super::Filter`].
+/// All parameters of [`super::Msckf`].
 #[derive(Debug, Clone, PartialEq)]
-pub struct FilterConfig {
+pub struct MsckfConfig {
     /// Gravity magnitude, m/s² (world gravity is `(0, 0, −gravity)`, world `z` up).
     pub gravity: f64,
     /// IMU noise densities.
@@ -220,7 +220,7 @@ pub struct FilterConfig {
     /// sample (or, with none since initialisation, after the state time), or a frame more than
     /// this after the latest IMU sample (or, with no IMU data at all, after the state time), is
     /// refused with [`FilterError::ImuGap`] and the state is left unchanged. Default 1.0 s
-    /// ([`FilterConfig::ground_vehicle`]: 0.5 s); `docs/msckf.md` (IMU gaps) has the rationale
+    /// ([`MsckfConfig::ground_vehicle`]: 0.5 s); `docs/msckf.md` (IMU gaps) has the rationale
     /// and how an application recovers.
     pub max_imu_gap: f64,
     /// IMU samples buffered between frames.
@@ -317,7 +317,7 @@ fn checked_isometry(m: &[f64; 16], name: &'static str) -> Result<Isometry3<f64>,
     ))
 }
 
-impl FilterConfig {
+impl MsckfConfig {
     /// The configuration for the paper's car: a kinematic-bicycle vehicle on a flat floor at
     /// ≤ 1 m/s, the SBG Ellipse2-N at base_link (body `x` forward, `y` left, `z` up) and the ZED
     /// stereo camera at 672×376 (f ≈ 350 px) with the given mounting: `t_body_cam0` maps cam0
@@ -334,10 +334,10 @@ impl FilterConfig {
     /// | `static_init` | automatic, 2 s, accel std ≤ 0.15 m/s², gyro std ≤ 0.02 rad/s |
     /// | `max_imu_gap` | 0.5 s |
     /// | `triangulation.max_rms_residual` | 4 px / 350 px |
-    /// | everything else | as [`FilterConfig::default`] (OC-EKF on, 20 clones, χ² at 95 %) |
+    /// | everything else | as [`MsckfConfig::default`] (OC-EKF on, 20 clones, χ² at 95 %) |
     ///
     /// ```
-    /// use msckf::filter::{Filter, FilterConfig};
+    /// use msckf::filter::{Msckf, MsckfConfig};
     /// use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
     ///
     /// // Camera axes (x right, y down, z forward) to base_link (x forward, y left, z up),
@@ -346,7 +346,7 @@ impl FilterConfig {
     /// let pitch = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 5f64.to_radians());
     /// let t_body_cam0 = Isometry3::from_parts(Translation3::new(1.1, 0.06, 0.93), pitch * base);
     /// let t_cam1_cam0 = Isometry3::translation(-0.12, 0.0, 0.0);
-    /// let filter = Filter::new(FilterConfig::ground_vehicle(t_body_cam0, t_cam1_cam0))?;
+    /// let filter = Msckf::new(MsckfConfig::ground_vehicle(t_body_cam0, t_cam1_cam0))?;
     /// assert_eq!(filter.config().max_imu_gap, 0.5);
     /// # Ok::<(), msckf::FilterError>(())
     /// ```
@@ -699,7 +699,7 @@ fn transform(key: &'static str, v: &Yaml) -> Result<Isometry3<f64>, FilterError>
     checked_isometry(&m, key)
 }
 
-impl Default for FilterConfig {
+impl Default for MsckfConfig {
     fn default() -> Self {
         let (t_body_cam0, t_cam1_cam0) = Self::euroc_extrinsics();
         Self {

@@ -14,24 +14,24 @@
 //! Equations and their numbering in the paper: `docs/msckf.md`.
 //!
 //! ```
-//! use msckf::filter::{Filter, FilterConfig};
-//! use msckf::sim::{SimConfig, Simulation};
+//! use msckf::filter::{Msckf, MsckfConfig};
+//! use msckf::sim::{SimulationConfig, Simulation};
 //!
 //! // Two seconds of a simulated stereo-inertial run (EuRoC-like rig, 1 px noise).
-//! let sim = Simulation::run(&SimConfig { duration: 2.0, ..SimConfig::default() })?;
-//! let mut cfg = FilterConfig::default();
+//! let sim = Simulation::run(&SimulationConfig { duration: 2.0, ..SimulationConfig::default() })?;
+//! let mut cfg = MsckfConfig::default();
 //! cfg.t_body_cam0 = sim.t_body_cam0;
 //! cfg.t_cam1_cam0 = sim.t_cam1_cam0;
-//! let mut filter = Filter::new(cfg)?;
+//! let mut filter = Msckf::new(cfg)?;
 //! filter.initialize(sim.start_time, sim.initial_state)?;
 //! let mut imu = sim.imu.iter().peekable();
 //! for frame in &sim.frames {
-//!     while let Some(s) = imu.next_if(|s| s.timestamp <= frame.timestamp) {
+//!     while let Some(s) = imu.next_if(|s| s.stamp <= frame.stamp) {
 //!         filter.process_imu(s)?;
 //!     }
 //!     filter.process_frame(frame)?;
 //! }
-//! let truth = sim.ground_truth_at(filter.timestamp()).expect("inside the run");
+//! let truth = sim.ground_truth_at(filter.stamp()).expect("inside the run");
 //! assert!((filter.position() - truth.position).norm() < 0.05);
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
@@ -44,7 +44,7 @@ pub mod propagation;
 pub mod state;
 pub mod triangulation;
 
-pub use config::{FilterConfig, ImuNoise, InitialStd, StaticInitConfig, TriangulationConfig};
+pub use config::{ImuNoise, InitialStd, MsckfConfig, StaticInitConfig, TriangulationConfig};
 pub use state::{CloneState, ImuState};
 
 use crate::error::FilterError;
@@ -65,11 +65,11 @@ use state::{BA, BG, CLONE_DIM, EXT_POS, EXT_THETA, IMU_DIM, POS, THETA, VEL};
 use std::collections::{HashMap, VecDeque};
 use triangulation::{CameraView, Triangulator};
 
-/// What one call of [`Filter::process_frame`] did.
+/// What one call of [`Msckf::process_frame`] did.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct UpdateReport {
     /// Frame time, s.
-    pub timestamp: f64,
+    pub stamp: f64,
     /// Whether the filter was initialised (otherwise the frame was ignored).
     pub initialized: bool,
     /// Clones in the window after the frame.
@@ -221,8 +221,8 @@ struct BatchStats {
 
 /// The stereo MSCKF. See the [module documentation](self).
 #[derive(Debug)]
-pub struct Filter {
-    cfg: FilterConfig,
+pub struct Msckf {
+    cfg: MsckfConfig,
     gravity: Vector3<f64>,
     noise_diag: SMatrix<f64, 15, 1>,
     chi2_table: Vec<f64>,
@@ -250,13 +250,13 @@ pub struct Filter {
     triangulator: Triangulator,
 }
 
-impl Filter {
+impl Msckf {
     /// A filter with the given configuration, not yet initialised. All buffers are allocated
     /// here.
     ///
     /// # Errors
     /// [`FilterError::InvalidConfig`] when the configuration does not validate.
-    pub fn new(cfg: FilterConfig) -> Result<Self, FilterError> {
+    pub fn new(cfg: MsckfConfig) -> Result<Self, FilterError> {
         cfg.validate()?;
         let imu_dim = if cfg.estimate_extrinsics {
             IMU_DIM + 6
@@ -302,7 +302,7 @@ impl Filter {
     }
 
     /// The configuration.
-    pub fn config(&self) -> &FilterConfig {
+    pub fn config(&self) -> &MsckfConfig {
         &self.cfg
     }
 
@@ -312,8 +312,8 @@ impl Filter {
     }
 
     /// Time of the state, s (the last frame, or the last IMU sample after
-    /// [`Filter::propagate_buffered`]).
-    pub fn timestamp(&self) -> f64 {
+    /// [`Msckf::propagate_buffered`]).
+    pub fn stamp(&self) -> f64 {
         self.time
     }
 
@@ -356,7 +356,7 @@ impl Filter {
     }
 
     /// Current body–cam0 extrinsics (`T_BS` of cam0; estimated when
-    /// [`FilterConfig::estimate_extrinsics`] is on).
+    /// [`MsckfConfig::estimate_extrinsics`] is on).
     pub fn body_cam0(&self) -> Isometry3<f64> {
         Isometry3::from_parts(Translation3::from(self.p_bc), self.q_bc)
     }
@@ -367,7 +367,7 @@ impl Filter {
     }
 
     /// The full error-state covariance (IMU block, then extrinsics if estimated, then 6 per
-    /// clone), at [`Filter::timestamp`].
+    /// clone), at [`Msckf::stamp`].
     pub fn covariance(&self) -> DMatrixView<'_, f64> {
         self.cov.view((0, 0), (self.dim, self.dim))
     }
@@ -377,18 +377,18 @@ impl Filter {
         SMatrix::<f64, 15, 15>::from_fn(|r, c| self.cov[(r, c)])
     }
 
-    /// Initialises the filter with a known state at `timestamp` and the configured initial
+    /// Initialises the filter with a known state at `stamp` and the configured initial
     /// covariance (e.g. from ground truth in simulation, or from another estimator). Clones and
-    /// feature tracks are dropped, buffered IMU samples up to `timestamp` are discarded, and
-    /// IMU gaps ([`FilterConfig::max_imu_gap`]) are measured from `timestamp` on: this is how an
+    /// feature tracks are dropped, buffered IMU samples up to `stamp` are discarded, and
+    /// IMU gaps ([`MsckfConfig::max_imu_gap`]) are measured from `stamp` on: this is how an
     /// application recovers after [`FilterError::ImuGap`].
     ///
     /// # Errors
     /// [`FilterError::NonFinite`] for a non-finite time or state.
-    pub fn initialize(&mut self, timestamp: f64, state: ImuState) -> Result<(), FilterError> {
-        if !timestamp.is_finite() {
+    pub fn initialize(&mut self, stamp: f64, state: ImuState) -> Result<(), FilterError> {
+        if !stamp.is_finite() {
             return Err(FilterError::NonFinite {
-                what: "initial timestamp",
+                what: "initial stamp",
             });
         }
         if !state.is_finite() {
@@ -397,26 +397,26 @@ impl Filter {
             });
         }
         self.state = state;
-        self.time = timestamp;
+        self.time = stamp;
         self.v_null = state.velocity;
         self.p_null = state.position;
         self.clones.clear();
         self.clear_tracks();
         self.reset_covariance();
-        self.imu_buf.retain(|s| s.timestamp > timestamp);
+        self.imu_buf.retain(|s| s.stamp > stamp);
         // The IMU data restart at the new state time: the latest IMU time is that of the
         // buffered samples after it, or the state time's own sample, or none (so that after an
         // `ImuGap` the next sample is measured from the new state time). A reading from
         // another time is not the reading at the state time.
-        let at_state_time = self.last_imu_time == Some(timestamp);
+        let at_state_time = self.last_imu_time == Some(stamp);
         if !at_state_time {
             self.reading = None;
         }
         self.last_imu_time = self
             .imu_buf
             .back()
-            .map(|s| s.timestamp)
-            .or(at_state_time.then_some(timestamp));
+            .map(|s| s.stamp)
+            .or(at_state_time.then_some(stamp));
         self.initialized = true;
         self.last_frame_time = None;
         Ok(())
@@ -438,10 +438,10 @@ impl Filter {
             });
         };
         for w in samples.windows(2) {
-            if w[1].timestamp.is_nan() || w[1].timestamp <= w[0].timestamp {
+            if w[1].stamp.is_nan() || w[1].stamp <= w[0].stamp {
                 return Err(FilterError::ImuOutOfOrder {
-                    previous: w[0].timestamp,
-                    got: w[1].timestamp,
+                    previous: w[0].stamp,
+                    got: w[1].stamp,
                 });
             }
         }
@@ -449,7 +449,7 @@ impl Filter {
             return Err(FilterError::NonFinite { what: "IMU sample" });
         }
         let n = samples.len() as f64;
-        let span = last.timestamp - first.timestamp;
+        let span = last.stamp - first.stamp;
         let mean_dt = if samples.len() > 1 {
             span / (n - 1.0)
         } else {
@@ -461,8 +461,16 @@ impl Filter {
                 got: span + mean_dt,
             });
         }
-        let acc_mean = samples.iter().map(|s| s.accel).sum::<Vector3<f64>>() / n;
-        let gyr_mean = samples.iter().map(|s| s.gyro).sum::<Vector3<f64>>() / n;
+        let acc_mean = samples
+            .iter()
+            .map(|s| s.linear_acceleration)
+            .sum::<Vector3<f64>>()
+            / n;
+        let gyr_mean = samples
+            .iter()
+            .map(|s| s.angular_velocity)
+            .sum::<Vector3<f64>>()
+            / n;
         let var = |f: &dyn Fn(&ImuSample) -> Vector3<f64>, m: &Vector3<f64>| {
             (samples
                 .iter()
@@ -472,8 +480,8 @@ impl Filter {
                 .sum()
                 .sqrt()
         };
-        let accel_std = var(&|s| s.accel, &acc_mean);
-        let gyro_std = var(&|s| s.gyro, &gyr_mean);
+        let accel_std = var(&|s| s.linear_acceleration, &acc_mean);
+        let gyro_std = var(&|s| s.angular_velocity, &gyr_mean);
         if accel_std > self.cfg.static_init.max_accel_std
             || gyro_std > self.cfg.static_init.max_gyro_std
             || acc_mean.norm() < 0.5 * self.cfg.gravity
@@ -493,21 +501,18 @@ impl Filter {
             gyro_bias: gyr_mean,
             ..ImuState::default()
         };
-        self.initialize(last.timestamp, state)?;
-        self.reading = Some((last.gyro, last.accel));
-        self.last_imu_time = Some(
-            self.last_imu_time
-                .map_or(last.timestamp, |t| t.max(last.timestamp)),
-        );
+        self.initialize(last.stamp, state)?;
+        self.reading = Some((last.angular_velocity, last.linear_acceleration));
+        self.last_imu_time = Some(self.last_imu_time.map_or(last.stamp, |t| t.max(last.stamp)));
         Ok(())
     }
 
     /// Accepts one IMU sample. Samples are buffered and integrated when the next frame arrives
-    /// (or on [`Filter::propagate_buffered`]). Before initialisation, with automatic static
+    /// (or on [`Msckf::propagate_buffered`]). Before initialisation, with automatic static
     /// initialisation on, the first still window initialises the filter.
     ///
-    /// Gaps up to [`FilterConfig::max_imu_gap`] are integrated with linear interpolation in
-    /// steps of at most [`FilterConfig::max_propagation_step`]; the covariance grows with the
+    /// Gaps up to [`MsckfConfig::max_imu_gap`] are integrated with linear interpolation in
+    /// steps of at most [`MsckfConfig::max_propagation_step`]; the covariance grows with the
     /// gap. Longer gaps are refused. Before initialisation there is no state to protect: a
     /// longer gap instead restarts the static-initialisation window at the new sample (the
     /// window must be contiguous).
@@ -518,62 +523,62 @@ impl Filter {
     /// sample more than `max_imu_gap` after the previous one (or after the state time when
     /// there was none since initialisation). The sample is then ignored and the state is
     /// unchanged; after an `ImuGap` every later input is refused too, until the filter is
-    /// re-initialised ([`Filter::initialize`]).
+    /// re-initialised ([`Msckf::initialize`]).
     pub fn process_imu(&mut self, sample: &ImuSample) -> Result<(), FilterError> {
         if !sample.is_finite() {
             return Err(FilterError::NonFinite { what: "IMU sample" });
         }
         if let Some(prev) = self.last_imu_time
-            && sample.timestamp <= prev
+            && sample.stamp <= prev
         {
             return Err(FilterError::ImuOutOfOrder {
                 previous: prev,
-                got: sample.timestamp,
+                got: sample.stamp,
             });
         }
-        if self.initialized && sample.timestamp < self.time {
+        if self.initialized && sample.stamp < self.time {
             return Err(FilterError::ImuOutOfOrder {
                 previous: self.time,
-                got: sample.timestamp,
+                got: sample.stamp,
             });
         }
         let limit = self.cfg.max_imu_gap;
         if self.initialized {
             let previous = self.last_imu_time.unwrap_or(self.time);
-            let gap = sample.timestamp - previous;
+            let gap = sample.stamp - previous;
             if gap > limit {
                 return Err(FilterError::ImuGap {
                     what: "IMU sample",
                     previous,
-                    got: sample.timestamp,
+                    got: sample.stamp,
                     gap,
                     limit,
                 });
             }
         } else if self
             .last_imu_time
-            .is_some_and(|prev| sample.timestamp - prev > limit)
+            .is_some_and(|prev| sample.stamp - prev > limit)
         {
             // Not initialised: the still window must not span the gap.
             self.imu_buf.clear();
         }
-        if self.initialized && sample.timestamp == self.time {
+        if self.initialized && sample.stamp == self.time {
             // The reading at the state time itself: the start of the next interval.
-            self.reading = Some((sample.gyro, sample.accel));
-            self.last_imu_time = Some(sample.timestamp);
+            self.reading = Some((sample.angular_velocity, sample.linear_acceleration));
+            self.last_imu_time = Some(sample.stamp);
             return Ok(());
         }
         if self.imu_buf.len() >= self.cfg.imu_buffer_capacity {
             if self.initialized {
                 // Frames stopped: integrate the older half now (IMU-only propagation).
-                let t = self.imu_buf[self.imu_buf.len() / 2].timestamp;
+                let t = self.imu_buf[self.imu_buf.len() / 2].stamp;
                 self.propagate_to(t);
             } else {
                 self.imu_buf.pop_front();
             }
         }
         self.imu_buf.push_back(*sample);
-        self.last_imu_time = Some(sample.timestamp);
+        self.last_imu_time = Some(sample.stamp);
         if !self.initialized && self.cfg.static_init.automatic {
             self.try_static_init();
         }
@@ -587,15 +592,15 @@ impl Filter {
         let duration = self.cfg.static_init.duration;
         let n = self.imu_buf.len() as f64;
         let mean_dt = if n > 1.0 {
-            (back.timestamp - front.timestamp) / (n - 1.0)
+            (back.stamp - front.stamp) / (n - 1.0)
         } else {
             0.0
         };
-        if back.timestamp - front.timestamp + mean_dt < duration {
+        if back.stamp - front.stamp + mean_dt < duration {
             return;
         }
-        let t0 = back.timestamp - duration + 0.5 * mean_dt;
-        while self.imu_buf.front().is_some_and(|s| s.timestamp < t0) {
+        let t0 = back.stamp - duration + 0.5 * mean_dt;
+        while self.imu_buf.front().is_some_and(|s| s.stamp < t0) {
             self.imu_buf.pop_front();
         }
         let window: Vec<ImuSample> = self.imu_buf.iter().copied().collect();
@@ -611,7 +616,7 @@ impl Filter {
         if !self.initialized {
             return;
         }
-        if let Some(t) = self.imu_buf.back().map(|s| s.timestamp) {
+        if let Some(t) = self.imu_buf.back().map(|s| s.stamp) {
             self.propagate_to(t);
         }
     }
@@ -627,18 +632,18 @@ impl Filter {
     /// # Errors
     /// [`FilterError::NonFinite`] for a non-finite timestamp, [`FilterError::FrameOutOfOrder`]
     /// for a frame not after the previous frame and the state time, [`FilterError::ImuGap`] for
-    /// a frame more than [`FilterConfig::max_imu_gap`] after the latest IMU sample (with no IMU
+    /// a frame more than [`MsckfConfig::max_imu_gap`] after the latest IMU sample (with no IMU
     /// data at all — constant-velocity prediction — after the state time). The state is then
     /// unchanged.
     pub fn process_frame(&mut self, frame: &FeatureFrame) -> Result<UpdateReport, FilterError> {
-        let t = frame.timestamp;
+        let t = frame.stamp;
         if !t.is_finite() {
             return Err(FilterError::NonFinite {
-                what: "frame timestamp",
+                what: "frame stamp",
             });
         }
         let mut report = UpdateReport {
-            timestamp: t,
+            stamp: t,
             ..UpdateReport::default()
         };
         if !self.initialized {
@@ -756,26 +761,26 @@ impl Filter {
     /// interpolating to `t` with the next one (or holding the last reading).
     fn propagate_to(&mut self, t: f64) {
         while let Some(s) = self.imu_buf.front().copied() {
-            if s.timestamp > t {
+            if s.stamp > t {
                 break;
             }
             self.imu_buf.pop_front();
-            if s.timestamp <= self.time {
-                self.reading = Some((s.gyro, s.accel));
+            if s.stamp <= self.time {
+                self.reading = Some((s.angular_velocity, s.linear_acceleration));
                 continue;
             }
             let start = self.reading_or_hold();
-            self.integrate(s.timestamp, start, (s.gyro, s.accel));
-            self.reading = Some((s.gyro, s.accel));
+            self.integrate(s.stamp, start, (s.angular_velocity, s.linear_acceleration));
+            self.reading = Some((s.angular_velocity, s.linear_acceleration));
         }
         if t > self.time {
             let start = self.reading_or_hold();
             let end = match self.imu_buf.front() {
-                Some(n) if n.timestamp > self.time => {
-                    let f = (t - self.time) / (n.timestamp - self.time);
+                Some(n) if n.stamp > self.time => {
+                    let f = (t - self.time) / (n.stamp - self.time);
                     (
-                        start.0 + (n.gyro - start.0) * f,
-                        start.1 + (n.accel - start.1) * f,
+                        start.0 + (n.angular_velocity - start.0) * f,
+                        start.1 + (n.linear_acceleration - start.1) * f,
                     )
                 }
                 _ => start,
@@ -951,7 +956,7 @@ impl Filter {
         self.frame_count += 1;
         self.clones.push(CloneState {
             id: self.frame_count,
-            timestamp: self.time,
+            stamp: self.time,
             orientation: self.state.orientation,
             position: self.state.position,
             position_null: self.state.position,
@@ -1286,7 +1291,7 @@ impl Filter {
     }
 
     /// Left-nullspace projection, χ² gate and accumulation into the normal equations of the
-    /// feature stacked by [`Filter::stack_feature`].
+    /// feature stacked by [`Msckf::stack_feature`].
     fn gate_and_accumulate(&mut self, rows: usize, k: usize, m_obs: usize) -> Gate {
         if rows <= 3 {
             return Gate::Empty;
@@ -1364,7 +1369,7 @@ impl Filter {
         Gate::Accepted(pr)
     }
 
-    /// The projection half of [`Filter::gate_and_accumulate`] for a stacked feature with
+    /// The projection half of [`Msckf::gate_and_accumulate`] for a stacked feature with
     /// `rows > 3`: the left-nullspace projection of `H_x`, `r` (in place) and the χ² statistic `γ = r_pᵀ (H_p P H_pᵀ + I)⁻¹ r_p`
     /// of the projected rows, which it returns.
     fn project_feature(&mut self, rows: usize, k: usize, m_obs: usize) -> f64 {
@@ -1564,7 +1569,7 @@ impl Filter {
     /// measurement changes nothing and returns `Ok(false)`.
     ///
     /// # Errors
-    /// As [`Filter::zero_velocity_update`], and for non-finite `mean_gyro` or a non-positive
+    /// As [`Msckf::zero_velocity_update`], and for non-finite `mean_gyro` or a non-positive
     /// `gyro_sigma`.
     pub fn zero_motion_update(
         &mut self,
@@ -1817,7 +1822,7 @@ mod tests {
     /// `K = P Hᵀ (H P Hᵀ + I)⁻¹`, `P⁺ = (I − K H) P` with the filter's differences from it:
     /// `(δx, P⁺, max |Δ P⁺|, max |Δ δx|)`.
     fn update_against_textbook(
-        f: &mut Filter,
+        f: &mut Msckf,
         p: &DMatrix<f64>,
         h: &DMatrix<f64>,
         r: &DVector<f64>,
@@ -1846,11 +1851,11 @@ mod tests {
     /// A filter with `clones` clones and a random symmetric positive definite covariance,
     /// which it also returns.
     fn filter_with_random_covariance(
-        cfg: FilterConfig,
+        cfg: MsckfConfig,
         clones: usize,
         seed: &mut u64,
-    ) -> (Filter, DMatrix<f64>) {
-        let mut f = Filter::new(cfg).expect("config");
+    ) -> (Msckf, DMatrix<f64>) {
+        let mut f = Msckf::new(cfg).expect("config");
         f.initialize(0.0, ImuState::default()).expect("init");
         for _ in 0..clones {
             f.augment();
@@ -1870,10 +1875,10 @@ mod tests {
     #[test]
     fn feature_projection_and_chi2_equal_the_dense_formula() {
         for estimate_extrinsics in [false, true] {
-            let cfg = FilterConfig {
+            let cfg = MsckfConfig {
                 max_clones: 8,
                 estimate_extrinsics,
-                ..FilterConfig::default()
+                ..MsckfConfig::default()
             };
             let mut seed = 11u64;
             let (mut f, p) = filter_with_random_covariance(cfg, 7, &mut seed);
@@ -1970,9 +1975,9 @@ mod tests {
     /// genuine pivots). The round-off side is `round_off_in_the_normal_equations_adds_no_information`.
     #[test]
     fn rank_deficient_normal_equations_give_the_textbook_update() {
-        let cfg = FilterConfig {
+        let cfg = MsckfConfig {
             max_clones: 8,
-            ..FilterConfig::default()
+            ..MsckfConfig::default()
         };
         let mut worst = 0.0f64;
         for trial in 0..40u64 {
@@ -2006,9 +2011,9 @@ mod tests {
     /// does. Accepting the perturbation's pivots as rank puts measurements there.
     #[test]
     fn round_off_in_the_normal_equations_adds_no_information() {
-        let cfg = FilterConfig {
+        let cfg = MsckfConfig {
             max_clones: 8,
-            ..FilterConfig::default()
+            ..MsckfConfig::default()
         };
         let mut worst = 0.0f64;
         for trial in 0..20u64 {
@@ -2060,9 +2065,9 @@ mod tests {
     /// columns and a rank-deficient H (one clone unobserved).
     #[test]
     fn compressed_update_equals_dense_ekf_update() {
-        let cfg = FilterConfig {
+        let cfg = MsckfConfig {
             max_clones: 6,
-            ..FilterConfig::default()
+            ..MsckfConfig::default()
         };
         let mut seed = 7u64;
         let (mut f, p) = filter_with_random_covariance(cfg, 5, &mut seed);

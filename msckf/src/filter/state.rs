@@ -90,7 +90,7 @@ pub struct CloneState {
     /// Frame counter of the frame that created the clone.
     pub id: u64,
     /// Frame time, s.
-    pub timestamp: f64,
+    pub stamp: f64,
     /// `R_wb` at the frame time.
     pub orientation: UnitQuaternion<f64>,
     /// Body position at the frame time, world frame, m.

@@ -32,6 +32,7 @@ pub struct Triangulated {
 
 /// Why a feature could not be triangulated.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
 pub enum TriangulationFailure {
     /// Fewer than two views, or an observation is not finite.
     NotEnoughViews,

@@ -26,7 +26,7 @@
 
 use super::Gaussian;
 use super::scene::{Scene, in_range};
-use crate::error::SimError;
+use crate::error::SimulationError;
 use nalgebra::Vector2;
 
 /// Parameters of [`Scene::around_path`] (defaults: a car park with perpendicular bays).
@@ -320,9 +320,9 @@ fn left(t: &Vector2<f64>) -> Vector2<f64> {
 }
 
 impl CorridorConfig {
-    fn validate(&self) -> Result<(), SimError> {
+    fn validate(&self) -> Result<(), SimulationError> {
         let bad = |name, value, reason| {
-            Err(SimError::InvalidParameter {
+            Err(SimulationError::InvalidParameter {
                 name,
                 value,
                 reason,
@@ -374,14 +374,14 @@ impl Scene {
     /// point of the path.
     ///
     /// # Errors
-    /// [`SimError::NonFinite`] for a non-finite path point, [`SimError::DegenerateGeometry`]
-    /// for a path with fewer than two distinct points or points beyond ±1e7 m, [`SimError::InvalidParameter`] for
+    /// [`SimulationError::NonFinite`] for a non-finite path point, [`SimulationError::DegenerateGeometry`]
+    /// for a path with fewer than two distinct points or points beyond ±1e7 m, [`SimulationError::InvalidParameter`] for
     /// unusable configuration values.
     pub fn around_path(
         path: &[Vector2<f64>],
         config: &CorridorConfig,
         seed: u64,
-    ) -> Result<Scene, SimError> {
+    ) -> Result<Scene, SimulationError> {
         config.validate()?;
         for p in path {
             in_range(&[p.x, p.y], "path point")?;
@@ -396,7 +396,7 @@ impl Scene {
             }
         }
         if pts.len() < 2 {
-            return Err(SimError::DegenerateGeometry {
+            return Err(SimulationError::DegenerateGeometry {
                 what: "path",
                 reason: "a path needs at least two distinct points",
             });
@@ -416,13 +416,13 @@ impl Scene {
                          walls: &mut Vec<(Vector2<f64>, Vector2<f64>)>,
                          curve: &[Vector2<f64>],
                          keep_off: f64|
-         -> Result<(), SimError> {
+         -> Result<(), SimulationError> {
             let mut run: Option<(Vector2<f64>, Vector2<f64>, f64)> = None;
             let mut offset = 0.0;
             let flush = |scene: &mut Scene,
                          walls: &mut Vec<(Vector2<f64>, Vector2<f64>)>,
                          run: &mut Option<(Vector2<f64>, Vector2<f64>, f64)>|
-             -> Result<(), SimError> {
+             -> Result<(), SimulationError> {
                 if let Some((a, b, off)) = run.take() {
                     scene.add_wall_with_offset(a, b, floor, top, off)?;
                     walls.push((a, b));

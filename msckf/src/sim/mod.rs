@@ -88,8 +88,8 @@ pub use spline::{BSplineTrajectory, Kinematics};
 pub use texture::{Texture, TextureSet};
 
 use crate::camera::{CameraModel, Intrinsics, PinholeCamera, RadialTangential};
-use crate::error::SimError;
-use crate::filter::{FilterConfig, ImuNoise, ImuState};
+use crate::error::SimulationError;
+use crate::filter::{ImuNoise, ImuState, MsckfConfig};
 use crate::imu::ImuSample;
 use crate::observation::FeatureFrame;
 use nalgebra::{Isometry3, Matrix3, Translation3, UnitQuaternion, Vector3};
@@ -173,7 +173,7 @@ impl Default for LoopConfig {
 
 /// Simulation parameters.
 #[derive(Debug, Clone, PartialEq)]
-pub struct SimConfig {
+pub struct SimulationConfig {
     /// Random seed.
     pub seed: u64,
     /// Duration, s.
@@ -209,7 +209,7 @@ pub struct SimConfig {
     pub gravity: f64,
 }
 
-impl Default for SimConfig {
+impl Default for SimulationConfig {
     fn default() -> Self {
         Self {
             seed: 1,
@@ -236,7 +236,7 @@ impl Default for SimConfig {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GroundTruth {
     /// Time, s.
-    pub timestamp: f64,
+    pub stamp: f64,
     /// Body position, world frame, m.
     pub position: Vector3<f64>,
     /// `R_wb`.
@@ -343,8 +343,12 @@ impl LoopConfig {
     /// convention (body `x` up, cameras looking along body `z`).
     ///
     /// # Errors
-    /// [`SimError::InvalidParameter`] for non-positive sizes, speed or spacing.
-    pub fn build(&self, duration: f64, rng: &mut Gaussian) -> Result<BSplineTrajectory, SimError> {
+    /// [`SimulationError::InvalidParameter`] for non-positive sizes, speed or spacing.
+    pub fn build(
+        &self,
+        duration: f64,
+        rng: &mut Gaussian,
+    ) -> Result<BSplineTrajectory, SimulationError> {
         let (a, b) = self.semi_axes;
         for (name, v) in [
             ("semi_axes", a.min(b)),
@@ -353,7 +357,7 @@ impl LoopConfig {
             ("duration", duration),
         ] {
             if !(v > 0.0 && v.is_finite()) {
-                return Err(SimError::InvalidParameter {
+                return Err(SimulationError::InvalidParameter {
                     name,
                     value: v,
                     reason: "must be finite and positive",
@@ -395,17 +399,17 @@ impl LoopConfig {
 
 impl Simulation {
     /// Runs the default simulation: [`LoopConfig`] trajectory, the built-in EuRoC cameras and
-    /// extrinsics ([`euroc_cameras`], [`FilterConfig::euroc_extrinsics`]).
+    /// extrinsics ([`euroc_cameras`], [`MsckfConfig::euroc_extrinsics`]).
     ///
     /// # Errors
-    /// [`SimError::InvalidParameter`] for unusable parameters.
-    pub fn run(cfg: &SimConfig) -> Result<Self, SimError> {
-        let (c0, c1) = euroc_cameras().map_err(|_| SimError::InvalidParameter {
+    /// [`SimulationError::InvalidParameter`] for unusable parameters.
+    pub fn run(cfg: &SimulationConfig) -> Result<Self, SimulationError> {
+        let (c0, c1) = euroc_cameras().map_err(|_| SimulationError::InvalidParameter {
             name: "camera",
             value: f64::NAN,
             reason: "built-in EuRoC calibration rejected",
         })?;
-        let (t_b_c0, t_c1_c0) = FilterConfig::euroc_extrinsics();
+        let (t_b_c0, t_c1_c0) = MsckfConfig::euroc_extrinsics();
         let mut rng = Gaussian::new(cfg.seed ^ 0x9e37_79b9_7f4a_7c15);
         let traj = cfg.trajectory.build(cfg.duration, &mut rng)?;
         Self::run_with(cfg, traj, &c0, &c1, t_b_c0, t_c1_c0)
@@ -416,15 +420,15 @@ impl Simulation {
     /// `cfg.duration` seconds from the trajectory's start (or its whole range if shorter).
     ///
     /// # Errors
-    /// [`SimError::InvalidParameter`] for unusable parameters.
+    /// [`SimulationError::InvalidParameter`] for unusable parameters.
     pub fn run_with<C0: CameraModel, C1: CameraModel>(
-        cfg: &SimConfig,
+        cfg: &SimulationConfig,
         trajectory: BSplineTrajectory,
         cam0: &C0,
         cam1: &C1,
         t_body_cam0: Isometry3<f64>,
         t_cam1_cam0: Isometry3<f64>,
-    ) -> Result<Self, SimError> {
+    ) -> Result<Self, SimulationError> {
         for (name, v) in [
             ("imu_rate", cfg.imu_rate),
             ("camera_rate", cfg.camera_rate),
@@ -432,7 +436,7 @@ impl Simulation {
             ("max_depth", cfg.max_depth),
         ] {
             if !(v > 0.0 && v.is_finite()) {
-                return Err(SimError::InvalidParameter {
+                return Err(SimulationError::InvalidParameter {
                     name,
                     value: v,
                     reason: "must be finite and positive",
@@ -440,14 +444,14 @@ impl Simulation {
             }
         }
         if !(cfg.gravity >= 0.0 && cfg.gravity.is_finite()) {
-            return Err(SimError::InvalidParameter {
+            return Err(SimulationError::InvalidParameter {
                 name: "gravity",
                 value: cfg.gravity,
                 reason: "must be finite and non-negative",
             });
         }
         if !(cfg.pixel_sigma >= 0.0 && cfg.pixel_sigma.is_finite()) {
-            return Err(SimError::InvalidParameter {
+            return Err(SimulationError::InvalidParameter {
                 name: "pixel_sigma",
                 value: cfg.pixel_sigma,
                 reason: "must be finite and non-negative",
@@ -479,7 +483,7 @@ impl Simulation {
                 f_b + ba + rng.vector(sa),
             ));
             truth.push(GroundTruth {
-                timestamp: t,
+                stamp: t,
                 position: kin.position,
                 orientation: kin.orientation,
                 velocity: kin.velocity,
@@ -564,7 +568,7 @@ impl Simulation {
             landmarks,
             t_body_cam0,
             t_cam1_cam0,
-            start_time: first.timestamp,
+            start_time: first.stamp,
             initial_state: ImuState {
                 orientation: first.orientation,
                 gyro_bias: first.gyro_bias,
@@ -583,14 +587,14 @@ impl Simulation {
     pub fn ground_truth_at(&self, t: f64) -> Option<GroundTruth> {
         let first = self.truth.first()?;
         let last = self.truth.last()?;
-        if !(t >= first.timestamp && t <= last.timestamp + 1e-9) {
+        if !(t >= first.stamp && t <= last.stamp + 1e-9) {
             return None;
         }
-        let k = self.truth.partition_point(|g| g.timestamp <= t + 1e-9);
+        let k = self.truth.partition_point(|g| g.stamp <= t + 1e-9);
         let b = self.truth[k.saturating_sub(1)];
         let kin = self.trajectory.kinematics(t);
         Some(GroundTruth {
-            timestamp: t,
+            stamp: t,
             position: kin.position,
             orientation: kin.orientation,
             velocity: kin.velocity,

@@ -23,7 +23,7 @@
 use super::Gaussian;
 use super::scene::{Scene, in_range};
 use crate::camera::CameraModel;
-use crate::error::{CameraError, SimError};
+use crate::error::{CameraError, SimulationError};
 use crate::observation::{FeatureFrame, StereoObservation};
 use nalgebra::{Isometry3, Matrix2, Matrix2x3, Point3, Unit, Vector2, Vector3};
 
@@ -167,7 +167,7 @@ impl LandmarkGrid {
 
 /// Largest `|x/z|` and `|y/z|` over a camera's image (its border every pixel and its inside
 /// every 8 pixels, undistorted), with a small margin.
-fn image_extent<C: CameraModel>(cam: &C) -> Result<(f64, f64), SimError> {
+fn image_extent<C: CameraModel>(cam: &C) -> Result<(f64, f64), SimulationError> {
     let (w, h) = cam.resolution();
     let (mut bx, mut by, mut any) = (0.0f64, 0.0f64, false);
     let mut visit = |u: u32, v: u32| {
@@ -194,7 +194,7 @@ fn image_extent<C: CameraModel>(cam: &C) -> Result<(f64, f64), SimError> {
         }
     }
     if !any {
-        return Err(SimError::InvalidParameter {
+        return Err(SimulationError::InvalidParameter {
             name: "camera",
             value: f64::NAN,
             reason: "no pixel of the camera can be unprojected",
@@ -233,9 +233,9 @@ impl<C0: CameraModel, C1: CameraModel> StereoObserver<C0, C1> {
     /// points into cam1.
     ///
     /// # Errors
-    /// [`SimError::NonFinite`] for a non-finite landmark or transform,
-    /// [`SimError::DegenerateGeometry`] for a landmark beyond ±1e7 m,
-    /// [`SimError::InvalidParameter`] for unusable configuration values (negative noise,
+    /// [`SimulationError::NonFinite`] for a non-finite landmark or transform,
+    /// [`SimulationError::DegenerateGeometry`] for a landmark beyond ±1e7 m,
+    /// [`SimulationError::InvalidParameter`] for unusable configuration values (negative noise,
     /// `min_depth` not in `(0, max_depth)`, a probability outside `[0, 1]`, a non-positive cell
     /// size) or a camera that cannot unproject any pixel, or more than 2³² − 1 landmarks.
     pub fn new(
@@ -244,7 +244,7 @@ impl<C0: CameraModel, C1: CameraModel> StereoObserver<C0, C1> {
         t_cam1_cam0: Isometry3<f64>,
         landmarks: Vec<Vector3<f64>>,
         config: ObserverConfig,
-    ) -> Result<Self, SimError> {
+    ) -> Result<Self, SimulationError> {
         let rng = Gaussian::new(config.seed);
         Self::with_rng(cam0, cam1, t_cam1_cam0, landmarks, config, rng)
     }
@@ -258,12 +258,12 @@ impl<C0: CameraModel, C1: CameraModel> StereoObserver<C0, C1> {
         landmarks: Vec<Vector3<f64>>,
         config: ObserverConfig,
         rng: Gaussian,
-    ) -> Result<Self, SimError> {
+    ) -> Result<Self, SimulationError> {
         let t = &t_cam1_cam0;
         if !(t.translation.vector.iter().all(|v| v.is_finite())
             && t.rotation.coords.iter().all(|v| v.is_finite()))
         {
-            return Err(SimError::NonFinite {
+            return Err(SimulationError::NonFinite {
                 what: "t_cam1_cam0",
             });
         }
@@ -272,7 +272,7 @@ impl<C0: CameraModel, C1: CameraModel> StereoObserver<C0, C1> {
         }
         let c = &config;
         let bad = |name, value, reason| {
-            Err(SimError::InvalidParameter {
+            Err(SimulationError::InvalidParameter {
                 name,
                 value,
                 reason,
@@ -371,23 +371,23 @@ impl<C0: CameraModel, C1: CameraModel> StereoObserver<C0, C1> {
     }
 
     /// Observes one frame from the pose `t_world_cam0` (maps cam0 points to the world) at
-    /// `timestamp`, with landmarks hidden behind the surfaces of `occluders` when given.
+    /// `stamp`, with landmarks hidden behind the surfaces of `occluders` when given.
     /// Allocates the returned frame's observations, and otherwise only while the number of
     /// visible landmarks or of feature ids exceeds every earlier frame's.
     ///
     /// # Errors
-    /// [`SimError::Timestamp`] for a time that is not finite or not after the previous frame,
-    /// [`SimError::NonFinite`] for a non-finite pose. The state is unchanged on error.
+    /// [`SimulationError::Timestamp`] for a time that is not finite or not after the previous frame,
+    /// [`SimulationError::NonFinite`] for a non-finite pose. The state is unchanged on error.
     pub fn observe(
         &mut self,
         t_world_cam0: &Isometry3<f64>,
-        timestamp: f64,
+        stamp: f64,
         occluders: Option<&Scene>,
-    ) -> Result<FeatureFrame, SimError> {
+    ) -> Result<FeatureFrame, SimulationError> {
         let previous = self.last_time.unwrap_or(f64::NEG_INFINITY);
-        if !(timestamp.is_finite() && timestamp > previous) {
-            return Err(SimError::Timestamp {
-                got: timestamp,
+        if !(stamp.is_finite() && stamp > previous) {
+            return Err(SimulationError::Timestamp {
+                got: stamp,
                 previous,
             });
         }
@@ -395,11 +395,11 @@ impl<C0: CameraModel, C1: CameraModel> StereoObserver<C0, C1> {
         if !(t.translation.vector.iter().all(|v| v.is_finite())
             && t.rotation.coords.iter().all(|v| v.is_finite()))
         {
-            return Err(SimError::NonFinite {
+            return Err(SimulationError::NonFinite {
                 what: "camera pose",
             });
         }
-        self.last_time = Some(timestamp);
+        self.last_time = Some(stamp);
         let cfg = self.config;
         let t_c0_w = t_world_cam0.inverse();
         let centre0 = t_world_cam0.translation.vector;
@@ -501,7 +501,7 @@ impl<C0: CameraModel, C1: CameraModel> StereoObserver<C0, C1> {
         }
         std::mem::swap(&mut self.active, &mut self.next_active);
         Ok(FeatureFrame {
-            timestamp,
+            stamp,
             observations: obs,
         })
     }

@@ -15,7 +15,7 @@
 use super::scene::Scene;
 use super::texture::{ATLAS_LEVELS, Atlas, TextureSet};
 use crate::camera::CameraModel;
-use crate::error::SimError;
+use crate::error::SimulationError;
 use image::GrayImage;
 use nalgebra::{Isometry3, Point3, Vector2, Vector3};
 
@@ -168,7 +168,7 @@ struct View {
 }
 
 impl View {
-    fn new<C: CameraModel>(cam: &C) -> Result<Self, SimError> {
+    fn new<C: CameraModel>(cam: &C) -> Result<Self, SimulationError> {
         let (w, h) = cam.resolution();
         let (w, h) = (w as usize, h as usize);
         // Unit rays of every pixel centre (None outside the valid region).
@@ -271,7 +271,7 @@ impl View {
                 all.extend(super_cones[j * sx + i]);
             }
         }
-        let image_cone = enclosing(&all).ok_or(SimError::InvalidParameter {
+        let image_cone = enclosing(&all).ok_or(SimulationError::InvalidParameter {
             name: "camera",
             value: f64::NAN,
             reason: "no pixel of the camera can be unprojected",
@@ -519,21 +519,21 @@ impl<C0: CameraModel, C1: CameraModel> StereoRenderer<C0, C1> {
     /// pixel of both cameras once.
     ///
     /// # Errors
-    /// [`SimError::NonFinite`] for a non-finite transform, [`SimError::InvalidParameter`] for
+    /// [`SimulationError::NonFinite`] for a non-finite transform, [`SimulationError::InvalidParameter`] for
     /// unusable configuration values (negative noise, gain or vignetting, `fog_start` not in
-    /// `[0, max_depth)`) or a camera that cannot unproject any pixel, [`SimError::Camera`] when
+    /// `[0, max_depth)`) or a camera that cannot unproject any pixel, [`SimulationError::Camera`] when
     /// a camera cannot unproject its image centre.
     pub fn new(
         cam0: C0,
         cam1: C1,
         t_cam1_cam0: Isometry3<f64>,
         config: RenderConfig,
-    ) -> Result<Self, SimError> {
+    ) -> Result<Self, SimulationError> {
         let t = &t_cam1_cam0;
         if !(t.translation.vector.iter().all(|v| v.is_finite())
             && t.rotation.coords.iter().all(|v| v.is_finite()))
         {
-            return Err(SimError::NonFinite {
+            return Err(SimulationError::NonFinite {
                 what: "t_cam1_cam0",
             });
         }
@@ -544,7 +544,7 @@ impl<C0: CameraModel, C1: CameraModel> StereoRenderer<C0, C1> {
             ("fog_start", config.fog_start),
         ] {
             if !(v >= 0.0 && v.is_finite()) {
-                return Err(SimError::InvalidParameter {
+                return Err(SimulationError::InvalidParameter {
                     name,
                     value: v,
                     reason: "must be finite and non-negative",
@@ -557,7 +557,7 @@ impl<C0: CameraModel, C1: CameraModel> StereoRenderer<C0, C1> {
             ("fog_level", config.fog_level.unwrap_or(0.0)),
         ] {
             if !v.is_finite() {
-                return Err(SimError::InvalidParameter {
+                return Err(SimulationError::InvalidParameter {
                     name,
                     value: v,
                     reason: "must be finite",
@@ -565,7 +565,7 @@ impl<C0: CameraModel, C1: CameraModel> StereoRenderer<C0, C1> {
             }
         }
         if !(config.max_depth.is_finite() && config.max_depth > config.fog_start) {
-            return Err(SimError::InvalidParameter {
+            return Err(SimulationError::InvalidParameter {
                 name: "max_depth",
                 value: config.max_depth,
                 reason: "must be finite and larger than fog_start",
@@ -618,7 +618,7 @@ impl<C0: CameraModel, C1: CameraModel> StereoRenderer<C0, C1> {
     /// scene, pose, index and configuration give the same bytes.
     ///
     /// # Errors
-    /// [`SimError::NonFinite`] for a non-finite pose, [`SimError::ImageSize`] when an image
+    /// [`SimulationError::NonFinite`] for a non-finite pose, [`SimulationError::ImageSize`] when an image
     /// does not have its camera's size.
     pub fn render(
         &mut self,
@@ -627,7 +627,7 @@ impl<C0: CameraModel, C1: CameraModel> StereoRenderer<C0, C1> {
         frame_index: u64,
         left: &mut GrayImage,
         right: &mut GrayImage,
-    ) -> Result<(), SimError> {
+    ) -> Result<(), SimulationError> {
         self.core
             .render(scene, t_world_cam0, frame_index, left, right)
     }
@@ -642,18 +642,18 @@ impl RenderCore {
         frame_index: u64,
         left: &mut GrayImage,
         right: &mut GrayImage,
-    ) -> Result<(), SimError> {
+    ) -> Result<(), SimulationError> {
         let t = t_world_cam0;
         if !(t.translation.vector.iter().all(|v| v.is_finite())
             && t.rotation.coords.iter().all(|v| v.is_finite()))
         {
-            return Err(SimError::NonFinite {
+            return Err(SimulationError::NonFinite {
                 what: "camera pose",
             });
         }
         for (view, img) in self.views.iter().zip([&*left, &*right]) {
             if img.dimensions() != (view.width as u32, view.height as u32) {
-                return Err(SimError::ImageSize {
+                return Err(SimulationError::ImageSize {
                     width: view.width as u32,
                     height: view.height as u32,
                     got_width: img.width(),

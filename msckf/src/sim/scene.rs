@@ -4,7 +4,7 @@
 
 use super::Gaussian;
 use super::texture::TextureSet;
-use crate::error::SimError;
+use crate::error::SimulationError;
 use nalgebra::{Vector2, Vector3};
 use std::sync::{Arc, OnceLock};
 
@@ -291,21 +291,21 @@ pub struct Scene {
     textures: OnceLock<Arc<TextureSet>>,
 }
 
-fn check(ok: bool, what: &'static str) -> Result<(), SimError> {
+fn check(ok: bool, what: &'static str) -> Result<(), SimulationError> {
     if ok {
         Ok(())
     } else {
-        Err(SimError::NonFinite { what })
+        Err(SimulationError::NonFinite { what })
     }
 }
 
 /// Finite values within [`MAX_COORDINATE`] (so grids and f32 arithmetic stay meaningful).
-pub(crate) fn in_range(values: &[f64], what: &'static str) -> Result<(), SimError> {
+pub(crate) fn in_range(values: &[f64], what: &'static str) -> Result<(), SimulationError> {
     check(values.iter().all(|v| v.is_finite()), what)?;
     if values.iter().all(|v| v.abs() <= MAX_COORDINATE) {
         Ok(())
     } else {
-        Err(SimError::DegenerateGeometry {
+        Err(SimulationError::DegenerateGeometry {
             what,
             reason: "coordinates and sizes must stay within ±1e7 m",
         })
@@ -317,14 +317,14 @@ impl Scene {
     /// `z = ceiling_z`; car-park textures from seed 0 (see [`Scene::set_texture_seed`]).
     ///
     /// # Errors
-    /// [`SimError::NonFinite`] for non-finite heights, [`SimError::DegenerateGeometry`] for a
+    /// [`SimulationError::NonFinite`] for non-finite heights, [`SimulationError::DegenerateGeometry`] for a
     /// ceiling not above the floor or heights beyond [`MAX_COORDINATE`].
-    pub fn new(floor_z: f64, ceiling_z: Option<f64>) -> Result<Self, SimError> {
+    pub fn new(floor_z: f64, ceiling_z: Option<f64>) -> Result<Self, SimulationError> {
         in_range(&[floor_z], "floor height")?;
         if let Some(c) = ceiling_z {
             in_range(&[c], "ceiling height")?;
             if c <= floor_z {
-                return Err(SimError::DegenerateGeometry {
+                return Err(SimulationError::DegenerateGeometry {
                     what: "ceiling",
                     reason: "the ceiling must be above the floor",
                 });
@@ -415,7 +415,7 @@ impl Scene {
     /// each other's texture) with `t` the height above `bottom`. Seen from both sides.
     ///
     /// # Errors
-    /// [`SimError::NonFinite`] for non-finite input, [`SimError::DegenerateGeometry`] for a
+    /// [`SimulationError::NonFinite`] for non-finite input, [`SimulationError::DegenerateGeometry`] for a
     /// wall shorter than 1 mm, `top ≤ bottom` or coordinates beyond [`MAX_COORDINATE`].
     pub fn add_wall(
         &mut self,
@@ -423,7 +423,7 @@ impl Scene {
         b: Vector2<f64>,
         bottom: f64,
         top: f64,
-    ) -> Result<(), SimError> {
+    ) -> Result<(), SimulationError> {
         let d = b - a;
         let offset = if d.norm() > 0.0 {
             a.dot(&d) / d.norm()
@@ -444,12 +444,12 @@ impl Scene {
         bottom: f64,
         top: f64,
         texture_offset: f64,
-    ) -> Result<(), SimError> {
+    ) -> Result<(), SimulationError> {
         in_range(&[a.x, a.y, b.x, b.y, bottom, top], "wall")?;
         in_range(&[texture_offset], "wall texture offset")?;
         let d = b - a;
         if d.norm() < 1e-3 || top <= bottom {
-            return Err(SimError::DegenerateGeometry {
+            return Err(SimulationError::DegenerateGeometry {
                 what: "wall",
                 reason: "a wall needs a length of at least 1 mm and top above bottom",
             });
@@ -479,7 +479,7 @@ impl Scene {
     /// the top (no bottom face), seen from outside. For parked cars and crates.
     ///
     /// # Errors
-    /// [`SimError::NonFinite`] for non-finite input, [`SimError::DegenerateGeometry`] for a
+    /// [`SimulationError::NonFinite`] for non-finite input, [`SimulationError::DegenerateGeometry`] for a
     /// half size below 0.5 mm, `top ≤ bottom` or coordinates beyond [`MAX_COORDINATE`].
     pub fn add_box(
         &mut self,
@@ -488,7 +488,7 @@ impl Scene {
         yaw: f64,
         bottom: f64,
         top: f64,
-    ) -> Result<(), SimError> {
+    ) -> Result<(), SimulationError> {
         let albedo = 0.55 + 0.75 * self.rng.uniform();
         self.add_solid(
             SurfaceClass::Box,
@@ -512,7 +512,7 @@ impl Scene {
         yaw: f64,
         bottom: f64,
         top: f64,
-    ) -> Result<(), SimError> {
+    ) -> Result<(), SimulationError> {
         self.add_solid(
             SurfaceClass::Pillar,
             center,
@@ -528,18 +528,18 @@ impl Scene {
     /// `center`, half sizes `half_size` along its axes, turned by `yaw`; seen from above.
     ///
     /// # Errors
-    /// [`SimError::NonFinite`] for non-finite input, [`SimError::DegenerateGeometry`] for a
+    /// [`SimulationError::NonFinite`] for non-finite input, [`SimulationError::DegenerateGeometry`] for a
     /// half size below 0.5 mm or coordinates beyond [`MAX_COORDINATE`].
     pub fn add_marking(
         &mut self,
         center: Vector2<f64>,
         half_size: Vector2<f64>,
         yaw: f64,
-    ) -> Result<(), SimError> {
+    ) -> Result<(), SimulationError> {
         in_range(&[center.x, center.y, half_size.x, half_size.y], "marking")?;
         check(yaw.is_finite(), "marking")?;
         if half_size.min() < 5e-4 {
-            return Err(SimError::DegenerateGeometry {
+            return Err(SimulationError::DegenerateGeometry {
                 what: "marking",
                 reason: "half sizes must be at least 0.5 mm",
             });
@@ -575,7 +575,7 @@ impl Scene {
     /// both sides; its texture origin is the corner.
     ///
     /// # Errors
-    /// [`SimError::NonFinite`] for non-finite input, [`SimError::DegenerateGeometry`] for an
+    /// [`SimulationError::NonFinite`] for non-finite input, [`SimulationError::DegenerateGeometry`] for an
     /// edge shorter than 1 mm, edges that are not perpendicular (|cos| > 1e-6) or coordinates
     /// beyond [`MAX_COORDINATE`].
     pub fn add_quad(
@@ -584,13 +584,13 @@ impl Scene {
         edge_u: Vector3<f64>,
         edge_v: Vector3<f64>,
         class: SurfaceClass,
-    ) -> Result<(), SimError> {
+    ) -> Result<(), SimulationError> {
         let ends = [corner, corner + edge_u, corner + edge_u + edge_v];
         let all: Vec<f64> = ends.iter().flat_map(|p| p.iter().copied()).collect();
         in_range(&all, "quad")?;
         let (lu, lv) = (edge_u.norm(), edge_v.norm());
         if lu < 1e-3 || lv < 1e-3 || (edge_u.dot(&edge_v) / (lu * lv)).abs() > 1e-6 {
-            return Err(SimError::DegenerateGeometry {
+            return Err(SimulationError::DegenerateGeometry {
                 what: "quad",
                 reason: "edges must be at least 1 mm long and perpendicular",
             });
@@ -618,7 +618,7 @@ impl Scene {
         bottom: f64,
         top: f64,
         albedo: f64,
-    ) -> Result<(), SimError> {
+    ) -> Result<(), SimulationError> {
         let what = if class == SurfaceClass::Box {
             "box"
         } else {
@@ -630,7 +630,7 @@ impl Scene {
         )?;
         check(yaw.is_finite(), what)?;
         if half_size.min() < 5e-4 || top <= bottom {
-            return Err(SimError::DegenerateGeometry {
+            return Err(SimulationError::DegenerateGeometry {
                 what,
                 reason: "half sizes must be at least 0.5 mm and top above bottom",
             });
@@ -965,15 +965,15 @@ impl Scene {
     /// markings. Deterministic per seed.
     ///
     /// # Errors
-    /// [`SimError::InvalidParameter`] unless the density is finite and non-negative, or when
+    /// [`SimulationError::InvalidParameter`] unless the density is finite and non-negative, or when
     /// it would give more than 10⁸ points.
     pub fn sample_landmarks(
         &self,
         per_square_metre: f64,
         seed: u64,
-    ) -> Result<Vec<Vector3<f64>>, SimError> {
+    ) -> Result<Vec<Vector3<f64>>, SimulationError> {
         if !(per_square_metre >= 0.0 && per_square_metre.is_finite()) {
-            return Err(SimError::InvalidParameter {
+            return Err(SimulationError::InvalidParameter {
                 name: "per_square_metre",
                 value: per_square_metre,
                 reason: "the landmark density must be finite and non-negative",
@@ -999,7 +999,7 @@ impl Scene {
         };
         let expected = per_square_metre * (total + plan * self.unbounded.len() as f64);
         if expected > 1e8 {
-            return Err(SimError::InvalidParameter {
+            return Err(SimulationError::InvalidParameter {
                 name: "per_square_metre",
                 value: per_square_metre,
                 reason: "more than 1e8 landmarks",

@@ -1,7 +1,7 @@
 //! Smooth ground-truth trajectories: uniform cubic B-splines on position and on ZYX Euler
 //! angles, with analytic velocity, acceleration and body angular rate.
 
-use crate::error::SimError;
+use crate::error::SimulationError;
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 
 /// Pose and derivatives of the body at one time.
@@ -57,7 +57,7 @@ impl BSplineTrajectory {
     /// A spline from control points (at least 4, equally many positions and angles).
     ///
     /// # Errors
-    /// [`SimError::InvalidParameter`] for too few or mismatched control points, a non-positive
+    /// [`SimulationError::InvalidParameter`] for too few or mismatched control points, a non-positive
     /// spacing or non-finite values.
     pub fn new(
         start_time: f64,
@@ -65,16 +65,16 @@ impl BSplineTrajectory {
         positions: Vec<Vector3<f64>>,
         angles: Vec<Vector3<f64>>,
         body_offset: UnitQuaternion<f64>,
-    ) -> Result<Self, SimError> {
+    ) -> Result<Self, SimulationError> {
         if positions.len() < 4 || positions.len() != angles.len() {
-            return Err(SimError::InvalidParameter {
+            return Err(SimulationError::InvalidParameter {
                 name: "control points",
                 value: positions.len() as f64,
                 reason: "need at least 4, as many angles as positions",
             });
         }
         if !(knot_spacing > 0.0 && knot_spacing.is_finite() && start_time.is_finite()) {
-            return Err(SimError::InvalidParameter {
+            return Err(SimulationError::InvalidParameter {
                 name: "knot_spacing",
                 value: knot_spacing,
                 reason: "must be finite and positive",
@@ -85,7 +85,7 @@ impl BSplineTrajectory {
             .chain(angles.iter())
             .any(|v| !v.iter().all(|x| x.is_finite()))
         {
-            return Err(SimError::InvalidParameter {
+            return Err(SimulationError::InvalidParameter {
                 name: "control points",
                 value: f64::NAN,
                 reason: "must be finite",
@@ -106,8 +106,8 @@ impl BSplineTrajectory {
     /// second-to-last resampled time.
     ///
     /// # Errors
-    /// [`SimError::BadTum`] for unparsable lines, fewer than 4 poses or non-increasing times.
-    pub fn from_tum(text: &str) -> Result<Self, SimError> {
+    /// [`SimulationError::BadTum`] for unparsable lines, fewer than 4 poses or non-increasing times.
+    pub fn from_tum(text: &str) -> Result<Self, SimulationError> {
         let mut poses: Vec<(f64, Vector3<f64>, UnitQuaternion<f64>)> = Vec::new();
         for (i, line) in text.lines().enumerate() {
             let l = line.trim();
@@ -115,19 +115,19 @@ impl BSplineTrajectory {
                 continue;
             }
             let vals: Result<Vec<f64>, _> = l.split_whitespace().map(str::parse::<f64>).collect();
-            let vals = vals.map_err(|e| SimError::BadTum {
+            let vals = vals.map_err(|e| SimulationError::BadTum {
                 line: i + 1,
                 reason: e.to_string(),
             })?;
             if vals.len() != 8 || vals.iter().any(|v| !v.is_finite()) {
-                return Err(SimError::BadTum {
+                return Err(SimulationError::BadTum {
                     line: i + 1,
                     reason: "expected 8 finite numbers: t x y z qx qy qz qw".into(),
                 });
             }
             let q = nalgebra::Quaternion::new(vals[7], vals[4], vals[5], vals[6]);
             if q.norm() < 1e-9 {
-                return Err(SimError::BadTum {
+                return Err(SimulationError::BadTum {
                     line: i + 1,
                     reason: "zero quaternion".into(),
                 });
@@ -135,7 +135,7 @@ impl BSplineTrajectory {
             if let Some(last) = poses.last()
                 && vals[0] <= last.0
             {
-                return Err(SimError::BadTum {
+                return Err(SimulationError::BadTum {
                     line: i + 1,
                     reason: "timestamps must increase".into(),
                 });
@@ -147,7 +147,7 @@ impl BSplineTrajectory {
             ));
         }
         if poses.len() < 4 {
-            return Err(SimError::BadTum {
+            return Err(SimulationError::BadTum {
                 line: 0,
                 reason: format!("need at least 4 poses, got {}", poses.len()),
             });
@@ -159,7 +159,7 @@ impl BSplineTrajectory {
         let t_end = poses[poses.len() - 1].0;
         let span = ((t_end - t0) / dt).floor();
         if span.is_nan() || span >= 1e7 {
-            return Err(SimError::BadTum {
+            return Err(SimulationError::BadTum {
                 line: 0,
                 reason: format!("{span} resampled poses (median spacing {dt} s) is too many"),
             });

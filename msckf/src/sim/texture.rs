@@ -11,7 +11,7 @@
 
 use super::Gaussian;
 use super::scene::SurfaceClass;
-use crate::error::SimError;
+use crate::error::SimulationError;
 use image::GrayImage;
 
 /// Number of surface classes, hence textures in a [`TextureSet`].
@@ -42,12 +42,12 @@ impl Texture {
     /// texel `texel_size` metres; the mip chain is computed by 2 × 2 box filtering.
     ///
     /// # Errors
-    /// [`SimError::InvalidParameter`] for a non-square image, a side that is not a power of two
+    /// [`SimulationError::InvalidParameter`] for a non-square image, a side that is not a power of two
     /// or is too large, or a texel size that is not finite and positive.
-    pub fn from_image(image: &GrayImage, texel_size: f64) -> Result<Self, SimError> {
+    pub fn from_image(image: &GrayImage, texel_size: f64) -> Result<Self, SimulationError> {
         let (w, h) = image.dimensions();
         if w != h || !w.is_power_of_two() || w.trailing_zeros() > MAX_LOG2 {
-            return Err(SimError::InvalidParameter {
+            return Err(SimulationError::InvalidParameter {
                 name: "texture size",
                 value: f64::from(w),
                 reason: "a texture must be square with a power-of-two side of at most 2048",
@@ -58,9 +58,13 @@ impl Texture {
     }
 
     /// The texture of a level-0 array of `(2^log2)²` gray levels (0–255).
-    fn from_levels(mut data: Vec<f32>, log2: u32, texel_size: f64) -> Result<Self, SimError> {
+    fn from_levels(
+        mut data: Vec<f32>,
+        log2: u32,
+        texel_size: f64,
+    ) -> Result<Self, SimulationError> {
         if !(texel_size.is_finite() && texel_size > 0.0) {
-            return Err(SimError::InvalidParameter {
+            return Err(SimulationError::InvalidParameter {
                 name: "texel_size",
                 value: texel_size,
                 reason: "must be finite and positive",
@@ -261,10 +265,10 @@ impl TextureSet {
     /// texture origin: a corner at every integer multiple of `square` in `(s, t)`.
     ///
     /// # Errors
-    /// [`SimError::InvalidParameter`] unless `square` is finite and positive.
-    pub fn checkerboard(square: f64) -> Result<Self, SimError> {
+    /// [`SimulationError::InvalidParameter`] unless `square` is finite and positive.
+    pub fn checkerboard(square: f64) -> Result<Self, SimulationError> {
         if !(square.is_finite() && square > 0.0) {
-            return Err(SimError::InvalidParameter {
+            return Err(SimulationError::InvalidParameter {
                 name: "square",
                 value: square,
                 reason: "the checkerboard square must be finite and positive",

@@ -2,8 +2,8 @@
 #![allow(dead_code)]
 
 use msckf::filter::chi2::chi2_quantile;
-use msckf::filter::{Filter, FilterConfig, ImuState, InitialStd, UpdateReport};
-use msckf::sim::{Gaussian, SimConfig, Simulation};
+use msckf::filter::{ImuState, InitialStd, Msckf, MsckfConfig, UpdateReport};
+use msckf::sim::{Gaussian, Simulation, SimulationConfig};
 use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 
 /// Errors and covariances of one run at every frame.
@@ -35,8 +35,8 @@ fn nees3(e: &Vector3<f64>, p: &Matrix3<f64>) -> f64 {
 }
 
 /// The filter configuration matching a simulation (extrinsics, initial uncertainty).
-pub fn config_for(sim: &Simulation, sc: &SimConfig, oc: bool) -> FilterConfig {
-    FilterConfig {
+pub fn config_for(sim: &Simulation, sc: &SimulationConfig, oc: bool) -> MsckfConfig {
+    MsckfConfig {
         t_body_cam0: sim.t_body_cam0,
         t_cam1_cam0: sim.t_cam1_cam0,
         observability_constraint: oc,
@@ -57,12 +57,12 @@ pub fn config_for(sim: &Simulation, sc: &SimConfig, oc: bool) -> FilterConfig {
         // coordinates towards the image border (measured from the camera Jacobian); 1.3 px is
         // about the RMS over the image.
         observation_sigma: 1.3 * sc.pixel_sigma / 458.0,
-        ..FilterConfig::default()
+        ..MsckfConfig::default()
     }
 }
 
 /// The initial state drawn from the filter's initial distribution around the truth.
-pub fn perturbed_initial(sim: &Simulation, cfg: &FilterConfig, seed: u64) -> ImuState {
+pub fn perturbed_initial(sim: &Simulation, cfg: &MsckfConfig, seed: u64) -> ImuState {
     let mut g = Gaussian::new(seed ^ 0x5151);
     let s = &cfg.initial_std;
     let t = sim.initial_state;
@@ -111,16 +111,16 @@ pub fn anees_bounds(runs: usize) -> ((f64, f64), (f64, f64)) {
 /// `per_frame` after each frame; returns the filter.
 pub fn drive(
     sim: &Simulation,
-    cfg: FilterConfig,
+    cfg: MsckfConfig,
     init: ImuState,
-    mut per_frame: impl FnMut(&Filter, &UpdateReport),
-) -> Filter {
-    let mut f = Filter::new(cfg).expect("valid configuration");
+    mut per_frame: impl FnMut(&Msckf, &UpdateReport),
+) -> Msckf {
+    let mut f = Msckf::new(cfg).expect("valid configuration");
     f.initialize(sim.start_time, init)
         .expect("finite initial state");
     let mut imu = sim.imu.iter().peekable();
     for fr in &sim.frames {
-        while let Some(s) = imu.next_if(|s| s.timestamp <= fr.timestamp) {
+        while let Some(s) = imu.next_if(|s| s.stamp <= fr.stamp) {
             f.process_imu(s).expect("simulated IMU is valid");
         }
         let r = f.process_frame(fr).expect("simulated frame is valid");
@@ -130,7 +130,7 @@ pub fn drive(
 }
 
 /// Runs the filter over the simulation from the initial state drawn for `seed`.
-pub fn run_filter(sim: &Simulation, cfg: FilterConfig, seed: u64) -> RunResult {
+pub fn run_filter(sim: &Simulation, cfg: MsckfConfig, seed: u64) -> RunResult {
     let init = perturbed_initial(sim, &cfg, seed);
     let mut out = RunResult {
         nees_position: Vec::new(),
@@ -145,7 +145,7 @@ pub fn run_filter(sim: &Simulation, cfg: FilterConfig, seed: u64) -> RunResult {
     drive(sim, cfg, init, |f, r| {
         out.used += r.features_used;
         out.gated += r.features_gated;
-        let gt = sim.ground_truth_at(f.timestamp()).expect("inside the run");
+        let gt = sim.ground_truth_at(f.stamp()).expect("inside the run");
         let p = f.imu_covariance();
         let dp = gt.position - f.position();
         let dq = (gt.orientation * f.orientation().inverse()).scaled_axis();
