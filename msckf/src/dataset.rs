@@ -9,7 +9,7 @@
 
 use crate::camera::{EurocCamera, load_euroc_camera};
 use crate::error::CalibrationError;
-use crate::imu::ImuSample;
+use crate::filter::imu::ImuSample;
 use nalgebra::Vector3;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};

@@ -8,24 +8,25 @@
 //!   [`RadialTangential`] or [`Equidistant`] distortion (project, iterative unproject, analytic
 //!   Jacobians), a calibrated [`StereoRig`] with its epipolar geometry, and a loader for EuRoC's
 //!   `sensor.yaml` ([`load_euroc_camera`]).
-//! - [`pyramid`]: Gaussian image pyramids with OpenCV's `pyrDown` arithmetic, buffers reused.
-//! - [`fast`]: FAST-9 (16-pixel circle) with OpenCV's score and 3×3 non-maximum suppression;
-//!   the same corner set as OpenCV's `FastFeatureDetector` (`TYPE_9_16`).
-//! - [`grid`]: grid-based selection of new features (best per cell, minimum distance, tracked
-//!   features kept), as the S-MSCKF front end refills its grid.
-//! - [`klt`]: pyramidal Lucas–Kanade tracking with a gyro-predicted position and deformation,
-//!   photometric compensation and a forward–backward check.
-//! - [`matching`]: stereo matching seeded at infinite depth with epipolar and depth checks;
-//!   [`ransac`]: gyro-aided two-point RANSAC.
-//! - [`frontend`]: the stereo front end with feature ids and tracks, producing
-//!   [`FeatureFrame`]s of undistorted normalised `(u0, v0, u1, v1)` — the filter's input
-//!   ([`observation`]).
-//! - [`filter`]: the MSCKF with OC-EKF, static initialisation, zero-velocity updates and online
-//!   reset; [`imu`]: its IMU samples; [`vio`]: front end and filter wired together.
-//! - [`sim`]: a seeded stereo-inertial simulator, a textured car-park scene built around any
-//!   course, a fast stereo renderer through the camera models (for the image front end) and a
-//!   streaming stereo observer (landmarks with noise, occlusion and tracks, for the filter);
-//!   [`eval`]: ATE/RPE with Umeyama alignment; [`dataset`]: the EuRoC folder reader.
+//! - [`frontend`]: the visual front end — the stereo [`FrontEnd`] with feature ids and tracks,
+//!   producing [`FeatureFrame`]s of undistorted normalised `(u0, v0, u1, v1)` (the filter's
+//!   input, [`observation`]), and its stages: [`frontend::pyramid`] (Gaussian pyramids with
+//!   OpenCV's `pyrDown` arithmetic), [`frontend::fast`] (FAST-9 with OpenCV's score and 3×3
+//!   non-maximum suppression: the same corner set as OpenCV's `FastFeatureDetector`),
+//!   [`frontend::grid`] (grid selection of new features), [`frontend::klt`] (pyramidal
+//!   Lucas–Kanade with a gyro-predicted position and deformation, photometric compensation and
+//!   a forward–backward check), [`frontend::matching`] (stereo matching seeded at infinite
+//!   depth with epipolar and depth checks) and [`frontend::ransac`] (gyro-aided two-point
+//!   RANSAC).
+//! - The estimator: [`filter`], the MSCKF ([`Msckf`]) with OC-EKF, static initialisation,
+//!   zero-velocity updates and online reset, and its IMU samples ([`ImuSample`],
+//!   [`filter::imu`]); [`vio`]: front end and filter wired together.
+//! - Tooling: [`sim`], a seeded stereo-inertial simulator, a textured car-park scene built
+//!   around any course, a fast stereo renderer through the camera models (for the image front
+//!   end) and a streaming stereo observer (landmarks with noise, occlusion and tracks, for the
+//!   filter); [`eval`]: ATE/RPE with Umeyama alignment; [`dataset`]: the EuRoC folder reader.
+//! - [`Error`]: every error of the crate converts into it (`?`); the per-concern errors are in
+//!   [`error`] and beside their modules.
 //!
 //! Equations, parameters and the comparisons: `docs/msckf-frontend.md` (front end) and
 //! `docs/msckf.md` (filter).
@@ -59,16 +60,9 @@ pub mod camera;
 pub mod dataset;
 pub mod error;
 pub mod eval;
-pub mod fast;
 pub mod filter;
 pub mod frontend;
-pub mod grid;
-pub mod imu;
-pub mod klt;
-pub mod matching;
 pub mod observation;
-pub mod pyramid;
-pub mod ransac;
 pub mod sim;
 pub mod vio;
 mod yaml;
@@ -86,18 +80,18 @@ pub use error::{
     CalibrationError, CameraError, Error, FilterError, ImageError, Result, SimulationError,
 };
 pub use eval::EvalError;
-pub use fast::{Corner, FastConfig, FastDetector};
+pub use filter::imu::ImuSample;
 pub use filter::{Msckf, MsckfConfig, UpdateReport};
-pub use frontend::{Feature, FrameStats, FrontEnd, FrontEndConfig, FrontEndError};
-pub use grid::{GridConfig, GridSelector};
-pub use imu::ImuSample;
-pub use klt::{
+pub use frontend::fast::{Corner, FastConfig, FastDetector};
+pub use frontend::grid::{GridConfig, GridSelector};
+pub use frontend::klt::{
     FlowPyramid, KltConfig, KltTracker, Prediction, Track, TrackStatus, predict_from_rotation,
 };
-pub use matching::{MatchStatus, StereoConfig, StereoMatch, StereoMatcher};
+pub use frontend::matching::{MatchStatus, StereoConfig, StereoMatch, StereoMatcher};
+pub use frontend::pyramid::Pyramid;
+pub use frontend::ransac::{RansacConfig, TwoPointRansac};
+pub use frontend::{Feature, FrameStats, FrontEnd, FrontEndConfig, FrontEndError};
 pub use observation::{FeatureFrame, StereoObservation};
-pub use pyramid::Pyramid;
-pub use ransac::{RansacConfig, TwoPointRansac};
 pub use vio::{Vio, VioReport, ZeroVelocityConfig};
 
 /// The README's examples, compiled (and run where they can be) as doctests.

@@ -7,9 +7,9 @@
 
 use crate::camera::CameraModel;
 use crate::error::FilterError;
+use crate::filter::imu::ImuSample;
 use crate::filter::{ImuState, Msckf, UpdateReport};
 use crate::frontend::{FrontEnd, FrontEndError};
-use crate::imu::ImuSample;
 use crate::observation::FeatureFrame;
 use image::GrayImage;
 use nalgebra::{Rotation3, Vector3};

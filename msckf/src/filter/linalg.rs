@@ -3,6 +3,7 @@
 //! buffers. Nothing here allocates (nalgebra's dynamic `gemm` would: `matrixmultiply` allocates
 //! its packing buffers on every call).
 
+use super::state::IMU_DIM;
 use nalgebra::DMatrix;
 
 /// Block size of the blocked kernels.
@@ -515,6 +516,73 @@ pub(crate) fn reflect_two_sided(
             for ((y, vi), wi) in col.iter_mut().zip(v).zip(w.iter()) {
                 *y -= vi * wc + wi * vc;
             }
+        }
+    }
+}
+
+/// `P ← (P + Pᵀ)/2` on the leading `n × n` block.
+pub(crate) fn symmetrize(p: &mut DMatrix<f64>, n: usize) {
+    let ld = p.nrows();
+    let s = p.as_mut_slice();
+    for c in 0..n {
+        for r in c + 1..n {
+            let v = 0.5 * (s[r + c * ld] + s[c + r * ld]);
+            s[r + c * ld] = v;
+            s[c + r * ld] = v;
+        }
+    }
+}
+
+/// `X ← Φ X Φᵀ` on the leading `IMU_DIM × IMU_DIM` block of `x`, with `Φᵀ` given and `tmp`
+/// (`IMU_DIM × IMU_DIM`) holding `Φ X`.
+pub(crate) fn sandwich_imu(
+    phi: &DMatrix<f64>,
+    phi_t: &DMatrix<f64>,
+    x: &mut DMatrix<f64>,
+    tmp: &mut DMatrix<f64>,
+) {
+    let d15 = (IMU_DIM, IMU_DIM, IMU_DIM);
+    gemm(1.0, at(phi, 0, 0), at(x, 0, 0), 0.0, at_mut(tmp, 0, 0), d15);
+    gemm(
+        1.0,
+        at(tmp, 0, 0),
+        at(phi_t, 0, 0),
+        0.0,
+        at_mut(x, 0, 0),
+        d15,
+    );
+}
+
+/// The transpose of the leading `rows × cols` block of `src` into `dst`.
+pub(crate) fn transpose_into(src: &DMatrix<f64>, rows: usize, cols: usize, dst: &mut DMatrix<f64>) {
+    let lds = src.nrows();
+    let ldd = dst.nrows();
+    let s = src.as_slice();
+    let d = dst.as_mut_slice();
+    for c in 0..cols {
+        for r in 0..rows {
+            d[c + r * ldd] = s[r + c * lds];
+        }
+    }
+}
+
+/// Removes rows and columns `start..start+len` from the leading `n × n` block of `p`.
+pub(crate) fn remove_block(p: &mut DMatrix<f64>, n: usize, start: usize, len: usize) {
+    let ld = p.nrows();
+    let s = p.as_mut_slice();
+    for c in 0..n - len {
+        let sc = if c < start { c } else { c + len };
+        for r in 0..n - len {
+            let sr = if r < start { r } else { r + len };
+            if sr != r || sc != c {
+                s[r + c * ld] = s[sr + sc * ld];
+            }
+        }
+    }
+    for c in 0..n {
+        for r in n - len..n {
+            s[r + c * ld] = 0.0;
+            s[c + r * ld] = 0.0;
         }
     }
 }

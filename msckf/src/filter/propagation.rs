@@ -13,6 +13,8 @@
 use super::state::{BA, BG, ImuState, Matrix15, POS, THETA, VEL, skew};
 use crate::filter::config::ImuNoise;
 use nalgebra::{Matrix3, Quaternion, SMatrix, UnitQuaternion, Vector3};
+// The filter's own types and kernels, for its propagation methods below.
+use super::*;
 
 /// Bias-corrected IMU readings at the two ends of one integration interval (linearly
 /// interpolated in between).
@@ -237,4 +239,282 @@ pub fn constrain_transition(
         .copy_from(&fix(a1, w1));
     phi.fixed_view_mut::<3, 3>(POS, THETA)
         .copy_from(&fix(a2, w2));
+}
+
+/// The filter's propagation: IMU buffering and static initialisation, then the mean by
+/// [`rk4_step`] and the covariance by Φ and [`discrete_noise`] accumulated over the
+/// sub-steps.
+impl Msckf {
+    /// Accepts one IMU sample. Samples are buffered and integrated when the next frame arrives
+    /// (or on [`Msckf::propagate_buffered`]). Before initialisation, with automatic static
+    /// initialisation on, the first still window initialises the filter.
+    ///
+    /// Gaps up to [`MsckfConfig::max_imu_gap`] are integrated with linear interpolation in
+    /// steps of at most [`MsckfConfig::max_propagation_step`]; the covariance grows with the
+    /// gap. Longer gaps are refused. Before initialisation there is no state to protect: a
+    /// longer gap instead restarts the static-initialisation window at the new sample (the
+    /// window must be contiguous).
+    ///
+    /// # Errors
+    /// [`FilterError::NonFinite`] for NaN/inf values, [`FilterError::ImuOutOfOrder`] for a
+    /// sample not after the previous one (duplicates included), [`FilterError::ImuGap`] for a
+    /// sample more than `max_imu_gap` after the previous one (or after the state time when
+    /// there was none since initialisation). The sample is then ignored and the state is
+    /// unchanged; after an `ImuGap` every later input is refused too, until the filter is
+    /// re-initialised ([`Msckf::initialize`]).
+    pub fn process_imu(&mut self, sample: &ImuSample) -> Result<(), FilterError> {
+        if !sample.is_finite() {
+            return Err(FilterError::NonFinite { what: "IMU sample" });
+        }
+        if let Some(prev) = self.last_imu_time
+            && sample.stamp <= prev
+        {
+            return Err(FilterError::ImuOutOfOrder {
+                previous: prev,
+                got: sample.stamp,
+            });
+        }
+        if self.initialized && sample.stamp < self.time {
+            return Err(FilterError::ImuOutOfOrder {
+                previous: self.time,
+                got: sample.stamp,
+            });
+        }
+        let limit = self.cfg.max_imu_gap;
+        if self.initialized {
+            let previous = self.last_imu_time.unwrap_or(self.time);
+            let gap = sample.stamp - previous;
+            if gap > limit {
+                return Err(FilterError::ImuGap {
+                    what: "IMU sample",
+                    previous,
+                    got: sample.stamp,
+                    gap,
+                    limit,
+                });
+            }
+        } else if self
+            .last_imu_time
+            .is_some_and(|prev| sample.stamp - prev > limit)
+        {
+            // Not initialised: the still window must not span the gap.
+            self.imu_buf.clear();
+        }
+        if self.initialized && sample.stamp == self.time {
+            // The reading at the state time itself: the start of the next interval.
+            self.reading = Some((sample.angular_velocity, sample.linear_acceleration));
+            self.last_imu_time = Some(sample.stamp);
+            return Ok(());
+        }
+        if self.imu_buf.len() >= self.cfg.imu_buffer_capacity {
+            if self.initialized {
+                // Frames stopped: integrate the older half now (IMU-only propagation).
+                let t = self.imu_buf[self.imu_buf.len() / 2].stamp;
+                self.propagate_to(t);
+            } else {
+                self.imu_buf.pop_front();
+            }
+        }
+        self.imu_buf.push_back(*sample);
+        self.last_imu_time = Some(sample.stamp);
+        if !self.initialized && self.cfg.static_init.automatic {
+            self.try_static_init();
+        }
+        Ok(())
+    }
+
+    pub(super) fn try_static_init(&mut self) {
+        let (Some(front), Some(back)) = (self.imu_buf.front(), self.imu_buf.back()) else {
+            return;
+        };
+        let duration = self.cfg.static_init.duration;
+        let n = self.imu_buf.len() as f64;
+        let mean_dt = if n > 1.0 {
+            (back.stamp - front.stamp) / (n - 1.0)
+        } else {
+            0.0
+        };
+        if back.stamp - front.stamp + mean_dt < duration {
+            return;
+        }
+        let t0 = back.stamp - duration + 0.5 * mean_dt;
+        while self.imu_buf.front().is_some_and(|s| s.stamp < t0) {
+            self.imu_buf.pop_front();
+        }
+        let window: Vec<ImuSample> = self.imu_buf.iter().copied().collect();
+        if self.initialize_static(&window).is_err() {
+            // Not still yet: drop the oldest sample and wait for more.
+            self.imu_buf.pop_front();
+        }
+    }
+
+    /// Integrates all buffered IMU samples now, so that the state and covariance refer to the
+    /// last sample's time (for a high-rate pose between frames).
+    pub fn propagate_buffered(&mut self) {
+        if !self.initialized {
+            return;
+        }
+        if let Some(t) = self.imu_buf.back().map(|s| s.stamp) {
+            self.propagate_to(t);
+        }
+    }
+
+    /// Integrates from the state time to `t`, using buffered samples up to `t` and
+    /// interpolating to `t` with the next one (or holding the last reading).
+    pub(super) fn propagate_to(&mut self, t: f64) {
+        while let Some(s) = self.imu_buf.front().copied() {
+            if s.stamp > t {
+                break;
+            }
+            self.imu_buf.pop_front();
+            if s.stamp <= self.time {
+                self.reading = Some((s.angular_velocity, s.linear_acceleration));
+                continue;
+            }
+            let start = self.reading_or_hold();
+            self.integrate(s.stamp, start, (s.angular_velocity, s.linear_acceleration));
+            self.reading = Some((s.angular_velocity, s.linear_acceleration));
+        }
+        if t > self.time {
+            let start = self.reading_or_hold();
+            let end = match self.imu_buf.front() {
+                Some(n) if n.stamp > self.time => {
+                    let f = (t - self.time) / (n.stamp - self.time);
+                    (
+                        start.0 + (n.angular_velocity - start.0) * f,
+                        start.1 + (n.linear_acceleration - start.1) * f,
+                    )
+                }
+                _ => start,
+            };
+            self.integrate(t, start, end);
+            self.reading = Some(end);
+        }
+        self.flush_covariance();
+    }
+
+    /// The reading at the state time, or, with no IMU data yet, the one of constant velocity.
+    pub(super) fn reading_or_hold(&self) -> (Vector3<f64>, Vector3<f64>) {
+        self.reading.unwrap_or_else(|| {
+            (
+                self.state.gyro_bias,
+                self.state.orientation.inverse() * (-self.gravity) + self.state.accel_bias,
+            )
+        })
+    }
+
+    pub(super) fn integrate(
+        &mut self,
+        t_end: f64,
+        start: (Vector3<f64>, Vector3<f64>),
+        end: (Vector3<f64>, Vector3<f64>),
+    ) {
+        let total = t_end - self.time;
+        if total.is_nan() || total <= 0.0 {
+            return;
+        }
+        let steps = (total / self.cfg.max_propagation_step)
+            .ceil()
+            .clamp(1.0, 1e6) as usize;
+        let h = total / steps as f64;
+        let lerp = |f: f64| {
+            (
+                start.0 + (end.0 - start.0) * f,
+                start.1 + (end.1 - start.1) * f,
+            )
+        };
+        for k in 0..steps {
+            let (g0, a0) = lerp(k as f64 / steps as f64);
+            let (g1, a1) = lerp((k + 1) as f64 / steps as f64);
+            let input = ImuInterval {
+                dt: h,
+                gyro0: g0,
+                gyro1: g1,
+                accel0: a0,
+                accel1: a1,
+            };
+            let (new, mut phi) = rk4_step(&self.state, &self.gravity, &input);
+            if !new.is_finite() {
+                // Cannot happen with finite input and a finite state; keep the state.
+                continue;
+            }
+            if self.cfg.observability_constraint {
+                constrain_transition(
+                    &mut phi,
+                    &self.gravity,
+                    h,
+                    &self.v_null,
+                    &self.p_null,
+                    &new.velocity,
+                    &new.position,
+                );
+            }
+            self.v_null = new.velocity;
+            self.p_null = new.position;
+            let ws = &mut self.ws;
+            ws.phi.as_mut_slice().copy_from_slice(phi.as_slice());
+            transpose_into(&ws.phi, IMU_DIM, IMU_DIM, &mut ws.phi_t);
+            // Φ_acc ← Φ Φ_acc; Q_acc ← Φ Q_acc Φᵀ + Q_d with Q_d from `discrete_noise` (eq. 14).
+            let d15 = (IMU_DIM, IMU_DIM, IMU_DIM);
+            gemm(
+                1.0,
+                at(&ws.phi, 0, 0),
+                at(&ws.phi_acc, 0, 0),
+                0.0,
+                at_mut(&mut ws.t15, 0, 0),
+                d15,
+            );
+            ws.phi_acc.copy_from(&ws.t15);
+            sandwich_imu(&ws.phi, &ws.phi_t, &mut ws.q_acc, &mut ws.t15);
+            let q_d = discrete_noise(&phi, &self.noise_diag, h);
+            for (acc, q) in ws.q_acc.iter_mut().zip(q_d.iter()) {
+                *acc += q;
+            }
+            ws.pending = true;
+            self.state = new;
+            self.time += h;
+        }
+        self.time = t_end;
+    }
+
+    /// Applies the accumulated Φ and Q to the covariance (eqs. 13–15).
+    pub(super) fn flush_covariance(&mut self) {
+        if !self.ws.pending {
+            return;
+        }
+        let ws = &mut self.ws;
+        let n = self.dim;
+        // P_II ← Φ P_II Φᵀ + Q.
+        transpose_into(&ws.phi_acc, IMU_DIM, IMU_DIM, &mut ws.phi_t);
+        sandwich_imu(&ws.phi_acc, &ws.phi_t, &mut self.cov, &mut ws.t15);
+        let mut pii = self.cov.view_mut((0, 0), (IMU_DIM, IMU_DIM));
+        pii += &ws.q_acc;
+        // P_IO ← Φ P_IO.
+        let no = n - IMU_DIM;
+        if no > 0 {
+            gemm(
+                1.0,
+                at(&ws.phi_acc, 0, 0),
+                at(&self.cov, 0, IMU_DIM),
+                0.0,
+                at_mut(&mut ws.t15n, 0, 0),
+                (IMU_DIM, no, IMU_DIM),
+            );
+            let ld = self.cov.nrows();
+            let lt = ws.t15n.nrows();
+            let t = ws.t15n.as_slice();
+            let p = self.cov.as_mut_slice();
+            for c in 0..no {
+                for r in 0..IMU_DIM {
+                    let v = t[r + c * lt];
+                    p[r + (IMU_DIM + c) * ld] = v;
+                    p[IMU_DIM + c + r * ld] = v;
+                }
+            }
+        }
+        symmetrize(&mut self.cov, n);
+        ws.phi_acc.fill_with_identity();
+        ws.q_acc.fill(0.0);
+        ws.pending = false;
+    }
 }

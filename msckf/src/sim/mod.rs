@@ -89,8 +89,8 @@ pub use texture::{Texture, TextureSet};
 
 use crate::camera::{CameraModel, Intrinsics, PinholeCamera, RadialTangential};
 use crate::error::SimulationError;
+use crate::filter::imu::ImuSample;
 use crate::filter::{ImuNoise, ImuState, MsckfConfig};
-use crate::imu::ImuSample;
 use crate::observation::FeatureFrame;
 use nalgebra::{Isometry3, Matrix3, Translation3, UnitQuaternion, Vector3};
 use observer::Borrowed;

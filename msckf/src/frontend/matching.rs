@@ -9,7 +9,7 @@
 
 use crate::camera::{CameraModel, StereoRig};
 use crate::error::ImageError;
-use crate::klt::{FlowPyramid, KltTracker, Prediction, Track, TrackStatus};
+use crate::frontend::klt::{FlowPyramid, KltTracker, Prediction, Track, TrackStatus};
 use nalgebra::Vector2;
 
 /// Parameters of the stereo check.

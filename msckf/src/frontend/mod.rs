@@ -5,15 +5,36 @@
 //!
 //! Feature ids are unique for the life of the [`FrontEnd`]; a feature keeps its id for as long
 //! as it is tracked and matched, and its track length counts the frames it has been seen in.
+//!
+//! Its stages, each usable on its own:
+//!
+//! - [`pyramid`]: Gaussian image pyramids with OpenCV's `pyrDown` arithmetic, buffers reused.
+//! - [`fast`]: FAST-9 (16-pixel circle) with OpenCV's score and 3×3 non-maximum suppression;
+//!   the same corner set as OpenCV's `FastFeatureDetector` (`TYPE_9_16`).
+//! - [`grid`]: grid-based selection of new features (best per cell, minimum distance, tracked
+//!   features kept), as the S-MSCKF front end refills its grid.
+//! - [`klt`]: pyramidal Lucas–Kanade tracking with a gyro-predicted position and deformation,
+//!   photometric compensation and a forward–backward check.
+//! - [`matching`]: stereo matching seeded at infinite depth with epipolar and depth checks.
+//! - [`ransac`]: gyro-aided two-point RANSAC.
+
+pub mod fast;
+pub mod grid;
+pub mod klt;
+pub mod matching;
+pub mod pyramid;
+pub mod ransac;
 
 use crate::camera::{CameraModel, StereoRig};
 use crate::error::ImageError;
-use crate::fast::{FastConfig, FastDetector};
-use crate::grid::{GridConfig, GridSelector};
-use crate::klt::{FlowPyramid, KltConfig, KltTracker, Prediction, Track, predict_from_rotation};
-use crate::matching::{StereoConfig, StereoMatch, StereoMatcher, focal};
+use crate::frontend::fast::{FastConfig, FastDetector};
+use crate::frontend::grid::{GridConfig, GridSelector};
+use crate::frontend::klt::{
+    FlowPyramid, KltConfig, KltTracker, Prediction, Track, predict_from_rotation,
+};
+use crate::frontend::matching::{StereoConfig, StereoMatch, StereoMatcher, focal};
+use crate::frontend::ransac::{RansacConfig, TwoPointRansac};
 use crate::observation::{FeatureFrame, StereoObservation};
-use crate::ransac::{RansacConfig, TwoPointRansac};
 use image::GrayImage;
 use nalgebra::{Rotation3, Vector2};
 use thiserror::Error;

@@ -21,7 +21,7 @@
 
 use crate::camera::CameraModel;
 use crate::error::ImageError;
-use crate::pyramid::Pyramid;
+use crate::frontend::pyramid::Pyramid;
 use image::GrayImage;
 use nalgebra::{Rotation3, Vector2, Vector3};
 

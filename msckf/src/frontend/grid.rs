@@ -3,7 +3,7 @@
 //! features already being tracked kept and counted.
 
 use crate::error::ImageError;
-use crate::fast::Corner;
+use crate::frontend::fast::Corner;
 
 /// Parameters of the selection.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
