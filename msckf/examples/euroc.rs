@@ -31,8 +31,10 @@
 //!
 //! `--config` takes a YAML file with an optional `frontend:` map (see
 //! `FrontEndConfig::from_yaml_str`) and an optional `filter:` map (see
-//! `MsckfConfig::from_yaml_str`); a file with neither is read as a filter configuration. The
-//! camera–IMU extrinsics always come from the `sensor.yaml` files.
+//! `MsckfConfig::from_yaml_str`); a file with neither is read as a filter configuration
+//! (`VioConfig::from_yaml_str`; a bad key is reported with its path, e.g.
+//! `filter.triangulation.max_depth`). `msckf/examples/config/euroc.yaml` is a commented sample.
+//! The camera–IMU extrinsics always come from the `sensor.yaml` files.
 
 #[path = "vio/bag_input.rs"]
 mod bag_input;
@@ -46,7 +48,7 @@ use bag_output::BagOutput;
 use clap::Parser;
 use indicatif::{ProgressBar, ProgressStyle};
 use msckf::dataset::load_euroc_sequence;
-use msckf::{CameraModel, FrontEndConfig, MsckfConfig};
+use msckf::{CameraModel, FrontEndConfig, MsckfConfig, VioConfig};
 use nalgebra::Vector3;
 use runner::{
     Calibration, FolderFrames, FrameSource, Sink, StereoVio, build_vio, folder_imu,
@@ -55,7 +57,6 @@ use runner::{
 use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
-use yaml_rust2::{Yaml, YamlEmitter, YamlLoader};
 
 const ABOUT: &str = "Stereo visual-inertial odometry (FAST/KLT front end + MSCKF) on a EuRoC MAV \
 folder or a ROS 2 bag (rosbag2 MCAP); writes the IMU (body) trajectory as TUM and/or as a ROS 2 bag.";
@@ -138,46 +139,14 @@ struct Args {
     quiet: bool,
 }
 
-/// The YAML text of a sub-map.
-fn emit(y: &Yaml) -> Result<String, String> {
-    let mut s = String::new();
-    YamlEmitter::new(&mut s)
-        .dump(y)
-        .map_err(|e| e.to_string())?;
-    Ok(s)
-}
-
 fn configs(path: Option<&PathBuf>) -> Result<(FrontEndConfig, MsckfConfig), String> {
     let Some(path) = path else {
         return Ok((FrontEndConfig::default(), MsckfConfig::default()));
     };
     let text = std::fs::read_to_string(path)
         .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
-    let docs = YamlLoader::load_from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
-    let doc = docs.first().cloned().unwrap_or(Yaml::Null);
-    let (fe, fi) = (&doc["frontend"], &doc["filter"]);
-    if fe.is_badvalue() && fi.is_badvalue() {
-        let filter = MsckfConfig::from_yaml_str(&text).map_err(|e| e.to_string())?;
-        return Ok((FrontEndConfig::default(), filter));
-    }
-    if let Yaml::Hash(h) = &doc
-        && let Some(k) = h
-            .keys()
-            .find(|k| !matches!(k.as_str(), Some("frontend" | "filter")))
-    {
-        return Err(format!("{}: unknown section {k:?}", path.display()));
-    }
-    let frontend = if fe.is_badvalue() {
-        FrontEndConfig::default()
-    } else {
-        FrontEndConfig::from_yaml_str(&emit(fe)?).map_err(|e| e.to_string())?
-    };
-    let filter = if fi.is_badvalue() {
-        MsckfConfig::default()
-    } else {
-        MsckfConfig::from_yaml_str(&emit(fi)?).map_err(|e| e.to_string())?
-    };
-    Ok((frontend, filter))
+    let cfg = VioConfig::from_yaml_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+    Ok((cfg.frontend, cfg.filter))
 }
 
 /// `(median, p99)` of a sample, milliseconds.

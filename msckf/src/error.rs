@@ -377,6 +377,10 @@ pub enum Error {
     /// A EuRoC dataset folder ([`crate::dataset::DatasetError`]).
     #[error(transparent)]
     Dataset(#[from] crate::dataset::DatasetError),
+    /// A configuration file that is not YAML, or has an unknown section
+    /// ([`crate::VioConfig::from_yaml_str`]).
+    #[error("configuration: {0}")]
+    Config(String),
 }
 
 /// `Result` with the crate's [`Error`].

@@ -92,7 +92,7 @@ pub use frontend::pyramid::Pyramid;
 pub use frontend::ransac::{RansacConfig, TwoPointRansac};
 pub use frontend::{Feature, FrameStats, FrontEnd, FrontEndConfig, FrontEndError};
 pub use observation::{FeatureFrame, StereoObservation};
-pub use vio::{Vio, VioReport, ZeroVelocityConfig};
+pub use vio::{Vio, VioConfig, VioReport, ZeroVelocityConfig};
 
 /// The README's examples, compiled (and run where they can be) as doctests.
 #[cfg(doctest)]

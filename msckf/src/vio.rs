@@ -8,8 +8,8 @@
 use crate::camera::CameraModel;
 use crate::error::FilterError;
 use crate::filter::imu::ImuSample;
-use crate::filter::{ImuState, Msckf, UpdateReport};
-use crate::frontend::{FrontEnd, FrontEndError};
+use crate::filter::{ImuState, Msckf, MsckfConfig, UpdateReport};
+use crate::frontend::{FrontEnd, FrontEndConfig, FrontEndError};
 use crate::observation::FeatureFrame;
 use image::GrayImage;
 use nalgebra::{Rotation3, Vector3};
@@ -20,6 +20,11 @@ use nalgebra::{Rotation3, Vector3};
 /// still scene loses no features, so the MSCKF gets few updates, and vibration (a running
 /// motor, rotors) is far above the IMU's datasheet noise.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(default, deny_unknown_fields)
+)]
 pub struct ZeroVelocityConfig {
     /// Largest median rotation-compensated feature motion of a still frame, pixels.
     pub max_disparity_px: f32,
@@ -37,6 +42,73 @@ impl Default for ZeroVelocityConfig {
             min_features: 10,
             velocity_sigma: 0.05,
         }
+    }
+}
+
+/// The configuration of a VIO run in one YAML file: an optional `frontend:` section (the keys
+/// of [`FrontEndConfig::from_yaml_str`]) and an optional `filter:` section (the keys of
+/// [`MsckfConfig::from_yaml_str`]). A file with neither section is read as a filter
+/// configuration. `msckf/examples/config/euroc.yaml` is a commented sample.
+#[derive(Debug, Clone, PartialEq, Default)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(default, deny_unknown_fields)
+)]
+pub struct VioConfig {
+    /// The front end's parameters.
+    pub frontend: FrontEndConfig,
+    /// The filter's parameters.
+    pub filter: MsckfConfig,
+}
+
+impl VioConfig {
+    /// Reads both sections from YAML text; keys not given keep their defaults.
+    ///
+    /// ```
+    /// let cfg = msckf::VioConfig::from_yaml_str("frontend: {fast_threshold: 15}\nfilter: {max_clones: 12}")?;
+    /// assert_eq!((cfg.frontend.fast.threshold, cfg.filter.max_clones), (15, 12));
+    /// let typo = msckf::VioConfig::from_yaml_str("filter: {triangulation: {max_dept: 40}}");
+    /// assert!(typo.unwrap_err().to_string().contains("filter.triangulation"));
+    /// # Ok::<(), msckf::Error>(())
+    /// ```
+    ///
+    /// # Errors
+    /// [`crate::Error::Config`] for malformed YAML or an unknown section,
+    /// [`crate::Error::FrontEnd`] and [`crate::Error::Filter`] for the sections' keys and values
+    /// (each naming the field path, e.g. `filter.triangulation.max_depth`).
+    pub fn from_yaml_str(text: &str) -> Result<Self, crate::Error> {
+        let value = crate::yaml::value(text).map_err(crate::Error::Config)?;
+        let serde_norway::Value::Mapping(mut map) = value else {
+            return if value.is_null() {
+                Ok(Self::default())
+            } else {
+                Err(crate::Error::Config("the top level must be a map".into()))
+            };
+        };
+        let (fe, fi) = (map.remove("frontend"), map.remove("filter"));
+        if fe.is_none() && fi.is_none() {
+            return Ok(Self {
+                frontend: FrontEndConfig::default(),
+                filter: MsckfConfig::from_yaml_str(text)?,
+            });
+        }
+        if let Some((k, _)) = map.into_iter().next() {
+            return Err(crate::Error::Config(format!(
+                "unknown section {} (expected `frontend` and `filter`)",
+                serde_norway::to_string(&k).unwrap_or_default().trim()
+            )));
+        }
+        Ok(Self {
+            frontend: match fe {
+                Some(v) => FrontEndConfig::from_yaml_value(v, "frontend")?,
+                None => FrontEndConfig::default(),
+            },
+            filter: match fi {
+                Some(v) => MsckfConfig::from_yaml_value(v, "filter")?,
+                None => MsckfConfig::default(),
+            },
+        })
     }
 }
 

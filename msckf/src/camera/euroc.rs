@@ -3,8 +3,8 @@
 use super::{Camera, Equidistant, Intrinsics, PinholeCamera, RadialTangential};
 use crate::error::CalibrationError;
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion};
+use serde::Deserialize;
 use std::path::Path;
-use yaml_rust2::Yaml;
 
 /// A camera from a EuRoC `sensor.yaml`: the model and its pose in the body (IMU) frame.
 #[derive(Debug, Clone, PartialEq)]
@@ -41,12 +41,11 @@ pub fn load_euroc_camera(path: impl AsRef<Path>) -> Result<EurocCamera, Calibrat
 /// [`CalibrationError::BadField`], [`CalibrationError::Unsupported`] and
 /// [`CalibrationError::Camera`] for missing, malformed or invalid values.
 pub fn parse_euroc_camera(text: &str) -> Result<EurocCamera, CalibrationError> {
-    let docs = crate::yaml::load(text).map_err(CalibrationError::Yaml)?;
-    let doc = docs
-        .first()
+    let doc: SensorYaml = crate::yaml::parse(text)
+        .map_err(CalibrationError::Yaml)?
         .ok_or_else(|| CalibrationError::Yaml("empty document".into()))?;
 
-    let model = string_field(doc, "camera_model")?;
+    let model = required(doc.camera_model.as_deref(), "camera_model")?;
     if model != "pinhole" {
         return Err(CalibrationError::Unsupported {
             field: "camera_model",
@@ -54,32 +53,36 @@ pub fn parse_euroc_camera(text: &str) -> Result<EurocCamera, CalibrationError> {
             supported: "pinhole",
         });
     }
-    let k = float_list(doc, "intrinsics")?;
-    let [fx, fy, cx, cy] = fixed::<4>(&k, "intrinsics")?;
+    let k = float_list(doc.intrinsics.as_deref(), "intrinsics")?;
+    let [fx, fy, cx, cy] = fixed::<4>(k, "intrinsics")?;
     let intrinsics = Intrinsics::new(fx, fy, cx, cy)?;
-    let res = float_list(doc, "resolution")?;
-    let [w, h] = fixed::<2>(&res, "resolution")?;
+    let res = float_list(doc.resolution.as_deref(), "resolution")?;
+    let [w, h] = fixed::<2>(res, "resolution")?;
     let (width, height) = (pixel_count(w)?, pixel_count(h)?);
-    let coeffs = float_list(doc, "distortion_coefficients")?;
-    let distortion_model = string_field(doc, "distortion_model")?;
+    let coeffs = float_list(
+        doc.distortion_coefficients.as_deref(),
+        "distortion_coefficients",
+    )?;
+    let distortion_model = required(doc.distortion_model.as_deref(), "distortion_model")?;
     let camera = match distortion_model {
         "radial-tangential" | "radtan" | "plumb_bob" => {
-            let d = match coeffs.len() {
-                4 => RadialTangential::new(coeffs[0], coeffs[1], coeffs[2], coeffs[3])?,
-                5 => RadialTangential::with_k3(
-                    coeffs[0], coeffs[1], coeffs[2], coeffs[3], coeffs[4],
-                )?,
-                n => {
+            let d = match *coeffs {
+                [k1, k2, p1, p2] => RadialTangential::new(k1, k2, p1, p2)?,
+                [k1, k2, p1, p2, k3] => RadialTangential::with_k3(k1, k2, p1, p2, k3)?,
+                _ => {
                     return Err(CalibrationError::BadField {
                         field: "distortion_coefficients",
-                        reason: format!("radial-tangential needs 4 or 5 coefficients, got {n}"),
+                        reason: format!(
+                            "radial-tangential needs 4 or 5 coefficients, got {}",
+                            coeffs.len()
+                        ),
                     });
                 }
             };
             Camera::RadialTangential(PinholeCamera::new(intrinsics, d, width, height)?)
         }
         "equidistant" | "fisheye" => {
-            let d = Equidistant::new(fixed::<4>(&coeffs, "distortion_coefficients")?)?;
+            let d = Equidistant::new(fixed::<4>(coeffs, "distortion_coefficients")?)?;
             Camera::Equidistant(PinholeCamera::new(intrinsics, d, width, height)?)
         }
         other => {
@@ -90,13 +93,16 @@ pub fn parse_euroc_camera(text: &str) -> Result<EurocCamera, CalibrationError> {
             });
         }
     };
-    let t_body_sensor = transform(doc)?;
-    let rate_hz = match &doc["rate_hz"] {
-        Yaml::BadValue => 0.0,
-        v => number(v).ok_or_else(|| CalibrationError::BadField {
-            field: "rate_hz",
-            reason: "not a number".into(),
-        })?,
+    let t_body_sensor = transform(doc.t_bs.as_ref())?;
+    let rate_hz = match doc.rate_hz {
+        None => 0.0,
+        Some(r) if r.is_finite() => r,
+        Some(r) => {
+            return Err(CalibrationError::BadField {
+                field: "rate_hz",
+                reason: format!("{r} is not a finite number"),
+            });
+        }
     };
     Ok(EurocCamera {
         camera,
@@ -105,50 +111,42 @@ pub fn parse_euroc_camera(text: &str) -> Result<EurocCamera, CalibrationError> {
     })
 }
 
-fn string_field<'a>(doc: &'a Yaml, field: &'static str) -> Result<&'a str, CalibrationError> {
-    match &doc[field] {
-        Yaml::BadValue => Err(CalibrationError::MissingField(field)),
-        v => v.as_str().ok_or_else(|| CalibrationError::BadField {
+/// The fields of a EuRoC / Kalibr camera `sensor.yaml` this loader reads (the others, such as
+/// `sensor_type` and `comment`, are ignored); missing ones are reported by name.
+#[derive(Debug, Deserialize)]
+struct SensorYaml {
+    camera_model: Option<String>,
+    intrinsics: Option<Vec<f64>>,
+    resolution: Option<Vec<f64>>,
+    distortion_model: Option<String>,
+    distortion_coefficients: Option<Vec<f64>>,
+    #[serde(rename = "T_BS")]
+    t_bs: Option<MatrixYaml>,
+    rate_hz: Option<f64>,
+}
+
+/// An OpenCV/Kalibr matrix map: `{rows, cols, data}` (only `data` is read).
+#[derive(Debug, Deserialize)]
+struct MatrixYaml {
+    data: Option<Vec<f64>>,
+}
+
+fn required<'a>(v: Option<&'a str>, field: &'static str) -> Result<&'a str, CalibrationError> {
+    v.ok_or(CalibrationError::MissingField(field))
+}
+
+fn float_list<'a>(
+    v: Option<&'a [f64]>,
+    field: &'static str,
+) -> Result<&'a [f64], CalibrationError> {
+    let items = v.ok_or(CalibrationError::MissingField(field))?;
+    match items.iter().position(|x| !x.is_finite()) {
+        Some(i) => Err(CalibrationError::BadField {
             field,
-            reason: "not a string".into(),
+            reason: format!("element {i} is not a finite number"),
         }),
+        None => Ok(items),
     }
-}
-
-fn number(v: &Yaml) -> Option<f64> {
-    match v {
-        Yaml::Real(_) => v.as_f64(),
-        Yaml::Integer(i) => Some(*i as f64),
-        _ => None,
-    }
-}
-
-fn float_list_of(v: &Yaml, field: &'static str) -> Result<Vec<f64>, CalibrationError> {
-    let items = match v {
-        Yaml::BadValue => return Err(CalibrationError::MissingField(field)),
-        Yaml::Array(items) => items,
-        _ => {
-            return Err(CalibrationError::BadField {
-                field,
-                reason: "not a list".into(),
-            });
-        }
-    };
-    items
-        .iter()
-        .enumerate()
-        .map(|(i, item)| match number(item) {
-            Some(x) if x.is_finite() => Ok(x),
-            _ => Err(CalibrationError::BadField {
-                field,
-                reason: format!("element {i} is not a finite number"),
-            }),
-        })
-        .collect()
-}
-
-fn float_list(doc: &Yaml, field: &'static str) -> Result<Vec<f64>, CalibrationError> {
-    float_list_of(&doc[field], field)
 }
 
 fn fixed<const N: usize>(v: &[f64], field: &'static str) -> Result<[f64; N], CalibrationError> {
@@ -169,14 +167,11 @@ fn pixel_count(v: f64) -> Result<u32, CalibrationError> {
     }
 }
 
-fn transform(doc: &Yaml) -> Result<Isometry3<f64>, CalibrationError> {
+fn transform(t_bs: Option<&MatrixYaml>) -> Result<Isometry3<f64>, CalibrationError> {
     const FIELD: &str = "T_BS";
-    let node = &doc[FIELD];
-    if let Yaml::BadValue = node {
-        return Err(CalibrationError::MissingField(FIELD));
-    }
-    let data = float_list_of(&node["data"], "T_BS.data")?;
-    let m = fixed::<16>(&data, FIELD)?;
+    let node = t_bs.ok_or(CalibrationError::MissingField(FIELD))?;
+    let data = float_list(node.data.as_deref(), "T_BS.data")?;
+    let m = fixed::<16>(data, FIELD)?;
     let bad = |reason: String| CalibrationError::BadField {
         field: FIELD,
         reason,

@@ -3,10 +3,15 @@
 
 use crate::error::FilterError;
 use nalgebra::{Isometry3, Matrix3, Matrix4, Rotation3, Translation3, UnitQuaternion};
-use yaml_rust2::Yaml;
+use serde::{Deserialize, Serialize};
 
 /// Continuous-time IMU noise densities (Kalibr / datasheet convention).
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(default, deny_unknown_fields)
+)]
 pub struct ImuNoise {
     /// Gyroscope white noise density σ_g, rad/s/√Hz.
     pub gyro_noise_density: f64,
@@ -87,6 +92,11 @@ impl ImuNoise {
 
 /// Initial standard deviations of the error state (used at initialisation and online reset).
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(default, deny_unknown_fields)
+)]
 pub struct InitialStd {
     /// Roll and pitch, rad.
     pub roll_pitch: f64,
@@ -123,6 +133,11 @@ impl Default for InitialStd {
 
 /// Feature triangulation (Levenberg–Marquardt on anchored inverse depth) and its sanity checks.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(default, deny_unknown_fields)
+)]
 pub struct TriangulationConfig {
     /// Minimum depth in every observing camera, m.
     pub min_depth: f64,
@@ -154,6 +169,11 @@ impl Default for TriangulationConfig {
 
 /// Static initialisation from the IMU.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(default, deny_unknown_fields)
+)]
 pub struct StaticInitConfig {
     /// Initialise automatically from the first `duration` seconds of still IMU data.
     pub automatic: bool,
@@ -178,6 +198,11 @@ impl Default for StaticInitConfig {
 
 /// All parameters of [`super::Msckf`].
 #[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(try_from = "MsckfConfigFile", into = "MsckfConfigFile")
+)]
 pub struct MsckfConfig {
     /// Gravity magnitude, m/s² (world gravity is `(0, 0, −gravity)`, world `z` up).
     pub gravity: f64,
@@ -541,162 +566,352 @@ impl MsckfConfig {
     /// [`FilterError::Yaml`] for malformed YAML, unknown keys or wrongly typed values,
     /// [`FilterError::InvalidConfig`] when the result does not validate.
     pub fn from_yaml_str(text: &str) -> Result<Self, FilterError> {
-        let docs = crate::yaml::load(text).map_err(FilterError::Yaml)?;
-        let mut cfg = Self::default();
-        let Some(doc) = docs.first() else {
-            return Ok(cfg);
-        };
-        let map = match doc {
-            Yaml::Hash(h) => h,
-            Yaml::Null => return Ok(cfg),
-            _ => return Err(FilterError::Yaml("top level must be a map".into())),
-        };
-        for (k, v) in map {
-            let key = k
-                .as_str()
-                .ok_or_else(|| FilterError::Yaml("keys must be strings".into()))?;
-            match key {
-                "gravity" => cfg.gravity = num(key, v)?,
-                "gyro_noise_density" => cfg.noise.gyro_noise_density = num(key, v)?,
-                "gyro_random_walk" => cfg.noise.gyro_random_walk = num(key, v)?,
-                "accel_noise_density" => cfg.noise.accel_noise_density = num(key, v)?,
-                "accel_random_walk" => cfg.noise.accel_random_walk = num(key, v)?,
-                "observation_sigma" => cfg.observation_sigma = num(key, v)?,
-                "T_body_cam0" => cfg.t_body_cam0 = transform("T_body_cam0", v)?,
-                "T_cam1_cam0" => cfg.t_cam1_cam0 = transform("T_cam1_cam0", v)?,
-                "estimate_extrinsics" => cfg.estimate_extrinsics = boolean(key, v)?,
-                "observability_constraint" => cfg.observability_constraint = boolean(key, v)?,
-                "max_clones" => cfg.max_clones = count(key, v)?,
-                "rotation_threshold" => cfg.rotation_threshold = num(key, v)?,
-                "translation_threshold" => cfg.translation_threshold = num(key, v)?,
-                "tracking_rate_threshold" => cfg.tracking_rate_threshold = num(key, v)?,
-                "max_features" => cfg.max_features = count(key, v)?,
-                "chi2_probability" => cfg.chi2_probability = num(key, v)?,
-                "position_std_threshold" => cfg.position_std_threshold = num(key, v)?,
-                "max_propagation_step" => cfg.max_propagation_step = num(key, v)?,
-                "max_imu_gap" => cfg.max_imu_gap = num(key, v)?,
-                "imu_buffer_capacity" => cfg.imu_buffer_capacity = count(key, v)?,
-                "triangulation" => {
-                    let t = &mut cfg.triangulation;
-                    for (k2, v2) in sub_map(key, v)? {
-                        match k2 {
-                            "min_depth" => t.min_depth = num(k2, v2)?,
-                            "max_depth" => t.max_depth = num(k2, v2)?,
-                            "max_depth_baseline_ratio" => t.max_depth_baseline_ratio = num(k2, v2)?,
-                            "max_rms_residual" => t.max_rms_residual = num(k2, v2)?,
-                            "max_iterations" => t.max_iterations = count(k2, v2)?,
-                            "min_observations" => t.min_observations = count(k2, v2)?,
-                            other => return Err(unknown(key, other)),
-                        }
-                    }
-                }
-                "initial_std" => {
-                    let s = &mut cfg.initial_std;
-                    for (k2, v2) in sub_map(key, v)? {
-                        match k2 {
-                            "roll_pitch" => s.roll_pitch = num(k2, v2)?,
-                            "yaw" => s.yaw = num(k2, v2)?,
-                            "gyro_bias" => s.gyro_bias = num(k2, v2)?,
-                            "velocity" => s.velocity = num(k2, v2)?,
-                            "accel_bias" => s.accel_bias = num(k2, v2)?,
-                            "position" => s.position = num(k2, v2)?,
-                            "extrinsic_rotation" => s.extrinsic_rotation = num(k2, v2)?,
-                            "extrinsic_translation" => s.extrinsic_translation = num(k2, v2)?,
-                            other => return Err(unknown(key, other)),
-                        }
-                    }
-                }
-                "static_init" => {
-                    let s = &mut cfg.static_init;
-                    for (k2, v2) in sub_map(key, v)? {
-                        match k2 {
-                            "automatic" => s.automatic = boolean(k2, v2)?,
-                            "duration" => s.duration = num(k2, v2)?,
-                            "max_accel_std" => s.max_accel_std = num(k2, v2)?,
-                            "max_gyro_std" => s.max_gyro_std = num(k2, v2)?,
-                            other => return Err(unknown(key, other)),
-                        }
-                    }
-                }
-                other => return Err(unknown("", other)),
-            }
+        let file: MsckfConfigFile =
+            crate::yaml::parse_or_default(text).map_err(FilterError::Yaml)?;
+        Self::try_from(file)
+    }
+
+    /// [`MsckfConfig::from_yaml_str`] of a section of a larger YAML document, errors naming the
+    /// path after `prefix`.
+    pub(crate) fn from_yaml_value(
+        value: serde_norway::Value,
+        prefix: &str,
+    ) -> Result<Self, FilterError> {
+        if value.is_null() {
+            return Ok(Self::default());
         }
+        let file: MsckfConfigFile =
+            crate::yaml::from_value(value, prefix).map_err(FilterError::Yaml)?;
+        Self::try_from(file)
+    }
+}
+
+/// The YAML shape of [`MsckfConfig`] (and its serde shape with the `serde` feature): the noise
+/// densities flat, the transforms as 16 row-major numbers or a Kalibr map with `data`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub(crate) struct MsckfConfigFile {
+    gravity: f64,
+    gyro_noise_density: f64,
+    gyro_random_walk: f64,
+    accel_noise_density: f64,
+    accel_random_walk: f64,
+    observation_sigma: f64,
+    /// `None` (not given) keeps the default transform exactly (not through a matrix).
+    #[serde(rename = "T_body_cam0", skip_serializing_if = "Option::is_none")]
+    t_body_cam0: Option<TransformFile>,
+    #[serde(rename = "T_cam1_cam0", skip_serializing_if = "Option::is_none")]
+    t_cam1_cam0: Option<TransformFile>,
+    estimate_extrinsics: bool,
+    observability_constraint: bool,
+    max_clones: usize,
+    rotation_threshold: f64,
+    translation_threshold: f64,
+    tracking_rate_threshold: f64,
+    max_features: usize,
+    chi2_probability: f64,
+    position_std_threshold: f64,
+    max_propagation_step: f64,
+    max_imu_gap: f64,
+    imu_buffer_capacity: usize,
+    triangulation: TriangulationFile,
+    initial_std: InitialStdFile,
+    static_init: StaticInitFile,
+}
+
+/// A transform in a YAML file: 16 numbers (row-major 4×4) or a Kalibr/EuRoC map
+/// `{rows: 4, cols: 4, data: [16 numbers]}`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(untagged)]
+enum TransformFile {
+    /// 16 numbers, row-major.
+    List(Vec<f64>),
+    /// Kalibr/EuRoC style.
+    Map {
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        rows: Option<usize>,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        cols: Option<usize>,
+        data: Vec<f64>,
+    },
+}
+
+impl TransformFile {
+    fn from_isometry(t: &Isometry3<f64>) -> Self {
+        let m = t.to_homogeneous();
+        Self::List((0..16).map(|k| m[(k / 4, k % 4)]).collect())
+    }
+
+    fn to_isometry(&self, key: &'static str) -> Result<Isometry3<f64>, FilterError> {
+        let (Self::List(list) | Self::Map { data: list, .. }) = self;
+        let m: [f64; 16] = list.as_slice().try_into().map_err(|_| {
+            FilterError::Yaml(format!("`{key}` has {} numbers, expected 16", list.len()))
+        })?;
+        checked_isometry(&m, key)
+    }
+}
+
+/// The YAML shape of [`TriangulationConfig`].
+#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+struct TriangulationFile {
+    min_depth: f64,
+    max_depth: f64,
+    max_depth_baseline_ratio: f64,
+    max_rms_residual: f64,
+    max_iterations: usize,
+    min_observations: usize,
+}
+
+impl Default for TriangulationFile {
+    fn default() -> Self {
+        TriangulationConfig::default().into()
+    }
+}
+
+impl From<TriangulationConfig> for TriangulationFile {
+    fn from(t: TriangulationConfig) -> Self {
+        let TriangulationConfig {
+            min_depth,
+            max_depth,
+            max_depth_baseline_ratio,
+            max_rms_residual,
+            max_iterations,
+            min_observations,
+        } = t;
+        Self {
+            min_depth,
+            max_depth,
+            max_depth_baseline_ratio,
+            max_rms_residual,
+            max_iterations,
+            min_observations,
+        }
+    }
+}
+
+impl From<TriangulationFile> for TriangulationConfig {
+    fn from(t: TriangulationFile) -> Self {
+        let TriangulationFile {
+            min_depth,
+            max_depth,
+            max_depth_baseline_ratio,
+            max_rms_residual,
+            max_iterations,
+            min_observations,
+        } = t;
+        Self {
+            min_depth,
+            max_depth,
+            max_depth_baseline_ratio,
+            max_rms_residual,
+            max_iterations,
+            min_observations,
+        }
+    }
+}
+
+/// The YAML shape of [`InitialStd`].
+#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+struct InitialStdFile {
+    roll_pitch: f64,
+    yaw: f64,
+    gyro_bias: f64,
+    velocity: f64,
+    accel_bias: f64,
+    position: f64,
+    extrinsic_rotation: f64,
+    extrinsic_translation: f64,
+}
+
+impl Default for InitialStdFile {
+    fn default() -> Self {
+        InitialStd::default().into()
+    }
+}
+
+impl From<InitialStd> for InitialStdFile {
+    fn from(s: InitialStd) -> Self {
+        let InitialStd {
+            roll_pitch,
+            yaw,
+            gyro_bias,
+            velocity,
+            accel_bias,
+            position,
+            extrinsic_rotation,
+            extrinsic_translation,
+        } = s;
+        Self {
+            roll_pitch,
+            yaw,
+            gyro_bias,
+            velocity,
+            accel_bias,
+            position,
+            extrinsic_rotation,
+            extrinsic_translation,
+        }
+    }
+}
+
+impl From<InitialStdFile> for InitialStd {
+    fn from(s: InitialStdFile) -> Self {
+        let InitialStdFile {
+            roll_pitch,
+            yaw,
+            gyro_bias,
+            velocity,
+            accel_bias,
+            position,
+            extrinsic_rotation,
+            extrinsic_translation,
+        } = s;
+        Self {
+            roll_pitch,
+            yaw,
+            gyro_bias,
+            velocity,
+            accel_bias,
+            position,
+            extrinsic_rotation,
+            extrinsic_translation,
+        }
+    }
+}
+
+/// The YAML shape of [`StaticInitConfig`].
+#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+struct StaticInitFile {
+    automatic: bool,
+    duration: f64,
+    max_accel_std: f64,
+    max_gyro_std: f64,
+}
+
+impl Default for StaticInitFile {
+    fn default() -> Self {
+        StaticInitConfig::default().into()
+    }
+}
+
+impl From<StaticInitConfig> for StaticInitFile {
+    fn from(s: StaticInitConfig) -> Self {
+        let StaticInitConfig {
+            automatic,
+            duration,
+            max_accel_std,
+            max_gyro_std,
+        } = s;
+        Self {
+            automatic,
+            duration,
+            max_accel_std,
+            max_gyro_std,
+        }
+    }
+}
+
+impl From<StaticInitFile> for StaticInitConfig {
+    fn from(s: StaticInitFile) -> Self {
+        let StaticInitFile {
+            automatic,
+            duration,
+            max_accel_std,
+            max_gyro_std,
+        } = s;
+        Self {
+            automatic,
+            duration,
+            max_accel_std,
+            max_gyro_std,
+        }
+    }
+}
+
+impl Default for MsckfConfigFile {
+    /// The defaults, the transforms not given.
+    fn default() -> Self {
+        Self {
+            t_body_cam0: None,
+            t_cam1_cam0: None,
+            ..MsckfConfig::default().into()
+        }
+    }
+}
+
+impl From<MsckfConfig> for MsckfConfigFile {
+    fn from(c: MsckfConfig) -> Self {
+        Self {
+            gravity: c.gravity,
+            gyro_noise_density: c.noise.gyro_noise_density,
+            gyro_random_walk: c.noise.gyro_random_walk,
+            accel_noise_density: c.noise.accel_noise_density,
+            accel_random_walk: c.noise.accel_random_walk,
+            observation_sigma: c.observation_sigma,
+            t_body_cam0: Some(TransformFile::from_isometry(&c.t_body_cam0)),
+            t_cam1_cam0: Some(TransformFile::from_isometry(&c.t_cam1_cam0)),
+            estimate_extrinsics: c.estimate_extrinsics,
+            observability_constraint: c.observability_constraint,
+            max_clones: c.max_clones,
+            rotation_threshold: c.rotation_threshold,
+            translation_threshold: c.translation_threshold,
+            tracking_rate_threshold: c.tracking_rate_threshold,
+            max_features: c.max_features,
+            chi2_probability: c.chi2_probability,
+            position_std_threshold: c.position_std_threshold,
+            max_propagation_step: c.max_propagation_step,
+            max_imu_gap: c.max_imu_gap,
+            imu_buffer_capacity: c.imu_buffer_capacity,
+            triangulation: c.triangulation.into(),
+            initial_std: c.initial_std.into(),
+            static_init: c.static_init.into(),
+        }
+    }
+}
+
+impl TryFrom<MsckfConfigFile> for MsckfConfig {
+    type Error = FilterError;
+
+    /// The configuration of a file, validated ([`MsckfConfig::validate`]).
+    fn try_from(f: MsckfConfigFile) -> Result<Self, FilterError> {
+        let d = Self::default();
+        let transform = |t: &Option<TransformFile>, key, default| match t {
+            Some(t) => t.to_isometry(key),
+            None => Ok(default),
+        };
+        let cfg = Self {
+            gravity: f.gravity,
+            noise: ImuNoise {
+                gyro_noise_density: f.gyro_noise_density,
+                gyro_random_walk: f.gyro_random_walk,
+                accel_noise_density: f.accel_noise_density,
+                accel_random_walk: f.accel_random_walk,
+            },
+            observation_sigma: f.observation_sigma,
+            t_body_cam0: transform(&f.t_body_cam0, "T_body_cam0", d.t_body_cam0)?,
+            t_cam1_cam0: transform(&f.t_cam1_cam0, "T_cam1_cam0", d.t_cam1_cam0)?,
+            estimate_extrinsics: f.estimate_extrinsics,
+            observability_constraint: f.observability_constraint,
+            max_clones: f.max_clones,
+            rotation_threshold: f.rotation_threshold,
+            translation_threshold: f.translation_threshold,
+            tracking_rate_threshold: f.tracking_rate_threshold,
+            max_features: f.max_features,
+            chi2_probability: f.chi2_probability,
+            triangulation: f.triangulation.into(),
+            initial_std: f.initial_std.into(),
+            static_init: f.static_init.into(),
+            position_std_threshold: f.position_std_threshold,
+            max_propagation_step: f.max_propagation_step,
+            max_imu_gap: f.max_imu_gap,
+            imu_buffer_capacity: f.imu_buffer_capacity,
+        };
         cfg.validate()?;
         Ok(cfg)
     }
-}
-
-fn unknown(group: &str, key: &str) -> FilterError {
-    if group.is_empty() {
-        FilterError::Yaml(format!("unknown key `{key}`"))
-    } else {
-        FilterError::Yaml(format!("unknown key `{group}.{key}`"))
-    }
-}
-
-fn num(key: &str, v: &Yaml) -> Result<f64, FilterError> {
-    match v {
-        Yaml::Real(_) => v
-            .as_f64()
-            .ok_or_else(|| FilterError::Yaml(format!("`{key}` is not a number"))),
-        Yaml::Integer(i) => Ok(*i as f64),
-        _ => Err(FilterError::Yaml(format!("`{key}` must be a number"))),
-    }
-}
-
-fn count(key: &str, v: &Yaml) -> Result<usize, FilterError> {
-    match v {
-        Yaml::Integer(i) if *i >= 0 => {
-            usize::try_from(*i).map_err(|_| FilterError::Yaml(format!("`{key}` is too large")))
-        }
-        _ => Err(FilterError::Yaml(format!(
-            "`{key}` must be a non-negative integer"
-        ))),
-    }
-}
-
-fn boolean(key: &str, v: &Yaml) -> Result<bool, FilterError> {
-    v.as_bool()
-        .ok_or_else(|| FilterError::Yaml(format!("`{key}` must be true or false")))
-}
-
-fn sub_map<'a>(key: &str, v: &'a Yaml) -> Result<Vec<(&'a str, &'a Yaml)>, FilterError> {
-    let Yaml::Hash(h) = v else {
-        return Err(FilterError::Yaml(format!("`{key}` must be a map")));
-    };
-    h.iter()
-        .map(|(k, v)| {
-            k.as_str()
-                .map(|k| (k, v))
-                .ok_or_else(|| FilterError::Yaml(format!("keys of `{key}` must be strings")))
-        })
-        .collect()
-}
-
-fn transform(key: &'static str, v: &Yaml) -> Result<Isometry3<f64>, FilterError> {
-    let list = match v {
-        Yaml::Array(a) => a,
-        Yaml::Hash(_) => match &v["data"] {
-            Yaml::Array(a) => a,
-            _ => return Err(FilterError::Yaml(format!("`{key}.data` must be a list"))),
-        },
-        _ => {
-            return Err(FilterError::Yaml(format!(
-                "`{key}` must be a list of 16 numbers"
-            )));
-        }
-    };
-    if list.len() != 16 {
-        return Err(FilterError::Yaml(format!(
-            "`{key}` has {} numbers, expected 16",
-            list.len()
-        )));
-    }
-    let mut m = [0.0; 16];
-    for (slot, y) in m.iter_mut().zip(list) {
-        *slot = num(key, y)?;
-    }
-    checked_isometry(&m, key)
 }
 
 impl Default for MsckfConfig {

@@ -48,6 +48,11 @@ pub struct Corner {
 
 /// Parameters of a detection.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(default, deny_unknown_fields)
+)]
 pub struct FastConfig {
     /// Intensity difference threshold `t` (OpenCV's `threshold`; msckf_vio uses 10).
     pub threshold: u8,

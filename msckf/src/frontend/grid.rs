@@ -7,6 +7,11 @@ use crate::frontend::fast::Corner;
 
 /// Parameters of the selection.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(default, deny_unknown_fields)
+)]
 pub struct GridConfig {
     /// Grid rows (cells along `v`).
     pub rows: u32,

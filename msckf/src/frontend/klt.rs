@@ -27,6 +27,11 @@ use nalgebra::{Rotation3, Vector2, Vector3};
 
 /// Parameters of the tracker.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(default, deny_unknown_fields)
+)]
 pub struct KltConfig {
     /// Window side, pixels (odd, 3–63).
     pub window: u32,

@@ -14,6 +14,11 @@ use nalgebra::Vector2;
 
 /// Parameters of the stereo check.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(default, deny_unknown_fields)
+)]
 pub struct StereoConfig {
     /// Largest epipolar distance of a match, pixels of cam1.
     pub max_epipolar_px: f64,

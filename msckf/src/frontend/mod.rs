@@ -47,6 +47,11 @@ const CANDIDATES_PER_SLOT: u32 = 3;
 
 /// Parameters of the front end.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(default, deny_unknown_fields)
+)]
 pub struct FrontEndConfig {
     /// Temporal tracking (previous → current left image).
     pub klt: KltConfig,
@@ -129,68 +134,135 @@ impl FrontEndConfig {
     /// [`FrontEndError::Yaml`] for malformed YAML, unknown keys or wrongly typed or
     /// out-of-range values.
     pub fn from_yaml_str(text: &str) -> Result<Self, FrontEndError> {
-        use yaml_rust2::Yaml;
+        let file: Option<FrontEndFile> = crate::yaml::parse(text).map_err(FrontEndError::Yaml)?;
+        file.map_or(Ok(Self::default()), FrontEndFile::apply)
+    }
+
+    /// [`FrontEndConfig::from_yaml_str`] of a section of a larger YAML document, errors naming
+    /// the path after `prefix`.
+    pub(crate) fn from_yaml_value(
+        value: serde_norway::Value,
+        prefix: &str,
+    ) -> Result<Self, FrontEndError> {
+        if value.is_null() {
+            return Ok(Self::default());
+        }
+        let file: FrontEndFile =
+            crate::yaml::from_value(value, prefix).map_err(FrontEndError::Yaml)?;
+        file.apply()
+    }
+}
+
+/// The YAML shape of the front end's tuning keys ([`FrontEndConfig::from_yaml_str`]); each key
+/// sets one or more fields of the defaults.
+#[derive(Debug, Default, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+struct FrontEndFile {
+    fast_threshold: Option<u8>,
+    window: Option<u32>,
+    max_level: Option<usize>,
+    /// Missing: the default; `null` or `false`: off; a number: the threshold, px.
+    #[serde(deserialize_with = "present")]
+    forward_backward: Option<Option<ForwardBackward>>,
+    max_new_per_frame: Option<u32>,
+    grid_rows: Option<u32>,
+    grid_cols: Option<u32>,
+    grid_per_cell: Option<u32>,
+    grid_min_distance: Option<u32>,
+    ransac_threshold_px: Option<f64>,
+    max_epipolar_px: Option<f64>,
+    min_depth: Option<f64>,
+    max_depth: Option<f64>,
+}
+
+/// `forward_backward`: `false` (off) or a threshold in pixels.
+#[derive(Debug, Clone, Copy, serde::Deserialize)]
+#[serde(untagged)]
+enum ForwardBackward {
+    /// Only `false` is accepted.
+    Switch(bool),
+    /// Threshold, px.
+    Pixels(f64),
+}
+
+/// A present key as `Some`, so that `null` (`Some(None)`) differs from a missing key (`None`).
+fn present<'de, D, T>(d: D) -> Result<Option<T>, D::Error>
+where
+    D: serde::Deserializer<'de>,
+    T: serde::Deserialize<'de>,
+{
+    T::deserialize(d).map(Some)
+}
+
+impl FrontEndFile {
+    fn apply(self) -> Result<FrontEndConfig, FrontEndError> {
         let bad = |m: String| FrontEndError::Yaml(m);
-        let docs = crate::yaml::load(text).map_err(bad)?;
-        let mut c = Self::default();
-        let map = match docs.first() {
-            None | Some(Yaml::Null) => return Ok(c),
-            Some(Yaml::Hash(h)) => h,
-            Some(_) => return Err(bad("the front-end configuration must be a map".into())),
-        };
-        let num = |k: &str, v: &Yaml| -> Result<f64, FrontEndError> {
-            match v {
-                Yaml::Real(_) | Yaml::Integer(_) => v
-                    .as_f64()
-                    .or_else(|| v.as_i64().map(|i| i as f64))
-                    .ok_or_else(|| bad(format!("`{k}` is not a number"))),
-                _ => Err(bad(format!("`{k}` must be a number"))),
+        let limit = |key: &str, v: u64, max: u64| {
+            if v <= max {
+                Ok(v)
+            } else {
+                Err(bad(format!(
+                    "`{key}` must be an integer in 0..={max}, got {v}"
+                )))
             }
         };
-        let int = |k: &str, v: &Yaml, max: i64| -> Result<i64, FrontEndError> {
-            match v.as_i64() {
-                Some(i) if (0..=max).contains(&i) => Ok(i),
-                _ => Err(bad(format!("`{k}` must be an integer in 0..={max}"))),
+        let mut c = FrontEndConfig::default();
+        if let Some(t) = self.fast_threshold {
+            c.fast.threshold = t;
+        }
+        if let Some(w) = self.window {
+            let w = limit("window", u64::from(w), 63)? as u32;
+            c.klt.window = w;
+            c.stereo_klt.window = w;
+            c.stereo_refine_klt.window = w;
+        }
+        if let Some(l) = self.max_level {
+            let l = limit("max_level", l as u64, 8)? as usize;
+            c.klt.max_level = l;
+            c.stereo_klt.max_level = l;
+        }
+        if let Some(fb) = self.forward_backward {
+            let fb = match fb {
+                None | Some(ForwardBackward::Switch(false)) => None,
+                Some(ForwardBackward::Pixels(px)) => Some(px as f32),
+                Some(ForwardBackward::Switch(true)) => {
+                    return Err(bad(
+                        "`forward_backward` must be a threshold in pixels, or null/false for off"
+                            .into(),
+                    ));
+                }
+            };
+            c.klt.forward_backward = fb;
+            c.stereo_klt.forward_backward = fb;
+            c.stereo_refine_klt.forward_backward = fb;
+        }
+        if let Some(n) = self.max_new_per_frame {
+            c.max_new_per_frame = n as usize;
+        }
+        let grid = [
+            ("grid_rows", self.grid_rows, &mut c.grid.rows),
+            ("grid_cols", self.grid_cols, &mut c.grid.cols),
+            ("grid_per_cell", self.grid_per_cell, &mut c.grid.per_cell),
+            (
+                "grid_min_distance",
+                self.grid_min_distance,
+                &mut c.grid.min_distance,
+            ),
+        ];
+        for (key, v, slot) in grid {
+            if let Some(v) = v {
+                *slot = limit(key, u64::from(v), 1 << 16)? as u32;
             }
-        };
-        for (k, v) in map {
-            let key = k
-                .as_str()
-                .ok_or_else(|| bad("keys must be strings".into()))?;
-            match key {
-                "fast_threshold" => c.fast.threshold = int(key, v, 255)? as u8,
-                "window" => {
-                    let w = int(key, v, 63)? as u32;
-                    c.klt.window = w;
-                    c.stereo_klt.window = w;
-                    c.stereo_refine_klt.window = w;
-                }
-                "max_level" => {
-                    let l = int(key, v, 8)? as usize;
-                    c.klt.max_level = l;
-                    c.stereo_klt.max_level = l;
-                }
-                "forward_backward" => {
-                    let fb = match v {
-                        Yaml::Null | Yaml::Boolean(false) => None,
-                        _ => Some(num(key, v)? as f32),
-                    };
-                    c.klt.forward_backward = fb;
-                    c.stereo_klt.forward_backward = fb;
-                    c.stereo_refine_klt.forward_backward = fb;
-                }
-                "max_new_per_frame" => {
-                    c.max_new_per_frame = int(key, v, i64::from(u32::MAX))? as usize
-                }
-                "grid_rows" => c.grid.rows = int(key, v, 1 << 16)? as u32,
-                "grid_cols" => c.grid.cols = int(key, v, 1 << 16)? as u32,
-                "grid_per_cell" => c.grid.per_cell = int(key, v, 1 << 16)? as u32,
-                "grid_min_distance" => c.grid.min_distance = int(key, v, 1 << 16)? as u32,
-                "ransac_threshold_px" => c.ransac_threshold_px = num(key, v)?,
-                "max_epipolar_px" => c.stereo.max_epipolar_px = num(key, v)?,
-                "min_depth" => c.stereo.min_depth = num(key, v)?,
-                "max_depth" => c.stereo.max_depth = num(key, v)?,
-                other => return Err(bad(format!("unknown front-end key `{other}`"))),
+        }
+        let numbers = [
+            (self.ransac_threshold_px, &mut c.ransac_threshold_px),
+            (self.max_epipolar_px, &mut c.stereo.max_epipolar_px),
+            (self.min_depth, &mut c.stereo.min_depth),
+            (self.max_depth, &mut c.stereo.max_depth),
+        ];
+        for (v, slot) in numbers {
+            if let Some(v) = v {
+                *slot = v;
             }
         }
         Ok(c)

@@ -17,6 +17,11 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 
 /// Parameters of the RANSAC.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(default, deny_unknown_fields)
+)]
 pub struct RansacConfig {
     /// Inlier threshold, normalised units (pixels / focal length).
     pub threshold: f64,

@@ -31,6 +31,11 @@ use nalgebra::Vector2;
 
 /// Parameters of [`Scene::around_path`] (defaults: a car park with perpendicular bays).
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(default, deny_unknown_fields)
+)]
 pub struct CorridorConfig {
     /// Floor height, m.
     pub floor_z: f64,

@@ -140,6 +140,11 @@ impl Gaussian {
 /// The default trajectory: laps of a jittered ellipse at about constant speed, looking along
 /// the direction of travel, with gentle height, roll and pitch oscillations.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(default, deny_unknown_fields)
+)]
 pub struct LoopConfig {
     /// Semi-axes of the ellipse (x, y), m.
     pub semi_axes: (f64, f64),
@@ -173,6 +178,11 @@ impl Default for LoopConfig {
 
 /// Simulation parameters.
 #[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(default, deny_unknown_fields)
+)]
 pub struct SimulationConfig {
     /// Random seed.
     pub seed: u64,

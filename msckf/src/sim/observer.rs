@@ -29,6 +29,11 @@ use nalgebra::{Isometry3, Matrix2, Matrix2x3, Point3, Unit, Vector2, Vector3};
 
 /// Parameters of the [`StereoObserver`].
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(default, deny_unknown_fields)
+)]
 pub struct ObserverConfig {
     /// Pixel noise standard deviation, px (each coordinate, each camera).
     pub pixel_sigma: f64,

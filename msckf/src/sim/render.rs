@@ -35,6 +35,11 @@ const MAX_CONE: f64 = 1.45;
 
 /// Rendering parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(default, deny_unknown_fields)
+)]
 pub struct RenderConfig {
     /// Standard deviation of the sensor noise, gray levels (approximately Gaussian: the sum of
     /// four uniform bytes, truncated at ±3.5 σ).

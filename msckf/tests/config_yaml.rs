@@ -1,0 +1,134 @@
+//! The YAML configuration loaders through serde: the committed sample `--config` of the `euroc`
+//! runner is the defaults, bad keys and values are refused naming their field path, and (with
+//! the `serde` feature) every configuration type round-trips.
+
+use msckf::{FilterError, FrontEndConfig, MsckfConfig, VioConfig};
+
+const SAMPLE: &str = include_str!("../examples/config/euroc.yaml");
+
+#[test]
+fn the_sample_config_is_the_defaults() {
+    let cfg = VioConfig::from_yaml_str(SAMPLE).unwrap();
+    assert_eq!(cfg, VioConfig::default());
+    assert_eq!(cfg.frontend, FrontEndConfig::default());
+    assert_eq!(cfg.filter, MsckfConfig::default());
+}
+
+#[test]
+fn errors_name_the_field_path() {
+    let cases = [
+        (
+            "filter: {triangulation: {max_dept: 40}}",
+            "filter.triangulation",
+        ),
+        ("filter:\n  max_clones: many\n", "filter.max_clones"),
+        ("frontend: {window: [15]}", "frontend.window"),
+        ("frontend: {fast_threshold: 300}", "frontend.fast_threshold"),
+        (
+            "filter: {static_init: {automatic: 3}}",
+            "filter.static_init.automatic",
+        ),
+        ("frontend: {}\nbackend: {}", "backend"),
+    ];
+    for (text, path) in cases {
+        let e = VioConfig::from_yaml_str(text).unwrap_err().to_string();
+        assert!(e.contains(path), "{text:?}: {e}");
+    }
+    // The filter's own loader names the path from its top level.
+    match MsckfConfig::from_yaml_str("initial_std: {velocity: fast}") {
+        Err(FilterError::Yaml(m)) => assert!(m.contains("initial_std.velocity"), "{m}"),
+        other => panic!("accepted: {other:?}"),
+    }
+    match FrontEndConfig::from_yaml_str("%YAML:1.0\ngrid_rows: -1") {
+        Err(msckf::FrontEndError::Yaml(m)) => assert!(m.contains("grid_rows"), "{m}"),
+        other => panic!("accepted: {other:?}"),
+    }
+    // Values are still validated after deserialisation.
+    assert!(matches!(
+        VioConfig::from_yaml_str("filter: {chi2_probability: 1.5}"),
+        Err(msckf::Error::Filter(FilterError::InvalidConfig {
+            name: "chi2_probability",
+            ..
+        }))
+    ));
+}
+
+#[test]
+fn front_end_keys_set_every_tracker() {
+    let c =
+        FrontEndConfig::from_yaml_str("window: 11\nforward_backward: null\nmax_level: 2").unwrap();
+    assert_eq!(
+        (
+            c.klt.window,
+            c.stereo_klt.window,
+            c.stereo_refine_klt.window
+        ),
+        (11, 11, 11)
+    );
+    assert_eq!(
+        (c.klt.forward_backward, c.stereo_refine_klt.forward_backward),
+        (None, None)
+    );
+    assert_eq!((c.klt.max_level, c.stereo_refine_klt.max_level), (2, 1));
+    let off = FrontEndConfig::from_yaml_str("forward_backward: false").unwrap();
+    assert_eq!(off.klt.forward_backward, None);
+    let px = FrontEndConfig::from_yaml_str("forward_backward: 0.5").unwrap();
+    assert_eq!(px.stereo_klt.forward_backward, Some(0.5));
+    assert!(FrontEndConfig::from_yaml_str("forward_backward: true").is_err());
+    assert_eq!(
+        FrontEndConfig::from_yaml_str("").unwrap(),
+        FrontEndConfig::default()
+    );
+}
+
+/// With the `serde` feature every configuration type serialises and reads back equal (the
+/// transforms to 1e-12: they go through a row-major matrix).
+#[cfg(feature = "serde")]
+#[test]
+fn configs_round_trip_through_serde() {
+    use msckf::sim::{CorridorConfig, ObserverConfig, RenderConfig, SimulationConfig};
+    use nalgebra::{Isometry3, Translation3, UnitQuaternion};
+    fn round<T: serde::Serialize + serde::de::DeserializeOwned>(v: &T) -> T {
+        let text = serde_norway::to_string(v).unwrap();
+        serde_norway::from_str(&text).unwrap_or_else(|e| panic!("{e}\n{text}"))
+    }
+    let mount = Isometry3::from_parts(
+        Translation3::new(1.1, 0.06, 0.93),
+        UnitQuaternion::from_euler_angles(-1.5, 0.1, -1.6),
+    );
+    let filter = MsckfConfig::ground_vehicle(mount, Isometry3::translation(-0.12, 0.0, 0.0));
+    let back = round(&filter);
+    assert!(
+        (back.t_body_cam0.to_homogeneous() - filter.t_body_cam0.to_homogeneous())
+            .abs()
+            .max()
+            < 1e-12
+    );
+    assert_eq!(
+        MsckfConfig {
+            t_body_cam0: filter.t_body_cam0,
+            ..back
+        },
+        filter
+    );
+    let fe = FrontEndConfig::default();
+    assert_eq!(round(&fe), fe);
+    let vio = VioConfig::default();
+    assert_eq!(round(&vio).frontend, vio.frontend);
+    assert_eq!(
+        round(&msckf::ZeroVelocityConfig::default()),
+        msckf::ZeroVelocityConfig::default()
+    );
+    assert_eq!(
+        round(&SimulationConfig::default()),
+        SimulationConfig::default()
+    );
+    assert_eq!(round(&RenderConfig::default()), RenderConfig::default());
+    assert_eq!(round(&ObserverConfig::default()), ObserverConfig::default());
+    assert_eq!(round(&CorridorConfig::default()), CorridorConfig::default());
+    // `default` and `deny_unknown_fields`: a partial map keeps the defaults, a typo is refused.
+    let partial: FrontEndConfig = serde_norway::from_str("fast: {threshold: 25}").unwrap();
+    assert_eq!(partial.fast.threshold, 25);
+    assert_eq!(partial.klt, fe.klt);
+    assert!(serde_norway::from_str::<FrontEndConfig>("fats: {threshold: 25}").is_err());
+}
