@@ -36,6 +36,8 @@
 //! `filter.triangulation.max_depth`). `msckf/examples/config/euroc.yaml` is a commented sample.
 //! The camera–IMU extrinsics always come from the `sensor.yaml` files.
 
+#[path = "common/cli.rs"]
+mod cli;
 #[path = "vio/bag_input.rs"]
 mod bag_input;
 #[path = "vio/bag_output.rs"]
@@ -47,7 +49,8 @@ use bag_input::{Topics, open_bag};
 use bag_output::BagOutput;
 use clap::Parser;
 use indicatif::{ProgressBar, ProgressStyle};
-use msckf::dataset::load_euroc_sequence;
+use cli::Failure;
+use msckf::dataset::{DatasetError, load_euroc_sequence_with};
 use msckf::{CameraModel, FrontEndConfig, MsckfConfig, VioConfig};
 use nalgebra::Vector3;
 use runner::{
@@ -137,6 +140,9 @@ struct Args {
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
+    /// Stop at the first bad CSV row of the folder (exit code 2) instead of skipping it.
+    #[arg(long)]
+    strict: bool,
 }
 
 fn configs(path: Option<&PathBuf>) -> Result<(FrontEndConfig, MsckfConfig), String> {
@@ -269,7 +275,7 @@ fn print(text: &str) {
     let _ = std::io::stdout().lock().write_all(text.as_bytes());
 }
 
-fn run(args: &Args) -> Result<(), String> {
+fn run(args: &Args) -> Result<(), Failure> {
     let plan = plan(args)?;
     let (frontend_cfg, filter_cfg) = configs(args.config.as_ref())?;
     // The input: calibration, IMU samples, frames.
@@ -279,7 +285,12 @@ fn run(args: &Args) -> Result<(), String> {
     let (cal, imu, frames): (Calibration, _, &mut dyn FrameSource) = match &plan.bag_in {
         None => {
             let mav0 = args.mav0.as_ref().ok_or("no input")?;
-            folder = load_euroc_sequence(mav0).map_err(|e| e.to_string())?;
+            folder = match load_euroc_sequence_with(mav0, cli::policy(args.strict)) {
+                Ok(f) => f,
+                Err(e @ DatasetError::Parse { .. }) => return Err(Failure::BadRow(e.to_string())),
+                Err(e) => return Err(Failure::Error(e.to_string())),
+            };
+            cli::report_skipped("euroc", &folder.skipped_rows);
             if folder.missing_images > 0 {
                 eprintln!(
                     "note: {} listed images are missing; skipped",
@@ -291,7 +302,7 @@ fn run(args: &Args) -> Result<(), String> {
                 cam1: folder.cam1.clone(),
             };
             folder_frames = FolderFrames(&folder);
-            (cal, folder_imu(&folder, mav0), &mut folder_frames)
+            (cal, folder_imu(&folder), &mut folder_frames)
         }
         Some(path) => {
             let dir = args.calibration.as_ref().ok_or("no calibration")?;
@@ -410,11 +421,5 @@ fn run(args: &Args) -> Result<(), String> {
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    match run(&args) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("euroc: {e}");
-            ExitCode::FAILURE
-        }
-    }
+    cli::finish("euroc", run(&args))
 }

@@ -6,15 +6,23 @@
 //!
 //! Rows are in row-major order (by `y`, then `x`); `score` is OpenCV's FAST score. Colour or
 //! 16-bit images are converted to 8-bit luma with a note on stderr.
+#[path = "common/cli.rs"]
+mod cli;
+
 use clap::Parser;
+use cli::Failure;
 use msckf::{FastConfig, FastDetector};
-use std::io::{BufWriter, Write};
+use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 /// FAST-9 (16-pixel circle) corners with OpenCV's score and 3×3 non-maximum suppression.
 #[derive(Parser, Debug)]
-#[command(version, about)]
+#[command(
+    version,
+    about = "FAST-9 corners of a gray image (OpenCV's corner set and score) as CSV x,y,score on stdout.",
+    long_about = "FAST-9 (16-pixel circle) corners of an 8-bit gray PNG with OpenCV's score and 3×3 non-maximum suppression — the corner set of OpenCV's FastFeatureDetector (TYPE_9_16) — as CSV `x,y,score` on stdout, row-major order.\n\nExample:\n  fast_corners msckf/tests/data/fast/camera.png --threshold 20 | head"
+)]
 struct Args {
     /// The image (8-bit gray PNG).
     image: PathBuf,
@@ -26,7 +34,7 @@ struct Args {
     no_nms: bool,
 }
 
-fn run(args: &Args) -> Result<(), String> {
+fn run(args: &Args) -> Result<(), Failure> {
     let decoded = image::open(&args.image)
         .map_err(|e| format!("cannot read image {}: {e}", args.image.display()))?;
     if decoded.color() != image::ColorType::L8 {
@@ -44,23 +52,15 @@ fn run(args: &Args) -> Result<(), String> {
         nonmax_suppression: !args.no_nms,
     };
     let corners = detector.detect(&gray, &config).map_err(|e| e.to_string())?;
-    let stdout = std::io::stdout();
-    let mut out = BufWriter::new(stdout.lock());
-    let write_err = |e: std::io::Error| format!("cannot write to stdout: {e}");
-    writeln!(out, "x,y,score").map_err(write_err)?;
+    let mut out = cli::stdout();
+    writeln!(out, "x,y,score")?;
     for c in corners {
-        writeln!(out, "{},{},{}", c.x, c.y, c.score).map_err(write_err)?;
+        writeln!(out, "{},{},{}", c.x, c.y, c.score)?;
     }
-    out.flush().map_err(write_err)
+    cli::flush(&mut out)
 }
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    match run(&args) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("fast_corners: {e}");
-            ExitCode::FAILURE
-        }
-    }
+    cli::finish("fast_corners", run(&args))
 }

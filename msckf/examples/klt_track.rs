@@ -8,15 +8,24 @@
 //! `points.csv` has the columns `x,y` (pixels; a header row and further columns are allowed).
 //! `status` is 1 for a tracked point and 0 otherwise (`x,y` are then the last estimate, or the
 //! input point); `--reason` adds a column naming why a point was not tracked.
+#[path = "common/cli.rs"]
+mod cli;
+
 use clap::Parser;
+use cli::Failure;
+use msckf::rows::{ReadError, Separator, for_each_row, numbers};
 use msckf::{FlowPyramid, KltConfig, KltTracker, Track};
-use std::io::{BufWriter, Write};
+use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 /// Pyramidal Lucas–Kanade tracking with photometric compensation and a forward–backward check.
 #[derive(Parser, Debug)]
-#[command(version, about)]
+#[command(
+    version,
+    about = "Tracks points from one gray image to the next with pyramidal KLT; CSV x,y,status on stdout.",
+    long_about = "Tracks the points of a CSV (`x,y` pixels) from one 8-bit gray PNG to the next with the pyramidal Lucas–Kanade tracker (photometric compensation, forward–backward check); CSV `x,y,status` on stdout, one row per input point. Bad rows of the points file are reported on stderr and skipped (--strict: exit code 2).\n\nExample:\n  klt_track prev.png next.png points.csv --reason"
+)]
 struct Args {
     /// The previous image (8-bit gray PNG).
     prev: PathBuf,
@@ -45,6 +54,9 @@ struct Args {
     /// Add a `reason` column.
     #[arg(long)]
     reason: bool,
+    /// Stop at the first bad row of the points file (exit code 2) instead of skipping it.
+    #[arg(long)]
+    strict: bool,
 }
 
 fn read_gray(path: &Path) -> Result<image::GrayImage, String> {
@@ -60,47 +72,51 @@ fn read_gray(path: &Path) -> Result<image::GrayImage, String> {
     Ok(img.into_luma8())
 }
 
-/// Points of a CSV `x,y[,…]`; a first row that is not numeric is a header.
-fn read_points(path: &Path) -> Result<Vec<(f32, f32)>, String> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| format!("cannot read points {}: {e}", path.display()))?;
+/// Points of a CSV `x,y[,…]`; a first row that is not numeric is a header. Bad rows by the
+/// crate's policy (reported and skipped, or exit code 2 under `--strict`).
+fn read_points(path: &Path, strict: bool) -> Result<Vec<(f32, f32)>, Failure> {
     let mut points = Vec::new();
-    for (n, line) in text.lines().enumerate() {
-        let line = line.trim_start_matches('\u{feff}').trim();
-        if line.is_empty() {
-            continue;
-        }
-        let mut fields = line.split(',').map(str::trim);
-        let parsed = match (fields.next(), fields.next()) {
-            (Some(x), Some(y)) => x.parse::<f32>().ok().zip(y.parse::<f32>().ok()),
-            _ => None,
-        };
-        match parsed {
-            Some(p) => points.push(p),
-            None if n == 0 => {} // header
-            None => {
-                return Err(format!(
-                    "{} line {}: expected `x,y`, got `{line}`",
-                    path.display(),
-                    n + 1
-                ));
+    let mut skipped = Vec::new();
+    let mut first = true;
+    let result = for_each_row(
+        path,
+        Separator::Comma,
+        cli::policy(strict),
+        &mut skipped,
+        |fields| {
+            let header = std::mem::replace(&mut first, false);
+            match numbers::<2>(fields) {
+                Ok([x, y]) => {
+                    points.push((x as f32, y as f32));
+                    Ok(())
+                }
+                Err(_) if header => Ok(()),
+                Err(e) => Err(format!("expected `x,y`: {e}")),
             }
-        }
+        },
+    );
+    cli::report_skipped("klt_track", &skipped);
+    match result {
+        Ok(()) => Ok(points),
+        Err(ReadError::Bad(b)) => Err(Failure::BadRow(b.to_string())),
+        Err(e) => Err(Failure::Error(format!(
+            "cannot read points {}: {e}",
+            path.display()
+        ))),
     }
-    Ok(points)
 }
 
-fn run(args: &Args) -> Result<(), String> {
+fn run(args: &Args) -> Result<(), Failure> {
     let prev = read_gray(&args.prev)?;
     let next = read_gray(&args.next)?;
     if prev.dimensions() != next.dimensions() {
-        return Err(format!(
+        return Err(Failure::Error(format!(
             "the images differ in size: {:?} and {:?}",
             prev.dimensions(),
             next.dimensions()
-        ));
+        )));
     }
-    let points = read_points(&args.points)?;
+    let points = read_points(&args.points, args.strict)?;
     let config = KltConfig {
         window: args.window,
         max_level: args.max_level,
@@ -119,32 +135,23 @@ fn run(args: &Args) -> Result<(), String> {
     tracker
         .track(&p0, &p1, &points, None, &mut tracks)
         .map_err(|e| e.to_string())?;
-    let stdout = std::io::stdout();
-    let mut out = BufWriter::new(stdout.lock());
-    let write_err = |e: std::io::Error| format!("cannot write to stdout: {e}");
+    let mut out = cli::stdout();
     writeln!(
         out,
         "x,y,status{}",
         if args.reason { ",reason" } else { "" }
-    )
-    .map_err(write_err)?;
+    )?;
     for t in &tracks {
-        write!(out, "{},{},{}", t.x, t.y, u8::from(t.is_tracked())).map_err(write_err)?;
+        write!(out, "{},{},{}", t.x, t.y, u8::from(t.is_tracked()))?;
         if args.reason {
-            write!(out, ",{:?}", t.status).map_err(write_err)?;
+            write!(out, ",{:?}", t.status)?;
         }
-        writeln!(out).map_err(write_err)?;
+        writeln!(out)?;
     }
-    out.flush().map_err(write_err)
+    cli::flush(&mut out)
 }
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    match run(&args) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("klt_track: {e}");
-            ExitCode::FAILURE
-        }
-    }
+    cli::finish("klt_track", run(&args))
 }

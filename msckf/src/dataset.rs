@@ -10,6 +10,7 @@
 use crate::camera::{EurocCamera, load_euroc_camera};
 use crate::error::CalibrationError;
 use crate::filter::imu::ImuSample;
+use crate::rows::{BadRow, BadRowPolicy, ReadError, Separator, for_each_row, numbers};
 use nalgebra::Vector3;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -47,18 +48,6 @@ pub enum DatasetError {
         #[source]
         source: CalibrationError,
     },
-    /// Timestamps are not strictly increasing.
-    #[error("{path} line {line}: stamp {got} ns is not after {previous} ns")]
-    OutOfOrder {
-        /// The file.
-        path: String,
-        /// 1-based line number.
-        line: usize,
-        /// The previous timestamp.
-        previous: u64,
-        /// This one.
-        got: u64,
-    },
 }
 
 /// A stereo frame of the sequence.
@@ -88,17 +77,61 @@ pub struct EurocSequence {
     pub cam1: EurocCamera,
     /// IMU samples, body frame.
     pub imu: Vec<ImuSample>,
+    /// The stamps of [`EurocSequence::imu`] as `imu0/data.csv` lists them, ns.
+    pub imu_stamps_ns: Vec<u64>,
     /// Stereo frames.
     pub frames: Vec<StereoFrame>,
     /// Rows of the camera lists whose image is missing (skipped).
     pub missing_images: usize,
+    /// Rows of the CSV files that could not be used and were skipped
+    /// ([`BadRowPolicy::Skip`]; always empty with [`BadRowPolicy::Strict`]).
+    pub skipped_rows: Vec<BadRow>,
 }
 
-/// Reads a EuRoC `mav0` folder.
+/// Reads a EuRoC `mav0` folder; the first unusable CSV row is an error
+/// ([`load_euroc_sequence_with`] and [`BadRowPolicy::Strict`]).
 ///
 /// # Errors
 /// [`DatasetError`] naming the file (and line) that cannot be read or parsed.
 pub fn load_euroc_sequence(mav0: impl AsRef<Path>) -> Result<EurocSequence, DatasetError> {
+    load_euroc_sequence_with(mav0, BadRowPolicy::Strict)
+}
+
+/// The error of a CSV file.
+fn csv_error(path: &Path, e: ReadError) -> DatasetError {
+    match e {
+        ReadError::Io(source) => DatasetError::Io {
+            path: path.display().to_string(),
+            source,
+        },
+        ReadError::Bad(b) => DatasetError::Parse {
+            path: b.file,
+            line: b.line as usize,
+            reason: b.reason,
+        },
+    }
+}
+
+/// A stamp in nanoseconds after `last` (strictly increasing).
+fn stamp_ns(field: &str, last: Option<u64>) -> Result<u64, String> {
+    let t: u64 = field
+        .parse()
+        .map_err(|e| format!("stamp `{field}` is not a whole number of ns: {e}"))?;
+    match last {
+        Some(prev) if t <= prev => Err(format!("stamp {t} ns is not after the previous {prev} ns")),
+        _ => Ok(t),
+    }
+}
+
+/// Reads a EuRoC `mav0` folder, bad CSV rows handled by `policy` (skipped ones are listed in
+/// [`EurocSequence::skipped_rows`]).
+///
+/// # Errors
+/// [`DatasetError`] naming the file (and line) that cannot be read or parsed.
+pub fn load_euroc_sequence_with(
+    mav0: impl AsRef<Path>,
+    policy: BadRowPolicy,
+) -> Result<EurocSequence, DatasetError> {
     let mav0 = mav0.as_ref();
     let calib = |cam: &str| {
         let path = mav0.join(cam).join("sensor.yaml");
@@ -108,78 +141,48 @@ pub fn load_euroc_sequence(mav0: impl AsRef<Path>) -> Result<EurocSequence, Data
         })
     };
     let (cam0, cam1) = (calib("cam0")?, calib("cam1")?);
+    let mut skipped_rows = Vec::new();
     let imu_path = mav0.join("imu0/data.csv");
     let mut imu = Vec::new();
+    let mut imu_stamps_ns = Vec::new();
     let mut last = None;
-    for (line, fields) in csv_rows(&imu_path)? {
-        let parse_err = |reason: String| DatasetError::Parse {
-            path: imu_path.display().to_string(),
-            line,
-            reason,
-        };
-        if fields.len() != 7 {
-            return Err(parse_err(format!(
-                "expected 7 columns, got {}",
-                fields.len()
-            )));
-        }
-        let t: u64 = fields[0]
-            .parse()
-            .map_err(|e| parse_err(format!("stamp `{}`: {e}", fields[0])))?;
-        let v: Vec<f64> = fields[1..]
-            .iter()
-            .map(|f| {
-                f.parse::<f64>()
-                    .map_err(|e| parse_err(format!("`{f}`: {e}")))
-            })
-            .collect::<Result<_, _>>()?;
-        if let Some(prev) = last
-            && t <= prev
-        {
-            return Err(DatasetError::OutOfOrder {
-                path: imu_path.display().to_string(),
-                line,
-                previous: prev,
-                got: t,
-            });
-        }
-        last = Some(t);
-        imu.push(ImuSample::new(
-            t as f64 * 1e-9,
-            Vector3::new(v[0], v[1], v[2]),
-            Vector3::new(v[3], v[4], v[5]),
-        ));
-    }
-    let list = |cam: &str| -> Result<Vec<(u64, PathBuf)>, DatasetError> {
+    for_each_row(
+        &imu_path,
+        Separator::Comma,
+        policy,
+        &mut skipped_rows,
+        |f| {
+            if f.len() != 7 {
+                return Err(format!("expected 7 columns, got {}", f.len()));
+            }
+            let t = stamp_ns(f[0], last)?;
+            let [wx, wy, wz, ax, ay, az] = numbers::<6>(&f[1..])?;
+            last = Some(t);
+            imu_stamps_ns.push(t);
+            imu.push(ImuSample::new(
+                t as f64 * 1e-9,
+                Vector3::new(wx, wy, wz),
+                Vector3::new(ax, ay, az),
+            ));
+            Ok(())
+        },
+    )
+    .map_err(|e| csv_error(&imu_path, e))?;
+    let mut list = |cam: &str| -> Result<Vec<(u64, PathBuf)>, DatasetError> {
         let path = mav0.join(cam).join("data.csv");
-        let mut out = Vec::new();
-        for (line, fields) in csv_rows(&path)? {
-            let parse_err = |reason: String| DatasetError::Parse {
-                path: path.display().to_string(),
-                line,
-                reason,
-            };
-            if fields.len() != 2 {
-                return Err(parse_err(format!(
-                    "expected 2 columns, got {}",
-                    fields.len()
-                )));
+        let mut out: Vec<(u64, PathBuf)> = Vec::new();
+        for_each_row(&path, Separator::Comma, policy, &mut skipped_rows, |f| {
+            if f.len() != 2 {
+                return Err(format!("expected 2 columns, got {}", f.len()));
             }
-            let t: u64 = fields[0]
-                .parse()
-                .map_err(|e| parse_err(format!("stamp `{}`: {e}", fields[0])))?;
-            if let Some(&(prev, _)) = out.last()
-                && t <= prev
-            {
-                return Err(DatasetError::OutOfOrder {
-                    path: path.display().to_string(),
-                    line,
-                    previous: prev,
-                    got: t,
-                });
+            let t = stamp_ns(f[0], out.last().map(|&(t, _)| t))?;
+            if f[1].is_empty() {
+                return Err("empty file name".into());
             }
-            out.push((t, mav0.join(cam).join("data").join(fields[1].trim())));
-        }
+            out.push((t, mav0.join(cam).join("data").join(f[1])));
+            Ok(())
+        })
+        .map_err(|e| csv_error(&path, e))?;
         Ok(out)
     };
     let (left, right) = (list("cam0")?, list("cam1")?);
@@ -200,24 +203,9 @@ pub fn load_euroc_sequence(mav0: impl AsRef<Path>) -> Result<EurocSequence, Data
         cam0,
         cam1,
         imu,
+        imu_stamps_ns,
         frames,
         missing_images,
+        skipped_rows,
     })
-}
-
-/// `(line number, fields)` of the data rows of a CSV file (`#` header and blank lines skipped).
-fn csv_rows(path: &Path) -> Result<Vec<(usize, Vec<String>)>, DatasetError> {
-    let text = std::fs::read_to_string(path).map_err(|source| DatasetError::Io {
-        path: path.display().to_string(),
-        source,
-    })?;
-    Ok(text
-        .lines()
-        .enumerate()
-        .filter_map(|(n, l)| {
-            let l = l.trim_start_matches('\u{feff}').trim();
-            (!l.is_empty() && !l.starts_with('#'))
-                .then(|| (n + 1, l.split(',').map(|f| f.trim().to_string()).collect()))
-        })
-        .collect())
 }

@@ -377,6 +377,9 @@ pub enum Error {
     /// A EuRoC dataset folder ([`crate::dataset::DatasetError`]).
     #[error(transparent)]
     Dataset(#[from] crate::dataset::DatasetError),
+    /// A CSV file ([`crate::rows::ReadError`]).
+    #[error(transparent)]
+    Rows(#[from] crate::rows::ReadError),
     /// A configuration file that is not YAML, or has an unknown section
     /// ([`crate::VioConfig::from_yaml_str`]).
     #[error("configuration: {0}")]

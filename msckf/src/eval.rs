@@ -24,6 +24,7 @@
 //! # Ok::<(), msckf::eval::EvalError>(())
 //! ```
 
+use crate::rows::{BadRow, BadRowPolicy, ReadError, Separator, for_each_row_of, numbers};
 use nalgebra::{Isometry3, Matrix3, Quaternion, Rotation3, Translation3, UnitQuaternion, Vector3};
 use std::path::Path;
 use thiserror::Error;
@@ -64,6 +65,26 @@ pub enum EvalError {
     /// rotation is sought).
     #[error("the positions do not determine an alignment: {0}")]
     Degenerate(&'static str),
+}
+
+/// A trajectory file's layout.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum Format {
+    /// TUM: `t x y z qx qy qz qw`, seconds, whitespace separated.
+    Tum,
+    /// EuRoC `state_groundtruth_estimate0/data.csv`: `ns, px, py, pz, qw, qx, qy, qz, …`.
+    EurocGroundTruth,
+}
+
+impl Format {
+    /// EuRoC ground truth for a `.csv` file, TUM otherwise.
+    pub fn from_path(path: &Path) -> Self {
+        match path.extension().and_then(|e| e.to_str()) {
+            Some(e) if e.eq_ignore_ascii_case("csv") => Self::EurocGroundTruth,
+            _ => Self::Tum,
+        }
+    }
 }
 
 /// A trajectory: strictly increasing timestamps (seconds) and poses `T_world_body`.
@@ -109,59 +130,108 @@ impl Trajectory {
     }
 
     /// Parses TUM text: `t x y z qx qy qz qw` per line, whitespace separated; `#` comments and
-    /// blank lines are skipped. Quaternions are normalised.
+    /// blank lines are skipped. Quaternions are normalised. The first bad line is an error.
     ///
     /// # Errors
     /// [`EvalError::Parse`] naming the line; [`EvalError::Invalid`] as [`Trajectory::new`].
     pub fn from_tum_str(text: &str) -> Result<Self, EvalError> {
+        Self::read(
+            text.as_bytes(),
+            "TUM text",
+            Format::Tum,
+            BadRowPolicy::Strict,
+        )
+        .map(|(t, _)| t)
+    }
+
+    /// Reads a TUM file; the first bad line is an error.
+    ///
+    /// # Errors
+    /// [`EvalError::Io`], then as [`Trajectory::from_tum_str`].
+    pub fn load_tum(path: impl AsRef<Path>) -> Result<Self, EvalError> {
+        Self::load(path, Format::Tum, BadRowPolicy::Strict).map(|(t, _)| t)
+    }
+
+    /// Reads a trajectory file in `format`, bad rows handled by `policy`; returns the
+    /// trajectory and the rows skipped (always none with [`BadRowPolicy::Strict`]). With
+    /// [`BadRowPolicy::Skip`] a row whose stamp is not after the previous kept one is skipped
+    /// too.
+    ///
+    /// # Errors
+    /// [`EvalError::Io`], [`EvalError::Parse`] (strict) naming the line, [`EvalError::Invalid`]
+    /// as [`Trajectory::new`].
+    pub fn load(
+        path: impl AsRef<Path>,
+        format: Format,
+        policy: BadRowPolicy,
+    ) -> Result<(Self, Vec<BadRow>), EvalError> {
+        let path = path.as_ref();
+        let io = |source| EvalError::Io {
+            path: path.display().to_string(),
+            source,
+        };
+        let file = std::fs::File::open(path).map_err(io)?;
+        Self::read(file, &path.display().to_string(), format, policy)
+    }
+
+    fn read(
+        source: impl std::io::Read,
+        name: &str,
+        format: Format,
+        policy: BadRowPolicy,
+    ) -> Result<(Self, Vec<BadRow>), EvalError> {
         let (mut timestamps, mut poses) = (Vec::new(), Vec::new());
-        for (n, line) in text.lines().enumerate() {
-            let line = line.trim_start_matches('\u{feff}').trim();
-            if line.is_empty() || line.starts_with('#') {
-                continue;
+        let mut skipped = Vec::new();
+        let separator = match format {
+            Format::Tum => Separator::Whitespace,
+            Format::EurocGroundTruth => Separator::Comma,
+        };
+        for_each_row_of(source, name, separator, policy, &mut skipped, |f| {
+            let (t, [x, y, z], [qw, qx, qy, qz]) = match format {
+                Format::Tum => {
+                    if f.len() != 8 {
+                        return Err(format!("expected 8 values, got {}", f.len()));
+                    }
+                    let [t, x, y, z, qx, qy, qz, qw] = numbers::<8>(f)?;
+                    (t, [x, y, z], [qw, qx, qy, qz])
+                }
+                Format::EurocGroundTruth => {
+                    let ns: u64 = f.first().ok_or("empty row")?.parse().map_err(|e| {
+                        format!("stamp `{}` is not a whole number of ns: {e}", f[0])
+                    })?;
+                    let [x, y, z, qw, qx, qy, qz] = numbers::<7>(&f[1..])?;
+                    (ns as f64 * 1e-9, [x, y, z], [qw, qx, qy, qz])
+                }
+            };
+            if policy == BadRowPolicy::Skip
+                && let Some(&prev) = timestamps.last()
+                && t <= prev
+            {
+                return Err(format!("stamp {t} s is not after the previous {prev} s"));
             }
-            let parse = |reason: String| EvalError::Parse {
-                line: n + 1,
-                reason,
-            };
-            let values: Vec<f64> = line
-                .split(|c: char| c.is_whitespace() || c == ',')
-                .filter(|s| !s.is_empty())
-                .map(|s| {
-                    s.parse::<f64>()
-                        .map_err(|e| parse(format!("`{s}` is not a number: {e}")))
-                })
-                .collect::<Result<_, _>>()?;
-            let [t, x, y, z, qx, qy, qz, qw] = values[..] else {
-                return Err(parse(format!("expected 8 values, got {}", values.len())));
-            };
             let q = Quaternion::new(qw, qx, qy, qz);
             let norm = q.norm();
             if !(norm.is_finite() && norm > 1e-6) {
-                return Err(parse(format!(
-                    "quaternion norm {norm} cannot be normalised"
-                )));
+                return Err(format!("quaternion norm {norm} cannot be normalised"));
             }
             timestamps.push(t);
             poses.push(Isometry3::from_parts(
                 Translation3::new(x, y, z),
                 UnitQuaternion::from_quaternion(q),
             ));
-        }
-        Self::new(timestamps, poses)
-    }
-
-    /// Reads a TUM file.
-    ///
-    /// # Errors
-    /// [`EvalError::Io`], then as [`Trajectory::from_tum_str`].
-    pub fn load_tum(path: impl AsRef<Path>) -> Result<Self, EvalError> {
-        let path = path.as_ref();
-        let text = std::fs::read_to_string(path).map_err(|source| EvalError::Io {
-            path: path.display().to_string(),
-            source,
+            Ok(())
+        })
+        .map_err(|e| match e {
+            ReadError::Io(source) => EvalError::Io {
+                path: name.to_string(),
+                source,
+            },
+            ReadError::Bad(b) => EvalError::Parse {
+                line: b.line as usize,
+                reason: b.reason,
+            },
         })?;
-        Self::from_tum_str(&text)
+        Ok((Self::new(timestamps, poses)?, skipped))
     }
 
     /// The trajectory as TUM text (`t x y z qx qy qz qw`, one pose per line).
@@ -361,6 +431,61 @@ pub struct ApeResult {
     pub max: f64,
     /// RMS rotation error `∠(R_ref⁻¹ R R_est)`, radians.
     pub rotation_rmse: f64,
+    /// How well the associated positions determine the alignment's rotation (`None` without
+    /// alignment).
+    pub conditioning: Option<Conditioning>,
+}
+
+/// How well associated positions determine an alignment's rotation, from the singular values
+/// `σ₁ ≥ σ₂ ≥ σ₃` of the cross-covariance `Σ (dᵢ − d̄)(sᵢ − s̄)ᵀ / n` that Umeyama's method
+/// decomposes.
+///
+/// The rotation is fixed by two independent directions of motion: along the first, `√σ₁` is
+/// about the extent of the run; the second, `√σ₂`, is what pins the rotation about the first.
+/// A static run (positions spread only by noise and drift) or a straight line (`σ₂ ≈ 0`)
+/// leaves it to the noise: the "rotation error" is then whatever that rotation happens to be
+/// (63° on a static EuRoC-like run). The alignment is called degenerate when
+/// `σ₂ ≤ 10⁻⁶ σ₁` (collinear or coincident to round-off) or `√σ₂ < 10 × ATE` (the second
+/// direction's spread is not well above the position errors the alignment has to absorb).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Conditioning {
+    /// `(σ₁, σ₂, σ₃)`, descending, m².
+    pub singular_values: Vector3<f64>,
+    /// RMS distance of the reference positions from their mean, m.
+    pub spread: f64,
+    /// The ATE (position RMSE after alignment) the spread is compared with, m.
+    pub rmse: f64,
+}
+
+impl Conditioning {
+    /// The conditioning of aligning `src` onto `dst` (equal lengths, at least one pair) with
+    /// position RMSE `rmse` after the alignment.
+    pub fn of(src: &[Vector3<f64>], dst: &[Vector3<f64>], rmse: f64) -> Self {
+        let n = src.len().min(dst.len()).max(1) as f64;
+        let mean = |v: &[Vector3<f64>]| v.iter().sum::<Vector3<f64>>() / n;
+        let (ms, md) = (mean(src), mean(dst));
+        let mut cov = Matrix3::zeros();
+        let mut var = 0.0;
+        for (s, d) in src.iter().zip(dst) {
+            cov += (d - md) * (s - ms).transpose();
+            var += (d - md).norm_squared();
+        }
+        cov /= n;
+        let mut sv: Vec<f64> = cov.singular_values().iter().copied().collect();
+        sv.sort_by(|a, b| b.total_cmp(a));
+        Self {
+            singular_values: Vector3::new(sv[0], sv[1], sv[2]),
+            spread: (var / n).sqrt(),
+            rmse,
+        }
+    }
+
+    /// Whether the rotation is left to noise (see the type's documentation); a degenerate
+    /// alignment's rotation error says nothing about the estimate.
+    pub fn is_degenerate(&self) -> bool {
+        let (s1, s2) = (self.singular_values.x, self.singular_values.y);
+        !(s2 > 1e-6 * s1) || s2.sqrt() < 10.0 * self.rmse
+    }
 }
 
 /// Absolute pose error of `estimate` against `reference`.
@@ -412,9 +537,11 @@ pub fn ape(
     } else {
         0.5 * (errors[errors.len() / 2 - 1] + errors[errors.len() / 2])
     };
+    let conditioning = (align != Align::None).then(|| Conditioning::of(&src, &dst, rmse));
     Ok(ApeResult {
         pairs: pairs.len(),
         alignment,
+        conditioning,
         rmse,
         mean,
         median,

@@ -24,7 +24,8 @@
 //! - Tooling: [`sim`], a seeded stereo-inertial simulator, a textured car-park scene built
 //!   around any course, a fast stereo renderer through the camera models (for the image front
 //!   end) and a streaming stereo observer (landmarks with noise, occlusion and tracks, for the
-//!   filter); [`eval`]: ATE/RPE with Umeyama alignment; [`dataset`]: the EuRoC folder reader.
+//!   filter); [`eval`]: ATE/RPE with Umeyama alignment; [`dataset`]: the EuRoC folder reader;
+//!   [`rows`]: the one bad-row policy of their CSV readers.
 //! - [`Error`]: every error of the crate converts into it (`?`); the per-concern errors are in
 //!   [`error`] and beside their modules.
 //!
@@ -63,6 +64,7 @@ pub mod eval;
 pub mod filter;
 pub mod frontend;
 pub mod observation;
+pub mod rows;
 pub mod sim;
 pub mod vio;
 mod yaml;
@@ -92,6 +94,7 @@ pub use frontend::pyramid::Pyramid;
 pub use frontend::ransac::{RansacConfig, TwoPointRansac};
 pub use frontend::{Feature, FrameStats, FrontEnd, FrontEndConfig, FrontEndError};
 pub use observation::{FeatureFrame, StereoObservation};
+pub use rows::{BadRow, BadRowPolicy};
 pub use vio::{Vio, VioConfig, VioReport, ZeroVelocityConfig};
 
 /// The README's examples, compiled (and run where they can be) as doctests.

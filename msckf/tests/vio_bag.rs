@@ -372,7 +372,7 @@ fn run_folder(mav0: &Path) -> Collect {
     let mut sink = Collect::default();
     runner::run(
         &mut vio(&cal),
-        &folder_imu(&seq, mav0),
+        &folder_imu(&seq),
         &mut FolderFrames(&seq),
         None,
         &mut sink,
@@ -891,7 +891,7 @@ fn a_bag_written_from_the_folder_reads_back_to_the_same_trajectory() {
     };
     runner::run(
         &mut vio(&cal),
-        &folder_imu(&seq, mav0),
+        &folder_imu(&seq),
         &mut FolderFrames(&seq),
         None,
         &mut sink,

@@ -104,29 +104,13 @@ impl FrameSource for FolderFrames<'_> {
     }
 }
 
-/// The IMU samples of the EuRoC folder `mav0` with their stamps in ns, as `imu0/data.csv`
-/// lists them (the samples hold seconds only; should the file have changed since it was read,
-/// the stamps are rounded back from the seconds).
-pub fn folder_imu(seq: &EurocSequence, mav0: &Path) -> Vec<(i64, ImuSample)> {
-    let listed: Option<Vec<i64>> = std::fs::read_to_string(mav0.join("imu0/data.csv"))
-        .ok()
-        .and_then(|text| {
-            text.lines()
-                .map(|l| l.trim_start_matches('\u{feff}').trim())
-                .filter(|l| !l.is_empty() && !l.starts_with('#'))
-                .map(|l| l.split(',').next().and_then(|f| f.trim().parse().ok()))
-                .collect()
-        });
-    match listed {
-        Some(ns) if ns.len() == seq.imu.len() => {
-            ns.into_iter().zip(seq.imu.iter().copied()).collect()
-        }
-        _ => seq
-            .imu
-            .iter()
-            .map(|s| ((s.stamp * 1e9).round() as i64, *s))
-            .collect(),
-    }
+/// The IMU samples of a EuRoC sequence with their stamps in ns, as `imu0/data.csv` lists them.
+pub fn folder_imu(seq: &EurocSequence) -> Vec<(i64, ImuSample)> {
+    seq.imu_stamps_ns
+        .iter()
+        .zip(&seq.imu)
+        .map(|(&ns, s)| (i64::try_from(ns).unwrap_or(i64::MAX), *s))
+        .collect()
 }
 
 /// Receives what the run does. Every method but [`Sink::estimate`] defaults to nothing.

@@ -1,0 +1,86 @@
+//! What every msckf tool shares, written once: the bad-row policy of the CSV inputs (each
+//! skipped row reported on stderr with its file, line and reason; `--strict` stops at the
+//! first with exit code 2) and a quiet exit 0 when stdout is closed early (`| head`).
+
+#![allow(dead_code)] // each tool uses a part
+
+use msckf::{BadRow, BadRowPolicy};
+use std::io::{self, Write};
+use std::process::ExitCode;
+
+/// How a tool fails.
+#[derive(Debug)]
+pub enum Failure {
+    /// Any error: message, exit code 1.
+    Error(String),
+    /// A bad input row under `--strict`: message, exit code 2.
+    BadRow(String),
+    /// stdout was closed by its reader (`| head`): exit code 0, nothing printed.
+    PipeClosed,
+}
+
+impl From<String> for Failure {
+    fn from(e: String) -> Self {
+        Self::Error(e)
+    }
+}
+
+impl From<&str> for Failure {
+    fn from(e: &str) -> Self {
+        Self::Error(e.to_string())
+    }
+}
+
+impl From<io::Error> for Failure {
+    /// A broken pipe is a closed reader, anything else an error.
+    fn from(e: io::Error) -> Self {
+        if e.kind() == io::ErrorKind::BrokenPipe {
+            Self::PipeClosed
+        } else {
+            Self::Error(format!("cannot write the output: {e}"))
+        }
+    }
+}
+
+/// The policy of `--strict`.
+pub fn policy(strict: bool) -> BadRowPolicy {
+    if strict {
+        BadRowPolicy::Strict
+    } else {
+        BadRowPolicy::Skip
+    }
+}
+
+/// Reports the skipped rows on stderr, one line each.
+pub fn report_skipped(tool: &str, rows: &[BadRow]) {
+    for r in rows {
+        eprintln!("{tool}: skipped {r}");
+    }
+}
+
+/// The exit of `tool` after `result`: 0, 1 (error), 2 (bad row under `--strict`), or 0 quietly
+/// when stdout was closed.
+pub fn finish(tool: &str, result: Result<(), Failure>) -> ExitCode {
+    match result {
+        Ok(()) | Err(Failure::PipeClosed) => ExitCode::SUCCESS,
+        Err(Failure::Error(e)) => {
+            eprintln!("{tool}: {e}");
+            ExitCode::FAILURE
+        }
+        Err(Failure::BadRow(e)) => {
+            eprintln!("{tool}: {e} (--strict)");
+            ExitCode::from(2)
+        }
+    }
+}
+
+/// Buffered stdout; write with `writeln!(out, …)?` and end with `out.flush()?` so a closed
+/// pipe becomes [`Failure::PipeClosed`] instead of a panic.
+pub fn stdout() -> io::BufWriter<io::StdoutLock<'static>> {
+    io::BufWriter::new(io::stdout().lock())
+}
+
+/// Flushes `out`, a closed pipe being [`Failure::PipeClosed`].
+pub fn flush(out: &mut impl Write) -> Result<(), Failure> {
+    out.flush().map_err(Failure::from)
+}
