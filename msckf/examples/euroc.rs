@@ -36,20 +36,20 @@
 //! `filter.triangulation.max_depth`). `msckf/examples/config/euroc.yaml` is a commented sample.
 //! The camera–IMU extrinsics always come from the `sensor.yaml` files.
 
-#[path = "common/cli.rs"]
-mod cli;
 #[path = "vio/bag_input.rs"]
 mod bag_input;
 #[path = "vio/bag_output.rs"]
 mod bag_output;
+#[path = "common/cli.rs"]
+mod cli;
 #[path = "vio/runner.rs"]
 mod runner;
 
 use bag_input::{Topics, open_bag};
 use bag_output::BagOutput;
 use clap::Parser;
-use indicatif::{ProgressBar, ProgressStyle};
 use cli::Failure;
+use indicatif::{ProgressBar, ProgressStyle};
 use msckf::dataset::{DatasetError, load_euroc_sequence_with};
 use msckf::{CameraModel, FrontEndConfig, MsckfConfig, VioConfig};
 use nalgebra::Vector3;

@@ -21,7 +21,7 @@ use std::process::ExitCode;
 #[command(
     version,
     about = "FAST-9 corners of a gray image (OpenCV's corner set and score) as CSV x,y,score on stdout.",
-    long_about = "FAST-9 (16-pixel circle) corners of an 8-bit gray PNG with OpenCV's score and 3×3 non-maximum suppression — the corner set of OpenCV's FastFeatureDetector (TYPE_9_16) — as CSV `x,y,score` on stdout, row-major order.\n\nExample:\n  fast_corners msckf/tests/data/fast/camera.png --threshold 20 | head"
+    long_about = "FAST-9 (16-pixel circle) corners of an 8-bit gray PNG with OpenCV's score and 3×3 non-maximum suppression — the corner set of OpenCV's FastFeatureDetector (TYPE_9_16) — as CSV `x,y,score` on stdout, row-major order.\n\nExample:\n  fast_corners msckf/tests/data/other/camera.png --threshold 20 | head"
 )]
 struct Args {
     /// The image (8-bit gray PNG).
