@@ -105,7 +105,7 @@ fn sensor_yaml(cam: &PinholeCamera<RadialTangential>, t_bs: &Isometry3<f64>, rat
 }
 
 fn run(args: &Args) -> Result<(), Failure> {
-    if args.frames < 2 || !(args.rate > 0.0) {
+    if args.frames < 2 || !args.rate.is_finite() || args.rate <= 0.0 {
         return Err("need at least 2 frames and a positive rate".into());
     }
     let err = |e: &dyn std::fmt::Display| Failure::Error(e.to_string());

@@ -484,7 +484,9 @@ impl Conditioning {
     /// alignment's rotation error says nothing about the estimate.
     pub fn is_degenerate(&self) -> bool {
         let (s1, s2) = (self.singular_values.x, self.singular_values.y);
-        !(s2 > 1e-6 * s1) || s2.sqrt() < 10.0 * self.rmse
+        // NaN singular values (non-finite positions) count as degenerate.
+        let determined = s2 > 1e-6 * s1 && s2.sqrt() >= 10.0 * self.rmse;
+        !determined
     }
 }
 
