@@ -31,22 +31,27 @@
 //!
 //! `--config` takes a YAML file with an optional `frontend:` map (see
 //! `FrontEndConfig::from_yaml_str`) and an optional `filter:` map (see
-//! `FilterConfig::from_yaml_str`); a file with neither is read as a filter configuration. The
-//! camera–IMU extrinsics always come from the `sensor.yaml` files.
+//! `MsckfConfig::from_yaml_str`); a file with neither is read as a filter configuration
+//! (`VioConfig::from_yaml_str`; a bad key is reported with its path, e.g.
+//! `filter.triangulation.max_depth`). `msckf/examples/config/euroc.yaml` is a commented sample.
+//! The camera–IMU extrinsics always come from the `sensor.yaml` files.
 
 #[path = "vio/bag_input.rs"]
 mod bag_input;
 #[path = "vio/bag_output.rs"]
 mod bag_output;
+#[path = "common/cli.rs"]
+mod cli;
 #[path = "vio/runner.rs"]
 mod runner;
 
 use bag_input::{Topics, open_bag};
 use bag_output::BagOutput;
 use clap::Parser;
+use cli::Failure;
 use indicatif::{ProgressBar, ProgressStyle};
-use msckf::dataset::load_euroc_sequence;
-use msckf::{CameraModel, FilterConfig, FrontEndConfig};
+use msckf::dataset::{DatasetError, load_euroc_sequence_with};
+use msckf::{CameraModel, FrontEndConfig, MsckfConfig, VioConfig};
 use nalgebra::Vector3;
 use runner::{
     Calibration, FolderFrames, FrameSource, Sink, StereoVio, build_vio, folder_imu,
@@ -55,7 +60,6 @@ use runner::{
 use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
-use yaml_rust2::{Yaml, YamlEmitter, YamlLoader};
 
 const ABOUT: &str = "Stereo visual-inertial odometry (FAST/KLT front end + MSCKF) on a EuRoC MAV \
 folder or a ROS 2 bag (rosbag2 MCAP); writes the IMU (body) trajectory as TUM and/or as a ROS 2 bag.";
@@ -136,48 +140,19 @@ struct Args {
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
+    /// Stop at the first bad CSV row of the folder (exit code 2) instead of skipping it.
+    #[arg(long)]
+    strict: bool,
 }
 
-/// The YAML text of a sub-map.
-fn emit(y: &Yaml) -> Result<String, String> {
-    let mut s = String::new();
-    YamlEmitter::new(&mut s)
-        .dump(y)
-        .map_err(|e| e.to_string())?;
-    Ok(s)
-}
-
-fn configs(path: Option<&PathBuf>) -> Result<(FrontEndConfig, FilterConfig), String> {
+fn configs(path: Option<&PathBuf>) -> Result<(FrontEndConfig, MsckfConfig), String> {
     let Some(path) = path else {
-        return Ok((FrontEndConfig::default(), FilterConfig::default()));
+        return Ok((FrontEndConfig::default(), MsckfConfig::default()));
     };
     let text = std::fs::read_to_string(path)
         .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
-    let docs = YamlLoader::load_from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
-    let doc = docs.first().cloned().unwrap_or(Yaml::Null);
-    let (fe, fi) = (&doc["frontend"], &doc["filter"]);
-    if fe.is_badvalue() && fi.is_badvalue() {
-        let filter = FilterConfig::from_yaml_str(&text).map_err(|e| e.to_string())?;
-        return Ok((FrontEndConfig::default(), filter));
-    }
-    if let Yaml::Hash(h) = &doc
-        && let Some(k) = h
-            .keys()
-            .find(|k| !matches!(k.as_str(), Some("frontend" | "filter")))
-    {
-        return Err(format!("{}: unknown section {k:?}", path.display()));
-    }
-    let frontend = if fe.is_badvalue() {
-        FrontEndConfig::default()
-    } else {
-        FrontEndConfig::from_yaml_str(&emit(fe)?).map_err(|e| e.to_string())?
-    };
-    let filter = if fi.is_badvalue() {
-        FilterConfig::default()
-    } else {
-        FilterConfig::from_yaml_str(&emit(fi)?).map_err(|e| e.to_string())?
-    };
-    Ok((frontend, filter))
+    let cfg = VioConfig::from_yaml_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+    Ok((cfg.frontend, cfg.filter))
 }
 
 /// `(median, p99)` of a sample, milliseconds.
@@ -300,7 +275,7 @@ fn print(text: &str) {
     let _ = std::io::stdout().lock().write_all(text.as_bytes());
 }
 
-fn run(args: &Args) -> Result<(), String> {
+fn run(args: &Args) -> Result<(), Failure> {
     let plan = plan(args)?;
     let (frontend_cfg, filter_cfg) = configs(args.config.as_ref())?;
     // The input: calibration, IMU samples, frames.
@@ -310,7 +285,12 @@ fn run(args: &Args) -> Result<(), String> {
     let (cal, imu, frames): (Calibration, _, &mut dyn FrameSource) = match &plan.bag_in {
         None => {
             let mav0 = args.mav0.as_ref().ok_or("no input")?;
-            folder = load_euroc_sequence(mav0).map_err(|e| e.to_string())?;
+            folder = match load_euroc_sequence_with(mav0, cli::policy(args.strict)) {
+                Ok(f) => f,
+                Err(e @ DatasetError::Parse { .. }) => return Err(Failure::BadRow(e.to_string())),
+                Err(e) => return Err(Failure::Error(e.to_string())),
+            };
+            cli::report_skipped("euroc", &folder.skipped_rows);
             if folder.missing_images > 0 {
                 eprintln!(
                     "note: {} listed images are missing; skipped",
@@ -322,7 +302,7 @@ fn run(args: &Args) -> Result<(), String> {
                 cam1: folder.cam1.clone(),
             };
             folder_frames = FolderFrames(&folder);
-            (cal, folder_imu(&folder, mav0), &mut folder_frames)
+            (cal, folder_imu(&folder), &mut folder_frames)
         }
         Some(path) => {
             let dir = args.calibration.as_ref().ok_or("no calibration")?;
@@ -441,11 +421,5 @@ fn run(args: &Args) -> Result<(), String> {
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    match run(&args) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("euroc: {e}");
-            ExitCode::FAILURE
-        }
-    }
+    cli::finish("euroc", run(&args))
 }

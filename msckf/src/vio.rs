@@ -1,4 +1,4 @@
-//! Visual-inertial odometry: the stereo [`FrontEnd`] and the MSCKF [`Filter`] wired together,
+//! Visual-inertial odometry: the stereo [`FrontEnd`] and the MSCKF [`Msckf`] wired together,
 //! with the gyro's rotation between frames handed to the front end as its KLT prediction.
 //!
 //! Feed IMU samples with [`Vio::process_imu`] as they arrive and each stereo frame, once the IMU
@@ -7,9 +7,9 @@
 
 use crate::camera::CameraModel;
 use crate::error::FilterError;
-use crate::filter::{Filter, ImuState, UpdateReport};
-use crate::frontend::{FrontEnd, FrontEndError};
-use crate::imu::ImuSample;
+use crate::filter::imu::ImuSample;
+use crate::filter::{ImuState, Msckf, MsckfConfig, UpdateReport};
+use crate::frontend::{FrontEnd, FrontEndConfig, FrontEndError};
 use crate::observation::FeatureFrame;
 use image::GrayImage;
 use nalgebra::{Rotation3, Vector3};
@@ -20,6 +20,11 @@ use nalgebra::{Rotation3, Vector3};
 /// still scene loses no features, so the MSCKF gets few updates, and vibration (a running
 /// motor, rotors) is far above the IMU's datasheet noise.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(default, deny_unknown_fields)
+)]
 pub struct ZeroVelocityConfig {
     /// Largest median rotation-compensated feature motion of a still frame, pixels.
     pub max_disparity_px: f32,
@@ -40,6 +45,73 @@ impl Default for ZeroVelocityConfig {
     }
 }
 
+/// The configuration of a VIO run in one YAML file: an optional `frontend:` section (the keys
+/// of [`FrontEndConfig::from_yaml_str`]) and an optional `filter:` section (the keys of
+/// [`MsckfConfig::from_yaml_str`]). A file with neither section is read as a filter
+/// configuration. `msckf/examples/config/euroc.yaml` is a commented sample.
+#[derive(Debug, Clone, PartialEq, Default)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(default, deny_unknown_fields)
+)]
+pub struct VioConfig {
+    /// The front end's parameters.
+    pub frontend: FrontEndConfig,
+    /// The filter's parameters.
+    pub filter: MsckfConfig,
+}
+
+impl VioConfig {
+    /// Reads both sections from YAML text; keys not given keep their defaults.
+    ///
+    /// ```
+    /// let cfg = msckf::VioConfig::from_yaml_str("frontend: {fast_threshold: 15}\nfilter: {max_clones: 12}")?;
+    /// assert_eq!((cfg.frontend.fast.threshold, cfg.filter.max_clones), (15, 12));
+    /// let typo = msckf::VioConfig::from_yaml_str("filter: {triangulation: {max_dept: 40}}");
+    /// assert!(typo.unwrap_err().to_string().contains("filter.triangulation"));
+    /// # Ok::<(), msckf::Error>(())
+    /// ```
+    ///
+    /// # Errors
+    /// [`crate::Error::Config`] for malformed YAML or an unknown section,
+    /// [`crate::Error::FrontEnd`] and [`crate::Error::Filter`] for the sections' keys and values
+    /// (each naming the field path, e.g. `filter.triangulation.max_depth`).
+    pub fn from_yaml_str(text: &str) -> Result<Self, crate::Error> {
+        let value = crate::yaml::value(text).map_err(crate::Error::Config)?;
+        let serde_norway::Value::Mapping(mut map) = value else {
+            return if value.is_null() {
+                Ok(Self::default())
+            } else {
+                Err(crate::Error::Config("the top level must be a map".into()))
+            };
+        };
+        let (fe, fi) = (map.remove("frontend"), map.remove("filter"));
+        if fe.is_none() && fi.is_none() {
+            return Ok(Self {
+                frontend: FrontEndConfig::default(),
+                filter: MsckfConfig::from_yaml_str(text)?,
+            });
+        }
+        if let Some((k, _)) = map.into_iter().next() {
+            return Err(crate::Error::Config(format!(
+                "unknown section {} (expected `frontend` and `filter`)",
+                serde_norway::to_string(&k).unwrap_or_default().trim()
+            )));
+        }
+        Ok(Self {
+            frontend: match fe {
+                Some(v) => FrontEndConfig::from_yaml_value(v, "frontend")?,
+                None => FrontEndConfig::default(),
+            },
+            filter: match fi {
+                Some(v) => MsckfConfig::from_yaml_value(v, "filter")?,
+                None => MsckfConfig::default(),
+            },
+        })
+    }
+}
+
 /// Floor of the zero-rate measurement's standard deviation, rad/s.
 const MIN_RATE_SIGMA: f64 = 1e-5;
 
@@ -56,7 +128,7 @@ pub struct VioReport {
 #[derive(Debug)]
 pub struct Vio<C0, C1> {
     frontend: FrontEnd<C0, C1>,
-    filter: Filter,
+    filter: Msckf,
     zero_velocity: Option<ZeroVelocityConfig>,
     /// Rotation of cam0 in the body frame.
     r_body_cam0: Rotation3<f64>,
@@ -72,14 +144,14 @@ pub struct Vio<C0, C1> {
 impl<C0: CameraModel, C1: CameraModel> Vio<C0, C1> {
     /// Wires `frontend` and `filter`, with zero-velocity updates at their defaults; the cam0
     /// mounting is the filter's `t_body_cam0`.
-    pub fn new(frontend: FrontEnd<C0, C1>, filter: Filter) -> Self {
+    pub fn new(frontend: FrontEnd<C0, C1>, filter: Msckf) -> Self {
         Self::with_zero_velocity(frontend, filter, Some(ZeroVelocityConfig::default()))
     }
 
     /// As [`Vio::new`], with zero-velocity updates configured or (`None`) off.
     pub fn with_zero_velocity(
         frontend: FrontEnd<C0, C1>,
-        filter: Filter,
+        filter: Msckf,
         zero_velocity: Option<ZeroVelocityConfig>,
     ) -> Self {
         let r_body_cam0 = filter.config().t_body_cam0.rotation.to_rotation_matrix();
@@ -95,16 +167,16 @@ impl<C0: CameraModel, C1: CameraModel> Vio<C0, C1> {
         }
     }
 
-    /// Re-initialises at `timestamp` with `state` ([`Filter::initialize`]: initial covariance,
-    /// no clones, IMU gaps measured from `timestamp`), and forgets the front end's tracks and
+    /// Re-initialises at `stamp` with `state` ([`Msckf::initialize`]: initial covariance,
+    /// no clones, IMU gaps measured from `stamp`), and forgets the front end's tracks and
     /// the gyro rotation since the last frame. This is how an application recovers after
     /// [`FilterError::ImuGap`] — e.g. with the filter's last pose and the wheel odometry's
     /// velocity, or, for a car standing still, its last pose at zero velocity.
     ///
     /// # Errors
-    /// As [`Filter::initialize`]; then nothing changes.
-    pub fn initialize(&mut self, timestamp: f64, state: ImuState) -> Result<(), FilterError> {
-        self.filter.initialize(timestamp, state)?;
+    /// As [`Msckf::initialize`]; then nothing changes.
+    pub fn initialize(&mut self, stamp: f64, state: ImuState) -> Result<(), FilterError> {
+        self.filter.initialize(stamp, state)?;
         self.frontend.reset();
         self.delta = Rotation3::identity();
         self.last_gyro = None;
@@ -119,7 +191,7 @@ impl<C0: CameraModel, C1: CameraModel> Vio<C0, C1> {
     }
 
     /// The filter.
-    pub fn filter(&self) -> &Filter {
+    pub fn filter(&self) -> &Msckf {
         &self.filter
     }
 
@@ -127,30 +199,32 @@ impl<C0: CameraModel, C1: CameraModel> Vio<C0, C1> {
     /// rate minus the filter's gyro-bias estimate).
     ///
     /// # Errors
-    /// As [`Filter::process_imu`]; a refused sample changes nothing.
+    /// As [`Msckf::process_imu`]; a refused sample changes nothing.
     pub fn process_imu(&mut self, sample: &ImuSample) -> Result<(), FilterError> {
         self.filter.process_imu(sample)?;
         if let Some((t0, w0)) = self.last_gyro {
-            let dt = sample.timestamp - t0;
-            let w = 0.5 * (w0 + sample.gyro) - self.filter.gyro_bias();
+            let dt = sample.stamp - t0;
+            let w = 0.5 * (w0 + sample.angular_velocity) - self.filter.gyro_bias();
             self.delta *= Rotation3::from_scaled_axis(w * dt);
         }
-        self.last_gyro = Some((sample.timestamp, sample.gyro));
+        self.last_gyro = Some((sample.stamp, sample.angular_velocity));
         let (n, sum, sq) = &mut self.gyro_stats;
         *n += 1;
-        *sum += sample.gyro;
-        *sq += sample.gyro.component_mul(&sample.gyro);
+        *sum += sample.angular_velocity;
+        *sq += sample
+            .angular_velocity
+            .component_mul(&sample.angular_velocity);
         Ok(())
     }
 
-    /// Runs the front end on a stereo frame taken at `timestamp`, predicting the features'
+    /// Runs the front end on a stereo frame taken at `stamp`, predicting the features'
     /// motion from the gyro rotation since the previous frame.
     ///
     /// # Errors
     /// As [`FrontEnd::process`].
     pub fn track(
         &mut self,
-        timestamp: f64,
+        stamp: f64,
         left: &GrayImage,
         right: &GrayImage,
     ) -> Result<FeatureFrame, FrontEndError> {
@@ -158,7 +232,7 @@ impl<C0: CameraModel, C1: CameraModel> Vio<C0, C1> {
         let r_cur_prev = self.r_body_cam0.inverse() * self.delta.inverse() * self.r_body_cam0;
         let frame = self
             .frontend
-            .process(timestamp, left, right, Some(&r_cur_prev))?;
+            .process(stamp, left, right, Some(&r_cur_prev))?;
         self.delta = Rotation3::identity();
         self.frame_gyro = std::mem::replace(
             &mut self.gyro_stats,
@@ -168,10 +242,10 @@ impl<C0: CameraModel, C1: CameraModel> Vio<C0, C1> {
     }
 
     /// Runs the filter on the front end's output, then, if the last frame was still, a
-    /// zero-motion update ([`Filter::zero_motion_update`]).
+    /// zero-motion update ([`Msckf::zero_motion_update`]).
     ///
     /// # Errors
-    /// As [`Filter::process_frame`] and [`Filter::zero_motion_update`].
+    /// As [`Msckf::process_frame`] and [`Msckf::zero_motion_update`].
     pub fn update(&mut self, frame: &FeatureFrame) -> Result<VioReport, FilterError> {
         let filter = self.filter.process_frame(frame)?;
         let stats = self.frontend.stats();

@@ -33,7 +33,6 @@ use std::thread::JoinHandle;
 
 use image::GrayImage;
 use vehicle_hal::hardware::ImuReading;
-use vehicle_hal::nalgebra::Vector3;
 
 use crate::AppError;
 
@@ -283,17 +282,17 @@ impl EurocReplay {
         let t0 = seq
             .imu
             .first()
-            .map_or(f64::INFINITY, |s| s.timestamp)
-            .min(first.timestamp());
+            .map_or(f64::INFINITY, |s| s.stamp)
+            .min(first.stamp());
         let imu = EurocImu {
             name: format!("imu0 of {}", mav0.display()),
             samples: seq
                 .imu
                 .iter()
                 .map(|s| ImuReading {
-                    stamp: host_time(s.timestamp, t0, host_start).max(0.0),
-                    angular_velocity: Vector3::new(s.gyro.x, s.gyro.y, s.gyro.z),
-                    linear_acceleration: Vector3::new(s.accel.x, s.accel.y, s.accel.z),
+                    stamp: host_time(s.stamp, t0, host_start).max(0.0),
+                    angular_velocity: s.angular_velocity,
+                    linear_acceleration: s.linear_acceleration,
                 })
                 .collect(),
             next: 0,
@@ -303,7 +302,7 @@ impl EurocReplay {
             .iter()
             .map(|f| {
                 (
-                    host_time(f.timestamp(), t0, host_start),
+                    host_time(f.stamp(), t0, host_start),
                     f.left.clone(),
                     f.right.clone(),
                 )

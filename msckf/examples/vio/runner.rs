@@ -5,7 +5,7 @@
 use image::GrayImage;
 use msckf::dataset::EurocSequence;
 use msckf::{
-    Camera, EurocCamera, Filter, FilterConfig, FrontEnd, FrontEndConfig, ImuSample, StereoRig, Vio,
+    Camera, EurocCamera, FrontEnd, FrontEndConfig, ImuSample, Msckf, MsckfConfig, StereoRig, Vio,
     load_euroc_camera,
 };
 use nalgebra::Vector3;
@@ -52,7 +52,7 @@ pub fn load_calibration(dir: &Path) -> Result<Calibration, String> {
 pub fn build_vio(
     cal: &Calibration,
     frontend_cfg: FrontEndConfig,
-    mut filter_cfg: FilterConfig,
+    mut filter_cfg: MsckfConfig,
 ) -> Result<StereoVio, String> {
     let t_c1_c0 = cal.cam1.t_body_sensor.inverse() * cal.cam0.t_body_sensor;
     filter_cfg.t_body_cam0 = cal.cam0.t_body_sensor;
@@ -60,7 +60,7 @@ pub fn build_vio(
     let rig =
         StereoRig::new(cal.cam0.camera, cal.cam1.camera, t_c1_c0).map_err(|e| e.to_string())?;
     let frontend = FrontEnd::new(rig, frontend_cfg).map_err(|e| e.to_string())?;
-    let filter = Filter::new(filter_cfg).map_err(|e| e.to_string())?;
+    let filter = Msckf::new(filter_cfg).map_err(|e| e.to_string())?;
     Ok(Vio::new(frontend, filter))
 }
 
@@ -104,29 +104,13 @@ impl FrameSource for FolderFrames<'_> {
     }
 }
 
-/// The IMU samples of the EuRoC folder `mav0` with their stamps in ns, as `imu0/data.csv`
-/// lists them (the samples hold seconds only; should the file have changed since it was read,
-/// the stamps are rounded back from the seconds).
-pub fn folder_imu(seq: &EurocSequence, mav0: &Path) -> Vec<(i64, ImuSample)> {
-    let listed: Option<Vec<i64>> = std::fs::read_to_string(mav0.join("imu0/data.csv"))
-        .ok()
-        .and_then(|text| {
-            text.lines()
-                .map(|l| l.trim_start_matches('\u{feff}').trim())
-                .filter(|l| !l.is_empty() && !l.starts_with('#'))
-                .map(|l| l.split(',').next().and_then(|f| f.trim().parse().ok()))
-                .collect()
-        });
-    match listed {
-        Some(ns) if ns.len() == seq.imu.len() => {
-            ns.into_iter().zip(seq.imu.iter().copied()).collect()
-        }
-        _ => seq
-            .imu
-            .iter()
-            .map(|s| ((s.timestamp * 1e9).round() as i64, *s))
-            .collect(),
-    }
+/// The IMU samples of a EuRoC sequence with their stamps in ns, as `imu0/data.csv` lists them.
+pub fn folder_imu(seq: &EurocSequence) -> Vec<(i64, ImuSample)> {
+    seq.imu_stamps_ns
+        .iter()
+        .zip(&seq.imu)
+        .map(|(&ns, s)| (i64::try_from(ns).unwrap_or(i64::MAX), *s))
+        .collect()
 }
 
 /// Receives what the run does. Every method but [`Sink::estimate`] defaults to nothing.
@@ -176,13 +160,13 @@ pub fn run(
     for i in 0..frames.len().min(max_frames.unwrap_or(usize::MAX)) {
         let ns = frames.timestamp_ns(i);
         let t = ns as f64 * 1e-9;
-        while let Some((sns, s)) = imu.next_if(|(_, s)| s.timestamp <= t) {
+        while let Some((sns, s)) = imu.next_if(|(_, s)| s.stamp <= t) {
             match vio.process_imu(s) {
                 Ok(()) => {
-                    gyro = s.gyro;
+                    gyro = s.angular_velocity;
                     sink.imu(*sns, s, vio)?;
                 }
-                Err(e) => sink.warn(&format!("IMU sample at {:.6} s skipped: {e}", s.timestamp)),
+                Err(e) => sink.warn(&format!("IMU sample at {:.6} s skipped: {e}", s.stamp)),
             }
         }
         let (left, right) = match frames.load(i) {

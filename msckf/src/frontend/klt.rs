@@ -21,12 +21,17 @@
 
 use crate::camera::CameraModel;
 use crate::error::ImageError;
-use crate::pyramid::Pyramid;
+use crate::frontend::pyramid::Pyramid;
 use image::GrayImage;
 use nalgebra::{Rotation3, Vector2, Vector3};
 
 /// Parameters of the tracker.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(default, deny_unknown_fields)
+)]
 pub struct KltConfig {
     /// Window side, pixels (odd, 3–63).
     pub window: u32,
@@ -81,6 +86,7 @@ impl Default for KltConfig {
 
 /// Outcome of tracking one point.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
 pub enum TrackStatus {
     /// The point was tracked.
     Tracked,

@@ -9,11 +9,16 @@
 
 use crate::camera::{CameraModel, StereoRig};
 use crate::error::ImageError;
-use crate::klt::{FlowPyramid, KltTracker, Prediction, Track, TrackStatus};
+use crate::frontend::klt::{FlowPyramid, KltTracker, Prediction, Track, TrackStatus};
 use nalgebra::Vector2;
 
 /// Parameters of the stereo check.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(default, deny_unknown_fields)
+)]
 pub struct StereoConfig {
     /// Largest epipolar distance of a match, pixels of cam1.
     pub max_epipolar_px: f64,
@@ -37,6 +42,7 @@ impl Default for StereoConfig {
 
 /// Outcome of matching one point.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
 pub enum MatchStatus {
     /// A valid match.
     Matched,
