@@ -409,6 +409,7 @@ impl Drop for EurocReplay {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use vehicle_hal::nalgebra::Vector3;
 
     #[test]
     fn yuyv_halves_keep_the_luma_of_each_camera() {
