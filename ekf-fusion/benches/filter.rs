@@ -1,6 +1,9 @@
 //! The two figures of the ekf-fusion issue: one predict + correct with a 6-D twist measurement
 //! (goal ≤ 3 µs), and the replay of robot_localization's whole test2 run (goal ≤ 50 ms).
 
+// Benchmark set-up: a failed unwrap is a broken benchmark.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 use criterion::{Criterion, criterion_group, criterion_main};
 use ekf_fusion::control::ControlAcceleration;
 use ekf_fusion::filter::Filter;

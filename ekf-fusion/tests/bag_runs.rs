@@ -3,6 +3,9 @@
 //! tolerances are those of robot_localization's pose tester (in the same files); the second bound
 //! is the issue's, at least as close as the independent numpy re-implementation
 //! (`../shared/peers/robot-localization-port`: 0.0105 m and 0.229 m).
+
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 // The references publish rounded constants (1.570796327 for π/2, fuse's 17-digit results).
 #![allow(clippy::approx_constant, clippy::excessive_precision)]
 

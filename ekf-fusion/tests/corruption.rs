@@ -8,6 +8,9 @@
 //! allowed (a stamp within the time-jump limit, a value within the physical limits that passed
 //! the Mahalanobis gate).
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 use ekf_fusion::recording::{Record, RecordData, Stream, assign_frames, merged, read_csv};
 use ekf_fusion::{
     Error, Estimator, EstimatorConfig, Health, Outcome, PartResult, Report, SensorKind, yaml,

@@ -4,6 +4,9 @@
 //! thread) sees no allocation. A first pass warms the estimator; the counted pass repeats the
 //! run after `reset`.
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 use ekf_fusion::recording::{Stream, assign_frames, merged, read_csv};
 use ekf_fusion::{Estimator, Input, SensorId, yaml};
 use std::path::PathBuf;

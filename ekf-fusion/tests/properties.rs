@@ -2,6 +2,9 @@
 //! variances, out-of-order stamps — never panic, and the state and covariance stay finite,
 //! symmetric and positive semi-definite.
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 use ekf_fusion::state::{StateIndex as S, StateMask};
 use ekf_fusion::{
     Estimator, EstimatorConfig, ImuData, Input, LateMeasurements, PoseData, SensorConfig,

@@ -1,6 +1,9 @@
 //! The replay tool's command line and output format are a contract: run the built example on
 //! robot_localization's test2 run and check its CSV and TUM output.
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 use std::path::PathBuf;
 use std::process::Command;
 

@@ -1,6 +1,9 @@
 //! robot_localization's unit-test scenarios (test_ekf.cpp, test_se_node_interfaces.cpp) and
 //! fuse's published prediction, as deterministic tests with tolerances at least as tight,
 //! checked against closed forms where there is one.
+
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 // The references publish rounded constants (1.570796327 for π/2, fuse's 17-digit results).
 #![allow(clippy::approx_constant, clippy::excessive_precision)]
 

@@ -2,6 +2,9 @@
 //! misspelt key is refused with its path. (Enabled for this crate's tests by its self
 //! dev-dependency with `features = ["serde"]`.)
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 use ekf_fusion::{Estimator, EstimatorConfig, SensorConfig, SensorKind, StateMask};
 
 fn test2_config() -> EstimatorConfig {

@@ -2,6 +2,9 @@
 //! refusals to start (a port that does not exist, a misspelt key, a bad value), `--help`, and
 //! output into a closed pipe.
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 use std::io::{BufRead, Read};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};

@@ -1,6 +1,9 @@
 //! The composed stack in closed loop, shortened: each goal of the full-stack simulation asserted
 //! on the simulator's true path and true pose (never on the stack's own estimate).
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 use evkit_apps::course::Course;
 use evkit_apps::faults::Fault;
 use evkit_apps::record::RunRecord;

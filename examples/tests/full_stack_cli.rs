@@ -1,6 +1,9 @@
 //! `full-stack-sim`'s command line as a user meets it: `--help`, a course CSV with a bad row
 //! (reported and skipped, or `--strict`: exit 2), and its output piped into `head`.
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};
 

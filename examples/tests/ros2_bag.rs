@@ -7,6 +7,9 @@
 //! Needs `EVKIT_PYTHON` (set by `.ci/run`, which makes the virtual environment); without it the
 //! test fails under CI and prints one line elsewhere.
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 use evkit_apps::course::Course;
 use evkit_apps::sim::{self, SimOptions, VisionMode};
 use serde_json::Value;

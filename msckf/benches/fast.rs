@@ -1,5 +1,8 @@
 //! FAST on one 752×480 EuRoC frame (goal ≤ 1 ms), a 4-level pyramid build, and KLT tracking
 //! of the ~300 corners of the KLT fixture (640×400, 21×21 window, levels 0–3).
+
+// Benchmark set-up: a failed unwrap is a broken benchmark.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 use criterion::{Criterion, criterion_group, criterion_main};
 use msckf::{FastConfig, FastDetector, FlowPyramid, KltConfig, KltTracker, Pyramid};
 use std::hint::black_box;

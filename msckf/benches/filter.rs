@@ -4,6 +4,9 @@
 //!
 //! `cargo bench -p msckf --bench filter -- --warm-up-time 1 --measurement-time 3`
 
+// Benchmark set-up: a failed unwrap is a broken benchmark.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 use criterion::{BatchSize, Criterion, criterion_group, criterion_main};
 use msckf::filter::{ImuState, Msckf, MsckfConfig};
 use msckf::{FeatureFrame, ImuSample, StereoObservation};

@@ -2,6 +2,9 @@
 //! temporal tracking of the features with the backward check, stereo matching of the tracked
 //! features, two-point RANSAC in both cameras, FAST detection and grid refill, and stereo
 //! matching of the new features. Four consecutive real frames, processed in a cycle.
+
+// Benchmark set-up: a failed unwrap is a broken benchmark.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 use criterion::{Criterion, criterion_group, criterion_main};
 use msckf::{FrontEnd, FrontEndConfig, StereoRig, load_euroc_camera};
 use nalgebra::Rotation3;

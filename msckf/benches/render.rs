@@ -2,6 +2,9 @@
 //! course (ZED 672×376, goal ≤ ~6 ms; EuRoC 752×480), with anisotropic and isotropic texture
 //! filtering; one streaming-observer frame of 5000 landmarks in the same scene with and without
 //! occlusion (goal ≤ ~0.3 ms); and ray casts.
+
+// Benchmark set-up: a failed unwrap is a broken benchmark.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 use criterion::{Criterion, criterion_group, criterion_main};
 use msckf::MsckfConfig;
 use msckf::sim::{

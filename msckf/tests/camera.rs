@@ -1,6 +1,9 @@
 //! Camera models against independent answers: OpenCV's `projectPoints` and
 //! `fisheye::projectPoints`, round trips, finite-difference Jacobians, the EuRoC calibration.
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 use approx::assert_relative_eq;
 use msckf::{
     CalibrationError, Camera, CameraError, CameraModel, Equidistant, Intrinsics, PinholeCamera,

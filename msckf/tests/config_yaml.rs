@@ -2,6 +2,9 @@
 //! runner is the defaults, bad keys and values are refused naming their field path, and (with
 //! the `serde` feature) every configuration type round-trips.
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 use msckf::{FilterError, FrontEndConfig, MsckfConfig, VioConfig};
 
 const SAMPLE: &str = include_str!("../examples/config/euroc.yaml");

@@ -2,6 +2,9 @@
 //! the vehicle stands still: the estimate stays within 2 cm of where it started and the
 //! estimated gyro bias matches the ground-truth bias within 0.002 rad/s per axis.
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 mod real_data;
 
 use msckf::dataset::load_euroc_sequence;

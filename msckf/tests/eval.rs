@@ -1,5 +1,8 @@
 //! Trajectory evaluation against closed forms and against `evo` on real data.
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 mod real_data;
 
 use msckf::eval::{Align, EvalError, Trajectory, ape, associate, rpe, umeyama};

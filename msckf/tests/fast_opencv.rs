@@ -1,6 +1,9 @@
 //! FAST against OpenCV's `FastFeatureDetector` (TYPE_9_16) on real images: the fixtures in
 //! `tests/data/fast/` were written by `tools/gen_fast_fixtures.py` with opencv-python.
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 use msckf::{FastConfig, FastDetector};
 use std::collections::{HashMap, HashSet};
 use std::path::{Path, PathBuf};

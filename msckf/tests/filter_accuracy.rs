@@ -2,6 +2,9 @@
 //! with 1 px stereo noise and EuRoC's real calibration (loaded from its `sensor.yaml` files),
 //! at most 0.2 % of the distance travelled.
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 mod common;
 
 use common::{config_for, run_filter};

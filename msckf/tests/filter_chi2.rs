@@ -1,6 +1,9 @@
 //! χ² quantiles against published table values (NIST/SEMATECH e-Handbook, Table 1.3.6.7.4;
 //! values to 3–4 decimals) and the CDF/quantile round trip.
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 use msckf::filter::chi2::{chi2_cdf, chi2_quantile, ln_gamma};
 
 #[test]

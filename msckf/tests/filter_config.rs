@@ -1,6 +1,9 @@
 //! The YAML configuration loader, and the online extrinsic calibration (21-dimensional IMU
 //! error state) recovering a perturbed body–camera transform in simulation.
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 mod common;
 
 use msckf::FilterError;

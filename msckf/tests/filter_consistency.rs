@@ -6,6 +6,9 @@
 //! heading of these runs it is within the run-to-run scatter; `filter_oc_vs_ekf.rs` asserts it
 //! on a scenario where it is measurable, see `docs/msckf.md`).
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 mod common;
 
 use common::{config_for, run_filter};

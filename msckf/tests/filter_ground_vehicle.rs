@@ -10,6 +10,9 @@
 //! f = 350 px, 120 mm baseline, 5° nose-down, 1.2 m above the floor, 20 Hz, 1 px noise.
 //! Numbers: `docs/msckf.md`, *Ground vehicle*.
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 mod common;
 
 use common::{RunResult, anees_bounds, on_two_threads, run_filter};

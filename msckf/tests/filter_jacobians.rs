@@ -2,6 +2,9 @@
 //! linearises: the propagation Φ against the RK4 mean map, the stereo measurement Jacobians,
 //! the inverse-depth triangulation Jacobian, and the OC-EKF constraints.
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 use msckf::filter::ImuState;
 use msckf::filter::measurement::{constrain_measurement, stereo_jacobian};
 use msckf::filter::propagation::{ImuInterval, constrain_transition, rk4_step};

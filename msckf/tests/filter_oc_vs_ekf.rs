@@ -11,6 +11,9 @@
 //! only shows next to a large yaw variance: with the consistency test's nearly known heading
 //! (σ 1e-3 rad) it is far below the run-to-run scatter.
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 mod common;
 
 use common::{RunResult, config_for, run_filter};

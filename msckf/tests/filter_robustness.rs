@@ -3,6 +3,9 @@
 //! initialisation; and a property test that the covariance stays symmetric PSD and the state
 //! finite under randomly corrupted input streams.
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 use msckf::filter::{ImuState, Msckf, MsckfConfig};
 use msckf::sim::{Gaussian, Simulation, SimulationConfig};
 use msckf::{FeatureFrame, FilterError, ImuSample, StereoObservation};

@@ -7,6 +7,9 @@
 //! (`filter_oc_vs_ekf.rs`: 60 s, uncertain initial heading and velocity), on seeds where the
 //! defect showed.
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 mod common;
 
 use common::{config_for, perturbed_initial};

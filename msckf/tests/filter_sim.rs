@@ -4,6 +4,9 @@
 //! of the landmarks; runs are deterministic per seed; the TUM loader and the Umeyama alignment
 //! recover known trajectories and transforms.
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 use msckf::CameraModel;
 use msckf::filter::ImuNoise;
 use msckf::filter::propagation::{ImuInterval, rk4_step};

@@ -1,6 +1,9 @@
 //! Zero-velocity and zero-motion updates against the closed-form Kalman update of the
 //! selected states, and their gate and input checks.
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 use msckf::filter::ImuState;
 use msckf::{FilterError, Msckf, MsckfConfig};
 use nalgebra::Vector3;

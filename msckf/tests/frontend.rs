@@ -1,6 +1,9 @@
 //! The whole front end on consecutive real EuRoC stereo frames (the vehicle stands still) and
 //! on bad input.
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 mod real_data;
 
 use msckf::{Camera, CameraModel, FeatureFrame, FrontEnd, FrontEndConfig, FrontEndError};

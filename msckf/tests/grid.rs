@@ -1,5 +1,8 @@
 //! Grid selection against a brute-force greedy reference, on random and real (EuRoC) corners.
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 use msckf::{Corner, FastConfig, FastDetector, GridConfig, GridSelector, ImageError};
 use proptest::prelude::*;
 

@@ -1,6 +1,9 @@
 //! Pyramid against `cv2.pyrDown`, and the image kernels on bad input (wrong size, uniform,
 //! tiny, random images): typed errors or empty sets, never a panic.
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 use image::{GrayImage, Luma};
 use msckf::{FastConfig, FastDetector, ImageError, Pyramid};
 use proptest::prelude::*;

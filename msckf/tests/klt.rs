@@ -1,6 +1,9 @@
 //! KLT tracker: sub-pixel shifts of a rendered image against their closed form, gyro
 //! predictions against finite differences, and bad input.
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 use msckf::{
     FlowPyramid, ImageError, KltConfig, KltTracker, PinholeCamera, Prediction, RadialTangential,
     Track, TrackStatus, predict_from_rotation,

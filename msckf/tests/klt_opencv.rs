@@ -12,6 +12,9 @@
 //! maps, which a gyro does not see); OpenCV cannot use the deformation, so it is scored both
 //! ways and ours must beat both.
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 use msckf::{FlowPyramid, KltConfig, KltTracker, Prediction, Track};
 use std::path::{Path, PathBuf};
 

@@ -1,5 +1,8 @@
 //! Two-point RANSAC on synthetic correspondences with known motion and known outliers.
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 use msckf::{ImageError, RansacConfig, TwoPointRansac};
 use nalgebra::{Rotation3, Vector2, Vector3};
 use rand_core::SeedableRng;

@@ -2,6 +2,9 @@
 //! paths), the streaming stereo observer (visibility and occlusion against brute force, seeds,
 //! feature-id semantics, errors) and the batch simulator's gravity.
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 use msckf::sim::{
     BSplineTrajectory, CorridorConfig, Gaussian, ObserverConfig, Scene, Simulation,
     SimulationConfig, StereoObserver, Surface, SurfaceClass, VISIBILITY_TOLERANCE, euroc_cameras,

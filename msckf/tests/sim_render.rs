@@ -2,6 +2,9 @@
 //! projections), its noise and determinism, and msckf's front end on a rendered sequence
 //! (stereo-triangulated features reproject onto their tracks).
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 use image::GrayImage;
 use msckf::sim::{
     CorridorConfig, RenderConfig, Scene, StereoRenderer, SurfaceClass, Texture, TextureSet,

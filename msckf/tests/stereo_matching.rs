@@ -2,6 +2,9 @@
 //! geometry and plausible depths (the room is 1–10 m deep), with the residuals and depths
 //! computed here from the two `sensor.yaml` files, independently of the matcher.
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 mod real_data;
 
 use msckf::{

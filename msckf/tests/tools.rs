@@ -4,6 +4,9 @@
 //! 2), `ate` warns on a degenerate alignment, and the `euroc` runner runs on the committed sample
 //! sequence (checked against its ground truth).
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};

@@ -12,6 +12,9 @@
 //! - the output bag holds the trajectory (`/odometry/vio`, `/tf`), `/tf_static`, `/imu` and,
 //!   when asked, the images.
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 #[allow(dead_code)]
 #[path = "../examples/vio/bag_input.rs"]
 mod bag_input;

@@ -4,6 +4,9 @@
 //! Each measurement starts from the state, reference and shifted warm start of a closed loop
 //! on trajectory (a) after 40 s (past the start-up transient, in the bend of the trajectory).
 
+// Benchmark set-up: a failed unwrap is a broken benchmark.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 use std::hint::black_box;
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};

@@ -1,6 +1,9 @@
 //! Closed loop on the paper's trajectories with the paper's problem, against the CasADi/IPOPT
 //! peer's figures (`../shared/peers/casadi-nmpc/README.md`).
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 use nmpc::ControllerSetup;
 use nmpc::reference::{
     Curve, CurveReference, HeadingReference, PaperTrajectoryA, PaperTrajectoryB, Reference,

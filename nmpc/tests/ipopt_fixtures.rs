@@ -4,6 +4,9 @@
 //! `tools/gen_fixtures.py`. Each solver's converged cost must equal IPOPT's optimum to 1e-6
 //! relative.
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 use nmpc::problem_file::{FileModel, Problem};
 use nmpc::{ClarabelSqp, Model, RiccatiSqp, SolveOptions, SolveStatus, Solver};
 use serde_json::Value;

@@ -1,6 +1,9 @@
 //! The two QP back ends solve the same stage-wise QPs: the Riccati interior-point solver
 //! against Clarabel (an independent general-purpose conic solver).
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 use nmpc::qp::{OcpQp, QpShape, QpSolution, QpStatus, RowKind, RowSpec};
 use nmpc::{
     Bounds, ClarabelQp, Integrator, KinematicBicycle, Ocp, OcpConfig, QpBackend, RiccatiQp,

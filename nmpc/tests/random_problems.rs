@@ -10,6 +10,9 @@
 //! * `backends_agree_on_random_problems`: a seeded property test over the same family: both back
 //!   ends converge and reach the same cost (two independent QP methods).
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 use nmpc::problem_file::{FileModel, Problem};
 use nmpc::{
     Bounds, ClarabelSqp, Integrator, KinematicBicycle, Ocp, OcpConfig, Preview, RiccatiSqp,

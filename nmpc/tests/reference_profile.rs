@@ -4,6 +4,9 @@
 //! actuator lags on a course with hairpins, a 90° turn and a mid-course stop — against today's
 //! constant-speed `PolylineReference` on the same course.
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 use std::cell::RefCell;
 use std::f64::consts::{FRAC_PI_2, PI};
 use std::rc::Rc;

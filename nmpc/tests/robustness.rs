@@ -2,6 +2,9 @@
 //! panic, and its commands are always finite and inside the input box and rate limits. Bad
 //! inputs give errors and leave the controller usable.
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 use nmpc::ControllerSetup;
 use nmpc::reference::{CurveReference, PaperTrajectoryA, PolylineReference, Reference};
 use nmpc::{

@@ -2,6 +2,9 @@
 //! fields take their defaults, unknown fields are errors, and deserialised configs are still
 //! validated by their constructors.
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 use nmpc::reference::SpeedLimits;
 use nmpc::{
     BicycleState, ControllerOptions, Hessian, IpmSettings, Ocp, OcpConfig, SoftStateBounds,

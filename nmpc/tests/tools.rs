@@ -5,6 +5,9 @@
 //!
 //! The tools are the crate's examples, which `cargo test -p nmpc` builds next to this test.
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 use std::io::{BufRead, BufReader, Read};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};

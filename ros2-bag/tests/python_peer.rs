@@ -7,6 +7,9 @@
 //! sets `EVKIT_PYTHON` to its interpreter. Without it the test fails under CI and prints one
 //! line saying what it skipped elsewhere.
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 use ros2_bag::bag::{BagWriter, read_bag};
 use ros2_bag::msg::*;
 use serde_json::Value;

@@ -1,5 +1,8 @@
 //! Encode + decode throughput of the three protocols.
 
+// Benchmark set-up: a failed unwrap is a broken benchmark.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 use std::hint::black_box;
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};

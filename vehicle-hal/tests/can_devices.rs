@@ -2,6 +2,9 @@
 //! set-points arrive scaled and quantised, measurements come back, silent and faulty devices are
 //! flagged at exactly their timeout, and the devices go safe when commands stop.
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 use std::time::Duration;
 
 use vehicle_hal::driver::{ActuatorSetpoints, CanDevices, CanDevicesConfig, CanDevicesError};

@@ -4,6 +4,9 @@
 //! gives the same actions and replies. The emulator's acknowledgements are also checked against
 //! an independent oracle: the PCU's logic fed the same messages directly.
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 mod common;
 
 use common::EmulatorRig;

@@ -2,6 +2,8 @@
 //! `--link` symlinks when it exits — at the end of `--duration` and on Ctrl-C (SIGINT).
 //! Waits for the process are bounded (10 s of real time); nothing asserts on timing.
 #![cfg(feature = "cli")]
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};

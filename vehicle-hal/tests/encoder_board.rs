@@ -1,6 +1,9 @@
 //! The encoder board driver over the in-memory link with the injected clock: unwrapping, lost
 //! frames, duplicates, board resets, staleness and disconnection.
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 mod common;
 
 use std::time::Duration;

@@ -6,6 +6,9 @@
 //! each host action the test waits (bounded, real time) until the bytes have crossed the pty, so
 //! the run is deterministic however loaded the machine is.
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 use std::time::{Duration, Instant};
 
 use serialport::{SerialPort, TTYPort};

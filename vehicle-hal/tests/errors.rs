@@ -1,5 +1,8 @@
 //! The crate's one `Error`: every sub-error converts with `?` and keeps its portable kind.
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 use vehicle_hal::command::{CommandLimits, DriveCommand};
 use vehicle_hal::driver::{CanDevices, CanDevicesConfig};
 use vehicle_hal::hardware::Actuators;

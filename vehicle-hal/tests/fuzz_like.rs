@@ -3,6 +3,9 @@
 //! on streams built from valid, malformed, corrupted and truncated frames and garbage (random
 //! bytes alone rarely form a frame).
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 #[path = "support/receive_path.rs"]
 mod receive_path;
 

@@ -2,6 +2,9 @@
 //! (a bitwise CRC-16/CCITT-FALSE and `struct.pack` in Python, see `docs/protocols.md`), and the
 //! vectors of protocol 2 shared with the firmware's own test.
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 use approx::assert_relative_eq;
 use vehicle_hal::command::DriveCommand;
 use vehicle_hal::protocol::can_map::{CanMap, CanMessage};

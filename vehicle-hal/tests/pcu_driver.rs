@@ -1,6 +1,9 @@
 //! The host's PCU driver against a hand-played PCU over the in-memory link, with the injected
 //! clock: heartbeat timing, link-loss detection, clamping, e-stop latching, reconnection.
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 mod common;
 
 use std::sync::mpsc;

@@ -1,6 +1,9 @@
 //! Properties that must hold for all inputs: round trips of every message, parsers that never
 //! panic and always resynchronise, clamping that always lands inside the limits.
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 use proptest::prelude::*;
 use std::time::Duration;
 use vehicle_hal::command::{CommandLimiter, CommandLimits, DriveCommand};

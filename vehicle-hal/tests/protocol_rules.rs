@@ -3,6 +3,9 @@
 //! malformed frame, sequence numbers that never cause a frame to be dropped, and the inter-byte
 //! timeout that gives up a partial frame (also across a reconnection).
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 mod common;
 
 use std::io::Write;

@@ -6,6 +6,9 @@
 //! cross the kernel's pty is real, and every such wait is bounded (5 s, generous for a loaded
 //! machine; a healthy run needs microseconds).
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 use std::io::Write;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};

@@ -1,6 +1,8 @@
 //! The `serde` feature: configurations from files, intervals in seconds, validated by the
 //! constructors that take them.
 #![cfg(feature = "serde")]
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 use std::time::Duration;
 

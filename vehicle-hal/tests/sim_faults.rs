@@ -2,6 +2,9 @@
 //! an identical vehicle without the fault: encoder slip as a factor on the counted travel, an IMU
 //! bias step, and an encoder dropout that loses no counts.
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 use std::f64::consts::PI;
 use vehicle_hal::nalgebra::Vector3;
 

@@ -2,6 +2,9 @@
 //! limit, circle radius L / tan δ, encoder counts of the rear wheels on that circle, braking
 //! distance, IMU noise statistics, and bit-for-bit determinism per seed.
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 use std::f64::consts::PI;
 
 use approx::assert_relative_eq;

@@ -1,6 +1,9 @@
 //! This vehicle's PCU and encoder board under one lifecycle, over in-memory links with the
 //! injected clock.
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 mod common;
 
 use std::time::Duration;

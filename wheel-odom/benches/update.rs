@@ -5,6 +5,9 @@
 //! * `update_stream_1mps`: a 1 m/s gentle curve sampled every 5 ms, as the encoder board sends
 //!   it; about half of the samples carry no tick at all.
 
+// Benchmark set-up: a failed unwrap is a broken benchmark.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 use criterion::{Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
 use wheel_odom::{Odometer, OdometerConfig, TickSample};

@@ -1,6 +1,9 @@
 //! The odometer against closed-form answers: circles, straight lines, turns on the spot,
 //! retraced paths.
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 mod common;
 
 use approx::assert_relative_eq;

@@ -6,6 +6,9 @@
 //! corrected, straight steps handled separately — and compares the scatter of the end poses
 //! with the covariance the odometer reports for the noise-free ticks.
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 mod common;
 
 use common::{TICK, TRACK, drive, odometer};

@@ -1,6 +1,9 @@
 //! The paper's printed eq. (30) has a sign error: this shows the circle check catches it,
 //! while the corrected integration passes the same check.
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 mod common;
 
 use common::{TICK, TRACK, drive, odometer, on_the_circle};

@@ -1,5 +1,8 @@
 //! Properties that must hold for every input (proptest).
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 mod common;
 
 use common::TICK;

@@ -1,5 +1,7 @@
 //! The `serde` feature: configurations from files, validated as they are read.
 #![cfg(feature = "serde")]
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 use wheel_odom::{CounterWidth, Geometry, Odometer, OdometerConfig};
 

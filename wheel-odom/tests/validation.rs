@@ -1,5 +1,8 @@
 //! Bad input is refused with a typed error and leaves the odometer exactly as it was.
 
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 use wheel_odom::{
     CounterWidth, Error, ErrorModel, ErrorModelParams, Geometry, GeometryParams, Odometer,
     OdometerConfig, TickSample, Update, Wheel,

@@ -411,16 +411,13 @@ impl Loop<'_> {
         self.pcu.poll();
         let encoder = self.encoders.read_counts();
         self.hal_times.push(start.elapsed().as_secs_f64());
-        match encoder {
-            Ok(Some(s)) => {
-                let tt = self.board_clock.map(s.board_stamp, s.stamp);
-                self.first_encoder_at.get_or_insert(t);
-                self.last_encoder_at = Some(t);
-                self.stack.on_encoder(TickSample::new(tt, s.left, s.right));
-            }
-            // No new sample, or none at all (silent, not yet streaming, disconnected): the
-            // watchdog decides what that means.
-            Ok(None) | Err(_) => {}
+        // No new sample, or none at all (silent, not yet streaming, disconnected): the watchdog
+        // decides what that means.
+        if let Ok(Some(s)) = encoder {
+            let tt = self.board_clock.map(s.board_stamp, s.stamp);
+            self.first_encoder_at.get_or_insert(t);
+            self.last_encoder_at = Some(t);
+            self.stack.on_encoder(TickSample::new(tt, s.left, s.right));
         }
         self.imu_buf.clear();
         self.imu.poll(t, &mut self.imu_buf)?;
