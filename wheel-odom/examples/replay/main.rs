@@ -1,9 +1,9 @@
 //! Replays a log of cumulative encoder counts through the odometer.
 //!
 //! ```text
-//! cargo run --release -p wheel-odom --example replay -- --input wheel-odom/examples/replay/ticks.csv > poses.csv
-//! cargo run --release -p wheel-odom --example replay -- --sample --output poses.csv
-//! cargo run --release -p wheel-odom --example replay -- --bag run.mcap --topic /joint_states \
+//! cargo run --release -p wheel-odom --example wheel_replay -- --input wheel-odom/examples/replay/ticks.csv > poses.csv
+//! cargo run --release -p wheel-odom --example wheel_replay -- --sample --output poses.csv
+//! cargo run --release -p wheel-odom --example wheel_replay -- --bag run.mcap --topic /joint_states \
 //!     --left-joint left_wheel_joint --right-joint right_wheel_joint [--bag-out odom.mcap] > poses.csv
 //! ```
 //!
@@ -62,7 +62,7 @@ skipped; with --strict the run stops there with exit code 2. Writing into a clos
 drops the rest of the poses quietly; the run still ends with exit code 0.
 
 Example:
-  replay --input wheel-odom/examples/replay/ticks.csv | head -3";
+  wheel_replay --input wheel-odom/examples/replay/ticks.csv | head -3";
 
 /// Replay wheel encoder counts through the differential-arc odometer.
 #[derive(Debug, Parser)]
