@@ -79,33 +79,21 @@ pub fn imu_for_ekf(
     gyro_var: f64,
     accel_var: f64,
 ) -> ImuData {
-    let mut absent = Matrix3::zeros();
-    absent[(0, 0)] = -1.0;
-    ImuData {
-        orientation: Quaternion::identity(),
-        orientation_covariance: absent,
-        angular_velocity: s.angular_velocity,
-        angular_velocity_covariance: Matrix3::from_diagonal_element(gyro_var),
-        linear_acceleration: s.linear_acceleration,
-        linear_acceleration_covariance: Matrix3::from_diagonal_element(accel_var),
-    }
+    ImuData::without_orientation(
+        s.angular_velocity,
+        Matrix3::from_diagonal_element(gyro_var),
+        s.linear_acceleration,
+        Matrix3::from_diagonal_element(accel_var),
+    )
 }
 
 /// Wheel odometry as an ekf-fusion odometry message (`nav_msgs/Odometry`): the planar pose in
 /// the odometer's frame and the body twist, with their 6×6 covariances.
 pub fn wheel_odometry_for_ekf(o: &wheel_odom::Odometry6) -> Input {
-    let q = na::UnitQuaternion::from_euler_angles(0.0, 0.0, o.pose[5]);
-    let pose = PoseData {
-        position: Vector3::new(o.pose[0], o.pose[1], o.pose[2]),
-        orientation: *q.quaternion(),
-        covariance: o.pose_covariance,
-    };
-    let twist = TwistData {
-        linear: Vector3::new(o.twist[0], o.twist[1], o.twist[2]),
-        angular: Vector3::new(o.twist[3], o.twist[4], o.twist[5]),
-        covariance: o.twist_covariance,
-    };
-    Input::Odometry(pose, twist)
+    Input::Odometry(
+        PoseData::planar(o.pose[0], o.pose[1], o.pose[5], o.pose_covariance),
+        TwistData::from_vector(&o.twist, o.twist_covariance),
+    )
 }
 
 /// The MSCKF's pose of the body (IMU = `base_link`) in its world frame as an ekf-fusion pose,
