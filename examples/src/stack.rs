@@ -19,7 +19,7 @@ use std::time::Instant;
 use ekf_fusion::{Estimate, Estimator, Input, PoseData, SensorId, TwistData};
 use image::GrayImage;
 use msckf::{
-    FeatureFrame, MsckfConfig, FrontEnd, FrontEndConfig, PinholeCamera, RadialTangential,
+    FeatureFrame, FrontEnd, FrontEndConfig, MsckfConfig, PinholeCamera, RadialTangential,
     StereoRig, Vio,
 };
 use nmpc::reference::{ProfiledPath, SpeedLimits};

@@ -158,3 +158,56 @@ fn openvins_on_v1_01_gives_evos_ate() {
     assert!((a.rmse - 0.0521).abs() < 5e-5, "{}", a.rmse);
     assert_eq!(a.pairs, 2760);
 }
+
+/// `Conditioning` flags the alignments whose rotation the positions do not fix: on a straight
+/// line, turning the estimate about the line changes neither the positions' fit nor the ATE
+/// (checked independently here), so the rotation is arbitrary; a loop fixes it.
+#[test]
+fn degenerate_alignments_are_flagged() {
+    let traj = |f: &dyn Fn(f64) -> Vector3<f64>, turn: f64| {
+        let t: Vec<f64> = (0..100).map(|k| k as f64 * 0.1).collect();
+        let poses = t
+            .iter()
+            .map(|&s| {
+                let p = f(s);
+                let r = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), turn);
+                Isometry3::from_parts(Translation3::from(r * p), r)
+            })
+            .collect();
+        Trajectory::new(t, poses).unwrap()
+    };
+    let wobble = |s: f64| 1e-3 * Vector3::new((3.1 * s).sin(), (1.7 * s).cos(), (2.3 * s).sin());
+    let line = |s: f64| Vector3::new(s, 0.0, 0.0);
+    let lap = |s: f64| Vector3::new(3.0 * (0.6 * s).cos(), 2.0 * (0.6 * s).sin(), 0.0);
+    let still = |s: f64| wobble(s);
+    let drift = |s: f64| Vector3::new(0.01 * s, -0.004 * s, 0.0);
+    let cases: [(
+        &str,
+        &dyn Fn(f64) -> Vector3<f64>,
+        &dyn Fn(f64) -> Vector3<f64>,
+        bool,
+    ); 3] = [
+        ("static", &still, &drift, true),
+        ("line", &line, &line, true),
+        ("loop", &lap, &|s| lap(s) + wobble(s), false),
+    ];
+    for (name, reference, estimate, degenerate) in cases {
+        let r = traj(reference, 0.0);
+        let e = traj(estimate, 0.0);
+        let a = ape(&r, &e, Align::Se3, 0.01).unwrap();
+        let c = a.conditioning.unwrap();
+        assert_eq!(c.is_degenerate(), degenerate, "{name}: {c:?}");
+        // Independent: the estimate turned by 0.7 rad about the x axis (the line's direction).
+        let turned = ape(&r, &traj(estimate, 0.7), Align::Se3, 0.01).unwrap();
+        if name == "line" {
+            assert!((turned.rmse - a.rmse).abs() < 1e-9);
+            assert!((turned.rotation_rmse - a.rotation_rmse).abs() > 0.1);
+        }
+    }
+    assert!(
+        ape(&traj(&lap, 0.0), &traj(&lap, 0.0), Align::None, 0.01)
+            .unwrap()
+            .conditioning
+            .is_none()
+    );
+}

@@ -292,8 +292,16 @@ impl EurocReplay {
                 .iter()
                 .map(|s| ImuSample {
                     time: Duration::from_secs_f64(host_time(s.stamp, t0, host_start).max(0.0)),
-                    angular_velocity: [s.angular_velocity.x, s.angular_velocity.y, s.angular_velocity.z],
-                    linear_acceleration: [s.linear_acceleration.x, s.linear_acceleration.y, s.linear_acceleration.z],
+                    angular_velocity: [
+                        s.angular_velocity.x,
+                        s.angular_velocity.y,
+                        s.angular_velocity.z,
+                    ],
+                    linear_acceleration: [
+                        s.linear_acceleration.x,
+                        s.linear_acceleration.y,
+                        s.linear_acceleration.z,
+                    ],
                 })
                 .collect(),
             next: 0,
