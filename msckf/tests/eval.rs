@@ -181,12 +181,8 @@ fn degenerate_alignments_are_flagged() {
     let lap = |s: f64| Vector3::new(3.0 * (0.6 * s).cos(), 2.0 * (0.6 * s).sin(), 0.0);
     let still = |s: f64| wobble(s);
     let drift = |s: f64| Vector3::new(0.01 * s, -0.004 * s, 0.0);
-    let cases: [(
-        &str,
-        &dyn Fn(f64) -> Vector3<f64>,
-        &dyn Fn(f64) -> Vector3<f64>,
-        bool,
-    ); 3] = [
+    type Path<'a> = &'a dyn Fn(f64) -> Vector3<f64>;
+    let cases: [(&str, Path, Path, bool); 3] = [
         ("static", &still, &drift, true),
         ("line", &line, &line, true),
         ("loop", &lap, &|s| lap(s) + wobble(s), false),
