@@ -190,20 +190,37 @@ pub fn continuous_noise_diagonal(noise: &ImuNoise) -> SMatrix<f64, 15, 1> {
 }
 
 /// Discrete process noise of one step (eq. 14 by the trapezoidal rule):
-/// `Q_d = ½ Δt (Φ D Φᵀ + D)` with `D = G Q_c Gᵀ` from [`continuous_noise_diagonal`].
+/// `Q_d = ½ Δt (Φ D Φᵀ + D)` with `D = G Q_c Gᵀ` from [`continuous_noise_diagonal`] — the
+/// filter's only `Q_d` ([`super::Msckf`] accumulates it over the sub-steps of a propagation).
+///
+/// `D` is diagonal and `Q_d` symmetric: each entry of the lower triangle is one sum over the
+/// non-zero entries of `D` (12 of 15: position has no direct noise), mirrored to the upper.
 pub fn discrete_noise(phi: &Matrix15, d: &SMatrix<f64, 15, 1>, dt: f64) -> Matrix15 {
-    let mut phi_d = *phi;
-    for c in 0..15 {
-        let s = d[c];
-        for r in 0..15 {
-            phi_d[(r, c)] *= s;
+    let mut nonzero = [0usize; 15];
+    let mut m = 0;
+    for (k, &dk) in d.iter().enumerate() {
+        if dk != 0.0 {
+            nonzero[m] = k;
+            m += 1;
         }
     }
-    let mut q = phi_d * phi.transpose();
-    for i in 0..15 {
-        q[(i, i)] += d[i];
+    let nonzero = &nonzero[..m];
+    let h = 0.5 * dt;
+    let mut q = Matrix15::zeros();
+    for c in 0..15 {
+        for r in c..15 {
+            let mut sum = 0.0;
+            for &k in nonzero {
+                sum += phi[(r, k)] * d[k] * phi[(c, k)];
+            }
+            if r == c {
+                sum += d[r];
+            }
+            let v = h * sum;
+            q[(r, c)] = v;
+            q[(c, r)] = v;
+        }
     }
-    q *= 0.5 * dt;
     q
 }
 
