@@ -43,6 +43,11 @@ pub(crate) fn at(m: &DMatrix<f64>, r: usize, c: usize) -> Mat<'_> {
     }
 }
 
+/// A column-major operand from its slice and leading dimension (a static matrix's storage).
+pub(crate) fn mat(s: &[f64], ld: usize) -> Mat<'_> {
+    Mat { s, ld }
+}
+
 /// The mutable slice starting at `(r, c)` of `m` and its leading dimension.
 pub(crate) fn at_mut(m: &mut DMatrix<f64>, r: usize, c: usize) -> (&mut [f64], usize) {
     let ld = m.nrows();

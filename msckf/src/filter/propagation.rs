@@ -14,6 +14,7 @@ use super::state::{BA, BG, ImuState, Matrix15, POS, THETA, VEL, skew};
 use crate::filter::config::ImuNoise;
 use nalgebra::{Matrix3, Quaternion, SMatrix, UnitQuaternion, Vector3};
 // The filter's own types and kernels, for its propagation methods below.
+use super::linalg::mat;
 use super::*;
 
 /// Bias-corrected IMU readings at the two ends of one integration interval (linearly
@@ -191,37 +192,57 @@ pub fn continuous_noise_diagonal(noise: &ImuNoise) -> SMatrix<f64, 15, 1> {
 
 /// Discrete process noise of one step (eq. 14 by the trapezoidal rule):
 /// `Q_d = ½ Δt (Φ D Φᵀ + D)` with `D = G Q_c Gᵀ` from [`continuous_noise_diagonal`] — the
-/// filter's only `Q_d` ([`super::Msckf`] accumulates it over the sub-steps of a propagation).
-///
-/// `D` is diagonal and `Q_d` symmetric: each entry of the lower triangle is one sum over the
-/// non-zero entries of `D` (12 of 15: position has no direct noise), mirrored to the upper.
+/// filter's only `Q_d` (through [`add_discrete_noise`], which [`super::Msckf`] calls on its
+/// buffers for every propagation sub-step).
 pub fn discrete_noise(phi: &Matrix15, d: &SMatrix<f64, 15, 1>, dt: f64) -> Matrix15 {
-    let mut nonzero = [0usize; 15];
-    let mut m = 0;
-    for (k, &dk) in d.iter().enumerate() {
-        if dk != 0.0 {
-            nonzero[m] = k;
-            m += 1;
-        }
-    }
-    let nonzero = &nonzero[..m];
-    let h = 0.5 * dt;
+    let phi_t = phi.transpose();
+    let mut scratch = Matrix15::zeros();
     let mut q = Matrix15::zeros();
-    for c in 0..15 {
-        for r in c..15 {
-            let mut sum = 0.0;
-            for &k in nonzero {
-                sum += phi[(r, k)] * d[k] * phi[(c, k)];
-            }
-            if r == c {
-                sum += d[r];
-            }
-            let v = h * sum;
-            q[(r, c)] = v;
-            q[(c, r)] = v;
+    add_discrete_noise(
+        phi.as_slice(),
+        phi_t.as_slice(),
+        d,
+        dt,
+        scratch.as_mut_slice(),
+        q.as_mut_slice(),
+    );
+    q
+}
+
+/// `Q ← Q + Q_d` ([`discrete_noise`]) on column-major 15 × 15 slices: `Φ` and `Φᵀ` given,
+/// `scratch` (225 values) receives `Φ D`, then `Q += ½ Δt (Φ D) Φᵀ` by the filter's vectorised
+/// product and `½ Δt D` on the diagonal. Slices shorter than 225 values leave `Q` unchanged.
+pub(crate) fn add_discrete_noise(
+    phi: &[f64],
+    phi_t: &[f64],
+    d: &SMatrix<f64, 15, 1>,
+    dt: f64,
+    scratch: &mut [f64],
+    q: &mut [f64],
+) {
+    const N: usize = 15;
+    if [phi.len(), phi_t.len(), scratch.len(), q.len()]
+        .iter()
+        .any(|&l| l < N * N)
+    {
+        return;
+    }
+    for c in 0..N {
+        for r in 0..N {
+            scratch[r + c * N] = phi[r + c * N] * d[c];
         }
     }
-    q
+    gemm(
+        0.5 * dt,
+        mat(scratch, N),
+        mat(phi_t, N),
+        1.0,
+        (&mut *q, N),
+        (N, N, N),
+    );
+    for i in 0..N {
+        q[i + i * N] += 0.5 * dt * d[i];
+    }
 }
 
 /// Observability-constrained Φ (Hesch et al. 2014; the S-MSCKF rule, here with the world-frame
@@ -483,10 +504,14 @@ impl Msckf {
             );
             ws.phi_acc.copy_from(&ws.t15);
             sandwich_imu(&ws.phi, &ws.phi_t, &mut ws.q_acc, &mut ws.t15);
-            let q_d = discrete_noise(&phi, &self.noise_diag, h);
-            for (acc, q) in ws.q_acc.iter_mut().zip(q_d.iter()) {
-                *acc += q;
-            }
+            add_discrete_noise(
+                ws.phi.as_slice(),
+                ws.phi_t.as_slice(),
+                &self.noise_diag,
+                h,
+                ws.t15.as_mut_slice(),
+                ws.q_acc.as_mut_slice(),
+            );
             ws.pending = true;
             self.state = new;
             self.time += h;
