@@ -14,6 +14,7 @@ use super::state::{BA, BG, ImuState, Matrix15, POS, THETA, VEL, skew};
 use crate::filter::config::ImuNoise;
 use nalgebra::{Matrix3, Quaternion, SMatrix, UnitQuaternion, Vector3};
 // The filter's own types and kernels, for its propagation methods below.
+use super::linalg::mat;
 use super::*;
 
 /// Bias-corrected IMU readings at the two ends of one integration interval (linearly
@@ -190,21 +191,58 @@ pub fn continuous_noise_diagonal(noise: &ImuNoise) -> SMatrix<f64, 15, 1> {
 }
 
 /// Discrete process noise of one step (eq. 14 by the trapezoidal rule):
-/// `Q_d = ½ Δt (Φ D Φᵀ + D)` with `D = G Q_c Gᵀ` from [`continuous_noise_diagonal`].
+/// `Q_d = ½ Δt (Φ D Φᵀ + D)` with `D = G Q_c Gᵀ` from [`continuous_noise_diagonal`] — the
+/// filter's only `Q_d` (through [`add_discrete_noise`], which [`super::Msckf`] calls on its
+/// buffers for every propagation sub-step).
 pub fn discrete_noise(phi: &Matrix15, d: &SMatrix<f64, 15, 1>, dt: f64) -> Matrix15 {
-    let mut phi_d = *phi;
-    for c in 0..15 {
-        let s = d[c];
-        for r in 0..15 {
-            phi_d[(r, c)] *= s;
+    let phi_t = phi.transpose();
+    let mut scratch = Matrix15::zeros();
+    let mut q = Matrix15::zeros();
+    add_discrete_noise(
+        phi.as_slice(),
+        phi_t.as_slice(),
+        d,
+        dt,
+        scratch.as_mut_slice(),
+        q.as_mut_slice(),
+    );
+    q
+}
+
+/// `Q ← Q + Q_d` ([`discrete_noise`]) on column-major 15 × 15 slices: `Φ` and `Φᵀ` given,
+/// `scratch` (225 values) receives `Φ D`, then `Q += ½ Δt (Φ D) Φᵀ` by the filter's vectorised
+/// product and `½ Δt D` on the diagonal. Slices shorter than 225 values leave `Q` unchanged.
+pub(crate) fn add_discrete_noise(
+    phi: &[f64],
+    phi_t: &[f64],
+    d: &SMatrix<f64, 15, 1>,
+    dt: f64,
+    scratch: &mut [f64],
+    q: &mut [f64],
+) {
+    const N: usize = 15;
+    if [phi.len(), phi_t.len(), scratch.len(), q.len()]
+        .iter()
+        .any(|&l| l < N * N)
+    {
+        return;
+    }
+    for c in 0..N {
+        for r in 0..N {
+            scratch[r + c * N] = phi[r + c * N] * d[c];
         }
     }
-    let mut q = phi_d * phi.transpose();
-    for i in 0..15 {
-        q[(i, i)] += d[i];
+    gemm(
+        0.5 * dt,
+        mat(scratch, N),
+        mat(phi_t, N),
+        1.0,
+        (&mut *q, N),
+        (N, N, N),
+    );
+    for i in 0..N {
+        q[i + i * N] += 0.5 * dt * d[i];
     }
-    q *= 0.5 * dt;
-    q
 }
 
 /// Observability-constrained Φ (Hesch et al. 2014; the S-MSCKF rule, here with the world-frame
@@ -466,10 +504,14 @@ impl Msckf {
             );
             ws.phi_acc.copy_from(&ws.t15);
             sandwich_imu(&ws.phi, &ws.phi_t, &mut ws.q_acc, &mut ws.t15);
-            let q_d = discrete_noise(&phi, &self.noise_diag, h);
-            for (acc, q) in ws.q_acc.iter_mut().zip(q_d.iter()) {
-                *acc += q;
-            }
+            add_discrete_noise(
+                ws.phi.as_slice(),
+                ws.phi_t.as_slice(),
+                &self.noise_diag,
+                h,
+                ws.t15.as_mut_slice(),
+                ws.q_acc.as_mut_slice(),
+            );
             ws.pending = true;
             self.state = new;
             self.time += h;
