@@ -7,7 +7,7 @@
 
 use ekf_fusion::nalgebra as na;
 use ekf_fusion::{ImuData, Input, PoseData, TwistData};
-use na::{Matrix3, Matrix6, Quaternion, Vector3};
+use na::{Matrix3, Matrix6, Vector3};
 
 /// A planar pose `(x, y, yaw)`: m, m, rad.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -97,47 +97,23 @@ pub fn wheel_odometry_for_ekf(o: &wheel_odom::Odometry6) -> Input {
 }
 
 /// The MSCKF's pose of the body (IMU = `base_link`) in its world frame as an ekf-fusion pose,
-/// its covariance taken from the filter's error state — position `δp` and world-frame rotation
-/// `δθ`, which for a level vehicle is `(δroll, δpitch, δyaw)` — and scaled by `scale`.
+/// with the filter's pose covariance ([`msckf::Msckf::pose_covariance`], ROS order) scaled by
+/// `scale`.
 pub fn vio_pose_for_ekf(f: &msckf::Msckf, scale: f64) -> PoseData {
-    let p = f.imu_covariance();
-    // msckf's order: δθ 0..3, δb_g 3..6, δv 6..9, δb_a 9..12, δp 12..15.
-    let mut c = Matrix6::zeros();
-    for i in 0..3 {
-        for j in 0..3 {
-            c[(i, j)] = p[(12 + i, 12 + j)];
-            c[(3 + i, 3 + j)] = p[(i, j)];
-            c[(i, 3 + j)] = p[(12 + i, j)];
-            c[(3 + i, j)] = p[(i, 12 + j)];
-        }
-    }
-    let pos = f.position();
-    let q = f.orientation();
-    PoseData {
-        position: Vector3::new(pos.x, pos.y, pos.z),
-        orientation: Quaternion::new(q.w, q.i, q.j, q.k),
-        covariance: c * scale,
-    }
+    let mut pose = PoseData::from_isometry(&f.pose(), f.pose_covariance());
+    pose.covariance *= scale;
+    pose
 }
 
-/// The MSCKF's velocity in the body frame as an ekf-fusion twist (angular part unobserved:
-/// variance 1e6), covariance `Rᵀ Σ_v R` scaled by `scale`.
+/// The MSCKF's velocity in the body frame as an ekf-fusion twist, its covariance
+/// ([`msckf::Msckf::body_velocity_covariance`]) scaled by `scale`; the angular part is not
+/// measured (variance 1e6).
 pub fn vio_twist_for_ekf(f: &msckf::Msckf, scale: f64) -> TwistData {
-    let p = f.imu_covariance();
-    let r = f.orientation().to_rotation_matrix();
-    let rt = r.matrix().transpose();
-    let v_w = f.velocity();
-    let v_b = rt * Vector3::new(v_w.x, v_w.y, v_w.z);
-    let sigma_w = Matrix3::from_fn(|i, j| p[(6 + i, 6 + j)]);
-    let sigma_b = rt * sigma_w * rt.transpose();
     let mut c = Matrix6::from_diagonal_element(1e6);
-    for i in 0..3 {
-        for j in 0..3 {
-            c[(i, j)] = sigma_b[(i, j)] * scale;
-        }
-    }
+    c.fixed_view_mut::<3, 3>(0, 0)
+        .copy_from(&(f.body_velocity_covariance() * scale));
     TwistData {
-        linear: v_b,
+        linear: f.body_velocity(),
         angular: Vector3::zeros(),
         covariance: c,
     }

@@ -267,3 +267,74 @@ fn sj(
         f,
     )
 }
+
+/// A filter whose covariance has rotation–velocity–position cross terms: initialised at
+/// [`state`] and propagated through a second of turning, accelerating IMU samples.
+fn propagated_filter() -> msckf::Msckf {
+    use msckf::ImuSample;
+    use msckf::filter::{Msckf, MsckfConfig};
+    let mut f = Msckf::new(MsckfConfig::default()).expect("default config");
+    f.initialize(0.0, state()).expect("finite state");
+    for k in 1..=200 {
+        let t = k as f64 * 0.005;
+        let s = ImuSample::new(
+            t,
+            Vector3::new(0.3 * t.sin(), -0.2, 0.6),
+            Vector3::new(1.0 + t, -0.5, 9.7),
+        );
+        f.process_imu(&s).expect("valid sample");
+    }
+    f.propagate_buffered();
+    f
+}
+
+#[test]
+fn pose_covariance_is_the_position_then_rotation_blocks() {
+    let f = propagated_filter();
+    let p = f.imu_covariance();
+    let c = f.pose_covariance();
+    // The same quantity through the error convention: δpose = (δp, δθ) as a selection of the
+    // 15-d error state, and Σ = S P Sᵀ.
+    let mut s = SMatrix::<f64, 6, 15>::zeros();
+    s.fixed_view_mut::<3, 3>(0, POS)
+        .copy_from(&Matrix3::identity());
+    s.fixed_view_mut::<3, 3>(3, THETA)
+        .copy_from(&Matrix3::identity());
+    let expected = s * p * s.transpose();
+    assert!(
+        expected[(0, 3)].abs() > 0.0,
+        "the run must build cross terms"
+    );
+    assert!((c - expected).abs().max() < 1e-18, "{c} vs {expected}");
+}
+
+#[test]
+fn body_velocity_covariance_matches_finite_differences() {
+    let f = propagated_filter();
+    let x = *f.state();
+    let body_velocity = |s: &ImuState| s.orientation.inverse_transform_vector(&s.velocity);
+    assert!((f.body_velocity() - body_velocity(&x)).norm() < 1e-15);
+    // Jacobian of v_b over the whole 15-d error state by central differences of boxplus.
+    let mut j = SMatrix::<f64, 3, 15>::zeros();
+    for i in 0..15 {
+        let mut plus = [0.0; 15];
+        let mut minus = [0.0; 15];
+        plus[i] = EPS;
+        minus[i] = -EPS;
+        let d =
+            (body_velocity(&x.boxplus(&plus)) - body_velocity(&x.boxplus(&minus))) / (2.0 * EPS);
+        j.set_column(i, &d);
+    }
+    assert!(
+        j.fixed_columns::<3>(THETA).abs().max() > 0.1,
+        "rotation must matter"
+    );
+    assert!(j.fixed_columns::<3>(VEL).abs().max() > 0.1);
+    let expected = j * f.imu_covariance() * j.transpose();
+    let got = f.body_velocity_covariance();
+    let scale = expected.abs().max();
+    assert!(
+        (got - expected).abs().max() < 1e-7 * scale,
+        "{got} vs {expected}"
+    );
+}

@@ -452,9 +452,9 @@ impl Loop<'_> {
             self.camera_frames += 1;
             if self.vio_on {
                 let start = Instant::now();
-                self.stack.on_stereo(frame.t, &frame.left, &frame.right);
+                self.stack.on_stereo(frame.stamp, &frame.left, &frame.right);
                 self.camera_used += 1;
-                self.record(|b, _| b.on_images(frame.t, &frame.left, &frame.right));
+                self.record(|b, _| b.on_images(frame.stamp, &frame.left, &frame.right));
                 let cost = start.elapsed().as_secs_f64();
                 // The recent cost, rising at once and decaying slowly.
                 self.frame_cost = cost.max(0.9 * self.frame_cost + 0.1 * cost);

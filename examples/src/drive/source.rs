@@ -22,7 +22,7 @@
 //! let mut samples = Vec::new();
 //! imu.poll(1.5, &mut samples)?;
 //! if let Some(frame) = replay.poll(1.5)? {
-//!     assert!(frame.t <= 1.5);
+//!     assert!(frame.stamp <= 1.5);
 //! }
 //! # Ok::<(), evkit_apps::AppError>(())
 //! ```
@@ -40,7 +40,7 @@ use crate::AppError;
 #[derive(Debug, Clone, PartialEq)]
 pub struct StereoFrame {
     /// Exposure time, s (host clock).
-    pub t: f64,
+    pub stamp: f64,
     /// Left image (cam0).
     pub left: GrayImage,
     /// Right image (cam1).
@@ -327,7 +327,11 @@ impl EurocReplay {
                                 ),
                             });
                         }
-                        Ok(StereoFrame { t, left, right })
+                        Ok(StereoFrame {
+                            stamp: t,
+                            left,
+                            right,
+                        })
                     });
                     let failed = decoded.is_err();
                     if tx.send(decoded).is_err() || failed {
@@ -369,12 +373,12 @@ impl StereoSource for EurocReplay {
             if self.pending.is_none() && !self.fetch()? {
                 return Ok(None);
             }
-            if !self.pending.as_ref().is_some_and(|f| f.t <= now) {
+            if !self.pending.as_ref().is_some_and(|f| f.stamp <= now) {
                 return Ok(None);
             }
             let due = self.pending.take();
             // A newer frame that is due too makes this one stale: the loop fell behind.
-            if self.fetch()? && self.pending.as_ref().is_some_and(|f| f.t <= now) {
+            if self.fetch()? && self.pending.as_ref().is_some_and(|f| f.stamp <= now) {
                 self.dropped += 1;
                 continue;
             }
@@ -496,7 +500,7 @@ mod tests {
         let f = poll_until(&mut r, 20.0).unwrap();
         assert_eq!(
             (
-                f.t,
+                f.stamp,
                 f.left.get_pixel(0, 0).0[0],
                 f.right.get_pixel(7, 3).0[0]
             ),
@@ -518,7 +522,7 @@ mod tests {
             std::thread::sleep(std::time::Duration::from_millis(1));
         }
         let f = poll_until(&mut r, 20.35).unwrap();
-        assert!((f.t - 20.3).abs() < 1e-9, "{}", f.t);
+        assert!((f.stamp - 20.3).abs() < 1e-9, "{}", f.stamp);
         assert_eq!(f.left.get_pixel(0, 0).0[0], 3);
         assert_eq!(r.dropped(), 2);
         let f = poll_until(&mut r, 30.0).unwrap();

@@ -121,7 +121,7 @@ impl UvcStereo {
                     let mut frame = match pool.try_recv() {
                         Ok(f) => f,
                         Err(_) => StereoFrame {
-                            t: 0.0,
+                            stamp: 0.0,
                             left: GrayImage::new(w, h),
                             right: GrayImage::new(w, h),
                         },
@@ -141,7 +141,7 @@ impl UvcStereo {
                             &mut frame.right,
                         )
                         .map_err(std::io::Error::other)?;
-                        frame.t = t;
+                        frame.stamp = t;
                         last = t;
                         Ok(true)
                     });

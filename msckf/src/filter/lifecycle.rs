@@ -130,6 +130,43 @@ impl Msckf {
         SMatrix::<f64, 15, 15>::from_fn(|r, c| self.cov[(r, c)])
     }
 
+    /// The 6×6 covariance of [`Msckf::pose`] in the order of ROS's
+    /// `geometry_msgs/PoseWithCovariance`: position `δp` (m, world frame) then rotation `δθ`
+    /// (rad, about the world's fixed axes, `R_wb = Exp(δθ) R̂_wb`), with their cross terms.
+    pub fn pose_covariance(&self) -> SMatrix<f64, 6, 6> {
+        let block = [POS, THETA];
+        SMatrix::<f64, 6, 6>::from_fn(|r, c| self.cov[(block[r / 3] + r % 3, block[c / 3] + c % 3)])
+    }
+
+    /// Velocity in the body (IMU) frame, `v_b = R_wbᵀ v_w`, m/s.
+    pub fn body_velocity(&self) -> Vector3<f64> {
+        self.state
+            .orientation
+            .inverse_transform_vector(&self.state.velocity)
+    }
+
+    /// The 3×3 covariance of [`Msckf::body_velocity`], (m/s)², propagated to first order from
+    /// the world-frame velocity *and* the rotation error: with `R_wb = Exp(δθ) R̂_wb`,
+    /// `δv_b = R̂ᵀ [v_w]× δθ + R̂ᵀ δv`, so `Σ_b = J P J^T` over the `(δθ, δv)` block
+    /// `J = [R̂ᵀ [v_w]×, R̂ᵀ]`.
+    pub fn body_velocity_covariance(&self) -> Matrix3<f64> {
+        let rt = self
+            .state
+            .orientation
+            .to_rotation_matrix()
+            .matrix()
+            .transpose();
+        let j_theta = rt * state::skew(&self.state.velocity);
+        let block = |a: usize, b: usize| Matrix3::from_fn(|r, c| self.cov[(a + r, b + c)]);
+        let (tt, tv, vv) = (block(THETA, THETA), block(THETA, VEL), block(VEL, VEL));
+        let cross = j_theta * tv * rt.transpose();
+        let sigma = j_theta * tt * j_theta.transpose()
+            + cross
+            + cross.transpose()
+            + rt * vv * rt.transpose();
+        (sigma + sigma.transpose()) * 0.5
+    }
+
     /// Initialises the filter with a known state at `stamp` and the configured initial
     /// covariance (e.g. from ground truth in simulation, or from another estimator). Clones and
     /// feature tracks are dropped, buffered IMU samples up to `stamp` are discarded, and
