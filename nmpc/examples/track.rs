@@ -424,6 +424,15 @@ where
 }
 
 /// A single-quantity plot in its own file.
+/// The plots' text is laid out with the bundled DejaVu Sans (`examples/assets`, its licence
+/// beside it), registered as the family every chart names: no system font is needed, and the
+/// layout does not depend on which of plotters' font back ends the build enabled.
+fn register_font() -> Result<(), String> {
+    static FONT: &[u8] = include_bytes!("assets/DejaVuSans.ttf");
+    plotters::style::register_font("sans-serif", FontStyle::Normal, FONT)
+        .map_err(|_| "the bundled font examples/assets/DejaVuSans.ttf is not a font".to_string())
+}
+
 fn plot_lines(
     file: &Path,
     title: &str,
@@ -711,6 +720,7 @@ fn run(args: &Args) -> Result<(), String> {
         .map(|r| (r.t, wrap_angle(r.x.yaw - r.r[2])))
         .collect();
     let lat: Vec<(f64, f64)> = log.iter().map(|r| (r.t, r.lateral)).collect();
+    register_font()?;
     let plot = |name: &str, res: PlotResult| res.map_err(|e| format!("{name}: {e}"));
     plot(
         "path.svg",
