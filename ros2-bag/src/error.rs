@@ -106,5 +106,5 @@ pub enum BagError {
 /// of the crate converts into it with `?`.
 pub type Error = BagError;
 
-/// `Result` with the crate's [`Error`].
+/// `Result` with the crate's [`Error`](type@Error).
 pub type Result<T> = std::result::Result<T, Error>;

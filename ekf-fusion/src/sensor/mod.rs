@@ -1,5 +1,5 @@
 //! Sensors: their configuration, their inputs, and how an input becomes state-space
-//! [`Measurement`]s (robot_localization's `preparePose`, `prepareTwist`, `prepareAcceleration`).
+//! [`Measurement`](crate::Measurement)s (robot_localization's `preparePose`, `prepareTwist`, `prepareAcceleration`).
 //!
 //! Flags and covariances are given in the sensor's frame and rotated into the filter's frames:
 //! a flag of the target frame is set when a set sensor flag feeds it (`|R_ij| ≥ 1e-6`), the

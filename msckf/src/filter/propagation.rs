@@ -192,7 +192,7 @@ pub fn continuous_noise_diagonal(noise: &ImuNoise) -> SMatrix<f64, 15, 1> {
 
 /// Discrete process noise of one step (eq. 14 by the trapezoidal rule):
 /// `Q_d = ½ Δt (Φ D Φᵀ + D)` with `D = G Q_c Gᵀ` from [`continuous_noise_diagonal`] — the
-/// filter's only `Q_d` (through [`add_discrete_noise`], which [`super::Msckf`] calls on its
+/// filter's only `Q_d` (through `add_discrete_noise`, which [`super::Msckf`] calls on its
 /// buffers for every propagation sub-step).
 pub fn discrete_noise(phi: &Matrix15, d: &SMatrix<f64, 15, 1>, dt: f64) -> Matrix15 {
     let phi_t = phi.transpose();
