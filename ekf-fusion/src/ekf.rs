@@ -17,9 +17,11 @@
 use crate::control::ControlAcceleration;
 use crate::error::{Error, Result};
 use crate::filter::{Correction, Filter, Outcome, ProcessNoise};
-use crate::linalg::{cholesky, has_valid_correlations, is_positive_semidefinite};
+use crate::linalg::{
+    Cholesky, axpy, columns, columns_mut, has_valid_correlations, is_positive_semidefinite,
+};
 use crate::measurement::Measurement;
-use crate::model;
+use crate::model::{JACOBIAN_PATTERN, SparseStep};
 use crate::state::{
     ANGULAR_VELOCITY, LINEAR_ACCELERATION, STATE_SIZE, StateIndex, StateMask, StateMatrix,
     StateVector, wrap_angle, wrap_state_angles,
@@ -85,7 +87,7 @@ impl Filter for Ekf {
             return Err(Error::NegativeTimeStep { dt });
         }
         // F, J and Q from the state at the start of the step (as robot_localization).
-        let (f, j) = model::linearize(&self.x, dt);
+        let step = SparseStep::at(&self.x, dt);
         let mut x = self.x;
         for k in 0..3 {
             if control.axes[k] {
@@ -95,9 +97,9 @@ impl Filter for Ekf {
                 x[ANGULAR_VELOCITY + k] += control.values[3 + k] * dt;
             }
         }
-        let mut x = f * x;
+        let mut x = step.transition_times(&x);
         wrap_state_angles(&mut x);
-        let mut p = sandwich(&j, &self.p);
+        let mut p = sandwich(&step, &self.p);
         let add_scaled = |p: &mut StateMatrix, q: &StateMatrix| {
             for (a, b) in p.as_mut_slice().iter_mut().zip(q.as_slice()) {
                 *a += dt * b;
@@ -109,13 +111,9 @@ impl Filter for Ekf {
             add_scaled(&mut p, &self.noise.covariance);
         }
         symmetrize(&mut p);
-        check_sane("prediction", &x, &p)?;
-        let j_off = JACOBIAN_PATTERN
-            .iter()
-            .map(|&(r, c)| (j[(r, c)] - if r == c { 1.0 } else { 0.0 }).abs())
-            .fold(0.0, f64::max);
-        let suspect = round_off_suspect(j_off, &self.p, &p);
-        if !has_valid_correlations(&p) || (suspect && !is_positive_semidefinite(&p, N)) {
+        check_result("prediction", &x, &p)?;
+        let suspect = round_off_suspect(step.max_abs(), &self.p, &p);
+        if suspect && !is_positive_semidefinite(&p, N) {
             return Err(Error::IndefiniteCovariance { step: "prediction" });
         }
         self.x = x;
@@ -139,14 +137,8 @@ impl Filter for Ekf {
         }
         let p = &self.p;
         let r = &s.covariance;
-        // S = H P Hᵀ + R (top-left m×m).
-        let mut innovation_cov = StateMatrix::zeros();
-        for b in 0..m {
-            for a in 0..m {
-                innovation_cov[(a, b)] = p[(idx[a], idx[b])] + r[(a, b)];
-            }
-        }
-        let chol = cholesky(innovation_cov, m)
+        // S = H P Hᵀ + R (m×m), factorised S = L Lᵀ.
+        let chol = Cholesky::of(m, |a, b| p[(idx[a], idx[b])] + r[(a, b)])
             .map_err(|k| Error::InnovationNotPositiveDefinite { index: idx[k] })?;
         // Innovation, angles wrapped.
         let mut nu = StateVector::zeros();
@@ -168,58 +160,61 @@ impl Filter for Ekf {
             };
             return Ok(report);
         }
-        // K = P Hᵀ S⁻¹: column b is Σₐ P[:, idx_a]·S⁻¹[a, b] (columns 0..m).
-        let s_inv = chol.inverse();
-        let mut k = StateMatrix::zeros();
-        for b in 0..m {
-            let mut col = k.column_mut(b);
-            for a in 0..m {
-                col.axpy(s_inv[(a, b)], &p.column(idx[a]), 1.0);
+        // K = P Hᵀ S⁻¹ from K L Lᵀ = G, G = P Hᵀ (the columns idx of P), by two triangular
+        // solves over columns: M Lᵀ = G forward, then K L = M backward.
+        let pc = columns(p);
+        let mut k = [[0.0; N]; N];
+        for c in 0..m {
+            let mut col = pc[idx[c]];
+            for b in 0..c {
+                axpy(&mut col, -chol.l(c, b), &k[b]);
             }
+            k[c] = col.map(|v| v * chol.inv_diag(c));
+        }
+        for c in (0..m).rev() {
+            let mut col = k[c];
+            for b in (c + 1)..m {
+                axpy(&mut col, -chol.l(b, c), &k[b]);
+            }
+            k[c] = col.map(|v| v * chol.inv_diag(c));
         }
         // x' = x + K ν.
         let mut x = self.x;
-        for b in 0..m {
-            x.axpy(nu[b], &k.column(b), 1.0);
+        {
+            let xs = x.as_mut_slice().as_chunks_mut::<N>().0;
+            for b in 0..m {
+                axpy(&mut xs[0], nu[b], &k[b]);
+            }
         }
         wrap_state_angles(&mut x);
         // Joseph form: A P = P − K (H P), column c: P[:, c] − Σₐ K[:, a]·P[idx_a, c].
-        let mut ap = *p;
-        for c in 0..N {
-            let mut col = ap.column_mut(c);
+        let mut p_new = *p;
+        let apc = columns_mut(&mut p_new);
+        for (c, col) in apc.iter_mut().enumerate() {
             for a in 0..m {
-                col.axpy(-p[(idx[a], c)], &k.column(a), 1.0);
+                axpy(col, -pc[c][idx[a]], &k[a]);
             }
         }
-        // W = K R − A P Hᵀ (columns 0..m).
-        let mut wk = StateMatrix::zeros();
+        // W = K R − A P Hᵀ (m columns).
+        let mut w = [[0.0; N]; N];
         for b in 0..m {
-            let mut col = wk.column_mut(b);
-            col.copy_from(&ap.column(idx[b]));
-            col.neg_mut();
+            let mut col = apc[idx[b]].map(|v| -v);
             for a in 0..m {
-                col.axpy(r[(a, b)], &k.column(a), 1.0);
+                axpy(&mut col, r[(a, b)], &k[a]);
             }
+            w[b] = col;
         }
         // P' = A P + W Kᵀ, column c: A P[:, c] + Σ_b W[:, b]·K[c, b].
-        let mut p_new = ap; // `ap` is not used again: the copy is elided
-        for c in 0..N {
-            let mut col = p_new.column_mut(c);
+        for (c, col) in apc.iter_mut().enumerate() {
             for b in 0..m {
-                col.axpy(k[(c, b)], &wk.column(b), 1.0);
+                axpy(col, k[b][c], &w[b]);
             }
         }
         symmetrize(&mut p_new);
-        check_sane("correction", &x, &p_new)?;
-        let k_max = (0..m)
-            .map(|b| {
-                k.as_slice()[b * N..(b + 1) * N]
-                    .iter()
-                    .fold(0.0f64, |a, v| a.max(v.abs()))
-            })
-            .fold(0.0, f64::max);
+        check_result("correction", &x, &p_new)?;
+        let k_max = k[..m].iter().flatten().fold(0.0f64, |a, v| a.max(v.abs()));
         let suspect = round_off_suspect(k_max, p, &p_new);
-        if !has_valid_correlations(&p_new) || (suspect && !is_positive_semidefinite(&p_new, N)) {
+        if suspect && !is_positive_semidefinite(&p_new, N) {
             return Err(Error::IndefiniteCovariance { step: "correction" });
         }
         self.x = x;
@@ -238,6 +233,37 @@ pub const ABSURD_STATE: f64 = 1e9;
 
 /// Largest variance a state component may reach (σ = 10⁹).
 pub const ABSURD_VARIANCE: f64 = 1e18;
+
+/// Refuses a step whose state or covariance is non-finite or absurd ([`check_sane`]) or whose
+/// covariance has a negative variance or a correlation beyond ±1 ([`has_valid_correlations`]).
+/// `p` is symmetric (the steps symmetrise it), so one pass over its lower triangle makes every
+/// test at once; only a failure runs the two checks again to name what failed.
+fn check_result(step: &'static str, x: &StateVector, p: &StateMatrix) -> Result<()> {
+    let pc = columns(p);
+    let mut ok = x.as_slice().iter().all(|v| v.abs() <= ABSURD_STATE);
+    let mut sd = [0.0; N];
+    for (j, col) in pc.iter().enumerate() {
+        // NaN fails the range test.
+        ok &= (0.0..=ABSURD_VARIANCE).contains(&col[j]);
+        sd[j] = col[j].sqrt();
+    }
+    if ok {
+        for (j, col) in pc.iter().enumerate() {
+            // A NaN or infinite correlation fails the comparison (σᵢσⱼ ≤ 10¹⁸ is finite).
+            for i in (j + 1)..N {
+                ok &= col[i].abs() <= sd[i] * sd[j] * (1.0 + 1e-9);
+            }
+        }
+    }
+    if ok {
+        return Ok(());
+    }
+    check_sane(step, x, p)?;
+    if !has_valid_correlations(p) {
+        return Err(Error::IndefiniteCovariance { step });
+    }
+    Ok(())
+}
 
 /// Refuses a step whose state or covariance is non-finite or absurd.
 fn check_sane(step: &'static str, x: &StateVector, p: &StateMatrix) -> Result<()> {
@@ -297,43 +323,26 @@ fn mahalanobis_squared(chol: &crate::linalg::Cholesky, nu: &StateVector, m: usiz
     scale * scale * unit
 }
 
-/// Entries `(i, k)` where `J − I` can be non-zero (see [`model::jacobian`]).
-#[rustfmt::skip]
-const JACOBIAN_PATTERN: [(usize, usize); 42] = [
-    // Position rows: orientation, velocity and acceleration columns.
-    (0, 3), (0, 4), (0, 5), (0, 6), (0, 7), (0, 8), (0, 12), (0, 13), (0, 14),
-    (1, 3), (1, 4), (1, 5), (1, 6), (1, 7), (1, 8), (1, 12), (1, 13), (1, 14),
-    (2, 3), (2, 4), (2, 5), (2, 6), (2, 7), (2, 8), (2, 12), (2, 13), (2, 14),
-    // Orientation rows: roll/pitch and angular-velocity columns.
-    (3, 3), (3, 4), (3, 9), (3, 10), (3, 11),
-    (4, 3), (4, 10), (4, 11),
-    (5, 3), (5, 4), (5, 10), (5, 11),
-    // Velocity rows: acceleration columns.
-    (6, 12), (7, 13), (8, 14),
-];
-
 /// `J P Jᵀ` with `J = I + D`, `D` sparse, as column updates (nalgebra stores columns
 /// contiguously). Returns `(J P Jᵀ)ᵀ`, equal up to round-off; the caller symmetrises.
-fn sandwich(j: &StateMatrix, p: &StateMatrix) -> StateMatrix {
-    let d = |i: usize, k: usize| if i == k { j[(i, k)] - 1.0 } else { j[(i, k)] };
+fn sandwich(step: &SparseStep, p: &StateMatrix) -> StateMatrix {
     // Y = P Jᵀ: Y[:, i] = P[:, i] + Σₖ D[i, k]·P[:, k].
     let mut y = *p;
-    for &(i, k) in &JACOBIAN_PATTERN {
-        let dik = d(i, k);
-        if dik != 0.0 {
-            y.column_mut(i).axpy(dik, &p.column(k), 1.0);
-        }
-    }
+    column_updates(step, columns(p), columns_mut(&mut y));
     // (J Y)ᵀ = Yᵀ Jᵀ: the same column update on Z = Yᵀ.
     let z = y.transpose();
     let mut out = z;
-    for &(i, k) in &JACOBIAN_PATTERN {
-        let dik = d(i, k);
-        if dik != 0.0 {
-            out.column_mut(i).axpy(dik, &z.column(k), 1.0);
+    column_updates(step, columns(&z), columns_mut(&mut out));
+    out
+}
+
+/// `out[:, i] += D[i, k]·src[:, k]` over the pattern (`out` starts as a copy of `src`).
+fn column_updates(step: &SparseStep, src: &[[f64; N]], out: &mut [[f64; N]]) {
+    for (&(i, k), &d) in JACOBIAN_PATTERN.iter().zip(&step.d) {
+        if d != 0.0 {
+            axpy(&mut out[i], d, &src[k]);
         }
     }
-    out
 }
 
 fn symmetrize(p: &mut StateMatrix) {
@@ -363,7 +372,7 @@ mod tests {
     #[test]
     fn jacobian_pattern_is_complete() {
         let x = StateVector::from_fn(|i, _| 0.37 * i as f64 - 1.3);
-        let j = model::jacobian(&x, 0.1);
+        let j = crate::model::jacobian(&x, 0.1);
         for i in 0..N {
             for k in 0..N {
                 let off = j[(i, k)] - if i == k { 1.0 } else { 0.0 };
@@ -378,11 +387,12 @@ mod tests {
     #[test]
     fn sandwich_matches_dense() {
         let x = StateVector::from_fn(|i, _| 0.1 * i as f64 - 0.4);
-        let j = model::jacobian(&x, 0.05);
+        let j = crate::model::jacobian(&x, 0.05);
         let a = StateMatrix::from_fn(|i, k| ((i * 7 + k * 3) % 11) as f64 * 0.1);
         let p = a * a.transpose();
         let dense = j * p * j.transpose();
-        assert!((sandwich(&j, &p) - dense).abs().max() < 1e-12);
+        let step = SparseStep::at(&x, 0.05);
+        assert!((sandwich(&step, &p) - dense).abs().max() < 1e-12);
     }
 
     /// The selected-block Joseph update equals the textbook dense formulas.
@@ -426,7 +436,7 @@ mod tests {
         let a = StateMatrix::from_fn(|i, k| ((i * 3 + k * 5) % 7) as f64 * 0.1);
         let s = a * a.transpose() + StateMatrix::identity() * 1e-3;
         let m = 4;
-        let chol = cholesky(s, m).unwrap();
+        let chol = crate::linalg::cholesky(s, m).unwrap();
         let s4 = s.fixed_view::<4, 4>(0, 0).into_owned();
         let s4_inv = s4.try_inverse().unwrap();
         for p in (-300..=300).step_by(25) {

@@ -16,10 +16,25 @@ pub(crate) struct Cholesky {
 }
 
 /// Factorises the top-left `m×m` block; `Err(k)` when pivot `k` is not positive and finite.
+#[cfg(test)]
 pub(crate) fn cholesky(s: StateMatrix, m: usize) -> std::result::Result<Cholesky, usize> {
+    let mut c = Cholesky {
+        l: s,
+        inv_diag: StateVector::zeros(),
+        m,
+    };
+    factor_in_place(&mut c.l, &mut c.inv_diag, m)?;
+    Ok(c)
+}
+
+/// Overwrites the lower triangle of the top-left `m×m` block of `l` with its Cholesky factor
+/// (only the lower triangle is read) and `inv_diag` with `1 / Lᵢᵢ`.
+fn factor_in_place(
+    l: &mut StateMatrix,
+    inv_diag: &mut StateVector,
+    m: usize,
+) -> std::result::Result<(), usize> {
     const N: usize = 15;
-    let mut l = s;
-    let mut inv_diag = StateVector::zeros();
     let data = l.as_mut_slice();
     for j in 0..m {
         let (left, right) = data.split_at_mut((j + 1) * N);
@@ -47,10 +62,40 @@ pub(crate) fn cholesky(s: StateMatrix, m: usize) -> std::result::Result<Cholesky
             }
         }
     }
-    Ok(Cholesky { l, inv_diag, m })
+    Ok(())
 }
 
 impl Cholesky {
+    /// Factorises the `m×m` matrix `S` with lower-triangle entries `entry(a, b)`, `a ≥ b`
+    /// (`Err(k)` when pivot `k` is not positive and finite).
+    pub(crate) fn of(
+        m: usize,
+        entry: impl Fn(usize, usize) -> f64,
+    ) -> std::result::Result<Self, usize> {
+        let mut c = Cholesky {
+            l: StateMatrix::zeros(),
+            inv_diag: StateVector::zeros(),
+            m,
+        };
+        for b in 0..m {
+            for a in b..m {
+                c.l[(a, b)] = entry(a, b);
+            }
+        }
+        factor_in_place(&mut c.l, &mut c.inv_diag, m)?;
+        Ok(c)
+    }
+
+    /// `Lₐᵦ` (`a ≥ b`).
+    pub(crate) fn l(&self, a: usize, b: usize) -> f64 {
+        self.l[(a, b)]
+    }
+
+    /// `1 / Lₐₐ`.
+    pub(crate) fn inv_diag(&self, a: usize) -> f64 {
+        self.inv_diag[a]
+    }
+
     /// Solves `L y = b` in place (first `m` entries).
     pub(crate) fn forward_substitute(&self, b: &mut StateVector) {
         let m = self.m;
@@ -67,6 +112,7 @@ impl Cholesky {
     }
 
     /// Solves `Lᵀ x = y` in place (first `m` entries).
+    #[cfg(test)]
     pub(crate) fn back_substitute(&self, b: &mut StateVector) {
         let m = self.m;
         let l = self.l.as_slice();
@@ -81,20 +127,23 @@ impl Cholesky {
             b[i] = (b[i] - dot) * self.inv_diag[i];
         }
     }
+}
 
-    /// `S⁻¹` in the top-left `m×m` block (zeros elsewhere).
-    pub(crate) fn inverse(&self) -> StateMatrix {
-        let mut inv = StateMatrix::zeros();
-        for c in 0..self.m {
-            let mut e = StateVector::zeros();
-            e[c] = 1.0;
-            self.forward_substitute(&mut e);
-            self.back_substitute(&mut e);
-            for r in 0..self.m {
-                inv[(r, c)] = e[r];
-            }
-        }
-        inv
+/// The 15 columns of a state matrix, each a contiguous array (nalgebra's storage order).
+pub(crate) fn columns(m: &StateMatrix) -> &[[f64; 15]] {
+    m.as_slice().as_chunks::<15>().0
+}
+
+/// The 15 columns of a state matrix, mutable.
+pub(crate) fn columns_mut(m: &mut StateMatrix) -> &mut [[f64; 15]] {
+    m.as_mut_slice().as_chunks_mut::<15>().0
+}
+
+/// `y += a·x` on one column (fixed length: the compiler unrolls and vectorises it).
+#[inline(always)]
+pub(crate) fn axpy(y: &mut [f64; 15], a: f64, x: &[f64; 15]) {
+    for (yi, xi) in y.iter_mut().zip(x) {
+        *yi += a * xi;
     }
 }
 
@@ -130,7 +179,7 @@ pub(crate) fn is_positive_semidefinite(p: &StateMatrix, m: usize) -> bool {
     for i in 0..m {
         shifted[(i, i)] += tau;
     }
-    cholesky(shifted, m).is_ok()
+    factor_in_place(&mut shifted, &mut StateVector::zeros(), m).is_ok()
 }
 
 #[cfg(test)]
@@ -144,8 +193,22 @@ mod tests {
         let c = cholesky(s, 15).unwrap();
         let lower = StateMatrix::from_fn(|i, k| if k <= i { c.l[(i, k)] } else { 0.0 });
         assert!((lower * lower.transpose() - s).abs().max() < 1e-12);
-        let inv = c.inverse();
+        // The two solves give S⁻¹ column by column.
+        let mut inv = StateMatrix::zeros();
+        for col in 0..15 {
+            let mut e = StateVector::zeros();
+            e[col] = 1.0;
+            c.forward_substitute(&mut e);
+            c.back_substitute(&mut e);
+            inv.set_column(col, &e);
+        }
         assert!((inv * s - StateMatrix::identity()).abs().max() < 1e-10);
+        // The same factor from the lower-triangle constructor.
+        let d = Cholesky::of(15, |a, b| s[(a, b)]).unwrap();
+        assert_eq!(
+            lower,
+            StateMatrix::from_fn(|i, k| if k <= i { d.l(i, k) } else { 0.0 })
+        );
         assert!(is_positive_semidefinite(&s, 15));
         let mut bad = s;
         bad[(3, 3)] = -1.0;

@@ -107,7 +107,9 @@ impl Measurement {
         // An indefinite covariance (e.g. a negative variance rotated into other axes) keeps only
         // its floored diagonal, which is positive definite.
         let m = selection.len();
-        let covariance_repaired = !is_positive_semidefinite(&covariance, m);
+        // A diagonal block (the usual case) has floored, positive variances: no factorisation.
+        let diagonal = (0..m).all(|b| (0..m).all(|a| a == b || covariance[(a, b)] == 0.0));
+        let covariance_repaired = !diagonal && !is_positive_semidefinite(&covariance, m);
         if covariance_repaired {
             for a in 0..m {
                 for b in 0..m {

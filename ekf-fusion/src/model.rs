@@ -13,31 +13,137 @@
 
 use crate::state::{StateIndex as S, StateMatrix, StateVector, wrap_state_angles};
 
-/// Sines and cosines of the Euler angles of a state.
-#[derive(Debug, Clone, Copy)]
-struct Trig {
-    sr: f64,
-    cr: f64,
-    sp: f64,
-    cp: f64,
-    sy: f64,
-    cy: f64,
+/// Entries `(i, k)` where `J − I` can be non-zero, row by row and, within a row, by column
+/// (see [`jacobian`]). `F − I` is non-zero on the subset whose column is not an orientation.
+#[rustfmt::skip]
+pub(crate) const JACOBIAN_PATTERN: [(usize, usize); 42] = [
+    // Position rows: orientation, velocity and acceleration columns.
+    (0, 3), (0, 4), (0, 5), (0, 6), (0, 7), (0, 8), (0, 12), (0, 13), (0, 14),
+    (1, 3), (1, 4), (1, 5), (1, 6), (1, 7), (1, 8), (1, 12), (1, 13), (1, 14),
+    (2, 3), (2, 4), (2, 5), (2, 6), (2, 7), (2, 8), (2, 12), (2, 13), (2, 14),
+    // Orientation rows: roll/pitch and angular-velocity columns.
+    (3, 3), (3, 4), (3, 9), (3, 10), (3, 11),
+    (4, 3), (4, 10), (4, 11),
+    (5, 3), (5, 4), (5, 10), (5, 11),
+    // Velocity rows: acceleration columns.
+    (6, 12), (7, 13), (8, 14),
+];
+
+/// One step's linearisation in sparse form: `D = J − I` on [`JACOBIAN_PATTERN`], in its order.
+/// `F − I` equals `D` on the entries whose column is not an orientation and is zero elsewhere,
+/// so one set of numbers gives the step `F·x` and the covariance's `J P Jᵀ`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct SparseStep {
+    /// `J − I` at `JACOBIAN_PATTERN[n]`.
+    pub(crate) d: [f64; 42],
 }
 
-impl Trig {
-    fn of(x: &StateVector) -> Self {
+impl SparseStep {
+    /// The linearisation at `x` for a step of `dt` seconds.
+    pub(crate) fn at(x: &StateVector, dt: f64) -> Self {
         let (sr, cr) = x[S::Roll as usize].sin_cos();
         let (sp, cp) = x[S::Pitch as usize].sin_cos();
         let (sy, cy) = x[S::Yaw as usize].sin_cos();
-        Self {
-            sr,
-            cr,
-            sp,
-            cp,
-            sy,
-            cy,
+        // At pitch = ±π/2 these divide by zero and the entries become non-finite; the filter
+        // then refuses the step (see [`crate::Ekf`]).
+        let cpi = 1.0 / cp;
+        let tp = sp * cpi;
+        let v = [x[S::Vx as usize], x[S::Vy as usize], x[S::Vz as usize]];
+        let a = [x[S::Ax as usize], x[S::Ay as usize], x[S::Az as usize]];
+        let (vp, vy) = (x[S::Vpitch as usize], x[S::Vyaw as usize]);
+        let h = 0.5 * dt * dt;
+        // Body-frame velocity rotated into the world frame, R = Rz(yaw)·Ry(pitch)·Rx(roll).
+        let r = [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ];
+        // ∂p'/∂angle = (∂R/∂angle)·(v·Δ + ½·a·Δ²); each row below is one row of ∂R/∂angle.
+        let dot = |c: [f64; 3]| {
+            (c[0] * v[0] + c[1] * v[1] + c[2] * v[2]) * dt
+                + (c[0] * a[0] + c[1] * a[1] + c[2] * a[2]) * h
+        };
+        let dr_droll = [
+            [0.0, cy * sp * cr + sy * sr, -cy * sp * sr + sy * cr],
+            [0.0, sy * sp * cr - cy * sr, -sy * sp * sr - cy * cr],
+            [0.0, cp * cr, -cp * sr],
+        ];
+        let dr_dpitch = [
+            [-cy * sp, cy * cp * sr, cy * cp * cr],
+            [-sy * sp, sy * cp * sr, sy * cp * cr],
+            [-cp, -sp * sr, -sp * cr],
+        ];
+        let dr_dyaw = [
+            [-sy * cp, -sy * sp * sr - cy * cr, -sy * sp * cr + cy * sr],
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [0.0, 0.0, 0.0],
+        ];
+        let mut d = [0.0; 42];
+        for row in 0..3 {
+            let e = &mut d[9 * row..9 * row + 9];
+            e[0] = dot(dr_droll[row]);
+            e[1] = dot(dr_dpitch[row]);
+            e[2] = dot(dr_dyaw[row]);
+            for col in 0..3 {
+                e[3 + col] = r[row][col] * dt;
+                e[6 + col] = 0.5 * r[row][col] * dt * dt;
+            }
         }
+        // Euler-rate kinematics Θ̇ = T(φ, θ)·ω, and its derivatives in roll and pitch.
+        d[27..42].copy_from_slice(&[
+            // Roll row: (3,3) (3,4) (3,9) (3,10) (3,11).
+            (cr * tp * vp - sr * tp * vy) * dt,
+            (cpi * cpi * sr * vp + cpi * cpi * cr * vy) * dt,
+            dt,
+            sr * tp * dt,
+            cr * tp * dt,
+            // Pitch row: (4,3) (4,10) (4,11).
+            (-sr * vp - cr * vy) * dt,
+            cr * dt,
+            -sr * dt,
+            // Yaw row: (5,3) (5,4) (5,10) (5,11).
+            (cr * cpi * vp - sr * cpi * vy) * dt,
+            (sr * tp * cpi * vp + cr * tp * cpi * vy) * dt,
+            sr * cpi * dt,
+            cr * cpi * dt,
+            // Constant linear acceleration: (6,12) (7,13) (8,14).
+            dt,
+            dt,
+            dt,
+        ]);
+        Self { d }
     }
+
+    /// `F·x` (angles not wrapped), summed in the dense product's order.
+    pub(crate) fn transition_times(&self, x: &StateVector) -> StateVector {
+        let mut y = *x;
+        for (&(i, k), &d) in JACOBIAN_PATTERN.iter().zip(&self.d) {
+            if !is_orientation(k) {
+                y[i] += d * x[k];
+            }
+        }
+        y
+    }
+
+    /// The largest `|J − I|` entry.
+    pub(crate) fn max_abs(&self) -> f64 {
+        self.d.iter().fold(0.0, |m, v| m.max(v.abs()))
+    }
+
+    /// `I` plus this step's entries where `keep(column)`.
+    fn dense(&self, keep: impl Fn(usize) -> bool) -> StateMatrix {
+        let mut m = StateMatrix::identity();
+        for (&(i, k), &d) in JACOBIAN_PATTERN.iter().zip(&self.d) {
+            if keep(k) {
+                m[(i, k)] += d;
+            }
+        }
+        m
+    }
+}
+
+fn is_orientation(column: usize) -> bool {
+    (S::Roll as usize..=S::Yaw as usize).contains(&column)
 }
 
 /// The transition matrix `F(x, Δ)` such that one step is `x' = F·x` (angles wrapped after).
@@ -45,93 +151,24 @@ impl Trig {
 /// At pitch = ±π/2 the Euler-rate terms divide by `cos(pitch) = 0` and the entries become
 /// non-finite; the filter then refuses the step (see [`crate::Ekf`]).
 pub fn transition(x: &StateVector, dt: f64) -> StateMatrix {
-    let t = Trig::of(x);
-    let (sr, cr, sp, cp, sy, cy) = (t.sr, t.cr, t.sp, t.cp, t.sy, t.cy);
-    let cpi = 1.0 / cp;
-    let tp = sp * cpi;
-    let mut f = StateMatrix::identity();
-    // Body-frame velocity rotated into the world frame, R = Rz(yaw)·Ry(pitch)·Rx(roll).
-    let r = [
-        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-        [-sp, cp * sr, cp * cr],
-    ];
-    for (row, r_row) in r.iter().enumerate() {
-        for (col, &rc) in r_row.iter().enumerate() {
-            f[(S::X as usize + row, S::Vx as usize + col)] = rc * dt;
-            f[(S::X as usize + row, S::Ax as usize + col)] = 0.5 * rc * dt * dt;
-        }
-    }
-    // Euler-rate kinematics: Θ̇ = T(φ, θ)·ω.
-    f[(S::Roll as usize, S::Vroll as usize)] = dt;
-    f[(S::Roll as usize, S::Vpitch as usize)] = sr * tp * dt;
-    f[(S::Roll as usize, S::Vyaw as usize)] = cr * tp * dt;
-    f[(S::Pitch as usize, S::Vpitch as usize)] = cr * dt;
-    f[(S::Pitch as usize, S::Vyaw as usize)] = -sr * dt;
-    f[(S::Yaw as usize, S::Vpitch as usize)] = sr * cpi * dt;
-    f[(S::Yaw as usize, S::Vyaw as usize)] = cr * cpi * dt;
-    // Constant linear acceleration.
-    f[(S::Vx as usize, S::Ax as usize)] = dt;
-    f[(S::Vy as usize, S::Ay as usize)] = dt;
-    f[(S::Vz as usize, S::Az as usize)] = dt;
-    f
+    SparseStep::at(x, dt).dense(|k| !is_orientation(k))
 }
 
 /// The Jacobian `J = ∂(F(x)·x)/∂x`: `F` plus the derivatives of the rotation terms with respect
 /// to roll, pitch and yaw.
 pub fn jacobian(x: &StateVector, dt: f64) -> StateMatrix {
-    linearize(x, dt).1
+    SparseStep::at(x, dt).dense(|_| true)
 }
 
 /// Both `F(x, Δ)` and its Jacobian `J`, computed together.
 pub fn linearize(x: &StateVector, dt: f64) -> (StateMatrix, StateMatrix) {
-    let f = transition(x, dt);
-    let mut j = f;
-    let t = Trig::of(x);
-    let (sr, cr, sp, cp, sy, cy) = (t.sr, t.cr, t.sp, t.cp, t.sy, t.cy);
-    let cpi = 1.0 / cp;
-    let tp = sp * cpi;
-    let v = [x[S::Vx as usize], x[S::Vy as usize], x[S::Vz as usize]];
-    let a = [x[S::Ax as usize], x[S::Ay as usize], x[S::Az as usize]];
-    let (vp, vy) = (x[S::Vpitch as usize], x[S::Vyaw as usize]);
-    let h = 0.5 * dt * dt;
-    // ∂p'/∂angle = (∂R/∂angle)·(v·Δ + ½·a·Δ²); each row below is one row of ∂R/∂angle.
-    let dot = |c: [f64; 3]| {
-        (c[0] * v[0] + c[1] * v[1] + c[2] * v[2]) * dt
-            + (c[0] * a[0] + c[1] * a[1] + c[2] * a[2]) * h
-    };
-    let dr_droll = [
-        [0.0, cy * sp * cr + sy * sr, -cy * sp * sr + sy * cr],
-        [0.0, sy * sp * cr - cy * sr, -sy * sp * sr - cy * cr],
-        [0.0, cp * cr, -cp * sr],
-    ];
-    let dr_dpitch = [
-        [-cy * sp, cy * cp * sr, cy * cp * cr],
-        [-sy * sp, sy * cp * sr, sy * cp * cr],
-        [-cp, -sp * sr, -sp * cr],
-    ];
-    let dr_dyaw = [
-        [-sy * cp, -sy * sp * sr - cy * cr, -sy * sp * cr + cy * sr],
-        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-        [0.0, 0.0, 0.0],
-    ];
-    for row in 0..3 {
-        j[(S::X as usize + row, S::Roll as usize)] = dot(dr_droll[row]);
-        j[(S::X as usize + row, S::Pitch as usize)] = dot(dr_dpitch[row]);
-        j[(S::X as usize + row, S::Yaw as usize)] = dot(dr_dyaw[row]);
-    }
-    // ∂Θ'/∂(roll, pitch) of the Euler-rate terms.
-    j[(S::Roll as usize, S::Roll as usize)] = 1.0 + (cr * tp * vp - sr * tp * vy) * dt;
-    j[(S::Roll as usize, S::Pitch as usize)] = (cpi * cpi * sr * vp + cpi * cpi * cr * vy) * dt;
-    j[(S::Pitch as usize, S::Roll as usize)] = (-sr * vp - cr * vy) * dt;
-    j[(S::Yaw as usize, S::Roll as usize)] = (cr * cpi * vp - sr * cpi * vy) * dt;
-    j[(S::Yaw as usize, S::Pitch as usize)] = (sr * tp * cpi * vp + cr * tp * cpi * vy) * dt;
-    (f, j)
+    let step = SparseStep::at(x, dt);
+    (step.dense(|k| !is_orientation(k)), step.dense(|_| true))
 }
 
 /// One step of the motion model, `x' = F(x, Δ)·x` with angles wrapped.
 pub fn propagate(x: &StateVector, dt: f64) -> StateVector {
-    let mut next = transition(x, dt) * x;
+    let mut next = SparseStep::at(x, dt).transition_times(x);
     wrap_state_angles(&mut next);
     next
 }
@@ -139,6 +176,28 @@ pub fn propagate(x: &StateVector, dt: f64) -> StateVector {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The sparse step equals the dense product `F·x`, and the dense `F` and `J` carry the
+    /// sparse entries: `F` the non-orientation columns, `J` all of them.
+    #[test]
+    fn sparse_step_matches_dense_matrices() {
+        let x = StateVector::from_column_slice(&[
+            1.0, -2.0, 0.5, 0.3, -0.4, 1.2, 1.5, -0.3, 0.2, 0.1, -0.2, 0.3, 0.4, -0.5, 0.6,
+        ]);
+        let step = SparseStep::at(&x, 0.1);
+        let (f, j) = linearize(&x, 0.1);
+        assert!((step.transition_times(&x) - f * x).abs().max() < 1e-15);
+        for (n, &(r, c)) in JACOBIAN_PATTERN.iter().enumerate() {
+            let identity = if r == c { 1.0 } else { 0.0 };
+            assert_eq!(j[(r, c)], identity + step.d[n]);
+            let in_f = if (3..6).contains(&c) {
+                identity
+            } else {
+                identity + step.d[n]
+            };
+            assert_eq!(f[(r, c)], in_f);
+        }
+    }
 
     /// The Jacobian against central differences of `F(x)·x`, at a generic state.
     #[test]
