@@ -91,12 +91,11 @@ impl ImuNoise {
 }
 
 /// Initial standard deviations of the error state (used at initialisation and online reset).
-#[derive(Debug, Clone, Copy, PartialEq)]
-#[cfg_attr(
-    feature = "serde",
-    derive(serde::Serialize, serde::Deserialize),
-    serde(default, deny_unknown_fields)
-)]
+///
+/// Serialisable whether or not the `serde` feature is on: it is a section of the YAML file that
+/// [`MsckfConfig::from_yaml_str`] reads (`default`, unknown fields refused).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct InitialStd {
     /// Roll and pitch, rad.
     pub roll_pitch: f64,
@@ -132,12 +131,11 @@ impl Default for InitialStd {
 }
 
 /// Feature triangulation (Levenberg–Marquardt on anchored inverse depth) and its sanity checks.
-#[derive(Debug, Clone, Copy, PartialEq)]
-#[cfg_attr(
-    feature = "serde",
-    derive(serde::Serialize, serde::Deserialize),
-    serde(default, deny_unknown_fields)
-)]
+///
+/// Serialisable whether or not the `serde` feature is on: it is a section of the YAML file that
+/// [`MsckfConfig::from_yaml_str`] reads (`default`, unknown fields refused).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct TriangulationConfig {
     /// Minimum depth in every observing camera, m.
     pub min_depth: f64,
@@ -168,12 +166,11 @@ impl Default for TriangulationConfig {
 }
 
 /// Static initialisation from the IMU.
-#[derive(Debug, Clone, Copy, PartialEq)]
-#[cfg_attr(
-    feature = "serde",
-    derive(serde::Serialize, serde::Deserialize),
-    serde(default, deny_unknown_fields)
-)]
+///
+/// Serialisable whether or not the `serde` feature is on: it is a section of the YAML file that
+/// [`MsckfConfig::from_yaml_str`] reads (`default`, unknown fields refused).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct StaticInitConfig {
     /// Initialise automatically from the first `duration` seconds of still IMU data.
     pub automatic: bool,
@@ -614,9 +611,9 @@ pub(crate) struct MsckfConfigFile {
     max_propagation_step: f64,
     max_imu_gap: f64,
     imu_buffer_capacity: usize,
-    triangulation: TriangulationFile,
-    initial_std: InitialStdFile,
-    static_init: StaticInitFile,
+    triangulation: TriangulationConfig,
+    initial_std: InitialStd,
+    static_init: StaticInitConfig,
 }
 
 /// A transform in a YAML file: 16 numbers (row-major 4×4) or a Kalibr/EuRoC map
@@ -648,186 +645,6 @@ impl TransformFile {
             FilterError::Yaml(format!("`{key}` has {} numbers, expected 16", list.len()))
         })?;
         checked_isometry(&m, key)
-    }
-}
-
-/// The YAML shape of [`TriangulationConfig`].
-#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-struct TriangulationFile {
-    min_depth: f64,
-    max_depth: f64,
-    max_depth_baseline_ratio: f64,
-    max_rms_residual: f64,
-    max_iterations: usize,
-    min_observations: usize,
-}
-
-impl Default for TriangulationFile {
-    fn default() -> Self {
-        TriangulationConfig::default().into()
-    }
-}
-
-impl From<TriangulationConfig> for TriangulationFile {
-    fn from(t: TriangulationConfig) -> Self {
-        let TriangulationConfig {
-            min_depth,
-            max_depth,
-            max_depth_baseline_ratio,
-            max_rms_residual,
-            max_iterations,
-            min_observations,
-        } = t;
-        Self {
-            min_depth,
-            max_depth,
-            max_depth_baseline_ratio,
-            max_rms_residual,
-            max_iterations,
-            min_observations,
-        }
-    }
-}
-
-impl From<TriangulationFile> for TriangulationConfig {
-    fn from(t: TriangulationFile) -> Self {
-        let TriangulationFile {
-            min_depth,
-            max_depth,
-            max_depth_baseline_ratio,
-            max_rms_residual,
-            max_iterations,
-            min_observations,
-        } = t;
-        Self {
-            min_depth,
-            max_depth,
-            max_depth_baseline_ratio,
-            max_rms_residual,
-            max_iterations,
-            min_observations,
-        }
-    }
-}
-
-/// The YAML shape of [`InitialStd`].
-#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-struct InitialStdFile {
-    roll_pitch: f64,
-    yaw: f64,
-    gyro_bias: f64,
-    velocity: f64,
-    accel_bias: f64,
-    position: f64,
-    extrinsic_rotation: f64,
-    extrinsic_translation: f64,
-}
-
-impl Default for InitialStdFile {
-    fn default() -> Self {
-        InitialStd::default().into()
-    }
-}
-
-impl From<InitialStd> for InitialStdFile {
-    fn from(s: InitialStd) -> Self {
-        let InitialStd {
-            roll_pitch,
-            yaw,
-            gyro_bias,
-            velocity,
-            accel_bias,
-            position,
-            extrinsic_rotation,
-            extrinsic_translation,
-        } = s;
-        Self {
-            roll_pitch,
-            yaw,
-            gyro_bias,
-            velocity,
-            accel_bias,
-            position,
-            extrinsic_rotation,
-            extrinsic_translation,
-        }
-    }
-}
-
-impl From<InitialStdFile> for InitialStd {
-    fn from(s: InitialStdFile) -> Self {
-        let InitialStdFile {
-            roll_pitch,
-            yaw,
-            gyro_bias,
-            velocity,
-            accel_bias,
-            position,
-            extrinsic_rotation,
-            extrinsic_translation,
-        } = s;
-        Self {
-            roll_pitch,
-            yaw,
-            gyro_bias,
-            velocity,
-            accel_bias,
-            position,
-            extrinsic_rotation,
-            extrinsic_translation,
-        }
-    }
-}
-
-/// The YAML shape of [`StaticInitConfig`].
-#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-struct StaticInitFile {
-    automatic: bool,
-    duration: f64,
-    max_accel_std: f64,
-    max_gyro_std: f64,
-}
-
-impl Default for StaticInitFile {
-    fn default() -> Self {
-        StaticInitConfig::default().into()
-    }
-}
-
-impl From<StaticInitConfig> for StaticInitFile {
-    fn from(s: StaticInitConfig) -> Self {
-        let StaticInitConfig {
-            automatic,
-            duration,
-            max_accel_std,
-            max_gyro_std,
-        } = s;
-        Self {
-            automatic,
-            duration,
-            max_accel_std,
-            max_gyro_std,
-        }
-    }
-}
-
-impl From<StaticInitFile> for StaticInitConfig {
-    fn from(s: StaticInitFile) -> Self {
-        let StaticInitFile {
-            automatic,
-            duration,
-            max_accel_std,
-            max_gyro_std,
-        } = s;
-        Self {
-            automatic,
-            duration,
-            max_accel_std,
-            max_gyro_std,
-        }
     }
 }
 
@@ -865,9 +682,9 @@ impl From<MsckfConfig> for MsckfConfigFile {
             max_propagation_step: c.max_propagation_step,
             max_imu_gap: c.max_imu_gap,
             imu_buffer_capacity: c.imu_buffer_capacity,
-            triangulation: c.triangulation.into(),
-            initial_std: c.initial_std.into(),
-            static_init: c.static_init.into(),
+            triangulation: c.triangulation,
+            initial_std: c.initial_std,
+            static_init: c.static_init,
         }
     }
 }
@@ -901,9 +718,9 @@ impl TryFrom<MsckfConfigFile> for MsckfConfig {
             tracking_rate_threshold: f.tracking_rate_threshold,
             max_features: f.max_features,
             chi2_probability: f.chi2_probability,
-            triangulation: f.triangulation.into(),
-            initial_std: f.initial_std.into(),
-            static_init: f.static_init.into(),
+            triangulation: f.triangulation,
+            initial_std: f.initial_std,
+            static_init: f.static_init,
             position_std_threshold: f.position_std_threshold,
             max_propagation_step: f.max_propagation_step,
             max_imu_gap: f.max_imu_gap,
