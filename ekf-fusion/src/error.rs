@@ -158,7 +158,7 @@ pub enum Error {
     #[error("YAML: {0}")]
     Yaml(String),
     /// A recorded-run CSV file could not be read.
-    #[error("{file}, line {line}: {reason}")]
+    #[error("{file}:{line}: {reason}")]
     Csv {
         /// File (or input name).
         file: String,

@@ -86,7 +86,7 @@ pub struct BadRow {
 
 impl std::fmt::Display for BadRow {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "{} line {}: {}", self.file, self.line, self.reason)
+        write!(f, "{}:{}: {}", self.file, self.line, self.reason)
     }
 }
 
@@ -417,10 +417,7 @@ mod tests {
         assert!(bad[0].1.contains("`wy` = `oops`"), "{bad:?}");
         assert_eq!(bad[1].0, 5);
         assert!(bad[1].1.contains("missing field"), "{bad:?}");
-        assert_eq!(
-            r.skipped[0].to_string(),
-            format!("imu.csv line 3: {}", bad[0].1)
-        );
+        assert_eq!(r.skipped[0].to_string(), format!("imu.csv:3: {}", bad[0].1));
         // Stop: the same file fails at line 3.
         match read_csv("imu.csv", &text) {
             Err(Error::Csv { line, .. }) => assert_eq!(line, 3),

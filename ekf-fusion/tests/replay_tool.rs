@@ -157,11 +157,11 @@ fn replay_tool_reports_refusals_with_their_line() {
     let (got, err) = run(&bad, &["--plausibility"]);
     let name = bad.display().to_string();
     assert!(
-        err.contains(&format!("{name} line 1001")) && err.contains("ahead of the filter time"),
+        err.contains(&format!("{name}:1001")) && err.contains("ahead of the filter time"),
         "{err}"
     );
     assert!(
-        err.contains(&format!("{name} line 2001")) && err.contains("speed (m/s) 1000000"),
+        err.contains(&format!("{name}:2001")) && err.contains("speed (m/s) 1000000"),
         "{err}"
     );
     // Only the two corrupted messages are missing from the run.
@@ -347,14 +347,11 @@ fn a_bad_csv_row_is_reported_and_skipped_and_strict_stops_at_it() {
     let name = bad.display().to_string();
     assert!(
         err.contains(&format!(
-            "{name} line 5: `qy` = `oops` is not a number; row skipped"
+            "{name}:5: `qy` = `oops` is not a number; row skipped"
         )),
         "{err}"
     );
-    assert!(
-        err.contains(&format!("{name} line 9: missing field")),
-        "{err}"
-    );
+    assert!(err.contains(&format!("{name}:9: missing field")), "{err}");
     // Every other row was fused: one output row per message, two fewer than the clean run.
     let clean_out = test2_command(&bin, &root.join("tests/data/test2/imu_data.csv"))
         .output()
@@ -367,7 +364,7 @@ fn a_bad_csv_row_is_reported_and_skipped_and_strict_stops_at_it() {
     let strict = test2_command(&bin, &bad).arg("--strict").output().unwrap();
     assert_eq!(strict.status.code(), Some(2));
     let err = String::from_utf8_lossy(&strict.stderr);
-    assert!(err.contains("line 5") && err.contains("--strict"), "{err}");
+    assert!(err.contains(":5:") && err.contains("--strict"), "{err}");
     std::fs::remove_file(&bad).ok();
 }
 

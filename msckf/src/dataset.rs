@@ -30,7 +30,7 @@ pub enum DatasetError {
         source: std::io::Error,
     },
     /// A CSV row is malformed.
-    #[error("{path} line {line}: {reason}")]
+    #[error("{path}:{line}: {reason}")]
     Parse {
         /// The file.
         path: String,

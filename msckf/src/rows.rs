@@ -22,7 +22,7 @@ pub enum BadRowPolicy {
 
 /// A row that could not be used.
 #[derive(Debug, Clone, PartialEq, Eq, Error)]
-#[error("{file} line {line}: {reason}")]
+#[error("{file}:{line}: {reason}")]
 pub struct BadRow {
     /// The file.
     pub file: String,

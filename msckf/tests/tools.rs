@@ -169,13 +169,13 @@ fn bad_rows_are_reported_and_skipped_or_stop_under_strict() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{stderr}");
     assert!(
-        stderr.contains(&format!("{b} line 3")) && stderr.contains("`oops` is not a number"),
+        stderr.contains(&format!("{b}:3:")) && stderr.contains("`oops` is not a number"),
         "{stderr}"
     );
     assert!(String::from_utf8_lossy(&out.stdout).contains("pairs           20"));
     let strict = run(&ate, &[g, b, "--strict"]);
     assert_eq!(strict.status.code(), Some(2), "{strict:?}");
-    assert!(String::from_utf8_lossy(&strict.stderr).contains("line 3"));
+    assert!(String::from_utf8_lossy(&strict.stderr).contains(":3:"));
 }
 
 #[test]

@@ -152,7 +152,8 @@ fn run(args: Args) -> Result<(), Stop> {
         eprintln!("replay: warning: {}: {w}", args.config.display());
     }
     let mut streams = Vec::new();
-    // What a refusal names: (file, unit) — a CSV's lines, a bag topic's messages.
+    // What a refusal names: (file, separator before the number) — `FILE:LINE` for a CSV's
+    // lines, `BAG TOPIC message N` for a bag topic's messages.
     let mut files: Vec<(String, &str)> = Vec::new();
     if let Some(path) = &args.bag {
         let bag = ros2_bag::read_bag(path).map_err(|e| e.to_string())?;
@@ -167,7 +168,7 @@ fn run(args: Args) -> Result<(), Stop> {
                 .get(&stream.sensor)
                 .cloned()
                 .unwrap_or_default();
-            files.push((format!("{} {topic}", path.display()), "message"));
+            files.push((format!("{} {topic}", path.display()), " message "));
         }
         streams = s;
     }
@@ -199,7 +200,7 @@ fn run(args: Args) -> Result<(), Stop> {
             eprintln!("replay: warning: {bad}; row skipped");
         }
         let records = read.records;
-        files.push((file.to_string(), "line"));
+        files.push((file.to_string(), ":"));
         streams.push(Stream {
             sensor: name.to_string(),
             records,
@@ -258,7 +259,7 @@ fn run(args: Args) -> Result<(), Stop> {
             .into());
         };
         let whence = format!(
-            "{} ({} {} {}) at {}",
+            "{} ({}{}{}) at {}",
             streams[k].sensor, files[k].0, files[k].1, record.line, record.stamp
         );
         let result = est.process(id, record.stamp, &input);

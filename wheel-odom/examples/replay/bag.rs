@@ -313,11 +313,9 @@ mod tests {
     }
 
     fn run_csv(csv: &str) -> (String, String) {
-        run(
-            csv_rows(csv.as_bytes()).unwrap(),
-            "line",
-            &mut |_, _| Ok(()),
-        )
+        run(csv_rows(csv.as_bytes()).unwrap(), "line ", &mut |_, _| {
+            Ok(())
+        })
     }
 
     #[test]
@@ -327,7 +325,7 @@ mod tests {
         let (csv_out, csv_err) = run_csv(&csv);
         let joints = joint_rows(&path, "/joint_states", LEFT, RIGHT, conversion()).unwrap();
         assert!(joints.damage.is_none());
-        let (bag_out, bag_err) = run(joints.rows.into_iter(), "message", &mut |_, _| Ok(()));
+        let (bag_out, bag_err) = run(joints.rows.into_iter(), "message ", &mut |_, _| Ok(()));
         assert_eq!(bag_out, csv_out);
         assert!(csv_out.lines().count() > 10_000);
         // The same rows refused for the same reasons; lines count the CSV header.
@@ -393,8 +391,8 @@ mod tests {
                 && damage.contains(&format!("the {n} `/joint_states` messages before")),
             "{damage}"
         );
-        let (full_out, _) = run(full.rows.into_iter(), "message", &mut |_, _| Ok(()));
-        let (part_out, _) = run(part.rows.into_iter(), "message", &mut |_, _| Ok(()));
+        let (full_out, _) = run(full.rows.into_iter(), "message ", &mut |_, _| Ok(()));
+        let (part_out, _) = run(part.rows.into_iter(), "message ", &mut |_, _| Ok(()));
         assert!(full_out.starts_with(&part_out));
         std::fs::remove_file(&path).ok();
         std::fs::remove_file(&cut).ok();
@@ -433,7 +431,7 @@ mod tests {
         let joints = joint_rows(&input, "/joint_states", LEFT, RIGHT, conversion()).unwrap();
         let stamps = joints.stamps.clone();
         let mut writer = OdometryBag::create(&output, "base_link").unwrap();
-        let (out, _) = run(joints.rows.into_iter(), "message", &mut |n, odom| {
+        let (out, _) = run(joints.rows.into_iter(), "message ", &mut |n, odom| {
             writer
                 .write(stamps[n - 1], odom)
                 .map_err(std::io::Error::other)

@@ -57,7 +57,7 @@ row; a summary on stderr. --bag-out OUT.mcap also writes /odometry/wheel (nav_ms
 odom -> --base-frame, with the odometer's 6x6 pose and twist covariances) and /tf (odom ->
 --base-frame), one of each per accepted row.
 
-A bad row (message) is reported on stderr as `FILE: line N: reason` (`message N` in a bag) and
+A bad row (message) is reported on stderr as `FILE:LINE: reason` (`FILE: message N: reason` in a bag) and
 skipped; with --strict the run stops there with exit code 2. Writing into a closed pipe (`| head`)
 drops the rest of the poses quietly; the run still ends with exit code 0.
 
@@ -324,7 +324,7 @@ struct Policy {
 /// An input row: its number (line, or message of a bag) and its sample, or why it is bad.
 type Row = (usize, Result<TickSample, String>);
 
-/// Replays `rows`, numbered as `unit`s (`line`, `message`) in the messages; `accepted` is told
+/// Replays `rows`, each message prefixed by `unit` and the row's number (`FILE:`, `FILE: message `); `accepted` is told
 /// of each accepted row after its output row is written. Returns the summary, or the number
 /// and reason of the row that stopped a strict run.
 fn replay(
@@ -353,7 +353,7 @@ fn replay(
                 refused_in_a_row = 0;
                 summary.resyncs += 1;
                 // Reported, but the row is accepted as the new reference.
-                let _ = writeln!(errors, "{unit} {number}: resynchronised after {e}");
+                let _ = writeln!(errors, "{unit}{number}: resynchronised after {e}");
                 Ok(())
             }
             Err(e) => {
@@ -371,7 +371,7 @@ fn replay(
                 accepted(number, odom)?;
             }
             Err(e) => {
-                writeln!(errors, "{unit} {number}: {e}")?;
+                writeln!(errors, "{unit}{number}: {e}")?;
                 if policy.strict {
                     return Ok(Err((number, e)));
                 }
@@ -491,12 +491,17 @@ fn run(args: &Args, stdout: impl Write, stderr: impl Write) -> Result<ExitCode, 
         };
         b.write(stamp, odom).map_err(io::Error::other)
     };
-    // Each bad row is reported as `<file>: line <n>: <reason>` (`message <n>` in a bag).
-    let unit = match (&args.bag, &args.input) {
-        (Some(path), _) => format!("{}: message", path.display()),
-        (None, Some(path)) => format!("{}: line", path.display()),
-        (None, None) if args.sample => "built-in sample: line".to_string(),
-        (None, None) => "<stdin>: line".to_string(),
+    // Each bad row is reported as `<file>:<line>: <reason>`, the evkit tools' one format
+    // (`<file>: message <n>: <reason>` in a bag).
+    let source = match (&args.bag, &args.input) {
+        (Some(path), _) | (None, Some(path)) => path.display().to_string(),
+        (None, None) if args.sample => "built-in sample".to_string(),
+        (None, None) => "<stdin>".to_string(),
+    };
+    let unit = if args.bag.is_some() {
+        format!("{source}: message ")
+    } else {
+        format!("{source}:")
     };
     let unit = unit.as_str();
     let mut damage = None;
@@ -534,7 +539,7 @@ fn run(args: &Args, stdout: impl Write, stderr: impl Write) -> Result<ExitCode, 
             )),
             None => Box::new(io::stdin().lock()),
         };
-        let rows = csv_rows(input).map_err(|e| format!("{}: {e}", &unit[..unit.len() - 6]))?;
+        let rows = csv_rows(input).map_err(|e| format!("{source}: {e}"))?;
         write_header(&mut out).map_err(|e| e.to_string())?;
         replay(
             &mut odom,
@@ -560,7 +565,7 @@ fn run(args: &Args, stdout: impl Write, stderr: impl Write) -> Result<ExitCode, 
     let summary = match outcome {
         Ok(s) => s,
         Err((line, _)) => {
-            let _ = writeln!(stderr, "stopped at {unit} {line} (--strict)");
+            let _ = writeln!(stderr, "stopped at {unit}{line} (--strict)");
             return Ok(ExitCode::from(2));
         }
     };
@@ -646,7 +651,7 @@ mod tests {
             &mut odom,
             csv_rows(input).unwrap(),
             policy,
-            "line",
+            "line ",
             &mut out,
             &mut err,
             &mut |_, _| Ok(()),
@@ -821,7 +826,7 @@ mod tests {
         assert_eq!(code, ExitCode::SUCCESS);
         let err = String::from_utf8(err).unwrap();
         assert!(
-            err.contains(&format!("{input}: line 4: t = `bad` is not a number")),
+            err.contains(&format!("{input}:4: t = `bad` is not a number")),
             "{err}"
         );
         assert_eq!(String::from_utf8(out).unwrap().lines().count(), 4);
@@ -831,7 +836,7 @@ mod tests {
         assert_eq!(code, ExitCode::from(2));
         let err = String::from_utf8(err).unwrap();
         assert!(
-            err.contains(&format!("stopped at {input}: line 4 (--strict)")),
+            err.contains(&format!("stopped at {input}:4 (--strict)")),
             "{err}"
         );
         let _ = std::fs::remove_file(&path);
