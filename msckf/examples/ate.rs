@@ -71,9 +71,11 @@ fn load(path: &Path, strict: bool) -> Result<Trajectory, Failure> {
             cli::report_skipped("ate", &skipped);
             Ok(t)
         }
-        Err(e @ EvalError::Parse { .. }) => {
-            Err(Failure::BadRow(format!("{}: {e}", path.display())))
-        }
+        // `FILE:LINE: reason`, the tools' one format.
+        Err(EvalError::Parse { line, reason }) => Err(Failure::BadRow(format!(
+            "{}:{line}: {reason}",
+            path.display()
+        ))),
         Err(e) => Err(Failure::Error(format!("{}: {e}", path.display()))),
     }
 }
