@@ -54,7 +54,7 @@ pub fn policy(strict: bool) -> BadRowPolicy {
 /// Reports the skipped rows on stderr, one line each.
 pub fn report_skipped(tool: &str, rows: &[BadRow]) {
     for r in rows {
-        eprintln!("{tool}: skipped {r}");
+        eprintln!("{tool}: warning: {r}; row skipped");
     }
 }
 

@@ -331,14 +331,14 @@ mod tests {
         // The same rows refused for the same reasons; lines count the CSV header.
         let (c, b): (Vec<&str>, Vec<&str>) = (csv_err.lines().collect(), bag_err.lines().collect());
         assert_eq!((c.len(), b.len()), (2, 2), "{csv_err}\n{bag_err}");
-        assert!(c[0].starts_with("line 102: left = ``"), "{}", c[0]);
+        assert!(c[0].starts_with("warning: line 102: left = ``"), "{}", c[0]);
         assert_eq!(
             b[0],
-            "message 101: no joint `left_wheel_joint` (joints: right_wheel_joint, caster_joint)"
+            "warning: message 101: no joint `left_wheel_joint` (joints: right_wheel_joint, caster_joint); row skipped"
         );
         assert_eq!(
-            c[1].strip_prefix("line 202"),
-            b[1].strip_prefix("message 201")
+            c[1].strip_prefix("warning: line 202"),
+            b[1].strip_prefix("warning: message 201")
         );
         assert!(b[1].contains("time went backwards"), "{}", b[1]);
         std::fs::remove_file(&path).ok();

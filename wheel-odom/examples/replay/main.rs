@@ -57,7 +57,7 @@ row; a summary on stderr. --bag-out OUT.mcap also writes /odometry/wheel (nav_ms
 odom -> --base-frame, with the odometer's 6x6 pose and twist covariances) and /tf (odom ->
 --base-frame), one of each per accepted row.
 
-A bad row (message) is reported on stderr as `FILE:LINE: reason` (`FILE: message N: reason` in a bag) and
+A bad row (message) is reported on stderr as `warning: FILE:LINE: reason; row skipped` (`FILE: message N` in a bag) and
 skipped; with --strict the run stops there with exit code 2. Writing into a closed pipe (`| head`)
 drops the rest of the poses quietly; the run still ends with exit code 0.
 
@@ -371,7 +371,7 @@ fn replay(
                 accepted(number, odom)?;
             }
             Err(e) => {
-                writeln!(errors, "{unit}{number}: {e}")?;
+                writeln!(errors, "warning: {unit}{number}: {e}; row skipped")?;
                 if policy.strict {
                     return Ok(Err((number, e)));
                 }
@@ -690,13 +690,21 @@ mod tests {
         );
         let lines: Vec<&str> = err.lines().collect();
         assert_eq!(lines.len(), 3);
-        assert!(lines[0].starts_with("line 4: t = `bad`"), "{}", lines[0]);
         assert!(
-            lines[1].starts_with("line 5: time went backwards"),
+            lines[0].starts_with("warning: line 4: t = `bad`"),
+            "{}",
+            lines[0]
+        );
+        assert!(
+            lines[1].starts_with("warning: line 5: time went backwards"),
             "{}",
             lines[1]
         );
-        assert!(lines[2].starts_with("line 6: right = `x`"), "{}", lines[2]);
+        assert!(
+            lines[2].starts_with("warning: line 6: right = `x`"),
+            "{}",
+            lines[2]
+        );
         let rows: Vec<&str> = out.lines().collect();
         assert_eq!(
             rows[0],
@@ -730,7 +738,10 @@ mod tests {
             },
         );
         assert_eq!(summary.unwrap().accepted, 2);
-        assert!(err.starts_with("line 3: right is not valid UTF-8"), "{err}");
+        assert!(
+            err.starts_with("warning: line 3: right is not valid UTF-8"),
+            "{err}"
+        );
         assert_eq!(out.lines().count(), 3);
     }
 
