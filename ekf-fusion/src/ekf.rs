@@ -436,7 +436,7 @@ mod tests {
         let a = StateMatrix::from_fn(|i, k| ((i * 3 + k * 5) % 7) as f64 * 0.1);
         let s = a * a.transpose() + StateMatrix::identity() * 1e-3;
         let m = 4;
-        let chol = crate::linalg::cholesky(s, m).unwrap();
+        let chol = Cholesky::of(m, |a, b| s[(a, b)]).unwrap();
         let s4 = s.fixed_view::<4, 4>(0, 0).into_owned();
         let s4_inv = s4.try_inverse().unwrap();
         for p in (-300..=300).step_by(25) {

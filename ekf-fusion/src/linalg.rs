@@ -8,23 +8,11 @@ use crate::state::{StateMatrix, StateVector};
 /// A Cholesky factorisation `S = L Lᵀ` of the top-left `m×m` block of a 15×15 matrix.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) struct Cholesky {
-    /// `L` in the lower triangle (the strict upper triangle holds leftovers of `S`).
+    /// `L` in the lower triangle of the top-left `m×m` block, zeros elsewhere.
     l: StateMatrix,
     /// `1 / Lᵢᵢ`, so the solves multiply instead of divide.
     inv_diag: StateVector,
     m: usize,
-}
-
-/// Factorises the top-left `m×m` block; `Err(k)` when pivot `k` is not positive and finite.
-#[cfg(test)]
-pub(crate) fn cholesky(s: StateMatrix, m: usize) -> std::result::Result<Cholesky, usize> {
-    let mut c = Cholesky {
-        l: s,
-        inv_diag: StateVector::zeros(),
-        m,
-    };
-    factor_in_place(&mut c.l, &mut c.inv_diag, m)?;
-    Ok(c)
 }
 
 /// Overwrites the lower triangle of the top-left `m×m` block of `l` with its Cholesky factor
@@ -110,23 +98,6 @@ impl Cholesky {
             }
         }
     }
-
-    /// Solves `Lᵀ x = y` in place (first `m` entries).
-    #[cfg(test)]
-    pub(crate) fn back_substitute(&self, b: &mut StateVector) {
-        let m = self.m;
-        let l = self.l.as_slice();
-        let b = b.as_mut_slice();
-        for i in (0..m).rev() {
-            let col = &l[i * 15..i * 15 + m];
-            let dot: f64 = col[i + 1..]
-                .iter()
-                .zip(&b[i + 1..m])
-                .map(|(a, c)| a * c)
-                .sum();
-            b[i] = (b[i] - dot) * self.inv_diag[i];
-        }
-    }
 }
 
 /// The 15 columns of a state matrix, each a contiguous array (nalgebra's storage order).
@@ -187,32 +158,32 @@ mod tests {
     use super::*;
 
     #[test]
-    fn cholesky_and_inverse() {
+    fn cholesky_factor_and_forward_solve() {
         let a = StateMatrix::from_fn(|i, k| ((i * 3 + k * 5) % 7) as f64 * 0.1);
         let s = a * a.transpose() + StateMatrix::identity();
-        let c = cholesky(s, 15).unwrap();
-        let lower = StateMatrix::from_fn(|i, k| if k <= i { c.l[(i, k)] } else { 0.0 });
-        assert!((lower * lower.transpose() - s).abs().max() < 1e-12);
-        // The two solves give S⁻¹ column by column.
-        let mut inv = StateMatrix::zeros();
-        for col in 0..15 {
-            let mut e = StateVector::zeros();
-            e[col] = 1.0;
-            c.forward_substitute(&mut e);
-            c.back_substitute(&mut e);
-            inv.set_column(col, &e);
+        for m in [1, 6, 15] {
+            let c = Cholesky::of(m, |a, b| s[(a, b)]).unwrap();
+            let lower = StateMatrix::from_fn(|i, k| if k <= i && i < m { c.l(i, k) } else { 0.0 });
+            let block = |x: &StateMatrix| x.view((0, 0), (m, m)).into_owned();
+            assert!(
+                (block(&(lower * lower.transpose())) - block(&s))
+                    .abs()
+                    .max()
+                    < 1e-12
+            );
+            for i in 0..m {
+                assert_eq!(c.inv_diag(i), 1.0 / c.l(i, i));
+            }
+            // L y = b, checked by multiplying back.
+            let b = StateVector::from_fn(|i, _| if i < m { 0.3 * i as f64 - 1.0 } else { 0.0 });
+            let mut y = b;
+            c.forward_substitute(&mut y);
+            assert!((lower * y - b).abs().max() < 1e-12);
         }
-        assert!((inv * s - StateMatrix::identity()).abs().max() < 1e-10);
-        // The same factor from the lower-triangle constructor.
-        let d = Cholesky::of(15, |a, b| s[(a, b)]).unwrap();
-        assert_eq!(
-            lower,
-            StateMatrix::from_fn(|i, k| if k <= i { d.l(i, k) } else { 0.0 })
-        );
         assert!(is_positive_semidefinite(&s, 15));
         let mut bad = s;
         bad[(3, 3)] = -1.0;
         assert!(!is_positive_semidefinite(&bad, 15));
-        assert_eq!(cholesky(bad, 15).err(), Some(3));
+        assert_eq!(Cholesky::of(15, |a, b| bad[(a, b)]).err(), Some(3));
     }
 }
