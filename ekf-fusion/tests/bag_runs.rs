@@ -9,17 +9,11 @@
 // The references publish rounded constants (1.570796327 for π/2, fuse's 17-digit results).
 #![allow(clippy::approx_constant, clippy::excessive_precision)]
 
-use ekf_fusion::recording::{Stream, assign_frames, merged, read_csv};
+mod common;
+
+use ekf_fusion::recording::{assign_frames, merged};
 use ekf_fusion::{Estimator, OrientationMount, StaticTransform, yaml};
 use nalgebra::Vector3;
-use std::path::PathBuf;
-
-fn data(path: &str) -> String {
-    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/data")
-        .join(path);
-    std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
-}
 
 fn replay(
     run: &str,
@@ -27,7 +21,7 @@ fn replay(
     mount: Option<StaticTransform>,
     orientation: OrientationMount,
 ) -> Vector3<f64> {
-    let loaded = yaml::from_ros_yaml(&data(&format!("{run}/ekf.yaml")), None).unwrap();
+    let loaded = yaml::from_ros_yaml(&common::read(run, "ekf.yaml"), None).unwrap();
     // The runs' files set no gate: the loader's one warning says so, and nothing else.
     let expected: Vec<String> = yaml::ungated_warning(&loaded.config).into_iter().collect();
     assert_eq!(expected.len(), 1);
@@ -37,33 +31,14 @@ fn replay(
     for s in &mut config.sensors {
         s.orientation_mount = orientation;
     }
-    let streams = [
-        Stream {
-            sensor: "odom0".into(),
-            records: read_csv(odom_csv, &data(&format!("{run}/{odom_csv}"))).unwrap(),
-        },
-        Stream {
-            sensor: "imu0".into(),
-            records: read_csv("imu_data.csv", &data(&format!("{run}/imu_data.csv"))).unwrap(),
-        },
-    ];
+    let streams = common::streams(run, odom_csv);
     assign_frames(&mut config, &streams);
     let mut est = Estimator::new(config.clone()).unwrap();
     let ids: Vec<_> = streams
         .iter()
         .map(|s| est.sensor_id(&s.sensor).unwrap())
         .collect();
-    let kinds: Vec<_> = streams
-        .iter()
-        .map(|s| {
-            config
-                .sensors
-                .iter()
-                .find(|c| c.name == s.sensor)
-                .unwrap()
-                .kind
-        })
-        .collect();
+    let kinds = common::kinds(&config, &streams);
     for (k, r) in merged(&streams) {
         let input = r.input_for(kinds[k]).unwrap();
         let report = est.process(ids[k], r.stamp, &input).unwrap();
@@ -134,19 +109,19 @@ fn test1_husky_final_position() {
 #[test]
 fn example_configs_are_the_runs_plus_the_mount() {
     let example = |name: &str| {
-        let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        let p = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"))
             .join("examples/replay")
             .join(name);
         yaml::from_ros_yaml(&std::fs::read_to_string(p).unwrap(), None)
             .unwrap()
             .config
     };
-    let run2 = yaml::from_ros_yaml(&data("test2/ekf.yaml"), None)
+    let run2 = yaml::from_ros_yaml(&common::read("test2", "ekf.yaml"), None)
         .unwrap()
         .config;
     assert_eq!(example("test2-jackal.yaml"), run2);
     let ex1 = example("test1-husky.yaml");
-    let mut run1 = yaml::from_ros_yaml(&data("test1/ekf.yaml"), None)
+    let mut run1 = yaml::from_ros_yaml(&common::read("test1", "ekf.yaml"), None)
         .unwrap()
         .config;
     run1.transforms.push(husky_mount());

@@ -11,20 +11,18 @@
 // Test code: a failed unwrap or expect is a failed test.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
-use ekf_fusion::recording::{Record, RecordData, Stream, assign_frames, merged, read_csv};
+mod common;
+
+use ekf_fusion::recording::{Record, RecordData, Stream, assign_frames, merged};
 use ekf_fusion::{
     Error, Estimator, EstimatorConfig, Health, Outcome, PartResult, Report, SensorKind, yaml,
 };
 use nalgebra::Vector3;
 use proptest::prelude::*;
-use std::path::PathBuf;
 use std::sync::OnceLock;
 
-fn data(path: &str) -> String {
-    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/data/test2")
-        .join(path);
-    std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+fn data(file: &str) -> String {
+    common::read("test2", file)
 }
 
 /// test2's `ekf.yaml` with `params` added to its node and `extras` as an `ekf_fusion` section.
@@ -46,19 +44,7 @@ fn config(params: &[&str], extras: &str) -> EstimatorConfig {
 /// The run's files, read once.
 fn streams() -> &'static Vec<Stream> {
     static S: OnceLock<Vec<Stream>> = OnceLock::new();
-    S.get_or_init(|| {
-        let odom = "jackal_velocity_controller_odom.csv";
-        vec![
-            Stream {
-                sensor: "odom0".into(),
-                records: read_csv(odom, &data(odom)).unwrap(),
-            },
-            Stream {
-                sensor: "imu0".into(),
-                records: read_csv("imu_data.csv", &data("imu_data.csv")).unwrap(),
-            },
-        ]
-    })
+    S.get_or_init(|| common::streams("test2", "jackal_velocity_controller_odom.csv"))
 }
 
 /// Arrival order of the clean run: (stream, index in stream).

@@ -7,42 +7,20 @@
 // Test code: a failed unwrap or expect is a failed test.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
-use ekf_fusion::recording::{Stream, assign_frames, merged, read_csv};
-use ekf_fusion::{Estimator, Input, SensorId, yaml};
-use std::path::PathBuf;
+mod common;
 
-fn data(path: &str) -> String {
-    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/data/test2")
-        .join(path);
-    std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+use ekf_fusion::recording::{assign_frames, merged};
+use ekf_fusion::{Estimator, Input, SensorId, yaml};
+
+fn data(file: &str) -> String {
+    common::read("test2", file)
 }
 
 /// The run as the estimator sees it: (sensor, stamp, input), arrival order.
 fn messages(est_config: &mut ekf_fusion::EstimatorConfig) -> Vec<(String, f64, Input)> {
-    let odom = "jackal_velocity_controller_odom.csv";
-    let streams = vec![
-        Stream {
-            sensor: "odom0".into(),
-            records: read_csv(odom, &data(odom)).unwrap(),
-        },
-        Stream {
-            sensor: "imu0".into(),
-            records: read_csv("imu_data.csv", &data("imu_data.csv")).unwrap(),
-        },
-    ];
+    let streams = common::streams("test2", "jackal_velocity_controller_odom.csv");
     assign_frames(est_config, &streams);
-    let kinds: Vec<_> = streams
-        .iter()
-        .map(|s| {
-            est_config
-                .sensors
-                .iter()
-                .find(|c| c.name == s.sensor)
-                .unwrap()
-                .kind
-        })
-        .collect();
+    let kinds = common::kinds(est_config, &streams);
     merged(&streams)
         .into_iter()
         .map(|(k, r)| {

@@ -4,7 +4,7 @@
 // Test code: a failed unwrap or expect is a failed test.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::Command;
 
 /// `target/<profile>/examples/replay`, built by `cargo test` next to this test's executable.
@@ -34,16 +34,7 @@ fn replay_tool_writes_the_documented_csv() {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     let data = root.join("tests/data/test2");
     let tum = std::env::temp_dir().join(format!("ekf-fusion-replay-{}.tum", std::process::id()));
-    let out = Command::new(bin)
-        .arg("--config")
-        .arg(root.join("examples/replay/test2-jackal.yaml"))
-        .arg("--input")
-        .arg(format!(
-            "odom0={}",
-            data.join("jackal_velocity_controller_odom.csv").display()
-        ))
-        .arg("--input")
-        .arg(format!("imu0={}", data.join("imu_data.csv").display()))
+    let out = test2_command(&bin, &data.join("imu_data.csv"))
         .arg("--tum")
         .arg(&tum)
         .output()
@@ -124,13 +115,7 @@ fn replay_tool_reports_refusals_with_their_line() {
     let bad = dir.join("odom.csv");
     std::fs::write(&bad, lines.join("\n") + "\n").unwrap();
     let run = |odom: &PathBuf, extra: &[&str]| {
-        let out = Command::new(&bin)
-            .arg("--config")
-            .arg(root.join("examples/replay/test2-jackal.yaml"))
-            .arg("--input")
-            .arg(format!("odom0={}", odom.display()))
-            .arg("--input")
-            .arg(format!("imu0={}", data.join("imu_data.csv").display()))
+        let out = run_command(&bin, odom, &data.join("imu_data.csv"))
             .args(extra)
             .output()
             .unwrap();
@@ -245,13 +230,7 @@ fn replay_tool_reads_a_bag_like_the_csvs() {
     }
     bag.finish().unwrap();
     let config = root.join("examples/replay/test2-jackal.yaml");
-    let csv = Command::new(&bin)
-        .arg("--config")
-        .arg(&config)
-        .arg("--input")
-        .arg(format!("odom0={}", data.join(odom_csv).display()))
-        .arg("--input")
-        .arg(format!("imu0={}", data.join("imu_data.csv").display()))
+    let csv = run_command(&bin, &data.join(odom_csv), &data.join("imu_data.csv"))
         .output()
         .unwrap();
     assert!(csv.status.success());
@@ -310,21 +289,28 @@ fn replay_tool_reads_a_bag_like_the_csvs() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
-/// The test2 command line, with the IMU read from `imu`.
-fn test2_command(bin: &PathBuf, imu: &std::path::Path) -> Command {
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
-    let data = root.join("tests/data/test2");
+/// The test2 run's files.
+fn test2(file: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data/test2")
+        .join(file)
+}
+
+/// The test2 command line (its configuration), odometry read from `odom`, the IMU from `imu`.
+fn run_command(bin: &Path, odom: &Path, imu: &Path) -> Command {
     let mut c = Command::new(bin);
     c.arg("--config")
-        .arg(root.join("examples/replay/test2-jackal.yaml"))
+        .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("examples/replay/test2-jackal.yaml"))
         .arg("--input")
-        .arg(format!(
-            "odom0={}",
-            data.join("jackal_velocity_controller_odom.csv").display()
-        ))
+        .arg(format!("odom0={}", odom.display()))
         .arg("--input")
         .arg(format!("imu0={}", imu.display()));
     c
+}
+
+/// The test2 command line with the recorded odometry and the IMU read from `imu`.
+fn test2_command(bin: &Path, imu: &Path) -> Command {
+    run_command(bin, &test2("jackal_velocity_controller_odom.csv"), imu)
 }
 
 #[test]
@@ -353,7 +339,7 @@ fn a_bad_csv_row_is_reported_and_skipped_and_strict_stops_at_it() {
     );
     assert!(err.contains(&format!("{name}:9: missing field")), "{err}");
     // Every other row was fused: one output row per message, two fewer than the clean run.
-    let clean_out = test2_command(&bin, &root.join("tests/data/test2/imu_data.csv"))
+    let clean_out = test2_command(&bin, &test2("imu_data.csv"))
         .output()
         .unwrap();
     assert_eq!(
@@ -373,8 +359,7 @@ fn piping_into_head_ends_the_replay_quietly() {
     use std::io::{BufRead, BufReader};
     use std::process::Stdio;
     let Some(bin) = replay_or_skip() else { return };
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
-    let mut child = test2_command(&bin, &root.join("tests/data/test2/imu_data.csv"))
+    let mut child = test2_command(&bin, &test2("imu_data.csv"))
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
