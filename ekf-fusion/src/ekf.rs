@@ -5,12 +5,15 @@
 //!
 //! ```text
 //! S  = H P Hᵀ + R              (Cholesky, S = L Lᵀ)
-//! Kᵀ = S⁻¹ (H P)               K = P Hᵀ S⁻¹
 //! ν  = z − H x                 angles wrapped to (−π, π]
-//! d² = νᵀ S⁻¹ ν                rejected when d² ≥ threshold²
-//! x' = x + K ν
-//! P' = (I − K H) P (I − K H)ᵀ + K R Kᵀ      Joseph form, then symmetrised
+//! d² = νᵀ S⁻¹ ν = ‖L⁻¹ ν‖²      rejected when d² ≥ threshold²
+//! M  = P Hᵀ L⁻ᵀ                 so K = P Hᵀ S⁻¹ = M L⁻¹
+//! x' = x + K ν = x + M (L⁻¹ ν)
+//! P' = P − M Mᵀ                 Cholesky form, exactly symmetric
 //! ```
+//!
+//! and, where a variance shrinks below 10⁻⁶ of its prior value (the Cholesky form's round-off
+//! is of the size of `P`), the Joseph form `P' = (I − K H) P (I − K H)ᵀ + K R Kᵀ`, symmetrised.
 // Index loops over the selected block read like the equations above.
 #![allow(clippy::needless_range_loop)]
 
@@ -18,13 +21,14 @@ use crate::control::ControlAcceleration;
 use crate::error::{Error, Result};
 use crate::filter::{Correction, Filter, Outcome, ProcessNoise};
 use crate::linalg::{
-    Cholesky, axpy, columns, columns_mut, has_valid_correlations, is_positive_semidefinite,
+    Cholesky, Columns, axpy, columns, columns_mut, from_columns, has_valid_correlations,
+    is_positive_semidefinite,
 };
 use crate::measurement::Measurement;
-use crate::model::{JACOBIAN_PATTERN, SparseStep};
+use crate::model::{JACOBIAN_PATTERN, JACOBIAN_ROWS, SparseStep};
 use crate::state::{
-    ANGULAR_VELOCITY, LINEAR_ACCELERATION, STATE_SIZE, StateIndex, StateMask, StateMatrix,
-    StateVector, wrap_angle, wrap_state_angles,
+    ANGULAR_VELOCITY, LINEAR_ACCELERATION, LINEAR_VELOCITY, STATE_SIZE, StateIndex, StateMask,
+    StateMatrix, StateVector, wrap_angle, wrap_state_angles,
 };
 
 const N: usize = STATE_SIZE;
@@ -47,15 +51,20 @@ pub struct Ekf {
     x: StateVector,
     p: StateMatrix,
     noise: ProcessNoise,
+    /// Whether `noise.covariance` is diagonal (then the prediction adds 15 numbers, not 225).
+    noise_diagonal: bool,
 }
 
 impl Ekf {
     /// A filter at `state` with covariance `covariance` and the given process noise.
     pub fn new(state: StateVector, covariance: StateMatrix, noise: ProcessNoise) -> Self {
+        let q = columns(&noise.covariance);
+        let noise_diagonal = (0..N).all(|j| (0..N).all(|i| i == j || q[j][i] == 0.0));
         Self {
             x: state,
             p: covariance,
             noise,
+            noise_diagonal,
         }
     }
 
@@ -99,18 +108,32 @@ impl Filter for Ekf {
         }
         let mut x = step.transition_times(&x);
         wrap_state_angles(&mut x);
-        let mut p = sandwich(&step, &self.p);
-        let add_scaled = |p: &mut StateMatrix, q: &StateMatrix| {
-            for (a, b) in p.as_mut_slice().iter_mut().zip(q.as_slice()) {
-                *a += dt * b;
-            }
-        };
-        if self.noise.dynamic {
-            add_scaled(&mut p, &self.noise.at(&self.x));
+        let mut p = self.p;
+        let pc = columns_mut(&mut p);
+        sandwich(&step, pc);
+        // + Q·Δ, Q scaled by s² on its pose block when dynamic (`ProcessNoise::at`).
+        let q = columns(&self.noise.covariance);
+        let s2 = if self.noise.dynamic {
+            (LINEAR_VELOCITY..ANGULAR_VELOCITY + 3)
+                .map(|i| self.x[i] * self.x[i])
+                .sum::<f64>()
         } else {
-            add_scaled(&mut p, &self.noise.covariance);
+            1.0
+        };
+        let pose = |i: usize| self.noise.dynamic && i < LINEAR_VELOCITY;
+        if self.noise_diagonal {
+            for i in 0..N {
+                let qi = if pose(i) { q[i][i] * s2 } else { q[i][i] };
+                pc[i][i] += dt * qi;
+            }
+        } else {
+            for (j, (pcol, qcol)) in pc.iter_mut().zip(q).enumerate() {
+                for (i, (a, b)) in pcol.iter_mut().zip(qcol).enumerate() {
+                    let qij = if pose(i) && pose(j) { b * s2 } else { *b };
+                    *a += dt * qij;
+                }
+            }
         }
-        symmetrize(&mut p);
         check_result("prediction", &x, &p)?;
         let suspect = round_off_suspect(step.max_abs(), &self.p, &p);
         if suspect && !is_positive_semidefinite(&p, N) {
@@ -150,7 +173,8 @@ impl Filter for Ekf {
                 d
             };
         }
-        let d2 = mahalanobis_squared(&chol, &nu, m);
+        let white = Whitened::of(&chol, &nu, m);
+        let d2 = white.squared_norm(m);
         let threshold = measurement.mahalanobis_threshold;
         // Fail closed: a NaN distance never passes a gate. An infinite threshold is no gate.
         if threshold.is_finite() && (d2.is_nan() || d2 >= threshold * threshold) {
@@ -160,60 +184,50 @@ impl Filter for Ekf {
             };
             return Ok(report);
         }
-        // K = P Hᵀ S⁻¹ from K L Lᵀ = G, G = P Hᵀ (the columns idx of P), by two triangular
-        // solves over columns: M Lᵀ = G forward, then K L = M backward.
+        // M = P Hᵀ L⁻ᵀ by forward substitution over columns, M Lᵀ = P Hᵀ (the columns idx of
+        // P). Then K = M L⁻¹, K ν = M (L⁻¹ ν) and K S Kᵀ = M Mᵀ.
         let pc = columns(p);
-        let mut k = [[0.0; N]; N];
+        let mut mc = [[0.0; N]; N];
         for c in 0..m {
             let mut col = pc[idx[c]];
             for b in 0..c {
-                axpy(&mut col, -chol.l(c, b), &k[b]);
+                axpy(&mut col, -chol.l(c, b), &mc[b]);
             }
-            k[c] = col.map(|v| v * chol.inv_diag(c));
+            mc[c] = col.map(|v| v * chol.inv_diag(c));
         }
-        for c in (0..m).rev() {
-            let mut col = k[c];
-            for b in (c + 1)..m {
-                axpy(&mut col, -chol.l(b, c), &k[b]);
-            }
-            k[c] = col.map(|v| v * chol.inv_diag(c));
+        // x' = x + M w·scale, w·scale = L⁻¹ ν.
+        let mut dx = [0.0; N];
+        for b in 0..m {
+            axpy(&mut dx, white.unit[b], &mc[b]);
         }
-        // x' = x + K ν.
         let mut x = self.x;
-        {
-            let xs = x.as_mut_slice().as_chunks_mut::<N>().0;
-            for b in 0..m {
-                axpy(&mut xs[0], nu[b], &k[b]);
-            }
+        for (xi, d) in x.iter_mut().zip(dx) {
+            *xi += white.scale * d;
         }
         wrap_state_angles(&mut x);
-        // Joseph form: A P = P − K (H P), column c: P[:, c] − Σₐ K[:, a]·P[idx_a, c].
+        // P' = P − M Mᵀ, column c: P[:, c] − Σ_b M[c, b]·M[:, b]. Exactly symmetric: entry (i, c)
+        // sums the same products in the same order as entry (c, i).
         let mut p_new = *p;
-        let apc = columns_mut(&mut p_new);
-        for (c, col) in apc.iter_mut().enumerate() {
-            for a in 0..m {
-                axpy(col, -pc[c][idx[a]], &k[a]);
+        for (c, col) in columns_mut(&mut p_new).iter_mut().enumerate() {
+            let mut acc = *col;
+            for mb in &mc[..m] {
+                axpy(&mut acc, -mb[c], mb);
             }
+            *col = acc;
         }
-        // W = K R − A P Hᵀ (m columns).
-        let mut w = [[0.0; N]; N];
-        for b in 0..m {
-            let mut col = apc[idx[b]].map(|v| -v);
-            for a in 0..m {
-                axpy(&mut col, r[(a, b)], &k[a]);
-            }
-            w[b] = col;
-        }
-        // P' = A P + W Kᵀ, column c: A P[:, c] + Σ_b W[:, b]·K[c, b].
-        for (c, col) in apc.iter_mut().enumerate() {
-            for b in 0..m {
-                axpy(col, k[b][c], &w[b]);
-            }
-        }
-        symmetrize(&mut p_new);
+        // Joseph form where the Cholesky form could lose the digits of a shrunk variance.
+        let joseph_gain = if shrank_too_far(pc, columns(&p_new)) {
+            let (pj, k_max) = joseph(&chol, pc, &mc, idx, r);
+            p_new = pj;
+            Some(k_max)
+        } else {
+            None
+        };
         check_result("correction", &x, &p_new)?;
-        let k_max = k[..m].iter().flatten().fold(0.0f64, |a, v| a.max(v.abs()));
-        let suspect = round_off_suspect(k_max, p, &p_new);
+        let suspect = match joseph_gain {
+            Some(k_max) => round_off_suspect(k_max, p, &p_new),
+            None => cholesky_form_suspect(m, p, &p_new),
+        };
         if suspect && !is_positive_semidefinite(&p_new, N) {
             return Err(Error::IndefiniteCovariance { step: "correction" });
         }
@@ -300,48 +314,199 @@ fn check_sane(step: &'static str, x: &StateVector, p: &StateMatrix) -> Result<()
     Err(Error::AbsurdResult { step, index, value })
 }
 
-/// `νᵀ S⁻¹ ν = ‖L⁻¹ ν‖²`, computed on `ν / max|νₐ|` and scaled back, so that no finite innovation
-/// overflows inside the solve (an overflowing distance is `+∞`, never NaN).
-fn mahalanobis_squared(chol: &crate::linalg::Cholesky, nu: &StateVector, m: usize) -> f64 {
-    let scale = nu.as_slice()[..m]
-        .iter()
-        .fold(0.0f64, |a, v| a.max(v.abs()));
-    if scale == 0.0 {
-        return 0.0;
-    }
-    if !scale.is_finite() {
-        return f64::NAN;
-    }
-    let inv = 1.0 / scale;
-    let mut w = *nu;
-    for v in &mut w.as_mut_slice()[..m] {
-        *v *= inv;
-    }
-    chol.forward_substitute(&mut w);
-    let unit: f64 = (0..m).map(|a| w[a] * w[a]).sum();
-    // `unit` is finite: L's diagonal is at least √(variance floor), so |wₐ| stays below ~10⁵·m.
-    scale * scale * unit
+/// The whitened innovation `L⁻¹ ν = scale·unit`, computed on `ν / max|νₐ|` so that no finite
+/// innovation overflows inside the solve: `νᵀ S⁻¹ ν = scale²·‖unit‖²` is `+∞` when it
+/// overflows, never NaN.
+struct Whitened {
+    scale: f64,
+    unit: StateVector,
 }
 
-/// `J P Jᵀ` with `J = I + D`, `D` sparse, as column updates (nalgebra stores columns
-/// contiguously). Returns `(J P Jᵀ)ᵀ`, equal up to round-off; the caller symmetrises.
-fn sandwich(step: &SparseStep, p: &StateMatrix) -> StateMatrix {
-    // Y = P Jᵀ: Y[:, i] = P[:, i] + Σₖ D[i, k]·P[:, k].
-    let mut y = *p;
-    column_updates(step, columns(p), columns_mut(&mut y));
-    // (J Y)ᵀ = Yᵀ Jᵀ: the same column update on Z = Yᵀ.
-    let z = y.transpose();
-    let mut out = z;
-    column_updates(step, columns(&z), columns_mut(&mut out));
-    out
-}
-
-/// `out[:, i] += D[i, k]·src[:, k]` over the pattern (`out` starts as a copy of `src`).
-fn column_updates(step: &SparseStep, src: &[[f64; N]], out: &mut [[f64; N]]) {
-    for (&(i, k), &d) in JACOBIAN_PATTERN.iter().zip(&step.d) {
-        if d != 0.0 {
-            axpy(&mut out[i], d, &src[k]);
+impl Whitened {
+    fn of(chol: &Cholesky, nu: &StateVector, m: usize) -> Self {
+        let scale = nu.as_slice()[..m]
+            .iter()
+            .fold(0.0f64, |a, v| a.max(v.abs()));
+        if scale == 0.0 {
+            return Self {
+                scale: 0.0,
+                unit: StateVector::zeros(),
+            };
         }
+        if !scale.is_finite() {
+            // An overflowed innovation: no distance (NaN fails every finite gate), and an update
+            // that makes the state non-finite, which the result check refuses.
+            return Self {
+                scale: f64::NAN,
+                unit: *nu,
+            };
+        }
+        let inv = 1.0 / scale;
+        let mut unit = *nu;
+        for v in &mut unit.as_mut_slice()[..m] {
+            *v *= inv;
+        }
+        chol.forward_substitute(&mut unit);
+        Self { scale, unit }
+    }
+
+    /// `νᵀ S⁻¹ ν`. `‖unit‖²` is finite: L's diagonal is at least √(variance floor), so
+    /// |unitₐ| stays below ~10⁵·m.
+    fn squared_norm(&self, m: usize) -> f64 {
+        let unit: f64 = self.unit.as_slice()[..m].iter().map(|w| w * w).sum();
+        self.scale * self.scale * unit
+    }
+}
+
+/// The Cholesky form `P' = P − M Mᵀ` subtracts, and its round-off is of the size of `P`
+/// (about `m²·ε·Pᵢᵢ` on a variance, `ε` the machine epsilon), not of `P'`: where a variance
+/// shrinks to less than this share of its prior value in one correction, its relative error
+/// could pass 10⁻⁹, and the correction is redone in the Joseph form, whose round-off is of the
+/// size of `P'`.
+const JOSEPH_SHRINK: f64 = 1e-6;
+
+/// Whether a variance shrank from `before` to `after` below [`JOSEPH_SHRINK`] of its value (a NaN
+/// counts).
+fn shrank_too_far(before: &Columns, after: &Columns) -> bool {
+    // NaN fails the comparison.
+    (0..N).any(|i| {
+        after[i][i]
+            .partial_cmp(&(JOSEPH_SHRINK * before[i][i]))
+            .is_none_or(|o| o.is_lt())
+    })
+}
+
+/// A Cholesky-form correction `P' = P − M Mᵀ` of `m` variables is positive semi-definite in
+/// exact arithmetic; its round-off is about `m²·ε·max Pᵢᵢ`. When that can exceed the share of
+/// the tolerance `10⁻¹⁰·max P'ᵢᵢ` of [`is_positive_semidefinite`] that [`round_off_suspect`]
+/// allows the Joseph form, the new covariance is checked with a Cholesky factorisation.
+fn cholesky_form_suspect(m: usize, p_before: &StateMatrix, p_after: &StateMatrix) -> bool {
+    let max_diag = |p: &StateMatrix| (0..N).map(|i| p[(i, i)]).fold(0.0, f64::max);
+    let safe = (m * m) as f64 * max_diag(p_before) <= 1e5 * max_diag(p_after);
+    !safe
+}
+
+/// The Joseph form `P' = (I − K H) P (I − K H)ᵀ + K R Kᵀ` from `M = P Hᵀ L⁻ᵀ` (robot_localization's
+/// update): positive semi-definite for any gain up to round-off of the size of `P'`, and
+/// insensitive to first-order errors in `K`.
+fn joseph(
+    chol: &Cholesky,
+    pc: &Columns,
+    mc: &Columns,
+    idx: &[usize],
+    r: &StateMatrix,
+) -> (StateMatrix, f64) {
+    let m = idx.len();
+    // K L = M, backward over columns.
+    let mut k = *mc;
+    for c in (0..m).rev() {
+        let mut col = k[c];
+        for b in (c + 1)..m {
+            axpy(&mut col, -chol.l(b, c), &k[b]);
+        }
+        k[c] = col.map(|v| v * chol.inv_diag(c));
+    }
+    // A P = P − K (H P), column c: P[:, c] − Σₐ K[:, a]·P[idx_a, c].
+    let mut p_new = from_columns(*pc);
+    let apc = columns_mut(&mut p_new);
+    for (c, col) in apc.iter_mut().enumerate() {
+        for a in 0..m {
+            axpy(col, -pc[c][idx[a]], &k[a]);
+        }
+    }
+    // W = K R − A P Hᵀ (m columns).
+    let mut w = [[0.0; N]; N];
+    for b in 0..m {
+        let mut col = apc[idx[b]].map(|v| -v);
+        for a in 0..m {
+            axpy(&mut col, r[(a, b)], &k[a]);
+        }
+        w[b] = col;
+    }
+    // P' = A P + W Kᵀ, column c: A P[:, c] + Σ_b W[:, b]·K[c, b].
+    for (c, col) in apc.iter_mut().enumerate() {
+        for b in 0..m {
+            axpy(col, k[b][c], &w[b]);
+        }
+    }
+    symmetrize(&mut p_new);
+    let k_max = k[..m].iter().flatten().fold(0.0f64, |a, v| a.max(v.abs()));
+    (p_new, k_max)
+}
+
+/// Number of rows of `J − I` that can be non-zero: the rows `0..ROWS` ([`JACOBIAN_ROWS`]).
+const ROWS: usize = JACOBIAN_ROWS.len();
+
+/// `J P Jᵀ` for a symmetric `P` with `J = I + D`, `D` sparse and non-zero only in its first
+/// [`ROWS`] rows (the set `a`; `b` is the rest). With `Y = P Jᵀ`:
+///
+/// ```text
+/// P'[b, b] = P[b, b]          (J's rows b are the identity's)
+/// P'[b, a] = Y[b, a]          P'[a, b] = Y[b, a]ᵀ
+/// P'[a, a] = (J Y)[a, a]      its lower triangle, mirrored
+/// ```
+///
+/// `Y`'s columns `a` are column updates of fixed length 15 (nalgebra stores columns
+/// contiguously), the lower triangle of `(J Y)[a, a]` scalar sums; every loop runs over the
+/// constant pattern, so the compiler unrolls them. `p` is overwritten with the result, which is
+/// exactly symmetric.
+fn sandwich(step: &SparseStep, p: &mut Columns) {
+    // Y[:, i] = P[:, i] + Σₖ D[i, k]·P[:, k] for the rows i of D.
+    macro_rules! y_columns {
+        ($($r:literal)*) => {
+            [$(row_combination::<{ JACOBIAN_ROWS[$r].1 }, { JACOBIAN_ROWS[$r].2 }>(
+                &step.d, &p[$r], p,
+            )),*]
+        };
+    }
+    let y: [[f64; N]; ROWS] = y_columns!(0 1 2 3 4 5 6 7 8);
+    // (J Y)[i, j] = Y[i, j] + Σₖ D[i, k]·Y[k, j] for j ≤ i in a.
+    macro_rules! lower_rows {
+        ($($r:literal)*) => {
+            $(lower_row::<$r, { JACOBIAN_ROWS[$r].1 }, { JACOBIAN_ROWS[$r].2 }>(&step.d, &y, p);)*
+        };
+    }
+    lower_rows!(0 1 2 3 4 5 6 7 8);
+    for (col, yj) in p.iter_mut().zip(&y) {
+        col[ROWS..].copy_from_slice(&yj[ROWS..]);
+    }
+    for (i, yi) in y.iter().enumerate() {
+        for (col, v) in p[ROWS..].iter_mut().zip(&yi[ROWS..]) {
+            col[i] = *v;
+        }
+    }
+}
+
+/// `base + Σ D[i, k]·src[:, k]` over the pattern's entries `S..E` (one row `i`), added in the
+/// pattern's order into one accumulator, which stays in registers.
+#[inline(always)]
+fn row_combination<const S: usize, const E: usize>(
+    d: &[f64; 42],
+    base: &[f64; N],
+    src: &Columns,
+) -> [f64; N] {
+    let mut acc = *base;
+    for n in S..E {
+        axpy(&mut acc, d[n], &src[JACOBIAN_PATTERN[n].1]);
+    }
+    acc
+}
+
+/// Row `I` of `(J Y)[a, a]` up to the diagonal, from `Y`'s columns `y` and the pattern's
+/// entries `S..E` (row `I`), written to `(I, j)` and `(j, I)` of `out`.
+#[inline(always)]
+fn lower_row<const I: usize, const S: usize, const E: usize>(
+    d: &[f64; 42],
+    y: &[[f64; N]; ROWS],
+    out: &mut Columns,
+) {
+    for (j, yj) in y.iter().enumerate().take(I + 1) {
+        let mut v = yj[I];
+        for n in S..E {
+            v += d[n] * yj[JACOBIAN_PATTERN[n].1];
+        }
+        out[j][I] = v;
+        out[I][j] = v;
     }
 }
 
@@ -392,7 +557,9 @@ mod tests {
         let p = a * a.transpose();
         let dense = j * p * j.transpose();
         let step = SparseStep::at(&x, 0.05);
-        assert!((sandwich(&step, &p) - dense).abs().max() < 1e-12);
+        let mut got = p;
+        sandwich(&step, columns_mut(&mut got));
+        assert!((got - dense).abs().max() < 1e-12);
     }
 
     /// The selected-block Joseph update equals the textbook dense formulas.
@@ -429,6 +596,97 @@ mod tests {
         assert!((f.covariance() - p).abs().max() < 1e-12);
     }
 
+    /// The pattern's rows are `0..ROWS` in order, and their spans tile the pattern.
+    #[test]
+    fn jacobian_rows_tile_the_pattern() {
+        let mut next = 0;
+        for (r, &(row, start, end)) in JACOBIAN_ROWS.iter().enumerate() {
+            assert_eq!((row, start), (r, next));
+            assert!(end > start);
+            assert!(JACOBIAN_PATTERN[start..end].iter().all(|&(i, _)| i == r));
+            next = end;
+        }
+        assert_eq!(next, JACOBIAN_PATTERN.len());
+    }
+
+    /// The dense Joseph-form correction of the selected variables `idx` with diagonal noise `r`.
+    fn dense_joseph(
+        p0: &StateMatrix,
+        x0: &StateVector,
+        z: &StateVector,
+        idx: &[usize],
+        r: f64,
+    ) -> (StateVector, StateMatrix) {
+        let m = idx.len();
+        let mut h = nalgebra::DMatrix::<f64>::zeros(m, N);
+        for (a, &i) in idx.iter().enumerate() {
+            h[(a, i)] = 1.0;
+        }
+        let p = nalgebra::DMatrix::from_column_slice(N, N, p0.as_slice());
+        let rm = nalgebra::DMatrix::<f64>::identity(m, m) * r;
+        let s = &h * &p * h.transpose() + &rm;
+        let k = &p * h.transpose() * s.try_inverse().unwrap();
+        let nu = nalgebra::DVector::from_iterator(m, idx.iter().map(|&i| z[i] - x0[i]));
+        let x = nalgebra::DVector::from_column_slice(x0.as_slice()) + &k * nu;
+        let g = nalgebra::DMatrix::<f64>::identity(N, N) - &k * &h;
+        let pn = &g * &p * g.transpose() + &k * &rm * k.transpose();
+        (
+            StateVector::from_column_slice(x.as_slice()),
+            StateMatrix::from_column_slice(pn.as_slice()),
+        )
+    }
+
+    /// The Cholesky form `P − M Mᵀ` gives an exactly symmetric covariance equal to the Joseph
+    /// form's, and a precise measurement (a variance shrinking by 10¹²) switches to the Joseph
+    /// form, whose shrunk variance keeps its digits: `P' = P r / (P + r)` for an uncorrelated
+    /// variable, to 1e-12 relative.
+    #[test]
+    fn cholesky_form_and_joseph_fallback() {
+        let a = StateMatrix::from_fn(|i, k| ((i * 5 + k * 2) % 7) as f64 * 0.05);
+        let x0 = StateVector::from_fn(|i, _| 0.05 * i as f64);
+        let mut z = x0;
+        z[6] += 0.3;
+        z[11] -= 0.1;
+        z[12] += 0.2;
+        for (prior, r, shrinks) in [(0.1, 0.01, false), (1e3, 1e-9, true)] {
+            let mut p0 = a * a.transpose() * 1e-3 + StateMatrix::identity() * prior;
+            // An uncorrelated variable, measured alone below.
+            for k in 0..N {
+                if k != 12 {
+                    p0[(12, k)] = 0.0;
+                    p0[(k, 12)] = 0.0;
+                }
+            }
+            let mut f = filter();
+            f.set_estimate(x0, p0);
+            let idx = [6, 11, 12];
+            let mask = StateMask::of(&[StateIndex::Vx, StateIndex::Vyaw, StateIndex::Ax]);
+            let meas = Measurement::new(
+                0.0,
+                MeasurementKind::Twist,
+                z,
+                StateMatrix::identity() * r,
+                mask,
+            );
+            assert!(matches!(
+                f.correct(&meas).unwrap().outcome,
+                Outcome::Fused { .. }
+            ));
+            let p = f.covariance();
+            assert_eq!(p, &p.transpose(), "exactly symmetric");
+            assert_eq!(shrank_too_far(columns(&p0), columns(p)), shrinks);
+            let (x, pj) = dense_joseph(&p0, &x0, &z, &idx, r);
+            assert!((f.state() - x).abs().max() < 1e-12);
+            assert!((p - pj).abs().max() <= 1e-12 * pj.abs().max());
+            let exact = p0[(12, 12)] * r / (p0[(12, 12)] + r);
+            assert!(
+                (p[(12, 12)] - exact).abs() <= 1e-12 * exact,
+                "{} vs {exact}",
+                p[(12, 12)]
+            );
+        }
+    }
+
     /// The scaled distance equals the dense `νᵀ S⁻¹ ν` over 600 decades of innovation size, and
     /// is `+∞` (never NaN) where that overflows.
     #[test]
@@ -445,7 +703,7 @@ mod tests {
             for k in 0..m {
                 nu[k] = scale * (0.3 + k as f64) * if k % 2 == 0 { 1.0 } else { -1.0 };
             }
-            let got = mahalanobis_squared(&chol, &nu, m);
+            let got = Whitened::of(&chol, &nu, m).squared_norm(m);
             // Dense reference on the unit vector, scaled back.
             let u = nalgebra::Vector4::new(nu[0], nu[1], nu[2], nu[3]) / scale;
             let want = scale * scale * (u.transpose() * s4_inv * u)[0];

@@ -1,54 +1,73 @@
-//! Small dense kernels on the top-left `m×m` block of a 15×15 matrix (no allocation). Loops run
-//! down columns, which nalgebra stores contiguously.
+//! Small dense kernels for the filter (no allocation): a Cholesky factorisation of an `m×m`
+//! matrix packed row by row, and column updates of 15×15 matrices, whose columns nalgebra stores
+//! contiguously.
 // Index loops read like the textbook algorithms.
 #![allow(clippy::needless_range_loop)]
 
 use crate::state::{StateMatrix, StateVector};
 
-/// A Cholesky factorisation `S = L Lᵀ` of the top-left `m×m` block of a 15×15 matrix.
+/// Index of `Lᵢₖ` (`k ≤ i`) in a lower triangle packed row by row.
+const fn packed(i: usize, k: usize) -> usize {
+    i * (i + 1) / 2 + k
+}
+
+/// Entries of a packed 15×15 lower triangle.
+const PACKED: usize = packed(15, 0);
+
+/// A Cholesky factorisation `S = L Lᵀ` of an `m×m` matrix, `m ≤ 15`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) struct Cholesky {
-    /// `L` in the lower triangle of the top-left `m×m` block, zeros elsewhere.
-    l: StateMatrix,
+    /// `L`'s lower triangle, packed row by row ([`packed`]).
+    l: [f64; PACKED],
     /// `1 / Lᵢᵢ`, so the solves multiply instead of divide.
-    inv_diag: StateVector,
+    inv_diag: [f64; 15],
     m: usize,
 }
 
-/// Overwrites the lower triangle of the top-left `m×m` block of `l` with its Cholesky factor
-/// (only the lower triangle is read) and `inv_diag` with `1 / Lᵢᵢ`.
-fn factor_in_place(
-    l: &mut StateMatrix,
-    inv_diag: &mut StateVector,
+/// Overwrites the packed lower triangle `l` of an `m×m` symmetric matrix with its Cholesky
+/// factor and `inv_diag` with `1 / Lᵢᵢ` (`Err(i)` when pivot `i` is not positive and finite).
+/// Dispatches to a version for each size, whose loops the compiler unrolls.
+fn factor_packed(
+    l: &mut [f64; PACKED],
+    inv_diag: &mut [f64; 15],
     m: usize,
 ) -> std::result::Result<(), usize> {
-    const N: usize = 15;
-    let data = l.as_mut_slice();
-    for j in 0..m {
-        let (left, right) = data.split_at_mut((j + 1) * N);
-        let col_j = &mut left[j * N..];
-        let d = col_j[j];
-        if !(d > 0.0 && d.is_finite()) {
-            return Err(j);
-        }
-        let ljj = d.sqrt();
-        let inv = 1.0 / ljj;
-        inv_diag[j] = inv;
-        col_j[j] = ljj;
-        for v in &mut col_j[j + 1..m] {
-            *v *= inv;
-        }
-        // Right-looking update of the trailing columns: S[k.., k] −= L[k, j]·L[k.., j].
-        let col_j = &left[j * N..];
-        for (k, col_k) in right.chunks_exact_mut(N).enumerate().take(m - j - 1) {
-            let k = j + 1 + k;
-            let f = col_j[k];
-            if f != 0.0 {
-                for (a, b) in col_k[k..m].iter_mut().zip(&col_j[k..m]) {
-                    *a -= f * b;
-                }
+    macro_rules! sizes {
+        ($($n:literal)*) => {
+            match m {
+                $($n => factor_sized::<$n>(l, inv_diag),)*
+                _ => factor_sized::<15>(l, inv_diag),
             }
+        };
+    }
+    sizes!(0 1 2 3 4 5 6 7 8 9 10 11 12 13 14)
+}
+
+/// [`factor_packed`] for `m = M`, row by row (Cholesky–Banachiewicz: each entry is one dot
+/// product of two contiguous row prefixes).
+fn factor_sized<const M: usize>(
+    l: &mut [f64; PACKED],
+    inv_diag: &mut [f64; 15],
+) -> std::result::Result<(), usize> {
+    for i in 0..M {
+        for j in 0..i {
+            let mut dot = 0.0;
+            for k in 0..j {
+                dot += l[packed(i, k)] * l[packed(j, k)];
+            }
+            l[packed(i, j)] = (l[packed(i, j)] - dot) * inv_diag[j];
         }
+        let mut dot = 0.0;
+        for k in 0..i {
+            dot += l[packed(i, k)] * l[packed(i, k)];
+        }
+        let d = l[packed(i, i)] - dot;
+        if !(d > 0.0 && d.is_finite()) {
+            return Err(i);
+        }
+        let lii = d.sqrt();
+        l[packed(i, i)] = lii;
+        inv_diag[i] = 1.0 / lii;
     }
     Ok(())
 }
@@ -60,23 +79,24 @@ impl Cholesky {
         m: usize,
         entry: impl Fn(usize, usize) -> f64,
     ) -> std::result::Result<Self, usize> {
+        let m = m.min(15);
         let mut c = Cholesky {
-            l: StateMatrix::zeros(),
-            inv_diag: StateVector::zeros(),
+            l: [0.0; PACKED],
+            inv_diag: [0.0; 15],
             m,
         };
-        for b in 0..m {
-            for a in b..m {
-                c.l[(a, b)] = entry(a, b);
+        for a in 0..m {
+            for b in 0..=a {
+                c.l[packed(a, b)] = entry(a, b);
             }
         }
-        factor_in_place(&mut c.l, &mut c.inv_diag, m)?;
+        factor_packed(&mut c.l, &mut c.inv_diag, m)?;
         Ok(c)
     }
 
     /// `Lₐᵦ` (`a ≥ b`).
     pub(crate) fn l(&self, a: usize, b: usize) -> f64 {
-        self.l[(a, b)]
+        self.l[packed(a, b)]
     }
 
     /// `1 / Lₐₐ`.
@@ -84,35 +104,38 @@ impl Cholesky {
         self.inv_diag[a]
     }
 
-    /// Solves `L y = b` in place (first `m` entries).
+    /// Solves `L y = b` in place (first `m` entries), row by row.
     pub(crate) fn forward_substitute(&self, b: &mut StateVector) {
-        let m = self.m;
-        let l = self.l.as_slice();
         let b = b.as_mut_slice();
-        for k in 0..m {
-            let v = b[k] * self.inv_diag[k];
-            b[k] = v;
-            let col = &l[k * 15..k * 15 + m];
-            for (bi, li) in b[k + 1..m].iter_mut().zip(&col[k + 1..]) {
-                *bi -= li * v;
-            }
+        for k in 0..self.m {
+            let row = &self.l[packed(k, 0)..packed(k, 0) + k];
+            let dot: f64 = row.iter().zip(&b[..k]).map(|(l, y)| l * y).sum();
+            b[k] = (b[k] - dot) * self.inv_diag[k];
         }
     }
 }
 
-/// The 15 columns of a state matrix, each a contiguous array (nalgebra's storage order).
-pub(crate) fn columns(m: &StateMatrix) -> &[[f64; 15]] {
-    m.as_slice().as_chunks::<15>().0
+/// A 15×15 matrix as its 15 columns, each a contiguous array (nalgebra's storage order).
+pub(crate) type Columns = [[f64; 15]; 15];
+
+/// The 15 columns of a state matrix.
+pub(crate) fn columns(m: &StateMatrix) -> &Columns {
+    &m.data.0
 }
 
 /// The 15 columns of a state matrix, mutable.
-pub(crate) fn columns_mut(m: &mut StateMatrix) -> &mut [[f64; 15]] {
-    m.as_mut_slice().as_chunks_mut::<15>().0
+pub(crate) fn columns_mut(m: &mut StateMatrix) -> &mut Columns {
+    &mut m.data.0
+}
+
+/// The state matrix with these columns.
+pub(crate) fn from_columns(c: Columns) -> StateMatrix {
+    StateMatrix::from_data(nalgebra::ArrayStorage(c))
 }
 
 /// `y += a·x` on one column (fixed length: the compiler unrolls and vectorises it).
 #[inline(always)]
-pub(crate) fn axpy(y: &mut [f64; 15], a: f64, x: &[f64; 15]) {
+pub(crate) fn axpy<const L: usize>(y: &mut [f64; L], a: f64, x: &[f64; L]) {
     for (yi, xi) in y.iter_mut().zip(x) {
         *yi += a * xi;
     }
@@ -146,11 +169,7 @@ pub(crate) fn has_valid_correlations(p: &StateMatrix) -> bool {
 pub(crate) fn is_positive_semidefinite(p: &StateMatrix, m: usize) -> bool {
     let scale = (0..m).map(|i| p[(i, i)]).fold(0.0, f64::max);
     let tau = 1e-10 * scale.max(f64::MIN_POSITIVE);
-    let mut shifted = *p;
-    for i in 0..m {
-        shifted[(i, i)] += tau;
-    }
-    factor_in_place(&mut shifted, &mut StateVector::zeros(), m).is_ok()
+    Cholesky::of(m, |a, b| if a == b { p[(a, a)] + tau } else { p[(a, b)] }).is_ok()
 }
 
 #[cfg(test)]

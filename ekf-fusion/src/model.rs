@@ -29,6 +29,26 @@ pub(crate) const JACOBIAN_PATTERN: [(usize, usize); 42] = [
     (6, 12), (7, 13), (8, 14),
 ];
 
+/// The rows of `J − I` that can be non-zero, each with its span `start..end` of
+/// [`JACOBIAN_PATTERN`] (the pattern is sorted by row): `(row, start, end)`.
+pub(crate) const JACOBIAN_ROWS: [(usize, usize, usize); 9] = jacobian_rows();
+
+const fn jacobian_rows() -> [(usize, usize, usize); 9] {
+    let mut rows = [(0, 0, 0); 9];
+    let mut n = 0;
+    let mut r = 0;
+    while n < JACOBIAN_PATTERN.len() {
+        let row = JACOBIAN_PATTERN[n].0;
+        let start = n;
+        while n < JACOBIAN_PATTERN.len() && JACOBIAN_PATTERN[n].0 == row {
+            n += 1;
+        }
+        rows[r] = (row, start, n);
+        r += 1;
+    }
+    rows
+}
+
 /// One step's linearisation in sparse form: `D = J − I` on [`JACOBIAN_PATTERN`], in its order.
 /// `F − I` equals `D` on the entries whose column is not an orientation and is zero elsewhere,
 /// so one set of numbers gives the step `F·x` and the covariance's `J P Jᵀ`.
