@@ -1,5 +1,6 @@
-//! The two figures of the ekf-fusion issue: one predict + correct with a 6-D twist measurement
-//! (goal ≤ 3 µs), and the replay of robot_localization's whole test2 run (goal ≤ 50 ms).
+//! The figures of the ekf-fusion issues: one predict + correct with a 6-D twist measurement
+//! (goal ≤ 1 µs), predict alone (≤ 0.4 µs), and the replay of robot_localization's whole test2
+//! run (≤ 10 ms).
 
 // Benchmark set-up: a failed unwrap is a broken benchmark.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
@@ -34,31 +35,34 @@ fn predict_correct(c: &mut Criterion) {
     }
     let twist = StateMask::of(&[S::Vx, S::Vy, S::Vz, S::Vroll, S::Vpitch, S::Vyaw]);
     let m = Measurement::new(0.0, MeasurementKind::Twist, z, r, twist);
-    // Each iteration starts from the same filter: a 2 KB copy (about 1 % of the time) keeps the
-    // filter hot in cache, as it is in a control loop.
+    // One filter, hot in cache as in a control loop, reset to the same estimate before each
+    // iteration (a 1.9 KB copy, a few per cent of the time): every iteration runs the same
+    // step. (Stepped on without a reset, the unobserved orientation's variance grows without
+    // bound until the filter refuses it, as it should.)
     let mut group = c.benchmark_group("step");
+    let (x0, p0) = (*ekf.state(), *ekf.covariance());
     group.bench_function("predict + correct (6-D twist)", |b| {
+        let mut f = ekf.clone();
         b.iter(|| {
-            let mut f = ekf.clone();
+            f.set_estimate(x0, p0);
             f.predict(black_box(0.02), &ControlAcceleration::NONE)
                 .unwrap();
             black_box(f.correct(black_box(&m)).unwrap());
-            f
         })
     });
     group.bench_function("predict", |b| {
+        let mut f = ekf.clone();
         b.iter(|| {
-            let mut f = ekf.clone();
+            f.set_estimate(x0, p0);
             f.predict(black_box(0.02), &ControlAcceleration::NONE)
                 .unwrap();
-            f
         })
     });
     group.bench_function("correct (6-D twist)", |b| {
+        let mut f = ekf.clone();
         b.iter(|| {
-            let mut f = ekf.clone();
-            black_box(f.correct(black_box(&m)).unwrap());
-            f
+            f.set_estimate(x0, p0);
+            black_box(f.correct(black_box(&m)).unwrap())
         })
     });
     group.finish();

@@ -46,13 +46,33 @@ fn round_off_suspect(gain: f64, p_before: &StateMatrix, p_after: &StateMatrix) -
 }
 
 /// The 15-state extended Kalman filter.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Clone)]
 pub struct Ekf {
     x: StateVector,
-    p: StateMatrix,
+    /// The covariance `p[current]`, and the buffer the next step writes (the two swap roles when
+    /// a step succeeds, so no step copies a covariance).
+    p: [StateMatrix; 2],
+    current: usize,
     noise: ProcessNoise,
     /// Whether `noise.covariance` is diagonal (then the prediction adds 15 numbers, not 225).
     noise_diagonal: bool,
+}
+
+impl std::fmt::Debug for Ekf {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Ekf")
+            .field("x", &self.x)
+            .field("p", self.covariance())
+            .field("noise", &self.noise)
+            .finish()
+    }
+}
+
+/// Two filters are equal when their state, covariance and process noise are.
+impl PartialEq for Ekf {
+    fn eq(&self, other: &Self) -> bool {
+        self.x == other.x && self.covariance() == other.covariance() && self.noise == other.noise
+    }
 }
 
 impl Ekf {
@@ -62,10 +82,18 @@ impl Ekf {
         let noise_diagonal = (0..N).all(|j| (0..N).all(|i| i == j || q[j][i] == 0.0));
         Self {
             x: state,
-            p: covariance,
+            p: [covariance, covariance],
+            current: 0,
             noise,
             noise_diagonal,
         }
+    }
+
+    /// The covariance (columns), and the buffer the next step writes.
+    fn buffers(p: &mut [StateMatrix; 2], current: usize) -> (&Columns, &mut Columns) {
+        let [a, b] = p;
+        let (src, dst) = if current == 0 { (a, b) } else { (b, a) };
+        (columns(src), columns_mut(dst))
     }
 
     /// The process noise in use.
@@ -80,12 +108,12 @@ impl Filter for Ekf {
     }
 
     fn covariance(&self) -> &StateMatrix {
-        &self.p
+        &self.p[self.current]
     }
 
     fn set_estimate(&mut self, state: StateVector, covariance: StateMatrix) {
         self.x = state;
-        self.p = covariance;
+        self.p[self.current] = covariance;
     }
 
     fn predict(&mut self, dt: f64, control: &ControlAcceleration) -> Result<()> {
@@ -108,9 +136,8 @@ impl Filter for Ekf {
         }
         let mut x = step.transition_times(&x);
         wrap_state_angles(&mut x);
-        let mut p = self.p;
-        let pc = columns_mut(&mut p);
-        sandwich(&step, pc);
+        let (src, pc) = Self::buffers(&mut self.p, self.current);
+        sandwich(&step, src, pc);
         // + Q·Δ, Q scaled by s² on its pose block when dynamic (`ProcessNoise::at`).
         let q = columns(&self.noise.covariance);
         let s2 = if self.noise.dynamic {
@@ -134,13 +161,15 @@ impl Filter for Ekf {
                 }
             }
         }
-        check_result("prediction", &x, &p)?;
-        let suspect = round_off_suspect(step.max_abs(), &self.p, &p);
-        if suspect && !is_positive_semidefinite(&p, N) {
+        let next = 1 - self.current;
+        let (before, after) = (&self.p[self.current], &self.p[next]);
+        check_result("prediction", &x, after)?;
+        let suspect = round_off_suspect(step.max_abs(), before, after);
+        if suspect && !is_positive_semidefinite(after, N) {
             return Err(Error::IndefiniteCovariance { step: "prediction" });
         }
         self.x = x;
-        self.p = p;
+        self.current = next;
         Ok(())
     }
 
@@ -158,7 +187,7 @@ impl Filter for Ekf {
         if m == 0 {
             return Ok(report);
         }
-        let p = &self.p;
+        let p = &self.p[self.current];
         let r = &s.covariance;
         // S = H P Hᵀ + R (m×m), factorised S = L Lᵀ.
         let chol = Cholesky::of(m, |a, b| p[(idx[a], idx[b])] + r[(a, b)])
@@ -207,32 +236,34 @@ impl Filter for Ekf {
         wrap_state_angles(&mut x);
         // P' = P − M Mᵀ, column c: P[:, c] − Σ_b M[c, b]·M[:, b]. Exactly symmetric: entry (i, c)
         // sums the same products in the same order as entry (c, i).
-        let mut p_new = *p;
-        for (c, col) in columns_mut(&mut p_new).iter_mut().enumerate() {
-            let mut acc = *col;
+        let (pc, out) = Self::buffers(&mut self.p, self.current);
+        for (c, (col, src)) in out.iter_mut().zip(pc).enumerate() {
+            let mut acc = *src;
             for mb in &mc[..m] {
                 axpy(&mut acc, -mb[c], mb);
             }
             *col = acc;
         }
         // Joseph form where the Cholesky form could lose the digits of a shrunk variance.
-        let joseph_gain = if shrank_too_far(pc, columns(&p_new)) {
+        let joseph_gain = if shrank_too_far(pc, out) {
             let (pj, k_max) = joseph(&chol, pc, &mc, idx, r);
-            p_new = pj;
+            *out = pj.data.0;
             Some(k_max)
         } else {
             None
         };
-        check_result("correction", &x, &p_new)?;
+        let next = 1 - self.current;
+        let (p, p_new) = (&self.p[self.current], &self.p[next]);
+        check_result("correction", &x, p_new)?;
         let suspect = match joseph_gain {
-            Some(k_max) => round_off_suspect(k_max, p, &p_new),
-            None => cholesky_form_suspect(m, p, &p_new),
+            Some(k_max) => round_off_suspect(k_max, p, p_new),
+            None => cholesky_form_suspect(m, p, p_new),
         };
-        if suspect && !is_positive_semidefinite(&p_new, N) {
+        if suspect && !is_positive_semidefinite(p_new, N) {
             return Err(Error::IndefiniteCovariance { step: "correction" });
         }
         self.x = x;
-        self.p = p_new;
+        self.current = next;
         report.fused = s.selection.mask();
         report.outcome = Outcome::Fused {
             mahalanobis_squared: d2,
@@ -250,23 +281,33 @@ pub const ABSURD_VARIANCE: f64 = 1e18;
 
 /// Refuses a step whose state or covariance is non-finite or absurd ([`check_sane`]) or whose
 /// covariance has a negative variance or a correlation beyond ±1 ([`has_valid_correlations`]).
-/// `p` is symmetric (the steps symmetrise it), so one pass over its lower triangle makes every
-/// test at once; only a failure runs the two checks again to name what failed.
+/// One pass makes every test at once; only a failure runs the two checks again to name what
+/// failed.
 fn check_result(step: &'static str, x: &StateVector, p: &StateMatrix) -> Result<()> {
     let pc = columns(p);
-    let mut ok = x.as_slice().iter().all(|v| v.abs() <= ABSURD_STATE);
+    let mut ok = x
+        .as_slice()
+        .iter()
+        .fold(true, |ok, v| ok & (v.abs() <= ABSURD_STATE));
+    // σᵢ·(1 + 10⁻⁹) and σⱼ: their product is the bound on |Pᵢⱼ|.
     let mut sd = [0.0; N];
+    let mut bound = [0.0; N];
     for (j, col) in pc.iter().enumerate() {
         // NaN fails the range test.
         ok &= (0.0..=ABSURD_VARIANCE).contains(&col[j]);
         sd[j] = col[j].sqrt();
+        bound[j] = sd[j] * (1.0 + 1e-9);
     }
     if ok {
-        for (j, col) in pc.iter().enumerate() {
-            // A NaN or infinite correlation fails the comparison (σᵢσⱼ ≤ 10¹⁸ is finite).
-            for i in (j + 1)..N {
-                ok &= col[i].abs() <= sd[i] * sd[j] * (1.0 + 1e-9);
+        // Whole columns (each pair is tested twice, and the diagonal passes): fixed-length loops
+        // the compiler vectorises, with no chain of dependent tests. A NaN or infinite
+        // correlation fails the comparison (σᵢσⱼ ≤ 10¹⁸ is finite).
+        for (col, s) in pc.iter().zip(sd) {
+            let mut column_ok = true;
+            for (v, b) in col.iter().zip(&bound) {
+                column_ok &= v.abs() <= b * s;
             }
+            ok &= column_ok;
         }
     }
     if ok {
@@ -448,9 +489,9 @@ const ROWS: usize = JACOBIAN_ROWS.len();
 ///
 /// `Y`'s columns `a` are column updates of fixed length 15 (nalgebra stores columns
 /// contiguously), the lower triangle of `(J Y)[a, a]` scalar sums; every loop runs over the
-/// constant pattern, so the compiler unrolls them. `p` is overwritten with the result, which is
-/// exactly symmetric.
-fn sandwich(step: &SparseStep, p: &mut Columns) {
+/// constant pattern, so the compiler unrolls them. The result, written to every entry of `out`,
+/// is exactly symmetric.
+fn sandwich(step: &SparseStep, p: &Columns, out: &mut Columns) {
     // Y[:, i] = P[:, i] + Σₖ D[i, k]·P[:, k] for the rows i of D.
     macro_rules! y_columns {
         ($($r:literal)*) => {
@@ -463,17 +504,18 @@ fn sandwich(step: &SparseStep, p: &mut Columns) {
     // (J Y)[i, j] = Y[i, j] + Σₖ D[i, k]·Y[k, j] for j ≤ i in a.
     macro_rules! lower_rows {
         ($($r:literal)*) => {
-            $(lower_row::<$r, { JACOBIAN_ROWS[$r].1 }, { JACOBIAN_ROWS[$r].2 }>(&step.d, &y, p);)*
+            $(lower_row::<$r, { JACOBIAN_ROWS[$r].1 }, { JACOBIAN_ROWS[$r].2 }>(&step.d, &y, out);)*
         };
     }
     lower_rows!(0 1 2 3 4 5 6 7 8);
-    for (col, yj) in p.iter_mut().zip(&y) {
+    for (col, yj) in out.iter_mut().zip(&y) {
         col[ROWS..].copy_from_slice(&yj[ROWS..]);
     }
-    for (i, yi) in y.iter().enumerate() {
-        for (col, v) in p[ROWS..].iter_mut().zip(&yi[ROWS..]) {
-            col[i] = *v;
+    for (j, (col, src)) in out.iter_mut().zip(p).enumerate().skip(ROWS) {
+        for (i, yi) in y.iter().enumerate() {
+            col[i] = yi[j];
         }
+        col[ROWS..].copy_from_slice(&src[ROWS..]);
     }
 }
 
@@ -557,8 +599,8 @@ mod tests {
         let p = a * a.transpose();
         let dense = j * p * j.transpose();
         let step = SparseStep::at(&x, 0.05);
-        let mut got = p;
-        sandwich(&step, columns_mut(&mut got));
+        let mut got = StateMatrix::zeros();
+        sandwich(&step, columns(&p), columns_mut(&mut got));
         assert!((got - dense).abs().max() < 1e-12);
     }
 
