@@ -12,7 +12,7 @@ use crate::frames::{self, Frames};
 use crate::health::{Health, Monitor, SensorHealth};
 use crate::measurement::Measurement;
 use crate::output::Estimate;
-use crate::sensor::{Context, Input, Sensor};
+use crate::sensor::{Context, Input, Prepared, Sensor};
 use crate::state::{
     ANGULAR_VELOCITY, ORIENTATION, POSITION, StateMask, StateMatrix, StateVector, wrap_state_angles,
 };
@@ -475,7 +475,8 @@ impl<F: Filter> Estimator<F> {
             sensor: format!("#{}", id.0),
             reason: "no such sensor in this estimator".into(),
         })?;
-        let prepared = sensor.prepare(stamp, input, &ctx)?;
+        let mut prepared = Prepared::default();
+        sensor.prepare_into(stamp, input, &ctx, &mut prepared)?;
         let limits = sensor.config.plausibility;
         let mut report = Report {
             clock_jump,

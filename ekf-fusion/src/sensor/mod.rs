@@ -19,4 +19,4 @@ mod rotation;
 
 pub use config::{OrientationMount, Plausibility, SensorConfig, SensorKind};
 pub use input::{AccelerationData, ImuData, Input, PoseData, TwistData};
-pub(crate) use prepare::{Context, Sensor};
+pub(crate) use prepare::{Context, Prepared, Sensor};

@@ -63,7 +63,22 @@ impl Sensor {
     }
 
     /// Turns a message into measurements; updates the relative origin and differential memory.
+    #[cfg(test)]
     pub fn prepare(&mut self, stamp: f64, input: &Input, ctx: &Context) -> Result<Prepared> {
+        let mut out = Prepared::default();
+        self.prepare_into(stamp, input, ctx, &mut out)?;
+        Ok(out)
+    }
+
+    /// [`Sensor::prepare`] into `out`, which must be `Prepared::default()` (the estimator keeps
+    /// the 6 KB of measurements in place instead of moving them out of a `Result`).
+    pub fn prepare_into(
+        &mut self,
+        stamp: f64,
+        input: &Input,
+        ctx: &Context,
+        out: &mut Prepared,
+    ) -> Result<()> {
         if input.kind() != self.config.kind {
             return Err(Error::Sensor {
                 sensor: self.config.name.clone(),
@@ -74,7 +89,6 @@ impl Sensor {
                 ),
             });
         }
-        let mut out = Prepared::default();
         match input {
             Input::Odometry(pose, twist) => {
                 out.parts[0] = self.prepare_pose(stamp, pose, None, ctx)?;
@@ -127,7 +141,7 @@ impl Sensor {
             }
         }
         self.last_stamp = Some(stamp);
-        Ok(out)
+        Ok(())
     }
 
     /// Pose part. `imu` marks an IMU orientation: the pose of the IMU frame in the world, mount

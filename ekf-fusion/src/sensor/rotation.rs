@@ -35,6 +35,10 @@ pub(super) fn rotate_flags(r: &Rotation3<f64>, flags: [bool; 3]) -> [bool; 3] {
 
 /// `R v`, with a non-finite input component spoiling only the outputs it feeds.
 pub(super) fn rotate(r: &Rotation3<f64>, v: &Vector3<f64>) -> Vector3<f64> {
+    if is_identity(r) {
+        // The product below, exactly: a NaN/inf component feeds only itself.
+        return v.map(|c| if c.is_finite() { c } else { f64::NAN });
+    }
     let clean = v.map(|c| if c.is_finite() { c } else { 0.0 });
     let mut out = r * clean;
     for i in 0..3 {
@@ -49,6 +53,9 @@ pub(super) fn rotate_cov3(r: &Rotation3<f64>, c: &Matrix3<f64>) -> Matrix3<f64> 
     let bad: [bool; 3] =
         std::array::from_fn(|k| (0..3).any(|l| !c[(k, l)].is_finite() || !c[(l, k)].is_finite()));
     let clean = c.map(|v| if v.is_finite() { v } else { 0.0 });
+    if is_identity(r) {
+        return spoil_diagonal(clean, &bad);
+    }
     let mut out = r.matrix() * clean * r.matrix().transpose();
     for i in 0..3 {
         if (0..3).any(|k| bad[k] && feeds(r, i, k)) {
@@ -62,6 +69,9 @@ pub(super) fn rotate_cov6(r: &Rotation3<f64>, c: &Matrix6<f64>) -> Matrix6<f64> 
     let bad: [bool; 6] =
         std::array::from_fn(|k| (0..6).any(|l| !c[(k, l)].is_finite() || !c[(l, k)].is_finite()));
     let clean = c.map(|v| if v.is_finite() { v } else { 0.0 });
+    if is_identity(r) {
+        return spoil_diagonal(clean, &bad);
+    }
     let rr = block_diag(r.matrix(), r.matrix());
     let mut out = rr * clean * rr.transpose();
     for i in 0..6 {
@@ -70,4 +80,23 @@ pub(super) fn rotate_cov6(r: &Rotation3<f64>, c: &Matrix6<f64>) -> Matrix6<f64> 
         }
     }
     out
+}
+
+/// Whether `r` is exactly the identity (a sensor mounted in `base_link`'s axes, the usual case):
+/// the rotations above then reduce to their result without the products, bit for bit.
+fn is_identity(r: &Rotation3<f64>) -> bool {
+    *r.matrix() == Matrix3::identity()
+}
+
+/// `c` with the variance of every row in `bad` made NaN: what rotating by the identity gives.
+fn spoil_diagonal<const D: usize>(
+    mut c: nalgebra::SMatrix<f64, D, D>,
+    bad: &[bool; D],
+) -> nalgebra::SMatrix<f64, D, D> {
+    for (i, b) in bad.iter().enumerate() {
+        if *b {
+            c[(i, i)] = f64::NAN;
+        }
+    }
+    c
 }
