@@ -100,3 +100,40 @@ fn spoil_diagonal<const D: usize>(
     }
     c
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The identity's shortcut gives what the products give, bit for bit, NaN marking included.
+    #[test]
+    fn identity_shortcut_equals_the_products() {
+        let mut c6 = Matrix6::from_fn(|i, j| {
+            0.1 * (i + 2 * j) as f64 - 0.3 + if i == j { 1.0 } else { 0.0 }
+        });
+        c6[(2, 4)] = f64::INFINITY;
+        c6[(5, 5)] = f64::NAN;
+        let clean = c6.map(|v| if v.is_finite() { v } else { 0.0 });
+        let rr = Matrix6::<f64>::identity();
+        let mut want: Matrix6<f64> = rr * clean * rr.transpose();
+        for i in [2, 4, 5] {
+            want[(i, i)] = f64::NAN;
+        }
+        let got = rotate_cov6(&Rotation3::identity(), &c6);
+        let same = |a: f64, b: f64| a == b || (a.is_nan() && b.is_nan());
+        assert!(
+            got.iter().zip(want.iter()).all(|(a, b)| same(*a, *b)),
+            "{got} vs {want}"
+        );
+        let c3 = c6.fixed_view::<3, 3>(0, 0).into_owned();
+        let clean3 = c3.map(|v| if v.is_finite() { v } else { 0.0 });
+        let mut want3 = clean3;
+        want3[(2, 2)] = f64::NAN;
+        let got3 = rotate_cov3(&Rotation3::identity(), &c3);
+        assert!(got3.iter().zip(want3.iter()).all(|(a, b)| same(*a, *b)));
+        let v = Vector3::new(1.0, f64::INFINITY, -2.0);
+        let r = rotate(&Rotation3::identity(), &v);
+        assert_eq!((r[0], r[2]), (1.0, -2.0));
+        assert!(r[1].is_nan());
+    }
+}
