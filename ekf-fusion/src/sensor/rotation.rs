@@ -125,9 +125,11 @@ mod tests {
             got.iter().zip(want.iter()).all(|(a, b)| same(*a, *b)),
             "{got} vs {want}"
         );
-        let c3 = c6.fixed_view::<3, 3>(0, 0).into_owned();
+        let mut c3 = c6.fixed_view::<3, 3>(0, 0).into_owned();
+        c3[(0, 2)] = f64::NEG_INFINITY;
         let clean3 = c3.map(|v| if v.is_finite() { v } else { 0.0 });
         let mut want3 = clean3;
+        want3[(0, 0)] = f64::NAN;
         want3[(2, 2)] = f64::NAN;
         let got3 = rotate_cov3(&Rotation3::identity(), &c3);
         assert!(got3.iter().zip(want3.iter()).all(|(a, b)| same(*a, *b)));
