@@ -289,26 +289,29 @@ fn check_result(step: &'static str, x: &StateVector, p: &StateMatrix) -> Result<
         .as_slice()
         .iter()
         .fold(true, |ok, v| ok & (v.abs() <= ABSURD_STATE));
-    // σᵢ·(1 + 10⁻⁹) and σⱼ: their product is the bound on |Pᵢⱼ|.
-    let mut sd = [0.0; N];
+    // |Pᵢⱼ| ≤ σᵢσⱼ(1 + 10⁻⁹) tested as Pᵢⱼ² ≤ Pᵢᵢ(1 + 2·10⁻⁹)·Pⱼⱼ (no square roots). A
+    // variance below 10⁻¹⁵⁰ could underflow the product: the exact test then decides.
     let mut bound = [0.0; N];
+    let mut tiny = false;
     for (j, col) in pc.iter().enumerate() {
         // NaN fails the range test.
         ok &= (0.0..=ABSURD_VARIANCE).contains(&col[j]);
-        sd[j] = col[j].sqrt();
-        bound[j] = sd[j] * (1.0 + 1e-9);
+        tiny |= col[j] < 1e-150;
+        bound[j] = col[j] * (1.0 + 2e-9);
     }
-    if ok {
+    if ok && !tiny {
         // Whole columns (each pair is tested twice, and the diagonal passes): fixed-length loops
-        // the compiler vectorises, with no chain of dependent tests. A NaN or infinite
-        // correlation fails the comparison (σᵢσⱼ ≤ 10¹⁸ is finite).
-        for (col, s) in pc.iter().zip(sd) {
+        // the compiler vectorises, with no chain of dependent tests. A NaN entry fails the
+        // comparison, an infinite or huge one overflows to +∞ and fails it.
+        for (col, pjj) in pc.iter().zip(pc.iter().enumerate().map(|(j, c)| c[j])) {
             let mut column_ok = true;
             for (v, b) in col.iter().zip(&bound) {
-                column_ok &= v.abs() <= b * s;
+                column_ok &= v * v <= b * pjj;
             }
             ok &= column_ok;
         }
+    } else {
+        ok = false;
     }
     if ok {
         return Ok(());

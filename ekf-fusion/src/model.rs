@@ -137,12 +137,29 @@ impl SparseStep {
     /// `F·x` (angles not wrapped), summed in the dense product's order.
     pub(crate) fn transition_times(&self, x: &StateVector) -> StateVector {
         let mut y = *x;
-        for (&(i, k), &d) in JACOBIAN_PATTERN.iter().zip(&self.d) {
+        // One accumulator per row (in a register), over the row's constant span of the pattern.
+        macro_rules! rows {
+            ($($r:literal)*) => {
+                $(y[$r] = self.row_times::<{ JACOBIAN_ROWS[$r].1 }, { JACOBIAN_ROWS[$r].2 }>(
+                    x[$r], x,
+                );)*
+            };
+        }
+        rows!(0 1 2 3 4 5 6 7 8);
+        y
+    }
+
+    /// `base + Σ (F − I)[i, k]·x[k]` over the pattern's entries `S..E` (one row `i`).
+    #[inline(always)]
+    fn row_times<const S: usize, const E: usize>(&self, base: f64, x: &StateVector) -> f64 {
+        let mut acc = base;
+        for n in S..E {
+            let k = JACOBIAN_PATTERN[n].1;
             if !is_orientation(k) {
-                y[i] += d * x[k];
+                acc += self.d[n] * x[k];
             }
         }
-        y
+        acc
     }
 
     /// The largest `|J − I|` entry.
