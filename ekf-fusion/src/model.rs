@@ -153,10 +153,9 @@ impl SparseStep {
     #[inline(always)]
     fn row_times<const S: usize, const E: usize>(&self, base: f64, x: &StateVector) -> f64 {
         let mut acc = base;
-        for n in S..E {
-            let k = JACOBIAN_PATTERN[n].1;
+        for (&(_, k), &d) in JACOBIAN_PATTERN[S..E].iter().zip(&self.d[S..E]) {
             if !is_orientation(k) {
-                acc += self.d[n] * x[k];
+                acc += d * x[k];
             }
         }
         acc
