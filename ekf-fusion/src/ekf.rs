@@ -140,13 +140,7 @@ impl Filter for Ekf {
         sandwich(&step, src, pc);
         // + Q·Δ, Q scaled by s² on its pose block when dynamic (`ProcessNoise::at`).
         let q = columns(&self.noise.covariance);
-        let s2 = if self.noise.dynamic {
-            (LINEAR_VELOCITY..ANGULAR_VELOCITY + 3)
-                .map(|i| self.x[i] * self.x[i])
-                .sum::<f64>()
-        } else {
-            1.0
-        };
+        let s2 = self.noise.pose_scale(&self.x);
         let pose = |i: usize| self.noise.dynamic && i < LINEAR_VELOCITY;
         if self.noise_diagonal {
             for i in 0..N {
@@ -605,6 +599,43 @@ mod tests {
         let mut got = StateMatrix::zeros();
         sandwich(&step, columns(&p), columns_mut(&mut got));
         assert!((got - dense).abs().max() < 1e-12);
+    }
+
+    /// The prediction equals `J P Jᵀ + Q(x)·Δ` for a diagonal `Q`, a full one, and a dynamic
+    /// one (pose block scaled by the speed), and its covariance is exactly symmetric.
+    #[test]
+    fn prediction_matches_dense_formulas() {
+        let x0 = StateVector::from_fn(|i, _| 0.07 * i as f64 - 0.3);
+        let a = StateMatrix::from_fn(|i, k| ((i * 5 + k * 3) % 7) as f64 * 0.05);
+        let p0 = a * a.transpose() + StateMatrix::identity() * 0.1;
+        let diagonal = ProcessNoise::robot_localization_default();
+        let b = StateMatrix::from_fn(|i, k| ((i + 2 * k) % 5) as f64 * 0.01);
+        let full = ProcessNoise {
+            covariance: b * b.transpose() + diagonal.covariance,
+            dynamic: false,
+        };
+        for noise in [
+            diagonal,
+            full,
+            ProcessNoise {
+                dynamic: true,
+                ..diagonal
+            },
+            ProcessNoise {
+                dynamic: true,
+                ..full
+            },
+        ] {
+            let dt = 0.05;
+            let mut f = Ekf::new(x0, p0, noise);
+            f.predict(dt, &ControlAcceleration::NONE).unwrap();
+            let j = crate::model::jacobian(&x0, dt);
+            let want = j * p0 * j.transpose() + noise.at(&x0) * dt;
+            let p = f.covariance();
+            assert!((p - want).abs().max() < 1e-12, "{noise:?}");
+            assert_eq!(p, &p.transpose());
+            assert!((f.state() - crate::model::propagate(&x0, dt)).abs().max() < 1e-15);
+        }
     }
 
     /// The selected-block Joseph update equals the textbook dense formulas.

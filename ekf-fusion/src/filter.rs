@@ -110,15 +110,26 @@ impl ProcessNoise {
         }
     }
 
-    /// The `Q` to use at state `x`.
+    /// The `Q` to use at state `x`: [`ProcessNoise::covariance`] with its 6×6 pose block scaled
+    /// by [`ProcessNoise::pose_scale`].
     pub fn at(&self, x: &StateVector) -> StateMatrix {
         let mut q = self.covariance;
         if self.dynamic {
-            let s2 = (LINEAR_VELOCITY..ANGULAR_VELOCITY + 3)
-                .map(|i| x[i] * x[i])
-                .sum::<f64>();
-            q.fixed_view_mut::<6, 6>(POSITION, POSITION).scale_mut(s2);
+            q.fixed_view_mut::<6, 6>(POSITION, POSITION)
+                .scale_mut(self.pose_scale(x));
         }
         q
+    }
+
+    /// The factor on `Q`'s pose block (rows and columns `0..6`) at state `x`: `s²` with
+    /// `s = ‖(vx, vy, vz, vroll, vpitch, vyaw)‖` when [`ProcessNoise::dynamic`], else 1.
+    pub fn pose_scale(&self, x: &StateVector) -> f64 {
+        if self.dynamic {
+            (LINEAR_VELOCITY..ANGULAR_VELOCITY + 3)
+                .map(|i| x[i] * x[i])
+                .sum::<f64>()
+        } else {
+            1.0
+        }
     }
 }
