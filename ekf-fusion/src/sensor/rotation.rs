@@ -35,6 +35,10 @@ pub(super) fn rotate_flags(r: &Rotation3<f64>, flags: [bool; 3]) -> [bool; 3] {
 
 /// `R v`, with a non-finite input component spoiling only the outputs it feeds.
 pub(super) fn rotate(r: &Rotation3<f64>, v: &Vector3<f64>) -> Vector3<f64> {
+    if all_finite(v.as_slice()) {
+        // The usual input: nothing to clean or spoil.
+        return if is_identity(r) { *v } else { r * v };
+    }
     if is_identity(r) {
         // The product below, exactly: a NaN/inf component feeds only itself.
         return v.map(|c| if c.is_finite() { c } else { f64::NAN });
@@ -50,6 +54,13 @@ pub(super) fn rotate(r: &Rotation3<f64>, v: &Vector3<f64>) -> Vector3<f64> {
 }
 
 pub(super) fn rotate_cov3(r: &Rotation3<f64>, c: &Matrix3<f64>) -> Matrix3<f64> {
+    if all_finite(c.as_slice()) {
+        // The usual input: nothing to clean or spoil (and the identity gives `c` itself).
+        if is_identity(r) {
+            return *c;
+        }
+        return r.matrix() * c * r.matrix().transpose();
+    }
     let bad: [bool; 3] =
         std::array::from_fn(|k| (0..3).any(|l| !c[(k, l)].is_finite() || !c[(l, k)].is_finite()));
     let clean = c.map(|v| if v.is_finite() { v } else { 0.0 });
@@ -66,6 +77,14 @@ pub(super) fn rotate_cov3(r: &Rotation3<f64>, c: &Matrix3<f64>) -> Matrix3<f64> 
 }
 
 pub(super) fn rotate_cov6(r: &Rotation3<f64>, c: &Matrix6<f64>) -> Matrix6<f64> {
+    if all_finite(c.as_slice()) {
+        // The usual input: nothing to clean or spoil (and the identity gives `c` itself).
+        if is_identity(r) {
+            return *c;
+        }
+        let rr = block_diag(r.matrix(), r.matrix());
+        return rr * c * rr.transpose();
+    }
     let bad: [bool; 6] =
         std::array::from_fn(|k| (0..6).any(|l| !c[(k, l)].is_finite() || !c[(l, k)].is_finite()));
     let clean = c.map(|v| if v.is_finite() { v } else { 0.0 });
@@ -80,6 +99,11 @@ pub(super) fn rotate_cov6(r: &Rotation3<f64>, c: &Matrix6<f64>) -> Matrix6<f64> 
         }
     }
     out
+}
+
+/// Whether every entry is finite (one pass, no chain of dependent tests).
+fn all_finite(v: &[f64]) -> bool {
+    v.iter().fold(true, |ok, x| ok & x.is_finite())
 }
 
 /// Whether `r` is exactly the identity (a sensor mounted in `base_link`'s axes, the usual case):
