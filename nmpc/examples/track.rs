@@ -141,6 +141,13 @@ struct Args {
     /// Steering rate limit (rad/s): |δ̇| ≤ this.
     #[arg(long, default_value_t = 0.42)]
     max_steering_rate: f64,
+    /// Converged mode's tolerance: the ∞-norm of the QP step and the largest shooting gap
+    /// (default: the solver's, 1e-9).
+    #[arg(long)]
+    tol: Option<f64>,
+    /// Converged mode's SQP iteration limit (default: the solver's, 50).
+    #[arg(long)]
+    max_iter: Option<usize>,
     /// Stop at the first bad row of the reference CSV (exit 2) instead of skipping it.
     #[arg(long)]
     strict: bool,
@@ -547,10 +554,22 @@ fn run(args: &Args) -> Result<(), String> {
         SolverName::Riccati => Box::new(RiccatiSqp::new(&ocp).map_err(|e| e.to_string())?),
         SolverName::Clarabel => Box::new(ClarabelSqp::new(&ocp).map_err(|e| e.to_string())?),
     };
-    let solve = match args.mode {
+    let mut solve = match args.mode {
         Mode::Converged => SolveOptions::default(),
         Mode::Rti => SolveOptions::rti(),
     };
+    if let Some(tol) = args.tol {
+        if !(tol.is_finite() && tol > 0.0) {
+            return Err(format!("--tol {tol}: must be finite and > 0"));
+        }
+        solve.tol = tol;
+    }
+    if let Some(n) = args.max_iter {
+        if n == 0 {
+            return Err("--max-iter 0: at least one SQP iteration is needed".into());
+        }
+        solve.max_iter = n;
+    }
     let Setup {
         reference,
         shape,

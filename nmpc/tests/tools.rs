@@ -192,6 +192,42 @@ fn track_warns_when_the_run_cannot_follow_its_reference() {
     );
 }
 
+#[test]
+fn track_takes_the_solvers_tolerance_and_iteration_limit() {
+    let dir = scratch("tol");
+    let csv = data("waypoints.csv");
+    let (csv, out) = (csv.to_str().unwrap(), dir.to_str().unwrap());
+    let args = ["--reference", csv, "--duration", "3", "--out", out];
+    let iterations = |extra: &[&str]| -> Vec<usize> {
+        let mut a = args.to_vec();
+        a.extend_from_slice(extra);
+        let o = run("track", &a);
+        assert_eq!(o.status.code(), Some(0), "{}", text(&o.stderr));
+        let log = std::fs::read_to_string(dir.join("log.csv")).unwrap();
+        let mut lines = log.lines();
+        let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+        let col = header.iter().position(|h| *h == "iterations").unwrap();
+        lines
+            .map(|l| l.split(',').nth(col).unwrap().parse().unwrap())
+            .collect()
+    };
+    let default = iterations(&[]);
+    let loose = iterations(&["--tol", "1e-3"]);
+    let capped = iterations(&["--max-iter", "1"]);
+    assert!(capped.iter().all(|&n| n == 1), "{capped:?}");
+    assert!(default.iter().any(|&n| n > 1));
+    let total = |v: &[usize]| v.iter().sum::<usize>();
+    assert!(total(&loose) < total(&default), "{loose:?} vs {default:?}");
+    for bad in [["--tol", "0"], ["--tol", "nan"], ["--max-iter", "0"]] {
+        let mut a = args.to_vec();
+        a.extend_from_slice(&bad);
+        let o = run("track", &a);
+        let err = text(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{bad:?}: {err}");
+        assert!(err.contains(bad[0]), "{err}");
+    }
+}
+
 /// Pixels per metre of the path plot's x and y axes, from its tick labels (`<text x y>value`):
 /// the x labels are the bottom row, the y labels the left column.
 fn pixels_per_metre(svg: &str) -> (f64, f64) {
