@@ -24,7 +24,7 @@ fn spd(seed: &[f64], scale: f64, floor: f64) -> StateMatrix {
 }
 
 fn state() -> impl Strategy<Value = StateVector> {
-    proptest::collection::vec(-1.2..1.2f64, N).prop_map(|v| StateVector::from_vec(v))
+    proptest::collection::vec(-1.2..1.2f64, N).prop_map(StateVector::from_vec)
 }
 
 fn relative(a: &StateMatrix, b: &StateMatrix) -> f64 {
