@@ -6,8 +6,9 @@
 //!   `vx vy vz vroll vpitch vyaw` and `ax ay az` in `base_link`. SI units, radians.
 //! * **Model** ([`model`]): robot_localization's omnidirectional constant-acceleration model with
 //!   its analytic Jacobian; `P ← J P Jᵀ + Q·Δt` ([`ProcessNoise`], optionally scaled with speed).
-//! * **Filter** ([`Ekf`], behind the [`Filter`] trait): Joseph-form correction of any subset of
-//!   the state, angle innovations wrapped, Mahalanobis gate, NaN/inf components dropped and
+//! * **Filter** ([`Ekf`], behind the [`Filter`] trait): correction of any subset of the state in
+//!   the Cholesky form `P − M Mᵀ` (the Joseph form where a variance shrinks below 10⁻⁶ of its
+//!   prior), angle innovations wrapped, Mahalanobis gate, NaN/inf components dropped and
 //!   reported, variances floored and reported, and any step that would make the estimate
 //!   non-finite or its covariance indefinite refused, leaving the filter as it was. Fixed-size
 //!   matrices; nothing allocates in predict or correct.
