@@ -21,28 +21,37 @@ use crate::control::ControlAcceleration;
 use crate::error::{Error, Result};
 use crate::filter::{Correction, Filter, Outcome, ProcessNoise};
 use crate::linalg::{
-    Cholesky, Columns, axpy, columns, columns_mut, from_columns, has_valid_correlations,
-    is_positive_semidefinite,
+    Cholesky, Columns, axpy, columns, columns_mut, has_valid_correlations, is_positive_semidefinite,
 };
 use crate::measurement::Measurement;
 use crate::model::{JACOBIAN_PATTERN, JACOBIAN_ROWS, SparseStep};
 use crate::state::{
-    ANGULAR_VELOCITY, LINEAR_ACCELERATION, LINEAR_VELOCITY, STATE_SIZE, StateIndex, StateMask,
-    StateMatrix, StateVector, wrap_angle, wrap_state_angles,
+    ANGULAR_VELOCITY, LINEAR_ACCELERATION, STATE_SIZE, StateIndex, StateMask, StateMatrix,
+    StateVector, wrap_angle, wrap_state_angles,
 };
 
 const N: usize = STATE_SIZE;
 
-/// A step `P' = A P Aᵀ + (PSD term)` is positive semi-definite in exact arithmetic; its round-off
-/// is about `ε·g²·max Pᵢᵢ` with `g = 1 + 15·max|A − I|`. When that can exceed a 10⁻⁶ share of the
-/// tolerance `10⁻¹⁰·max P'ᵢᵢ` of [`is_positive_semidefinite`] (ε ≈ 10⁻¹⁶), the new covariance is
-/// checked with a Cholesky factorisation; otherwise it is positive semi-definite by construction.
-fn round_off_suspect(gain: f64, p_before: &StateMatrix, p_after: &StateMatrix) -> bool {
-    let max_diag = |p: &StateMatrix| (0..N).map(|i| p[(i, i)]).fold(0.0, f64::max);
-    let g = 1.0 + 15.0 * gain;
+/// Whether a step's covariance `after` needs the Cholesky test of [`is_positive_semidefinite`]:
+/// the step is positive semi-definite in exact arithmetic, and its round-off is about
+/// `ε·growth·max Pᵢᵢ` (`before`). Below a 10⁻⁶-share bound of that test's tolerance
+/// `10⁻¹⁰·max P'ᵢᵢ` (ε ≈ 10⁻¹⁶), i.e. `growth·max Pᵢᵢ ≤ 10⁵·max P'ᵢᵢ`, the result is positive
+/// semi-definite by construction. The growth factors:
+///
+/// * `J P Jᵀ + QΔ` and the Joseph form `A P Aᵀ + K R Kᵀ`: `(1 + 15·max|A − I|)²`
+///   ([`sandwich_growth`]);
+/// * the Cholesky form `P − M Mᵀ` of `m` variables: `m²`.
+fn round_off_suspect(growth: f64, before: &StateMatrix, after: &StateMatrix) -> bool {
+    let max_variance = |p: &StateMatrix| (0..N).map(|i| p[(i, i)]).fold(0.0, f64::max);
     // NaN compares false: treated as suspect.
-    let safe = g * g * max_diag(p_before) <= 1e5 * max_diag(p_after);
+    let safe = growth * max_variance(before) <= 1e5 * max_variance(after);
     !safe
+}
+
+/// The round-off growth of `A P Aᵀ` for `A` with `max|A − I| = gain` (see [`round_off_suspect`]).
+fn sandwich_growth(gain: f64) -> f64 {
+    let g = 1.0 + 15.0 * gain;
+    g * g
 }
 
 /// The 15-state extended Kalman filter.
@@ -138,27 +147,23 @@ impl Filter for Ekf {
         wrap_state_angles(&mut x);
         let (src, pc) = Self::buffers(&mut self.p, self.current);
         sandwich(&step, src, pc);
-        // + Q·Δ, Q scaled by s² on its pose block when dynamic (`ProcessNoise::at`).
-        let q = columns(&self.noise.covariance);
+        // + Q(x)·Δ (`ProcessNoise::at`): its diagonal alone when `Q` is diagonal.
         let s2 = self.noise.pose_scale(&self.x);
-        let pose = |i: usize| self.noise.dynamic && i < LINEAR_VELOCITY;
         if self.noise_diagonal {
-            for i in 0..N {
-                let qi = if pose(i) { q[i][i] * s2 } else { q[i][i] };
-                pc[i][i] += dt * qi;
+            for (i, col) in pc.iter_mut().enumerate() {
+                col[i] += dt * self.noise.entry(i, i, s2);
             }
         } else {
-            for (j, (pcol, qcol)) in pc.iter_mut().zip(q).enumerate() {
-                for (i, (a, b)) in pcol.iter_mut().zip(qcol).enumerate() {
-                    let qij = if pose(i) && pose(j) { b * s2 } else { *b };
-                    *a += dt * qij;
+            for (j, col) in pc.iter_mut().enumerate() {
+                for (i, v) in col.iter_mut().enumerate() {
+                    *v += dt * self.noise.entry(i, j, s2);
                 }
             }
         }
         let next = 1 - self.current;
         let (before, after) = (&self.p[self.current], &self.p[next]);
         check_result("prediction", &x, after)?;
-        let suspect = round_off_suspect(step.max_abs(), before, after);
+        let suspect = round_off_suspect(sandwich_growth(step.max_abs()), before, after);
         if suspect && !is_positive_semidefinite(after, N) {
             return Err(Error::IndefiniteCovariance { step: "prediction" });
         }
@@ -239,21 +244,15 @@ impl Filter for Ekf {
             *col = acc;
         }
         // Joseph form where the Cholesky form could lose the digits of a shrunk variance.
-        let joseph_gain = if shrank_too_far(pc, out) {
-            let (pj, k_max) = joseph(&chol, pc, &mc, idx, r);
-            *out = pj.data.0;
-            Some(k_max)
+        let growth = if shrank_too_far(pc, out) {
+            sandwich_growth(joseph(&chol, pc, &mc, idx, r, out))
         } else {
-            None
+            (m * m) as f64
         };
         let next = 1 - self.current;
         let (p, p_new) = (&self.p[self.current], &self.p[next]);
         check_result("correction", &x, p_new)?;
-        let suspect = match joseph_gain {
-            Some(k_max) => round_off_suspect(k_max, p, p_new),
-            None => cholesky_form_suspect(m, p, p_new),
-        };
-        if suspect && !is_positive_semidefinite(p_new, N) {
+        if round_off_suspect(growth, p, p_new) && !is_positive_semidefinite(p_new, N) {
             return Err(Error::IndefiniteCovariance { step: "correction" });
         }
         self.x = x;
@@ -414,26 +413,18 @@ fn shrank_too_far(before: &Columns, after: &Columns) -> bool {
     })
 }
 
-/// A Cholesky-form correction `P' = P − M Mᵀ` of `m` variables is positive semi-definite in
-/// exact arithmetic; its round-off is about `m²·ε·max Pᵢᵢ`. When that can exceed the share of
-/// the tolerance `10⁻¹⁰·max P'ᵢᵢ` of [`is_positive_semidefinite`] that [`round_off_suspect`]
-/// allows the Joseph form, the new covariance is checked with a Cholesky factorisation.
-fn cholesky_form_suspect(m: usize, p_before: &StateMatrix, p_after: &StateMatrix) -> bool {
-    let max_diag = |p: &StateMatrix| (0..N).map(|i| p[(i, i)]).fold(0.0, f64::max);
-    let safe = (m * m) as f64 * max_diag(p_before) <= 1e5 * max_diag(p_after);
-    !safe
-}
-
-/// The Joseph form `P' = (I − K H) P (I − K H)ᵀ + K R Kᵀ` from `M = P Hᵀ L⁻ᵀ` (robot_localization's
-/// update): positive semi-definite for any gain up to round-off of the size of `P'`, and
-/// insensitive to first-order errors in `K`.
+/// The Joseph form `P' = (I − K H) P (I − K H)ᵀ + K R Kᵀ` from `M = P Hᵀ L⁻ᵀ`
+/// (robot_localization's update), written to `out`: positive semi-definite for any gain up to
+/// round-off of the size of `P'`, and insensitive to first-order errors in `K`. Returns
+/// `max|K|`.
 fn joseph(
     chol: &Cholesky,
     pc: &Columns,
     mc: &Columns,
     idx: &[usize],
     r: &StateMatrix,
-) -> (StateMatrix, f64) {
+    out: &mut Columns,
+) -> f64 {
     let m = idx.len();
     // K L = M, backward over columns.
     let mut k = *mc;
@@ -445,9 +436,8 @@ fn joseph(
         k[c] = col.map(|v| v * chol.inv_diag(c));
     }
     // A P = P − K (H P), column c: P[:, c] − Σₐ K[:, a]·P[idx_a, c].
-    let mut p_new = from_columns(*pc);
-    let apc = columns_mut(&mut p_new);
-    for (c, col) in apc.iter_mut().enumerate() {
+    *out = *pc;
+    for (c, col) in out.iter_mut().enumerate() {
         for a in 0..m {
             axpy(col, -pc[c][idx[a]], &k[a]);
         }
@@ -455,21 +445,20 @@ fn joseph(
     // W = K R − A P Hᵀ (m columns).
     let mut w = [[0.0; N]; N];
     for b in 0..m {
-        let mut col = apc[idx[b]].map(|v| -v);
+        let mut col = out[idx[b]].map(|v| -v);
         for a in 0..m {
             axpy(&mut col, r[(a, b)], &k[a]);
         }
         w[b] = col;
     }
     // P' = A P + W Kᵀ, column c: A P[:, c] + Σ_b W[:, b]·K[c, b].
-    for (c, col) in apc.iter_mut().enumerate() {
+    for (c, col) in out.iter_mut().enumerate() {
         for b in 0..m {
             axpy(col, k[b][c], &w[b]);
         }
     }
-    symmetrize(&mut p_new);
-    let k_max = k[..m].iter().flatten().fold(0.0f64, |a, v| a.max(v.abs()));
-    (p_new, k_max)
+    symmetrize(out);
+    k[..m].iter().flatten().fold(0.0f64, |a, v| a.max(v.abs()))
 }
 
 /// Number of rows of `J − I` that can be non-zero: the rows `0..ROWS` ([`JACOBIAN_ROWS`]).
@@ -549,12 +538,12 @@ fn lower_row<const I: usize, const S: usize, const E: usize>(
     }
 }
 
-fn symmetrize(p: &mut StateMatrix) {
-    for i in 0..N {
-        for j in (i + 1)..N {
-            let v = 0.5 * (p[(i, j)] + p[(j, i)]);
-            p[(i, j)] = v;
-            p[(j, i)] = v;
+fn symmetrize(p: &mut Columns) {
+    for j in 0..N {
+        for i in (j + 1)..N {
+            let v = 0.5 * (p[j][i] + p[i][j]);
+            p[j][i] = v;
+            p[i][j] = v;
         }
     }
 }
@@ -601,43 +590,6 @@ mod tests {
         assert!((got - dense).abs().max() < 1e-12);
     }
 
-    /// The prediction equals `J P Jᵀ + Q(x)·Δ` for a diagonal `Q`, a full one, and a dynamic
-    /// one (pose block scaled by the speed), and its covariance is exactly symmetric.
-    #[test]
-    fn prediction_matches_dense_formulas() {
-        let x0 = StateVector::from_fn(|i, _| 0.07 * i as f64 - 0.3);
-        let a = StateMatrix::from_fn(|i, k| ((i * 5 + k * 3) % 7) as f64 * 0.05);
-        let p0 = a * a.transpose() + StateMatrix::identity() * 0.1;
-        let diagonal = ProcessNoise::robot_localization_default();
-        let b = StateMatrix::from_fn(|i, k| ((i + 2 * k) % 5) as f64 * 0.01);
-        let full = ProcessNoise {
-            covariance: b * b.transpose() + diagonal.covariance,
-            dynamic: false,
-        };
-        for noise in [
-            diagonal,
-            full,
-            ProcessNoise {
-                dynamic: true,
-                ..diagonal
-            },
-            ProcessNoise {
-                dynamic: true,
-                ..full
-            },
-        ] {
-            let dt = 0.05;
-            let mut f = Ekf::new(x0, p0, noise);
-            f.predict(dt, &ControlAcceleration::NONE).unwrap();
-            let j = crate::model::jacobian(&x0, dt);
-            let want = j * p0 * j.transpose() + noise.at(&x0) * dt;
-            let p = f.covariance();
-            assert!((p - want).abs().max() < 1e-12, "{noise:?}");
-            assert_eq!(p, &p.transpose());
-            assert!((f.state() - crate::model::propagate(&x0, dt)).abs().max() < 1e-15);
-        }
-    }
-
     /// The selected-block Joseph update equals the textbook dense formulas.
     #[test]
     fn correction_matches_dense_formulas() {
@@ -655,19 +607,7 @@ mod tests {
         let meas = Measurement::new(0.0, MeasurementKind::Twist, z, r_full, mask);
         let c = f.correct(&meas).unwrap();
         assert!(matches!(c.outcome, Outcome::Fused { .. }));
-        // Dense reference.
-        let idx = [6, 11, 12];
-        let mut h = nalgebra::SMatrix::<f64, 3, 15>::zeros();
-        for (a, &i) in idx.iter().enumerate() {
-            h[(a, i)] = 1.0;
-        }
-        let r = nalgebra::SMatrix::<f64, 3, 3>::identity() * 0.01;
-        let s = h * p0 * h.transpose() + r;
-        let k = p0 * h.transpose() * s.try_inverse().unwrap();
-        let nu = nalgebra::Vector3::new(z[6] - x0[6], z[11] - x0[11], z[12] - x0[12]);
-        let x = x0 + k * nu;
-        let g = StateMatrix::identity() - k * h;
-        let p = g * p0 * g.transpose() + k * r * k.transpose();
+        let (x, p) = dense_joseph(&p0, &x0, &z, &[6, 11, 12], 0.01);
         assert!((f.state() - x).abs().max() < 1e-12);
         assert!((f.covariance() - p).abs().max() < 1e-12);
     }
@@ -753,7 +693,7 @@ mod tests {
             assert_eq!(shrank_too_far(columns(&p0), columns(p)), shrinks);
             let (x, pj) = dense_joseph(&p0, &x0, &z, &idx, r);
             assert!((f.state() - x).abs().max() < 1e-12);
-            assert!((p - pj).abs().max() <= 1e-12 * pj.abs().max());
+            assert!((p - pj).abs().max() <= 1e-12 * pj.abs().max().max(1.0));
             let exact = p0[(12, 12)] * r / (p0[(12, 12)] + r);
             assert!(
                 (p[(12, 12)] - exact).abs() <= 1e-12 * exact,

@@ -113,12 +113,19 @@ impl ProcessNoise {
     /// The `Q` to use at state `x`: [`ProcessNoise::covariance`] with its 6×6 pose block scaled
     /// by [`ProcessNoise::pose_scale`].
     pub fn at(&self, x: &StateVector) -> StateMatrix {
-        let mut q = self.covariance;
-        if self.dynamic {
-            q.fixed_view_mut::<6, 6>(POSITION, POSITION)
-                .scale_mut(self.pose_scale(x));
+        let s2 = self.pose_scale(x);
+        StateMatrix::from_fn(|i, j| self.entry(i, j, s2))
+    }
+
+    /// `Q(x)ᵢⱼ` given `pose_scale(x)`: scaled on the pose block when dynamic.
+    pub(crate) fn entry(&self, i: usize, j: usize, pose_scale: f64) -> f64 {
+        let q = self.covariance[(i, j)];
+        let pose = |k: usize| (POSITION..LINEAR_VELOCITY).contains(&k);
+        if self.dynamic && pose(i) && pose(j) {
+            q * pose_scale
+        } else {
+            q
         }
-        q
     }
 
     /// The factor on `Q`'s pose block (rows and columns `0..6`) at state `x`: `s²` with

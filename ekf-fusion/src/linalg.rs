@@ -128,11 +128,6 @@ pub(crate) fn columns_mut(m: &mut StateMatrix) -> &mut Columns {
     &mut m.data.0
 }
 
-/// The state matrix with these columns.
-pub(crate) fn from_columns(c: Columns) -> StateMatrix {
-    StateMatrix::from_data(nalgebra::ArrayStorage(c))
-}
-
 /// `y += a·x` on one column (fixed length: the compiler unrolls and vectorises it).
 #[inline(always)]
 pub(crate) fn axpy<const L: usize>(y: &mut [f64; L], a: f64, x: &[f64; L]) {

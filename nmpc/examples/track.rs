@@ -559,10 +559,7 @@ fn run(args: &Args) -> Result<(), String> {
         Mode::Rti => SolveOptions::rti(),
     };
     if let Some(tol) = args.tol {
-        if !(tol.is_finite() && tol > 0.0) {
-            return Err(format!("--tol {tol}: must be finite and > 0"));
-        }
-        solve.tol = tol;
+        solve.tol = positive("--tol", tol)?;
     }
     if let Some(n) = args.max_iter {
         if n == 0 {

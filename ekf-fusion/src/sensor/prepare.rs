@@ -62,16 +62,9 @@ impl Sensor {
         }
     }
 
-    /// Turns a message into measurements; updates the relative origin and differential memory.
-    #[cfg(test)]
-    pub fn prepare(&mut self, stamp: f64, input: &Input, ctx: &Context) -> Result<Prepared> {
-        let mut out = Prepared::default();
-        self.prepare_into(stamp, input, ctx, &mut out)?;
-        Ok(out)
-    }
-
-    /// [`Sensor::prepare`] into `out`, which must be `Prepared::default()` (the estimator keeps
-    /// the 6 KB of measurements in place instead of moving them out of a `Result`).
+    /// Turns a message into measurements in `out` (written in place: the estimator keeps the
+    /// 6 KB of measurements where they are instead of moving them out of a `Result`); updates the
+    /// relative origin and differential memory.
     pub fn prepare_into(
         &mut self,
         stamp: f64,
@@ -79,6 +72,8 @@ impl Sensor {
         ctx: &Context,
         out: &mut Prepared,
     ) -> Result<()> {
+        out.parts = [None, None, None];
+        out.absent = [false; 3];
         if input.kind() != self.config.kind {
             return Err(Error::Sensor {
                 sensor: self.config.name.clone(),
@@ -445,7 +440,9 @@ mod tests {
             linear_acceleration: g_imu,
             linear_acceleration_covariance: Matrix3::identity() * 0.01,
         };
-        let p = s.prepare(0.0, &Input::Imu(imu), &ctx()).unwrap();
+        let mut p = Prepared::default();
+        s.prepare_into(0.0, &Input::Imu(imu), &ctx(), &mut p)
+            .unwrap();
         let a = p.parts[2].unwrap().values;
         assert!(a.fixed_rows::<3>(LINEAR_ACCELERATION).norm() < 1e-12);
         // The orientation part gives a level base.

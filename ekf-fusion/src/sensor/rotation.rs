@@ -1,7 +1,7 @@
 //! Rotating flags, vectors and covariances from a sensor's frame into the filter's, with a
 //! non-finite input component spoiling only the outputs it feeds.
 
-use nalgebra::{Matrix3, Matrix6, Quaternion, Rotation3, UnitQuaternion, Vector3};
+use nalgebra::{Matrix3, Matrix6, Quaternion, Rotation3, SMatrix, UnitQuaternion, Vector3};
 
 pub(super) fn unit(q: &Quaternion<f64>) -> Option<UnitQuaternion<f64>> {
     let n = q.norm();
@@ -39,10 +39,6 @@ pub(super) fn rotate(r: &Rotation3<f64>, v: &Vector3<f64>) -> Vector3<f64> {
         // The usual input: nothing to clean or spoil.
         return if is_identity(r) { *v } else { r * v };
     }
-    if is_identity(r) {
-        // The product below, exactly: a NaN/inf component feeds only itself.
-        return v.map(|c| if c.is_finite() { c } else { f64::NAN });
-    }
     let clean = v.map(|c| if c.is_finite() { c } else { 0.0 });
     let mut out = r * clean;
     for i in 0..3 {
@@ -53,48 +49,38 @@ pub(super) fn rotate(r: &Rotation3<f64>, v: &Vector3<f64>) -> Vector3<f64> {
     out
 }
 
+/// `R C Rᵀ` for a 3×3 covariance (see [`rotate_cov`]).
 pub(super) fn rotate_cov3(r: &Rotation3<f64>, c: &Matrix3<f64>) -> Matrix3<f64> {
-    if all_finite(c.as_slice()) {
-        // The usual input: nothing to clean or spoil (and the identity gives `c` itself).
-        if is_identity(r) {
-            return *c;
-        }
-        return r.matrix() * c * r.matrix().transpose();
-    }
-    let bad: [bool; 3] =
-        std::array::from_fn(|k| (0..3).any(|l| !c[(k, l)].is_finite() || !c[(l, k)].is_finite()));
-    let clean = c.map(|v| if v.is_finite() { v } else { 0.0 });
-    if is_identity(r) {
-        return spoil_diagonal(clean, &bad);
-    }
-    let mut out = r.matrix() * clean * r.matrix().transpose();
-    for i in 0..3 {
-        if (0..3).any(|k| bad[k] && feeds(r, i, k)) {
-            out[(i, i)] = f64::NAN;
-        }
-    }
-    out
+    rotate_cov(is_identity(r), r.matrix(), c)
 }
 
+/// `R₆ C R₆ᵀ`, `R₆ = diag(R, R)`, for a 6×6 (pose or twist) covariance (see [`rotate_cov`]).
 pub(super) fn rotate_cov6(r: &Rotation3<f64>, c: &Matrix6<f64>) -> Matrix6<f64> {
+    rotate_cov(is_identity(r), &block_diag(r.matrix(), r.matrix()), c)
+}
+
+/// `R C Rᵀ` with non-finite entries: a row or column of `C` holding one spoils (NaN) the variance
+/// of every output it feeds (`|Rᵢₖ| ≥ 1e-6`), the rest is rotated as if it were 0. `identity`
+/// (`R` exactly the identity) skips the products of an all-finite `C`, bit for bit the same.
+fn rotate_cov<const D: usize>(
+    identity: bool,
+    rr: &SMatrix<f64, D, D>,
+    c: &SMatrix<f64, D, D>,
+) -> SMatrix<f64, D, D> {
     if all_finite(c.as_slice()) {
-        // The usual input: nothing to clean or spoil (and the identity gives `c` itself).
-        if is_identity(r) {
-            return *c;
-        }
-        let rr = block_diag(r.matrix(), r.matrix());
-        return rr * c * rr.transpose();
+        // The usual input: nothing to clean or spoil.
+        return if identity {
+            *c
+        } else {
+            rr * c * rr.transpose()
+        };
     }
-    let bad: [bool; 6] =
-        std::array::from_fn(|k| (0..6).any(|l| !c[(k, l)].is_finite() || !c[(l, k)].is_finite()));
+    let bad: [bool; D] =
+        std::array::from_fn(|k| (0..D).any(|l| !c[(k, l)].is_finite() || !c[(l, k)].is_finite()));
     let clean = c.map(|v| if v.is_finite() { v } else { 0.0 });
-    if is_identity(r) {
-        return spoil_diagonal(clean, &bad);
-    }
-    let rr = block_diag(r.matrix(), r.matrix());
     let mut out = rr * clean * rr.transpose();
-    for i in 0..6 {
-        if (0..6).any(|k| bad[k] && rr[(i, k)].abs() >= 1e-6) {
+    for i in 0..D {
+        if (0..D).any(|k| bad[k] && rr[(i, k)].abs() >= 1e-6) {
             out[(i, i)] = f64::NAN;
         }
     }
@@ -110,19 +96,6 @@ fn all_finite(v: &[f64]) -> bool {
 /// the rotations above then reduce to their result without the products, bit for bit.
 fn is_identity(r: &Rotation3<f64>) -> bool {
     *r.matrix() == Matrix3::identity()
-}
-
-/// `c` with the variance of every row in `bad` made NaN: what rotating by the identity gives.
-fn spoil_diagonal<const D: usize>(
-    mut c: nalgebra::SMatrix<f64, D, D>,
-    bad: &[bool; D],
-) -> nalgebra::SMatrix<f64, D, D> {
-    for (i, b) in bad.iter().enumerate() {
-        if *b {
-            c[(i, i)] = f64::NAN;
-        }
-    }
-    c
 }
 
 #[cfg(test)]
