@@ -38,6 +38,7 @@ use nmpc::{
     wrap_angle,
 };
 use plotters::coord::Shift;
+use plotters::coord::ranged1d::ValueFormatter;
 use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 
@@ -394,6 +395,8 @@ fn panel(
         .configure_mesh()
         .x_desc(xlabel)
         .y_desc(ylabel)
+        .x_label_formatter(&tick)
+        .y_label_formatter(&tick)
         .draw()?;
     draw_series(&mut chart, series)?;
     for (i, &l) in limits.iter().enumerate() {
@@ -412,6 +415,17 @@ fn panel(
         .border_style(BLACK)
         .draw()?;
     Ok(())
+}
+
+/// A tick label as plotters prints it, except that a value that prints as zero is "0.0", never
+/// "-0.0" (a tick a rounding error below zero).
+fn tick(v: &f64) -> String {
+    let s = <RangedCoordf64 as ValueFormatter<f64>>::format(v);
+    if s.parse::<f64>() == Ok(0.0) {
+        <RangedCoordf64 as ValueFormatter<f64>>::format(&0.0)
+    } else {
+        s
+    }
 }
 
 type Chart<'a, DB> = ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
@@ -483,6 +497,8 @@ fn plot_path(file: &Path, series: &[Series]) -> PlotResult {
         .configure_mesh()
         .x_desc("x (m)")
         .y_desc("y (m)")
+        .x_label_formatter(&tick)
+        .y_label_formatter(&tick)
         .draw()?;
     draw_series(&mut chart, series)?;
     chart

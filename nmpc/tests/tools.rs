@@ -228,6 +228,47 @@ fn track_takes_the_solvers_tolerance_and_iteration_limit() {
     }
 }
 
+#[test]
+fn track_tick_labels_never_read_minus_zero() {
+    // A zigzag whose error and steering axes straddle zero: plotters prints the tick a rounding
+    // error below zero as "-0.0" unless the tool formats it.
+    let dir = scratch("ticks");
+    let csv = dir.join("zig.csv");
+    std::fs::write(
+        &csv,
+        "x,y\n0.88,2.18\n1.75,2.49\n1.9,1.75\n0.95,0.5\n0.44,-0.44\n0.25,-0.5\n0.01,-0.94\n",
+    )
+    .unwrap();
+    let (csv, out) = (csv.to_str().unwrap(), dir.to_str().unwrap());
+    let o = run(
+        "track",
+        &[
+            "--reference",
+            csv,
+            "--speed",
+            "0.5",
+            "--wheelbase",
+            "0.3",
+            "--out",
+            out,
+        ],
+    );
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o.stderr));
+    for plot in [
+        "path.svg",
+        "lateral_error.svg",
+        "heading_error.svg",
+        "inputs.svg",
+    ] {
+        let svg = std::fs::read_to_string(dir.join(plot)).unwrap();
+        assert!(
+            !svg.lines()
+                .any(|l| l.trim() == "-0.0" || l.contains(">-0.0<")),
+            "{plot} has a \"-0.0\" tick label"
+        );
+    }
+}
+
 /// Pixels per metre of the path plot's x and y axes, from its tick labels (`<text x y>value`):
 /// the x labels are the bottom row, the y labels the left column.
 fn pixels_per_metre(svg: &str) -> (f64, f64) {
