@@ -351,6 +351,28 @@ impl<M: Model> Ocp<M> {
         j
     }
 
+    /// The ℓ1 violation of the hard input bounds by `traj` with `u_prev = u_{−1}`:
+    /// `Σ_j Σ_i max(0, u_min,i − u_j,i, u_j,i − u_max,i) + max(0, |u_j,i − u_{j−1},i| − r_i·dt)`
+    /// over the control horizon (0 for a trajectory inside its bounds).
+    ///
+    /// # Panics
+    /// If `traj` or `u_prev` is not shaped for this problem.
+    pub fn bound_violation(&self, traj: &Trajectory, u_prev: &[f64]) -> f64 {
+        let b = &self.config.bounds;
+        let mut v = 0.0;
+        for j in 0..self.hc {
+            let u = traj.input(j);
+            let up = if j == 0 { u_prev } else { traj.input(j - 1) };
+            for i in 0..self.nu() {
+                v += (b.u_min[i] - u[i]).max(u[i] - b.u_max[i]).max(0.0);
+                if let Some(r) = self.rate_per_step(i) {
+                    v += ((u[i] - up[i]).abs() - r).max(0.0);
+                }
+            }
+        }
+        v
+    }
+
     /// The soft-bound penalty `Σ_i l1_i s_i + l2_i s_i²` of one state.
     pub fn soft_penalty(&self, x: &[f64]) -> f64 {
         let Some(s) = &self.config.bounds.state else {
@@ -582,5 +604,37 @@ impl Trajectory {
     }
     pub(crate) fn shape_matches<M: Model>(&self, ocp: &Ocp<M>) -> bool {
         self.nx == ocp.nx() && self.nu == ocp.nu() && self.n == ocp.horizon()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bound_violation_sums_every_box_and_rate_excess() {
+        // The paper's bounds: 0 ≤ v ≤ 1, |δ| ≤ 0.6, |δ_j − δ_{j−1}| ≤ 0.042 per step.
+        let ocp = paper_preset();
+        let u_prev = [0.5, 0.0];
+        let mut traj = Trajectory::for_ocp(&ocp);
+        for k in 0..ocp.horizon() {
+            traj.input_mut(k).copy_from_slice(&u_prev);
+        }
+        assert_eq!(ocp.bound_violation(&traj, &u_prev), 0.0);
+        // v 0.2 above its box at stage 3; δ 0.1 below its box at stage 7, which also steps
+        // 0.7 − 0.042 from stage 6 and 0.7 − 0.042 back to stage 8; u_prev itself is not checked
+        // against the box, only the rate from it.
+        traj.input_mut(3)[0] = 1.2;
+        traj.input_mut(7)[1] = -0.7;
+        let expected = 0.2 + 0.1 + 2.0 * (0.7 - 0.042);
+        let v = ocp.bound_violation(&traj, &u_prev);
+        assert!((v - expected).abs() < 1e-12, "{v} vs {expected}");
+        // A rate step from u_prev at stage 0.
+        let mut traj = Trajectory::for_ocp(&ocp);
+        for k in 0..ocp.horizon() {
+            traj.input_mut(k).copy_from_slice(&[0.5, 0.1]);
+        }
+        let v = ocp.bound_violation(&traj, &u_prev);
+        assert!((v - (0.1 - 0.042)).abs() < 1e-12, "{v}");
     }
 }

@@ -31,7 +31,9 @@ pub struct IpmSettings {
     pub initial_complementarity: f64,
     /// Neighbourhood of the central path the iterates keep: the step is shortened until every
     /// complementarity product `t_i λ_i` is at least `neighborhood` times their average (the
-    /// wide neighbourhood N₋∞(γ)); 0 turns the safeguard off. Default: 1e-2.
+    /// wide neighbourhood N₋∞(γ)), or at least half the current iterate's ratio where that is
+    /// already smaller (an iterate outside the neighbourhood, which no step would otherwise
+    /// leave); 0 turns the safeguard off. Default: 1e-2.
     pub neighborhood: f64,
     /// Steps shorter than 0.1 in a row after which the iteration restarts once from Mehrotra's
     /// starting point (the default start is made for warm QPs near their solution; a QP far
@@ -232,7 +234,10 @@ struct Convexification {
     hcurv: Vec<f64>,
     /// The weight of the curvature in the convexified QP (0: Gauss–Newton).
     beta: f64,
-    /// Penalties `½ ρ (aᵀz − b)²` of the hard rows at their bound: Hessian (N × nzm × nzm) and
+    /// The weight ρ of the active rows' penalties in the convexified QP.
+    rho: f64,
+    /// Penalties `½ s (aᵀz − b)²` of the hard rows at their bound, `s` the row's stage's largest
+    /// Hessian diagonal (or 1), entering with the weight ρ: Hessian `R_k` (N × nzm × nzm) and
     /// gradient (N × nzm) parts.
     hpen: Vec<f64>,
     gpen: Vec<f64>,
@@ -284,8 +289,13 @@ fn min_eigenvalue(a: &[f64], n: usize) -> f64 {
 const CONVEX_TOL: f64 = 1e-6;
 /// A hard row whose slack at the linearisation point is at most this counts as active.
 const ACTIVE_TOL: f64 = 1e-6;
-/// The penalty weight ρ of an active row, relative to its stage's largest Hessian diagonal.
-const ACTIVE_PENALTY: f64 = 1e2;
+/// The curvature weights β tried in turn, largest first.
+const CURVATURE_WEIGHTS: [f64; 5] = [1.0, 0.5, 0.25, 0.125, 0.0625];
+/// The penalty weights ρ of the active rows tried for each β, relative to the row's stage's
+/// largest Hessian diagonal: a reduced Hessian positive definite on the active rows' null space
+/// is made positive definite on the whole space by a large enough ρ (Finsler's lemma), but the
+/// larger ρ, the worse the QP's conditioning, so the small one first.
+const ACTIVE_PENALTIES: [f64; 2] = [1e2, 1e4];
 
 const REGULARIZATION: f64 = 1e-10;
 
@@ -424,7 +434,7 @@ impl RiccatiQp {
                 }
             }
         }
-        // Hard rows at their bound: curvature ρ a aᵀ along the row. A Hessian modification keeps
+        // Hard rows at their bound: curvature s a aᵀ along the row (weighted by ρ). A Hessian modification keeps
         // the SQP's fixed points, and while the row stays active it does not change the QP's
         // solution at all (docs/nmpc.md §3).
         self.conv.hpen.fill(0.0);
@@ -443,29 +453,31 @@ impl RiccatiQp {
             for i in 0..nzm {
                 scale = scale.max(h[i * nzm + i].abs()).max(hc[i * nzm + i].abs());
             }
-            let rho = ACTIVE_PENALTY * scale;
             let hp = &mut self.conv.hpen[k * nzm * nzm..(k + 1) * nzm * nzm];
             for e in 0..row.nnz {
                 for f in 0..row.nnz {
-                    hp[row.idx[e] * nzm + row.idx[f]] += rho * row.coef[e] * row.coef[f];
+                    hp[row.idx[e] * nzm + row.idx[f]] += scale * row.coef[e] * row.coef[f];
                 }
             }
         }
     }
 
-    /// Adds the curvature (`docs/nmpc.md` §3): the largest weight β ∈ {1, ½, ¼, ⅛, 1/16} for
-    /// which the QP with stage Hessians `H_k + β C_k` has a positive definite reduced Hessian,
-    /// then the QP made convex on its feasible set without changing its solution. With none of
-    /// them the QP stays the Gauss–Newton one (β = 0).
+    /// Adds the curvature (`docs/nmpc.md` §3): the largest weight β ∈ {1, ½, ¼, ⅛, 1/16}, with
+    /// the active rows' penalty ρ = 10² or else 10⁴, for which the QP with stage Hessians
+    /// `H_k + ρ R_k + β C_k` has a positive definite reduced Hessian, then the QP made convex on
+    /// its feasible set without changing its solution. With none of them the QP stays the
+    /// Gauss–Newton one (β = 0).
     fn select_curvature(&mut self) {
         self.conv.beta = 0.0;
-        let mut beta = 1.0;
-        for _ in 0..5 {
-            if self.cost_to_go(beta, false) {
-                self.conv.beta = beta;
-                return;
+        self.conv.rho = 0.0;
+        for beta in CURVATURE_WEIGHTS {
+            for rho in ACTIVE_PENALTIES {
+                if self.cost_to_go(beta, rho, false) {
+                    self.conv.beta = beta;
+                    self.conv.rho = rho;
+                    return;
+                }
             }
-            beta *= 0.5;
         }
     }
 
@@ -482,7 +494,7 @@ impl RiccatiQp {
             .zip(&self.conv.hpen)
             .zip(&self.conv.hcurv)
         {
-            *h += p + self.conv.beta * c;
+            *h += self.conv.rho * p + self.conv.beta * c;
         }
         for (g, p) in self.data.gbase.iter_mut().zip(&self.conv.gpen) {
             *g += p;
@@ -493,20 +505,20 @@ impl RiccatiQp {
     fn convexify(&mut self) {
         self.conv.convexified = false;
         if self.conv.beta > 0.0 {
-            self.cost_to_go(self.conv.beta, true);
+            self.cost_to_go(self.conv.beta, self.conv.rho, true);
             self.conv.convexified = true;
         }
     }
 
     /// The Riccati recursion of the dynamics without the inequalities for the stage Hessians
-    /// `H_k + β C_k`: `P_N = H_N`, `M = H_k + β C_k + A_kᵀ P_{k+1} A_k`,
+    /// `H_k + ρ R_k + β C_k`: `P_N = H_N`, `M = H_k + ρ R_k + β C_k + A_kᵀ P_{k+1} A_k`,
     /// `P_k = M_ξξ − M_ξu M_uu⁻¹ M_uξ` into `pconv`. False as soon as an input block `M_uu` is not
     /// positive definite (smallest eigenvalue below `CONVEX_TOL` times its largest diagonal
     /// entry or 1). With `write`, each stage's Hessian becomes `M − diag(P_k, 0)` and its
     /// gradient `g_k + A_kᵀ P_{k+1} c_k`: the stage cost `ℓ_k + ½ ξ̂ᵀ P_{k+1} ξ̂ − ½ ξ_kᵀ P_k ξ_k`,
     /// `ξ̂ = A_k z_k + c_k`, which differs from the original only by a constant on the dynamics
     /// and is positive semidefinite.
-    fn cost_to_go(&mut self, beta: f64, write: bool) -> bool {
+    fn cost_to_go(&mut self, beta: f64, rho: f64, write: bool) -> bool {
         let (na, nu, n) = (self.layout.na, self.layout.nu, self.layout.n);
         let nzm = na + nu;
         {
@@ -541,7 +553,7 @@ impl RiccatiQp {
             let m = &mut self.conv.m_conv;
             for c in 0..nz {
                 for d in 0..nz {
-                    let mut s = h[c * nzm + d] + hp[c * nzm + d] + beta * hc[c * nzm + d];
+                    let mut s = h[c * nzm + d] + rho * hp[c * nzm + d] + beta * hc[c * nzm + d];
                     for i in 0..na {
                         s += self.conv.ap_conv[c * na + i] * a[i * nzm + d];
                     }
@@ -769,28 +781,47 @@ impl RiccatiQp {
     }
 
     /// The largest `α' ≤ alpha` (shortened by 0.7 at a time, at most 20 times) whose iterate
-    /// keeps every complementarity product at least `neighborhood` times their average.
+    /// keeps every complementarity product at least `γ` times their average: `γ` is the
+    /// `neighborhood` setting, or half the current iterate's own ratio where that is smaller.
     fn neighborhood_step(&self, mut alpha: f64) -> f64 {
         let gamma = self.settings.neighborhood;
         let m = self.layout.rows.len() + self.layout.n_soft;
         if gamma <= 0.0 || m == 0 {
             return alpha;
         }
-        for _ in 0..20 {
+        // (smallest product, average product) at step a.
+        let products = |a: f64| {
             let (mut sum, mut min) = (0.0, f64::INFINITY);
             for r in 0..self.layout.rows.len() {
-                let p = (self.it.t[r] + alpha * self.dir.step.dt[r])
-                    * (self.it.lam[r] + alpha * self.dir.step.dlam[r]);
+                let p = (self.it.t[r] + a * self.dir.step.dt[r])
+                    * (self.it.lam[r] + a * self.dir.step.dlam[r]);
                 sum += p;
                 min = min.min(p);
             }
             for s in 0..self.layout.n_soft {
-                let p = (self.it.t2[s] + alpha * self.dir.step.dt2[s])
-                    * (self.it.lam2[s] + alpha * self.dir.step.dlam2[s]);
+                let p = (self.it.t2[s] + a * self.dir.step.dt2[s])
+                    * (self.it.lam2[s] + a * self.dir.step.dlam2[s]);
                 sum += p;
                 min = min.min(p);
             }
-            if min >= gamma * sum / m as f64 {
+            (min, sum / m as f64)
+        };
+        let (min, avg) = products(alpha);
+        if min >= gamma * avg {
+            return alpha;
+        }
+        // An iterate already outside the neighbourhood (after a restart, or a step that left it)
+        // only has to keep half its own ratio: otherwise no step is long enough and the
+        // iteration stalls where it is.
+        let (min0, avg0) = products(0.0);
+        let gamma = if avg0 > 0.0 {
+            gamma.min(0.5 * min0 / avg0)
+        } else {
+            gamma
+        };
+        for _ in 0..20 {
+            let (min, avg) = products(alpha);
+            if min >= gamma * avg {
                 break;
             }
             alpha *= 0.7;
@@ -1399,6 +1430,7 @@ impl QpBackend for RiccatiQp {
                 m_conv,
                 hcurv,
                 beta,
+                rho: 0.0,
                 hpen,
                 gpen,
             },

@@ -10,8 +10,10 @@
 //!   Lagrangian ([`Hessian::Exact`], the default: Gauss–Newton plus the dynamics' curvature
 //!   weighted by the QP's multipliers, made convex on the QP's feasible set where it is not) or
 //!   Gauss–Newton ([`Hessian::GaussNewton`]). The step is accepted by an Armijo backtracking line
-//!   search on the ℓ1 merit `φ = J + ν Σ_k ‖c_k‖₁` with the penalty `ν` kept above the
-//!   multipliers; iterations stop when the full QP step and the largest gap are below the
+//!   search on the ℓ1 merit `φ = J + ν (Σ_k ‖c_k‖₁ + v)` (`v` the hard input bounds'
+//!   violation) with the penalty `ν` kept above the multipliers, trying a second-order
+//!   correction and the simulated step (the step's inputs with the states they simulate to)
+//!   before shortening; iterations stop when the full QP step and the largest gap are below the
 //!   tolerance. The equations are in `docs/nmpc.md` (§3).
 //!
 //! Before each linearisation an angle state whose gap exceeds π is moved by a multiple of 2π
@@ -354,13 +356,53 @@ impl<B: QpBackend> Sqp<B> {
             return false;
         }
         take_step(ocp, traj, &self.sol_soc, 1.0, &mut self.trial);
-        let (g, _) = Self::gaps(&mut self.next, ocp, &self.trial);
-        let phi = ocp.cost(&self.trial, u_prev, preview) + penalty * g;
+        let phi = Self::merit(&mut self.next, ocp, &self.trial, u_prev, preview, penalty);
         if phi.is_finite() && phi <= bound {
             return true;
         }
         take_step(ocp, traj, &self.sol, 1.0, &mut self.trial);
         false
+    }
+
+    /// The simulated step: the states of the trial `self.trial` replaced by the simulation of
+    /// its inputs from `x̄_0`, which has no gaps. True if its merit is at most `bound` (then
+    /// `self.trial` holds it). Where the dynamics curve away from their linearisation, the
+    /// straight step through the shooting nodes picks up second-order gaps that the ℓ1 merit
+    /// charges at the penalty ν, and a second-order correction does not always remove them; the
+    /// inputs of the step then still make progress (docs/nmpc.md §3).
+    fn simulated_step<M: Model>(
+        &mut self,
+        ocp: &Ocp<M>,
+        u_prev: &[f64],
+        preview: &Preview,
+        penalty: f64,
+        bound: f64,
+    ) -> bool {
+        for k in 0..ocp.horizon() {
+            ocp.model().step(
+                self.trial.state(k),
+                self.trial.input(k),
+                ocp.dt(),
+                &mut self.next,
+            );
+            self.trial.state_mut(k + 1).copy_from_slice(&self.next);
+        }
+        let phi = Self::merit(&mut self.next, ocp, &self.trial, u_prev, preview, penalty);
+        phi.is_finite() && phi <= bound
+    }
+
+    /// The ℓ1 merit `φ = J + ν (Σ_k ‖c_k‖₁ + v)` of `traj`, `v` its violation of the hard input
+    /// bounds ([`Ocp::bound_violation`]).
+    fn merit<M: Model>(
+        next: &mut [f64],
+        ocp: &Ocp<M>,
+        traj: &Trajectory,
+        u_prev: &[f64],
+        preview: &Preview,
+        penalty: f64,
+    ) -> f64 {
+        let (g, _) = Self::gaps(next, ocp, traj);
+        ocp.cost(traj, u_prev, preview) + penalty * (g + ocp.bound_violation(traj, u_prev))
     }
 
     /// `∇Jᵀd` of the QP step (the QP's gradients; soft penalties excluded).
@@ -555,8 +597,9 @@ impl<M: Model, B: QpBackend> Solver<M> for Sqp<B> {
             if curvature {
                 self.fill_curvature(ocp, traj);
             }
-            // A QP with curvature that fails, or whose step is no descent direction of the merit
-            // (an inaccurate solve), is solved again with the Gauss–Newton Hessian.
+            // A QP with curvature that fails or stops at its iteration limit, or whose step is no
+            // descent direction of the merit (an inaccurate solve), is solved again with the
+            // Gauss–Newton Hessian.
             let (qp_status, step_norm, slope) = loop {
                 self.qp.use_curvature = curvature;
                 let qp_status = self.backend.solve(&self.qp, &mut self.sol, deadline);
@@ -576,6 +619,10 @@ impl<M: Model, B: QpBackend> Solver<M> for Sqp<B> {
                     }
                     break (qp_status, step_norm, 0.0);
                 }
+                if curvature && qp_status == QpStatus::IterationLimit {
+                    curvature = false;
+                    continue;
+                }
                 penalty = penalty.max(1.5 * self.sol.max_multiplier + 1e-3);
                 let (g0, _) = Self::gaps(&mut self.next, ocp, traj);
                 take_step(ocp, traj, &self.sol, 1.0, &mut self.trial);
@@ -583,7 +630,9 @@ impl<M: Model, B: QpBackend> Solver<M> for Sqp<B> {
                 for k in 1..=ocp.horizon() {
                     soft += ocp.soft_penalty(self.trial.state(k)) - ocp.soft_penalty(traj.state(k));
                 }
-                let slope = self.gradient_dot_step() + soft - penalty * g0;
+                let violation =
+                    ocp.bound_violation(&self.trial, u_prev) - ocp.bound_violation(traj, u_prev);
+                let slope = self.gradient_dot_step() + soft + penalty * (violation - g0);
                 if curvature && slope >= 0.0 && step_norm > options.tol.sqrt() {
                     curvature = false;
                     continue;
@@ -617,7 +666,7 @@ impl<M: Model, B: QpBackend> Solver<M> for Sqp<B> {
             // trial of α = 1 is in `self.trial`.
             let (g0, worst0) = Self::gaps(&mut self.next, ocp, traj);
             let j0 = ocp.cost(traj, u_prev, preview);
-            let phi0 = j0 + penalty * g0;
+            let phi0 = j0 + penalty * (g0 + ocp.bound_violation(traj, u_prev));
             // No descent direction (within rounding) and a short step: the iterate is stationary
             // to the QP's accuracy (an interior-point QP leaves a weakly active row about √μ from
             // its bound, so its step cannot fall below that).
@@ -639,21 +688,18 @@ impl<M: Model, B: QpBackend> Solver<M> for Sqp<B> {
                 if alpha < 1.0 {
                     take_step(ocp, traj, &self.sol, alpha, &mut self.trial);
                 }
-                let (g, _) = Self::gaps(&mut self.next, ocp, &self.trial);
-                let phi = ocp.cost(&self.trial, u_prev, preview) + penalty * g;
+                let phi = Self::merit(&mut self.next, ocp, &self.trial, u_prev, preview, penalty);
                 let noise = 1e-13 * phi0.abs().max(1.0);
                 let bound = phi0 + ARMIJO * alpha * slope.min(0.0) + noise;
-                if phi.is_finite() && phi <= bound {
-                    accepted = true;
-                } else if alpha == 1.0
-                    && self.second_order_correction(
-                        ocp, u_prev, preview, traj, penalty, bound, deadline,
-                    )
-                {
-                    // The full step was rejected for its second-order gaps (the Maratos effect);
-                    // the corrected step is accepted (docs/nmpc.md §3).
-                    accepted = true;
-                } else {
+                accepted = (phi.is_finite() && phi <= bound)
+                    // The full step was rejected for its second-order gaps (the Maratos effect):
+                    // the corrected step (docs/nmpc.md §3).
+                    || (alpha == 1.0
+                        && self.second_order_correction(
+                            ocp, u_prev, preview, traj, penalty, bound, deadline,
+                        ))
+                    || self.simulated_step(ocp, u_prev, preview, penalty, bound);
+                if !accepted {
                     alpha *= 0.5;
                 }
             }

@@ -5,8 +5,14 @@
 //! * `*_matches_ipopt_on_random_problems`: 120 such problems solved by IPOPT
 //!   (`tools/gen_random_fixtures.py`, kept when five IPOPT starts agree on the optimum). Both back
 //!   ends must converge on every problem; their cost must equal IPOPT's to 1e-8 relative and the
-//!   trajectory IPOPT's to 5e-5, except on the two problems listed in `OTHER_STATIONARY_POINTS`,
+//!   trajectory IPOPT's to 1e-5, except on the two problems listed in `OTHER_STATIONARY_POINTS`,
 //!   where the SQP may end (both back ends alike, to 1e-8) at another KKT point of higher cost.
+//! * `*_matches_ipopt_on_formerly_failing_problems`: the seven problems of this family (drawn by
+//!   the property test's strategy with other seeds, 2024, 7 and 99, among 4,800) on which a back
+//!   end did not converge before the SQP's merit counted bound violations, the active rows'
+//!   penalty could grow, the simulated step was tried and the IPM's neighbourhood followed an
+//!   iterate outside it (`docs/benchmarks.md`), with IPOPT's optimum
+//!   (`tools/gen_random_fixtures.py --problems`, unique over its five starts); the same checks.
 //! * `backends_agree_on_random_problems`: a seeded property test over the same family: both back
 //!   ends converge and reach the same cost (two independent QP methods).
 
@@ -39,10 +45,6 @@ fn options() -> SolveOptions {
     }
 }
 
-fn fixtures() -> Option<Vec<Value>> {
-    common::fixtures("ipopt_random.json")
-}
-
 fn solve_file(problem: &Problem, clarabel: bool) -> (Trajectory, SolveReport) {
     let mut solver: Box<dyn Solver<FileModel>> = if clarabel {
         Box::new(ClarabelSqp::new(&problem.ocp).unwrap())
@@ -56,9 +58,11 @@ fn rows(v: &Value) -> Vec<Vec<f64>> {
     serde_json::from_value(v.clone()).unwrap()
 }
 
-fn check_fixtures(clarabel: bool) {
-    let Some(problems) = fixtures() else { return };
-    assert!(problems.len() >= 100);
+fn check_fixtures(name: &str, at_least: usize, clarabel: bool) {
+    let Some(problems) = common::fixtures(name) else {
+        return;
+    };
+    assert!(problems.len() >= at_least);
     let (mut worst_cost, mut worst_traj, mut iterations) = (0.0_f64, 0.0_f64, 0);
     for (i, p) in problems.iter().enumerate() {
         let problem = Problem::from_value(p).unwrap();
@@ -72,7 +76,7 @@ fn check_fixtures(clarabel: bool) {
         iterations += report.iterations;
         let ipopt = p["ipopt"]["cost"].as_f64().unwrap();
         let rel = (report.cost - ipopt) / ipopt.abs().max(1e-12);
-        if OTHER_STATIONARY_POINTS.contains(&i) && rel > 1e-8 {
+        if name == RANDOM && OTHER_STATIONARY_POINTS.contains(&i) && rel > 1e-8 {
             // The other back end ends at the same (higher) point.
             let (_, other) = solve_file(&problem, !clarabel);
             assert!(
@@ -106,20 +110,35 @@ fn check_fixtures(clarabel: bool) {
         );
     }
     println!(
-        "{}: {} problems converged, {iterations} SQP iterations, worst relative cost difference to IPOPT {worst_cost:.2e}, worst trajectory difference {worst_traj:.2e}",
+        "{name}, {}: {} problems converged, {iterations} SQP iterations, worst relative cost difference to IPOPT {worst_cost:.2e}, worst trajectory difference {worst_traj:.2e}",
         if clarabel { "clarabel" } else { "riccati" },
         problems.len()
     );
 }
 
+/// The 120 random problems.
+const RANDOM: &str = "ipopt_random.json";
+/// The seven formerly failing ones.
+const HARD: &str = "ipopt_hard.json";
+
 #[test]
 fn riccati_sqp_matches_ipopt_on_random_problems() {
-    check_fixtures(false);
+    check_fixtures(RANDOM, 100, false);
 }
 
 #[test]
 fn clarabel_sqp_matches_ipopt_on_random_problems() {
-    check_fixtures(true);
+    check_fixtures(RANDOM, 100, true);
+}
+
+#[test]
+fn riccati_sqp_matches_ipopt_on_formerly_failing_problems() {
+    check_fixtures(HARD, 7, false);
+}
+
+#[test]
+fn clarabel_sqp_matches_ipopt_on_formerly_failing_problems() {
+    check_fixtures(HARD, 7, true);
 }
 
 /// One random problem of the family (module docs).
@@ -279,7 +298,7 @@ fn solve_case<S: Solver<KinematicBicycle>>(
 
 proptest! {
     #![proptest_config(Config {
-        cases: 64,
+        cases: 512,
         rng_seed: RngSeed::Fixed(17),
         failure_persistence: None,
         ..Config::default()

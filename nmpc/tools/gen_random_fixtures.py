@@ -26,6 +26,15 @@ solver may otherwise legitimately end elsewhere).
 
 `--no-ipopt` writes the problems only (for sweeps of the crate's solvers). Deterministic for a
 given seed.
+
+`--problems FILE` solves given problems instead of drawing new ones (a JSON list of problem
+files, or a fixture object with a `problems` list; any `ipopt` entry is replaced) under the same
+five-start rule. `tests/fixtures/ipopt_hard.json` is the seven problems of this family on which
+the crate's SQP had not converged, drawn by `tests/random_problems.rs`'s strategy (each carries
+its seed and index as `origin`):
+
+    .venv-casadi/bin/python nmpc/tools/gen_random_fixtures.py --problems hard_cases.json \
+        --round 12 > nmpc/tests/fixtures/ipopt_hard.json
 """
 import argparse
 import json
@@ -199,11 +208,21 @@ def main():
     ap.add_argument("--no-ipopt", action="store_true", help="problems only, no IPOPT solutions")
     ap.add_argument("--round", type=int, default=None,
                     help="significant digits of IPOPT's x and u in the output (the cost is kept exact)")
+    ap.add_argument("--problems", default=None,
+                    help="solve the problems of this JSON file (a list of problem files, or an "
+                         "object with a 'problems' list) instead of drawing --count new ones")
     args = ap.parse_args()
     rng = np.random.default_rng(args.seed)
+    given = None
+    if args.problems:
+        with open(args.problems) as f:
+            given = json.load(f)
+        if isinstance(given, dict):
+            given = given["problems"]
+        args.count = len(given)
     problems, drawn, skipped = [], 0, 0
-    while len(problems) < args.count:
-        p = make_problem(rng)
+    while drawn < len(given) if given is not None else len(problems) < args.count:
+        p = make_problem(rng) if given is None else {k: v for k, v in given[drawn].items() if k != "ipopt"}
         drawn += 1
         if not args.no_ipopt:
             sol, why = ipopt_optimum(p)
@@ -219,6 +238,9 @@ def main():
         problems.append(p)
     out = {"generator": "nmpc/tools/gen_random_fixtures.py", "seed": args.seed, "drawn": drawn,
            "skipped": skipped, "problems": problems}
+    if args.problems:
+        del out["seed"]
+        out["source"] = args.problems
     if ca is not None:
         out["casadi"] = ca.__version__
     json.dump(out, sys.stdout, indent=None, separators=(",", ":"))
