@@ -1,5 +1,5 @@
 //! Criterion benchmarks: one RTI step and one converged SQP solve of the paper's problem for
-//! both QP back ends, and scaling with the horizon N = 10, 20, 50, 100.
+//! the three QP back ends, and scaling with the horizon N = 10, 20, 50, 100.
 //!
 //! Each measurement starts from the state, reference and shifted warm start of a closed loop
 //! on trajectory (a) after 40 s (past the start-up transient, in the bend of the trajectory).
@@ -12,8 +12,8 @@ use std::hint::black_box;
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use nmpc::reference::{Curve, CurveReference, PaperTrajectoryA, Reference};
 use nmpc::{
-    ClarabelSqp, KinematicBicycle, Model, Ocp, Preview, RiccatiSqp, SolveOptions, Solver,
-    Trajectory, paper_preset,
+    ClarabelSqp, CondensedSqp, KinematicBicycle, Model, Ocp, Preview, RiccatiSqp, SolveOptions,
+    Solver, Trajectory, paper_preset,
 };
 
 struct Snapshot {
@@ -141,6 +141,15 @@ fn paper_problem(c: &mut Criterion) {
             &mut k,
             options,
         );
+        let mut d = CondensedSqp::new(&snap.ocp).unwrap();
+        bench_solver(
+            c,
+            "paper_n10",
+            &format!("condensed/{mode}"),
+            &snap,
+            &mut d,
+            options,
+        );
     }
 }
 
@@ -167,6 +176,15 @@ fn scaling(c: &mut Criterion) {
                 &n.to_string(),
                 &snap,
                 &mut k,
+                options,
+            );
+            let mut d = CondensedSqp::new(&snap.ocp).unwrap();
+            bench_solver(
+                c,
+                &format!("scaling_condensed_{mode}"),
+                &n.to_string(),
+                &snap,
+                &mut d,
                 options,
             );
         }

@@ -2,7 +2,7 @@
 //!
 //! ```text
 //! cargo run --release -p nmpc --example ocp_solve -- nmpc/examples/data/problem.json
-//!     [--solver clarabel|riccati] [--mode converged|rti] [--hessian exact|gauss-newton] > solution.json
+//!     [--solver clarabel|riccati|condensed] [--mode converged|rti] [--hessian exact|gauss-newton] > solution.json
 //! ```
 //!
 //! Output: `{"status", "u", "x", "cost", "iterations", "solve_time_us", …}`. A malformed
@@ -18,7 +18,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, ValueEnum};
 use nmpc::problem_file::{FileModel, Problem, solution_json};
-use nmpc::{ClarabelSqp, Hessian, RiccatiSqp, SolveMode, SolveOptions, Solver};
+use nmpc::{ClarabelSqp, CondensedSqp, Hessian, RiccatiSqp, SolveMode, SolveOptions, Solver};
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
 enum SolverName {
@@ -26,6 +26,8 @@ enum SolverName {
     Riccati,
     /// Clarabel QPs (general reference).
     Clarabel,
+    /// Condensed dense QPs, dual active set (short horizons, no soft state bounds).
+    Condensed,
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -94,6 +96,7 @@ fn main() -> ExitCode {
     let solver: Result<Box<dyn Solver<FileModel>>, _> = match args.solver {
         SolverName::Riccati => RiccatiSqp::new(&problem.ocp).map(|s| Box::new(s) as _),
         SolverName::Clarabel => ClarabelSqp::new(&problem.ocp).map(|s| Box::new(s) as _),
+        SolverName::Condensed => CondensedSqp::new(&problem.ocp).map(|s| Box::new(s) as _),
     };
     let mut solver = match solver {
         Ok(s) => s,

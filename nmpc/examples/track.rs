@@ -3,7 +3,7 @@
 //!
 //! ```text
 //! cargo run --release -p nmpc --example track -- --reference nmpc/examples/data/waypoints.csv
-//!     [--solver riccati|clarabel] [--horizon N] [--dt S] [--speed V] [--out DIR]
+//!     [--solver riccati|clarabel|condensed] [--horizon N] [--dt S] [--speed V] [--out DIR]
 //!     [--wheelbase L] [--max-speed V] [--max-acceleration A] [--max-steering D]
 //!     [--max-steering-rate W] [--strict]
 //! cargo run --release -p nmpc --example track -- --paper a|b
@@ -33,9 +33,9 @@ use nmpc::reference::{
     Reference, SampledCurve,
 };
 use nmpc::{
-    BicycleInput, BicycleState, ClarabelSqp, Controller, ControllerOptions, ControllerSetup,
-    Integrator, KinematicBicycle, Ocp, RiccatiSqp, SolveOptions, Solver, TypedModel, paper_preset,
-    wrap_angle,
+    BicycleInput, BicycleState, ClarabelSqp, CondensedSqp, Controller, ControllerOptions,
+    ControllerSetup, Integrator, KinematicBicycle, Ocp, RiccatiSqp, SolveOptions, Solver,
+    TypedModel, paper_preset, wrap_angle,
 };
 use plotters::coord::Shift;
 use plotters::coord::ranged1d::ValueFormatter;
@@ -48,6 +48,8 @@ enum SolverName {
     Riccati,
     /// Clarabel QPs (general reference).
     Clarabel,
+    /// Condensed dense QPs, dual active set (short horizons, no soft state bounds).
+    Condensed,
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum, PartialEq)]
@@ -569,6 +571,7 @@ fn run(args: &Args) -> Result<(), String> {
     let solver: Box<dyn Solver<KinematicBicycle>> = match args.solver {
         SolverName::Riccati => Box::new(RiccatiSqp::new(&ocp).map_err(|e| e.to_string())?),
         SolverName::Clarabel => Box::new(ClarabelSqp::new(&ocp).map_err(|e| e.to_string())?),
+        SolverName::Condensed => Box::new(CondensedSqp::new(&ocp).map_err(|e| e.to_string())?),
     };
     let mut solve = match args.mode {
         Mode::Converged => SolveOptions::default(),

@@ -358,6 +358,11 @@ impl ClarabelQp {
 impl QpBackend for ClarabelQp {
     const NAME: &'static str = "clarabel";
 
+    fn strongly_penalised(&self) -> bool {
+        // The QP is the Riccati solver's convexification.
+        self.aug.strongly_penalised()
+    }
+
     fn new(shape: &QpShape) -> Result<Self, Error> {
         let (nx, nu, n, hc) = (shape.nx, shape.nu, shape.n, shape.hc);
         let n_soft = shape.n_soft();

@@ -16,8 +16,10 @@
 //! * **Solvers** implement [`Solver`]. [`Sqp`] runs a globalised SQP to convergence (exact
 //!   Hessian of the Lagrangian by default, see [`Hessian`]; ℓ1-merit line search) or one
 //!   Gauss–Newton real-time iteration per step over a [`QpBackend`]: [`ClarabelQp`] (sparse interior point,
-//!   pattern built once, values updated in place) or [`RiccatiQp`] (an interior-point method
-//!   whose Newton steps are a Riccati recursion: O(N), allocation-free — the fast one).
+//!   pattern built once, values updated in place), [`RiccatiQp`] (an interior-point method
+//!   whose Newton steps are a Riccati recursion: O(N), allocation-free — the fast one for long
+//!   horizons) or [`CondensedQp`] (the states condensed out, the dense input QP solved by a dual
+//!   active-set method: the fast one for short horizons without soft state bounds).
 //! * **The [`Controller`]** (built from a named [`ControllerSetup`]) shifts the previous solution as warm start, and always returns a
 //!   finite [`Command`] inside the input box and rate limits, falling back to the previous plan
 //!   and then to a controlled stop.
@@ -77,6 +79,7 @@
 
 mod bicycle;
 mod clarabel_qp;
+mod condensed;
 mod controller;
 mod error;
 mod model;
@@ -95,6 +98,7 @@ pub use bicycle::{
     ActuatedBicycle, ActuatedInput, ActuatedState, BicycleInput, BicycleState, KinematicBicycle,
 };
 pub use clarabel_qp::ClarabelQp;
+pub use condensed::CondensedQp;
 pub use controller::{
     Command, CommandStatus, Controller, ControllerOptions, ControllerSetup, TypedCommand,
 };
@@ -113,8 +117,8 @@ pub use qp::QpBackend;
 pub use riccati::{IpmSettings, RiccatiQp};
 pub use scalar::{Dual, Scalar};
 pub use sqp::{
-    ClarabelSqp, Hessian, RiccatiSqp, SolveMode, SolveOptions, SolveReport, SolveStatus, Solver,
-    Sqp,
+    ClarabelSqp, CondensedSqp, Hessian, RiccatiSqp, SolveMode, SolveOptions, SolveReport,
+    SolveStatus, Solver, Sqp,
 };
 
 /// The README's examples, compiled (and run where they can be) as doctests.

@@ -28,6 +28,10 @@ use std::time::Instant;
 use crate::model::Model;
 use crate::ocp::Ocp;
 
+/// A hard row whose slack at the linearisation point is at most this counts as active (at its
+/// bound) in the curvature QP's convexification (`docs/nmpc.md` §3).
+pub const ACTIVE_SLACK: f64 = 1e-6;
+
 /// Which inequality a row of the QP is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum RowKind {
@@ -300,4 +304,11 @@ pub trait QpBackend: Sized {
     fn new(shape: &QpShape) -> Result<Self, crate::Error>;
     /// Solves `qp` into `sol`, stopping at `deadline` if given.
     fn solve(&mut self, qp: &OcpQp, sol: &mut QpSolution, deadline: Option<Instant>) -> QpStatus;
+    /// Whether the last QP with curvature held the rows at their bound with the larger of the
+    /// convexification's penalties (`docs/nmpc.md` §3). That penalty also damps a step off a
+    /// bound that a row should leave, enough to make it look converged, so the SQP confirms a
+    /// short step of such a QP with the Gauss–Newton QP. Default: false (no modification).
+    fn strongly_penalised(&self) -> bool {
+        false
+    }
 }

@@ -12,7 +12,7 @@
 
 use std::time::Instant;
 
-use crate::qp::{OcpQp, QpBackend, QpShape, QpSolution, QpStatus, RowKind};
+use crate::qp::{ACTIVE_SLACK, OcpQp, QpBackend, QpShape, QpSolution, QpStatus, RowKind};
 
 /// Iteration limit and tolerances of [`RiccatiQp`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -287,8 +287,6 @@ fn min_eigenvalue(a: &[f64], n: usize) -> f64 {
 /// The reduced Hessian counts as positive definite when the smallest eigenvalue of every stage's
 /// input block is at least this times the block's largest diagonal entry (or 1).
 const CONVEX_TOL: f64 = 1e-6;
-/// A hard row whose slack at the linearisation point is at most this counts as active.
-const ACTIVE_TOL: f64 = 1e-6;
 /// The curvature weights β tried in turn, largest first.
 const CURVATURE_WEIGHTS: [f64; 5] = [1.0, 0.5, 0.25, 0.125, 0.0625];
 /// The penalty weights ρ of the active rows tried for each β, relative to the row's stage's
@@ -441,7 +439,7 @@ impl RiccatiQp {
         self.conv.gpen.fill(0.0);
         for (r, row) in self.layout.rows.iter().enumerate() {
             let b = self.data.rhs[r];
-            if row.soft.is_some() || b > ACTIVE_TOL {
+            if row.soft.is_some() || b > ACTIVE_SLACK {
                 continue;
             }
             let k = row.stage;
@@ -658,6 +656,7 @@ impl RiccatiQp {
     pub(crate) fn load_for_clarabel(&mut self, qp: &OcpQp) {
         self.load::<0, 0>(qp);
         self.conv.convexified = false;
+        (self.conv.beta, self.conv.rho) = (0.0, 0.0);
         if qp.use_curvature {
             self.load_curvature(qp);
             self.select_curvature();
@@ -1437,6 +1436,10 @@ impl QpBackend for RiccatiQp {
         })
     }
 
+    fn strongly_penalised(&self) -> bool {
+        self.conv.beta > 0.0 && self.conv.rho > ACTIVE_PENALTIES[0]
+    }
+
     fn solve(&mut self, qp: &OcpQp, sol: &mut QpSolution, deadline: Option<Instant>) -> QpStatus {
         // Size-specialised instances for the shipped models (kinematic bicycle: nx = 3, nu = 2;
         // actuated bicycle: nx = 5, nu = 2): the same code with the stage dimensions known at
@@ -1460,6 +1463,7 @@ impl RiccatiQp {
     ) -> QpStatus {
         self.load::<NA, NU>(qp);
         self.conv.convexified = false;
+        (self.conv.beta, self.conv.rho) = (0.0, 0.0);
         if qp.use_curvature {
             self.load_curvature(qp);
             self.select_curvature();

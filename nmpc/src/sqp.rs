@@ -192,6 +192,10 @@ pub type ClarabelSqp = Sqp<crate::clarabel_qp::ClarabelQp>;
 /// SQP with the structure-exploiting Riccati interior-point QP solver: the fast one.
 pub type RiccatiSqp = Sqp<crate::riccati::RiccatiQp>;
 
+/// SQP with the condensed dense active-set QP solver ([`crate::CondensedQp`]): for short
+/// horizons without soft state bounds.
+pub type CondensedSqp = Sqp<crate::condensed::CondensedQp>;
+
 impl<B: QpBackend> Sqp<B> {
     /// Sets the solver up for `ocp` (all memory is allocated here).
     ///
@@ -594,6 +598,8 @@ impl<M: Model, B: QpBackend> Solver<M> for Sqp<B> {
             }
             self.linearize(ocp, x0, u_prev, preview, traj);
             let mut curvature = exact && have_mult;
+            // Whether the QP is the Gauss–Newton one confirming a short curvature step.
+            let mut confirming = false;
             if curvature {
                 self.fill_curvature(ocp, traj);
             }
@@ -637,6 +643,15 @@ impl<M: Model, B: QpBackend> Solver<M> for Sqp<B> {
                     curvature = false;
                     continue;
                 }
+                // A step this short ends the solve. A curvature QP that held the rows at their
+                // bound with the larger penalty also damps a step off a bound that a row should
+                // leave; the Gauss–Newton QP, unmodified, confirms the stop (docs/nmpc.md §3).
+                if curvature && step_norm <= options.tol.sqrt() && self.backend.strongly_penalised()
+                {
+                    curvature = false;
+                    confirming = true;
+                    continue;
+                }
                 break (qp_status, step_norm, slope);
             };
             let qp_inexact = match qp_status {
@@ -671,7 +686,10 @@ impl<M: Model, B: QpBackend> Solver<M> for Sqp<B> {
             // to the QP's accuracy (an interior-point QP leaves a weakly active row about √μ from
             // its bound, so its step cannot fall below that).
             let flat = slope >= -SLOPE_NOISE * phi0.abs().max(1.0);
-            if flat && step_norm <= options.tol.sqrt() && worst0 <= options.tol.max(1e-9) {
+            // The confirming Gauss–Newton QP may take a longer step than the curvature QP did
+            // (its Hessian is flatter), but without descent it confirms the stop.
+            let short = step_norm <= options.tol.sqrt() || confirming;
+            if flat && short && worst0 <= options.tol.max(1e-9) {
                 status = if qp_inexact {
                     SolveStatus::IterationLimit
                 } else {

@@ -7,11 +7,22 @@
 use nmpc::qp::{QpShape, QpSolution};
 use nmpc::reference::{Curve, CurveReference, PaperTrajectoryA, Reference};
 use nmpc::{
-    Preview, QpBackend, RiccatiQp, RiccatiSqp, SolveOptions, Solver, Trajectory, paper_preset,
+    CondensedQp, Preview, QpBackend, RiccatiQp, SolveOptions, Solver, Sqp, Trajectory, paper_preset,
 };
 
 #[test]
 fn riccati_sqp_and_controller_inputs_do_not_allocate() {
+    closed_loop_does_not_allocate::<RiccatiQp>();
+}
+
+#[test]
+fn condensed_sqp_does_not_allocate() {
+    closed_loop_does_not_allocate::<CondensedQp>();
+}
+
+/// 60 closed-loop steps on trajectory (a), converged and RTI alternating, each also solving its
+/// last QP again with a second instance of the back end.
+fn closed_loop_does_not_allocate<B: QpBackend>() {
     // The counter is live in this binary.
     assert_eq!(
         allocation_counter::measure(|| drop(std::hint::black_box(vec![0u8; 16]))).count_total,
@@ -21,8 +32,8 @@ fn riccati_sqp_and_controller_inputs_do_not_allocate() {
     let model = *ocp.model();
     let curve = PaperTrajectoryA::new(0.8).unwrap();
     let mut reference = CurveReference::time_indexed(curve).with_input_reference(&[0.0, 0.0]);
-    let mut solver = RiccatiSqp::new(&ocp).unwrap();
-    let mut qp_solver = RiccatiQp::new(&QpShape::of(&ocp)).unwrap();
+    let mut solver = Sqp::<B>::new(&ocp).unwrap();
+    let mut qp_solver = B::new(&QpShape::of(&ocp)).unwrap();
     let mut qp_solution = QpSolution::new(&QpShape::of(&ocp));
     let s0 = curve.sample(0.0);
     let mut x = [s0.x, s0.y, s0.psi];

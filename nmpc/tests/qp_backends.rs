@@ -1,13 +1,14 @@
-//! The two QP back ends solve the same stage-wise QPs: the Riccati interior-point solver
-//! against Clarabel (an independent general-purpose conic solver).
+//! The QP back ends solve the same stage-wise QPs: the Riccati interior-point solver and the
+//! condensed dual active-set solver (shapes without soft rows) against Clarabel (an independent
+//! general-purpose conic solver).
 
 // Test code: a failed unwrap or expect is a failed test.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 use nmpc::qp::{OcpQp, QpShape, QpSolution, QpStatus, RowKind, RowSpec};
 use nmpc::{
-    Bounds, ClarabelQp, Integrator, KinematicBicycle, Ocp, OcpConfig, QpBackend, RiccatiQp,
-    SoftStateBounds, Weights,
+    Bounds, ClarabelQp, CondensedQp, Error, Integrator, KinematicBicycle, Ocp, OcpConfig,
+    QpBackend, RiccatiQp, SoftStateBounds, Weights,
 };
 
 /// A small deterministic generator (xorshift) so the test needs no extra dependency.
@@ -201,6 +202,7 @@ fn riccati_generic_sizes_agree_with_clarabel() {
 fn compare_backends(shape: &QpShape, rng: &mut Rng, case: &str) {
     let mut ric = RiccatiQp::new(shape).unwrap();
     let mut cla = ClarabelQp::new(shape).unwrap();
+    let mut con = (shape.n_soft() == 0).then(|| CondensedQp::new(shape).unwrap());
     for trial in 0..10 {
         let qp = random_qp(shape, rng);
         let mut s1 = QpSolution::new(shape);
@@ -234,5 +236,42 @@ fn compare_backends(shape: &QpShape, rng: &mut Rng, case: &str) {
             eprintln!("cla dx {:?}", &s2.dx);
         }
         assert!(dmax < 1e-5, "{case} trial {trial}: {dmax}");
+        if let Some(con) = con.as_mut() {
+            let mut s3 = QpSolution::new(shape);
+            assert_eq!(
+                con.solve(&qp, &mut s3, None),
+                QpStatus::Solved,
+                "{case} {trial}"
+            );
+            let f3 = objective(shape, &qp, &s3);
+            assert!(
+                (f3 - f2).abs() <= 1e-8 * (1.0 + f2.abs()),
+                "{case} trial {trial}: condensed {f3} vs clarabel {f2}"
+            );
+            let gap = |a: &[f64], b: &[f64]| {
+                a.iter()
+                    .zip(b)
+                    .fold(0.0_f64, |m, (x, y)| m.max((x - y).abs()))
+            };
+            let dz = gap(&s3.dx, &s2.dx).max(gap(&s3.du, &s2.du));
+            assert!(
+                dz < 1e-6,
+                "{case} trial {trial}: condensed step off by {dz}"
+            );
+            let dmu = gap(&s3.mu, &s2.mu);
+            assert!(
+                dmu < 1e-5 * (1.0 + s2.max_multiplier),
+                "{case} trial {trial}: condensed multipliers off by {dmu}"
+            );
+        }
+    }
+}
+
+#[test]
+fn the_condensed_back_end_refuses_soft_state_bounds_by_name() {
+    let shape = QpShape::of(&problem(None, true));
+    match CondensedQp::new(&shape) {
+        Err(Error::QpSetup(why)) => assert!(why.contains("soft state bounds"), "{why}"),
+        other => panic!("{other:?}"),
     }
 }

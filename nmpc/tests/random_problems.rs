@@ -13,16 +13,19 @@
 //!   penalty could grow, the simulated step was tried and the IPM's neighbourhood followed an
 //!   iterate outside it (`docs/benchmarks.md`), with IPOPT's optimum
 //!   (`tools/gen_random_fixtures.py --problems`, unique over its five starts); the same checks.
-//! * `backends_agree_on_random_problems`: a seeded property test over the same family: both back
-//!   ends converge and reach the same cost (two independent QP methods).
+//! * `condensed_*`: the same two fixtures for the condensed dual active-set back end.
+//! * `backends_agree_on_random_problems`: a seeded property test over the same family: the three
+//!   back ends converge; Riccati and Clarabel reach the same cost (two independent QP methods
+//!   with the same convexification), and the condensed back end the same cost or a stationary
+//!   point where the Riccati SQP started stays.
 
 // Test code: a failed unwrap or expect is a failed test.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 use nmpc::problem_file::{FileModel, Problem};
 use nmpc::{
-    Bounds, ClarabelSqp, Integrator, KinematicBicycle, Ocp, OcpConfig, Preview, RiccatiSqp,
-    SolveOptions, SolveReport, SolveStatus, Solver, Trajectory, Weights,
+    Bounds, ClarabelSqp, CondensedSqp, Integrator, KinematicBicycle, Ocp, OcpConfig, Preview,
+    RiccatiSqp, SolveOptions, SolveReport, SolveStatus, Solver, Trajectory, Weights,
 };
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngSeed};
@@ -45,11 +48,19 @@ fn options() -> SolveOptions {
     }
 }
 
-fn solve_file(problem: &Problem, clarabel: bool) -> (Trajectory, SolveReport) {
-    let mut solver: Box<dyn Solver<FileModel>> = if clarabel {
-        Box::new(ClarabelSqp::new(&problem.ocp).unwrap())
-    } else {
-        Box::new(RiccatiSqp::new(&problem.ocp).unwrap())
+/// The SQP's QP back ends.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Backend {
+    Riccati,
+    Clarabel,
+    Condensed,
+}
+
+fn solve_file(problem: &Problem, backend: Backend) -> (Trajectory, SolveReport) {
+    let mut solver: Box<dyn Solver<FileModel>> = match backend {
+        Backend::Riccati => Box::new(RiccatiSqp::new(&problem.ocp).unwrap()),
+        Backend::Clarabel => Box::new(ClarabelSqp::new(&problem.ocp).unwrap()),
+        Backend::Condensed => Box::new(CondensedSqp::new(&problem.ocp).unwrap()),
     };
     problem.solve(solver.as_mut(), &options()).unwrap()
 }
@@ -58,7 +69,7 @@ fn rows(v: &Value) -> Vec<Vec<f64>> {
     serde_json::from_value(v.clone()).unwrap()
 }
 
-fn check_fixtures(name: &str, at_least: usize, clarabel: bool) {
+fn check_fixtures(name: &str, at_least: usize, backend: Backend) {
     let Some(problems) = common::fixtures(name) else {
         return;
     };
@@ -66,7 +77,7 @@ fn check_fixtures(name: &str, at_least: usize, clarabel: bool) {
     let (mut worst_cost, mut worst_traj, mut iterations) = (0.0_f64, 0.0_f64, 0);
     for (i, p) in problems.iter().enumerate() {
         let problem = Problem::from_value(p).unwrap();
-        let (traj, report) = solve_file(&problem, clarabel);
+        let (traj, report) = solve_file(&problem, backend);
         assert_eq!(
             report.status,
             SolveStatus::Converged,
@@ -78,7 +89,12 @@ fn check_fixtures(name: &str, at_least: usize, clarabel: bool) {
         let rel = (report.cost - ipopt) / ipopt.abs().max(1e-12);
         if name == RANDOM && OTHER_STATIONARY_POINTS.contains(&i) && rel > 1e-8 {
             // The other back end ends at the same (higher) point.
-            let (_, other) = solve_file(&problem, !clarabel);
+            let other_backend = if backend == Backend::Clarabel {
+                Backend::Riccati
+            } else {
+                Backend::Clarabel
+            };
+            let (_, other) = solve_file(&problem, other_backend);
             assert!(
                 (report.cost - other.cost).abs() <= 1e-8 * other.cost.abs(),
                 "problem {i}: {} vs {}",
@@ -111,7 +127,7 @@ fn check_fixtures(name: &str, at_least: usize, clarabel: bool) {
     }
     println!(
         "{name}, {}: {} problems converged, {iterations} SQP iterations, worst relative cost difference to IPOPT {worst_cost:.2e}, worst trajectory difference {worst_traj:.2e}",
-        if clarabel { "clarabel" } else { "riccati" },
+        format!("{backend:?}").to_lowercase(),
         problems.len()
     );
 }
@@ -123,22 +139,32 @@ const HARD: &str = "ipopt_hard.json";
 
 #[test]
 fn riccati_sqp_matches_ipopt_on_random_problems() {
-    check_fixtures(RANDOM, 100, false);
+    check_fixtures(RANDOM, 100, Backend::Riccati);
 }
 
 #[test]
 fn clarabel_sqp_matches_ipopt_on_random_problems() {
-    check_fixtures(RANDOM, 100, true);
+    check_fixtures(RANDOM, 100, Backend::Clarabel);
+}
+
+#[test]
+fn condensed_sqp_matches_ipopt_on_random_problems() {
+    check_fixtures(RANDOM, 100, Backend::Condensed);
+}
+
+#[test]
+fn condensed_sqp_matches_ipopt_on_formerly_failing_problems() {
+    check_fixtures(HARD, 7, Backend::Condensed);
 }
 
 #[test]
 fn riccati_sqp_matches_ipopt_on_formerly_failing_problems() {
-    check_fixtures(HARD, 7, false);
+    check_fixtures(HARD, 7, Backend::Riccati);
 }
 
 #[test]
 fn clarabel_sqp_matches_ipopt_on_formerly_failing_problems() {
-    check_fixtures(HARD, 7, true);
+    check_fixtures(HARD, 7, Backend::Clarabel);
 }
 
 /// One random problem of the family (module docs).
@@ -314,5 +340,32 @@ proptest! {
         prop_assert!(r.max_gap < 1e-9 && k.max_gap < 1e-9);
         let rel = (r.cost - k.cost).abs() / k.cost.abs().max(1e-12);
         prop_assert!(rel <= 1e-8, "costs {} vs {} (rel {:.2e})", r.cost, k.cost, rel);
+        // The condensed back end picks the curvature weight by its own test (the condensed
+        // Hessian's pivots, not the Riccati recursion's blocks), so on these nonconvex problems
+        // it may end at another stationary point; the Riccati SQP started there must stay.
+        let mut traj = Trajectory::from_reference(&c.x0, &preview, &c.u_prev);
+        let d = CondensedSqp::new(&ocp)
+            .unwrap()
+            .solve(&ocp, &c.x0, &c.u_prev, &preview, &mut traj, &options())
+            .unwrap();
+        prop_assert_eq!(d.status, SolveStatus::Converged, "condensed {:?}", d);
+        prop_assert!(d.max_gap < 1e-9);
+        let rel = (d.cost - k.cost).abs() / k.cost.abs().max(1e-12);
+        if rel > 1e-8 {
+            let there = RiccatiSqp::new(&ocp)
+                .unwrap()
+                .solve(&ocp, &c.x0, &c.u_prev, &preview, &mut traj, &options())
+                .unwrap();
+            prop_assert_eq!(there.status, SolveStatus::Converged);
+            let stay = (there.cost - d.cost).abs() / d.cost.abs().max(1e-12);
+            prop_assert!(
+                stay <= 1e-8,
+                "condensed {} vs {} (rel {:.2e}), the Riccati SQP from there {}",
+                d.cost,
+                k.cost,
+                rel,
+                there.cost
+            );
+        }
     }
 }
