@@ -420,22 +420,20 @@ impl CondensedQp {
         }
     }
 
-    /// Cholesky factor `L` of `H` and the dual method's start `J = L⁻ᵀ`, `U = −H⁻¹g`. False if a
-    /// pivot is below `PIVOT_TOL` times the largest diagonal entry (or 1) or not finite.
+    /// Cholesky factor `L` of `H` and the unconstrained minimum `U = −H⁻¹g`. False if a pivot is
+    /// below `PIVOT_TOL` times the largest diagonal entry (or 1) or not finite.
     fn factor(&mut self) -> bool {
         let nv = self.nv;
         let mut scale: f64 = 1.0;
         for c in 0..nv {
             scale = scale.max(self.h[c * nv + c].abs());
         }
+        // Row by row (Cholesky–Banachiewicz); only the lower triangle of L is read.
         let (h, l) = (&self.h, &mut self.l);
-        l.fill(0.0);
         for i in 0..nv {
             for c in 0..=i {
-                let mut s = h[i * nv + c];
-                for t in 0..c {
-                    s -= l[i * nv + t] * l[c * nv + t];
-                }
+                let (li, lc) = (&l[i * nv..i * nv + c], &l[c * nv..c * nv + c]);
+                let s = h[i * nv + c] - dot(li, lc);
                 if c == i {
                     // Not positive definite enough, or not a number.
                     if s.is_nan() || s < PIVOT_TOL * scale {
@@ -447,35 +445,38 @@ impl CondensedQp {
                 }
             }
         }
-        // J = L⁻ᵀ: column c of L⁻¹ by forward substitution is row c of J.
-        let j = &mut self.j;
-        j.fill(0.0);
-        for c in 0..nv {
-            for i in c..nv {
-                let mut s = if i == c { 1.0 } else { 0.0 };
-                for t in c..i {
-                    s -= l[i * nv + t] * j[c * nv + t];
-                }
-                j[c * nv + i] = s / l[i * nv + i];
-            }
-        }
-        // J holds L⁻¹ row-major as j[c][i] = (L⁻¹)[i][c], i.e. J[c][i] = (L⁻ᵀ)[c][i].
-        // U = −J Jᵀ g.
+        // U = −H⁻¹g = −L⁻ᵀ L⁻¹ g: forward, then backward substitution.
         for i in 0..nv {
-            let mut s = 0.0;
-            for r in 0..nv {
-                s += j[r * nv + i] * self.q[r];
-            }
-            self.d[i] = s;
+            let s = self.q[i] - dot(&l[i * nv..i * nv + i], &self.d[..i]);
+            self.d[i] = s / l[i * nv + i];
         }
-        for r in 0..nv {
-            let mut s = 0.0;
-            for i in 0..nv {
-                s += j[r * nv + i] * self.d[i];
+        for i in (0..nv).rev() {
+            let mut s = self.d[i];
+            for r in i + 1..nv {
+                s -= l[r * nv + i] * self.x[r];
             }
-            self.x[r] = -s;
+            self.x[i] = s / l[i * nv + i];
+        }
+        for x in &mut self.x {
+            *x = -*x;
         }
         true
+    }
+
+    /// `J = L⁻ᵀ` (upper triangular: row c of J is column c of L⁻¹, by forward substitution),
+    /// the dual method's start; only needed once a row is violated.
+    fn start_dual(&mut self) {
+        let nv = self.nv;
+        let (l, j) = (&self.l, &mut self.j);
+        for c in 0..nv {
+            let row = &mut j[c * nv..(c + 1) * nv];
+            row[..c].fill(0.0);
+            for i in c..nv {
+                let s =
+                    if i == c { 1.0 } else { 0.0 } - dot(&l[i * nv + c..i * nv + i], &row[c..i]);
+                row[i] = s / l[i * nv + i];
+            }
+        }
     }
 
     /// `d = Jᵀ n` for row `p`.
@@ -511,6 +512,9 @@ impl CondensedQp {
                 self.iterations = iterations;
                 return QpStatus::Solved;
             };
+            if iterations == 0 {
+                self.start_dual();
+            }
             let mut s_p = worst_s;
             let mut u_new = 0.0;
             loop {
@@ -705,4 +709,9 @@ impl CondensedQp {
         sol.max_multiplier = max;
         sol.iterations = self.iterations;
     }
+}
+
+/// `aᵀb` over the shorter of the two.
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
