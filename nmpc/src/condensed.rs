@@ -87,8 +87,9 @@ pub struct CondensedQp {
     h: Vec<f64>,
     q: Vec<f64>,
     l: Vec<f64>,
-    /// The dual method's state: `J` (nv × nv), `R` (upper triangular, column-major over the
-    /// active rows), the active rows, their multipliers, the primal iterate and scratch.
+    /// The dual method's state: `J` (nv × nv, column-major), `R` (upper triangular,
+    /// column-major over the active rows), the active rows, their multipliers, the primal
+    /// iterate and scratch.
     j: Vec<f64>,
     r: Vec<f64>,
     active: Vec<usize>,
@@ -464,17 +465,17 @@ impl CondensedQp {
     }
 
     /// `J = L⁻ᵀ` (upper triangular: row c of J is column c of L⁻¹, by forward substitution),
-    /// the dual method's start; only needed once a row is violated.
+    /// the dual method's start; only needed once a row is violated. `J` is kept by columns (the
+    /// rotations and the primal direction run along them).
     fn start_dual(&mut self) {
         let nv = self.nv;
-        let (l, j) = (&self.l, &mut self.j);
+        let (l, j, y) = (&self.l, &mut self.j, &mut self.z);
+        j.fill(0.0);
         for c in 0..nv {
-            let row = &mut j[c * nv..(c + 1) * nv];
-            row[..c].fill(0.0);
             for i in c..nv {
-                let s =
-                    if i == c { 1.0 } else { 0.0 } - dot(&l[i * nv + c..i * nv + i], &row[c..i]);
-                row[i] = s / l[i * nv + i];
+                let s = if i == c { 1.0 } else { 0.0 } - dot(&l[i * nv + c..i * nv + i], &y[c..i]);
+                y[i] = s / l[i * nv + i];
+                j[i * nv + c] = y[i];
             }
         }
     }
@@ -483,10 +484,10 @@ impl CondensedQp {
     fn project(&mut self, p: usize) {
         let nv = self.nv;
         let row = self.rows[p];
-        let (a, b) = (row.col * nv, row.prev.map(|c| c * nv));
-        for c in 0..nv {
-            let pv = b.map_or(0.0, |b| self.j[b + c]);
-            self.d[c] = row.sign * (self.j[a + c] - pv);
+        for (c, d) in self.d.iter_mut().enumerate() {
+            let col = &self.j[c * nv..(c + 1) * nv];
+            let pv = row.prev.map_or(0.0, |p| col[p]);
+            *d = row.sign * (col[row.col] - pv);
         }
     }
 
@@ -538,12 +539,12 @@ impl CondensedQp {
                         d2 += dc * dc;
                     }
                 }
-                for r in 0..nv {
-                    let mut s = 0.0;
-                    for c in q..nv {
-                        s += self.j[r * nv + c] * self.d[c];
+                self.z.fill(0.0);
+                for c in q..nv {
+                    let dc = self.d[c];
+                    for (z, jv) in self.z.iter_mut().zip(&self.j[c * nv..(c + 1) * nv]) {
+                        *z += dc * jv;
                     }
-                    self.z[r] = s;
                 }
                 for i in (0..q).rev() {
                     let mut s = self.d[i];
@@ -605,11 +606,7 @@ impl CondensedQp {
             let (cs, sn) = (a / h, b / h);
             self.d[c - 1] = h;
             self.d[c] = 0.0;
-            for r in 0..nv {
-                let (ja, jb) = (self.j[r * nv + c - 1], self.j[r * nv + c]);
-                self.j[r * nv + c - 1] = cs * ja + sn * jb;
-                self.j[r * nv + c] = cs * jb - sn * ja;
-            }
+            rotate_columns(&mut self.j, nv, c - 1, cs, sn);
         }
         for i in 0..=q {
             self.r[q * nv + i] = self.d[i];
@@ -643,11 +640,7 @@ impl CondensedQp {
                 self.r[c * nv + i] = cs * ra + sn * rb;
                 self.r[c * nv + i + 1] = cs * rb - sn * ra;
             }
-            for r in 0..nv {
-                let (ja, jb) = (self.j[r * nv + i], self.j[r * nv + i + 1]);
-                self.j[r * nv + i] = cs * ja + sn * jb;
-                self.j[r * nv + i + 1] = cs * jb - sn * ja;
-            }
+            rotate_columns(&mut self.j, nv, i, cs, sn);
         }
     }
 
@@ -708,6 +701,17 @@ impl CondensedQp {
         }
         sol.max_multiplier = max;
         sol.iterations = self.iterations;
+    }
+}
+
+/// Columns `a` and `a + 1` of the column-major `n × n` matrix `j` turned by the Givens rotation
+/// `(cs, sn)`: `(j_a, j_{a+1}) ← (cs j_a + sn j_{a+1}, cs j_{a+1} − sn j_a)`.
+fn rotate_columns(j: &mut [f64], n: usize, a: usize, cs: f64, sn: f64) {
+    let (left, right) = j[a * n..(a + 2) * n].split_at_mut(n);
+    for (x, y) in left.iter_mut().zip(right) {
+        let (u, v) = (*x, *y);
+        *x = cs * u + sn * v;
+        *y = cs * v - sn * u;
     }
 }
 
