@@ -275,3 +275,35 @@ fn the_condensed_back_end_refuses_soft_state_bounds_by_name() {
         other => panic!("{other:?}"),
     }
 }
+
+/// Bad QPs given to the condensed back end directly: a non-finite gradient, and inconsistent
+/// bounds (an empty box) end as `Failed`, never a panic or an endless loop, and the back end
+/// then solves a good QP as before.
+#[test]
+fn the_condensed_back_end_fails_bad_qps_cleanly() {
+    let shape = QpShape::of(&problem(None, false));
+    let mut rng = Rng(0x1234_5678_9abc_def1);
+    let good = random_qp(&shape, &mut rng);
+    let mut con = CondensedQp::new(&shape).unwrap();
+    let mut cla = ClarabelQp::new(&shape).unwrap();
+    let mut sol = QpSolution::new(&shape);
+
+    let mut nan = good.clone();
+    nan.gu[3] = f64::NAN;
+    assert_eq!(con.solve(&nan, &mut sol, None), QpStatus::Failed);
+
+    let mut empty = good.clone();
+    // 0.1 ≤ Δu ≤ −0.1 for input 0 at stage 2: no feasible point.
+    empty.u_lo[4] = 0.1;
+    empty.u_hi[4] = -0.1;
+    assert_eq!(con.solve(&empty, &mut sol, None), QpStatus::Failed);
+
+    let mut reference = QpSolution::new(&shape);
+    assert_eq!(con.solve(&good, &mut sol, None), QpStatus::Solved);
+    assert_eq!(cla.solve(&good, &mut reference, None), QpStatus::Solved);
+    let (f1, f2) = (
+        objective(&shape, &good, &sol),
+        objective(&shape, &good, &reference),
+    );
+    assert!((f1 - f2).abs() <= 1e-8 * (1.0 + f2.abs()), "{f1} vs {f2}");
+}
