@@ -73,12 +73,12 @@ fn snapshot(n: usize) -> Snapshot {
     }
 }
 
-fn bench_solver<S: Solver<KinematicBicycle>>(
+fn bench_solver(
     c: &mut Criterion,
     group: &str,
     id: &str,
     snap: &Snapshot,
-    solver: &mut S,
+    solver: &mut dyn Solver<KinematicBicycle>,
     options: SolveOptions,
 ) {
     let mut solve = |traj: &mut _| {
@@ -110,6 +110,15 @@ fn bench_solver<S: Solver<KinematicBicycle>>(
     g.finish();
 }
 
+/// The three back ends' SQPs for `snap`, by name.
+fn backends(snap: &Snapshot) -> [(&'static str, Box<dyn Solver<KinematicBicycle>>); 3] {
+    [
+        ("riccati", Box::new(RiccatiSqp::new(&snap.ocp).unwrap())),
+        ("clarabel", Box::new(ClarabelSqp::new(&snap.ocp).unwrap())),
+        ("condensed", Box::new(CondensedSqp::new(&snap.ocp).unwrap())),
+    ]
+}
+
 fn paper_problem(c: &mut Criterion) {
     let snap = snapshot(10);
     // "converged_tol1e-6" stops at the CasADi peer's sqpmethod tolerances (1e-6); "converged"
@@ -123,33 +132,10 @@ fn paper_problem(c: &mut Criterion) {
         ("converged", SolveOptions::default()),
         ("converged_tol1e-6", peer_tol),
     ] {
-        let mut r = RiccatiSqp::new(&snap.ocp).unwrap();
-        bench_solver(
-            c,
-            "paper_n10",
-            &format!("riccati/{mode}"),
-            &snap,
-            &mut r,
-            options,
-        );
-        let mut k = ClarabelSqp::new(&snap.ocp).unwrap();
-        bench_solver(
-            c,
-            "paper_n10",
-            &format!("clarabel/{mode}"),
-            &snap,
-            &mut k,
-            options,
-        );
-        let mut d = CondensedSqp::new(&snap.ocp).unwrap();
-        bench_solver(
-            c,
-            "paper_n10",
-            &format!("condensed/{mode}"),
-            &snap,
-            &mut d,
-            options,
-        );
+        for (name, mut solver) in backends(&snap) {
+            let id = format!("{name}/{mode}");
+            bench_solver(c, "paper_n10", &id, &snap, solver.as_mut(), options);
+        }
     }
 }
 
@@ -160,33 +146,10 @@ fn scaling(c: &mut Criterion) {
             ("rti", SolveOptions::rti()),
             ("converged", SolveOptions::default()),
         ] {
-            let mut r = RiccatiSqp::new(&snap.ocp).unwrap();
-            bench_solver(
-                c,
-                &format!("scaling_riccati_{mode}"),
-                &n.to_string(),
-                &snap,
-                &mut r,
-                options,
-            );
-            let mut k = ClarabelSqp::new(&snap.ocp).unwrap();
-            bench_solver(
-                c,
-                &format!("scaling_clarabel_{mode}"),
-                &n.to_string(),
-                &snap,
-                &mut k,
-                options,
-            );
-            let mut d = CondensedSqp::new(&snap.ocp).unwrap();
-            bench_solver(
-                c,
-                &format!("scaling_condensed_{mode}"),
-                &n.to_string(),
-                &snap,
-                &mut d,
-                options,
-            );
+            for (name, mut solver) in backends(&snap) {
+                let group = format!("scaling_{name}_{mode}");
+                bench_solver(c, &group, &n.to_string(), &snap, solver.as_mut(), options);
+            }
         }
     }
 }

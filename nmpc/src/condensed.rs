@@ -27,7 +27,9 @@
 use std::time::Instant;
 
 use crate::Error;
-use crate::qp::{ACTIVE_SLACK, OcpQp, QpBackend, QpShape, QpSolution, QpStatus, RowKind};
+use crate::qp::{
+    ACTIVE_SLACK, Convexification, OcpQp, QpBackend, QpShape, QpSolution, QpStatus, RowKind,
+};
 
 /// One inequality row `nᵀU ≥ b` in the dual method's form: `sign·(U[col] − U[prev])` with
 /// `prev` the previous input's column for a rate row.
@@ -103,17 +105,12 @@ pub struct CondensedQp {
     /// Curvature scratch: `C_xx G_k` (nx × nv) and `C_ux G_k` (nu × nv).
     t: Vec<f64>,
     v: Vec<f64>,
-    /// The curvature weight and the active rows' penalty of the last QP (0: Gauss–Newton).
-    beta: f64,
-    rho: f64,
+    /// The curvature's weight and the active rows' penalty of the last QP.
+    weights: Convexification,
     /// Iterations of the last dual active-set solve.
     iterations: usize,
 }
 
-/// The curvature weights tried in turn (`docs/nmpc.md` §3).
-const CURVATURE_WEIGHTS: [f64; 5] = [1.0, 0.5, 0.25, 0.125, 0.0625];
-/// The active rows' penalties tried for each weight, relative to the Hessian's largest diagonal.
-const ACTIVE_PENALTIES: [f64; 2] = [1e2, 1e4];
 /// The condensed Hessian counts as positive definite when every Cholesky pivot is at least this
 /// times its largest diagonal entry (or 1).
 const PIVOT_TOL: f64 = 1e-8;
@@ -171,8 +168,8 @@ impl QpBackend for CondensedQp {
             l: vec![0.0; sq],
             j: vec![0.0; sq],
             r: vec![0.0; sq],
-            active: Vec::with_capacity(nv.max(m)),
-            mult: vec![0.0; nv + 1],
+            active: Vec::with_capacity(nv),
+            mult: vec![0.0; nv],
             x: vec![0.0; nv],
             d: vec![0.0; nv],
             z: vec![0.0; nv],
@@ -180,37 +177,27 @@ impl QpBackend for CondensedQp {
             b: vec![0.0; m],
             t: vec![0.0; nx * nv],
             v: vec![0.0; nu * nv],
-            beta: 0.0,
-            rho: 0.0,
+            weights: Convexification::default(),
             iterations: 0,
         })
     }
 
     fn strongly_penalised(&self) -> bool {
-        self.beta > 0.0 && self.rho > ACTIVE_PENALTIES[0]
+        self.weights.strongly_penalised()
     }
 
     fn solve(&mut self, qp: &OcpQp, sol: &mut QpSolution, deadline: Option<Instant>) -> QpStatus {
         self.condense(qp);
-        self.beta = 0.0;
-        self.rho = 0.0;
-        let mut factored = false;
+        self.weights = Convexification::default();
         if qp.use_curvature {
             self.condense_curvature(qp);
             self.penalise_active(qp);
-            'select: for beta in CURVATURE_WEIGHTS {
-                for rho in ACTIVE_PENALTIES {
-                    self.assemble(beta, rho);
-                    if self.factor() {
-                        self.beta = beta;
-                        self.rho = rho;
-                        factored = true;
-                        break 'select;
-                    }
-                }
-            }
+            self.weights = Convexification::select(|beta, rho| {
+                self.assemble(beta, rho);
+                self.factor()
+            });
         }
-        if !factored {
+        if self.weights.beta == 0.0 {
             self.assemble(0.0, 0.0);
             if !self.factor() {
                 return QpStatus::Failed;
@@ -496,7 +483,7 @@ impl CondensedQp {
         let nv = self.nv;
         self.active.clear();
         let max_iter = 3 * (self.rows.len() + nv) + 10;
-        let mut iterations = 0;
+        self.iterations = 0;
         loop {
             // The most violated row not active.
             let mut worst = None;
@@ -510,22 +497,19 @@ impl CondensedQp {
                 }
             }
             let Some(p) = worst else {
-                self.iterations = iterations;
                 return QpStatus::Solved;
             };
-            if iterations == 0 {
+            if self.iterations == 0 {
                 self.start_dual();
             }
             let mut s_p = worst_s;
             let mut u_new = 0.0;
             loop {
-                iterations += 1;
-                if iterations > max_iter {
-                    self.iterations = iterations;
+                self.iterations += 1;
+                if self.iterations > max_iter {
                     return QpStatus::IterationLimit;
                 }
                 if deadline.is_some_and(|d| Instant::now() >= d) {
-                    self.iterations = iterations;
                     return QpStatus::TimeLimit;
                 }
                 let q = self.active.len();
@@ -570,7 +554,6 @@ impl CondensedQp {
                 let t = t1.min(t2);
                 if !t.is_finite() {
                     // No step in either space: the rows are inconsistent.
-                    self.iterations = iterations;
                     return QpStatus::Failed;
                 }
                 for k in 0..q {
@@ -678,7 +661,7 @@ impl CondensedQp {
                         mu[i] += a[r * nx + i] * next[r];
                     }
                 }
-                if self.beta != 0.0 {
+                if self.weights.beta != 0.0 {
                     let c = &qp.curvature[k * nz * nz..(k + 1) * nz * nz];
                     let du = &self.x[k.min(self.hc - 1) * nu..];
                     for i in 0..nx {
@@ -689,7 +672,7 @@ impl CondensedQp {
                         for t in 0..nu {
                             s += c[i * nz + nx + t] * du[t];
                         }
-                        mu[i] += self.beta * s;
+                        mu[i] += self.weights.beta * s;
                     }
                 }
             }

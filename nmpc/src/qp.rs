@@ -32,6 +32,44 @@ use crate::ocp::Ocp;
 /// bound) in the curvature QP's convexification (`docs/nmpc.md` §3).
 pub const ACTIVE_SLACK: f64 = 1e-6;
 
+/// The curvature weights β tried in turn, largest first (`docs/nmpc.md` §3).
+const CURVATURE_WEIGHTS: [f64; 5] = [1.0, 0.5, 0.25, 0.125, 0.0625];
+/// The penalty weights ρ of the active rows tried for each β, relative to the row's stage's
+/// largest Hessian diagonal: a reduced Hessian positive definite on the active rows' null space
+/// is made positive definite on the whole space by a large enough ρ (Finsler's lemma), but the
+/// larger ρ, the worse the QP's conditioning, so the small one first.
+const ACTIVE_PENALTIES: [f64; 2] = [1e2, 1e4];
+
+/// How a QP with curvature is convexified (`docs/nmpc.md` §3): the weight β of the curvature and
+/// the weight ρ of the active rows' penalties (both 0: the Gauss–Newton QP). Shared by the back
+/// ends, which differ only in their test of convexity.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub(crate) struct Convexification {
+    pub(crate) beta: f64,
+    pub(crate) rho: f64,
+}
+
+impl Convexification {
+    /// The first (β, ρ) of the schedule — the largest β ∈ {1, ½, ¼, ⅛, 1/16}, each with
+    /// ρ = 10² then 10⁴ — for which `convex(β, ρ)` holds; Gauss–Newton if none does.
+    pub(crate) fn select(mut convex: impl FnMut(f64, f64) -> bool) -> Self {
+        for beta in CURVATURE_WEIGHTS {
+            for rho in ACTIVE_PENALTIES {
+                if convex(beta, rho) {
+                    return Self { beta, rho };
+                }
+            }
+        }
+        Self::default()
+    }
+
+    /// Whether the curvature is in and the active rows carry the larger penalty
+    /// ([`QpBackend::strongly_penalised`]).
+    pub(crate) fn strongly_penalised(self) -> bool {
+        self.beta > 0.0 && self.rho > ACTIVE_PENALTIES[0]
+    }
+}
+
 /// Which inequality a row of the QP is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum RowKind {

@@ -12,7 +12,10 @@
 
 use std::time::Instant;
 
-use crate::qp::{ACTIVE_SLACK, OcpQp, QpBackend, QpShape, QpSolution, QpStatus, RowKind};
+use crate::qp::{
+    ACTIVE_SLACK, Convexification as Weights, OcpQp, QpBackend, QpShape, QpSolution, QpStatus,
+    RowKind,
+};
 
 /// Iteration limit and tolerances of [`RiccatiQp`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -232,15 +235,11 @@ struct Convexification {
     m_conv: Vec<f64>,
     /// The curvature blocks in the augmented stage layout (N × nzm × nzm).
     hcurv: Vec<f64>,
-    /// The weight of the curvature in the convexified QP (0: Gauss–Newton).
-    beta: f64,
-    /// The weight ρ of the active rows' penalties in the convexified QP.
-    rho: f64,
-    /// Penalties `½ s (aᵀz − b)²` of the hard rows at their bound, `s` the row's stage's largest
-    /// Hessian diagonal (or 1), entering with the weight ρ: Hessian `R_k` (N × nzm × nzm) and
-    /// gradient (N × nzm) parts.
+    /// The curvature's weight β and the active rows' penalty ρ of the loaded QP.
+    weights: Weights,
+    /// The Hessian `R_k` (N × nzm × nzm) of the penalties `½ s (aᵀz)²` of the hard rows at their
+    /// bound, `s` the row's stage's largest Hessian diagonal (or 1), entering with the weight ρ.
     hpen: Vec<f64>,
-    gpen: Vec<f64>,
 }
 
 /// Smallest eigenvalue of the symmetric n × n row-major matrix `a` (cyclic Jacobi; n ≤ MAX_DIM).
@@ -287,14 +286,6 @@ fn min_eigenvalue(a: &[f64], n: usize) -> f64 {
 /// The reduced Hessian counts as positive definite when the smallest eigenvalue of every stage's
 /// input block is at least this times the block's largest diagonal entry (or 1).
 const CONVEX_TOL: f64 = 1e-6;
-/// The curvature weights β tried in turn, largest first.
-const CURVATURE_WEIGHTS: [f64; 5] = [1.0, 0.5, 0.25, 0.125, 0.0625];
-/// The penalty weights ρ of the active rows tried for each β, relative to the row's stage's
-/// largest Hessian diagonal: a reduced Hessian positive definite on the active rows' null space
-/// is made positive definite on the whole space by a large enough ρ (Finsler's lemma), but the
-/// larger ρ, the worse the QP's conditioning, so the small one first.
-const ACTIVE_PENALTIES: [f64; 2] = [1e2, 1e4];
-
 const REGULARIZATION: f64 = 1e-10;
 
 impl RiccatiQp {
@@ -432,11 +423,10 @@ impl RiccatiQp {
                 }
             }
         }
-        // Hard rows at their bound: curvature s a aᵀ along the row (weighted by ρ). A Hessian modification keeps
-        // the SQP's fixed points, and while the row stays active it does not change the QP's
-        // solution at all (docs/nmpc.md §3).
+        // Hard rows at their bound: curvature s a aᵀ along the row (weighted by ρ). A Hessian
+        // modification keeps the SQP's fixed points, and while the row stays active it does not
+        // change the QP's solution at all (docs/nmpc.md §3).
         self.conv.hpen.fill(0.0);
-        self.conv.gpen.fill(0.0);
         for (r, row) in self.layout.rows.iter().enumerate() {
             let b = self.data.rhs[r];
             if row.soft.is_some() || b > ACTIVE_SLACK {
@@ -466,23 +456,14 @@ impl RiccatiQp {
     /// its feasible set without changing its solution. With none of them the QP stays the
     /// Gauss–Newton one (β = 0).
     fn select_curvature(&mut self) {
-        self.conv.beta = 0.0;
-        self.conv.rho = 0.0;
-        for beta in CURVATURE_WEIGHTS {
-            for rho in ACTIVE_PENALTIES {
-                if self.cost_to_go(beta, rho, false) {
-                    self.conv.beta = beta;
-                    self.conv.rho = rho;
-                    return;
-                }
-            }
-        }
+        self.conv.weights = Weights::select(|beta, rho| self.cost_to_go(beta, rho, false));
     }
 
     /// The QP with curvature weight [`RiccatiQp::select_curvature`] chose, as it is (what the
     /// interior-point iteration solves: its reduced Hessian is positive definite).
     fn apply_curvature(&mut self) {
-        if self.conv.beta == 0.0 {
+        let Weights { beta, rho } = self.conv.weights;
+        if beta == 0.0 {
             return;
         }
         for ((h, p), c) in self
@@ -492,18 +473,16 @@ impl RiccatiQp {
             .zip(&self.conv.hpen)
             .zip(&self.conv.hcurv)
         {
-            *h += self.conv.rho * p + self.conv.beta * c;
-        }
-        for (g, p) in self.data.gbase.iter_mut().zip(&self.conv.gpen) {
-            *g += p;
+            *h += rho * p + beta * c;
         }
     }
 
     /// The same QP made convex on its feasible set (`cost_to_go` with `write`), for Clarabel.
     fn convexify(&mut self) {
         self.conv.convexified = false;
-        if self.conv.beta > 0.0 {
-            self.cost_to_go(self.conv.beta, self.conv.rho, true);
+        let Weights { beta, rho } = self.conv.weights;
+        if beta > 0.0 {
+            self.cost_to_go(beta, rho, true);
             self.conv.convexified = true;
         }
     }
@@ -616,7 +595,7 @@ impl RiccatiQp {
                     for i in 0..na {
                         s += self.conv.ap_conv[c * na + i] * cv[i];
                     }
-                    g[c] += s + self.conv.gpen[k * nzm + c];
+                    g[c] += s;
                     for d in 0..nz {
                         let pv = if c < na && d < na {
                             pk[c * na + d]
@@ -656,7 +635,7 @@ impl RiccatiQp {
     pub(crate) fn load_for_clarabel(&mut self, qp: &OcpQp) {
         self.load::<0, 0>(qp);
         self.conv.convexified = false;
-        (self.conv.beta, self.conv.rho) = (0.0, 0.0);
+        self.conv.weights = Weights::default();
         if qp.use_curvature {
             self.load_curvature(qp);
             self.select_curvature();
@@ -1357,9 +1336,7 @@ impl QpBackend for RiccatiQp {
         let ap_conv = vec![0.0; nzm * na];
         let m_conv = vec![0.0; nzm * nzm];
         let hcurv = vec![0.0; (n + 1) * nzm * nzm];
-        let beta = 0.0;
         let hpen = vec![0.0; (n + 1) * nzm * nzm];
-        let gpen = vec![0.0; (n + 1) * nzm];
         Ok(Self {
             settings: IpmSettings::default(),
             layout: Layout {
@@ -1428,16 +1405,14 @@ impl QpBackend for RiccatiQp {
                 ap_conv,
                 m_conv,
                 hcurv,
-                beta,
-                rho: 0.0,
+                weights: Weights::default(),
                 hpen,
-                gpen,
             },
         })
     }
 
     fn strongly_penalised(&self) -> bool {
-        self.conv.beta > 0.0 && self.conv.rho > ACTIVE_PENALTIES[0]
+        self.conv.weights.strongly_penalised()
     }
 
     fn solve(&mut self, qp: &OcpQp, sol: &mut QpSolution, deadline: Option<Instant>) -> QpStatus {
@@ -1463,7 +1438,7 @@ impl RiccatiQp {
     ) -> QpStatus {
         self.load::<NA, NU>(qp);
         self.conv.convexified = false;
-        (self.conv.beta, self.conv.rho) = (0.0, 0.0);
+        self.conv.weights = Weights::default();
         if qp.use_curvature {
             self.load_curvature(qp);
             self.select_curvature();

@@ -603,6 +603,17 @@ impl<M: Model, B: QpBackend> Solver<M> for Sqp<B> {
             if curvature {
                 self.fill_curvature(ocp, traj);
             }
+            // The merit's terms at the iterate (converged mode): the gaps (sum, largest), the
+            // bound violation and the soft penalties.
+            let (g0, worst0, v0, soft0) = if converged_mode {
+                let (g0, worst0) = Self::gaps(&mut self.next, ocp, traj);
+                let soft0: f64 = (1..=ocp.horizon())
+                    .map(|k| ocp.soft_penalty(traj.state(k)))
+                    .sum();
+                (g0, worst0, ocp.bound_violation(traj, u_prev), soft0)
+            } else {
+                (0.0, 0.0, 0.0, 0.0)
+            };
             // A QP with curvature that fails or stops at its iteration limit, or whose step is no
             // descent direction of the merit (an inaccurate solve), is solved again with the
             // Gauss–Newton Hessian.
@@ -630,14 +641,12 @@ impl<M: Model, B: QpBackend> Solver<M> for Sqp<B> {
                     continue;
                 }
                 penalty = penalty.max(1.5 * self.sol.max_multiplier + 1e-3);
-                let (g0, _) = Self::gaps(&mut self.next, ocp, traj);
                 take_step(ocp, traj, &self.sol, 1.0, &mut self.trial);
-                let mut soft = 0.0;
-                for k in 1..=ocp.horizon() {
-                    soft += ocp.soft_penalty(self.trial.state(k)) - ocp.soft_penalty(traj.state(k));
-                }
-                let violation =
-                    ocp.bound_violation(&self.trial, u_prev) - ocp.bound_violation(traj, u_prev);
+                let soft: f64 = (1..=ocp.horizon())
+                    .map(|k| ocp.soft_penalty(self.trial.state(k)))
+                    .sum::<f64>()
+                    - soft0;
+                let violation = ocp.bound_violation(&self.trial, u_prev) - v0;
                 let slope = self.gradient_dot_step() + soft + penalty * (violation - g0);
                 if curvature && slope >= 0.0 && step_norm > options.tol.sqrt() {
                     curvature = false;
@@ -677,11 +686,9 @@ impl<M: Model, B: QpBackend> Solver<M> for Sqp<B> {
                 };
                 break;
             }
-            // Armijo backtracking on the ℓ1 merit φ = J + ν Σ‖c_k‖₁ (docs/nmpc.md §3); the
+            // Armijo backtracking on the ℓ1 merit φ = J + ν (Σ‖c_k‖₁ + v) (docs/nmpc.md §3); the
             // trial of α = 1 is in `self.trial`.
-            let (g0, worst0) = Self::gaps(&mut self.next, ocp, traj);
-            let j0 = ocp.cost(traj, u_prev, preview);
-            let phi0 = j0 + penalty * (g0 + ocp.bound_violation(traj, u_prev));
+            let phi0 = ocp.cost(traj, u_prev, preview) + penalty * (g0 + v0);
             // No descent direction (within rounding) and a short step: the iterate is stationary
             // to the QP's accuracy (an interior-point QP leaves a weakly active row about √μ from
             // its bound, so its step cannot fall below that).

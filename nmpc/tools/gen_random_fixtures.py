@@ -213,16 +213,21 @@ def main():
                          "object with a 'problems' list) instead of drawing --count new ones")
     args = ap.parse_args()
     rng = np.random.default_rng(args.seed)
-    given = None
     if args.problems:
         with open(args.problems) as f:
             given = json.load(f)
         if isinstance(given, dict):
             given = given["problems"]
-        args.count = len(given)
+        # Every given problem once, without its old solution.
+        candidates = iter([{k: v for k, v in p.items() if k != "ipopt"} for p in given])
+    else:
+        # New problems until --count are kept.
+        candidates = iter(lambda: make_problem(rng), None)
     problems, drawn, skipped = [], 0, 0
-    while drawn < len(given) if given is not None else len(problems) < args.count:
-        p = make_problem(rng) if given is None else {k: v for k, v in given[drawn].items() if k != "ipopt"}
+    while args.problems or len(problems) < args.count:
+        p = next(candidates, None)
+        if p is None:
+            break
         drawn += 1
         if not args.no_ipopt:
             sol, why = ipopt_optimum(p)
