@@ -44,11 +44,11 @@ use plotters::prelude::*;
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
 enum SolverName {
-    /// Structure-exploiting Riccati interior-point QPs (fast).
+    /// Structure-exploiting Riccati interior-point QPs (fast; linear in the horizon).
     Riccati,
     /// Clarabel QPs (general reference).
     Clarabel,
-    /// Condensed dense QPs, dual active set (short horizons, no soft state bounds).
+    /// Condensed dense QPs, dual active set (fastest up to N ≈ 20; no soft state bounds).
     Condensed,
 }
 

@@ -2,13 +2,14 @@
 //! random references, weights and bounds, constraints that bind, control horizons, RK4, soft
 //! state bounds, the actuated bicycle) solved once with CasADi/IPOPT by
 //! `tools/gen_fixtures.py`. Each solver's converged cost must equal IPOPT's optimum to 1e-6
-//! relative.
+//! relative. The condensed back end, which refuses soft state bounds, is checked on the 40
+//! problems without them.
 
 // Test code: a failed unwrap or expect is a failed test.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 use nmpc::problem_file::{FileModel, Problem};
-use nmpc::{ClarabelSqp, Model, RiccatiSqp, SolveOptions, SolveStatus, Solver};
+use nmpc::{ClarabelSqp, CondensedSqp, Model, RiccatiSqp, SolveOptions, SolveStatus, Solver};
 use serde_json::Value;
 
 mod common;
@@ -43,14 +44,25 @@ fn binds(p: &Value, ocp: &nmpc::Ocp<FileModel>) -> bool {
 }
 
 fn check(solver_name: &str) {
-    let Some(problems) = fixtures() else { return };
+    let Some(mut problems) = fixtures() else {
+        return;
+    };
     assert!(problems.len() >= 50);
+    if solver_name == "condensed" {
+        problems.retain(|p| p["bounds"]["state"].is_null());
+        assert!(
+            problems.len() >= 30,
+            "{} without soft bounds",
+            problems.len()
+        );
+    }
     let mut binding = 0;
     let mut worst: f64 = 0.0;
     for (i, p) in problems.iter().enumerate() {
         let problem = Problem::from_value(p).unwrap();
         let mut solver: Box<dyn Solver<FileModel>> = match solver_name {
             "clarabel" => Box::new(ClarabelSqp::new(&problem.ocp).unwrap()),
+            "condensed" => Box::new(CondensedSqp::new(&problem.ocp).unwrap()),
             _ => Box::new(RiccatiSqp::new(&problem.ocp).unwrap()),
         };
         let options = SolveOptions {
@@ -109,4 +121,9 @@ fn clarabel_sqp_matches_ipopt_optimum() {
 #[test]
 fn riccati_sqp_matches_ipopt_optimum() {
     check("riccati");
+}
+
+#[test]
+fn condensed_sqp_matches_ipopt_optimum() {
+    check("condensed");
 }
