@@ -377,6 +377,31 @@ fn bounds_of(series: &[Series], limits: &[f64]) -> (f64, f64, f64, f64) {
 
 type PlotResult = Result<(), Box<dyn std::error::Error>>;
 
+/// The corner of the chart `(x0, x1, y0, y1)` with the fewest of the series' points in its
+/// quarter-width, quarter-height box: where the legend hides the least data (upper right first
+/// on a tie).
+fn legend_corner(series: &[Series], (x0, x1, y0, y1): (f64, f64, f64, f64)) -> SeriesLabelPosition {
+    let (w, h) = ((x1 - x0) * 0.25, (y1 - y0) * 0.25);
+    let corners = [
+        (SeriesLabelPosition::UpperRight, x1 - w, x1, y1 - h, y1),
+        (SeriesLabelPosition::UpperLeft, x0, x0 + w, y1 - h, y1),
+        (SeriesLabelPosition::LowerRight, x1 - w, x1, y0, y0 + h),
+        (SeriesLabelPosition::LowerLeft, x0, x0 + w, y0, y0 + h),
+    ];
+    let mut best = (SeriesLabelPosition::UpperRight, usize::MAX);
+    for (position, a, b, c, d) in corners {
+        let inside = series
+            .iter()
+            .flat_map(|s| s.1.iter())
+            .filter(|&&(x, y)| (a..=b).contains(&x) && (c..=d).contains(&y))
+            .count();
+        if inside < best.1 {
+            best = (position, inside);
+        }
+    }
+    best.0
+}
+
 /// One quantity over one axis on `area`, with its `limits` drawn as dashed black lines.
 fn panel(
     area: &DrawingArea<SVGBackend, Shift>,
@@ -387,6 +412,7 @@ fn panel(
     limits: &[f64],
 ) -> PlotResult {
     let (x0, x1, y0, y1) = bounds_of(series, limits);
+    let corner = legend_corner(series, (x0, x1, y0, y1));
     let mut chart = ChartBuilder::on(area)
         .caption(title, ("sans-serif", 20))
         .margin(12)
@@ -413,6 +439,7 @@ fn panel(
     }
     chart
         .configure_series_labels()
+        .position(corner)
         .background_style(WHITE.mix(0.8))
         .border_style(BLACK)
         .draw()?;
@@ -505,6 +532,7 @@ fn plot_path(file: &Path, series: &[Series]) -> PlotResult {
     draw_series(&mut chart, series)?;
     chart
         .configure_series_labels()
+        .position(legend_corner(series, (cx - hx, cx + hx, cy - hy, cy + hy)))
         .background_style(WHITE.mix(0.8))
         .border_style(BLACK)
         .draw()?;
