@@ -75,6 +75,7 @@ fn factor_sized<const M: usize>(
 impl Cholesky {
     /// Factorises the `m×m` matrix `S` with lower-triangle entries `entry(a, b)`, `a ≥ b`
     /// (`Err(k)` when pivot `k` is not positive and finite).
+    #[inline]
     pub(crate) fn of(
         m: usize,
         entry: impl Fn(usize, usize) -> f64,

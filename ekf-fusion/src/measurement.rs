@@ -61,76 +61,83 @@ impl Measurement {
     /// Selects the usable entries: measured, finite value, finite covariance row; floors the
     /// variances (negative → absolute value, below [`VARIANCE_FLOOR`] → the floor) as
     /// robot_localization does, and reports what it dropped and floored.
+    #[inline]
     pub fn sanitize(&self) -> Sanitized {
-        let mut dropped = StateMask::NONE;
-        let mut candidates = StateMask::NONE;
-        for i in 0..STATE_SIZE {
-            if self.mask.contains(i) {
-                if self.values[i].is_finite() && self.covariance[(i, i)].is_finite() {
-                    candidates.set(i, true);
-                } else {
-                    dropped.set(i, true);
+        let mut out = Sanitized {
+            selection: Selection::default(),
+            values: StateVector::zeros(),
+            covariance: StateMatrix::zeros(),
+            dropped_non_finite: StateMask::NONE,
+            floored_variance: StateMask::NONE,
+            covariance_repaired: false,
+        };
+        let c = &self.covariance;
+        // Candidates: measured, with a finite value and variance.
+        let mut candidates = [0usize; STATE_SIZE];
+        let mut n = 0;
+        for (i, &measured) in self.mask.0.iter().enumerate() {
+            if !measured {
+                continue;
+            }
+            if self.values[i].is_finite() && c[(i, i)].is_finite() {
+                candidates[n] = i;
+                n += 1;
+            } else {
+                out.dropped_non_finite.0[i] = true;
+            }
+        }
+        // A non-finite cross-covariance between two candidates drops both.
+        let mut bad = [false; STATE_SIZE];
+        for a in 0..n {
+            for b in (a + 1)..n {
+                let (i, j) = (candidates[a], candidates[b]);
+                if !(c[(i, j)].is_finite() && c[(j, i)].is_finite()) {
+                    bad[a] = true;
+                    bad[b] = true;
                 }
             }
         }
-        // A non-finite cross-covariance with another usable entry drops the entry too.
-        let mut selection = Selection::default();
-        for i in 0..STATE_SIZE {
-            if !candidates.contains(i) {
-                continue;
-            }
-            let row_finite = (0..STATE_SIZE)
-                .filter(|&j| candidates.contains(j))
-                .all(|j| {
-                    self.covariance[(i, j)].is_finite() && self.covariance[(j, i)].is_finite()
-                });
-            if row_finite {
-                selection.push(i);
+        for (&i, &bad) in candidates[..n].iter().zip(&bad) {
+            if bad {
+                out.dropped_non_finite.0[i] = true;
             } else {
-                dropped.set(i, true);
+                out.selection.push(i);
             }
         }
-        let mut covariance = StateMatrix::zeros();
-        let mut floored = StateMask::NONE;
-        for (a, &i) in selection.indices().iter().enumerate() {
-            for (b, &j) in selection.indices().iter().enumerate() {
-                // Symmetric part of the given block.
-                covariance[(a, b)] = 0.5 * (self.covariance[(i, j)] + self.covariance[(j, i)]);
+        // The symmetric part of the selected block, its variances floored.
+        let idx = out.selection.indices();
+        let m = idx.len();
+        let r = &mut out.covariance;
+        let mut diagonal = true;
+        for (a, &i) in idx.iter().enumerate() {
+            for (b, &j) in idx[..a].iter().enumerate() {
+                let v = 0.5 * (c[(i, j)] + c[(j, i)]);
+                r[(a, b)] = v;
+                r[(b, a)] = v;
+                diagonal &= v == 0.0;
             }
-            let v = covariance[(a, a)];
+            let v = 0.5 * (c[(i, i)] + c[(i, i)]);
             let fixed = v.abs().max(VARIANCE_FLOOR);
+            r[(a, a)] = fixed;
             if fixed != v {
-                covariance[(a, a)] = fixed;
-                floored.set(i, true);
+                out.floored_variance.0[i] = true;
             }
+            out.values[a] = self.values[i];
         }
         // An indefinite covariance (e.g. a negative variance rotated into other axes) keeps only
-        // its floored diagonal, which is positive definite.
-        let m = selection.len();
-        // A diagonal block (the usual case) has floored, positive variances: no factorisation.
-        let diagonal = (0..m).all(|b| (0..m).all(|a| a == b || covariance[(a, b)] == 0.0));
-        let covariance_repaired = !diagonal && !is_positive_semidefinite(&covariance, m);
-        if covariance_repaired {
+        // its floored diagonal, which is positive definite. A diagonal block (the usual case)
+        // needs no factorisation.
+        if !diagonal && !is_positive_semidefinite(r, m) {
+            out.covariance_repaired = true;
             for a in 0..m {
                 for b in 0..m {
                     if a != b {
-                        covariance[(a, b)] = 0.0;
+                        r[(a, b)] = 0.0;
                     }
                 }
             }
         }
-        let mut values = StateVector::zeros();
-        for (a, &i) in selection.indices().iter().enumerate() {
-            values[a] = self.values[i];
-        }
-        Sanitized {
-            selection,
-            values,
-            covariance,
-            dropped_non_finite: dropped,
-            floored_variance: floored,
-            covariance_repaired,
-        }
+        out
     }
 }
 
