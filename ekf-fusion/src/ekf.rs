@@ -42,7 +42,11 @@ const N: usize = STATE_SIZE;
 ///   ([`sandwich_growth`]);
 /// * the Cholesky form `P − M Mᵀ` of `m` variables: `m²`.
 fn round_off_suspect(growth: f64, before: &StateMatrix, after: &StateMatrix) -> bool {
-    let max_variance = |p: &StateMatrix| (0..N).map(|i| p[(i, i)]).fold(0.0, f64::max);
+    let max_variance = |p: &StateMatrix| {
+        (0..N)
+            .map(|i| p[(i, i)])
+            .fold(0.0, |m, v| if v > m { v } else { m })
+    };
     // NaN compares false: treated as suspect.
     let safe = growth * max_variance(before) <= 1e5 * max_variance(after);
     !safe

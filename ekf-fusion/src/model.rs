@@ -78,11 +78,10 @@ impl SparseStep {
             [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
             [-sp, cp * sr, cp * cr],
         ];
-        // ∂p'/∂angle = (∂R/∂angle)·(v·Δ + ½·a·Δ²); each row below is one row of ∂R/∂angle.
-        let dot = |c: [f64; 3]| {
-            (c[0] * v[0] + c[1] * v[1] + c[2] * v[2]) * dt
-                + (c[0] * a[0] + c[1] * a[1] + c[2] * a[2]) * h
-        };
+        // ∂p'/∂angle = (∂R/∂angle)·u, u = v·Δ + ½·a·Δ² (the body-frame displacement); each row
+        // below is one row of ∂R/∂angle.
+        let u = [0, 1, 2].map(|k| v[k] * dt + a[k] * h);
+        let dot = |c: [f64; 3]| c[0] * u[0] + c[1] * u[1] + c[2] * u[2];
         let dr_droll = [
             [0.0, cy * sp * cr + sy * sr, -cy * sp * sr + sy * cr],
             [0.0, sy * sp * cr - cy * sr, -sy * sp * sr - cy * cr],
@@ -163,7 +162,11 @@ impl SparseStep {
 
     /// The largest `|J − I|` entry.
     pub(crate) fn max_abs(&self) -> f64 {
-        self.d.iter().fold(0.0, |m, v| m.max(v.abs()))
+        // A comparison (one `maxsd`), not `f64::max` (which also orders NaN): a NaN entry makes
+        // the step's state NaN, which the result check refuses anyway.
+        self.d
+            .iter()
+            .fold(0.0, |m, v| if v.abs() > m { v.abs() } else { m })
     }
 
     /// `I` plus this step's entries where `keep(column)`.
