@@ -14,17 +14,20 @@
 
 #[path = "common/cli.rs"]
 mod cli;
+#[path = "common/euroc_out.rs"]
+mod euroc_out;
 
 use clap::Parser;
 use cli::Failure;
+use euroc_out::{GROUND_TRUTH_HEADER, IMU_HEADER, StereoImages, create_mav0, sensor_yaml, write};
+use msckf::Camera;
 use msckf::sim::{
     BSplineTrajectory, CorridorConfig, Gaussian, RenderConfig, Scene, StereoRenderer,
     zed_vga_cameras,
 };
-use msckf::{CameraModel, PinholeCamera, RadialTangential};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector2, Vector3};
 use std::fmt::Write as _;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
 
 /// Renders a small moving stereo-inertial sequence in the EuRoC folder layout.
@@ -67,57 +70,12 @@ const T0_NS: u64 = 1_400_000_000_000_000_000;
 const GYRO_SIGMA: f64 = 2e-4;
 const ACCEL_SIGMA: f64 = 2e-3;
 
-fn write(path: &Path, text: &str) -> Result<(), Failure> {
-    std::fs::write(path, text)
-        .map_err(|e| Failure::Error(format!("cannot write {}: {e}", path.display())))
-}
-
-fn sensor_yaml(cam: &PinholeCamera<RadialTangential>, t_bs: &Isometry3<f64>, rate: f64) -> String {
-    let k = cam.intrinsics();
-    let d = cam.distortion();
-    let (w, h) = cam.resolution();
-    let m = t_bs.to_homogeneous();
-    let rows: Vec<String> = (0..4)
-        .map(|r| {
-            (0..4)
-                .map(|c| format!("{:.12}", m[(r, c)]))
-                .collect::<Vec<_>>()
-                .join(", ")
-        })
-        .collect();
-    format!(
-        "%YAML:1.0\n# Rendered by msckf's sample_sequence (msckf::sim::zed_vga_cameras).\n\
-         sensor_type: camera\ncomment: simulated ZED-like VGA camera\n\
-         T_BS:\n  cols: 4\n  rows: 4\n  data: [{}]\n\
-         rate_hz: {rate}\nresolution: [{w}, {h}]\ncamera_model: pinhole\n\
-         intrinsics: [{}, {}, {}, {}]\ndistortion_model: radial-tangential\n\
-         distortion_coefficients: [{}, {}, {}, {}]\n",
-        rows.join(",\n         "),
-        k.fx,
-        k.fy,
-        k.cx,
-        k.cy,
-        d.k1,
-        d.k2,
-        d.p1,
-        d.p2
-    )
-}
-
 fn run(args: &Args) -> Result<(), Failure> {
     if args.frames < 2 || !args.rate.is_finite() || args.rate <= 0.0 {
         return Err("need at least 2 frames and a positive rate".into());
     }
     let err = |e: &dyn std::fmt::Display| Failure::Error(e.to_string());
-    let mav0 = args.out.join("mav0");
-    for d in [
-        "cam0/data",
-        "cam1/data",
-        "imu0",
-        "state_groundtruth_estimate0",
-    ] {
-        std::fs::create_dir_all(mav0.join(d)).map_err(|e| err(&e))?;
-    }
+    let mav0 = create_mav0(&args.out)?;
     // Still for STILL seconds, then accelerating gently along x (≈ 1 m/s after 2 s).
     let duration = STILL + args.frames as f64 / args.rate + 0.5;
     let n_knots = (duration / KNOT).ceil() as usize + 6;
@@ -138,14 +96,16 @@ fn run(args: &Args) -> Result<(), Failure> {
     let t_body_cam0 = Isometry3::from_parts(Translation3::new(0.1, 0.06, 0.0), pitch * base);
     let (cam0, cam1, t_cam1_cam0) = zed_vga_cameras().map_err(|e| err(&e))?;
     let t_body_cam1 = t_body_cam0 * t_cam1_cam0.inverse();
-    write(
-        &mav0.join("cam0/sensor.yaml"),
-        &sensor_yaml(&cam0, &t_body_cam0, args.rate),
-    )?;
-    write(
-        &mav0.join("cam1/sensor.yaml"),
-        &sensor_yaml(&cam1, &t_body_cam1, args.rate),
-    )?;
+    for (cam, model, t_bs) in [("cam0", cam0, t_body_cam0), ("cam1", cam1, t_body_cam1)] {
+        let yaml = sensor_yaml(
+            &Camera::RadialTangential(model),
+            &t_bs,
+            args.rate,
+            "Rendered by msckf's sample_sequence (msckf::sim::zed_vga_cameras).",
+            "simulated ZED-like VGA camera",
+        );
+        write(&mav0.join(cam).join("sensor.yaml"), &yaml)?;
+    }
     write(
         &mav0.join("imu0/sensor.yaml"),
         &format!(
@@ -168,8 +128,7 @@ fn run(args: &Args) -> Result<(), Failure> {
     let mut renderer = StereoRenderer::new(cam0, cam1, t_cam1_cam0, render).map_err(|e| err(&e))?;
     let (mut left, mut right) = renderer.new_images();
     let ns = |t: f64| T0_NS + (t * 1e9).round() as u64;
-    let mut lists = [String::from("#timestamp [ns],filename\n"), String::new()];
-    lists[1] = lists[0].clone();
+    let mut images = StereoImages::new(&mav0);
     for k in 0..args.frames {
         let t = STILL + k as f64 / args.rate;
         let kin = trajectory.kinematics(t);
@@ -183,30 +142,13 @@ fn run(args: &Args) -> Result<(), Failure> {
                 &mut right,
             )
             .map_err(|e| err(&e))?;
-        let name = format!("{}.png", ns(t));
-        for (cam, img) in [("cam0", &left), ("cam1", &right)] {
-            let path = mav0.join(cam).join("data").join(&name);
-            img.save(&path)
-                .map_err(|e| Failure::Error(format!("cannot write {}: {e}", path.display())))?;
-        }
-        for list in &mut lists {
-            let _ = writeln!(list, "{},{name}", ns(t));
-        }
+        images.save(ns(t), &left, &right)?;
     }
-    write(&mav0.join("cam0/data.csv"), &lists[0])?;
-    write(&mav0.join("cam1/data.csv"), &lists[1])?;
+    images.finish()?;
     // IMU and ground truth at 200 Hz from 0 to 0.2 s past the last frame.
     let mut noise = Gaussian::new(args.seed);
-    let mut imu = String::from(
-        "#timestamp [ns],w_RS_S_x [rad s^-1],w_RS_S_y [rad s^-1],w_RS_S_z [rad s^-1],\
-         a_RS_S_x [m s^-2],a_RS_S_y [m s^-2],a_RS_S_z [m s^-2]\n",
-    );
-    let mut truth = String::from(
-        "#timestamp, p_RS_R_x [m], p_RS_R_y [m], p_RS_R_z [m], q_RS_w [], q_RS_x [], q_RS_y [], \
-         q_RS_z [], v_RS_R_x [m s^-1], v_RS_R_y [m s^-1], v_RS_R_z [m s^-1], b_w_RS_S_x [rad s^-1], \
-         b_w_RS_S_y [rad s^-1], b_w_RS_S_z [rad s^-1], b_a_RS_S_x [m s^-2], b_a_RS_S_y [m s^-2], \
-         b_a_RS_S_z [m s^-2]\n",
-    );
+    let mut imu = String::from(IMU_HEADER);
+    let mut truth = String::from(GROUND_TRUTH_HEADER);
     let last = STILL + (args.frames - 1) as f64 / args.rate + 0.2;
     let gravity = Vector3::new(0.0, 0.0, -9.81);
     for i in 0..=(last * IMU_RATE).round() as usize {
