@@ -1,11 +1,15 @@
 //! The tools as a user meets them, run as built by `cargo test` (`target/<profile>/examples/`):
 //! `--help` says what each does, each survives `| head` (a closed stdout ends it quietly with
 //! exit 0), bad CSV rows are reported with file, line and reason and skipped (`--strict`: exit
-//! 2), `ate` warns on a degenerate alignment, and the `euroc` runner runs on the committed sample
-//! sequence (checked against its ground truth).
+//! 2), `ate` warns on a degenerate alignment, the `euroc` runner runs on the committed sample
+//! sequence (checked against its ground truth), and `render_euroc` makes a window of the
+//! semi-real V1_01 sequence from the shared EuRoC data whose files are the real ones and whose
+//! images agree with the written poses and calibration.
 
 // Test code: a failed unwrap or expect is a failed test.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+mod real_data;
 
 use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
@@ -85,6 +89,7 @@ fn help_says_what_each_tool_does() {
             "sample_sequence",
             "Renders a small moving stereo-inertial sequence",
         ),
+        ("render_euroc", "Makes a semi-real stereo-inertial sequence"),
     ] {
         let Some(bin) = tool(name) else { continue };
         for flag in ["-h", "--help"] {
@@ -355,4 +360,192 @@ fn the_dataset_reader_skips_bad_rows_or_stops_under_strict() {
         Err(DatasetError::Parse { line: 6, path, .. }) => assert!(path.ends_with("data.csv")),
         other => panic!("{other:?}"),
     }
+}
+
+/// The data lines (no `#` header) of a text file.
+fn data_lines(path: &Path) -> Vec<String> {
+    std::fs::read_to_string(path)
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+        .lines()
+        .filter(|l| !l.starts_with('#') && !l.trim().is_empty())
+        .map(str::to_string)
+        .collect()
+}
+
+/// The leading ns stamp of a CSV line.
+fn stamp(line: &str) -> u64 {
+    line.split(',').next().unwrap().trim().parse().unwrap()
+}
+
+#[test]
+fn render_euroc_makes_a_semi_real_window_consistent_with_its_files() {
+    use msckf::eval::{Format, Trajectory};
+    use msckf::{BadRowPolicy, CameraModel, FrontEnd, FrontEndConfig, StereoRig};
+    use msckf::{dataset::load_euroc_sequence, load_euroc_camera};
+    use nalgebra::{Point3, Vector2};
+    use std::collections::HashMap;
+    let Some(shared) = real_data::shared_euroc() else {
+        return;
+    };
+    let Some(render) = tool("render_euroc") else {
+        return;
+    };
+    // Two seconds in flight (V1_01 takes off at about 5 s).
+    let (start, duration) = (20.0, 2.0);
+    let dir = temp("render-euroc");
+    let out = run(
+        &render,
+        &[
+            "--euroc",
+            shared.to_str().unwrap(),
+            "--out",
+            dir.to_str().unwrap(),
+            "--start",
+            &start.to_string(),
+            "--duration",
+            &duration.to_string(),
+            "--quiet",
+        ],
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("41 stereo pairs of 752 x 480 at 20 Hz"),
+        "{stdout}"
+    );
+    let mav0 = dir.join("mav0");
+
+    // The ground truth and IMU rows are the shared ones of the window, unchanged.
+    let truth_src = data_lines(&shared.join("groundtruth/V1_01_easy.csv"));
+    let t0 = stamp(&truth_src[0]);
+    let (from, to) = (t0 + 20_000_000_000, t0 + 22_000_000_000);
+    let in_window = |lines: Vec<String>| -> Vec<String> {
+        lines
+            .into_iter()
+            .filter(|l| (from..=to).contains(&stamp(l)))
+            .collect()
+    };
+    let truth = data_lines(&mav0.join("state_groundtruth_estimate0/data.csv"));
+    assert_eq!(truth, in_window(truth_src));
+    assert_eq!(truth.len(), 41);
+    let imu = data_lines(&mav0.join("imu0/data.csv"));
+    assert_eq!(
+        imu,
+        in_window(data_lines(&shared.join("mav0/imu0/data.csv")))
+    );
+    assert_eq!(imu.len(), 401);
+    let tum = Trajectory::load_tum(dir.join("groundtruth.tum")).unwrap();
+    let (euroc_truth, _) = Trajectory::load(
+        mav0.join("state_groundtruth_estimate0/data.csv"),
+        Format::EurocGroundTruth,
+        BadRowPolicy::Strict,
+    )
+    .unwrap();
+    assert_eq!(tum.len(), 41);
+    for (a, b) in tum.poses().iter().zip(euroc_truth.poses()) {
+        assert!((a.translation.vector - b.translation.vector).norm() < 1e-8);
+        assert!(a.rotation.angle_to(&b.rotation) < 1e-8);
+    }
+
+    // The written calibration reads back as the real one.
+    for cam in ["cam0", "cam1"] {
+        let real = load_euroc_camera(shared.join("mav0").join(cam).join("sensor.yaml")).unwrap();
+        let written = load_euroc_camera(mav0.join(cam).join("sensor.yaml")).unwrap();
+        assert_eq!(written.camera, real.camera, "{cam}");
+        let d = written.t_body_sensor.inverse() * real.t_body_sensor;
+        assert!(
+            d.translation.vector.norm() < 1e-11 && d.rotation.angle() < 1e-11,
+            "{cam}"
+        );
+        assert_eq!(written.rate_hz, 20.0);
+    }
+
+    // The images agree with the written poses, stamps and calibration: features tracked by the
+    // crate's front end, triangulated from their stereo observation in frame k and moved with the
+    // ground-truth poses into frame k + 5, land on their tracks.
+    let seq = load_euroc_sequence(&mav0).unwrap();
+    assert_eq!(seq.frames.len(), 41);
+    assert_eq!(seq.imu.len(), 401);
+    let t_c1_c0 = seq.cam1.t_body_sensor.inverse() * seq.cam0.t_body_sensor;
+    let rig = StereoRig::new(seq.cam0.camera, seq.cam1.camera, t_c1_c0).unwrap();
+    let mut front = FrontEnd::new(rig.clone(), FrontEndConfig::default()).unwrap();
+    let mut poses = Vec::new();
+    let (mut observed, mut tracked) = (Vec::new(), Vec::<HashMap<u64, (f32, f32)>>::new());
+    for (k, frame) in seq.frames.iter().enumerate() {
+        assert_eq!(frame.timestamp_ns, stamp(&truth[k]));
+        // T_world_cam0 from the written ground truth and T_BS.
+        let pose = euroc_truth.poses()[k] * seq.cam0.t_body_sensor;
+        let load = |p: &PathBuf| image::open(p).unwrap().into_luma8();
+        let r_cur_prev = poses.last().map(|prev: &nalgebra::Isometry3<f64>| {
+            (pose.rotation.inverse() * prev.rotation).to_rotation_matrix()
+        });
+        let obs = front
+            .process(
+                frame.stamp(),
+                &load(&frame.left),
+                &load(&frame.right),
+                r_cur_prev.as_ref(),
+            )
+            .unwrap();
+        tracked.push(front.features().iter().map(|f| (f.id, f.px0)).collect());
+        observed.push(obs);
+        poses.push(pose);
+    }
+    // With the poses `shift` frames off the images, to show the check would see a time error.
+    let reprojection = |gap: usize, shift: usize| {
+        let mut errors = Vec::new();
+        for k in 0..poses.len() - gap - shift {
+            let (t_w_k, t_later_w) = (poses[k + shift], poses[k + gap + shift].inverse());
+            for o in &observed[k].observations {
+                let (Some(&(u, v)), Ok(p)) = (
+                    tracked[k + gap].get(&o.id),
+                    rig.triangulate(&Vector2::new(o.u0, o.v0), &Vector2::new(o.u1, o.v1)),
+                ) else {
+                    continue;
+                };
+                let q = t_later_w * (t_w_k * Point3::from(p));
+                if let Ok(px) = seq.cam0.camera.project(&q.coords) {
+                    errors.push((px - Vector2::new(f64::from(u), f64::from(v))).norm());
+                }
+            }
+        }
+        errors.sort_by(f64::total_cmp);
+        (
+            errors[errors.len() / 2],
+            errors[errors.len() * 9 / 10],
+            errors.len(),
+        )
+    };
+    let (median, p90, n) = reprojection(5, 0);
+    let (median_off, _, _) = reprojection(5, 1);
+    let features = observed.iter().map(|o| o.observations.len()).sum::<usize>() / observed.len();
+    println!(
+        "render_euroc, V1_01 {start}–{} s: {features} features per frame, {n} reprojections over 5 frames: median {median:.3} px, 90th percentile {p90:.3} px; poses one frame off: median {median_off:.3} px",
+        start + duration
+    );
+    assert!(features >= 120, "{features} features per frame");
+    assert!(n > 1000, "{n} reprojections");
+    assert!(median < 0.5, "median {median} px");
+    assert!(p90 < 1.5, "90th percentile {p90} px");
+    assert!(median_off > 3.0 * median, "one frame off: {median_off} px");
+
+    // The first line of its report and a closed pipe: exit 0.
+    let (status, stderr) = head(
+        &render,
+        &[
+            "--euroc",
+            shared.to_str().unwrap(),
+            "--out",
+            dir.join("head").to_str().unwrap(),
+            "--duration",
+            "0.2",
+            "--quiet",
+        ],
+        true,
+    );
+    assert!(status.success() && !stderr.contains("panicked"), "{stderr}");
 }
