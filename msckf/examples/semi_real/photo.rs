@@ -13,6 +13,8 @@ use std::path::{Path, PathBuf};
 const TILE: u32 = 512;
 /// Width of the cross-faded border that makes a tile periodic, texels.
 const BAND: u32 = 64;
+/// Smallest image side accepted, pixels.
+const MIN_SIDE: u32 = 64;
 /// Largest shift of a crop drawn from the seed, pixels.
 const JITTER: f64 = 12.0;
 
@@ -125,6 +127,7 @@ fn images(mav0: &Path, camera: &str) -> Result<Vec<PathBuf>, Failure> {
 /// levels stretched from their 1st–99th percentiles to 16–240.
 fn tile(image: &GrayImage, crop: &Crop, shift: (f64, f64)) -> GrayImage {
     let (w, h) = image.dimensions();
+    // `image` is at least MIN_SIDE a side.
     let side = ((crop.side * f64::from(h)).round() as u32).clamp(8, w.min(h));
     let place = |fraction: f64, shift: f64, size: u32| {
         ((fraction * f64::from(size) + shift).round().max(0.0) as u32).min(size - side)
@@ -180,6 +183,14 @@ pub fn photo_textures(mav0: &Path, seed: u64) -> Result<TextureSet, Failure> {
         let image = image::open(path)
             .map_err(|e| Failure::Error(format!("cannot read {}: {e}", path.display())))?
             .into_luma8();
+        if image.width().min(image.height()) < MIN_SIDE {
+            return Err(Failure::Error(format!(
+                "{}: {} x {} is too small for a texture crop (at least {MIN_SIDE} px a side)",
+                path.display(),
+                image.width(),
+                image.height()
+            )));
+        }
         let shift = (
             JITTER * (2.0 * rng.uniform() - 1.0),
             JITTER * (2.0 * rng.uniform() - 1.0),
