@@ -90,19 +90,12 @@ impl PartialEq for Ekf {
 
 impl Ekf {
     /// A filter at `state` with covariance `covariance` and the given process noise.
-    ///
-    /// The lower triangles of `P` and `Q` are used (the upper ones are overwritten with their
-    /// mirror images, as LAPACK's `uplo = 'L'`): the filter keeps its covariance exactly
-    /// symmetric, so its checks read one triangle.
-    pub fn new(state: StateVector, covariance: StateMatrix, mut noise: ProcessNoise) -> Self {
-        mirror_lower(columns_mut(&mut noise.covariance));
+    pub fn new(state: StateVector, covariance: StateMatrix, noise: ProcessNoise) -> Self {
         let q = columns(&noise.covariance);
         let noise_diagonal = (0..N).all(|j| (0..N).all(|i| i == j || q[j][i] == 0.0));
-        let mut p = covariance;
-        mirror_lower(columns_mut(&mut p));
         Self {
             x: state,
-            p: [p, p],
+            p: [covariance, covariance],
             current: 0,
             noise,
             noise_diagonal,
@@ -131,12 +124,9 @@ impl Filter for Ekf {
         &self.p[self.current]
     }
 
-    /// The covariance's lower triangle is used (see [`Ekf::new`]).
     fn set_estimate(&mut self, state: StateVector, covariance: StateMatrix) {
         self.x = state;
-        let p = &mut self.p[self.current];
-        *p = covariance;
-        mirror_lower(columns_mut(p));
+        self.p[self.current] = covariance;
     }
 
     fn predict(&mut self, dt: f64, control: &ControlAcceleration) -> Result<()> {
@@ -247,14 +237,16 @@ impl Filter for Ekf {
             *xi += white.scale * d;
         }
         wrap_state_angles(&mut x);
-        // P' = P − M Mᵀ, column c: P[:, c] − Σ_b M[c, b]·M[:, b], on and below the diagonal,
-        // mirrored: exactly symmetric.
+        // P' = P − M Mᵀ, column c: P[:, c] − Σ_b M[c, b]·M[:, b]. Exactly symmetric: entry (i, c)
+        // sums the same products in the same order as entry (c, i).
         let (pc, out) = Self::buffers(&mut self.p, self.current);
-        macro_rules! lower_columns {
-            ($($c:literal)*) => { $(downdate_lower::<$c>(&pc[$c], &mc[..m], &mut out[$c]);)* };
+        for (c, (col, src)) in out.iter_mut().zip(pc).enumerate() {
+            let mut acc = *src;
+            for mb in &mc[..m] {
+                axpy(&mut acc, -mb[c], mb);
+            }
+            *col = acc;
         }
-        lower_columns!(0 1 2 3 4 5 6 7 8 9 10 11 12 13 14);
-        mirror_lower(out);
         // Joseph form where the Cholesky form could lose the digits of a shrunk variance.
         let growth = if shrank_too_far(pc, out) {
             sandwich_growth(joseph(&chol, pc, &mc, idx, r, out))
@@ -305,14 +297,19 @@ fn check_result(step: &'static str, x: &StateVector, p: &StateMatrix) -> Result<
         bound[j] = col[j] * (1.0 + 2e-9);
     }
     if ok && !tiny {
-        // The strict lower triangle (the covariance is exactly symmetric, see [`Ekf::new`]),
-        // column by column: loops of constant length the compiler unrolls and vectorises, with
-        // no chain of dependent tests. A NaN entry fails the comparison, an infinite or huge
-        // one overflows to +∞ and fails it.
-        macro_rules! lower_columns {
-            ($($j:literal)*) => { $(ok &= correlations_below::<$j>(&pc[$j], &bound);)* };
+        // Whole columns (each pair is tested twice, and the diagonal passes): fixed-length loops
+        // the compiler vectorises, with no chain of dependent tests. A NaN entry fails the
+        // comparison, an infinite or huge one overflows to +∞ and fails it. (The strict lower
+        // triangle alone, with the covariance kept exactly symmetric, is half the
+        // instructions but slower: the mirroring's scalar stores stall the next step's column
+        // loads.)
+        for (col, pjj) in pc.iter().zip(pc.iter().enumerate().map(|(j, c)| c[j])) {
+            let mut column_ok = true;
+            for (v, b) in col.iter().zip(&bound) {
+                column_ok &= v * v <= b * pjj;
+            }
+            ok &= column_ok;
         }
-        lower_columns!(0 1 2 3 4 5 6 7 8 9 10 11 12 13);
     } else {
         ok = false;
     }
@@ -324,17 +321,6 @@ fn check_result(step: &'static str, x: &StateVector, p: &StateMatrix) -> Result<
         return Err(Error::IndefiniteCovariance { step });
     }
     Ok(())
-}
-
-/// Whether column `J`'s entries below the diagonal pass `Pᵢⱼ² ≤ boundᵢ·Pⱼⱼ`.
-#[inline(always)]
-fn correlations_below<const J: usize>(col: &[f64; N], bound: &[f64; N]) -> bool {
-    let pjj = col[J];
-    let mut ok = true;
-    for (v, b) in col[J + 1..].iter().zip(&bound[J + 1..]) {
-        ok &= v * v <= b * pjj;
-    }
-    ok
 }
 
 /// Refuses a step whose state or covariance is non-finite or absurd.
@@ -556,29 +542,6 @@ fn lower_row<const I: usize, const S: usize, const E: usize>(
         }
         out[j][I] = v;
         out[I][j] = v;
-    }
-}
-
-/// Column `C` of `P − M Mᵀ` from row `C` down: `P[i, C] − Σ_b M[C, b]·M[i, b]`, the products
-/// added in the order of `b`.
-#[inline(always)]
-fn downdate_lower<const C: usize>(src: &[f64; N], mc: &[[f64; N]], out: &mut [f64; N]) {
-    let acc = &mut out[C..];
-    acc.copy_from_slice(&src[C..]);
-    for mb in mc {
-        let a = -mb[C];
-        for (y, x) in acc.iter_mut().zip(&mb[C..]) {
-            *y += a * x;
-        }
-    }
-}
-
-/// Copies the lower triangle onto the upper.
-fn mirror_lower(p: &mut Columns) {
-    for j in 0..N {
-        for i in (j + 1)..N {
-            p[i][j] = p[j][i];
-        }
     }
 }
 
@@ -806,46 +769,6 @@ mod tests {
             "{err:?}"
         );
         assert_eq!(f, before);
-    }
-
-    /// The filter reads the lower triangles of `P` and `Q`: garbage above the diagonal (a NaN,
-    /// an asymmetric value) changes nothing, and every step keeps `P` exactly symmetric.
-    #[test]
-    fn lower_triangle_is_used() {
-        let a = StateMatrix::from_fn(|i, k| ((i * 5 + k * 2) % 7) as f64 * 0.05);
-        let p = a * a.transpose() + StateMatrix::identity() * 0.1;
-        let p = StateMatrix::from_fn(|i, k| if i >= k { p[(i, k)] } else { p[(k, i)] });
-        let mut q = ProcessNoise::robot_localization_default();
-        q.covariance[(7, 2)] = 1e-3;
-        q.covariance[(2, 7)] = 1e-3;
-        let mut garbage = p;
-        garbage[(2, 9)] = f64::NAN;
-        garbage[(0, 14)] = 5.0;
-        let mut q_garbage = q;
-        q_garbage.covariance[(2, 7)] = 0.5;
-        let x = StateVector::from_fn(|i, _| 0.05 * i as f64);
-        let mut clean = Ekf::new(x, p, q);
-        let mut dirty = Ekf::new(x, garbage, q_garbage);
-        assert_eq!(clean, dirty);
-        let mut reset = Ekf::new(x, p, q);
-        reset.set_estimate(x, garbage);
-        assert_eq!(clean, reset);
-        let mut z = StateVector::zeros();
-        z[6] = 1.0;
-        let mask = StateMask::of(&[StateIndex::Vx, StateIndex::Vyaw]);
-        let meas = Measurement::new(
-            0.0,
-            MeasurementKind::Twist,
-            z,
-            StateMatrix::identity(),
-            mask,
-        );
-        for f in [&mut clean, &mut dirty] {
-            f.predict(0.1, &ControlAcceleration::NONE).unwrap();
-            f.correct(&meas).unwrap();
-            assert_eq!(f.covariance(), &f.covariance().transpose());
-        }
-        assert_eq!(clean, dirty);
     }
 
     #[test]

@@ -21,8 +21,7 @@ pub trait Filter {
     fn covariance(&self) -> &StateMatrix;
 
     /// Replaces state and covariance (initialisation, roll-back). The caller guarantees they are
-    /// finite and `P` is symmetric positive semi-definite; a filter may read one triangle of `P`
-    /// only ([`crate::Ekf`] reads the lower one).
+    /// finite and `P` is symmetric positive semi-definite.
     fn set_estimate(&mut self, state: StateVector, covariance: StateMatrix);
 
     /// Predicts `dt` seconds ahead (`dt ≥ 0`) with the motion model and control accelerations.
