@@ -48,7 +48,7 @@ mod runner;
 use bag_input::{Topics, open_bag};
 use bag_output::BagOutput;
 use clap::Parser;
-use cli::Failure;
+use cli::{Failure, stats_ms};
 use indicatif::{ProgressBar, ProgressStyle};
 use msckf::dataset::{DatasetError, load_euroc_sequence_with};
 use msckf::{CameraModel, FrontEndConfig, MsckfConfig, VioConfig};
@@ -153,16 +153,6 @@ fn configs(path: Option<&PathBuf>) -> Result<(FrontEndConfig, MsckfConfig), Stri
         .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
     let cfg = VioConfig::from_yaml_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
     Ok((cfg.frontend, cfg.filter))
-}
-
-/// `(median, p99)` of a sample, milliseconds.
-fn stats_ms(v: &mut [f64]) -> (f64, f64) {
-    if v.is_empty() {
-        return (f64::NAN, f64::NAN);
-    }
-    v.sort_by(f64::total_cmp);
-    let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize] * 1e3;
-    (at(0.5), at(0.99))
 }
 
 /// Where the run goes: the TUM file, the bag, the progress bar.

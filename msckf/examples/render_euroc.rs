@@ -31,11 +31,11 @@ mod photo;
 mod room;
 
 use clap::{Parser, ValueEnum};
-use cli::Failure;
+use cli::{Failure, stats_ms};
 use euroc_out::{GROUND_TRUTH_HEADER, IMU_HEADER, StereoImages, create_mav0, sensor_yaml, write};
 use indicatif::{ProgressBar, ProgressStyle};
 use msckf::eval::Trajectory;
-use msckf::rows::{BadRow, ReadError, Separator, for_each_row, numbers};
+use msckf::rows::{BadRow, ReadError, Separator, for_each_row, numbers, stamp_ns};
 use msckf::sim::{RenderConfig, StereoRenderer, TextureSet};
 use msckf::{BadRowPolicy, EurocCamera, load_euroc_camera};
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
@@ -137,17 +137,6 @@ fn csv_failure(path: &Path, e: ReadError) -> Failure {
     match e {
         ReadError::Bad(b) => Failure::BadRow(b.to_string()),
         e => Failure::Error(format!("cannot read {}: {e}", path.display())),
-    }
-}
-
-/// A stamp in nanoseconds after `last`.
-fn stamp_ns(field: &str, last: Option<u64>) -> Result<u64, String> {
-    let t: u64 = field
-        .parse()
-        .map_err(|e| format!("stamp `{field}` is not a whole number of ns: {e}"))?;
-    match last {
-        Some(prev) if t <= prev => Err(format!("stamp {t} ns is not after the previous {prev} ns")),
-        _ => Ok(t),
     }
 }
 
@@ -403,16 +392,6 @@ fn calibration(mav0: &Path, cam: &str) -> Result<EurocCamera, Failure> {
     let path = mav0.join(cam).join("sensor.yaml");
     load_euroc_camera(&path)
         .map_err(|e| Failure::Error(format!("calibration {}: {e}", path.display())))
-}
-
-/// `(median, p99)` of durations, ms.
-fn stats_ms(v: &mut [f64]) -> (f64, f64) {
-    if v.is_empty() {
-        return (f64::NAN, f64::NAN);
-    }
-    v.sort_by(f64::total_cmp);
-    let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize] * 1e3;
-    (at(0.5), at(0.99))
 }
 
 fn run(args: &Args) -> Result<(), Failure> {

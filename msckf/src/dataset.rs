@@ -10,7 +10,7 @@
 use crate::camera::{EurocCamera, load_euroc_camera};
 use crate::error::CalibrationError;
 use crate::filter::imu::ImuSample;
-use crate::rows::{BadRow, BadRowPolicy, ReadError, Separator, for_each_row, numbers};
+use crate::rows::{BadRow, BadRowPolicy, ReadError, Separator, for_each_row, numbers, stamp_ns};
 use nalgebra::Vector3;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -109,17 +109,6 @@ fn csv_error(path: &Path, e: ReadError) -> DatasetError {
             line: b.line as usize,
             reason: b.reason,
         },
-    }
-}
-
-/// A stamp in nanoseconds after `last` (strictly increasing).
-fn stamp_ns(field: &str, last: Option<u64>) -> Result<u64, String> {
-    let t: u64 = field
-        .parse()
-        .map_err(|e| format!("stamp `{field}` is not a whole number of ns: {e}"))?;
-    match last {
-        Some(prev) if t <= prev => Err(format!("stamp {t} ns is not after the previous {prev} ns")),
-        _ => Ok(t),
     }
 }
 

@@ -169,3 +169,17 @@ pub fn numbers<const N: usize>(fields: &[&str]) -> Result<[f64; N], String> {
     }
     Ok(out)
 }
+
+/// A stamp in whole nanoseconds, strictly after `last` when given.
+///
+/// # Errors
+/// The reason, for a field that is not a whole number or a stamp not after `last`.
+pub fn stamp_ns(field: &str, last: Option<u64>) -> Result<u64, String> {
+    let t: u64 = field
+        .parse()
+        .map_err(|e| format!("stamp `{field}` is not a whole number of ns: {e}"))?;
+    match last {
+        Some(prev) if t <= prev => Err(format!("stamp {t} ns is not after the previous {prev} ns")),
+        _ => Ok(t),
+    }
+}

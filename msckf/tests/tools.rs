@@ -50,6 +50,17 @@ fn run(bin: &Path, args: &[&str]) -> Output {
     Command::new(bin).args(args).output().unwrap()
 }
 
+/// The stdout of a run that must have succeeded (its stdout and stderr shown if it did not).
+fn succeeded(out: &Output) -> String {
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    stdout
+}
+
 /// Starts `bin`, reads the first line of its stdout (or none with `first_line == false`),
 /// closes the pipe, and returns the exit status and stderr.
 fn head(bin: &Path, args: &[&str], first_line: bool) -> (std::process::ExitStatus, String) {
@@ -279,12 +290,7 @@ fn the_euroc_runner_runs_on_the_sample_sequence() {
             "--quiet",
         ],
     );
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{stdout}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let stdout = succeeded(&out);
     assert!(
         stdout.contains("12 processed, 12 poses written"),
         "{stdout}"
@@ -407,12 +413,7 @@ fn render_euroc_makes_a_semi_real_window_consistent_with_its_files() {
             "--quiet",
         ],
     );
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{stdout}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let stdout = succeeded(&out);
     assert!(
         stdout.contains("41 stereo pairs of 752 x 480 at 20 Hz"),
         "{stdout}"

@@ -84,3 +84,13 @@ pub fn stdout() -> io::BufWriter<io::StdoutLock<'static>> {
 pub fn flush(out: &mut impl Write) -> Result<(), Failure> {
     out.flush().map_err(Failure::from)
 }
+
+/// `(median, p99)` of a sample of durations in seconds, in milliseconds (NaN for none).
+pub fn stats_ms(v: &mut [f64]) -> (f64, f64) {
+    if v.is_empty() {
+        return (f64::NAN, f64::NAN);
+    }
+    v.sort_by(f64::total_cmp);
+    let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize] * 1e3;
+    (at(0.5), at(0.99))
+}
