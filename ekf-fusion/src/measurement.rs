@@ -116,6 +116,7 @@ impl Measurement {
                 r[(b, a)] = v;
                 diagonal &= v == 0.0;
             }
+            // The off-diagonal formula on the diagonal: `c[(i, i)]`, or ∞ where it overflows.
             let v = 0.5 * (c[(i, i)] + c[(i, i)]);
             let fixed = v.abs().max(VARIANCE_FLOOR);
             r[(a, a)] = fixed;
@@ -217,5 +218,103 @@ mod tests {
         assert_eq!(s.covariance[(0, 0)], 0.5);
         assert_eq!(s.covariance[(1, 1)], VARIANCE_FLOOR);
         assert!(s.floored_variance.contains(6) && s.floored_variance.contains(11));
+    }
+
+    /// The documented rule, evaluated literally over the whole 15 × 15 matrix: a measured
+    /// entry is kept when its value and variance are finite and its covariance with every
+    /// other such entry is finite both ways; the kept block is the symmetric part, variances
+    /// floored, reduced to its diagonal when it is not positive semi-definite.
+    fn sanitize_by_definition(m: &Measurement) -> Sanitized {
+        let c = &m.covariance;
+        let n = STATE_SIZE;
+        let candidate =
+            |i: usize| m.mask.contains(i) && m.values[i].is_finite() && c[(i, i)].is_finite();
+        let mut selection = Selection::default();
+        let mut dropped = StateMask::NONE;
+        for i in 0..n {
+            let kept = candidate(i)
+                && (0..n)
+                    .filter(|&j| candidate(j))
+                    .all(|j| c[(i, j)].is_finite() && c[(j, i)].is_finite());
+            if kept {
+                selection.push(i);
+            } else if m.mask.contains(i) {
+                dropped.set(i, true);
+            }
+        }
+        let idx = selection.indices();
+        let k = idx.len();
+        let mut r = StateMatrix::zeros();
+        let mut values = StateVector::zeros();
+        let mut floored = StateMask::NONE;
+        for (a, &i) in idx.iter().enumerate() {
+            values[a] = m.values[i];
+            for (b, &j) in idx.iter().enumerate() {
+                r[(a, b)] = 0.5 * (c[(i, j)] + c[(j, i)]);
+            }
+            let v = r[(a, a)];
+            r[(a, a)] = v.abs().max(VARIANCE_FLOOR);
+            floored.set(i, r[(a, a)] != v);
+        }
+        let diagonal = (0..k).all(|a| (0..k).all(|b| a == b || r[(a, b)] == 0.0));
+        let repaired = !diagonal && !is_positive_semidefinite(&r, k);
+        if repaired {
+            r = StateMatrix::from_fn(|a, b| if a == b { r[(a, a)] } else { 0.0 });
+        }
+        Sanitized {
+            selection,
+            values,
+            covariance: r,
+            dropped_non_finite: dropped,
+            floored_variance: floored,
+            covariance_repaired: repaired,
+        }
+    }
+
+    /// A value that is usually ordinary and sometimes NaN, infinite, zero or negative.
+    fn entry() -> impl proptest::strategy::Strategy<Value = f64> {
+        use proptest::prelude::*;
+        prop_oneof![
+            6 => -1.0..1.0f64,
+            1 => Just(0.0),
+            1 => Just(f64::NAN),
+            1 => Just(f64::INFINITY),
+            1 => Just(-2.0),
+        ]
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(512))]
+
+        /// `sanitize` equals the rule evaluated literally, on measurements with non-finite,
+        /// negative, asymmetric and indefinite parts (bit for bit: same selection, values,
+        /// block and reports).
+        #[test]
+        fn sanitize_follows_its_definition(
+            mask in proptest::collection::vec(proptest::bool::ANY, STATE_SIZE),
+            values in proptest::collection::vec(entry(), STATE_SIZE),
+            cov in proptest::collection::vec(entry(), STATE_SIZE * STATE_SIZE),
+            diagonal_only in proptest::bool::ANY,
+        ) {
+            let mut m = Measurement::new(
+                0.0,
+                MeasurementKind::Twist,
+                StateVector::from_column_slice(&values),
+                StateMatrix::from_column_slice(&cov),
+                StateMask(std::array::from_fn(|i| mask[i])),
+            );
+            if diagonal_only {
+                m.covariance = StateMatrix::from_fn(|i, j| if i == j { cov[i * 16] } else { 0.0 });
+            }
+            let got = m.sanitize();
+            let want = sanitize_by_definition(&m);
+            proptest::prop_assert_eq!(got.selection, want.selection);
+            proptest::prop_assert_eq!(got.dropped_non_finite, want.dropped_non_finite);
+            proptest::prop_assert_eq!(got.floored_variance, want.floored_variance);
+            proptest::prop_assert_eq!(got.covariance_repaired, want.covariance_repaired);
+            proptest::prop_assert_eq!(got.values, want.values);
+            // Bitwise (NaN-free: only finite entries are selected).
+            proptest::prop_assert_eq!(got.covariance, want.covariance);
+        }
     }
 }

@@ -162,8 +162,9 @@ impl SparseStep {
 
     /// The largest `|J − I|` entry.
     pub(crate) fn max_abs(&self) -> f64 {
-        // A comparison (one `maxsd`), not `f64::max` (which also orders NaN): a NaN entry makes
-        // the step's state NaN, which the result check refuses anyway.
+        // A comparison (one `maxsd`) instead of `f64::max`, whose NaN handling costs three more
+        // instructions per entry; both skip a NaN entry, which makes the step's covariance NaN,
+        // and the result check refuses that.
         self.d
             .iter()
             .fold(0.0, |m, v| if v.abs() > m { v.abs() } else { m })
