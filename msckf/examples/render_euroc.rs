@@ -282,7 +282,9 @@ fn ground_truth_path(args: &Args, mav0: &Path, root: &Path) -> Result<PathBuf, F
 }
 
 /// Checks that the ground truth is at the camera times: every stamp of `cam0/data.csv` it spans
-/// is one of its rows (to `STAMP_TOLERANCE_NS`).
+/// is one of its rows, and every row between the first and last of those stamps is one of them
+/// (to `STAMP_TOLERANCE_NS`): a ground truth at a higher rate (EuRoC's 200 Hz estimate, whose
+/// rows may include the camera's stamps) is refused.
 fn check_camera_times(
     truth: &[TruthRow],
     truth_path: &Path,
@@ -300,18 +302,35 @@ fn check_camera_times(
         .into_iter()
         .filter(|t| (first.ns..=last.ns).contains(t))
         .collect();
-    let off = spanned
-        .iter()
-        .filter(|&&t| {
-            let k = truth.partition_point(|r| r.ns < t);
-            let near = |j: usize| {
-                truth
-                    .get(j)
-                    .is_some_and(|r| r.ns.abs_diff(t) <= STAMP_TOLERANCE_NS)
-            };
-            !(near(k) || k.checked_sub(1).is_some_and(near))
-        })
-        .count();
+    // Whether `t` is within the tolerance of an entry of the sorted `sorted`.
+    let listed = |sorted: &[u64], t: u64| {
+        let k = sorted.partition_point(|&s| s < t);
+        let near = |j: usize| {
+            sorted
+                .get(j)
+                .is_some_and(|s| s.abs_diff(t) <= STAMP_TOLERANCE_NS)
+        };
+        near(k) || k.checked_sub(1).is_some_and(near)
+    };
+    let rows: Vec<u64> = truth.iter().map(|r| r.ns).collect();
+    let off = spanned.iter().filter(|&&t| !listed(&rows, t)).count();
+    let between = match (spanned.first(), spanned.last()) {
+        (Some(&a), Some(&b)) => rows
+            .iter()
+            .filter(|&&t| (a..=b).contains(&t) && !listed(&spanned, t))
+            .count(),
+        _ => 0,
+    };
+    if between > 0 {
+        return Err(format!(
+            "{}: {between} of its rows fall between the {} cam0 stamps they span: the ground \
+             truth must be at the camera times (e.g. the re-computed groundtruth/*.csv, not \
+             EuRoC's 200 Hz estimate); give one with --ground-truth",
+            truth_path.display(),
+            spanned.len()
+        )
+        .into());
+    }
     if off > 0 {
         return Err(format!(
             "{}: {off} of the {} cam0 stamps it spans are not among its rows: the ground truth \

@@ -383,6 +383,34 @@ fn stamp(line: &str) -> u64 {
     line.split(',').next().unwrap().trim().parse().unwrap()
 }
 
+/// A ground truth at a higher rate than the cameras (the committed sample's 200 Hz estimate
+/// for its 10 Hz cameras, whose stamps it contains) is refused, not rendered at 200 Hz.
+#[test]
+fn render_euroc_refuses_a_ground_truth_between_the_camera_times() {
+    let Some(render) = tool("render_euroc") else {
+        return;
+    };
+    let dir = temp("render-200hz");
+    let out = run(
+        &render,
+        &[
+            "--euroc",
+            sample().to_str().unwrap(),
+            "--out",
+            dir.to_str().unwrap(),
+            "--quiet",
+        ],
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("209 of its rows fall between the 12 cam0 stamps"),
+        "{stderr}"
+    );
+    assert!(!dir.join("mav0/cam0/data.csv").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[test]
 fn render_euroc_makes_a_semi_real_window_consistent_with_its_files() {
     use msckf::eval::{Format, Trajectory};
