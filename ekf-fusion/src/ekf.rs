@@ -23,7 +23,7 @@ use crate::filter::{Correction, Filter, Outcome, ProcessNoise};
 use crate::linalg::{
     Cholesky, Columns, axpy, columns, columns_mut, has_valid_correlations, is_positive_semidefinite,
 };
-use crate::measurement::Measurement;
+use crate::measurement::{Findings, Measurement, Selection};
 use crate::model::{JACOBIAN_PATTERN, JACOBIAN_ROWS, SparseStep};
 use crate::state::{
     ANGULAR_VELOCITY, LINEAR_ACCELERATION, STATE_SIZE, StateIndex, StateMask, StateMatrix,
@@ -69,6 +69,124 @@ pub struct Ekf {
     noise: ProcessNoise,
     /// Whether `noise.covariance` is diagonal (then the prediction adds 15 numbers, not 225).
     noise_diagonal: bool,
+    /// The measurements of the correction under way.
+    stack: Stack,
+    /// `M = P Hᵀ L⁻ᵀ` of the correction under way (its first `m` columns).
+    gain: Columns,
+    /// `S = L Lᵀ` of the correction under way.
+    chol: Cholesky,
+}
+
+/// The measurements of one correction, stacked: their selections one after the other, their
+/// values, and their covariances as the diagonal blocks of `R` (zero between parts). Kept in
+/// the filter and written only where a correction reads it (the first `m` rows and columns), so
+/// no correction zeroes or copies a 15×15 block.
+#[derive(Clone)]
+struct Stack {
+    selection: Selection,
+    values: StateVector,
+    r: StateMatrix,
+    parts: [Part; 3],
+    count: usize,
+}
+
+/// One gated part of a stack: its rows `start..end`, its gate.
+#[derive(Clone, Copy)]
+struct Part {
+    start: usize,
+    end: usize,
+    threshold: f64,
+}
+
+impl Stack {
+    fn new() -> Self {
+        Self {
+            selection: Selection::default(),
+            values: StateVector::zeros(),
+            r: StateMatrix::zeros(),
+            parts: [Part {
+                start: 0,
+                end: 0,
+                threshold: f64::INFINITY,
+            }; 3],
+            count: 0,
+        }
+    }
+
+    fn clear(&mut self) {
+        self.selection = Selection::default();
+        self.count = 0;
+    }
+
+    /// Sanitises `m` onto the stack as its next part; `R`'s blocks between it and the parts
+    /// before are zeroed.
+    fn push(&mut self, m: &Measurement) -> Findings {
+        let start = self.selection.len();
+        let found = m.sanitize_append(&mut self.selection, &mut self.values, &mut self.r);
+        let end = self.selection.len();
+        for a in start..end {
+            for b in 0..start {
+                self.r[(a, b)] = 0.0;
+                self.r[(b, a)] = 0.0;
+            }
+        }
+        if let Some(part) = self.parts.get_mut(self.count) {
+            *part = Part {
+                start,
+                end,
+                threshold: m.mahalanobis_threshold,
+            };
+            self.count += 1;
+        }
+        found
+    }
+
+    /// The variables of part `k`.
+    fn mask(&self, k: usize) -> StateMask {
+        let mut mask = StateMask::NONE;
+        let part = self.parts[k];
+        for &i in &self.selection.indices()[part.start..part.end] {
+            mask.set(i, true);
+        }
+        mask
+    }
+}
+
+/// What [`Ekf::update`] did.
+enum Update {
+    Fused,
+    /// A part's gate rejected it; the filter is unchanged.
+    Gated,
+}
+
+/// A report with the sanitising's findings and nothing fused yet.
+fn report_of(f: &Findings) -> Correction {
+    Correction {
+        outcome: Outcome::Empty,
+        fused: StateMask::NONE,
+        dropped_non_finite: f.dropped_non_finite,
+        floored_variance: f.floored_variance,
+        covariance_repaired: f.covariance_repaired,
+    }
+}
+
+/// Whether the parts of one message can be fused as one stack with the result of fusing them
+/// one by one: their variables are disjoint (a variable measured twice would be one row twice)
+/// and only the first has angles (a later part's angle innovation would be re-wrapped after the
+/// parts before it).
+fn stackable(parts: &[Option<&Measurement>; 3]) -> bool {
+    let mut used = StateMask::NONE;
+    for (n, m) in parts.iter().flatten().enumerate() {
+        for i in 0..N {
+            if m.mask.contains(i) {
+                if used.contains(i) || (n > 0 && StateIndex::ALL[i].is_angle()) {
+                    return false;
+                }
+                used.set(i, true);
+            }
+        }
+    }
+    true
 }
 
 impl std::fmt::Debug for Ekf {
@@ -99,6 +217,9 @@ impl Ekf {
             current: 0,
             noise,
             noise_diagonal,
+            stack: Stack::new(),
+            gain: [[0.0; N]; N],
+            chol: Cholesky::new(),
         }
     }
 
@@ -177,49 +298,113 @@ impl Filter for Ekf {
     }
 
     fn correct(&mut self, measurement: &Measurement) -> Result<Correction> {
-        let s = measurement.sanitize();
-        let mut report = Correction {
-            outcome: Outcome::Empty,
-            fused: StateMask::NONE,
-            dropped_non_finite: s.dropped_non_finite,
-            floored_variance: s.floored_variance,
-            covariance_repaired: s.covariance_repaired,
-        };
-        let idx = s.selection.indices();
-        let m = idx.len();
-        if m == 0 {
+        self.stack.clear();
+        let found = self.stack.push(measurement);
+        let mut report = report_of(&found);
+        if self.stack.selection.is_empty() {
             return Ok(report);
         }
-        let p = &self.p[self.current];
-        let r = &s.covariance;
+        let mut d2 = [0.0; 3];
+        report.outcome = match self.update(&mut d2)? {
+            Update::Gated => Outcome::Gated {
+                mahalanobis_squared: d2[0],
+                threshold: measurement.mahalanobis_threshold,
+            },
+            Update::Fused => {
+                report.fused = self.stack.mask(0);
+                Outcome::Fused {
+                    mahalanobis_squared: d2[0],
+                }
+            }
+        };
+        Ok(report)
+    }
+
+    /// Parts on disjoint variables, with angles in the first part only (as a pose, twist and
+    /// acceleration are), are fused in one correction of their stack: with `S = L Lᵀ`
+    /// factorised over the stacked selection, the blocks of the whitened innovation `L⁻¹ ν` are
+    /// the innovations each part would have, whitened, had the parts before it been fused first
+    /// (`L`'s diagonal blocks factorise the Schur complements), so each part's `νᵀ S⁻¹ ν`, its
+    /// gate and the update are those of fusing the parts one by one, in exact arithmetic. Other
+    /// parts, and any stack a gate, the factorisation or the result check refuses, go one by
+    /// one.
+    fn correct_parts(
+        &mut self,
+        parts: [Option<&Measurement>; 3],
+    ) -> [Option<Result<Correction>>; 3] {
+        if stackable(&parts) {
+            self.stack.clear();
+            let found = parts.map(|p| p.map(|m| self.stack.push(m)));
+            let mut d2 = [0.0; 3];
+            let fused = self.stack.selection.is_empty()
+                || matches!(self.update(&mut d2), Ok(Update::Fused));
+            if fused {
+                let mut k = 0;
+                return found.map(|f| {
+                    f.map(|f| {
+                        let mut report = report_of(&f);
+                        let part = self.stack.parts[k];
+                        if part.end > part.start {
+                            report.fused = self.stack.mask(k);
+                            report.outcome = Outcome::Fused {
+                                mahalanobis_squared: d2[k],
+                            };
+                        }
+                        k += 1;
+                        Ok(report)
+                    })
+                });
+            }
+        }
+        parts.map(|part| part.map(|m| self.correct(m)))
+    }
+}
+
+impl Ekf {
+    /// The correction of the stack (`m ≥ 1` rows), its parts' `νᵀ S⁻¹ ν` in `d2`. On error or a
+    /// gate's rejection the filter is unchanged.
+    fn update(&mut self, d2: &mut [f64; 3]) -> Result<Update> {
+        let Self {
+            x: state,
+            p: buffers,
+            current,
+            stack,
+            gain: mc,
+            chol,
+            ..
+        } = self;
+        let idx = stack.selection.indices();
+        let m = idx.len();
+        let p = &buffers[*current];
+        let r = |a: usize, b: usize| stack.r[(a, b)];
         // S = H P Hᵀ + R (m×m), factorised S = L Lᵀ.
-        let chol = Cholesky::of(m, |a, b| p[(idx[a], idx[b])] + r[(a, b)])
+        chol.factor(m, |a, b| p[(idx[a], idx[b])] + r(a, b))
             .map_err(|k| Error::InnovationNotPositiveDefinite { index: idx[k] })?;
+        let chol = &*chol;
         // Innovation, angles wrapped.
         let mut nu = StateVector::zeros();
         for a in 0..m {
-            let d = s.values[a] - self.x[idx[a]];
+            let d = stack.values[a] - state[idx[a]];
             nu[a] = if StateIndex::ALL[idx[a]].is_angle() {
                 wrap_angle(d)
             } else {
                 d
             };
         }
-        let white = Whitened::of(&chol, &nu, m);
-        let d2 = white.squared_norm(m);
-        let threshold = measurement.mahalanobis_threshold;
-        // Fail closed: a NaN distance never passes a gate. An infinite threshold is no gate.
-        if threshold.is_finite() && (d2.is_nan() || d2 >= threshold * threshold) {
-            report.outcome = Outcome::Gated {
-                mahalanobis_squared: d2,
-                threshold,
-            };
-            return Ok(report);
+        let white = Whitened::of(chol, &nu, m);
+        let mut gated = false;
+        for (part, d2) in stack.parts[..stack.count].iter().zip(d2.iter_mut()) {
+            *d2 = white.squared_norm(part.start, part.end);
+            // Fail closed: a NaN distance never passes a gate. An infinite threshold is no gate.
+            let t = part.threshold;
+            gated |= t.is_finite() && (d2.is_nan() || *d2 >= t * t);
+        }
+        if gated {
+            return Ok(Update::Gated);
         }
         // M = P Hᵀ L⁻ᵀ by forward substitution over columns, M Lᵀ = P Hᵀ (the columns idx of
         // P). Then K = M L⁻¹, K ν = M (L⁻¹ ν) and K S Kᵀ = M Mᵀ.
         let pc = columns(p);
-        let mut mc = [[0.0; N]; N];
         for c in 0..m {
             let mut col = pc[idx[c]];
             for b in 0..c {
@@ -232,14 +417,14 @@ impl Filter for Ekf {
         for b in 0..m {
             axpy(&mut dx, white.unit[b], &mc[b]);
         }
-        let mut x = self.x;
+        let mut x = *state;
         for (xi, d) in x.iter_mut().zip(dx) {
             *xi += white.scale * d;
         }
         wrap_state_angles(&mut x);
         // P' = P − M Mᵀ, column c: P[:, c] − Σ_b M[c, b]·M[:, b]. Exactly symmetric: entry (i, c)
         // sums the same products in the same order as entry (c, i).
-        let (pc, out) = Self::buffers(&mut self.p, self.current);
+        let (pc, out) = Self::buffers(buffers, *current);
         for (c, (col, src)) in out.iter_mut().zip(pc).enumerate() {
             let mut acc = *src;
             for mb in &mc[..m] {
@@ -249,23 +434,19 @@ impl Filter for Ekf {
         }
         // Joseph form where the Cholesky form could lose the digits of a shrunk variance.
         let growth = if shrank_too_far(pc, out) {
-            sandwich_growth(joseph(&chol, pc, &mc, idx, r, out))
+            sandwich_growth(joseph(chol, pc, mc, idx, &r, out))
         } else {
             (m * m) as f64
         };
-        let next = 1 - self.current;
-        let (p, p_new) = (&self.p[self.current], &self.p[next]);
+        let next = 1 - *current;
+        let (p, p_new) = (&buffers[*current], &buffers[next]);
         check_result("correction", &x, p_new)?;
         if round_off_suspect(growth, p, p_new) && !is_positive_semidefinite(p_new, N) {
             return Err(Error::IndefiniteCovariance { step: "correction" });
         }
-        self.x = x;
-        self.current = next;
-        report.fused = s.selection.mask();
-        report.outcome = Outcome::Fused {
-            mahalanobis_squared: d2,
-        };
-        Ok(report)
+        *state = x;
+        *current = next;
+        Ok(Update::Fused)
     }
 }
 
@@ -324,7 +505,7 @@ fn check_result(step: &'static str, x: &StateVector, p: &StateMatrix) -> Result<
 }
 
 /// Refuses a step whose state or covariance is non-finite or absurd.
-fn check_sane(step: &'static str, x: &StateVector, p: &StateMatrix) -> Result<()> {
+pub(crate) fn check_sane(step: &'static str, x: &StateVector, p: &StateMatrix) -> Result<()> {
     // One comparison per entry on the hot path (NaN fails it), over the contiguous storage
     // (nalgebra's element iterator handles strides and costs several times more); the error is
     // worked out after.
@@ -396,8 +577,8 @@ impl Whitened {
 
     /// `νᵀ S⁻¹ ν`. `‖unit‖²` is finite: L's diagonal is at least √(variance floor), so
     /// |unitₐ| stays below ~10⁵·m.
-    fn squared_norm(&self, m: usize) -> f64 {
-        let unit: f64 = self.unit.as_slice()[..m].iter().map(|w| w * w).sum();
+    fn squared_norm(&self, start: usize, end: usize) -> f64 {
+        let unit: f64 = self.unit.as_slice()[start..end].iter().map(|w| w * w).sum();
         self.scale * self.scale * unit
     }
 }
@@ -429,7 +610,7 @@ fn joseph(
     pc: &Columns,
     mc: &Columns,
     idx: &[usize],
-    r: &StateMatrix,
+    r: &impl Fn(usize, usize) -> f64,
     out: &mut Columns,
 ) -> f64 {
     let m = idx.len();
@@ -454,7 +635,7 @@ fn joseph(
     for b in 0..m {
         let mut col = out[idx[b]].map(|v| -v);
         for a in 0..m {
-            axpy(&mut col, r[(a, b)], &k[a]);
+            axpy(&mut col, r(a, b), &k[a]);
         }
         w[b] = col;
     }
@@ -726,7 +907,7 @@ mod tests {
             for k in 0..m {
                 nu[k] = scale * (0.3 + k as f64) * if k % 2 == 0 { 1.0 } else { -1.0 };
             }
-            let got = Whitened::of(&chol, &nu, m).squared_norm(m);
+            let got = Whitened::of(&chol, &nu, m).squared_norm(0, m);
             // Dense reference on the unit vector, scaled back.
             let u = nalgebra::Vector4::new(nu[0], nu[1], nu[2], nu[3]) / scale;
             let want = scale * scale * (u.transpose() * s4_inv * u)[0];
@@ -827,5 +1008,137 @@ mod tests {
             "{err:?}"
         );
         assert_eq!(k, before);
+    }
+
+    /// A random symmetric positive definite `n×n` block from `n·n` entries in `[-1, 1]`, scaled.
+    fn spd(entries: &[f64], n: usize, scale: f64) -> nalgebra::DMatrix<f64> {
+        let a = nalgebra::DMatrix::from_column_slice(n, n, &entries[..n * n]);
+        (&a * a.transpose() + nalgebra::DMatrix::identity(n, n) * 0.05) * scale
+    }
+
+    /// One part of a message: the measured `block` (its indices), values and covariance.
+    fn part(
+        kind: MeasurementKind,
+        block: std::ops::Range<usize>,
+        chosen: &[bool],
+        values: &[f64],
+        cov: &[f64],
+        scale: f64,
+        threshold: f64,
+    ) -> Option<Measurement> {
+        let n = block.len();
+        let r = spd(cov, n, scale);
+        let mut mask = StateMask::NONE;
+        let mut z = StateVector::zeros();
+        let mut c = StateMatrix::zeros();
+        for (a, i) in block.clone().enumerate() {
+            mask.set(i, chosen[a]);
+            // Angles near ±π so that innovations wrap.
+            z[i] = if StateIndex::ALL[i].is_angle() {
+                3.1 * values[a].signum() + 0.04 * values[a]
+            } else {
+                values[a]
+            };
+            for (b, j) in block.clone().enumerate() {
+                c[(i, j)] = r[(a, b)];
+            }
+        }
+        let mut m = Measurement::new(0.0, kind, z, c, mask);
+        m.mahalanobis_threshold = threshold;
+        mask.is_empty().then_some(()).map_or(Some(m), |()| None)
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(256))]
+
+        /// `correct_parts` (one stacked correction where the parts allow it) gives what
+        /// correcting the parts one by one gives: the same outcomes, fused variables, findings
+        /// and distances, and the same state and covariance to 10⁻¹² of their scale; bit for
+        /// bit where it falls back to one by one (a gate rejects a part, or two parts share a
+        /// variable). Angles are near ±π, so that their innovations wrap, and sometimes in the
+        /// last part rather than the first.
+        #[test]
+        fn correct_parts_equals_one_by_one(
+            p_entries in proptest::collection::vec(-1.0..1.0f64, N * N),
+            x_entries in proptest::collection::vec(-3.0..3.0f64, N),
+            chosen in proptest::collection::vec(proptest::bool::weighted(0.7), N),
+            values in proptest::collection::vec(-2.0..2.0f64, N),
+            r_entries in proptest::collection::vec(-1.0..1.0f64, 3 * 36),
+            r_scale in proptest::sample::select(vec![1e-4, 1e-2, 1.0]),
+            thresholds in proptest::collection::vec(
+                proptest::sample::select(vec![f64::INFINITY, f64::INFINITY, 1.0, 3.0]), 3),
+            shared in proptest::bool::weighted(0.15),
+            absent in proptest::sample::select(vec![None, Some(0usize), Some(1), Some(2)]),
+            reversed in proptest::bool::weighted(0.3),
+        ) {
+            let p = StateMatrix::from_column_slice(spd(&p_entries, N, 0.2).as_slice());
+            let mut x = StateVector::from_column_slice(&x_entries);
+            wrap_state_angles(&mut x);
+            let mut parts = [
+                part(MeasurementKind::Pose, 0..6, &chosen[0..6], &values[0..6],
+                    &r_entries[0..36], r_scale, thresholds[0]),
+                part(MeasurementKind::Twist, 6..12, &chosen[6..12], &values[6..12],
+                    &r_entries[36..72], r_scale, thresholds[1]),
+                part(MeasurementKind::Acceleration, 12..15, &chosen[12..15], &values[12..15],
+                    &r_entries[72..81], r_scale, thresholds[2]),
+            ];
+            if let Some(k) = absent {
+                parts[k] = None;
+            }
+            if reversed {
+                // Angles in a later part: their innovations must be wrapped after the parts
+                // before are fused.
+                parts.reverse();
+            }
+            if shared {
+                // A variable in two parts (as `two_d_mode` pins z in every part).
+                for m in parts.iter_mut().flatten() {
+                    m.mask.set(StateIndex::Z as usize, true);
+                    m.covariance[(2, 2)] = 1e-6;
+                }
+            }
+            let mut stacked = filter();
+            stacked.set_estimate(x, p);
+            let mut one_by_one = stacked.clone();
+            let refs = parts.each_ref().map(Option::as_ref);
+            let got = stacked.correct_parts(refs);
+            let want = refs.map(|m| m.map(|m| one_by_one.correct(m)));
+            for (g, w) in got.iter().zip(&want) {
+                match (g, w) {
+                    (None, None) => {}
+                    (Some(Ok(g)), Some(Ok(w))) => {
+                        proptest::prop_assert_eq!(g.fused, w.fused);
+                        proptest::prop_assert_eq!(g.dropped_non_finite, w.dropped_non_finite);
+                        proptest::prop_assert_eq!(g.floored_variance, w.floored_variance);
+                        proptest::prop_assert_eq!(g.covariance_repaired, w.covariance_repaired);
+                        match (g.outcome, w.outcome) {
+                            (Outcome::Fused { mahalanobis_squared: a },
+                             Outcome::Fused { mahalanobis_squared: b })
+                            | (Outcome::Gated { mahalanobis_squared: a, .. },
+                               Outcome::Gated { mahalanobis_squared: b, .. }) => {
+                                proptest::prop_assert!((a - b).abs() <= 1e-9 * b.max(1.0),
+                                    "distance {} against {}", a, b);
+                            }
+                            (a, b) => proptest::prop_assert_eq!(a, b),
+                        }
+                    }
+                    (Some(Err(g)), Some(Err(w))) => proptest::prop_assert_eq!(g, w),
+                    (g, w) => proptest::prop_assert!(false, "{:?} against {:?}", g, w),
+                }
+            }
+            let scale_x = one_by_one.state().abs().max().max(1.0);
+            let scale_p = one_by_one.covariance().abs().max();
+            proptest::prop_assert!(
+                (stacked.state() - one_by_one.state()).abs().max() <= 1e-12 * scale_x);
+            proptest::prop_assert!(
+                (stacked.covariance() - one_by_one.covariance()).abs().max() <= 1e-12 * scale_p);
+            let fell_back = shared
+                || want.iter().flatten().any(|w| {
+                    matches!(w, Ok(Correction { outcome: Outcome::Gated { .. }, .. }) | Err(_))
+                });
+            if fell_back {
+                proptest::prop_assert_eq!(&stacked, &one_by_one);
+            }
+        }
     }
 }

@@ -102,7 +102,7 @@ pub enum Error {
         "{step} refused: it would make state index {index} {value:e}, beyond any physical value"
     )]
     AbsurdResult {
-        /// `"prediction"` or `"correction"`.
+        /// `"prediction"`, `"correction"` or `"initialisation"`.
         step: &'static str,
         /// The state index (a variance when `value` is a covariance diagonal entry).
         index: usize,

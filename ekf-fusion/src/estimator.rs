@@ -483,6 +483,21 @@ impl<F: Filter> Estimator<F> {
             ..Report::default()
         };
         let mut results: [Option<PartResult>; 3] = [None, None, None];
+        if let Some(together) = self.fuse_together(id, &limits, stamp, &prepared) {
+            for (k, result) in together.into_iter().enumerate() {
+                results[k] = match result {
+                    Some(Ok(c)) => Some(PartResult::Processed(c)),
+                    Some(Err(e)) => Some(PartResult::Failed(e)),
+                    None if prepared.absent[k] => Some(PartResult::Absent),
+                    None => None,
+                };
+            }
+            let [pose, twist, acceleration] = results;
+            report.pose = pose;
+            report.twist = twist;
+            report.acceleration = acceleration;
+            return Ok(report);
+        }
         for (k, part) in prepared.parts.iter().enumerate() {
             results[k] = match part {
                 Some(m) => Some(match self.check_plausible(id, &limits, m) {
@@ -684,6 +699,62 @@ impl<F: Filter> Estimator<F> {
         self.initialized = s.initialized;
     }
 
+    /// Fuses the parts of one message with one prediction and [`Filter::correct_parts`], which
+    /// gives what fusing them one by one through [`Estimator::fuse`] gives: the filter is
+    /// initialised, the message is not late, it has two parts or more and every part is within
+    /// the sensor's plausibility limits (a part's check cannot then depend on the parts before
+    /// it). `None`, with the estimator unchanged, otherwise or when the prediction fails: the
+    /// parts then go one by one.
+    fn fuse_together(
+        &mut self,
+        id: SensorId,
+        limits: &crate::sensor::Plausibility,
+        stamp: f64,
+        prepared: &Prepared,
+    ) -> Option<[Option<Result<Correction>>; 3]> {
+        let parts = prepared.parts.each_ref().map(Option::as_ref);
+        let t = self.time?;
+        if !self.initialized || stamp < t || parts.iter().flatten().count() < 2 {
+            return None;
+        }
+        if parts
+            .iter()
+            .flatten()
+            .any(|m| self.check_plausible(id, limits, m).is_err())
+        {
+            return None;
+        }
+        let command = self.command;
+        // As `apply`: a prediction undone when every part fails.
+        let before = if stamp > t {
+            let before = self.snapshot();
+            let control = self.control_acceleration(command.as_ref(), stamp);
+            self.filter.predict(stamp - t, &control).ok()?;
+            Some(before)
+        } else {
+            None
+        };
+        let results = self.filter.correct_parts(parts);
+        if !results.iter().flatten().any(Result::is_ok) {
+            if let Some(b) = before {
+                self.restore(&b);
+            }
+            return Some(results);
+        }
+        self.time = Some(stamp);
+        if let LateMeasurements::Smooth { .. } = self.config.late_measurements {
+            // Every part gets the state after all of them: only the last of a stamp's entries is
+            // ever rolled back to (a late message goes after every entry of its stamp or older).
+            let after = self.snapshot();
+            for (part, result) in parts.iter().zip(&results) {
+                if let (Some(m), Some(Ok(_))) = (part, result) {
+                    self.record(m, command, after, None);
+                }
+            }
+        }
+        Some(results)
+    }
+
     /// Fuses one measurement in time order (rolling back when it is late and smoothing is on).
     fn fuse(&mut self, m: &Measurement, replayed: &mut usize) -> Result<Correction> {
         let late = self.time.is_some_and(|t| m.stamp < t);
@@ -808,7 +879,7 @@ impl<F: Filter> Estimator<F> {
                     self.initialized = true;
                     self.time = Some(m.stamp);
                 }
-                None => return Ok(self.initialise(m)),
+                None => return self.initialise(m),
             }
         }
         let t = self.time.unwrap_or(m.stamp);
@@ -836,8 +907,10 @@ impl<F: Filter> Estimator<F> {
         }
     }
 
-    /// First measurement: copy the measured values and their covariance block.
-    fn initialise(&mut self, m: &Measurement) -> Correction {
+    /// First measurement: copy the measured values and their covariance block. Values or
+    /// variances beyond any physical value are refused as a step's would be
+    /// ([`Error::AbsurdResult`], step `"initialisation"`), and the estimator stays uninitialised.
+    fn initialise(&mut self, m: &Measurement) -> Result<Correction> {
         let s = m.sanitize();
         let mut report = Correction {
             outcome: Outcome::Empty,
@@ -848,7 +921,7 @@ impl<F: Filter> Estimator<F> {
         };
         let idx = s.selection.indices();
         if idx.is_empty() {
-            return report;
+            return Ok(report);
         }
         let mut x = *self.filter.state();
         let mut p = *self.filter.covariance();
@@ -859,11 +932,12 @@ impl<F: Filter> Estimator<F> {
             }
         }
         wrap_state_angles(&mut x);
+        crate::ekf::check_sane("initialisation", &x, &p)?;
         self.filter.set_estimate(x, p);
         self.initialized = true;
         self.time = Some(m.stamp);
         report.fused = s.selection.mask();
         report.outcome = Outcome::Initialised;
-        report
+        Ok(report)
     }
 }

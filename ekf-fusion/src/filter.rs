@@ -41,6 +41,21 @@ pub trait Filter {
     /// [`crate::Error::InnovationNotPositiveDefinite`], [`crate::Error::NonFiniteResult`] or
     /// [`crate::Error::IndefiniteCovariance`] — the estimate is then unchanged.
     fn correct(&mut self, measurement: &Measurement) -> Result<Correction>;
+
+    /// Fuses the parts of one message (pose, twist, acceleration: one stamp), in that order:
+    /// part `k`'s result in slot `k`, `None` where there is no part. Each part is fused or
+    /// refused on its own, exactly as by calling [`Filter::correct`] on each in turn, which is
+    /// what this default does.
+    ///
+    /// A filter may fuse them in one correction where that gives the same result in exact
+    /// arithmetic ([`crate::Ekf`] does, for parts on disjoint variables: one covariance update
+    /// instead of three).
+    fn correct_parts(
+        &mut self,
+        parts: [Option<&Measurement>; 3],
+    ) -> [Option<Result<Correction>>; 3] {
+        parts.map(|part| part.map(|m| self.correct(m)))
+    }
 }
 
 /// What a correction did.

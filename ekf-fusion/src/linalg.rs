@@ -80,19 +80,36 @@ impl Cholesky {
         m: usize,
         entry: impl Fn(usize, usize) -> f64,
     ) -> std::result::Result<Self, usize> {
-        let m = m.min(15);
-        let mut c = Cholesky {
+        let mut c = Self::new();
+        c.factor(m, entry)?;
+        Ok(c)
+    }
+
+    /// An empty factorisation, to be filled by [`Cholesky::factor`].
+    pub(crate) fn new() -> Self {
+        Cholesky {
             l: [0.0; PACKED],
             inv_diag: [0.0; 15],
-            m,
-        };
+            m: 0,
+        }
+    }
+
+    /// [`Cholesky::of`] in place (a filter keeps one, so no correction zeroes or moves its
+    /// 1 KB). On `Err` the factor is unusable until the next success.
+    #[inline]
+    pub(crate) fn factor(
+        &mut self,
+        m: usize,
+        entry: impl Fn(usize, usize) -> f64,
+    ) -> std::result::Result<(), usize> {
+        let m = m.min(15);
+        self.m = m;
         for a in 0..m {
             for b in 0..=a {
-                c.l[packed(a, b)] = entry(a, b);
+                self.l[packed(a, b)] = entry(a, b);
             }
         }
-        factor_packed(&mut c.l, &mut c.inv_diag, m)?;
-        Ok(c)
+        factor_packed(&mut self.l, &mut self.inv_diag, m)
     }
 
     /// `Lₐᵦ` (`a ≥ b`).
@@ -163,9 +180,22 @@ pub(crate) fn has_valid_correlations(p: &StateMatrix) -> bool {
 /// rejects covariances with an eigenvalue below about `−τ` (round-off on extreme inputs) and
 /// accepts singular ones.
 pub(crate) fn is_positive_semidefinite(p: &StateMatrix, m: usize) -> bool {
-    let scale = (0..m).map(|i| p[(i, i)]).fold(0.0, f64::max);
+    is_positive_semidefinite_block(p, 0, m)
+}
+
+/// [`is_positive_semidefinite`] of the `m×m` block at rows and columns `o..o + m`.
+pub(crate) fn is_positive_semidefinite_block(p: &StateMatrix, o: usize, m: usize) -> bool {
+    let scale = (o..o + m).map(|i| p[(i, i)]).fold(0.0, f64::max);
     let tau = 1e-10 * scale.max(f64::MIN_POSITIVE);
-    Cholesky::of(m, |a, b| if a == b { p[(a, a)] + tau } else { p[(a, b)] }).is_ok()
+    let entry = |a: usize, b: usize| p[(o + a, o + b)];
+    Cholesky::of(m, |a, b| {
+        if a == b {
+            entry(a, a) + tau
+        } else {
+            entry(a, b)
+        }
+    })
+    .is_ok()
 }
 
 #[cfg(test)]

@@ -4,7 +4,7 @@
 //! 15×15 covariance and a [`StateMask`] saying which entries are measured, already expressed in
 //! the filter's frames (pose in the world frame, twist and acceleration in `base_link`).
 
-use crate::linalg::is_positive_semidefinite;
+use crate::linalg::is_positive_semidefinite_block;
 use crate::state::{STATE_SIZE, StateMask, StateMatrix, StateVector};
 
 /// Smallest variance a measured variable may have (robot_localization's floor, `1e-9`).
@@ -71,6 +71,29 @@ impl Measurement {
             floored_variance: StateMask::NONE,
             covariance_repaired: false,
         };
+        let f = self.sanitize_append(&mut out.selection, &mut out.values, &mut out.covariance);
+        out.dropped_non_finite = f.dropped_non_finite;
+        out.floored_variance = f.floored_variance;
+        out.covariance_repaired = f.covariance_repaired;
+        out
+    }
+
+    /// [`Measurement::sanitize`] appended to a stack of measurements: with `o` the length of
+    /// `selection` on entry, the selected indices are pushed onto `selection`, their values
+    /// written to `values[o..o + m]` and their covariance block to rows and columns `o..o + m`
+    /// of `covariance`. Nothing else is written (so a stack needs no zeroing).
+    #[inline]
+    pub(crate) fn sanitize_append(
+        &self,
+        selection: &mut Selection,
+        values: &mut StateVector,
+        covariance: &mut StateMatrix,
+    ) -> Findings {
+        let mut out = Findings {
+            dropped_non_finite: StateMask::NONE,
+            floored_variance: StateMask::NONE,
+            covariance_repaired: false,
+        };
         let c = &self.covariance;
         // Candidates: measured, with a finite value and variance.
         let mut candidates = [0usize; STATE_SIZE];
@@ -97,49 +120,58 @@ impl Measurement {
                 }
             }
         }
+        let o = selection.len();
         for (&i, &bad) in candidates[..n].iter().zip(&bad) {
             if bad {
                 out.dropped_non_finite.0[i] = true;
             } else {
-                out.selection.push(i);
+                selection.push(i);
             }
         }
         // The symmetric part of the selected block, its variances floored.
-        let idx = out.selection.indices();
+        let idx = &selection.indices()[o..];
         let m = idx.len();
-        let r = &mut out.covariance;
+        let r = covariance;
         let mut diagonal = true;
         for (a, &i) in idx.iter().enumerate() {
             for (b, &j) in idx[..a].iter().enumerate() {
                 let v = 0.5 * (c[(i, j)] + c[(j, i)]);
-                r[(a, b)] = v;
-                r[(b, a)] = v;
+                r[(o + a, o + b)] = v;
+                r[(o + b, o + a)] = v;
                 diagonal &= v == 0.0;
             }
             // The off-diagonal formula on the diagonal: `c[(i, i)]`, or ∞ where it overflows.
             let v = 0.5 * (c[(i, i)] + c[(i, i)]);
             let fixed = v.abs().max(VARIANCE_FLOOR);
-            r[(a, a)] = fixed;
+            r[(o + a, o + a)] = fixed;
             if fixed != v {
                 out.floored_variance.0[i] = true;
             }
-            out.values[a] = self.values[i];
+            values[o + a] = self.values[i];
         }
         // An indefinite covariance (e.g. a negative variance rotated into other axes) keeps only
         // its floored diagonal, which is positive definite. A diagonal block (the usual case)
         // needs no factorisation.
-        if !diagonal && !is_positive_semidefinite(r, m) {
+        if !diagonal && !is_positive_semidefinite_block(r, o, m) {
             out.covariance_repaired = true;
             for a in 0..m {
                 for b in 0..m {
                     if a != b {
-                        r[(a, b)] = 0.0;
+                        r[(o + a, o + b)] = 0.0;
                     }
                 }
             }
         }
         out
     }
+}
+
+/// What sanitising one measurement dropped, floored and repaired (as in [`Sanitized`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Findings {
+    pub dropped_non_finite: StateMask,
+    pub floored_variance: StateMask,
+    pub covariance_repaired: bool,
 }
 
 /// The ordered list of state indices a measurement updates (at most 15, no allocation).
@@ -202,6 +234,7 @@ pub struct Sanitized {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::linalg::is_positive_semidefinite;
     use crate::state::StateIndex;
 
     #[test]
@@ -288,7 +321,7 @@ mod tests {
 
         /// `sanitize` equals the rule evaluated literally, on measurements with non-finite,
         /// negative, asymmetric and indefinite parts (bit for bit: same selection, values,
-        /// block and reports).
+        /// block and reports), and so does `sanitize_append` at an offset of a stack.
         #[test]
         fn sanitize_follows_its_definition(
             mask in proptest::collection::vec(proptest::bool::ANY, STATE_SIZE),
@@ -315,6 +348,27 @@ mod tests {
             proptest::prop_assert_eq!(got.values, want.values);
             // Bitwise (NaN-free: only finite entries are selected).
             proptest::prop_assert_eq!(got.covariance, want.covariance);
+            // Appended to a stack at offset o: the same block at rows and columns o..o + k,
+            // nothing else written.
+            let k = got.selection.len();
+            let o = (STATE_SIZE - k) / 2;
+            let mut selection = Selection::default();
+            (0..o).for_each(|i| selection.push(i));
+            let (mut values, mut cov) = (StateVector::repeat(7.0), StateMatrix::repeat(7.0));
+            let found = m.sanitize_append(&mut selection, &mut values, &mut cov);
+            proptest::prop_assert_eq!(&selection.indices()[o..], got.selection.indices());
+            proptest::prop_assert_eq!(found.dropped_non_finite, got.dropped_non_finite);
+            proptest::prop_assert_eq!(found.floored_variance, got.floored_variance);
+            proptest::prop_assert_eq!(found.covariance_repaired, got.covariance_repaired);
+            let inside = |i: usize| (o..o + k).contains(&i);
+            for i in 0..STATE_SIZE {
+                let v = if inside(i) { got.values[i - o] } else { 7.0 };
+                proptest::prop_assert_eq!(values[i], v);
+                for j in 0..STATE_SIZE {
+                    let c = if inside(i) && inside(j) { got.covariance[(i - o, j - o)] } else { 7.0 };
+                    proptest::prop_assert_eq!(cov[(i, j)], c);
+                }
+            }
         }
     }
 }

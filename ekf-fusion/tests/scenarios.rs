@@ -85,6 +85,40 @@ fn first_measurement_initialises_exactly() {
     assert!(worst < 1e-6, "max |z2 − x| = {worst}");
 }
 
+/// A first message beyond any physical value (a corrupted 10³⁰⁰ m/s, finite so not dropped, on
+/// a sensor without plausibility limits, as robot_localization's YAML gives) is refused as a
+/// step's result would be, and leaves the estimator uninitialised: the next sane message
+/// initialises it.
+#[test]
+fn absurd_first_message_does_not_initialise() {
+    let velocities = StateMask::of(&[S::Vx, S::Vy, S::Vz, S::Vroll, S::Vpitch, S::Vyaw]);
+    let sensor = SensorConfig::new("twist0", SensorKind::Twist)
+        .with_flags(velocities)
+        .with_plausibility(ekf_fusion::Plausibility::NONE);
+    let mut est = Estimator::new(EstimatorConfig::default().with_sensor(sensor)).unwrap();
+    let id = est.sensor_id("twist0").unwrap();
+    let r = est
+        .process(id, 1.0, &twist([1e300, 0.0, 0.0, 0.0, 0.0, 0.0], 1e-3))
+        .unwrap();
+    assert!(
+        matches!(
+            r.twist,
+            Some(PartResult::Failed(ekf_fusion::Error::AbsurdResult {
+                step: "initialisation",
+                index: 6,
+                ..
+            }))
+        ),
+        "{r:?}"
+    );
+    assert!(!est.is_initialized());
+    let r = est
+        .process(id, 1.05, &twist([1.0, 0.0, 0.0, 0.0, 0.0, 0.0], 1e-3))
+        .unwrap();
+    assert_eq!(r.fused(), 1, "{r:?}");
+    assert_eq!(est.estimate().unwrap().state[S::Vx as usize], 1.0);
+}
+
 /// test_se_node_interfaces `TwistBasicIO`: vx = 5 m/s for 20 s lands at x = 100 m (robot_localization
 /// tolerance 2 m); same for vy → y and vz → z.
 #[test]

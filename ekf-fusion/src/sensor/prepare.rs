@@ -9,7 +9,9 @@ use crate::state::{
     ANGULAR_VELOCITY, LINEAR_ACCELERATION, LINEAR_VELOCITY, ORIENTATION, POSITION, StateMask,
     StateMatrix, StateVector,
 };
-use nalgebra::{Isometry3, Matrix3, Matrix6, Rotation3, UnitQuaternion, Vector3};
+use nalgebra::{
+    Isometry3, Matrix3, Matrix6, Rotation3, SMatrix, SVector, UnitQuaternion, Vector3, Vector6,
+};
 
 /// A sensor with its resolved transforms and per-sensor memory (relative origin, previous pose
 /// for differential mode).
@@ -86,14 +88,19 @@ impl Sensor {
         }
         match input {
             Input::Odometry(pose, twist) => {
-                out.parts[0] = self.prepare_pose(stamp, pose, None, ctx)?;
-                out.parts[1] = self.prepare_twist(stamp, twist, ctx);
+                let [pose_part, twist_part, _] = &mut out.parts;
+                self.prepare_pose(stamp, pose, None, ctx, pose_part)?;
+                self.prepare_twist(stamp, twist, ctx, twist_part);
             }
-            Input::Pose(pose) => out.parts[0] = self.prepare_pose(stamp, pose, None, ctx)?,
-            Input::Twist(twist) => out.parts[1] = self.prepare_twist(stamp, twist, ctx),
-            Input::Acceleration(acc) => {
-                out.parts[2] = self.prepare_acceleration(stamp, &acc.linear, &acc.covariance, ctx)
-            }
+            Input::Pose(pose) => self.prepare_pose(stamp, pose, None, ctx, &mut out.parts[0])?,
+            Input::Twist(twist) => self.prepare_twist(stamp, twist, ctx, &mut out.parts[1]),
+            Input::Acceleration(acc) => self.prepare_acceleration(
+                stamp,
+                &acc.linear,
+                &acc.covariance,
+                ctx,
+                &mut out.parts[2],
+            ),
             Input::Imu(imu) => {
                 let absent = |c: &Matrix3<f64>| c[(0, 0)] == -1.0;
                 out.absent = [
@@ -107,7 +114,7 @@ impl Sensor {
                         orientation: imu.orientation,
                         covariance: block_diag(&Matrix3::zeros(), &imu.orientation_covariance),
                     };
-                    out.parts[0] = self.prepare_pose(stamp, &pose, Some(()), ctx)?;
+                    self.prepare_pose(stamp, &pose, Some(()), ctx, &mut out.parts[0])?;
                 }
                 if !out.absent[1] {
                     let twist = TwistData {
@@ -115,7 +122,7 @@ impl Sensor {
                         angular: imu.angular_velocity,
                         covariance: block_diag(&Matrix3::zeros(), &imu.angular_velocity_covariance),
                     };
-                    out.parts[1] = self.prepare_twist(stamp, &twist, ctx);
+                    self.prepare_twist(stamp, &twist, ctx, &mut out.parts[1]);
                 }
                 if !out.absent[2] {
                     let mut a = imu.linear_acceleration;
@@ -126,11 +133,12 @@ impl Sensor {
                             None => a = Vector3::repeat(f64::NAN),
                         }
                     }
-                    out.parts[2] = self.prepare_acceleration(
+                    self.prepare_acceleration(
                         stamp,
                         &a,
                         &imu.linear_acceleration_covariance,
                         ctx,
+                        &mut out.parts[2],
                     );
                 }
             }
@@ -139,18 +147,20 @@ impl Sensor {
         Ok(())
     }
 
-    /// Pose part. `imu` marks an IMU orientation: the pose of the IMU frame in the world, mount
-    /// rotation removed (`R_wb = R_wi·R_biᵀ`), flags and covariance rotated from the IMU frame.
+    /// Pose part, into `slot`. `imu` marks an IMU orientation: the pose of the IMU frame in the
+    /// world, mount rotation removed (`R_wb = R_wi·R_biᵀ`), flags and covariance rotated from the
+    /// IMU frame.
     fn prepare_pose(
         &mut self,
         stamp: f64,
         pose: &PoseData,
         imu: Option<()>,
         ctx: &Context,
-    ) -> Result<Option<Measurement>> {
+        slot: &mut Option<Measurement>,
+    ) -> Result<()> {
         let flags = self.config.flags.only_blocks(&[POSITION, ORIENTATION]);
         if flags.is_empty() {
-            return Ok(None);
+            return Ok(());
         }
         let orientation = unit(&pose.orientation);
         let position_ok = pose.position.iter().all(|v| v.is_finite());
@@ -201,42 +211,47 @@ impl Sensor {
         if orientation.is_none() {
             angles = Vector3::repeat(f64::NAN);
         }
-        if self.config.differential {
-            return self.differentiate(stamp, rotation, position, angles, covariance, rotated, ctx);
-        }
-        let mut values = StateVector::zeros();
-        values.fixed_rows_mut::<3>(POSITION).copy_from(&position);
-        values.fixed_rows_mut::<3>(ORIENTATION).copy_from(&angles);
-        let mut cov = StateMatrix::zeros();
-        cov.fixed_view_mut::<6, 6>(POSITION, POSITION)
-            .copy_from(&covariance);
-        let mut m = Measurement::new(stamp, MeasurementKind::Pose, values, cov, rotated);
-        m.mahalanobis_threshold = self.config.pose_threshold;
-        finish(&mut m, ctx);
-        Ok(Some(m))
-    }
-
-    /// Differential mode: consecutive base poses → body twist, covariance `(C₁ + C₂)/Δt²`.
-    #[allow(clippy::too_many_arguments)]
-    fn differentiate(
-        &mut self,
-        stamp: f64,
-        rotation: Rotation3<f64>,
-        position: Vector3<f64>,
-        angles: Vector3<f64>,
-        covariance: Matrix6<f64>,
-        flags: StateMask,
-        ctx: &Context,
-    ) -> Result<Option<Measurement>> {
-        let current = WorldPose {
+        let pose = WorldPose {
             stamp,
             rotation,
             position,
             covariance,
         };
+        if self.config.differential {
+            return self.differentiate(pose, angles, rotated, ctx, slot);
+        }
+        let values = Vector6::new(
+            position.x, position.y, position.z, angles.x, angles.y, angles.z,
+        );
+        let block = Block {
+            kind: MeasurementKind::Pose,
+            start: POSITION,
+            values: &values,
+            covariance: &covariance,
+        };
+        block.write(stamp, rotated, self.config.pose_threshold, ctx, slot);
+        Ok(())
+    }
+
+    /// Differential mode, into `slot`: consecutive base poses → body twist, covariance
+    /// `(C₁ + C₂)/Δt²`.
+    fn differentiate(
+        &mut self,
+        current: WorldPose,
+        angles: Vector3<f64>,
+        flags: StateMask,
+        ctx: &Context,
+        slot: &mut Option<Measurement>,
+    ) -> Result<()> {
+        let WorldPose {
+            stamp,
+            rotation,
+            position,
+            ..
+        } = current;
         let Some(prev) = self.previous else {
             self.previous = Some(current);
-            return Ok(None);
+            return Ok(());
         };
         let dt = stamp - prev.stamp;
         if dt.is_nan() || dt <= 0.0 {
@@ -257,13 +272,8 @@ impl Sensor {
         {
             dangles = Vector3::repeat(f64::NAN);
         }
-        let mut values = StateVector::zeros();
-        values
-            .fixed_rows_mut::<3>(LINEAR_VELOCITY)
-            .copy_from(&(dp / dt));
-        values
-            .fixed_rows_mut::<3>(ANGULAR_VELOCITY)
-            .copy_from(&(dangles / dt));
+        let (v, w) = (dp / dt, dangles / dt);
+        let values = Vector6::new(v.x, v.y, v.z, w.x, w.y, w.z);
         // Pose flags (world axes) rotated into the body frame, moved to the twist slots.
         let mut twist_flags = StateMask::NONE;
         twist_flags.set_block(
@@ -272,23 +282,31 @@ impl Sensor {
         );
         twist_flags.set_block(ANGULAR_VELOCITY, flags.block(ORIENTATION));
         let sum = rotate_cov6(&r_prev_t, &(prev.covariance + current.covariance)) / (dt * dt);
-        let mut cov = StateMatrix::zeros();
-        cov.fixed_view_mut::<6, 6>(LINEAR_VELOCITY, LINEAR_VELOCITY)
-            .copy_from(&sum);
-        let mut m = Measurement::new(stamp, MeasurementKind::Twist, values, cov, twist_flags);
-        m.mahalanobis_threshold = self.config.pose_threshold;
-        finish(&mut m, ctx);
-        Ok(Some(m))
+        let block = Block {
+            kind: MeasurementKind::Twist,
+            start: LINEAR_VELOCITY,
+            values: &values,
+            covariance: &sum,
+        };
+        block.write(stamp, twist_flags, self.config.pose_threshold, ctx, slot);
+        Ok(())
     }
 
-    /// Twist part: `ω_b = R ω_s`, `v_b = R v_s + t × ω` (ω: the filter's angular velocity).
-    fn prepare_twist(&self, stamp: f64, twist: &TwistData, ctx: &Context) -> Option<Measurement> {
+    /// Twist part, into `slot`: `ω_b = R ω_s`, `v_b = R v_s + t × ω` (ω: the filter's angular
+    /// velocity).
+    fn prepare_twist(
+        &self,
+        stamp: f64,
+        twist: &TwistData,
+        ctx: &Context,
+        slot: &mut Option<Measurement>,
+    ) {
         let flags = self
             .config
             .flags
             .only_blocks(&[LINEAR_VELOCITY, ANGULAR_VELOCITY]);
         if flags.is_empty() {
-            return None;
+            return;
         }
         let r = self.mount.rotation.to_rotation_matrix();
         let t = self.mount.translation.vector;
@@ -303,33 +321,31 @@ impl Sensor {
             ANGULAR_VELOCITY,
             rotate_flags(&r, flags.block(ANGULAR_VELOCITY)),
         );
-        let mut values = StateVector::zeros();
-        values
-            .fixed_rows_mut::<3>(LINEAR_VELOCITY)
-            .copy_from(&linear);
-        values
-            .fixed_rows_mut::<3>(ANGULAR_VELOCITY)
-            .copy_from(&angular);
-        let mut cov = StateMatrix::zeros();
-        cov.fixed_view_mut::<6, 6>(LINEAR_VELOCITY, LINEAR_VELOCITY)
-            .copy_from(&rotate_cov6(&r, &twist.covariance));
-        let mut m = Measurement::new(stamp, MeasurementKind::Twist, values, cov, rotated);
-        m.mahalanobis_threshold = self.config.twist_threshold;
-        finish(&mut m, ctx);
-        Some(m)
+        let values = Vector6::new(
+            linear.x, linear.y, linear.z, angular.x, angular.y, angular.z,
+        );
+        let block = Block {
+            kind: MeasurementKind::Twist,
+            start: LINEAR_VELOCITY,
+            values: &values,
+            covariance: &rotate_cov6(&r, &twist.covariance),
+        };
+        block.write(stamp, rotated, self.config.twist_threshold, ctx, slot);
     }
 
-    /// Acceleration part: `a_b = R a_s − (t × ω) × ω` (centripetal term of the lever arm).
+    /// Acceleration part, into `slot`: `a_b = R a_s − (t × ω) × ω` (centripetal term of the
+    /// lever arm).
     fn prepare_acceleration(
         &self,
         stamp: f64,
         linear: &Vector3<f64>,
         covariance: &Matrix3<f64>,
         ctx: &Context,
-    ) -> Option<Measurement> {
+        slot: &mut Option<Measurement>,
+    ) {
         let flags = self.config.flags.only_blocks(&[LINEAR_ACCELERATION]);
         if flags.is_empty() {
-            return None;
+            return;
         }
         let r = self.mount.rotation.to_rotation_matrix();
         let t = self.mount.translation.vector;
@@ -340,17 +356,19 @@ impl Sensor {
             LINEAR_ACCELERATION,
             rotate_flags(&r, flags.block(LINEAR_ACCELERATION)),
         );
-        let mut values = StateVector::zeros();
-        values
-            .fixed_rows_mut::<3>(LINEAR_ACCELERATION)
-            .copy_from(&a);
-        let mut cov = StateMatrix::zeros();
-        cov.fixed_view_mut::<3, 3>(LINEAR_ACCELERATION, LINEAR_ACCELERATION)
-            .copy_from(&rotate_cov3(&r, covariance));
-        let mut m = Measurement::new(stamp, MeasurementKind::Acceleration, values, cov, rotated);
-        m.mahalanobis_threshold = self.config.acceleration_threshold;
-        finish(&mut m, ctx);
-        Some(m)
+        let block = Block {
+            kind: MeasurementKind::Acceleration,
+            start: LINEAR_ACCELERATION,
+            values: &a,
+            covariance: &rotate_cov3(&r, covariance),
+        };
+        block.write(
+            stamp,
+            rotated,
+            self.config.acceleration_threshold,
+            ctx,
+            slot,
+        );
     }
 
     /// Linear-acceleration axes (x y z of `base_link`) this sensor measures.
@@ -360,6 +378,43 @@ impl Sensor {
         }
         let r = self.mount.rotation.to_rotation_matrix();
         rotate_flags(&r, self.config.flags.block(LINEAR_ACCELERATION))
+    }
+}
+
+/// A part's values and covariance: a `D`-block of the state from index `start`.
+struct Block<'a, const D: usize> {
+    kind: MeasurementKind,
+    start: usize,
+    values: &'a SVector<f64, D>,
+    covariance: &'a SMatrix<f64, D, D>,
+}
+
+impl<const D: usize> Block<'_, D> {
+    /// Writes the measurement of `mask` into `slot`, in place (a measurement is 2 KB: built
+    /// where it stays rather than moved through return values), then applies `two_d_mode`.
+    fn write(
+        &self,
+        stamp: f64,
+        mask: StateMask,
+        threshold: f64,
+        ctx: &Context,
+        slot: &mut Option<Measurement>,
+    ) {
+        let m = slot.insert(Measurement::new(
+            stamp,
+            self.kind,
+            StateVector::zeros(),
+            StateMatrix::zeros(),
+            mask,
+        ));
+        m.values
+            .fixed_rows_mut::<D>(self.start)
+            .copy_from(self.values);
+        m.covariance
+            .fixed_view_mut::<D, D>(self.start, self.start)
+            .copy_from(self.covariance);
+        m.mahalanobis_threshold = threshold;
+        finish(m, ctx);
     }
 }
 
