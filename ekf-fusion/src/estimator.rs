@@ -482,31 +482,25 @@ impl<F: Filter> Estimator<F> {
             clock_jump,
             ..Report::default()
         };
-        let mut results: [Option<PartResult>; 3] = [None, None, None];
-        if let Some(together) = self.fuse_together(id, &limits, stamp, &prepared) {
-            for (k, result) in together.into_iter().enumerate() {
-                results[k] = match result {
-                    Some(Ok(c)) => Some(PartResult::Processed(c)),
-                    Some(Err(e)) => Some(PartResult::Failed(e)),
-                    None if prepared.absent[k] => Some(PartResult::Absent),
-                    None => None,
-                };
+        // Together when they can be, else one by one, each checked against the limits first.
+        let fused = match self.fuse_together(id, &limits, stamp, &prepared) {
+            Some(together) => together,
+            None => {
+                let mut one_by_one = [None, None, None];
+                for (slot, part) in one_by_one.iter_mut().zip(&prepared.parts) {
+                    *slot = part.as_ref().map(|m| {
+                        self.check_plausible(id, &limits, m)
+                            .and_then(|()| self.fuse(m, &mut report.replayed))
+                    });
+                }
+                one_by_one
             }
-            let [pose, twist, acceleration] = results;
-            report.pose = pose;
-            report.twist = twist;
-            report.acceleration = acceleration;
-            return Ok(report);
-        }
-        for (k, part) in prepared.parts.iter().enumerate() {
-            results[k] = match part {
-                Some(m) => Some(match self.check_plausible(id, &limits, m) {
-                    Err(e) => PartResult::Failed(e),
-                    Ok(()) => match self.fuse(m, &mut report.replayed) {
-                        Ok(c) => PartResult::Processed(c),
-                        Err(e) => PartResult::Failed(e),
-                    },
-                }),
+        };
+        let mut results: [Option<PartResult>; 3] = [None, None, None];
+        for (k, result) in fused.into_iter().enumerate() {
+            results[k] = match result {
+                Some(Ok(c)) => Some(PartResult::Processed(c)),
+                Some(Err(e)) => Some(PartResult::Failed(e)),
                 None if prepared.absent[k] => Some(PartResult::Absent),
                 None => None,
             };
