@@ -220,9 +220,7 @@ impl Sensor {
         if self.config.differential {
             return self.differentiate(pose, angles, rotated, ctx, slot);
         }
-        let values = Vector6::new(
-            position.x, position.y, position.z, angles.x, angles.y, angles.z,
-        );
+        let values = join(&position, &angles);
         let block = Block {
             kind: MeasurementKind::Pose,
             start: POSITION,
@@ -272,8 +270,7 @@ impl Sensor {
         {
             dangles = Vector3::repeat(f64::NAN);
         }
-        let (v, w) = (dp / dt, dangles / dt);
-        let values = Vector6::new(v.x, v.y, v.z, w.x, w.y, w.z);
+        let values = join(&(dp / dt), &(dangles / dt));
         // Pose flags (world axes) rotated into the body frame, moved to the twist slots.
         let mut twist_flags = StateMask::NONE;
         twist_flags.set_block(
@@ -321,9 +318,7 @@ impl Sensor {
             ANGULAR_VELOCITY,
             rotate_flags(&r, flags.block(ANGULAR_VELOCITY)),
         );
-        let values = Vector6::new(
-            linear.x, linear.y, linear.z, angular.x, angular.y, angular.z,
-        );
+        let values = join(&linear, &angular);
         let block = Block {
             kind: MeasurementKind::Twist,
             start: LINEAR_VELOCITY,
@@ -379,6 +374,11 @@ impl Sensor {
         let r = self.mount.rotation.to_rotation_matrix();
         rotate_flags(&r, self.config.flags.block(LINEAR_ACCELERATION))
     }
+}
+
+/// The 6-vector `(a, b)`: a pose's position and angles, a twist's linear and angular parts.
+fn join(a: &Vector3<f64>, b: &Vector3<f64>) -> Vector6<f64> {
+    Vector6::new(a.x, a.y, a.z, b.x, b.y, b.z)
 }
 
 /// A part's values and covariance: a `D`-block of the state from index `start`.
