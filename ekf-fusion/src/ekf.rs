@@ -59,7 +59,12 @@ fn sandwich_growth(gain: f64) -> f64 {
 }
 
 /// The 15-state extended Kalman filter.
+// `repr(C)`: the fields every step touches first, in this order, and the correction's scratch
+// after them. In the order the compiler chose once the scratch was added, the benchmark's
+// predict (a 2 KB `set_estimate` copy, then the step) took 0.57–0.66 µs at every address
+// instead of 0.27–0.33 µs: the layout moved the covariance buffers against the copy's stores.
 #[derive(Clone)]
+#[repr(C)]
 pub struct Ekf {
     x: StateVector,
     /// The covariance `p[current]`, and the buffer the next step writes (the two swap roles when
