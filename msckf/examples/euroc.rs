@@ -35,6 +35,11 @@
 //! (`VioConfig::from_yaml_str`; a bad key is reported with its path, e.g.
 //! `filter.triangulation.max_depth`). `msckf/examples/config/euroc.yaml` is a commented sample.
 //! The camera–IMU extrinsics always come from the `sensor.yaml` files.
+//!
+//! Camera failures can be simulated on any input (`--outage START_S:DURATION_S`,
+//! `--drop-frames START_S:COUNT`, `--blank-frame START_S`; seconds after the first frame), and
+//! `--frames-out FILE` writes a CSV row per frame with the features, the times and the filter's
+//! pose and position/rotation covariances (see `--help` and `docs/msckf-robustness.md`).
 
 #[path = "vio/bag_input.rs"]
 mod bag_input;
@@ -54,8 +59,8 @@ use msckf::dataset::{DatasetError, load_euroc_sequence_with};
 use msckf::{CameraModel, FrontEndConfig, MsckfConfig, VioConfig};
 use nalgebra::Vector3;
 use runner::{
-    Calibration, FolderFrames, FrameSource, Sink, StereoVio, build_vio, folder_imu,
-    load_calibration,
+    Calibration, Events, FolderFrames, FrameRecord, FrameSource, Sink, StereoVio, build_vio,
+    folder_imu, load_calibration,
 };
 use std::io::Write;
 use std::path::PathBuf;
@@ -85,11 +90,28 @@ Output, any of:
                        filter's pose and twist covariance), /tf (odom -> body), /tf_static (body ->
                        cam0, body -> cam1 from the calibration, latched), /imu (sensor_msgs/Imu),
                        and with --bag-images /cam0/image_raw and /cam1/image_raw (mono8)
-  --bag OUT.mcap       after a MAV0 folder, --bag names the bag to write (the same as --bag-out)";
+  --bag OUT.mcap       after a MAV0 folder, --bag names the bag to write (the same as --bag-out)
+  --frames-out F.csv   one row per frame: t_ns, event (keep, drop, blank), processed (0/1), features,
+                       tracked (kept from the previous frame), used (by the filter's updates),
+                       front_ms, filter_ms, then once initialised the filter's t_state (s), position,
+                       orientation (qw qx qy qz) and the upper triangles of its 3x3 position and
+                       rotation covariances (m², rad², world frame) after the frame
+
+Simulated camera failures, on any input (times in seconds after the first frame's stamp; each may
+be repeated):
+  --outage START_S:DURATION_S   drop every frame in [START_S, START_S + DURATION_S): no images,
+                                the IMU samples are kept (the filter propagates through them)
+  --drop-frames START_S:COUNT   drop COUNT consecutive frames from the first at or after START_S
+  --blank-frame START_S         replace both images of the first frame at or after START_S by a
+                                uniform gray image (level 128), a frame with no features
+A dropped frame gets no pose in the TUM file or the bag; its --frames-out row holds the filter
+propagated to the frame's last IMU sample. The runner prints how many frames were dropped and
+blanked.";
 
 const AFTER_HELP: &str = "Examples:
   euroc mav0 --out traj.tum
   euroc mav0 --out traj.tum --bag run.mcap
+  euroc mav0 --out traj.tum --outage 40:10 --blank-frame 70 --drop-frames 90:10 --frames-out frames.csv
   euroc --bag recorded.mcap --calibration mav0 --left-topic /cam0/image_raw \
         --right-topic /cam1/image_raw --imu-topic /imu0 --out traj.tum --bag-out run.mcap";
 
@@ -143,7 +165,65 @@ struct Args {
     /// Stop at the first bad CSV row of the folder (exit code 2) instead of skipping it.
     #[arg(long)]
     strict: bool,
+    /// Simulate a camera outage: drop every frame from START_S for DURATION_S seconds (after
+    /// the first frame's stamp); the IMU samples are kept. May be repeated.
+    #[arg(long, value_name = "START_S:DURATION_S", value_parser = parse_outage)]
+    outage: Vec<(f64, f64)>,
+    /// Drop a burst of COUNT consecutive frames from the first at or after START_S seconds
+    /// (after the first frame's stamp); the IMU samples are kept. May be repeated.
+    #[arg(long, value_name = "START_S:COUNT", value_parser = parse_drop)]
+    drop_frames: Vec<(f64, usize)>,
+    /// Replace both images of the first frame at or after START_S seconds (after the first
+    /// frame's stamp) by a uniform gray image (level 128): a frame with no features. May be
+    /// repeated.
+    #[arg(long, value_name = "START_S", value_parser = parse_start)]
+    blank_frame: Vec<f64>,
+    /// Write one CSV row per frame (processed, dropped or blanked): its stamp, what was done
+    /// to it, the features, the times, and the filter's pose and 3x3 position and rotation
+    /// covariances after it (for a dropped frame: propagated through its IMU samples).
+    #[arg(long, value_name = "FILE")]
+    frames_out: Option<PathBuf>,
 }
+
+/// A non-negative number of seconds.
+fn parse_start(text: &str) -> Result<f64, String> {
+    match text.trim().parse::<f64>() {
+        Ok(v) if v.is_finite() && v >= 0.0 => Ok(v),
+        _ => Err(format!("`{text}` is not a non-negative number of seconds")),
+    }
+}
+
+/// `START_S:DURATION_S`, both non-negative seconds, the duration positive.
+fn parse_outage(text: &str) -> Result<(f64, f64), String> {
+    let (a, b) = text
+        .split_once(':')
+        .ok_or_else(|| format!("`{text}` is not START_S:DURATION_S (e.g. 30:10)"))?;
+    let start = parse_start(a)?;
+    match b.trim().parse::<f64>() {
+        Ok(d) if d.is_finite() && d > 0.0 => Ok((start, d)),
+        _ => Err(format!(
+            "`{text}`: the duration `{b}` is not a positive number of seconds"
+        )),
+    }
+}
+
+/// `START_S:COUNT`, the count a positive whole number.
+fn parse_drop(text: &str) -> Result<(f64, usize), String> {
+    let (a, b) = text
+        .split_once(':')
+        .ok_or_else(|| format!("`{text}` is not START_S:COUNT (e.g. 40:10)"))?;
+    let start = parse_start(a)?;
+    match b.trim().parse::<usize>() {
+        Ok(n) if n > 0 => Ok((start, n)),
+        _ => Err(format!(
+            "`{text}`: the count `{b}` is not a positive whole number of frames"
+        )),
+    }
+}
+
+/// Header of `--frames-out`.
+const FRAMES_HEADER: &str = "#t_ns,event,processed,features,tracked,used,front_ms,filter_ms,\
+t_state,px,py,pz,qw,qx,qy,qz,p_xx,p_xy,p_xz,p_yy,p_yz,p_zz,r_xx,r_xy,r_xz,r_yy,r_yz,r_zz\n";
 
 fn configs(path: Option<&PathBuf>) -> Result<(FrontEndConfig, MsckfConfig), String> {
     let Some(path) = path else {
@@ -155,10 +235,11 @@ fn configs(path: Option<&PathBuf>) -> Result<(FrontEndConfig, MsckfConfig), Stri
     Ok((cfg.frontend, cfg.filter))
 }
 
-/// Where the run goes: the TUM file, the bag, the progress bar.
+/// Where the run goes: the TUM file, the bag, the per-frame CSV, the progress bar.
 struct CliSink {
     tum: Option<(PathBuf, std::io::BufWriter<std::fs::File>)>,
     bag: Option<BagOutput>,
+    frames: Option<(PathBuf, std::io::BufWriter<std::fs::File>)>,
     bar: ProgressBar,
 }
 
@@ -200,6 +281,47 @@ impl Sink for CliSink {
             Some(b) => b.estimate(ns, f, gyro),
             None => Ok(()),
         }
+    }
+    fn frame(&mut self, r: &FrameRecord, vio: &StereoVio) -> Result<(), String> {
+        let Some((path, out)) = &mut self.frames else {
+            return Ok(());
+        };
+        let mut line = format!(
+            "{},{},{},{},{},{},{:.3},{:.3}",
+            r.ns,
+            r.event.name(),
+            u8::from(r.processed),
+            r.features,
+            r.tracked,
+            r.used,
+            r.t_front * 1e3,
+            r.t_filter * 1e3
+        );
+        let f = vio.filter();
+        if f.is_initialized() {
+            let (p, q, c) = (f.position(), f.orientation(), f.pose_covariance());
+            use std::fmt::Write as _;
+            let _ = write!(
+                line,
+                ",{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9}",
+                f.stamp(),
+                p.x,
+                p.y,
+                p.z,
+                q.w,
+                q.i,
+                q.j,
+                q.k
+            );
+            for b in [0, 3] {
+                for (i, j) in [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)] {
+                    let _ = write!(line, ",{:.6e}", c[(b + i, b + j)]);
+                }
+            }
+        } else {
+            line.push_str(&",".repeat(20));
+        }
+        writeln!(out, "{line}").map_err(|e| format!("cannot write {}: {e}", path.display()))
     }
     fn progress(&mut self, features: usize) {
         self.bar.set_message(format!("{features} features"));
@@ -345,9 +467,42 @@ fn run(args: &Args) -> Result<(), Failure> {
         ProgressStyle::with_template("{bar:40} {pos}/{len} frames {elapsed} {msg}")
             .map_err(|e| e.to_string())?,
     );
-    let mut sink = CliSink { tum, bag, bar };
-    let mut stats = runner::run(&mut vio, &imu, frames, args.max_frames, &mut sink)?;
+    let frames_csv = match &args.frames_out {
+        Some(path) => {
+            let file = std::fs::File::create(path)
+                .map_err(|e| format!("cannot create {}: {e}", path.display()))?;
+            let mut out = std::io::BufWriter::new(file);
+            out.write_all(FRAMES_HEADER.as_bytes())
+                .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+            Some((path.clone(), out))
+        }
+        None => None,
+    };
+    let events = Events {
+        outages: args.outage.clone(),
+        drops: args.drop_frames.clone(),
+        blanks: args.blank_frame.clone(),
+    };
+    let plan_events = events.plan(frames);
+    let mut sink = CliSink {
+        tum,
+        bag,
+        frames: frames_csv,
+        bar,
+    };
+    let mut stats = runner::run_with_events(
+        &mut vio,
+        &imu,
+        frames,
+        args.max_frames,
+        &plan_events,
+        &mut sink,
+    )?;
     sink.bar.finish_and_clear();
+    if let Some((path, mut out)) = sink.frames.take() {
+        out.flush()
+            .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+    }
     if let Some((path, mut out)) = sink.tum.take() {
         out.flush()
             .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
@@ -376,6 +531,21 @@ fn run(args: &Args) -> Result<(), Failure> {
         report,
         "frames          {n} processed, {written} poses written to {to}"
     );
+    if !events.is_empty() {
+        let count = |e: runner::FrameEvent| {
+            plan_events
+                .iter()
+                .take(n_frames)
+                .filter(|&&x| x == e)
+                .count()
+        };
+        let _ = writeln!(
+            report,
+            "events          {} frames dropped, {} blanked",
+            count(runner::FrameEvent::Drop),
+            count(runner::FrameEvent::Blank)
+        );
+    }
     let _ = writeln!(report, "front end       median {fm:.2} ms, p99 {f99:.2} ms");
     let _ = writeln!(report, "filter          median {km:.2} ms, p99 {k99:.2} ms");
     let _ = writeln!(

@@ -5,7 +5,7 @@
 //! built around the flight and textured with crops of the sequence's own camera images.
 //!
 //! ```text
-//! cargo run --release -p msckf --example render_euroc -- --out DIR [--euroc EUROC] [--start S] [--duration D] [--rate HZ] [--seed N] [--textures photo|procedural]
+//! cargo run --release -p msckf --example render_euroc -- --out DIR [--euroc EUROC] [--start S] [--duration D] [--rate HZ] [--seed N] [--textures photo|procedural|sparse|repeated] [--exposure SECONDS [--exposure-samples N]]
 //! ```
 //!
 //! `EUROC` is a EuRoC `mav0` folder or its parent (default: `../shared/data/euroc-v1-01` next to
@@ -19,7 +19,10 @@
 //! `DIR/groundtruth.tum` is the same ground truth as TUM. The room (walls, floor, ceiling, crates,
 //! pillars, mats) is the same for every window; the tool refuses a room closer than 0.5 m to the
 //! trajectory. Frame `k` of the ground truth gets noise index `k`, so a window's images equal the
-//! full run's. See `docs/msckf-sim.md`, "A semi-real EuRoC sequence".
+//! full run's. `--exposure T` adds motion blur (each frame the mean of sub-frames along the
+//! motion during `T` centred on its stamp); `--textures sparse` leaves the floor, ceiling and
+//! walls plain and `--textures repeated` puts a checkerboard on the walls and floor (the
+//! robustness runs). See `docs/msckf-sim.md`, "A semi-real EuRoC sequence".
 
 #[path = "common/cli.rs"]
 mod cli;
@@ -36,7 +39,7 @@ use euroc_out::{GROUND_TRUTH_HEADER, IMU_HEADER, StereoImages, create_mav0, sens
 use indicatif::{ProgressBar, ProgressStyle};
 use msckf::eval::Trajectory;
 use msckf::rows::{BadRow, ReadError, Separator, for_each_row, numbers, stamp_ns};
-use msckf::sim::{RenderConfig, StereoRenderer, TextureSet};
+use msckf::sim::{RenderConfig, StereoRenderer, SurfaceClass, TextureSet, interpolate_pose};
 use msckf::{BadRowPolicy, EurocCamera, load_euroc_camera};
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
 use std::io::Write;
@@ -62,7 +65,26 @@ enum Textures {
     Photo,
     /// msckf's procedural car-park textures (`TextureSet::car_park`).
     Procedural,
+    /// Few textures: the photographic set with the floor, ceiling and walls made plain (their
+    /// contrast cut to `SPARSE_CONTRAST` around their mean), so only the crates, pillars and
+    /// mats give features.
+    Sparse,
+    /// A repeated pattern: the photographic set with the walls and the floor replaced by a
+    /// checkerboard of `REPEATED_SQUARE` squares (identical corners every 10 cm).
+    Repeated,
 }
+
+/// Contrast left on the plain surfaces of `--textures sparse`, as a fraction of the photo's.
+const SPARSE_CONTRAST: f64 = 0.08;
+/// Side of the checkerboard squares of `--textures repeated`, m.
+const REPEATED_SQUARE: f64 = 0.05;
+/// Depth at which `--exposure` measures the image motion to choose its number of sub-frames,
+/// m (about the room's nearest approach to the trajectory).
+const BLUR_DEPTH: f64 = 1.0;
+/// Image motion between consecutive sub-frames of an exposure, at most, pixels.
+const BLUR_STEP_PX: f64 = 1.0;
+/// Most sub-frames of one exposure.
+const MAX_SUB_FRAMES: usize = 64;
 
 /// Renders a semi-real stereo-inertial sequence from a EuRoC sequence's IMU and ground truth.
 #[derive(Parser, Debug)]
@@ -117,6 +139,16 @@ struct Args {
     /// Textures of the room.
     #[arg(long, value_enum, default_value = "photo")]
     textures: Textures,
+    /// Exposure time, seconds, centred on each frame's stamp: each frame is the mean of
+    /// sub-frames rendered along the motion during the exposure (motion blur; poses
+    /// interpolated between the ground-truth rows: linear translation, slerp rotation). 0: no
+    /// blur (the images of earlier versions, byte for byte).
+    #[arg(long, value_name = "SECONDS", default_value_t = 0.0)]
+    exposure: f64,
+    /// Sub-frames per exposure (default: enough that cam0's image moves by at most 1 px between
+    /// two at 1 m depth, at most 64).
+    #[arg(long, value_name = "N")]
+    exposure_samples: Option<usize>,
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
@@ -426,6 +458,18 @@ fn run(args: &Args) -> Result<(), Failure> {
     {
         return Err(format!("--duration {d} must be a positive number of seconds").into());
     }
+    if !(args.exposure.is_finite() && (0.0..=1.0).contains(&args.exposure)) {
+        return Err(format!(
+            "--exposure {} must be a number of seconds from 0 to 1",
+            args.exposure
+        )
+        .into());
+    }
+    if let Some(n) = args.exposure_samples
+        && !(1..=1024).contains(&n)
+    {
+        return Err(format!("--exposure-samples {n} must be from 1 to 1024").into());
+    }
     let policy = cli::policy(args.strict);
     let mut skipped = Vec::new();
     let (mav0, root) = locate(&args.euroc)?;
@@ -496,6 +540,26 @@ fn run(args: &Args) -> Result<(), Failure> {
         Textures::Procedural => room
             .scene
             .set_textures(Arc::new(TextureSet::car_park(args.seed))),
+        Textures::Sparse => {
+            let mut set = photo::photo_textures(&mav0, args.seed)?;
+            for class in [
+                SurfaceClass::Floor,
+                SurfaceClass::Ceiling,
+                SurfaceClass::Wall,
+            ] {
+                let plain = photo::low_contrast(set.get(class), SPARSE_CONTRAST)?;
+                set.set(class, plain);
+            }
+            room.scene.set_textures(Arc::new(set));
+        }
+        Textures::Repeated => {
+            let mut set = photo::photo_textures(&mav0, args.seed)?;
+            let checker = TextureSet::checkerboard(REPEATED_SQUARE).map_err(|e| e.to_string())?;
+            for class in [SurfaceClass::Floor, SurfaceClass::Wall] {
+                set.set(class, checker.get(class).clone());
+            }
+            room.scene.set_textures(Arc::new(set));
+        }
     }
 
     // The output folder, the calibration, IMU and ground truth.
@@ -559,18 +623,43 @@ fn run(args: &Args) -> Result<(), Failure> {
     );
     let mut images = StereoImages::new(&out);
     let (mut t_render, mut t_save) = (Vec::new(), Vec::new());
+    let mut sub_frames: Vec<usize> = Vec::new();
+    let mut poses: Vec<Isometry3<f64>> = Vec::new();
     for &k in &frames {
         let row = &truth[k];
         let clock = Instant::now();
-        renderer
-            .render(
-                &room.scene,
-                &(row.pose * cam0.t_body_sensor),
-                k as u64,
-                &mut left,
-                &mut right,
-            )
-            .map_err(|e| e.to_string())?;
+        if args.exposure > 0.0 {
+            // The exposure [t − T/2, t + T/2] in `n` equal parts, a sub-frame at each middle.
+            // Times relative to the frame's stamp, ns (f64 holds them exactly enough).
+            let half = 0.5 * args.exposure * 1e9;
+            let at = |dt: f64| pose_at(&truth, k, dt) * cam0.t_body_sensor;
+            let (first, last) = (at(-half), at(half));
+            let n = match args.exposure_samples {
+                Some(n) => n,
+                None => {
+                    let motion = renderer
+                        .pixel_motion(&first, &last, BLUR_DEPTH)
+                        .map_err(|e| e.to_string())?;
+                    ((motion / BLUR_STEP_PX).ceil() as usize).clamp(1, MAX_SUB_FRAMES)
+                }
+            };
+            poses.clear();
+            poses.extend((0..n).map(|i| at(-half + 2.0 * half * (i as f64 + 0.5) / n as f64)));
+            sub_frames.push(n);
+            renderer
+                .render_exposure(&room.scene, &poses, k as u64, &mut left, &mut right)
+                .map_err(|e| e.to_string())?;
+        } else {
+            renderer
+                .render(
+                    &room.scene,
+                    &(row.pose * cam0.t_body_sensor),
+                    k as u64,
+                    &mut left,
+                    &mut right,
+                )
+                .map_err(|e| e.to_string())?;
+        }
         t_render.push(clock.elapsed().as_secs_f64());
         let clock = Instant::now();
         images.save(row.ns, &left, &right)?;
@@ -622,8 +711,21 @@ fn run(args: &Args) -> Result<(), Failure> {
         match args.textures {
             Textures::Photo => "photographic",
             Textures::Procedural => "procedural",
+            Textures::Sparse => "sparse (plain floor, ceiling and walls)",
+            Textures::Repeated => "repeated (checkerboard walls and floor)",
         }
     )?;
+    if args.exposure > 0.0 {
+        sub_frames.sort_unstable();
+        writeln!(
+            o,
+            "exposure    {:.1} ms: {} to {} sub-frames per frame, median {}",
+            args.exposure * 1e3,
+            sub_frames.first().copied().unwrap_or(0),
+            sub_frames.last().copied().unwrap_or(0),
+            sub_frames.get(sub_frames.len() / 2).copied().unwrap_or(0)
+        )?;
+    }
     writeln!(
         o,
         "clearance   {clearance:.3} m from the trajectory (body and camera centres) to the nearest surface"
@@ -634,6 +736,37 @@ fn run(args: &Args) -> Result<(), Failure> {
     )?;
     writeln!(o, "wrote       {}", out.display())?;
     cli::flush(&mut o)
+}
+
+/// `T_world_body` at `dt` ns after row `k`'s stamp: interpolated between the two ground-truth
+/// rows around that time ([`interpolate_pose`]; exactly row `k`'s pose at `dt = 0`), the first
+/// or last row's pose beyond them.
+fn pose_at(truth: &[TruthRow], k: usize, dt: f64) -> Isometry3<f64> {
+    let Some(base) = truth.get(k).map(|r| r.ns) else {
+        return Isometry3::identity();
+    };
+    // Row j's stamp relative to row k's, ns.
+    let rel = |j: usize| {
+        let ns = truth[j].ns;
+        if ns >= base {
+            (ns - base) as f64
+        } else {
+            -((base - ns) as f64)
+        }
+    };
+    // The last row at or before dt (row 0 if none).
+    let mut j = k;
+    while j + 1 < truth.len() && rel(j + 1) <= dt {
+        j += 1;
+    }
+    while j > 0 && rel(j) > dt {
+        j -= 1;
+    }
+    if rel(j) > dt || j + 1 >= truth.len() {
+        return truth[j].pose;
+    }
+    let s = (dt - rel(j)) / (rel(j + 1) - rel(j));
+    interpolate_pose(&truth[j].pose, &truth[j + 1].pose, s)
 }
 
 fn main() -> ExitCode {

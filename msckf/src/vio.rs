@@ -195,6 +195,14 @@ impl<C0: CameraModel, C1: CameraModel> Vio<C0, C1> {
         &self.filter
     }
 
+    /// Integrates the buffered IMU samples now ([`Msckf::propagate_buffered`]): the filter's
+    /// state and covariance then refer to the last sample's time, e.g. for a pose while no
+    /// frames arrive (a camera outage). The rotation since the last frame, which predicts the
+    /// next frame's features, is unaffected.
+    pub fn propagate_buffered(&mut self) {
+        self.filter.propagate_buffered();
+    }
+
     /// One IMU sample: to the filter, and into the rotation since the last frame (trapezoidal
     /// rate minus the filter's gyro-bias estimate).
     ///

@@ -201,3 +201,18 @@ pub fn photo_textures(mav0: &Path, seed: u64) -> Result<TextureSet, Failure> {
     }
     Ok(set)
 }
+
+/// `texture` with its contrast scaled by `contrast` around its mean (a plain, low-contrast
+/// surface), same texel size.
+pub fn low_contrast(texture: &Texture, contrast: f64) -> Result<Texture, Failure> {
+    let err = |e: &dyn std::fmt::Display| Failure::Error(e.to_string());
+    let level = texture
+        .level_image(0)
+        .ok_or_else(|| Failure::Error("a texture without a level 0".to_string()))?;
+    let mean = texture.mean();
+    let plain = GrayImage::from_fn(level.width(), level.height(), |x, y| {
+        let v = f64::from(level.get_pixel(x, y).0[0]);
+        Luma([(mean + contrast * (v - mean)).round().clamp(0.0, 255.0) as u8])
+    });
+    Texture::from_image(&plain, texture.texel_size()).map_err(|e| err(&e))
+}

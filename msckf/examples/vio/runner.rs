@@ -130,6 +130,110 @@ pub trait Sink {
     fn estimate(&mut self, ns: i64, vio: &StereoVio, gyro: &Vector3<f64>) -> Result<(), String>;
     /// A frame is done (tracked or skipped); `features` tracked in it.
     fn progress(&mut self, _features: usize) {}
+    /// Everything about a frame once it is done (tracked, dropped, blanked or skipped), with
+    /// the filter after it (for a dropped frame: propagated to its last IMU sample).
+    fn frame(&mut self, _record: &FrameRecord, _vio: &StereoVio) -> Result<(), String> {
+        Ok(())
+    }
+}
+
+/// What the run does to a frame's images (`euroc --outage`, `--drop-frames`, `--blank-frame`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum FrameEvent {
+    /// Tracked as read.
+    #[default]
+    Keep,
+    /// Not given to the VIO (a camera outage or a dropped frame); its IMU samples are.
+    Drop,
+    /// Both images replaced by a uniform gray image (`BLANK_LEVEL`).
+    Blank,
+}
+
+impl FrameEvent {
+    /// The name written to the per-frame CSV.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Keep => "keep",
+            Self::Drop => "drop",
+            Self::Blank => "blank",
+        }
+    }
+}
+
+/// Gray level of a blanked frame.
+pub const BLANK_LEVEL: u8 = 128;
+
+/// Simulated camera failures, in seconds after the first frame's stamp.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Events {
+    /// `(start, duration)`: every frame in `[start, start + duration)` is dropped.
+    pub outages: Vec<(f64, f64)>,
+    /// `(start, count)`: the `count` frames from the first at or after `start` are dropped.
+    pub drops: Vec<(f64, usize)>,
+    /// The first frame at or after each of these gets blank images.
+    pub blanks: Vec<f64>,
+}
+
+impl Events {
+    /// Whether there is nothing to simulate.
+    pub fn is_empty(&self) -> bool {
+        self.outages.is_empty() && self.drops.is_empty() && self.blanks.is_empty()
+    }
+
+    /// What happens to each frame of `frames` (a dropped frame stays dropped when a blank
+    /// falls on it too).
+    pub fn plan(&self, frames: &dyn FrameSource) -> Vec<FrameEvent> {
+        let n = frames.len();
+        let mut plan = vec![FrameEvent::Keep; n];
+        if n == 0 {
+            return plan;
+        }
+        let t0 = frames.timestamp_ns(0);
+        let secs: Vec<f64> = (0..n)
+            .map(|i| (frames.timestamp_ns(i) - t0) as f64 * 1e-9)
+            .collect();
+        let first_from = |s: f64| secs.partition_point(|&t| t < s - 1e-6);
+        for &s in &self.blanks {
+            if let Some(e) = plan.get_mut(first_from(s)) {
+                *e = FrameEvent::Blank;
+            }
+        }
+        for &(s, d) in &self.outages {
+            for (e, &t) in plan.iter_mut().zip(&secs) {
+                if t >= s - 1e-6 && t < s + d - 1e-6 {
+                    *e = FrameEvent::Drop;
+                }
+            }
+        }
+        for &(s, count) in &self.drops {
+            let k = first_from(s);
+            for e in plan.iter_mut().skip(k).take(count) {
+                *e = FrameEvent::Drop;
+            }
+        }
+        plan
+    }
+}
+
+/// One frame of a run, for [`Sink::frame`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FrameRecord {
+    /// Frame stamp, ns.
+    pub ns: i64,
+    /// What was done to its images.
+    pub event: FrameEvent,
+    /// Whether the front end and the filter took it (false: dropped, or refused).
+    pub processed: bool,
+    /// Features in the frame's observations (0 when not processed).
+    pub features: usize,
+    /// Of them, tracked from the previous frame (the front end's `after − added`).
+    pub tracked: usize,
+    /// Features the filter used in its updates after this frame.
+    pub used: usize,
+    /// Front-end and filter time, s (0 when not processed).
+    pub t_front: f64,
+    /// Filter time, s.
+    pub t_filter: f64,
 }
 
 /// What a run did.
@@ -145,6 +249,7 @@ pub struct RunStats {
     pub written: usize,
 }
 
+#[allow(dead_code)] // the tests' entry; the runner uses `run_with_events`
 /// Runs `vio` over the first `max_frames` frames of `frames`, feeding each frame the IMU
 /// samples up to its time first.
 pub fn run(
@@ -152,6 +257,22 @@ pub fn run(
     imu: &[(i64, ImuSample)],
     frames: &mut dyn FrameSource,
     max_frames: Option<usize>,
+    sink: &mut dyn Sink,
+) -> Result<RunStats, String> {
+    run_with_events(vio, imu, frames, max_frames, &[], sink)
+}
+
+/// [`run`] with simulated camera failures: `events[i]` says what happens to frame `i` (frames
+/// past the end of `events` are kept). A dropped frame's IMU samples still reach the filter,
+/// which is propagated through them ([`Vio::propagate_buffered`](msckf::Vio::propagate_buffered))
+/// for [`Sink::frame`]; no estimate is written for it. A blank frame is tracked on two
+/// uniform gray images.
+pub fn run_with_events(
+    vio: &mut StereoVio,
+    imu: &[(i64, ImuSample)],
+    frames: &mut dyn FrameSource,
+    max_frames: Option<usize>,
+    events: &[FrameEvent],
     sink: &mut dyn Sink,
 ) -> Result<RunStats, String> {
     let mut stats = RunStats::default();
@@ -169,14 +290,40 @@ pub fn run(
                 Err(e) => sink.warn(&format!("IMU sample at {:.6} s skipped: {e}", s.stamp)),
             }
         }
-        let (left, right) = match frames.load(i) {
+        let event = events.get(i).copied().unwrap_or_default();
+        let mut record = FrameRecord {
+            ns,
+            event,
+            processed: false,
+            features: 0,
+            tracked: 0,
+            used: 0,
+            t_front: 0.0,
+            t_filter: 0.0,
+        };
+        if event == FrameEvent::Drop {
+            vio.propagate_buffered();
+            sink.frame(&record, vio)?;
+            sink.progress(0);
+            continue;
+        }
+        let loaded = match frames.load(i) {
             Ok(images) => images,
             Err(LoadError::Skip(why)) => {
                 sink.warn(&format!("frame {ns} skipped: {why}"));
+                sink.frame(&record, vio)?;
                 sink.progress(0);
                 continue;
             }
             Err(LoadError::Fatal(why)) => return Err(why),
+        };
+        let (left, right) = if event == FrameEvent::Blank {
+            let blank = |img: &GrayImage| {
+                GrayImage::from_pixel(img.width(), img.height(), image::Luma([BLANK_LEVEL]))
+            };
+            (blank(&loaded.0), blank(&loaded.1))
+        } else {
+            loaded
         };
         sink.images(ns, &left, &right)?;
         let start = Instant::now();
@@ -184,6 +331,7 @@ pub fn run(
             Ok(obs) => obs,
             Err(e) => {
                 sink.warn(&format!("frame {ns} skipped: {e}"));
+                sink.frame(&record, vio)?;
                 sink.progress(0);
                 continue;
             }
@@ -193,14 +341,22 @@ pub fn run(
         stats.t_front.push((mid - start).as_secs_f64());
         stats.t_filter.push(mid.elapsed().as_secs_f64());
         stats.features += obs.observations.len();
+        let fs = vio.frontend().stats();
+        record.processed = true;
+        record.features = obs.observations.len();
+        record.tracked = fs.after.saturating_sub(fs.added);
+        record.t_front = stats.t_front.last().copied().unwrap_or(0.0);
+        record.t_filter = stats.t_filter.last().copied().unwrap_or(0.0);
         match report {
             Ok(r) if r.filter.initialized => {
+                record.used = r.filter.features_used;
                 sink.estimate(ns, vio, &gyro)?;
                 stats.written += 1;
             }
             Ok(_) => {}
             Err(e) => sink.warn(&format!("frame {ns} not fused: {e}")),
         }
+        sink.frame(&record, vio)?;
         sink.progress(obs.observations.len());
     }
     Ok(stats)

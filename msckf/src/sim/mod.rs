@@ -79,7 +79,7 @@ mod texture;
 
 pub use corridor::CorridorConfig;
 pub use observer::{ObserverConfig, StereoObserver};
-pub use render::{RenderConfig, StereoRenderer};
+pub use render::{RenderConfig, StereoRenderer, interpolate_pose};
 pub use scene::{
     FootprintSegment, Hit, MARKING_HEIGHT, MAX_COORDINATE, Scene, Surface, SurfaceClass,
     VISIBILITY_TOLERANCE,

@@ -17,7 +17,7 @@ use super::texture::{ATLAS_LEVELS, Atlas, TextureSet};
 use crate::camera::CameraModel;
 use crate::error::SimulationError;
 use image::GrayImage;
-use nalgebra::{Isometry3, Point3, Vector2, Vector3};
+use nalgebra::{Isometry3, Point3, UnitQuaternion, Vector2, Vector3};
 
 /// `1.5 · 2²³`: adding it rounds an `f32` below 2²² in magnitude to an integer held in the
 /// low mantissa bits.
@@ -392,6 +392,9 @@ struct TileScratch {
     q: [u32; TILE_PIXELS],
     acc: [f32; TILE_PIXELS],
     out: [u8; TILE_PIXELS],
+    /// `gain · vignetting · value + offset` before noise and quantisation (exposure renders);
+    /// −∞ outside the camera's valid region.
+    raw: [f32; TILE_PIXELS],
 }
 
 impl TileScratch {
@@ -425,6 +428,7 @@ impl TileScratch {
             q: [0; TILE_PIXELS],
             acc: [0.0; TILE_PIXELS],
             out: [0; TILE_PIXELS],
+            raw: [0.0; TILE_PIXELS],
         })
     }
 }
@@ -462,6 +466,9 @@ struct RenderCore {
     /// tile (else ∞), and the smallest depth over the tile.
     depths: Vec<(f32, f32)>,
     scratch: Box<TileScratch>,
+    /// Per camera, the sum of the sub-frames of an exposure before noise (row-major; NaN where
+    /// no tile is shaded). Allocated by the first [`StereoRenderer::render_exposure`].
+    accum: [Vec<f64>; 2],
 }
 
 fn f3(v: &Vector3<f64>) -> [f32; 3] {
@@ -590,6 +597,7 @@ impl<C0: CameraModel, C1: CameraModel> StereoRenderer<C0, C1> {
             tile_list: Vec::with_capacity(4096),
             depths: Vec::with_capacity(4096),
             scratch: TileScratch::new(),
+            accum: [Vec::new(), Vec::new()],
         };
         Ok(Self { cam0, cam1, core })
     }
@@ -636,6 +644,114 @@ impl<C0: CameraModel, C1: CameraModel> StereoRenderer<C0, C1> {
         self.core
             .render(scene, t_world_cam0, frame_index, left, right)
     }
+
+    /// Renders the stereo pair of an exposure during which cam0 moves through `t_world_cam0`
+    /// (motion blur): each pose gives a noise-free sub-frame (the same shading as
+    /// [`StereoRenderer::render`] up to the gain, vignetting and offset), the sub-frames are
+    /// averaged with equal weights (in f64), and the sensor noise of `frame_index` is added
+    /// once to the average before it is rounded and clamped as [`StereoRenderer::render`]
+    /// does. So the noise does not shrink with the number of sub-frames, one pose gives
+    /// exactly [`StereoRenderer::render`]'s bytes, and so do any number of equal poses. The
+    /// poses are usually taken at the midpoints of equal parts of the exposure time along the
+    /// trajectory ([`interpolate_pose`]), enough of them that consecutive sub-frames move by
+    /// about a pixel ([`StereoRenderer::pixel_motion`]). The first call allocates a sum buffer
+    /// of `f64` per pixel of each camera. The cost is one render per pose.
+    ///
+    /// # Errors
+    /// [`SimulationError::InvalidParameter`] for no pose, and as [`StereoRenderer::render`].
+    pub fn render_exposure(
+        &mut self,
+        scene: &Scene,
+        t_world_cam0: &[Isometry3<f64>],
+        frame_index: u64,
+        left: &mut GrayImage,
+        right: &mut GrayImage,
+    ) -> Result<(), SimulationError> {
+        match t_world_cam0 {
+            [] => Err(SimulationError::InvalidParameter {
+                name: "exposure poses",
+                value: 0.0,
+                reason: "at least one pose is needed",
+            }),
+            [pose] => self.core.render(scene, pose, frame_index, left, right),
+            poses => self
+                .core
+                .render_exposure(scene, poses, frame_index, left, right),
+        }
+    }
+
+    /// The largest image motion of cam0, pixels, between the poses `from` and `to` (both
+    /// `t_world_cam0`) of points at `depth` metres along the optical axis: the pixels of a
+    /// 9 × 9 grid over the image (corners and centre included) are unprojected at that depth
+    /// from `from` and projected into `to` with the camera's own model; points that leave the
+    /// image or fall behind the camera count with the distance to where they would project
+    /// without distortion bounds (so the motion is never under-estimated from a lost point).
+    /// It sizes the number of sub-frames of [`StereoRenderer::render_exposure`]: a pure
+    /// rotation by `θ` moves the centre by about `f θ`, a translation `t` about `f t / depth`.
+    ///
+    /// # Errors
+    /// [`SimulationError::NonFinite`] for a non-finite pose or depth, [`SimulationError::InvalidParameter`]
+    /// for a non-positive depth.
+    pub fn pixel_motion(
+        &self,
+        from: &Isometry3<f64>,
+        to: &Isometry3<f64>,
+        depth: f64,
+    ) -> Result<f64, SimulationError> {
+        for p in [from, to] {
+            if !(p.translation.vector.iter().all(|v| v.is_finite())
+                && p.rotation.coords.iter().all(|v| v.is_finite()))
+            {
+                return Err(SimulationError::NonFinite {
+                    what: "camera pose",
+                });
+            }
+        }
+        if !depth.is_finite() {
+            return Err(SimulationError::NonFinite { what: "depth" });
+        }
+        if depth <= 0.0 {
+            return Err(SimulationError::InvalidParameter {
+                name: "depth",
+                value: depth,
+                reason: "must be positive",
+            });
+        }
+        let (w, h) = self.cam0.resolution();
+        let to_from = to.inverse() * from;
+        let mut motion: f64 = 0.0;
+        for j in 0..9 {
+            for i in 0..9 {
+                let px = Vector2::new(
+                    f64::from(w.saturating_sub(1)) * f64::from(i) / 8.0,
+                    f64::from(h.saturating_sub(1)) * f64::from(j) / 8.0,
+                );
+                let Ok(xn) = self.cam0.pixel_to_normalized(&px) else {
+                    continue;
+                };
+                let q = to_from * Point3::new(xn.x * depth, xn.y * depth, depth);
+                let moved = match self.cam0.project(&q.coords) {
+                    Ok(p) if q.z > 0.0 => (p - px).norm(),
+                    // Behind the camera or not projectable: at least the image's diagonal.
+                    _ => f64::from(w).hypot(f64::from(h)),
+                };
+                motion = motion.max(moved);
+            }
+        }
+        Ok(motion)
+    }
+}
+
+/// The pose a fraction `s` of the way from `a` to `b` (`s` in `[0, 1]`; other values
+/// extrapolate): the translation interpolated linearly and the rotation along the shortest
+/// arc at a constant rate (slerp), i.e. interpolation on SO(3) × R³ (for the short intervals
+/// between a trajectory's rows this equals the SE(3) geodesic to second order).
+pub fn interpolate_pose(a: &Isometry3<f64>, b: &Isometry3<f64>, s: f64) -> Isometry3<f64> {
+    let t = a.translation.vector + (b.translation.vector - a.translation.vector) * s;
+    // `a⁻¹ b` as an axis-angle, the shorter way round.
+    let delta = a.rotation.inverse() * b.rotation;
+    let r = a.rotation * UnitQuaternion::from_scaled_axis(delta.scaled_axis() * s);
+    Isometry3::from_parts(t.into(), r)
 }
 
 impl RenderCore {
@@ -673,15 +789,95 @@ impl RenderCore {
             + self.t_cam1_cam0.translation.vector.norm();
         self.gather(scene, &t_world_cam0.translation.vector, reach);
         let key = splitmix64(self.config.seed ^ splitmix64(frame_index));
-        self.render_view(scene, textures, 0, &t_world_cam0.inverse(), key, left);
-        self.render_view(
+        self.render_view::<false>(
+            scene,
+            textures,
+            0,
+            &t_world_cam0.inverse(),
+            key,
+            left,
+            false,
+        );
+        self.render_view::<false>(
             scene,
             textures,
             1,
             &t_world_cam1.inverse(),
             splitmix64(key),
             right,
+            false,
         );
+        Ok(())
+    }
+
+    /// See [`StereoRenderer::render_exposure`] (two or more poses). `max`/`min` as in
+    /// `shade_tile`, so the bytes are the same.
+    #[allow(clippy::manual_clamp)]
+    fn render_exposure(
+        &mut self,
+        scene: &Scene,
+        poses: &[Isometry3<f64>],
+        frame_index: u64,
+        left: &mut GrayImage,
+        right: &mut GrayImage,
+    ) -> Result<(), SimulationError> {
+        for t in poses {
+            if !(t.translation.vector.iter().all(|v| v.is_finite())
+                && t.rotation.coords.iter().all(|v| v.is_finite()))
+            {
+                return Err(SimulationError::NonFinite {
+                    what: "camera pose",
+                });
+            }
+        }
+        for (view, img) in self.views.iter().zip([&*left, &*right]) {
+            if img.dimensions() != (view.width as u32, view.height as u32) {
+                return Err(SimulationError::ImageSize {
+                    width: view.width as u32,
+                    height: view.height as u32,
+                    got_width: img.width(),
+                    got_height: img.height(),
+                });
+            }
+        }
+        for (k, view) in self.views.iter().enumerate() {
+            let n = view.width * view.height;
+            self.accum[k].clear();
+            self.accum[k].resize(n, f64::NAN);
+        }
+        let textures = scene.textures();
+        let reach = self.config.max_depth * self.views[0].max_norm.max(self.views[1].max_norm)
+            + self.t_cam1_cam0.translation.vector.norm();
+        for (i, t_world_cam0) in poses.iter().enumerate() {
+            let t_world_cam1 = t_world_cam0 * self.t_cam1_cam0.inverse();
+            self.gather(scene, &t_world_cam0.translation.vector, reach);
+            let first = i == 0;
+            self.render_view::<true>(scene, textures, 0, &t_world_cam0.inverse(), 0, left, first);
+            self.render_view::<true>(scene, textures, 1, &t_world_cam1.inverse(), 0, right, first);
+        }
+        let key = splitmix64(self.config.seed ^ splitmix64(frame_index));
+        let n = poses.len() as f64;
+        let noise_scale = (self.config.noise_sigma / 147.8) as f32;
+        for (k, (img, key)) in [left, right]
+            .into_iter()
+            .zip([key, splitmix64(key)])
+            .enumerate()
+        {
+            let key = (key ^ (key >> 32)) as u32;
+            let buf: &mut [u8] = img;
+            for (pix, (out, &sum)) in buf.iter_mut().zip(&self.accum[k]).enumerate() {
+                if sum.is_nan() {
+                    continue; // not shaded (as `render` leaves it)
+                }
+                // The mean of equal f32 values is exactly that value.
+                let base = (sum / n) as f32;
+                let h = hash32((pix as u32) ^ key);
+                let bytes = (h & 0xff) + ((h >> 8) & 0xff) + ((h >> 16) & 0xff) + (h >> 24);
+                let noise = (bytes as i32 - 510) as f32 * noise_scale;
+                let level = (base + noise).max(0.0).min(255.0);
+                *out = ((level + MAGIC).to_bits() & 0xff) as u8;
+            }
+        }
         Ok(())
     }
 
@@ -831,7 +1027,10 @@ impl RenderCore {
         }
     }
 
-    fn render_view(
+    /// Renders one camera's view into `out`, or (`RAW`) its values before noise into
+    /// `self.accum[view]` (written when `first`, else added).
+    #[allow(clippy::too_many_arguments)]
+    fn render_view<const RAW: bool>(
         &mut self,
         scene: &Scene,
         textures: &TextureSet,
@@ -839,7 +1038,13 @@ impl RenderCore {
         t_cam_world: &Isometry3<f64>,
         key: u64,
         out: &mut GrayImage,
+        first: bool,
     ) {
+        let mut accum = if RAW {
+            std::mem::take(&mut self.accum[view])
+        } else {
+            Vec::new()
+        };
         self.prepare(scene, textures, view, t_cam_world);
         let cfg = self.config;
         let atlas = textures.atlas();
@@ -912,7 +1117,7 @@ impl RenderCore {
                         }
                     }
                     let (x0, y0) = (tx * TILE, ty * TILE);
-                    shade_tile(
+                    shade_tile::<RAW>(
                         sc,
                         &self.shades,
                         atlas,
@@ -928,6 +1133,22 @@ impl RenderCore {
                     );
                     let tw = TILE.min(v.width - x0);
                     let th = TILE.min(v.height - y0);
+                    if RAW {
+                        for r in 0..th {
+                            let row = (y0 + r) * v.width + x0;
+                            let src = &sc.raw[r * TILE..r * TILE + tw];
+                            if let Some(dst) = accum.get_mut(row..row + tw) {
+                                for (d, &s) in dst.iter_mut().zip(src) {
+                                    *d = if first {
+                                        f64::from(s)
+                                    } else {
+                                        *d + f64::from(s)
+                                    };
+                                }
+                            }
+                        }
+                        continue;
+                    }
                     for r in 0..th {
                         let row = (y0 + r) * v.width + x0;
                         let src = &sc.out[r * TILE..(r + 1) * TILE];
@@ -942,6 +1163,9 @@ impl RenderCore {
                     }
                 }
             }
+        }
+        if RAW {
+            self.accum[view] = accum;
         }
     }
 }
@@ -1049,7 +1273,7 @@ fn intersect<const FIRST: bool>(
     clippy::manual_clamp
 )]
 #[inline(always)]
-fn shade_tile(
+fn shade_tile<const RAW: bool>(
     sc: &mut TileScratch,
     shades: &[Shade],
     atlas: &Atlas,
@@ -1171,6 +1395,12 @@ fn shade_tile(
         let lit = fog + (sc.albedo[i] * sc.acc[i] - fog) * fade;
         let value = select(mask(sc.id[i] != NONE), lit, fog);
         let g = gain * (1.0 - vig * (x * x + y * y)).max(0.0);
+        if RAW {
+            // The same `g · value + offset` as below, −∞ (black after the clamp) where the
+            // camera has no ray.
+            sc.raw[i] = select(mask(x.is_nan()), f32::NEG_INFINITY, g * value + offset);
+            continue;
+        }
         let pix = (y0 as u32 + (i / TILE) as u32)
             .wrapping_mul(width as u32)
             .wrapping_add(x0 as u32 + (i % TILE) as u32);
