@@ -39,7 +39,8 @@
 //! Camera failures can be simulated on any input (`--outage START_S:DURATION_S`,
 //! `--drop-frames START_S:COUNT`, `--blank-frame START_S`; seconds after the first frame), and
 //! `--frames-out FILE` writes a CSV row per frame with the features, the times and the filter's
-//! pose and position/rotation covariances (see `--help` and `docs/msckf-robustness.md`).
+//! pose and position/rotation covariances (see `--help`; `docs/benchmarks.md`, "Robustness
+//! runs", uses them with the `consistency` tool).
 
 #[path = "vio/bag_input.rs"]
 mod bag_input;

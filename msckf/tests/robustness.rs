@@ -144,6 +144,76 @@ fn frames_csv(path: &Path) -> Vec<Row> {
         .collect()
 }
 
+/// `consistency` on a made-up run whose NEES is known: the truth moves along x at 1 m/s, the
+/// estimate equals it (NEES 0) but for 5 cm along x and 0.05 rad of yaw over the 10 dropped
+/// frames (σ 1 cm and 0.01 rad: NEES 25, beyond the 14.16 bound) and 2 cm after them (NEES 4);
+/// 100 features tracked before the
+/// events, 40 for the first 5 frames back, then 80.
+#[test]
+fn consistency_reports_the_nees_and_recovery_of_a_known_run() {
+    let Some(bin) = tool("consistency") else {
+        return;
+    };
+    let dir = std::env::temp_dir().join(format!("msckf-consistency-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let t = |i: usize| 100.0 + i as f64 * 0.05;
+    let truth: String = (0..60)
+        .map(|i| format!("{:.3} {:.3} 0 1 0 0 0 1\n", t(i), t(i) - 100.0))
+        .collect();
+    std::fs::write(dir.join("truth.tum"), truth).unwrap();
+    let mut csv = String::from("#header\n");
+    for i in 0..60 {
+        let (event, processed, tracked, error) = match i {
+            20..=29 => ("drop", 0, 0, 0.05),
+            30..=34 => ("keep", 1, 40, 0.02),
+            30.. => ("keep", 1, 80, 0.02),
+            _ => ("keep", 1, 100, 0.0),
+        };
+        let cov = "1e-4,0,0,1e-4,0,1e-4";
+        // The dropped frames' orientation also 0.05 rad off about z (σ 0.01 rad: NEES 25).
+        let half: f64 = if event == "drop" { 0.025 } else { 0.0 };
+        csv += &format!(
+            "{},{event},{processed},{tracked},{tracked},{},1.0,1.0,{:.3},{:.3},0,1,{:.12},0,0,{:.12},{cov},{cov}\n",
+            (t(i) * 1e9).round() as i64,
+            usize::from(processed == 1),
+            t(i),
+            t(i) - 100.0 + error,
+            half.cos(),
+            half.sin(),
+        );
+    }
+    std::fs::write(dir.join("frames.csv"), csv).unwrap();
+    let out = succeed(
+        &bin,
+        &[
+            dir.join("truth.tum").to_str().unwrap(),
+            dir.join("frames.csv").to_str().unwrap(),
+            "--after",
+            "0.5",
+        ],
+    );
+    let line = |name: &str| -> String {
+        out.lines()
+            .find(|l| l.starts_with(name))
+            .unwrap_or_else(|| panic!("no {name} line: {out}"))
+            .split_whitespace()
+            .collect::<Vec<_>>()
+            .join(" ")
+    };
+    eprintln!("{out}");
+    assert!(
+        line("events").contains(
+            "10 frames from 1.00 to 1.45 s (10 dropped, 0 blanked); images back at 1.50 s"
+        )
+    );
+    assert!(line("before").contains("20 rows pos NEES mean 0.00"));
+    assert!(line("during").contains("10 rows pos NEES mean 25.00 median 25.00 max 25.00 beyond 3σ 100.0 % (longest 0.50 s) rot NEES beyond 3σ 100.0 %"));
+    assert!(line("after").contains("10 rows pos NEES mean 4.00 median 4.00 max 4.00 beyond 3σ 0.0 % (longest 0.00 s) rot NEES beyond 3σ 0.0 %"));
+    assert!(line("rest").contains("20 rows pos NEES mean 4.00"));
+    assert!(line("recovery").contains("tracked > 50 (half the median 100 before): 0.25 s after the images return; first update with features: 0.00 s"));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 #[test]
 fn an_outage_and_a_blank_frame_on_semi_real_v1_01_are_survived_within_a_second() {
     let Some(shared) = real_data::shared_euroc() else {

@@ -101,6 +101,7 @@ fn help_says_what_each_tool_does() {
             "Renders a small moving stereo-inertial sequence",
         ),
         ("render_euroc", "Makes a semi-real stereo-inertial sequence"),
+        ("consistency", "Position/rotation NEES"),
     ] {
         let Some(bin) = tool(name) else { continue };
         for flag in ["-h", "--help"] {
