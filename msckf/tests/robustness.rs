@@ -166,7 +166,7 @@ fn consistency_reports_the_nees_and_recovery_of_a_known_run() {
         let (event, processed, tracked, error) = match i {
             20..=29 => ("drop", 0, 0, 0.05),
             30..=34 => ("keep", 1, 40, 0.02),
-            30.. => ("keep", 1, 80, 0.02),
+            35.. => ("keep", 1, 80, 0.02),
             _ => ("keep", 1, 100, 0.0),
         };
         let cov = "1e-4,0,0,1e-4,0,1e-4";
