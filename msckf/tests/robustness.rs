@@ -219,7 +219,9 @@ fn an_outage_and_a_blank_frame_on_semi_real_v1_01_are_survived_within_a_second()
     let Some(shared) = real_data::shared_euroc() else {
         return;
     };
-    let (Some(render), Some(euroc)) = (tool("render_euroc"), tool("euroc")) else {
+    let (Some(render), Some(euroc), Some(check)) =
+        (tool("render_euroc"), tool("euroc"), tool("track_check"))
+    else {
         return;
     };
     let dir = std::env::temp_dir().join(format!("msckf-robustness-{}", std::process::id()));
@@ -320,5 +322,22 @@ fn an_outage_and_a_blank_frame_on_semi_real_v1_01_are_survived_within_a_second()
         a.rmse,
         a.max
     );
+
+    // `track_check` on the same render (7 s of it in flight): the front end's tracks land on
+    // the true points (poses one frame off the images would put them pixels away).
+    let report = succeed(&check, &[mav0.to_str().unwrap(), "--gap", "5"]);
+    let number = |key: &str| -> f64 {
+        let rest = &report[report.find(key).unwrap_or_else(|| panic!("{report}")) + key.len()..];
+        rest.trim_start()
+            .split(|c: char| !(c.is_ascii_digit() || c == '.'))
+            .next()
+            .unwrap()
+            .parse()
+            .unwrap()
+    };
+    eprint!("track_check: {report}");
+    assert!(number("median") < 0.3, "{report}");
+    assert!(number("p90") < 0.6, "{report}");
+    assert!(number("5 px:") < 0.5, "{report}");
     std::fs::remove_dir_all(&dir).unwrap();
 }

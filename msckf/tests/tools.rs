@@ -102,6 +102,7 @@ fn help_says_what_each_tool_does() {
         ),
         ("render_euroc", "Makes a semi-real stereo-inertial sequence"),
         ("consistency", "Position/rotation NEES"),
+        ("track_check", "False tracks of the stereo front end"),
     ] {
         let Some(bin) = tool(name) else { continue };
         for flag in ["-h", "--help"] {
