@@ -11,7 +11,8 @@
 //!   [`Scene::around_path`] builds a car park around any 2-D course ([`CorridorConfig`]),
 //!   keeping a clearance around every point of it.
 //! - A [`StereoRenderer`] that renders stereo images of a scene through real camera models
-//!   (distortion included) for the image front end, and a streaming [`StereoObserver`] that
+//!   (distortion included) for the image front end (motion blur:
+//!   [`StereoRenderer::render_exposure`]), and a streaming [`StereoObserver`] that
 //!   projects landmarks with pixel noise, occlusion and feature tracks straight into
 //!   [`FeatureFrame`]s, one frame per call along any trajectory.
 //! - Built-in cameras: [`euroc_cameras`], [`zed_vga_cameras`].

@@ -10,7 +10,9 @@
 //! up trilinearly at the level `λ = log₂(|d| β / (n·r)² / texel)` (the pixel's footprint along
 //! its long axis), with two taps along the long axis at grazing incidence. Contrast fades into a
 //! fog level between `fog_start` and `max_depth`, then gain, vignetting, offset and seeded
-//! sensor noise are applied. See `docs/msckf-sim.md`.
+//! sensor noise are applied. [`StereoRenderer::render_exposure`] renders a motion-blurred frame:
+//! the mean of noise-free sub-frames at poses along the exposure ([`interpolate_pose`]), the
+//! noise added once. See `docs/msckf-sim.md`.
 
 use super::scene::Scene;
 use super::texture::{ATLAS_LEVELS, Atlas, TextureSet};
