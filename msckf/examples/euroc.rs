@@ -83,7 +83,8 @@ Input, one of:
                        paired within --stereo-tolerance-ms. Needs --calibration DIR: the cameras
                        (intrinsics, distortion, resolution, T_BS) come from the EuRoC-style
                        DIR/cam0/sensor.yaml and DIR/cam1/sensor.yaml (DIR a `mav0` folder, its parent,
-                       or any folder laid out so); the IMU noise comes from --config, as for a folder.
+                       or any folder laid out so); the IMU noise comes from --config and
+                       --imu-noise-scale, as for a folder.
 
 Output, any of:
   --out FILE           the TUM trajectory
@@ -157,6 +158,13 @@ struct Args {
     /// YAML configuration (`frontend:` and `filter:` sections).
     #[arg(long)]
     config: Option<PathBuf>,
+    /// Multiplies the IMU noise densities and random walks (the ADIS16448 datasheet values by
+    /// default, or those of --config) by K. A real flight's IMU has errors the datasheet's
+    /// white-noise figures leave out; on the semi-real V1_01 renders (real IMU) 10 gives a
+    /// position NEES of 8-9 instead of 59-120 and a third to a half less ATE. Use 1 for
+    /// simulated data whose IMU noise is exactly the configured one.
+    #[arg(long, value_name = "K", default_value_t = 10.0, value_parser = parse_scale)]
+    imu_noise_scale: f64,
     /// Process at most this many stereo frames.
     #[arg(long)]
     max_frames: Option<usize>,
@@ -184,6 +192,14 @@ struct Args {
     /// covariances after it (for a dropped frame: propagated through its IMU samples).
     #[arg(long, value_name = "FILE")]
     frames_out: Option<PathBuf>,
+}
+
+/// A positive, finite factor.
+fn parse_scale(text: &str) -> Result<f64, String> {
+    match text.trim().parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
+        _ => Err(format!("`{text}` is not a positive factor")),
+    }
 }
 
 /// A non-negative number of seconds.
@@ -390,7 +406,8 @@ fn print(text: &str) {
 
 fn run(args: &Args) -> Result<(), Failure> {
     let plan = plan(args)?;
-    let (frontend_cfg, filter_cfg) = configs(args.config.as_ref())?;
+    let (frontend_cfg, mut filter_cfg) = configs(args.config.as_ref())?;
+    filter_cfg.noise = filter_cfg.noise.scaled(args.imu_noise_scale);
     // The input: calibration, IMU samples, frames.
     let folder;
     let mut folder_frames;

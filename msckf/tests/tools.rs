@@ -272,6 +272,51 @@ fn ate_warns_when_the_alignment_is_degenerate() {
     }
 }
 
+/// `--imu-noise-scale`: a larger IMU noise leaves the filter less certain of its position (the
+/// posterior covariance of a Kalman filter grows with its process noise), and a factor that is
+/// not positive and finite is refused before anything runs.
+#[test]
+fn the_imu_noise_scale_widens_the_position_covariance() {
+    let Some(euroc) = tool("euroc") else {
+        return;
+    };
+    let dir = temp("noise-scale");
+    let mav0 = sample();
+    let last_position_variance = |scale: &str| -> f64 {
+        let frames = dir.join(format!("frames-{scale}.csv"));
+        let out = run(
+            &euroc,
+            &[
+                mav0.to_str().unwrap(),
+                "--imu-noise-scale",
+                scale,
+                "--out",
+                dir.join(format!("traj-{scale}.tum")).to_str().unwrap(),
+                "--frames-out",
+                frames.to_str().unwrap(),
+                "--quiet",
+            ],
+        );
+        succeeded(&out);
+        let text = std::fs::read_to_string(&frames).unwrap();
+        let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+        let col = header.iter().position(|h| *h == "p_xx").unwrap();
+        let last = text.lines().last().unwrap();
+        last.split(',').nth(col).unwrap().parse().unwrap()
+    };
+    let (one, ten) = (last_position_variance("1"), last_position_variance("10"));
+    assert!(ten > one, "p_xx {ten} with the noise x 10, {one} with x 1");
+    for bad in ["0", "-1", "nan", "inf"] {
+        let arg = format!("--imu-noise-scale={bad}");
+        let out = run(&euroc, &[mav0.to_str().unwrap(), &arg]);
+        assert_eq!(out.status.code(), Some(2), "{bad}");
+        assert!(
+            String::from_utf8_lossy(&out.stderr).contains("is not a positive factor"),
+            "{bad}"
+        );
+    }
+}
+
 #[test]
 fn the_euroc_runner_runs_on_the_sample_sequence() {
     let (Some(euroc), Some(ate)) = (tool("euroc"), tool("ate")) else {

@@ -24,6 +24,9 @@ frontend:
 
 # The MSCKF (`MsckfConfig::from_yaml_str`); the camera–IMU extrinsics come from the
 # `sensor.yaml` files, so `T_body_cam0`/`T_cam1_cam0` are not given here.
+# The runner multiplies the four IMU densities by `--imu-noise-scale` (default 10: the
+# datasheet leaves out a real flight's vibration, scale and misalignment errors; 1 for
+# simulated data with exactly these densities).
 filter:
   gravity: 9.81                 # m/s²
   gyro_noise_density: 1.6968e-4 # rad/s/√Hz (ADIS16448, imu0/sensor.yaml)

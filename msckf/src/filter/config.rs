@@ -45,6 +45,21 @@ const DEG: f64 = std::f64::consts::PI / 180.0;
 pub const ELLIPSE2_N_BIAS_CORRELATION_TIME: f64 = 100.0;
 
 impl ImuNoise {
+    /// All four densities multiplied by `factor`. Datasheet densities describe a still IMU's
+    /// white noise; on a moving vehicle vibration, scale-factor and axis-misalignment errors
+    /// add to them, which a filter given the bare datasheet values does not expect (it becomes
+    /// overconfident). On the semi-real EuRoC V1_01 renders (the real ADIS16448 stream) the
+    /// datasheet values × 10 made the MSCKF consistent to a position NEES of 8–9 (59–120 with
+    /// the bare values) and cut its ATE by 35–55 % (`docs/benchmarks.md`, issue 16).
+    pub fn scaled(&self, factor: f64) -> Self {
+        Self {
+            gyro_noise_density: self.gyro_noise_density * factor,
+            gyro_random_walk: self.gyro_random_walk * factor,
+            accel_noise_density: self.accel_noise_density * factor,
+            accel_random_walk: self.accel_random_walk * factor,
+        }
+    }
+
     /// The SBG Ellipse2-N (the car's IMU, `NOTES.md`): gyro angle random walk 0.16 °/√h,
     /// in-run bias 8 °/h; accelerometer velocity random walk 100 µg/√Hz (x, y) and 150 µg/√Hz
     /// (z), in-run bias 20 µg; the in-run biases taken as first-order Gauss–Markov processes
