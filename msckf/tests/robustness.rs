@@ -13,29 +13,15 @@ mod real_data;
 #[path = "../examples/vio/runner.rs"]
 mod runner;
 
+mod example_bin;
+
+use example_bin::tool;
 use image::GrayImage;
 use msckf::BadRowPolicy;
 use msckf::eval::{Align, Format, Trajectory, ape};
 use runner::{Events, FrameEvent, FrameSource, LoadError};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
-
-/// `target/<profile>/examples/<name>`, or `None` after saying why (only a custom runner that
-/// did not build the examples gets there, never CI).
-fn tool(name: &str) -> Option<PathBuf> {
-    let exe = std::env::current_exe().ok()?;
-    let bin = exe
-        .parent()?
-        .parent()?
-        .join("examples")
-        .join(format!("{name}{}", std::env::consts::EXE_SUFFIX));
-    if !bin.exists() {
-        assert!(std::env::var_os("CI").is_none(), "{name} example not built");
-        println!("skipped: the {name} example was not built by this test run");
-        return None;
-    }
-    Some(bin)
-}
 
 /// The stdout of a run that must succeed.
 fn succeed(bin: &Path, args: &[&str]) -> String {

@@ -11,26 +11,12 @@
 
 mod real_data;
 
+mod example_bin;
+
+use example_bin::tool;
 use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
-
-/// `target/<profile>/examples/<name>`, or `None` after saying why (only a custom runner that
-/// did not build the examples gets there, never CI).
-fn tool(name: &str) -> Option<PathBuf> {
-    let exe = std::env::current_exe().ok()?;
-    let bin = exe
-        .parent()?
-        .parent()?
-        .join("examples")
-        .join(format!("{name}{}", std::env::consts::EXE_SUFFIX));
-    if !bin.exists() {
-        assert!(std::env::var_os("CI").is_none(), "{name} example not built");
-        println!("skipped: the {name} example was not built by this test run");
-        return None;
-    }
-    Some(bin)
-}
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))

@@ -700,15 +700,8 @@ impl<C0: CameraModel, C1: CameraModel> StereoRenderer<C0, C1> {
         to: &Isometry3<f64>,
         depth: f64,
     ) -> Result<f64, SimulationError> {
-        for p in [from, to] {
-            if !(p.translation.vector.iter().all(|v| v.is_finite())
-                && p.rotation.coords.iter().all(|v| v.is_finite()))
-            {
-                return Err(SimulationError::NonFinite {
-                    what: "camera pose",
-                });
-            }
-        }
+        finite_pose(from)?;
+        finite_pose(to)?;
         if !depth.is_finite() {
             return Err(SimulationError::NonFinite { what: "depth" });
         }
@@ -756,25 +749,23 @@ pub fn interpolate_pose(a: &Isometry3<f64>, b: &Isometry3<f64>, s: f64) -> Isome
     Isometry3::from_parts(t.into(), r)
 }
 
+/// Refuses a camera pose with a non-finite translation or rotation.
+fn finite_pose(t: &Isometry3<f64>) -> Result<(), SimulationError> {
+    if t.translation.vector.iter().all(|v| v.is_finite())
+        && t.rotation.coords.iter().all(|v| v.is_finite())
+    {
+        Ok(())
+    } else {
+        Err(SimulationError::NonFinite {
+            what: "camera pose",
+        })
+    }
+}
+
 impl RenderCore {
-    /// See [`StereoRenderer::render`].
-    fn render(
-        &mut self,
-        scene: &Scene,
-        t_world_cam0: &Isometry3<f64>,
-        frame_index: u64,
-        left: &mut GrayImage,
-        right: &mut GrayImage,
-    ) -> Result<(), SimulationError> {
-        let t = t_world_cam0;
-        if !(t.translation.vector.iter().all(|v| v.is_finite())
-            && t.rotation.coords.iter().all(|v| v.is_finite()))
-        {
-            return Err(SimulationError::NonFinite {
-                what: "camera pose",
-            });
-        }
-        for (view, img) in self.views.iter().zip([&*left, &*right]) {
+    /// Refuses output images whose size is not their camera's.
+    fn check_images(&self, left: &GrayImage, right: &GrayImage) -> Result<(), SimulationError> {
+        for (view, img) in self.views.iter().zip([left, right]) {
             if img.dimensions() != (view.width as u32, view.height as u32) {
                 return Err(SimulationError::ImageSize {
                     width: view.width as u32,
@@ -784,6 +775,20 @@ impl RenderCore {
                 });
             }
         }
+        Ok(())
+    }
+
+    /// See [`StereoRenderer::render`].
+    fn render(
+        &mut self,
+        scene: &Scene,
+        t_world_cam0: &Isometry3<f64>,
+        frame_index: u64,
+        left: &mut GrayImage,
+        right: &mut GrayImage,
+    ) -> Result<(), SimulationError> {
+        finite_pose(t_world_cam0)?;
+        self.check_images(left, right)?;
         let textures = scene.textures();
         let t_world_cam1 = t_world_cam0 * self.t_cam1_cam0.inverse();
         // Surfaces near either camera, once for both.
@@ -824,24 +829,9 @@ impl RenderCore {
         right: &mut GrayImage,
     ) -> Result<(), SimulationError> {
         for t in poses {
-            if !(t.translation.vector.iter().all(|v| v.is_finite())
-                && t.rotation.coords.iter().all(|v| v.is_finite()))
-            {
-                return Err(SimulationError::NonFinite {
-                    what: "camera pose",
-                });
-            }
+            finite_pose(t)?;
         }
-        for (view, img) in self.views.iter().zip([&*left, &*right]) {
-            if img.dimensions() != (view.width as u32, view.height as u32) {
-                return Err(SimulationError::ImageSize {
-                    width: view.width as u32,
-                    height: view.height as u32,
-                    got_width: img.width(),
-                    got_height: img.height(),
-                });
-            }
-        }
+        self.check_images(left, right)?;
         for (k, view) in self.views.iter().enumerate() {
             let n = view.width * view.height;
             self.accum[k].clear();
