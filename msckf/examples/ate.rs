@@ -16,9 +16,9 @@ mod cli;
 
 use clap::{Parser, ValueEnum};
 use cli::Failure;
-use msckf::eval::{Align, EvalError, Format, Trajectory, ape, rpe};
+use msckf::eval::{Align, ape, rpe};
 use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -65,24 +65,9 @@ struct Args {
     strict: bool,
 }
 
-fn load(path: &Path, strict: bool) -> Result<Trajectory, Failure> {
-    match Trajectory::load(path, Format::from_path(path), cli::policy(strict)) {
-        Ok((t, skipped)) => {
-            cli::report_skipped("ate", &skipped);
-            Ok(t)
-        }
-        // `FILE:LINE: reason`, the tools' one format.
-        Err(EvalError::Parse { line, reason }) => Err(Failure::BadRow(format!(
-            "{}:{line}: {reason}",
-            path.display()
-        ))),
-        Err(e) => Err(Failure::Error(format!("{}: {e}", path.display()))),
-    }
-}
-
 fn run(args: &Args) -> Result<(), Failure> {
-    let reference = load(&args.reference, args.strict)?;
-    let estimate = load(&args.estimate, args.strict)?;
+    let reference = cli::load_trajectory("ate", &args.reference, args.strict)?;
+    let estimate = cli::load_trajectory("ate", &args.estimate, args.strict)?;
     let align = match args.align {
         AlignArg::None => Align::None,
         AlignArg::Se3 => Align::Se3,

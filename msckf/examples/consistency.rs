@@ -32,7 +32,7 @@ mod cli;
 
 use clap::Parser;
 use cli::Failure;
-use msckf::eval::{EvalError, Format, Trajectory};
+use msckf::eval::Trajectory;
 use msckf::filter::chi2::chi2_quantile;
 use msckf::sim::interpolate_pose;
 use nalgebra::{Isometry3, Matrix3, Quaternion, UnitQuaternion, Vector3};
@@ -164,20 +164,6 @@ fn parse_rows(path: &Path) -> Result<Vec<Row>, Failure> {
         });
     }
     Ok(rows)
-}
-
-fn load(path: &Path, strict: bool) -> Result<Trajectory, Failure> {
-    match Trajectory::load(path, Format::from_path(path), cli::policy(strict)) {
-        Ok((t, skipped)) => {
-            cli::report_skipped("consistency", &skipped);
-            Ok(t)
-        }
-        Err(EvalError::Parse { line, reason }) => Err(Failure::BadRow(format!(
-            "{}:{line}: {reason}",
-            path.display()
-        ))),
-        Err(e) => Err(Failure::Error(format!("{}: {e}", path.display()))),
-    }
 }
 
 /// The reference pose at `t`, interpolated; `None` outside it.
@@ -327,7 +313,7 @@ fn run(args: &Args) -> Result<(), Failure> {
             return Err(format!("{name} {v} must be a positive number of seconds").into());
         }
     }
-    let reference = load(&args.reference, args.strict)?;
+    let reference = cli::load_trajectory("consistency", &args.reference, args.strict)?;
     let rows = parse_rows(&args.frames)?;
     let mut series = String::from("#t,ex,ey,ez,sx,sy,sz,rx,ry,rz,srx,sry,srz,pos_nees,rot_nees\n");
     let (evals, yaw, t1) = evaluate(&rows, &reference, args.series.as_ref().map(|_| &mut series))?;

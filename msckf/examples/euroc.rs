@@ -56,8 +56,8 @@ use bag_output::BagOutput;
 use clap::Parser;
 use cli::{Failure, stats_ms};
 use indicatif::{ProgressBar, ProgressStyle};
+use msckf::CameraModel;
 use msckf::dataset::{DatasetError, load_euroc_sequence_with};
-use msckf::{CameraModel, FrontEndConfig, MsckfConfig, VioConfig};
 use nalgebra::Vector3;
 use runner::{
     Calibration, Events, FolderFrames, FrameRecord, FrameSource, Sink, StereoVio, build_vio,
@@ -242,16 +242,6 @@ fn parse_drop(text: &str) -> Result<(f64, usize), String> {
 const FRAMES_HEADER: &str = "#t_ns,event,processed,features,tracked,used,front_ms,filter_ms,\
 t_state,px,py,pz,qw,qx,qy,qz,p_xx,p_xy,p_xz,p_yy,p_yz,p_zz,r_xx,r_xy,r_xz,r_yy,r_yz,r_zz\n";
 
-fn configs(path: Option<&PathBuf>) -> Result<(FrontEndConfig, MsckfConfig), String> {
-    let Some(path) = path else {
-        return Ok((FrontEndConfig::default(), MsckfConfig::default()));
-    };
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
-    let cfg = VioConfig::from_yaml_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
-    Ok((cfg.frontend, cfg.filter))
-}
-
 /// Where the run goes: the TUM file, the bag, the per-frame CSV, the progress bar.
 struct CliSink {
     tum: Option<(PathBuf, std::io::BufWriter<std::fs::File>)>,
@@ -406,7 +396,7 @@ fn print(text: &str) {
 
 fn run(args: &Args) -> Result<(), Failure> {
     let plan = plan(args)?;
-    let (frontend_cfg, mut filter_cfg) = configs(args.config.as_ref())?;
+    let (frontend_cfg, mut filter_cfg) = cli::vio_config(args.config.as_deref())?;
     filter_cfg.noise = filter_cfg.noise.scaled(args.imu_noise_scale);
     // The input: calibration, IMU samples, frames.
     let folder;
@@ -508,7 +498,7 @@ fn run(args: &Args) -> Result<(), Failure> {
         frames: frames_csv,
         bar,
     };
-    let mut stats = runner::run_with_events(
+    let mut stats = runner::run(
         &mut vio,
         &imu,
         frames,

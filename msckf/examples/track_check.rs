@@ -20,8 +20,7 @@ mod cli;
 use clap::Parser;
 use cli::Failure;
 use msckf::dataset::load_euroc_sequence;
-use msckf::eval::{Format, Trajectory};
-use msckf::{BadRowPolicy, CameraModel, FrontEnd, StereoRig, VioConfig};
+use msckf::{CameraModel, FrontEnd, StereoRig};
 use nalgebra::{Isometry3, Point3, Vector2};
 use std::collections::HashMap;
 use std::io::Write;
@@ -61,20 +60,10 @@ fn run(args: &Args) -> Result<(), Failure> {
     if args.gap == 0 {
         return Err("--gap 0: give at least 1 frame".into());
     }
-    let frontend_cfg = match &args.config {
-        None => msckf::FrontEndConfig::default(),
-        Some(path) => {
-            let text = std::fs::read_to_string(path)
-                .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
-            VioConfig::from_yaml_str(&text)
-                .map_err(|e| format!("{}: {e}", path.display()))?
-                .frontend
-        }
-    };
+    let (frontend_cfg, _) = cli::vio_config(args.config.as_deref())?;
     let seq = load_euroc_sequence(&args.mav0).map_err(|e| e.to_string())?;
     let truth_path = args.mav0.join("state_groundtruth_estimate0/data.csv");
-    let (truth, _) = Trajectory::load(&truth_path, Format::EurocGroundTruth, BadRowPolicy::Skip)
-        .map_err(|e| format!("{}: {e}", truth_path.display()))?;
+    let truth = cli::load_trajectory("track_check", &truth_path, false)?;
     let t_c1_c0 = seq.cam1.t_body_sensor.inverse() * seq.cam0.t_body_sensor;
     let rig =
         StereoRig::new(seq.cam0.camera, seq.cam1.camera, t_c1_c0).map_err(|e| e.to_string())?;

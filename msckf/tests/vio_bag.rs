@@ -378,6 +378,7 @@ fn run_folder(mav0: &Path) -> Collect {
         &folder_imu(&seq),
         &mut FolderFrames(&seq),
         None,
+        &[],
         &mut sink,
     )
     .unwrap();
@@ -396,7 +397,7 @@ fn run_bag(
     sink.warnings
         .extend(seq.notes.iter().map(|n| format!("note: {n}")));
     let mut frames = seq.frames;
-    runner::run(&mut vio(&cal), &seq.imu, &mut frames, None, &mut sink)?;
+    runner::run(&mut vio(&cal), &seq.imu, &mut frames, None, &[], &mut sink)?;
     Ok(sink)
 }
 
@@ -897,6 +898,7 @@ fn a_bag_written_from_the_folder_reads_back_to_the_same_trajectory() {
         &folder_imu(&seq),
         &mut FolderFrames(&seq),
         None,
+        &[],
         &mut sink,
     )
     .unwrap();
@@ -911,7 +913,15 @@ fn a_bag_written_from_the_folder_reads_back_to_the_same_trajectory() {
     assert!(again.notes.is_empty(), "{:?}", again.notes);
     let mut frames = again.frames;
     let mut replay = Collect::default();
-    runner::run(&mut vio(&cal), &again.imu, &mut frames, None, &mut replay).unwrap();
+    runner::run(
+        &mut vio(&cal),
+        &again.imu,
+        &mut frames,
+        None,
+        &[],
+        &mut replay,
+    )
+    .unwrap();
     assert_eq!(replay.poses, folder.poses);
     let odom: Vec<(f64, Odometry)> = read_bag(&out).unwrap().decode("/odometry/vio").unwrap();
     assert!(odom.iter().all(|(_, o)| o.child_frame_id == "base_link"));

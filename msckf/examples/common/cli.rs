@@ -4,8 +4,10 @@
 
 #![allow(dead_code)] // each tool uses a part
 
-use msckf::{BadRow, BadRowPolicy};
+use msckf::eval::{EvalError, Format, Trajectory};
+use msckf::{BadRow, BadRowPolicy, FrontEndConfig, MsckfConfig, VioConfig};
 use std::io::{self, Write};
+use std::path::Path;
 use std::process::ExitCode;
 
 /// How a tool fails.
@@ -93,4 +95,32 @@ pub fn stats_ms(v: &mut [f64]) -> (f64, f64) {
     v.sort_by(f64::total_cmp);
     let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize] * 1e3;
     (at(0.5), at(0.99))
+}
+
+/// A trajectory file (TUM, or EuRoC ground truth `.csv`) under the bad-row policy: skipped rows
+/// reported on stderr as `tool`'s, a bad row under `--strict` as `FILE:LINE: reason`.
+pub fn load_trajectory(tool: &str, path: &Path, strict: bool) -> Result<Trajectory, Failure> {
+    match Trajectory::load(path, Format::from_path(path), policy(strict)) {
+        Ok((t, skipped)) => {
+            report_skipped(tool, &skipped);
+            Ok(t)
+        }
+        Err(EvalError::Parse { line, reason }) => Err(Failure::BadRow(format!(
+            "{}:{line}: {reason}",
+            path.display()
+        ))),
+        Err(e) => Err(Failure::Error(format!("{}: {e}", path.display()))),
+    }
+}
+
+/// The front-end and filter configuration of a `--config` YAML file (`frontend:` and `filter:`
+/// sections), or the defaults without one.
+pub fn vio_config(path: Option<&Path>) -> Result<(FrontEndConfig, MsckfConfig), String> {
+    let Some(path) = path else {
+        return Ok((FrontEndConfig::default(), MsckfConfig::default()));
+    };
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    let cfg = VioConfig::from_yaml_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+    Ok((cfg.frontend, cfg.filter))
 }

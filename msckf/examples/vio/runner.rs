@@ -230,9 +230,9 @@ pub struct FrameRecord {
     pub tracked: usize,
     /// Features the filter used in its updates after this frame.
     pub used: usize,
-    /// Front-end and filter time, s (0 when not processed).
+    /// Front-end time, s (0 when not processed).
     pub t_front: f64,
-    /// Filter time, s.
+    /// Filter time, s (0 when not processed).
     pub t_filter: f64,
 }
 
@@ -249,25 +249,13 @@ pub struct RunStats {
     pub written: usize,
 }
 
-#[allow(dead_code)] // the tests' entry; the runner uses `run_with_events`
 /// Runs `vio` over the first `max_frames` frames of `frames`, feeding each frame the IMU
-/// samples up to its time first.
+/// samples up to its time first, with simulated camera failures: `events[i]` says what happens
+/// to frame `i` (frames past the end of `events`, all of them for `&[]`, are kept). A dropped
+/// frame's IMU samples still reach the filter, which is propagated through them
+/// ([`Vio::propagate_buffered`](msckf::Vio::propagate_buffered)) for [`Sink::frame`]; no
+/// estimate is written for it. A blank frame is tracked on two uniform gray images.
 pub fn run(
-    vio: &mut StereoVio,
-    imu: &[(i64, ImuSample)],
-    frames: &mut dyn FrameSource,
-    max_frames: Option<usize>,
-    sink: &mut dyn Sink,
-) -> Result<RunStats, String> {
-    run_with_events(vio, imu, frames, max_frames, &[], sink)
-}
-
-/// [`run`] with simulated camera failures: `events[i]` says what happens to frame `i` (frames
-/// past the end of `events` are kept). A dropped frame's IMU samples still reach the filter,
-/// which is propagated through them ([`Vio::propagate_buffered`](msckf::Vio::propagate_buffered))
-/// for [`Sink::frame`]; no estimate is written for it. A blank frame is tracked on two
-/// uniform gray images.
-pub fn run_with_events(
     vio: &mut StereoVio,
     imu: &[(i64, ImuSample)],
     frames: &mut dyn FrameSource,
