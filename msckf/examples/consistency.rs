@@ -111,7 +111,8 @@ fn parse_rows(path: &Path) -> Result<Vec<Row>, Failure> {
         if line.is_empty() || line.starts_with('#') {
             continue;
         }
-        let bad = |why: String| Failure::BadRow(format!("{}:{}: {why}", path.display(), i + 1));
+        // Not a `--strict` matter: a run's rows are all read or the file is refused.
+        let bad = |why: String| Failure::Error(format!("{}:{}: {why}", path.display(), i + 1));
         let f: Vec<&str> = line.split(',').collect();
         if f.len() != 28 {
             return Err(bad(format!("expected 28 columns, got {}", f.len())));

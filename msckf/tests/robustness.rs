@@ -186,7 +186,6 @@ fn consistency_reports_the_nees_and_recovery_of_a_known_run() {
             .collect::<Vec<_>>()
             .join(" ")
     };
-    eprintln!("{out}");
     assert!(
         line("events").contains(
             "10 frames from 1.00 to 1.45 s (10 dropped, 0 blanked); images back at 1.50 s"
@@ -197,6 +196,18 @@ fn consistency_reports_the_nees_and_recovery_of_a_known_run() {
     assert!(line("after").contains("10 rows pos NEES mean 4.00 median 4.00 max 4.00 beyond 3σ 0.0 % (longest 0.00 s) rot NEES beyond 3σ 0.0 %"));
     assert!(line("rest").contains("20 rows pos NEES mean 4.00"));
     assert!(line("recovery").contains("tracked > 50 (half the median 100 before): 0.25 s after the images return; first update with features: 0.00 s"));
+    // A file that is not a per-frame CSV (the truth given twice) is refused, naming its line.
+    let truth = dir.join("truth.tum");
+    let wrong = Command::new(&bin)
+        .args([truth.to_str().unwrap(), truth.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&wrong.stderr);
+    assert_eq!(wrong.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("truth.tum:1: expected 28 columns, got 1"),
+        "{stderr}"
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

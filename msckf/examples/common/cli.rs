@@ -109,6 +109,8 @@ pub fn load_trajectory(tool: &str, path: &Path, strict: bool) -> Result<Trajecto
             "{}:{line}: {reason}",
             path.display()
         ))),
+        // Names its file already.
+        Err(e @ EvalError::Io { .. }) => Err(Failure::Error(e.to_string())),
         Err(e) => Err(Failure::Error(format!("{}: {e}", path.display()))),
     }
 }
