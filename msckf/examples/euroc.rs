@@ -561,6 +561,11 @@ fn run(args: &Args) -> Result<(), Failure> {
         "features        {:.1} tracked per frame (mean)",
         stats.features as f64 / n.max(1) as f64
     );
+    let _ = writeln!(
+        report,
+        "first estimates moved after {} frames (OC-EKF, stale linearisation points)",
+        stats.relinearized
+    );
     if let (Some(path), Some([odom, imu, images])) = (&plan.bag_out, bag_counts) {
         let _ = writeln!(
             report,

@@ -50,6 +50,25 @@ fn yaml_overrides_defaults_and_rejects_typos_and_bad_values() {
             ..
         })
     ));
+    // The OC-EKF's first estimates: `.inf` never moves them; a distance must be positive, a
+    // gain finite and not negative.
+    let never = MsckfConfig::from_yaml_str("relinearize_distance: .inf").unwrap();
+    assert_eq!(never.relinearize_distance, f64::INFINITY);
+    assert_eq!(d.relinearize_distance, 0.05);
+    for (text, name) in [
+        ("relinearize_distance: 0", "relinearize_distance"),
+        ("relinearize_distance: .nan", "relinearize_distance"),
+        ("relinearize_max_gain: -0.1", "relinearize_max_gain"),
+        ("relinearize_max_gain: .inf", "relinearize_max_gain"),
+    ] {
+        assert!(
+            matches!(
+                MsckfConfig::from_yaml_str(text),
+                Err(FilterError::InvalidConfig { name: n, .. }) if n == name
+            ),
+            "{text}"
+        );
+    }
     assert!(matches!(
         MsckfConfig::from_yaml_str("T_cam1_cam0: [1, 2, 3]"),
         Err(FilterError::Yaml(_))

@@ -35,6 +35,8 @@ filter:
   accel_random_walk: 3.0e-3     # m/s³/√Hz
   observation_sigma: 0.002183406113537118 # normalised image units (1 px at f = 458 px)
   observability_constraint: true
+  relinearize_distance: 0.05    # m: first estimates this stale may move (OC-EKF) ...
+  relinearize_max_gain: 0.1     # ... if that adds at most 10 % of yaw information
   max_clones: 20
   chi2_probability: 0.95
   max_imu_gap: 1.0              # s

@@ -247,6 +247,9 @@ pub struct RunStats {
     pub features: usize,
     /// Estimates handed to [`Sink::estimate`].
     pub written: usize,
+    /// Frames after which the filter moved its OC-EKF first estimates
+    /// ([`UpdateReport::relinearized`](msckf::filter::UpdateReport::relinearized)).
+    pub relinearized: usize,
 }
 
 /// Runs `vio` over the first `max_frames` frames of `frames`, feeding each frame the IMU
@@ -338,6 +341,7 @@ pub fn run(
         match report {
             Ok(r) if r.filter.initialized => {
                 record.used = r.filter.features_used;
+                stats.relinearized += usize::from(r.filter.relinearized);
                 sink.estimate(ns, vio, &gyro)?;
                 stats.written += 1;
             }

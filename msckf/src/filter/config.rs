@@ -231,6 +231,15 @@ pub struct MsckfConfig {
     pub estimate_extrinsics: bool,
     /// Observability-constrained EKF (OC-EKF) modification of Φ and H.
     pub observability_constraint: bool,
+    /// OC-EKF: after an update that leaves a first estimate (the IMU's, or a clone's position
+    /// at augmentation) farther than this from its estimate, m, the first estimates all move to
+    /// the current estimates — if that adds at most [`MsckfConfig::relinearize_max_gain`] of
+    /// yaw information (`first_estimates`; `docs/msckf.md`, *Stale first estimates*).
+    /// `f64::INFINITY` never moves them (the OC-EKF of Hesch et al. as published).
+    pub relinearize_distance: f64,
+    /// OC-EKF: the largest relative increase of the information along the unobservable yaw
+    /// direction, `N'ᵀP⁻¹N' / NᵀP⁻¹N − 1`, that moving the first estimates may cause (≥ 0).
+    pub relinearize_max_gain: f64,
     /// Sliding-window size (number of camera clones).
     pub max_clones: usize,
     /// Pruning: clones closer than this rotation to the key clone are redundant, rad.
@@ -497,6 +506,20 @@ impl MsckfConfig {
                 });
             }
         }
+        if self.relinearize_distance.is_nan() || self.relinearize_distance <= 0.0 {
+            return Err(FilterError::InvalidConfig {
+                name: "relinearize_distance",
+                value: self.relinearize_distance,
+                reason: "must be positive (infinity: never)",
+            });
+        }
+        if !(self.relinearize_max_gain >= 0.0 && self.relinearize_max_gain.is_finite()) {
+            return Err(FilterError::InvalidConfig {
+                name: "relinearize_max_gain",
+                value: self.relinearize_max_gain,
+                reason: "must be finite and not negative",
+            });
+        }
         if !(self.chi2_probability > 0.0 && self.chi2_probability < 1.0) {
             return Err(FilterError::InvalidConfig {
                 name: "chi2_probability",
@@ -564,7 +587,8 @@ impl MsckfConfig {
     /// Flat keys (all optional): `gravity`, `gyro_noise_density`, `gyro_random_walk`,
     /// `accel_noise_density`, `accel_random_walk`, `observation_sigma`, `T_body_cam0` and
     /// `T_cam1_cam0` (16 numbers, row-major 4×4, or a Kalibr/EuRoC-style map with `data`),
-    /// `estimate_extrinsics`, `observability_constraint`, `max_clones`, `rotation_threshold`,
+    /// `estimate_extrinsics`, `observability_constraint`, `relinearize_distance` (a number or
+    /// `.inf`), `relinearize_max_gain`, `max_clones`, `rotation_threshold`,
     /// `translation_threshold`, `tracking_rate_threshold`, `max_features`, `chi2_probability`,
     /// `position_std_threshold`, `max_propagation_step`, `max_imu_gap`, `imu_buffer_capacity`;
     /// grouped keys
@@ -616,6 +640,8 @@ pub(crate) struct MsckfConfigFile {
     t_cam1_cam0: Option<TransformFile>,
     estimate_extrinsics: bool,
     observability_constraint: bool,
+    relinearize_distance: f64,
+    relinearize_max_gain: f64,
     max_clones: usize,
     rotation_threshold: f64,
     translation_threshold: f64,
@@ -687,6 +713,8 @@ impl From<MsckfConfig> for MsckfConfigFile {
             t_cam1_cam0: Some(TransformFile::from_isometry(&c.t_cam1_cam0)),
             estimate_extrinsics: c.estimate_extrinsics,
             observability_constraint: c.observability_constraint,
+            relinearize_distance: c.relinearize_distance,
+            relinearize_max_gain: c.relinearize_max_gain,
             max_clones: c.max_clones,
             rotation_threshold: c.rotation_threshold,
             translation_threshold: c.translation_threshold,
@@ -727,6 +755,8 @@ impl TryFrom<MsckfConfigFile> for MsckfConfig {
             t_cam1_cam0: transform(&f.t_cam1_cam0, "T_cam1_cam0", d.t_cam1_cam0)?,
             estimate_extrinsics: f.estimate_extrinsics,
             observability_constraint: f.observability_constraint,
+            relinearize_distance: f.relinearize_distance,
+            relinearize_max_gain: f.relinearize_max_gain,
             max_clones: f.max_clones,
             rotation_threshold: f.rotation_threshold,
             translation_threshold: f.translation_threshold,
@@ -757,6 +787,8 @@ impl Default for MsckfConfig {
             t_cam1_cam0,
             estimate_extrinsics: false,
             observability_constraint: true,
+            relinearize_distance: 0.05,
+            relinearize_max_gain: 0.1,
             max_clones: 20,
             rotation_threshold: 0.2618,
             translation_threshold: 0.4,

@@ -390,6 +390,7 @@ impl Msckf {
         report.residual_rows += s.rows;
         report.updates += usize::from(s.applied);
         report.updates_discarded += usize::from(s.discarded);
+        report.relinearized |= s.relinearized;
     }
 
     pub(super) fn clear_tracks(&mut self) {

@@ -38,6 +38,7 @@
 
 pub mod chi2;
 pub mod config;
+mod first_estimates;
 pub mod imu;
 mod lifecycle;
 mod linalg;
@@ -98,6 +99,9 @@ pub struct UpdateReport {
     pub updates_discarded: usize,
     /// Whether the position uncertainty triggered an online reset.
     pub online_reset: bool,
+    /// Whether an update moved the OC-EKF's first estimates to the current estimates
+    /// ([`MsckfConfig::relinearize_distance`]).
+    pub relinearized: bool,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -153,6 +157,10 @@ struct Workspace {
     q_acc: DMatrix<f64>,
     t15: DMatrix<f64>,
     t15n: DMatrix<f64>,
+    /// The yaw direction at the first and at the current estimates (`first_estimates`).
+    dirs: DMatrix<f64>,
+    /// The Cholesky factor of `P` (`first_estimates`).
+    pfac: DMatrix<f64>,
     pending: bool,
 }
 
@@ -191,6 +199,8 @@ impl Workspace {
             q_acc: DMatrix::zeros(IMU_DIM, IMU_DIM),
             t15: DMatrix::zeros(IMU_DIM, IMU_DIM),
             t15n: DMatrix::zeros(IMU_DIM, cap),
+            dirs: DMatrix::zeros(cap, 2),
+            pfac: DMatrix::zeros(cap, cap),
             pending: false,
         }
     }
@@ -222,6 +232,7 @@ struct BatchStats {
     rows: usize,
     applied: bool,
     discarded: bool,
+    relinearized: bool,
 }
 
 /// The stereo MSCKF. See the [module documentation](self).

@@ -75,7 +75,10 @@ impl Msckf {
                 off
             };
             match self.apply_update(mc - off, IMU_DIM + off) {
-                Ok(()) => st.applied = true,
+                Ok(()) => {
+                    st.applied = true;
+                    st.relinearized = self.relinearize_if_stale();
+                }
                 Err(_) => st.discarded = true,
             }
         }

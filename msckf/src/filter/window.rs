@@ -175,6 +175,7 @@ impl Msckf {
         self.clones.clear();
         self.clear_tracks();
         self.reset_covariance();
+        self.reset_first_estimates();
         true
     }
 }

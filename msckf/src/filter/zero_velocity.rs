@@ -114,6 +114,7 @@ impl Msckf {
         }
         symmetrize(&mut self.cov, n);
         self.inject();
+        self.relinearize_if_stale();
         Ok(true)
     }
 }
