@@ -4,9 +4,9 @@
 //! moves them to the current estimates (never with `relinearize_distance: .inf`). With this
 //! noisy IMU it also moves them in normal running, and stays consistent there. (After the
 //! outage this simulated filter is not consistent, with or without the move — position ANEES
-//! 19–24, orientation 10–11: 10 s of dead reckoning on a × 30 IMU leave metre and m/s errors
-//! beyond the EKF's linearisation; printed, not asserted. On the real V1_01 runs the move is
-//! what restores the attitude, `docs/benchmarks.md`.)
+//! 19–24, orientation 10–11, printed, not asserted: the OC-EKF's propagation constraint takes
+//! the first updates' large corrections into one step's `Φ`, `docs/benchmarks.md`, *Stale
+//! first estimates*. On the real V1_01 runs the move is what restores the attitude.)
 //! (The guard against moving them where that would add yaw information is exercised by
 //! `filter_oc_vs_ekf.rs`, where it refuses thousands of moves.)
 
