@@ -1132,11 +1132,17 @@ mod tests {
                 }
             }
             let scale_x = one_by_one.state().abs().max().max(1.0);
-            let scale_p = one_by_one.covariance().abs().max();
+            // The posterior is `P − K S Kᵀ`: its round-off is relative to the prior's scale, which
+            // precise measurements (`r_scale` 1e-4) put far above the posterior's.
+            let scale_p = one_by_one.covariance().abs().max().max(p.abs().max());
             proptest::prop_assert!(
                 (stacked.state() - one_by_one.state()).abs().max() <= 1e-12 * scale_x);
             proptest::prop_assert!(
-                (stacked.covariance() - one_by_one.covariance()).abs().max() <= 1e-12 * scale_p);
+                (stacked.covariance() - one_by_one.covariance()).abs().max() <= 1e-12 * scale_p,
+                "covariance {:e} apart, of {:e}",
+                (stacked.covariance() - one_by_one.covariance()).abs().max(),
+                scale_p
+            );
             let fell_back = shared
                 || want.iter().flatten().any(|w| {
                     matches!(w, Ok(Correction { outcome: Outcome::Gated { .. }, .. }) | Err(_))
