@@ -60,9 +60,9 @@ fn run(seed: u64, outage: bool, never_move: bool) -> Outcome {
     };
     let sim = Simulation::run(&sc).unwrap();
     let mut cfg = config_for(&sim, &sc, true);
-    // No online reset: the outage's dead reckoning exceeds its 8 m position σ, and the reset
-    // (msckf_vio's) restarts the covariance at its initial 1 cm around a pose metres off.
-    cfg.position_std_threshold = 0.0;
+    // The default has no online reset: the outage's dead reckoning passes 8 m of position σ,
+    // where msckf_vio's reset would restart the covariance at 1 cm around a pose metres off.
+    assert_eq!(cfg.position_std_threshold, 0.0);
     if never_move {
         cfg.relinearize_distance = f64::INFINITY;
     }

@@ -6,7 +6,7 @@
 // Test code: a failed unwrap or expect is a failed test.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
-use msckf::filter::{ImuState, Msckf, MsckfConfig};
+use msckf::filter::{ImuState, InitialStd, Msckf, MsckfConfig};
 use msckf::sim::{Gaussian, Simulation, SimulationConfig};
 use msckf::{FeatureFrame, FilterError, ImuSample, StereoObservation};
 use nalgebra::{UnitQuaternion, Vector3};
@@ -250,6 +250,35 @@ fn online_reset_when_position_uncertainty_exceeds_the_bound() {
         "the IMU-only uncertainty must have crossed 5 cm in 10 s"
     );
     assert!(f.clones().len() < 200);
+}
+
+#[test]
+fn by_default_no_reset_shrinks_a_growing_position_uncertainty() {
+    // A velocity known to 2 m/s: 10 s without features take the position σ past msckf_vio's
+    // 8 m reset bound; the default filter keeps the honest, growing σ.
+    let cfg = MsckfConfig {
+        initial_std: InitialStd {
+            velocity: 2.0,
+            ..InitialStd::default()
+        },
+        ..MsckfConfig::default()
+    };
+    let mut f = Msckf::new(cfg).expect("config");
+    f.initialize(0.0, ImuState::default()).expect("init");
+    let mut previous = 0.0;
+    for k in 1..=200 {
+        let r = f
+            .process_frame(&FeatureFrame {
+                stamp: k as f64 * 0.05,
+                observations: vec![],
+            })
+            .expect("frame");
+        assert!(!r.online_reset);
+        let sd = f.covariance()[(12, 12)].sqrt();
+        assert!(sd >= previous, "frame {k}: σ {sd} m after {previous} m");
+        previous = sd;
+    }
+    assert!(previous > 8.0, "σ {previous} m");
 }
 
 fn short_sim() -> &'static Simulation {

@@ -258,7 +258,12 @@ pub struct MsckfConfig {
     pub initial_std: InitialStd,
     /// Static initialisation parameters.
     pub static_init: StaticInitConfig,
-    /// Online reset when a position standard deviation exceeds this, m (≤ 0 disables).
+    /// Online reset (msckf_vio's `onlineReset`) when a position standard deviation exceeds
+    /// this, m; ≤ 0 disables it, the default. The reset drops the window and restarts the
+    /// covariance at [`MsckfConfig::initial_std`] around the current state, so the pose it
+    /// reports is centimetre-certain although the filter was metres unsure a frame before —
+    /// a confident wrong pose unless the consumer takes [`UpdateReport::online_reset`] as the
+    /// start of a new odometry frame (`docs/msckf.md`, *Initialisation and reset*).
     pub position_std_threshold: f64,
     /// Longest single propagation step, s; longer IMU intervals (gaps) are sub-stepped.
     pub max_propagation_step: f64,
@@ -798,7 +803,7 @@ impl Default for MsckfConfig {
             triangulation: TriangulationConfig::default(),
             initial_std: InitialStd::default(),
             static_init: StaticInitConfig::default(),
-            position_std_threshold: 8.0,
+            position_std_threshold: 0.0,
             max_propagation_step: 0.01,
             max_imu_gap: 1.0,
             imu_buffer_capacity: 20_000,
