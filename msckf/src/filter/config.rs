@@ -262,7 +262,8 @@ pub struct MsckfConfig {
     /// this, m; ≤ 0 disables it, the default. The reset drops the window and restarts the
     /// covariance at [`MsckfConfig::initial_std`] around the current state, so the pose it
     /// reports is centimetre-certain although the filter was metres unsure a frame before —
-    /// a confident wrong pose unless the consumer takes [`UpdateReport::online_reset`] as the
+    /// a confident wrong pose unless the consumer takes
+    /// [`UpdateReport::online_reset`](super::UpdateReport::online_reset) as the
     /// start of a new odometry frame (`docs/msckf.md`, *Initialisation and reset*).
     pub position_std_threshold: f64,
     /// Longest single propagation step, s; longer IMU intervals (gaps) are sub-stepped.
