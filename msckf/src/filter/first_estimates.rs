@@ -9,9 +9,9 @@
 //! millimetres; when the images return after an outage, the first updates move the whole
 //! window by metres, and the constrained `H` of the clones made before them is then far from
 //! the true one (a metre against a feature a few metres away: tens of per cent). On the
-//! semi-real EuRoC V1_01 renders this left the attitude confidently wrong (rotation NEES beyond
-//! 3σ on 37–97 % of the next 10 s) after six of twelve 10 s outage runs; moving the first estimates
-//! as below, after none (`docs/benchmarks.md`, *Stale first estimates*).
+//! semi-real EuRoC V1_01 renders this left the attitude confidently wrong (rotation NEES
+//! beyond 3σ on 37–97 % of the next 10 s) after six of twelve 10 s outage runs; moving the
+//! first estimates as below, after none (`docs/benchmarks.md`, *Stale first estimates*).
 //!
 //! Moving every first estimate to the current estimate at once keeps the construction
 //! consistent (one linearisation point per state), but changes the unobservable direction from
