@@ -575,12 +575,17 @@ fn run(args: &Args) -> Result<(), Failure> {
     }
     let f = vio.filter();
     if f.is_initialized() {
-        let (p, bg) = (f.position(), f.gyro_bias());
+        let (p, bg, ba) = (f.position(), f.gyro_bias(), f.accel_bias());
         let _ = writeln!(report, "final position  {:.4} {:.4} {:.4} m", p.x, p.y, p.z);
         let _ = writeln!(
             report,
             "gyro bias       {:.5} {:.5} {:.5} rad/s",
             bg.x, bg.y, bg.z
+        );
+        let _ = writeln!(
+            report,
+            "accel bias      {:.4} {:.4} {:.4} m/s²",
+            ba.x, ba.y, ba.z
         );
     } else {
         let _ = writeln!(
