@@ -15,10 +15,9 @@
 
 mod common;
 
-use common::{anees_bounds, config_for, perturbed_initial};
+use common::{anees_bounds, config_for, nees3, perturbed_initial};
 use msckf::filter::{ImuNoise, Msckf};
 use msckf::sim::{Simulation, SimulationConfig};
-use nalgebra::Matrix3;
 
 const RUNS: usize = 10;
 const FIRST_SEED: u64 = 4100;
@@ -32,7 +31,7 @@ const AFTER: f64 = 25.0;
 /// One run: whether the first estimates moved after the images' return, and whether they moved
 /// between `SETTLED` and the outage (or, without one, after `SETTLED`), and the position and orientation NEES per frame from `AFTER` on.
 struct Outcome {
-    moved_on_return: bool,
+    moved_after_return: bool,
     moved_elsewhere: bool,
     nees: Vec<(f64, f64)>,
 }
@@ -41,10 +40,6 @@ struct Outcome {
 type Runs = (Outcome, Outcome, Outcome);
 /// Which of a run's outcomes a line reports.
 type Pick = fn(&Runs) -> &Outcome;
-
-fn nees3(e: &nalgebra::Vector3<f64>, p: &Matrix3<f64>) -> f64 {
-    e.dot(&p.cholesky().expect("positive definite").solve(e))
-}
 
 fn run(seed: u64, outage: bool, never_move: bool) -> Outcome {
     let sc = SimulationConfig {
@@ -72,7 +67,7 @@ fn run(seed: u64, outage: bool, never_move: bool) -> Outcome {
     let t0 = sim.start_time;
     let mut imu = sim.imu.iter().peekable();
     let mut out = Outcome {
-        moved_on_return: false,
+        moved_after_return: false,
         moved_elsewhere: false,
         nees: Vec::new(),
     };
@@ -95,7 +90,7 @@ fn run(seed: u64, outage: bool, never_move: bool) -> Outcome {
         let r = f.process_frame(&frame).unwrap();
         if r.relinearized {
             if outage && t >= OUTAGE.1 {
-                out.moved_on_return = true;
+                out.moved_after_return = true;
             } else if t >= SETTLED {
                 out.moved_elsewhere = true;
             }
@@ -124,7 +119,7 @@ fn first_estimates_move_after_an_outage_and_the_guard_keeps_normal_running_consi
             run(seed, true, true),
         )
     });
-    let returned = runs.iter().filter(|(o, _, _)| o.moved_on_return).count();
+    let returned = runs.iter().filter(|(o, _, _)| o.moved_after_return).count();
     eprintln!("first estimates moved on the images' return in {returned} of {RUNS} runs");
     // The outage makes them stale in most runs; `.inf` never moves them. (With this noisy IMU
     // corrections beyond 5 cm also happen in normal running, and the guard lets some moves
@@ -132,7 +127,7 @@ fn first_estimates_move_after_an_outage_and_the_guard_keeps_normal_running_consi
     assert!(2 * returned > RUNS, "moved in {returned} of {RUNS} runs");
     for (k, (_, _, never)) in runs.iter().enumerate() {
         assert!(
-            !never.moved_on_return && !never.moved_elsewhere,
+            !never.moved_after_return && !never.moved_elsewhere,
             "run {k}: moved with .inf"
         );
     }

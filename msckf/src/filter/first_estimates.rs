@@ -37,7 +37,7 @@ const PIVOT: f64 = 1e-12;
 
 impl Msckf {
     /// Largest distance from a position estimate (IMU or clone) to its first estimate, m.
-    pub(super) fn first_estimate_distance(&self) -> f64 {
+    fn first_estimate_distance(&self) -> f64 {
         self.clones
             .iter()
             .map(|c| (c.position - c.position_null).norm())
@@ -156,12 +156,7 @@ mod tests {
 
     /// A reproducible matrix of numbers in [-1, 1).
     fn random(rows: usize, cols: usize, seed: &mut u64) -> DMatrix<f64> {
-        DMatrix::from_fn(rows, cols, |_, _| {
-            *seed = seed
-                .wrapping_mul(6_364_136_223_846_793_005)
-                .wrapping_add(1_442_695_040_888_963_407);
-            (*seed >> 11) as f64 / (1u64 << 52) as f64 - 1.0
-        })
+        DMatrix::from_fn(rows, cols, |_, _| 2.0 * crate::filter::tests::lcg(seed))
     }
 
     /// The information along two directions equals `dᵀ P⁻¹ d` by nalgebra's inverse for a

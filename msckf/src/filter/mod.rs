@@ -271,8 +271,8 @@ mod tests {
     use super::*;
     use nalgebra::DVector;
 
-    /// A deterministic pseudo-random sequence for test matrices.
-    fn lcg(seed: &mut u64) -> f64 {
+    /// A deterministic pseudo-random sequence for test matrices, in `[−0.5, 0.5)`.
+    pub(super) fn lcg(seed: &mut u64) -> f64 {
         *seed = seed
             .wrapping_mul(6_364_136_223_846_793_005)
             .wrapping_add(1_442_695_040_888_963_407);

@@ -7,7 +7,8 @@ impl Msckf {
     /// axis, for when the platform is known to stand still (a parked vehicle; the front end's
     /// features not moving). Gated by χ² (3 dof) at the configured probability: a rejected
     /// measurement — the platform was moving after all — changes nothing and returns
-    /// `Ok(false)`. Before initialisation it does nothing.
+    /// `Ok(false)`. Before initialisation it does nothing. As after an MSCKF update, stale
+    /// OC-EKF first estimates may then move ([`MsckfConfig::relinearize_distance`]).
     ///
     /// # Errors
     /// [`FilterError::InvalidConfig`] for a `sigma` that is not positive and finite,

@@ -27,7 +27,8 @@ pub struct RunResult {
     pub gated: usize,
 }
 
-fn nees3(e: &Vector3<f64>, p: &Matrix3<f64>) -> f64 {
+/// `eᵀ P⁻¹ e` of a 3-vector error against its 3 × 3 covariance.
+pub fn nees3(e: &Vector3<f64>, p: &Matrix3<f64>) -> f64 {
     let ch = p
         .cholesky()
         .expect("covariance block must be positive definite");
