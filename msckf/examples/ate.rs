@@ -76,13 +76,13 @@ fn run(args: &Args) -> Result<(), Failure> {
     let a = ape(&reference, &estimate, align, args.max_diff).map_err(|e| e.to_string())?;
     if let Some(c) = a.conditioning.filter(|c| c.is_degenerate()) {
         let s = c.singular_values.map(f64::sqrt);
-        eprintln!(
+        cli::say(&format!(
             "ate: warning: the alignment is degenerate (a static or straight-line run?): the \
              positions spread {:.4} m and {:.4} m along their two main directions against an \
              ATE of {:.4} m, so the rotation about the first is left to noise and the rotation \
              error below says nothing about the estimate",
             s.x, s.y, c.rmse
-        );
+        ));
     }
     let mut out = cli::stdout();
     writeln!(out, "pairs           {}", a.pairs)?;
@@ -110,7 +110,7 @@ fn run(args: &Args) -> Result<(), Failure> {
                 r.rotation_rmse.to_degrees()
             )?;
         }
-        Err(e) => eprintln!("note: no RPE: {e}"),
+        Err(e) => cli::say(&format!("note: no RPE: {e}")),
     }
     cli::flush(&mut out)
 }

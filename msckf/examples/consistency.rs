@@ -303,7 +303,9 @@ fn evaluate(
         });
     }
     if uncovered > 0 {
-        eprintln!("consistency: note: {uncovered} estimates outside the reference, not evaluated");
+        cli::say(&format!(
+            "consistency: note: {uncovered} estimates outside the reference, not evaluated"
+        ));
     }
     Ok((evals, yaw, t1))
 }

@@ -252,7 +252,7 @@ struct CliSink {
 
 impl Sink for CliSink {
     fn warn(&mut self, message: &str) {
-        self.bar.suspend(|| eprintln!("{message}"));
+        self.bar.suspend(|| cli::say(message));
     }
     fn imu(&mut self, ns: i64, s: &msckf::ImuSample, vio: &StereoVio) -> Result<(), String> {
         match &mut self.bag {
@@ -412,10 +412,10 @@ fn run(args: &Args) -> Result<(), Failure> {
             };
             cli::report_skipped("euroc", &folder.skipped_rows);
             if folder.missing_images > 0 {
-                eprintln!(
+                cli::say(&format!(
                     "note: {} listed images are missing; skipped",
                     folder.missing_images
-                );
+                ));
             }
             let cal = Calibration {
                 cam0: folder.cam0.clone(),
@@ -440,7 +440,7 @@ fn run(args: &Args) -> Result<(), Failure> {
                 [cal.cam0.camera.resolution(), cal.cam1.camera.resolution()],
             )?;
             for n in &seq.notes {
-                eprintln!("note: {n}");
+                cli::say(&format!("note: {n}"));
             }
             bag_frames = seq.frames;
             (cal, seq.imu, &mut bag_frames)

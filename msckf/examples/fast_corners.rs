@@ -38,11 +38,11 @@ fn run(args: &Args) -> Result<(), Failure> {
     let decoded = image::open(&args.image)
         .map_err(|e| format!("cannot read image {}: {e}", args.image.display()))?;
     if decoded.color() != image::ColorType::L8 {
-        eprintln!(
+        cli::say(&format!(
             "note: {} is {:?}, not 8-bit gray; converting to 8-bit luma",
             args.image.display(),
             decoded.color()
-        );
+        ));
     }
     let gray = decoded.into_luma8();
     let (w, h) = gray.dimensions();

@@ -63,11 +63,11 @@ fn read_gray(path: &Path) -> Result<image::GrayImage, String> {
     let img =
         image::open(path).map_err(|e| format!("cannot read image {}: {e}", path.display()))?;
     if img.color() != image::ColorType::L8 {
-        eprintln!(
+        cli::say(&format!(
             "note: {} is {:?}, not 8-bit gray; converting to 8-bit luma",
             path.display(),
             img.color()
-        );
+        ));
     }
     Ok(img.into_luma8())
 }

@@ -44,6 +44,12 @@ impl From<io::Error> for Failure {
     }
 }
 
+/// Writes one line to stderr. A closed stderr is ignored (a message cannot be given to no
+/// one), where `eprintln!` would panic, e.g. under `tool 2>&1 | head`.
+pub fn say(line: &str) {
+    let _ = writeln!(io::stderr(), "{line}");
+}
+
 /// The policy of `--strict`.
 pub fn policy(strict: bool) -> BadRowPolicy {
     if strict {
@@ -56,7 +62,7 @@ pub fn policy(strict: bool) -> BadRowPolicy {
 /// Reports the skipped rows on stderr, one line each.
 pub fn report_skipped(tool: &str, rows: &[BadRow]) {
     for r in rows {
-        eprintln!("{tool}: warning: {r}; row skipped");
+        say(&format!("{tool}: warning: {r}; row skipped"));
     }
 }
 
@@ -66,11 +72,11 @@ pub fn finish(tool: &str, result: Result<(), Failure>) -> ExitCode {
     match result {
         Ok(()) | Err(Failure::PipeClosed) => ExitCode::SUCCESS,
         Err(Failure::Error(e)) => {
-            eprintln!("{tool}: {e}");
+            say(&format!("{tool}: {e}"));
             ExitCode::FAILURE
         }
         Err(Failure::BadRow(e)) => {
-            eprintln!("{tool}: {e} (--strict)");
+            say(&format!("{tool}: {e} (--strict)"));
             ExitCode::from(2)
         }
     }
