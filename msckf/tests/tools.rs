@@ -180,6 +180,18 @@ fn bad_rows_are_reported_and_skipped_or_stop_under_strict() {
     let strict = run(&ate, &[g, b, "--strict"]);
     assert_eq!(strict.status.code(), Some(2), "{strict:?}");
     assert!(String::from_utf8_lossy(&strict.stderr).contains(":3:"));
+    // The warnings and the error with stderr closed (as under `ate … 2>&1 | head`): the same
+    // exits, no panic (which would exit 101).
+    for (args, code) in [(vec![g, b], 0), (vec![g, b, "--strict"], 2)] {
+        let mut child = Command::new(&ate)
+            .args(&args)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        drop(child.stderr.take());
+        assert_eq!(child.wait().unwrap().code(), Some(code), "{args:?}");
+    }
 }
 
 #[test]
