@@ -14,7 +14,7 @@ mod cli;
 use clap::Parser;
 use cli::Failure;
 use msckf::rows::{ReadError, Separator, for_each_row, numbers};
-use msckf::{FlowPyramid, KltConfig, KltTracker, Track};
+use msckf::{BackwardStart, FlowPyramid, KltConfig, KltTracker, Track};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -45,6 +45,13 @@ struct Args {
     /// Turn the forward–backward check off.
     #[arg(long)]
     no_fb: bool,
+    /// Start the backward track at the start point (VINS-Fusion's check, as the msckf front
+    /// end does) instead of carrying the forward motion back (the symmetric check).
+    #[arg(long)]
+    fb_from_origin: bool,
+    /// Coarsest pyramid level of the backward track (default: --max-level).
+    #[arg(long)]
+    fb_max_level: Option<usize>,
     /// Turn photometric (gain and bias) compensation off.
     #[arg(long)]
     no_photometric: bool,
@@ -123,6 +130,12 @@ fn run(args: &Args) -> Result<(), Failure> {
         forward_backward: (!args.no_fb).then_some(args.fb_threshold),
         photometric: !args.no_photometric,
         retry_plain: !args.no_retry,
+        backward_start: if args.fb_from_origin {
+            BackwardStart::Origin
+        } else {
+            BackwardStart::Symmetric
+        },
+        backward_max_level: args.fb_max_level,
         ..KltConfig::default()
     };
     let mut tracker = KltTracker::new(config).map_err(|e| e.to_string())?;

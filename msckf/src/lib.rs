@@ -87,7 +87,8 @@ pub use filter::{Msckf, MsckfConfig, UpdateReport};
 pub use frontend::fast::{Corner, FastConfig, FastDetector};
 pub use frontend::grid::{GridConfig, GridSelector};
 pub use frontend::klt::{
-    FlowPyramid, KltConfig, KltTracker, Prediction, Track, TrackStatus, predict_from_rotation,
+    BackwardStart, FlowPyramid, KltConfig, KltTracker, Prediction, Track, TrackStatus,
+    predict_from_rotation,
 };
 pub use frontend::matching::{MatchStatus, StereoConfig, StereoMatch, StereoMatcher};
 pub use frontend::pyramid::Pyramid;

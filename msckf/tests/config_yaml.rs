@@ -5,7 +5,7 @@
 // Test code: a failed unwrap or expect is a failed test.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
-use msckf::{FilterError, FrontEndConfig, MsckfConfig, VioConfig};
+use msckf::{BackwardStart, FilterError, FrontEndConfig, MsckfConfig, VioConfig};
 
 const SAMPLE: &str = include_str!("../examples/config/euroc.yaml");
 
@@ -78,6 +78,22 @@ fn front_end_keys_set_every_tracker() {
     let px = FrontEndConfig::from_yaml_str("forward_backward: 0.5").unwrap();
     assert_eq!(px.stereo_klt.forward_backward, Some(0.5));
     assert!(FrontEndConfig::from_yaml_str("forward_backward: true").is_err());
+    let back =
+        FrontEndConfig::from_yaml_str("backward_start: symmetric\nbackward_max_level: 3").unwrap();
+    for k in [back.klt, back.stereo_klt, back.stereo_refine_klt] {
+        assert_eq!(
+            (k.backward_start, k.backward_max_level),
+            (BackwardStart::Symmetric, Some(3))
+        );
+    }
+    for bad in [
+        "backward_start: both",
+        "backward_start: 1",
+        "backward_max_level: 9",
+        "backward_max_level: -1",
+    ] {
+        assert!(FrontEndConfig::from_yaml_str(bad).is_err(), "{bad}");
+    }
     assert_eq!(
         FrontEndConfig::from_yaml_str("").unwrap(),
         FrontEndConfig::default()

@@ -5,8 +5,8 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 use msckf::{
-    FlowPyramid, ImageError, KltConfig, KltTracker, PinholeCamera, Prediction, RadialTangential,
-    Track, TrackStatus, predict_from_rotation,
+    BackwardStart, FlowPyramid, ImageError, KltConfig, KltTracker, PinholeCamera, Prediction,
+    RadialTangential, Track, TrackStatus, predict_from_rotation,
 };
 use nalgebra::{Rotation3, Vector3};
 use proptest::prelude::*;
@@ -206,6 +206,63 @@ fn bad_points_and_sizes_are_reported() {
             ),
             "{bad:?}"
         );
+    }
+}
+
+/// The forward–backward check in its cheap form (the backward track started at the origin, at
+/// the finest level only) and in the symmetric one: both keep every correct track of a
+/// sub-pixel shift, and both reject a track whose window was covered by other content in the
+/// next image, which the forward track alone accepts.
+#[test]
+fn both_backward_checks_keep_true_tracks_and_reject_an_occluded_one() {
+    let checks = [
+        (BackwardStart::Symmetric, None, 1.0),
+        (BackwardStart::Origin, Some(0), 0.25),
+        (BackwardStart::Origin, Some(1), 0.5),
+    ];
+    let config = |(start, level, px): (BackwardStart, Option<usize>, f32)| KltConfig {
+        backward_start: start,
+        backward_max_level: level,
+        forward_backward: Some(px),
+        ..KltConfig::default()
+    };
+    let a = render(0.0, 0.0, 1.0, 0.0);
+    for (dx, dy) in [(0.3, -0.2), (2.75, 1.5), (-6.4, 4.1), (11.3, -7.7)] {
+        let b = render(dx, dy, 1.0, 0.0);
+        for check in checks {
+            for ((x, y), tr) in BLOB_POINTS
+                .iter()
+                .zip(track(config(check), &a, &b, &BLOB_POINTS))
+            {
+                assert!(
+                    tr.is_tracked(),
+                    "{check:?}, shift ({dx}, {dy}) at ({x}, {y})"
+                );
+                let err = (f64::from(tr.x) - (f64::from(*x) + dx))
+                    .hypot(f64::from(tr.y) - (f64::from(*y) + dy));
+                assert!(err < 0.05, "{check:?}, shift ({dx}, {dy}): error {err} px");
+            }
+        }
+    }
+    // The next image moved by (2, 1), the blob at (80, 60) covered by a grating that leaves
+    // the window textured: the forward track settles somewhere on the grating.
+    let mut b = render(2.0, 1.0, 1.0, 0.0);
+    for v in 48..76 {
+        for u in 68..96 {
+            let g = 128.0 + 70.0 * (0.9 * f64::from(u) + 0.4 * f64::from(v)).sin();
+            b.put_pixel(u, v, image::Luma([g as u8]));
+        }
+    }
+    let occluded = [(80.0, 60.0)];
+    let unchecked = KltConfig {
+        forward_backward: None,
+        ..KltConfig::default()
+    };
+    let forward = track(unchecked, &a, &b, &occluded)[0];
+    assert!(forward.is_tracked(), "{forward:?}");
+    for check in checks {
+        let t = track(config(check), &a, &b, &occluded)[0];
+        assert_eq!(t.status, TrackStatus::ForwardBackward, "{check:?}: {t:?}");
     }
 }
 

@@ -11,7 +11,9 @@ frontend:
   fast_threshold: 10        # FAST intensity threshold, 0..=255
   window: 15                # KLT window, px (odd, ≤ 63)
   max_level: 3              # KLT pyramid levels above the image (≤ 8)
-  forward_backward: 1.0     # forward–backward check, px (null or false: off)
+  forward_backward: 0.25    # forward–backward check, px (null or false: off)
+  backward_start: origin    # backward track from the start point (or symmetric: Kalal's)
+  backward_max_level: 0     # backward track's coarsest level
   max_new_per_frame: 60     # new corners stereo-matched per frame
   grid_rows: 6
   grid_cols: 8

@@ -63,6 +63,31 @@ pub struct KltConfig {
     /// more with plain least squares on the coarse levels (border content kept, as OpenCV), and
     /// kept if it passes the check. Costs two more tracks per rejected point.
     pub retry_plain: bool,
+    /// Coarsest pyramid level of the forward–backward check's backward track (at most
+    /// `max_level`; `None`: `max_level`). The backward track starts where a consistent forward
+    /// track says it should end, so a shallow pyramid finds it; a false forward track leaves it
+    /// too far to reach and is rejected.
+    pub backward_max_level: Option<usize>,
+    /// Where the backward track starts. See [`BackwardStart`].
+    pub backward_start: BackwardStart,
+}
+
+/// Start of the forward–backward check's backward track.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(rename_all = "snake_case")
+)]
+pub enum BackwardStart {
+    /// `p + A⁻¹ (q − guess)`: the forward track's correction of its prediction carried back,
+    /// so the backward track has to find the same motion again (without a prediction it starts
+    /// where the forward one ended, the symmetric check of Kalal et al.).
+    #[default]
+    Symmetric,
+    /// The starting point `p` itself, as VINS-Fusion's backward check: the track must stay
+    /// where it started.
+    Origin,
 }
 
 impl Default for KltConfig {
@@ -80,6 +105,8 @@ impl Default for KltConfig {
             photometric: true,
             robust: true,
             retry_plain: true,
+            backward_max_level: None,
+            backward_start: BackwardStart::Symmetric,
         }
     }
 }
@@ -475,9 +502,10 @@ impl KltTracker {
     }
 
     /// The forward track of `p` from its prediction and, when configured, the backward check:
-    /// the track back from the result into the previous image, started at
-    /// `p + A⁻¹ (q − guess)` (so with no prediction where the forward one ended), must end
-    /// within the threshold of `p`, else the status is [`TrackStatus::ForwardBackward`].
+    /// the track back from the result into the previous image, started as
+    /// [`KltConfig::backward_start`] says (`p + A⁻¹ (q − guess)`, or `p`) over the levels up to
+    /// [`KltConfig::backward_max_level`], must end within the threshold of `p`, else the status
+    /// is [`TrackStatus::ForwardBackward`].
     fn checked_track(
         &mut self,
         prev: &FlowPyramid,
@@ -487,16 +515,25 @@ impl KltTracker {
         (fwd, bwd): ([f32; 4], [f32; 4]),
         coarse: Coarse,
     ) -> Track {
-        let mut t = self.track_point(prev, next, p, (pred.x, pred.y), fwd, coarse);
+        let top = self.config.max_level;
+        let forward = Levels { top, coarse };
+        let mut t = self.track_point(prev, next, p, (pred.x, pred.y), fwd, forward);
         if t.is_tracked()
             && let Some(threshold) = self.config.forward_backward
         {
             let (ex, ey) = (t.x - pred.x, t.y - pred.y);
-            let back_guess = (
-                p.0 + bwd[0] * ex + bwd[1] * ey,
-                p.1 + bwd[2] * ex + bwd[3] * ey,
-            );
-            let back = self.track_point(next, prev, (t.x, t.y), back_guess, bwd, coarse);
+            let back_guess = match self.config.backward_start {
+                BackwardStart::Symmetric => (
+                    p.0 + bwd[0] * ex + bwd[1] * ey,
+                    p.1 + bwd[2] * ex + bwd[3] * ey,
+                ),
+                BackwardStart::Origin => p,
+            };
+            let backward = Levels {
+                top: self.config.backward_max_level.map_or(top, |l| l.min(top)),
+                coarse,
+            };
+            let back = self.track_point(next, prev, (t.x, t.y), back_guess, bwd, backward);
             let err = (back.x - p.0).hypot(back.y - p.1);
             if !back.is_tracked() || err.is_nan() || err > threshold {
                 t.status = TrackStatus::ForwardBackward;
@@ -513,7 +550,7 @@ impl KltTracker {
         p: (f32, f32),
         guess: (f32, f32),
         affine: [f32; 4],
-        coarse: Coarse,
+        Levels { top, coarse }: Levels,
     ) -> Track {
         let fail = |status| Track {
             x: guess.0,
@@ -529,7 +566,6 @@ impl KltTracker {
         if !inside(p.0, p.1) || !inside(guess.0, guess.1) {
             return fail(TrackStatus::OutOfImage);
         }
-        let top = self.config.max_level;
         let half = (self.config.window / 2) as f32;
         let n = (self.config.window * self.config.window) as f32;
         let scale_top = 1.0 / (1u32 << top) as f32;
@@ -933,6 +969,13 @@ enum Coarse {
     Robust,
     /// Plain least squares over the whole window, border content included (OpenCV's way).
     Plain,
+}
+
+/// The levels a track searches: the coarsest, and how the coarse ones are solved.
+#[derive(Debug, Clone, Copy)]
+struct Levels {
+    top: usize,
+    coarse: Coarse,
 }
 
 /// Smallest gain change `|g − 1|` and mean difference (gray levels) between the two windows

@@ -30,7 +30,7 @@ use crate::error::ImageError;
 use crate::frontend::fast::{FastConfig, FastDetector};
 use crate::frontend::grid::{GridConfig, GridSelector};
 use crate::frontend::klt::{
-    FlowPyramid, KltConfig, KltTracker, Prediction, Track, predict_from_rotation,
+    BackwardStart, FlowPyramid, KltConfig, KltTracker, Prediction, Track, predict_from_rotation,
 };
 use crate::frontend::matching::{StereoConfig, StereoMatch, StereoMatcher, focal};
 use crate::frontend::ransac::{RansacConfig, TwoPointRansac};
@@ -85,6 +85,9 @@ impl Default for FrontEndConfig {
     /// msckf_vio's 15 × 15 window, levels 0–3 and at most 10 iterations per level (a track
     /// that has not converged by then is almost always a failure, and failures would otherwise
     /// cost the full 30) for the temporal and new-stereo tracks;
+    /// every tracker's forward–backward check started at the origin, at level 0 only, with a
+    /// 0.25 px threshold ([`BackwardStart::Origin`]: fewer false tracks than the symmetric check
+    /// at 1 px except on a repeated pattern, for 40 % fewer iterations, `docs/benchmarks.md`);
     /// the plain retry of a rejected track for the temporal tracks only;
     /// levels 0–1 for the seeded stereo track (its seed is within a pixel or two; it keeps the
     /// backward check, and the epipolar check and RANSAC follow); at most 60 new corners per
@@ -94,6 +97,9 @@ impl Default for FrontEndConfig {
         let klt = KltConfig {
             window: 15,
             max_iterations: 10,
+            forward_backward: Some(0.25),
+            backward_start: BackwardStart::Origin,
+            backward_max_level: Some(0),
             ..KltConfig::default()
         };
         Self {
@@ -124,11 +130,13 @@ impl Default for FrontEndConfig {
 
 impl FrontEndConfig {
     /// Reads a configuration from YAML: a map with any of `fast_threshold`, `window`,
-    /// `max_level`, `forward_backward` (px, or `null`/`false` for off), `max_new_per_frame`,
+    /// `max_level`, `forward_backward` (px, or `null`/`false` for off), `backward_start`
+    /// (`origin` or `symmetric`, [`BackwardStart`]), `backward_max_level`, `max_new_per_frame`,
     /// `grid_rows`, `grid_cols`, `grid_per_cell`, `grid_min_distance`, `ransac_threshold_px`,
-    /// `max_epipolar_px`, `min_depth`, `max_depth`; the rest keep their defaults. `window`,
-    /// `max_level` and `forward_backward` apply to the temporal and the new-feature stereo
-    /// tracker (the seeded stereo tracker keeps two levels).
+    /// `max_epipolar_px`, `min_depth`, `max_depth`; the rest keep their defaults. `max_level`
+    /// applies to the temporal and the new-feature stereo tracker (the seeded stereo tracker
+    /// keeps two levels); `window`, `forward_backward`, `backward_start` and
+    /// `backward_max_level` to all three.
     ///
     /// # Errors
     /// [`FrontEndError::Yaml`] for malformed YAML, unknown keys or wrongly typed or
@@ -164,6 +172,8 @@ struct FrontEndFile {
     /// Missing: the default; `null` or `false`: off; a number: the threshold, px.
     #[serde(deserialize_with = "present")]
     forward_backward: Option<Option<ForwardBackward>>,
+    backward_max_level: Option<usize>,
+    backward_start: Option<BackwardStartKey>,
     max_new_per_frame: Option<u32>,
     grid_rows: Option<u32>,
     grid_cols: Option<u32>,
@@ -173,6 +183,14 @@ struct FrontEndFile {
     max_epipolar_px: Option<f64>,
     min_depth: Option<f64>,
     max_depth: Option<f64>,
+}
+
+/// `backward_start`: `symmetric` or `origin` ([`BackwardStart`]).
+#[derive(Debug, Clone, Copy, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+enum BackwardStartKey {
+    Symmetric,
+    Origin,
 }
 
 /// `forward_backward`: `false` (off) or a threshold in pixels.
@@ -235,6 +253,21 @@ impl FrontEndFile {
             c.klt.forward_backward = fb;
             c.stereo_klt.forward_backward = fb;
             c.stereo_refine_klt.forward_backward = fb;
+        }
+        if let Some(l) = self.backward_max_level {
+            let l = limit("backward_max_level", l as u64, 8)? as usize;
+            for k in [&mut c.klt, &mut c.stereo_klt, &mut c.stereo_refine_klt] {
+                k.backward_max_level = Some(l);
+            }
+        }
+        if let Some(b) = self.backward_start {
+            let b = match b {
+                BackwardStartKey::Symmetric => BackwardStart::Symmetric,
+                BackwardStartKey::Origin => BackwardStart::Origin,
+            };
+            for k in [&mut c.klt, &mut c.stereo_klt, &mut c.stereo_refine_klt] {
+                k.backward_start = b;
+            }
         }
         if let Some(n) = self.max_new_per_frame {
             c.max_new_per_frame = n as usize;
