@@ -367,3 +367,68 @@ fn front_end_tracks_of_a_rendered_aisle_reproject() {
     assert!(p90 < 1.5, "90th percentile {p90} px");
     assert!(mean_count >= 120.0, "{mean_count} features per frame");
 }
+
+/// After a camera outage the few tracks that survive must not hold the grid's refill to
+/// `max_new_per_frame`: a frame keeping fewer than a quarter of the previous frame's features
+/// refills at once, a frame that keeps most of them is limited. The outage: frame 1 is seen
+/// 8 m further down the aisle (the camera "was away"), except its top-left corner, pasted
+/// from frame 0 in both images, where a few tracks survive.
+#[test]
+fn a_frame_whose_tracking_collapsed_refills_at_once() {
+    let (cam0, cam1, t10) = zed_vga_cameras().unwrap();
+    let path: Vec<Vector2<f64>> = (0..=40)
+        .map(|k| Vector2::new(k as f64 - 5.0, 0.0))
+        .collect();
+    let scene = Scene::around_path(&path, &CorridorConfig::default(), 5).unwrap();
+    let mut renderer = StereoRenderer::new(cam0, cam1, t10, RenderConfig::default()).unwrap();
+    let rig = StereoRig::new(cam0, cam1, t10).unwrap();
+    let limit = 10;
+    let config = FrontEndConfig {
+        max_new_per_frame: limit,
+        ..FrontEndConfig::default()
+    };
+    let mut front = FrontEnd::new(rig, config).unwrap();
+    let render = |renderer: &mut StereoRenderer<_, _>, t: f64, k: u64| {
+        let (mut l, mut r) = renderer.new_images();
+        renderer
+            .render(&scene, &drive(t), k, &mut l, &mut r)
+            .unwrap();
+        (l, r)
+    };
+    let (l0, r0) = render(&mut renderer, 0.0, 0);
+    front.process(0.0, &l0, &r0, None).unwrap();
+    let first = front.stats();
+    assert!(first.after > 100, "{first:?}");
+    // Frame 1: 8 s later along the drive, but the top-left 200 × 120 px as in frame 0.
+    let (mut l1, mut r1) = render(&mut renderer, 8.0, 1);
+    for v in 0..120 {
+        for u in 0..200 {
+            l1.put_pixel(u, v, *l0.get_pixel(u, v));
+            r1.put_pixel(u, v, *r0.get_pixel(u, v));
+        }
+    }
+    let r_10 = (drive(8.0).rotation.inverse() * drive(0.0).rotation).to_rotation_matrix();
+    front.process(0.05, &l1, &r1, Some(&r_10)).unwrap();
+    let collapsed = front.stats();
+    let survivors = collapsed.after - collapsed.added;
+    eprintln!("after the jump: {collapsed:?}");
+    assert!(
+        survivors > 0 && survivors * 4 < collapsed.before,
+        "the test needs a few survivors: {collapsed:?}"
+    );
+    assert!(
+        collapsed.added > 5 * limit,
+        "refilled by {} only: {collapsed:?}",
+        collapsed.added
+    );
+    // Frame 2, 50 ms on: most tracks survive, the refill is limited again.
+    let (l2, r2) = render(&mut renderer, 8.05, 2);
+    let r_21 = (drive(8.05).rotation.inverse() * drive(8.0).rotation).to_rotation_matrix();
+    front.process(0.1, &l2, &r2, Some(&r_21)).unwrap();
+    let normal = front.stats();
+    assert!(
+        normal.after - normal.added > normal.before / 2,
+        "{normal:?}"
+    );
+    assert!(normal.added <= limit, "{normal:?}");
+}

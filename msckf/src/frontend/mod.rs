@@ -65,8 +65,9 @@ pub struct FrontEndConfig {
     /// whose seeded match fails is matched again from infinite depth with `stereo_klt`.
     pub stereo_refine_klt: KltConfig,
     /// At most this many new corners are stereo-matched per frame (the best-scored first), so
-    /// the cost of refilling the grid stays bounded where matches keep failing. A frame that
-    /// starts with no features (the first, or after every track was lost) is not limited.
+    /// the cost of refilling the grid stays bounded where matches keep failing. A frame in
+    /// which tracking collapsed (the first; after an outage or a blank frame: fewer than a
+    /// quarter of the previous frame's features survive) is not limited.
     pub max_new_per_frame: usize,
     /// Stereo epipolar and depth checks.
     pub stereo: StereoConfig,
@@ -698,7 +699,10 @@ impl<C0: CameraModel, C1: CameraModel> FrontEnd<C0, C1> {
         // Candidates: up to `CANDIDATES_PER_SLOT` per free place in a cell, best first, since
         // many fail the stereo match; then each cell takes the matched ones until full.
         let selected = self.candidate_grid.select(corners, &self.points)?;
-        let limit = if self.features.is_empty() {
+        // A frame in which tracking collapsed (no feature, or fewer than a quarter of the
+        // previous frame's, survived: the first frame, or the first after an outage or a
+        // blank frame) refills at once.
+        let limit = if self.features.len() * 4 < self.stats.before.max(1) {
             usize::MAX
         } else {
             self.config.max_new_per_frame
