@@ -64,9 +64,9 @@ pub struct KltConfig {
     /// kept if it passes the check. Costs two more tracks per rejected point.
     pub retry_plain: bool,
     /// Coarsest pyramid level of the forward–backward check's backward track (at most
-    /// `max_level`; `None`: `max_level`). The backward track starts where a consistent forward
-    /// track says it should end, so a shallow pyramid finds it; a false forward track leaves it
-    /// too far to reach and is rejected.
+    /// `max_level`; `None`: `max_level`). Started at the origin ([`BackwardStart::Origin`]) a
+    /// consistent backward track is already where it should end, so level 0 suffices; the
+    /// symmetric start has to find the motion again and needs the forward track's levels.
     pub backward_max_level: Option<usize>,
     /// Where the backward track starts. See [`BackwardStart`].
     pub backward_start: BackwardStart,
