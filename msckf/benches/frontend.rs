@@ -7,16 +7,18 @@
 //!   features), processed in a cycle.
 //! - `frontend/752x480-moving`: a moving camera, as many features as a moving sequence has
 //!   (150–250): 40 stereo frames rendered through the EuRoC calibration in a procedural car
-//!   park (`msckf::sim`), the camera swinging ±0.5 m along the aisle and panning ±20° in yaw
-//!   with a 2 s period (up to 1.6 m/s and 0.63 rad/s), so the cycle closes on itself and every
-//!   frame sees tracks moving by up to ~15 px and new content entering at the borders; also
-//!   with the symmetric backward check (`-symmetric-check`) for the ratio.
+//!   park (`msckf::sim`), the camera swinging ±0.5 m along the aisle, ±0.15 m across it and
+//!   panning ±20° in yaw with a 2 s period (up to 1.6 m/s and 1.1 rad/s: the rotation alone
+//!   moves the image by up to 25 px per frame), so the cycle closes on itself and new content
+//!   enters at the borders; also with the former symmetric backward check
+//!   (`-symmetric-check`) for the ratio.
 
 // Benchmark set-up: a failed unwrap is a broken benchmark.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 use criterion::{Criterion, criterion_group, criterion_main};
+use image::GrayImage;
 use msckf::sim::{CorridorConfig, RenderConfig, Scene, StereoRenderer, euroc_cameras};
-use msckf::{BackwardStart, FrontEnd, FrontEndConfig, StereoRig, load_euroc_camera};
+use msckf::{CameraModel, FrontEnd, FrontEndConfig, StereoRig, load_euroc_camera};
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector2};
 use std::hint::black_box;
 
@@ -38,6 +40,37 @@ fn load(rel: &str) -> image::GrayImage {
     }
 }
 
+/// A stereo pair and the left camera's rotation since the previous frame (the gyro's
+/// prediction).
+type Frame = (GrayImage, GrayImage, Rotation3<f64>);
+
+/// Benchmarks `fe` on `frames` processed in a cycle, after `warm_up` cycles to fill the grid
+/// and reach steady tracks; prints the features per frame over one more cycle.
+fn cycle<C0: CameraModel, C1: CameraModel>(
+    c: &mut Criterion,
+    name: &str,
+    mut fe: FrontEnd<C0, C1>,
+    frames: &[Frame],
+    warm_up: usize,
+) {
+    let mut k = 0usize;
+    let mut step = || {
+        let (l, r, rotation) = &frames[k % frames.len()];
+        k += 1;
+        fe.process(k as f64 * 0.05, black_box(l), black_box(r), Some(rotation))
+            .map(|f| f.observations.len())
+    };
+    for _ in 0..warm_up * frames.len() {
+        step().unwrap();
+    }
+    let features: usize = (0..frames.len()).map(|_| step().unwrap()).sum();
+    eprintln!(
+        "{name}: {:.0} features per frame",
+        features as f64 / frames.len() as f64
+    );
+    c.bench_function(name, |b| b.iter(&mut step));
+}
+
 fn bench(c: &mut Criterion) {
     let (Ok(c0), Ok(c1)) = (
         load_euroc_camera(path("euroc/cam0/sensor.yaml")),
@@ -49,31 +82,20 @@ fn bench(c: &mut Criterion) {
     let Ok(rig) = StereoRig::new(c0.camera, c1.camera, t_c1_c0) else {
         panic!("stereo rig");
     };
-    let Ok(mut fe) = FrontEnd::new(rig, FrontEndConfig::default()) else {
+    let Ok(fe) = FrontEnd::new(rig, FrontEndConfig::default()) else {
         panic!("front end");
     };
-    let frames: Vec<_> = STAMPS
+    let frames: Vec<Frame> = STAMPS
         .iter()
         .map(|s| {
             (
                 load(&format!("euroc/cam0/{s}.png")),
                 load(&format!("euroc/cam1/{s}.png")),
+                Rotation3::identity(),
             )
         })
         .collect();
-    let mut k = 0usize;
-    let rotation = Rotation3::identity();
-    let mut step = || {
-        let (l, r) = &frames[k % frames.len()];
-        k += 1;
-        fe.process(k as f64 * 0.05, black_box(l), black_box(r), Some(&rotation))
-            .map(|f| f.observations.len())
-    };
-    // Warm the tracks up.
-    for _ in 0..4 {
-        let _ = step();
-    }
-    c.bench_function("frontend/752x480-stereo", |b| b.iter(&mut step));
+    cycle(c, "frontend/752x480-stereo", fe, &frames, 1);
     moving(c, t_c1_c0);
 }
 
@@ -101,52 +123,29 @@ fn moving(c: &mut Criterion, t_c1_c0: Isometry3<f64>) {
     let scene = Scene::around_path(&path, &CorridorConfig::default(), 3).unwrap();
     let (cam0, cam1) = euroc_cameras().unwrap();
     let mut renderer = StereoRenderer::new(cam0, cam1, t_c1_c0, RenderConfig::default()).unwrap();
-    let frames: Vec<_> = (0..MOVING_FRAMES)
+    let frames: Vec<Frame> = (0..MOVING_FRAMES)
         .map(|k| {
             let (mut l, mut r) = renderer.new_images();
             renderer
                 .render(&scene, &moving_pose(k), k as u64, &mut l, &mut r)
                 .unwrap();
-            // The left camera's rotation since the previous frame (the gyro's prediction).
             let prev = moving_pose((k + MOVING_FRAMES - 1) % MOVING_FRAMES);
             let r_cur_prev = moving_pose(k).rotation.inverse() * prev.rotation;
             (l, r, r_cur_prev.to_rotation_matrix())
         })
         .collect();
-    // The default front end, and the same with the tracker's own symmetric backward check
-    // (levels 0–3, 1 px), the front end's default before the check from the origin.
-    let symmetric = {
-        let mut c = FrontEndConfig::default();
-        for k in [&mut c.klt, &mut c.stereo_klt, &mut c.stereo_refine_klt] {
-            k.forward_backward = Some(1.0);
-            k.backward_start = BackwardStart::Symmetric;
-            k.backward_max_level = None;
-        }
-        c
-    };
+    // The default front end, and the same with the former default check: symmetric, over the
+    // forward track's levels, 1 px.
+    let symmetric = FrontEndConfig::from_yaml_str(
+        "forward_backward: 1.0\nbackward_start: symmetric\nbackward_max_level: 3",
+    )
+    .unwrap();
     for (name, config) in [
         ("frontend/752x480-moving", FrontEndConfig::default()),
         ("frontend/752x480-moving-symmetric-check", symmetric),
     ] {
         let rig = StereoRig::new(cam0, cam1, t_c1_c0).unwrap();
-        let mut fe = FrontEnd::new(rig, config).unwrap();
-        let mut k = 0usize;
-        let mut step = || {
-            let (l, r, rotation) = &frames[k % MOVING_FRAMES];
-            k += 1;
-            fe.process(k as f64 * 0.05, black_box(l), black_box(r), Some(rotation))
-                .map(|f| f.observations.len())
-        };
-        // Two periods to fill the grid and reach steady tracks, a third to count the features.
-        for _ in 0..2 * MOVING_FRAMES {
-            step().unwrap();
-        }
-        let features: usize = (0..MOVING_FRAMES).map(|_| step().unwrap()).sum();
-        eprintln!(
-            "{name}: {:.0} features per frame",
-            features as f64 / MOVING_FRAMES as f64
-        );
-        c.bench_function(name, |b| b.iter(&mut step));
+        cycle(c, name, FrontEnd::new(rig, config).unwrap(), &frames, 2);
     }
 }
 
