@@ -181,16 +181,18 @@ fn bad_rows_are_reported_and_skipped_or_stop_under_strict() {
     assert_eq!(strict.status.code(), Some(2), "{strict:?}");
     assert!(String::from_utf8_lossy(&strict.stderr).contains(":3:"));
     // The warnings and the error with stderr closed (as under `ate … 2>&1 | head`): the same
-    // exits, no panic (which would exit 101).
+    // exits, no panic (which would exit 101). The pipe's reader is closed before the tool
+    // starts, so every write to stderr fails.
     for (args, code) in [(vec![g, b], 0), (vec![g, b, "--strict"], 2)] {
-        let mut child = Command::new(&ate)
+        let (reader, writer) = std::io::pipe().unwrap();
+        drop(reader);
+        let status = Command::new(&ate)
             .args(&args)
             .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
+            .stderr(writer)
+            .status()
             .unwrap();
-        drop(child.stderr.take());
-        assert_eq!(child.wait().unwrap().code(), Some(code), "{args:?}");
+        assert_eq!(status.code(), Some(code), "{args:?}");
     }
 }
 
