@@ -146,6 +146,14 @@ pub enum ImageError {
         /// Set-up capacity.
         capacity: usize,
     },
+    /// A per-cell room list whose length is not the selector's number of cells.
+    #[error("{got} room entries for a selection grid of {cells} cells")]
+    RoomMismatch {
+        /// Entries given.
+        got: usize,
+        /// Cells of the grid.
+        cells: usize,
+    },
     /// A pyramid needs at least one level, and a tracker as many as its configuration uses.
     #[error(
         "a pyramid with {0} levels is not usable here (at least one, and as many as the tracker's max_level + 1)"

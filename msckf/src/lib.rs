@@ -84,7 +84,7 @@ pub use error::{
 pub use eval::EvalError;
 pub use filter::imu::ImuSample;
 pub use filter::{Msckf, MsckfConfig, UpdateReport};
-pub use frontend::fast::{Corner, FastConfig, FastDetector};
+pub use frontend::fast::{Corner, FastConfig, FastDetector, Region};
 pub use frontend::grid::{GridConfig, GridSelector};
 pub use frontend::klt::{
     BackwardStart, FlowPyramid, KltConfig, KltTracker, Prediction, Track, TrackStatus,

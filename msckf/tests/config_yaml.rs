@@ -94,6 +94,9 @@ fn front_end_keys_set_every_tracker() {
     ] {
         assert!(FrontEndConfig::from_yaml_str(bad).is_err(), "{bad}");
     }
+    let caps = FrontEndConfig::from_yaml_str("max_features: 150\nmax_new_per_frame: 20").unwrap();
+    assert_eq!((caps.max_features, caps.max_new_per_frame), (150, 20));
+    assert!(FrontEndConfig::from_yaml_str("max_features: -3").is_err());
     assert_eq!(
         FrontEndConfig::from_yaml_str("").unwrap(),
         FrontEndConfig::default()

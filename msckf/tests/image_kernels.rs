@@ -5,7 +5,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 use image::{GrayImage, Luma};
-use msckf::{FastConfig, FastDetector, ImageError, Pyramid};
+use msckf::{FastConfig, FastDetector, ImageError, Pyramid, Region};
 use proptest::prelude::*;
 use std::path::Path;
 
@@ -280,4 +280,56 @@ proptest! {
             .collect();
         prop_assert_eq!(got, fast_brute_force(&img, threshold));
     }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 96, ..ProptestConfig::default() })]
+
+    /// Scanning regions finds exactly the whole-image corners (and scores) that lie in them,
+    /// with suppression on or off, for regions that overlap, touch, lie at the border or reach
+    /// beyond the image.
+    #[test]
+    fn detection_in_regions_equals_the_whole_image_detection_clipped(
+        w in 7u32..90, h in 7u32..40, seed in any::<u64>(), threshold in 0u8..60, levels in 1u32..4,
+        nonmax_suppression in any::<bool>(),
+        raw in proptest::collection::vec((0u32..100, 0u32..50, 0u32..40, 0u32..30), 0..6),
+    ) {
+        let img = random_image(w, h, seed, levels);
+        let config = FastConfig { threshold, nonmax_suppression };
+        let regions: Vec<Region> = raw
+            .iter()
+            .map(|&(x0, y0, dw, dh)| Region { x0, y0, x1: x0 + dw, y1: y0 + dh })
+            .collect();
+        let mut fast = FastDetector::new(w, h).unwrap();
+        let whole: Vec<_> = fast.detect(&img, &config).unwrap().to_vec();
+        let expected: Vec<_> = whole
+            .iter()
+            .filter(|c| regions.iter().any(|r| r.contains(u32::from(c.x), u32::from(c.y))))
+            .copied()
+            .collect();
+        let got = fast.detect_in(&img, &config, &regions).unwrap().to_vec();
+        prop_assert_eq!(got, expected);
+    }
+}
+
+#[test]
+fn detection_in_no_region_finds_nothing_and_wrong_sizes_are_errors() {
+    let img = random_image(40, 30, 7, 1);
+    let mut fast = FastDetector::new(40, 30).unwrap();
+    let config = FastConfig::default();
+    assert!(!fast.detect(&img, &config).unwrap().is_empty());
+    assert!(fast.detect_in(&img, &config, &[]).unwrap().is_empty());
+    let whole = Region {
+        x0: 0,
+        y0: 0,
+        x1: 40,
+        y1: 30,
+    };
+    let all = fast.detect(&img, &config).unwrap().to_vec();
+    assert_eq!(fast.detect_in(&img, &config, &[whole]).unwrap(), &all[..]);
+    let other = GrayImage::new(30, 30);
+    assert!(matches!(
+        fast.detect_in(&other, &config, &[whole]),
+        Err(ImageError::SizeMismatch { .. })
+    ));
 }

@@ -10,7 +10,7 @@ use msckf::sim::{
     CorridorConfig, RenderConfig, Scene, StereoRenderer, SurfaceClass, Texture, TextureSet,
     euroc_cameras, zed_vga_cameras,
 };
-use msckf::{CameraModel, FrontEnd, FrontEndConfig, SimulationError, StereoRig};
+use msckf::{CameraModel, FrontEnd, FrontEndConfig, GridSelector, SimulationError, StereoRig};
 use nalgebra::{
     Isometry3, Matrix2, Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector2, Vector3,
 };
@@ -431,4 +431,73 @@ fn a_frame_whose_tracking_collapsed_refills_at_once() {
         "{normal:?}"
     );
     assert!(normal.added <= limit, "{normal:?}");
+}
+
+/// The refill stops at `max_features`, and a cell only takes new features while it holds fewer
+/// than `per_cell` (tracked ones included).
+#[test]
+fn the_refill_stops_at_max_features_and_fills_only_cells_with_room() {
+    let (cam0, cam1, t10) = zed_vga_cameras().unwrap();
+    let path: Vec<Vector2<f64>> = (0..=40)
+        .map(|k| Vector2::new(k as f64 - 5.0, 0.0))
+        .collect();
+    let scene = Scene::around_path(&path, &CorridorConfig::default(), 5).unwrap();
+    let mut renderer = StereoRenderer::new(cam0, cam1, t10, RenderConfig::default()).unwrap();
+    let rig = StereoRig::new(cam0, cam1, t10).unwrap();
+    let (w, h) = cam0.resolution();
+    let render = |renderer: &mut StereoRenderer<_, _>, t: f64, k: u64| {
+        let (mut l, mut r) = renderer.new_images();
+        renderer
+            .render(&scene, &drive(t), k, &mut l, &mut r)
+            .unwrap();
+        (l, r)
+    };
+    let frames: Vec<_> = (0..6)
+        .map(|k| render(&mut renderer, 0.05 * k as f64, k))
+        .collect();
+    let rotation = |k: usize| {
+        let (a, b) = (drive(0.05 * (k - 1) as f64), drive(0.05 * k as f64));
+        (b.rotation.inverse() * a.rotation).to_rotation_matrix()
+    };
+    // Uncapped, the scene fills the grid well past 100 features.
+    let mut free = FrontEnd::new(rig.clone(), FrontEndConfig::default()).unwrap();
+    let config = FrontEndConfig {
+        max_features: 100,
+        ..FrontEndConfig::default()
+    };
+    let mut capped = FrontEnd::new(rig, config).unwrap();
+    let grid = GridSelector::new(w, h, config.grid, 1).unwrap();
+    for (k, (l, r)) in frames.iter().enumerate() {
+        let t = 0.05 * k as f64;
+        let rot = (k > 0).then(|| rotation(k));
+        free.process(t, l, r, rot.as_ref()).unwrap();
+        let before: Vec<u64> = capped.features().iter().map(|f| f.id).collect();
+        capped.process(t, l, r, rot.as_ref()).unwrap();
+        assert!(
+            capped.features().len() <= 100,
+            "frame {k}: {:?}",
+            capped.stats()
+        );
+        // Per cell: the tracked features, and the new ones.
+        let cells = (config.grid.rows * config.grid.cols) as usize;
+        let (mut old, mut new) = (vec![0u32; cells], vec![0u32; cells]);
+        for f in capped.features() {
+            let cell = grid.cell_of(f.px0.0 as u32, f.px0.1 as u32);
+            if before.contains(&f.id) {
+                old[cell] += 1;
+            } else {
+                new[cell] += 1;
+            }
+        }
+        for c in 0..cells {
+            assert!(
+                new[c] == 0 || old[c] + new[c] <= config.grid.per_cell,
+                "frame {k}, cell {c}: {} tracked, {} new",
+                old[c],
+                new[c]
+            );
+        }
+    }
+    assert!(free.features().len() > 130, "{:?}", free.stats());
+    assert!(capped.features().len() > 80, "{:?}", capped.stats());
 }

@@ -15,6 +15,7 @@ frontend:
   backward_start: origin    # backward track from the start point (or symmetric: Kalal's)
   backward_max_level: 0     # backward track's coarsest level
   max_new_per_frame: 60     # new corners stereo-matched per frame
+  max_features: 230         # no new features while this many are tracked
   grid_rows: 6
   grid_cols: 8
   grid_per_cell: 4

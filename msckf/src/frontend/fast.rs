@@ -46,6 +46,27 @@ pub struct Corner {
     pub score: u8,
 }
 
+/// A rectangle of pixels, `x0 ≤ x < x1` and `y0 ≤ y < y1` (a grid cell, for
+/// [`FastDetector::detect_in`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct Region {
+    /// First column.
+    pub x0: u32,
+    /// First row.
+    pub y0: u32,
+    /// One past the last column.
+    pub x1: u32,
+    /// One past the last row.
+    pub y1: u32,
+}
+
+impl Region {
+    /// Whether pixel `(x, y)` lies in the rectangle.
+    pub fn contains(&self, x: u32, y: u32) -> bool {
+        self.x0 <= x && x < self.x1 && self.y0 <= y && y < self.y1
+    }
+}
+
 /// Parameters of a detection.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[cfg_attr(
@@ -81,6 +102,8 @@ pub struct FastDetector {
     corners: Vec<Corner>,
     /// Per-row result of the compass pre-test.
     row_flags: Vec<u8>,
+    /// The column spans of one row that [`FastDetector::detect_in`] scans.
+    spans: Vec<(usize, usize)>,
 }
 
 impl FastDetector {
@@ -112,6 +135,7 @@ impl FastDetector {
             scores: vec![0; width as usize * height as usize],
             corners: Vec::with_capacity(interior),
             row_flags: vec![0; width as usize],
+            spans: Vec::with_capacity(64),
         })
     }
 
@@ -132,6 +156,44 @@ impl FastDetector {
         image: &GrayImage,
         config: &FastConfig,
     ) -> Result<&[Corner], ImageError> {
+        let whole = [Region {
+            x0: 0,
+            y0: 0,
+            x1: self.width,
+            y1: self.height,
+        }];
+        self.detect_regions(image, config, &whole, false)
+    }
+
+    /// The corners [`FastDetector::detect`] finds in `image` that lie in one of `regions`,
+    /// with the same scores and in the same (row-major) order, found by scanning only the
+    /// regions. With suppression each region is scored with a one-pixel margin, so a corner on
+    /// its edge is compared with the same neighbours as in a whole-image detection. Regions may
+    /// overlap or reach beyond the image (they are clipped); an empty list finds nothing.
+    /// [`FastDetector::scores`] then holds the scores of the scanned pixels only.
+    ///
+    /// A front end that only needs corners in the grid cells with room for a feature scans
+    /// those ([`crate::GridSelector::cell_bounds`]) and skips the full ones.
+    ///
+    /// # Errors
+    /// [`ImageError::SizeMismatch`] when the image is not the size the detector was built for.
+    pub fn detect_in(
+        &mut self,
+        image: &GrayImage,
+        config: &FastConfig,
+        regions: &[Region],
+    ) -> Result<&[Corner], ImageError> {
+        self.detect_regions(image, config, regions, true)
+    }
+
+    /// The detection over `regions`; `clip` drops the corners scored in a region's margin.
+    fn detect_regions(
+        &mut self,
+        image: &GrayImage,
+        config: &FastConfig,
+        regions: &[Region],
+        clip: bool,
+    ) -> Result<&[Corner], ImageError> {
         if image.dimensions() != (self.width, self.height) {
             return Err(ImageError::SizeMismatch {
                 width: self.width,
@@ -151,62 +213,16 @@ impl FastDetector {
         let data = image.as_raw();
         let t = config.threshold;
         let offsets: [isize; 16] = std::array::from_fn(|k| CIRCLE[k].1 * w as isize + CIRCLE[k].0);
-        let n = w - 2 * b;
+        // The margin scored around each region: the suppression compares a corner with its 8
+        // neighbours.
+        let margin = usize::from(config.nonmax_suppression);
         // Taken out of `self` for the loop (no allocation) so corners can be pushed meanwhile.
         let mut row_flags = std::mem::take(&mut self.row_flags);
+        let mut spans = std::mem::take(&mut self.spans);
         for y in b..h - b {
-            let row = |dy: isize| &data[(y as isize + dy) as usize * w..][..w];
-            let (r_m3, r_m2, centre, r_p2, r_p3) = (row(-3), row(-2), row(0), row(2), row(3));
-            // Pass 1: any 9-arc of the 16 covers at least 4 cyclically consecutive of the 8
-            // even circle pixels (0, 2, …, 14); saturating u8 arithmetic keeps the comparisons
-            // exact. Equal-length slices let the loop vectorise.
-            let flags = &mut row_flags[..n];
-            let c = &centre[b..b + n];
-            let even: [&[u8]; 8] = [
-                &r_p3[b..b + n],           // 0: (0, 3)
-                &r_p2[b + 2..b + 2 + n],   // 2: (2, 2)
-                &centre[b + 3..b + 3 + n], // 4: (3, 0)
-                &r_m2[b + 2..b + 2 + n],   // 6: (2, −2)
-                &r_m3[b..b + n],           // 8: (0, −3)
-                &r_m2[b - 2..b - 2 + n],   // 10: (−2, −2)
-                &centre[b - 3..b - 3 + n], // 12: (−3, 0)
-                &r_p2[b - 2..b - 2 + n],   // 14: (−2, 2)
-            ];
-            for i in 0..n {
-                let v = c[i];
-                let (hi, lo) = (v.saturating_add(t), v.saturating_sub(t));
-                let (mut bright, mut dark) = (0u8, 0u8);
-                for (k, e) in even.iter().enumerate() {
-                    bright |= u8::from(e[i] > hi) << k;
-                    dark |= u8::from(e[i] < lo) << k;
-                }
-                flags[i] = u8::from(has_run4(bright) || has_run4(dark));
-            }
-            // Pass 2: the full segment test, 16 pixels at a time, on every block of 16 that
-            // holds a survivor of pass 1; the last, partial block pixel by pixel.
-            let (blocks, tail) = flags.as_chunks::<CHUNK>();
-            for (k, block) in blocks.iter().enumerate() {
-                if u128::from_ne_bytes(*block) == 0 {
-                    continue;
-                }
-                let x0 = b + CHUNK * k;
-                let mut hits = segment_test_block(data, y * w + x0, &offsets, t);
-                if hits == 0 {
-                    continue;
-                }
-                let scores = block_scores(data, y * w + x0, &offsets);
-                while hits != 0 {
-                    let j = hits.trailing_zeros() as usize / 8;
-                    hits &= hits - 1;
-                    self.record(x0 + j, y, scores[j]);
-                }
-            }
-            let x_tail = b + CHUNK * blocks.len();
-            for (j, _) in tail.iter().enumerate().filter(|(_, f)| **f != 0) {
-                let x = x_tail + j;
-                if is_corner(data, y * w + x, &offsets, t) {
-                    self.push_corner(data, &offsets, x, y);
-                }
+            row_spans(regions, y, margin, (b, w - b), &mut spans);
+            for &(xa, xb) in &spans {
+                self.scan(data, y, (xa, xb), &offsets, t, &mut row_flags);
             }
         }
         self.row_flags = row_flags;
@@ -224,7 +240,87 @@ impl FastDetector {
                     && s > same[2]
             });
         }
+        if clip && margin > 0 {
+            // The corners of each row (contiguous, row-major) against that row's regions.
+            let mut row = usize::MAX;
+            self.corners.retain(|c| {
+                let (x, y) = (usize::from(c.x), usize::from(c.y));
+                if y != row {
+                    row = y;
+                    row_spans(regions, y, 0, (0, w), &mut spans);
+                }
+                spans.iter().any(|&(xa, xb)| xa <= x && x < xb)
+            });
+        }
+        self.spans = spans;
         Ok(&self.corners)
+    }
+
+    /// Scores the pixels `xa..xb` of row `y` (inside the border) and records their corners.
+    fn scan(
+        &mut self,
+        data: &[u8],
+        y: usize,
+        (xa, xb): (usize, usize),
+        offsets: &[isize; 16],
+        t: u8,
+        row_flags: &mut [u8],
+    ) {
+        let w = self.width as usize;
+        let n = xb - xa;
+        let row = |dy: isize| &data[(y as isize + dy) as usize * w..][..w];
+        let (r_m3, r_m2, centre, r_p2, r_p3) = (row(-3), row(-2), row(0), row(2), row(3));
+        // Pass 1: any 9-arc of the 16 covers at least 4 cyclically consecutive of the 8
+        // even circle pixels (0, 2, …, 14); saturating u8 arithmetic keeps the comparisons
+        // exact. Equal-length slices let the loop vectorise.
+        let flags = &mut row_flags[..n];
+        let c = &centre[xa..xb];
+        let even: [&[u8]; 8] = [
+            &r_p3[xa..xb],           // 0: (0, 3)
+            &r_p2[xa + 2..xb + 2],   // 2: (2, 2)
+            &centre[xa + 3..xb + 3], // 4: (3, 0)
+            &r_m2[xa + 2..xb + 2],   // 6: (2, −2)
+            &r_m3[xa..xb],           // 8: (0, −3)
+            &r_m2[xa - 2..xb - 2],   // 10: (−2, −2)
+            &centre[xa - 3..xb - 3], // 12: (−3, 0)
+            &r_p2[xa - 2..xb - 2],   // 14: (−2, 2)
+        ];
+        for i in 0..n {
+            let v = c[i];
+            let (hi, lo) = (v.saturating_add(t), v.saturating_sub(t));
+            let (mut bright, mut dark) = (0u8, 0u8);
+            for (k, e) in even.iter().enumerate() {
+                bright |= u8::from(e[i] > hi) << k;
+                dark |= u8::from(e[i] < lo) << k;
+            }
+            flags[i] = u8::from(has_run4(bright) || has_run4(dark));
+        }
+        // Pass 2: the full segment test, 16 pixels at a time, on every block of 16 that
+        // holds a survivor of pass 1; the last, partial block pixel by pixel.
+        let (blocks, tail) = flags.as_chunks::<CHUNK>();
+        for (k, block) in blocks.iter().enumerate() {
+            if u128::from_ne_bytes(*block) == 0 {
+                continue;
+            }
+            let x0 = xa + CHUNK * k;
+            let mut hits = segment_test_block(data, y * w + x0, offsets, t);
+            if hits == 0 {
+                continue;
+            }
+            let scores = block_scores(data, y * w + x0, offsets);
+            while hits != 0 {
+                let j = hits.trailing_zeros() as usize / 8;
+                hits &= hits - 1;
+                self.record(x0 + j, y, scores[j]);
+            }
+        }
+        let x_tail = xa + CHUNK * blocks.len();
+        for (j, _) in tail.iter().enumerate().filter(|(_, f)| **f != 0) {
+            let x = x_tail + j;
+            if is_corner(data, y * w + x, offsets, t) {
+                self.push_corner(data, offsets, x, y);
+            }
+        }
     }
 
     /// Scores the corner at `(x, y)`, records its score and appends it to the corner list.
@@ -251,6 +347,42 @@ impl FastDetector {
     pub fn scores(&self) -> &[u8] {
         &self.scores
     }
+}
+
+/// The column spans of row `y` covered by `regions` grown by `margin` pixels on every side,
+/// clipped to `lo..hi`, in increasing order with overlapping and touching spans merged, into
+/// `out` (cleared first).
+fn row_spans(
+    regions: &[Region],
+    y: usize,
+    margin: usize,
+    (lo, hi): (usize, usize),
+    out: &mut Vec<(usize, usize)>,
+) {
+    out.clear();
+    for r in regions {
+        let (y0, y1) = (r.y0 as usize, r.y1 as usize);
+        if y + margin < y0 || y >= y1.saturating_add(margin) || r.x0 >= r.x1 {
+            continue;
+        }
+        let xa = (r.x0 as usize).saturating_sub(margin).max(lo);
+        let xb = (r.x1 as usize).saturating_add(margin).min(hi);
+        if xa < xb {
+            out.push((xa, xb));
+        }
+    }
+    out.sort_unstable();
+    let mut merged = 0;
+    for k in 0..out.len() {
+        let (xa, xb) = out[k];
+        if merged > 0 && xa <= out[merged - 1].1 {
+            out[merged - 1].1 = out[merged - 1].1.max(xb);
+        } else {
+            out[merged] = (xa, xb);
+            merged += 1;
+        }
+    }
+    out.truncate(merged);
 }
 
 /// Whether an 8-bit cyclic mask holds a run of at least 4 set bits.

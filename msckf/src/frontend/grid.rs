@@ -3,7 +3,7 @@
 //! features already being tracked kept and counted.
 
 use crate::error::ImageError;
-use crate::frontend::fast::Corner;
+use crate::frontend::fast::{Corner, Region};
 
 /// Parameters of the selection.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -45,7 +45,8 @@ pub struct GridSelector {
     height: u32,
     /// 1 where a new feature would be too close to an existing one.
     occupied: Vec<u8>,
-    counts: Vec<u32>,
+    /// New corners each cell may still take.
+    room: Vec<u32>,
     sorted: Vec<Corner>,
     selected: Vec<Corner>,
     max_candidates: usize,
@@ -99,7 +100,7 @@ impl GridSelector {
             width,
             height,
             occupied: vec![0; width as usize * height as usize],
-            counts: vec![0; cells],
+            room: vec![0; cells],
             sorted: Vec::with_capacity(max_candidates),
             selected: Vec::with_capacity(max_candidates.min(cells * config.per_cell as usize)),
             max_candidates,
@@ -133,39 +134,74 @@ impl GridSelector {
         candidates: &[Corner],
         tracked: &[(f32, f32)],
     ) -> Result<&[Corner], ImageError> {
+        self.check(candidates)?;
+        self.occupy_tracked(tracked);
+        self.room.fill(self.config.per_cell);
+        for (x, y) in tracked_pixels(self.width, self.height, tracked) {
+            let cell = self.cell_of(x, y);
+            self.room[cell] = self.room[cell].saturating_sub(1);
+        }
+        self.pick(candidates)
+    }
+
+    /// As [`GridSelector::select`], but cell `c` keeps at most `room[c]` new corners, whatever
+    /// the tracked features in it (which still keep candidates `min_distance` away). A front
+    /// end that expects some candidates to fail a later test offers a cell several per free
+    /// place.
+    ///
+    /// # Errors
+    /// [`ImageError::RoomMismatch`] when `room` does not have one entry per cell,
+    /// [`ImageError::TooManyCandidates`] as for `select`.
+    pub fn select_with_room(
+        &mut self,
+        candidates: &[Corner],
+        tracked: &[(f32, f32)],
+        room: &[u32],
+    ) -> Result<&[Corner], ImageError> {
+        if room.len() != self.room.len() {
+            return Err(ImageError::RoomMismatch {
+                got: room.len(),
+                cells: self.room.len(),
+            });
+        }
+        self.check(candidates)?;
+        self.occupy_tracked(tracked);
+        self.room.copy_from_slice(room);
+        self.pick(candidates)
+    }
+
+    /// Refuses more candidates than the selector was set up for.
+    fn check(&self, candidates: &[Corner]) -> Result<(), ImageError> {
         if candidates.len() > self.max_candidates {
             return Err(ImageError::TooManyCandidates {
                 got: candidates.len(),
                 capacity: self.max_candidates,
             });
         }
+        Ok(())
+    }
+
+    /// Marks the pixels too close to the tracked features.
+    fn occupy_tracked(&mut self, tracked: &[(f32, f32)]) {
         self.occupied.fill(0);
-        self.counts.fill(0);
-        self.selected.clear();
-        for &(u, v) in tracked {
-            if !(u.is_finite() && v.is_finite()) {
-                continue;
-            }
-            let (x, y) = (u.round(), v.round());
-            if x < 0.0 || y < 0.0 || x >= self.width as f32 || y >= self.height as f32 {
-                continue;
-            }
-            let (x, y) = (x as u32, y as u32);
-            let cell = self.cell_of(x, y);
-            self.counts[cell] += 1;
+        for (x, y) in tracked_pixels(self.width, self.height, tracked) {
             self.occupy(x, y);
         }
-        // Candidates in cells that tracked features already fill can never be kept: drop them
+    }
+
+    /// The selection from `candidates` into the cells' `room`, the tracked features' pixels
+    /// occupied.
+    fn pick(&mut self, candidates: &[Corner]) -> Result<&[Corner], ImageError> {
+        self.selected.clear();
+        // Candidates in cells without room can never be kept: drop them
         // before ordering. Then order by decreasing score, ties by row then column: for
         // candidates already in row-major order (as a detector reports them) a stable counting
         // sort on the 8-bit score does it in linear time.
         let (width, height, config) = (self.width, self.height, self.config);
-        let counts = &self.counts;
+        let room = &self.room;
         let keep = |c: &&Corner| {
             let (x, y) = (u32::from(c.x), u32::from(c.y));
-            x < width
-                && y < height
-                && counts[cell_index(&config, width, height, x, y)] < config.per_cell
+            x < width && y < height && room[cell_index(&config, width, height, x, y)] > 0
         };
         let row_major = candidates
             .windows(2)
@@ -201,16 +237,42 @@ impl GridSelector {
             let c = self.sorted[i];
             let (x, y) = (u32::from(c.x), u32::from(c.y));
             let cell = self.cell_of(x, y);
-            if self.counts[cell] >= self.config.per_cell
+            if self.room[cell] == 0
                 || self.occupied[y as usize * self.width as usize + x as usize] != 0
             {
                 continue;
             }
-            self.counts[cell] += 1;
+            self.room[cell] -= 1;
             self.occupy(x, y);
             self.selected.push(c);
         }
         Ok(&self.selected)
+    }
+
+    /// The pixel rectangle of cell `cell` (`row · cols + col`): the pixels whose
+    /// [`GridSelector::cell_of`] it is. Cells past the last one are empty.
+    pub fn cell_bounds(&self, cell: usize) -> Region {
+        let cols = self.config.cols as usize;
+        if cell >= cols * self.config.rows as usize {
+            return Region {
+                x0: 0,
+                y0: 0,
+                x1: 0,
+                y1: 0,
+            };
+        }
+        let (col, row) = ((cell % cols) as u64, (cell / cols) as u64);
+        // The first pixel of column c is ⌈c·width/cols⌉ (cell_of takes ⌊x·cols/width⌋).
+        let first = |k: u64, size: u32, n: u32| {
+            let (size, n) = (u64::from(size), u64::from(n));
+            (k * size).div_ceil(n) as u32
+        };
+        Region {
+            x0: first(col, self.width, self.config.cols),
+            y0: first(row, self.height, self.config.rows),
+            x1: first(col + 1, self.width, self.config.cols),
+            y1: first(row + 1, self.height, self.config.rows),
+        }
     }
 
     /// Marks the pixels closer than `min_distance` (Chebyshev) to `(x, y)`.
@@ -229,6 +291,25 @@ impl GridSelector {
             self.occupied[yy as usize * w + x0 as usize..=yy as usize * w + x1 as usize].fill(1);
         }
     }
+}
+
+/// The pixels `(u, v)` of the `tracked` positions, rounded, leaving out non-finite ones and
+/// those outside the `width × height` image.
+fn tracked_pixels(
+    width: u32,
+    height: u32,
+    tracked: &[(f32, f32)],
+) -> impl Iterator<Item = (u32, u32)> + '_ {
+    tracked.iter().filter_map(move |&(u, v)| {
+        if !(u.is_finite() && v.is_finite()) {
+            return None;
+        }
+        let (x, y) = (u.round(), v.round());
+        if x < 0.0 || y < 0.0 || x >= width as f32 || y >= height as f32 {
+            return None;
+        }
+        Some((x as u32, y as u32))
+    })
 }
 
 /// Cell index (`row · cols + col`) of pixel `(x, y)` of a `width × height` image.

@@ -27,7 +27,7 @@ pub mod ransac;
 
 use crate::camera::{CameraModel, StereoRig};
 use crate::error::ImageError;
-use crate::frontend::fast::{FastConfig, FastDetector};
+use crate::frontend::fast::{FastConfig, FastDetector, Region};
 use crate::frontend::grid::{GridConfig, GridSelector};
 use crate::frontend::klt::{
     BackwardStart, FlowPyramid, KltConfig, KltTracker, Prediction, Track, predict_from_rotation,
@@ -41,6 +41,9 @@ use thiserror::Error;
 
 /// Frames for which a corner whose stereo match failed keeps new candidates away.
 const FAILED_MEMORY: u32 = 8;
+
+/// The default [`FrontEndConfig::max_features`].
+const MAX_FEATURES: usize = 230;
 
 /// New corners tried per free place in a grid cell (the stereo match fails for many).
 const CANDIDATES_PER_SLOT: u32 = 3;
@@ -69,6 +72,10 @@ pub struct FrontEndConfig {
     /// which tracking collapsed (the first; after an outage or a blank frame: fewer than a
     /// quarter of the previous frame's features survive) is not limited.
     pub max_new_per_frame: usize,
+    /// New features are added only while the front end tracks fewer than this many: in a rich
+    /// scene the grid's cells overfill as features move (tracked features are never dropped),
+    /// and the cost of a frame grows with its features. (OpenVINS's `num_pts`, per camera.)
+    pub max_features: usize,
     /// Stereo epipolar and depth checks.
     pub stereo: StereoConfig,
     /// Corner detection for new features.
@@ -117,6 +124,7 @@ impl Default for FrontEndConfig {
                 ..klt
             },
             max_new_per_frame: 60,
+            max_features: MAX_FEATURES,
             stereo: StereoConfig::default(),
             fast: FastConfig {
                 threshold: 10,
@@ -132,7 +140,7 @@ impl Default for FrontEndConfig {
 impl FrontEndConfig {
     /// Reads a configuration from YAML: a map with any of `fast_threshold`, `window`,
     /// `max_level`, `forward_backward` (px, or `null`/`false` for off), `backward_start`
-    /// (`origin` or `symmetric`, [`BackwardStart`]), `backward_max_level`, `max_new_per_frame`,
+    /// (`origin` or `symmetric`, [`BackwardStart`]), `backward_max_level`, `max_new_per_frame`, `max_features`,
     /// `grid_rows`, `grid_cols`, `grid_per_cell`, `grid_min_distance`, `ransac_threshold_px`,
     /// `max_epipolar_px`, `min_depth`, `max_depth`; the rest keep their defaults. `max_level`
     /// applies to the temporal and the new-feature stereo tracker (the seeded stereo tracker
@@ -176,6 +184,7 @@ struct FrontEndFile {
     backward_max_level: Option<usize>,
     backward_start: Option<BackwardStartKey>,
     max_new_per_frame: Option<u32>,
+    max_features: Option<u32>,
     grid_rows: Option<u32>,
     grid_cols: Option<u32>,
     grid_per_cell: Option<u32>,
@@ -272,6 +281,9 @@ impl FrontEndFile {
         }
         if let Some(n) = self.max_new_per_frame {
             c.max_new_per_frame = n as usize;
+        }
+        if let Some(n) = self.max_features {
+            c.max_features = n as usize;
         }
         let grid = [
             ("grid_rows", self.grid_rows, &mut c.grid.rows),
@@ -376,9 +388,14 @@ pub struct FrontEnd<C0, C1> {
     ransac0: TwoPointRansac,
     ransac1: TwoPointRansac,
     fast: FastDetector,
-    /// The configured grid with `CANDIDATES_PER_SLOT` times the features per cell.
+    /// The configured grid, which picks the candidates.
     candidate_grid: GridSelector,
+    /// Features per cell.
     cell_counts: Vec<u32>,
+    /// Candidates each cell is offered: `CANDIDATES_PER_SLOT` per free place.
+    cell_room: Vec<u32>,
+    /// The cells with room for a new feature, searched for corners.
+    rooms: Vec<Region>,
     features: Vec<Feature>,
     next_id: u64,
     last_time: Option<f64>,
@@ -436,6 +453,7 @@ impl<C0: CameraModel, C1: CameraModel> FrontEnd<C0, C1> {
         let (f0, f1) = (focal(&rig.cam0), focal(&rig.cam1));
         let fast = FastDetector::new(w, h)?;
         let candidates = (w.saturating_sub(6) as usize) * (h.saturating_sub(6) as usize);
+        let cells = (config.grid.rows * config.grid.cols) as usize;
         Ok(Self {
             config,
             prev0: pyramid.clone(),
@@ -448,16 +466,10 @@ impl<C0: CameraModel, C1: CameraModel> FrontEnd<C0, C1> {
             ransac0: ransac(f0)?,
             ransac1: ransac(f1)?,
             fast,
-            candidate_grid: GridSelector::new(
-                w,
-                h,
-                GridConfig {
-                    per_cell: config.grid.per_cell.saturating_mul(CANDIDATES_PER_SLOT),
-                    ..config.grid
-                },
-                candidates.max(1),
-            )?,
-            cell_counts: vec![0; (config.grid.rows * config.grid.cols) as usize],
+            candidate_grid: GridSelector::new(w, h, config.grid, candidates.max(1))?,
+            cell_counts: vec![0; cells],
+            cell_room: vec![0; cells],
+            rooms: Vec::with_capacity(cells),
             rig,
             features: Vec::new(),
             next_id: 0,
@@ -688,25 +700,47 @@ impl<C0: CameraModel, C1: CameraModel> FrontEnd<C0, C1> {
 
     /// New FAST corners where the grid has room, matched into the right image.
     fn add_features(&mut self) -> Result<(), FrontEndError> {
+        // A cell that holds `per_cell` features takes no new one: only the others are searched
+        // for corners, so no stereo match is spent on a candidate that could not be kept, and
+        // the per-frame limit goes to the cells with room.
+        self.cell_counts.fill(0);
+        for f in &self.features {
+            if let Some(cell) = self.cell(f.px0) {
+                self.cell_counts[cell] += 1;
+            }
+        }
+        self.rooms.clear();
+        for (cell, &n) in self.cell_counts.iter().enumerate() {
+            let free = self.config.grid.per_cell.saturating_sub(n);
+            self.cell_room[cell] = free.saturating_mul(CANDIDATES_PER_SLOT);
+            if free > 0 {
+                self.rooms.push(self.candidate_grid.cell_bounds(cell));
+            }
+        }
         let level0 = &self.cur0.pyramid().levels()[0];
-        let corners = self.fast.detect(level0, &self.config.fast)?;
+        let corners = self
+            .fast
+            .detect_in(level0, &self.config.fast, &self.rooms)?;
         // The features, and the corners whose stereo match failed in the last few frames (a
         // still camera would otherwise retry the same corners every frame), keep candidates
         // away.
         self.points.clear();
         self.points.extend(self.features.iter().map(|f| f.px0));
         self.points.extend(self.failed.iter().map(|f| f.0));
-        // Candidates: up to `CANDIDATES_PER_SLOT` per free place in a cell, best first, since
-        // many fail the stereo match; then each cell takes the matched ones until full.
-        let selected = self.candidate_grid.select(corners, &self.points)?;
+        // Candidates: `CANDIDATES_PER_SLOT` per free place in a cell, best first, since many
+        // fail the stereo match; then each cell takes the matched ones until full.
+        let selected =
+            self.candidate_grid
+                .select_with_room(corners, &self.points, &self.cell_room)?;
         // A frame in which tracking collapsed (no feature, or fewer than a quarter of the
         // previous frame's, survived: the first frame, or the first after an outage or a
         // blank frame) refills at once.
-        let limit = if self.features.len() * 4 < self.stats.before.max(1) {
+        let per_frame = if self.features.len() * 4 < self.stats.before.max(1) {
             usize::MAX
         } else {
             self.config.max_new_per_frame
         };
+        let limit = per_frame.min(self.config.max_features.saturating_sub(self.features.len()));
         self.points.clear();
         self.points.extend(
             selected
@@ -722,12 +756,6 @@ impl<C0: CameraModel, C1: CameraModel> FrontEnd<C0, C1> {
             &self.points,
             &mut self.matches,
         )?;
-        self.cell_counts.fill(0);
-        for f in &self.features {
-            if let Some(cell) = self.cell(f.px0) {
-                self.cell_counts[cell] += 1;
-            }
-        }
         // Failures are remembered for `FAILED_MEMORY` frames.
         self.failed.retain_mut(|f| {
             f.1 += 1;
