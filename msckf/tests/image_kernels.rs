@@ -282,8 +282,17 @@ proptest! {
     }
 }
 
+/// A rectangle coordinate: mostly inside or near a small image, sometimes at the ends of `u32`.
+fn coordinate() -> impl Strategy<Value = u32> {
+    prop_oneof![
+        8 => 0u32..100,
+        1 => Just(u32::MAX),
+        1 => Just(u32::MAX - 1),
+    ]
+}
+
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 96, ..ProptestConfig::default() })]
+    #![proptest_config(ProptestConfig { cases: 160, ..ProptestConfig::default() })]
 
     /// Scanning regions finds exactly the whole-image corners (and scores) that lie in them,
     /// with suppression on or off, for regions that overlap, touch, lie at the border or reach
@@ -292,13 +301,14 @@ proptest! {
     fn detection_in_regions_equals_the_whole_image_detection_clipped(
         w in 7u32..90, h in 7u32..40, seed in any::<u64>(), threshold in 0u8..60, levels in 1u32..4,
         nonmax_suppression in any::<bool>(),
-        raw in proptest::collection::vec((0u32..100, 0u32..50, 0u32..40, 0u32..30), 0..6),
+        raw in proptest::collection::vec((coordinate(), coordinate(), coordinate(), coordinate()), 0..6),
     ) {
         let img = random_image(w, h, seed, levels);
         let config = FastConfig { threshold, nonmax_suppression };
+        // Corners in any order: inverted rectangles cover nothing.
         let regions: Vec<Region> = raw
             .iter()
-            .map(|&(x0, y0, dw, dh)| Region { x0, y0, x1: x0 + dw, y1: y0 + dh })
+            .map(|&(x0, y0, x1, y1)| Region { x0, y0, x1, y1 })
             .collect();
         let mut fast = FastDetector::new(w, h).unwrap();
         let whole: Vec<_> = fast.detect(&img, &config).unwrap().to_vec();

@@ -433,10 +433,10 @@ fn a_frame_whose_tracking_collapsed_refills_at_once() {
     assert!(normal.added <= limit, "{normal:?}");
 }
 
-/// The refill stops at `max_features`, and a cell only takes new features while it holds fewer
-/// than `per_cell` (tracked ones included).
+/// The refill offers at most three candidates per free place of a cell (none to a full cell)
+/// and per feature below `max_features`, and stops at `max_features`.
 #[test]
-fn the_refill_stops_at_max_features_and_fills_only_cells_with_room() {
+fn the_refill_offers_three_candidates_per_free_place_and_stops_at_max_features() {
     let (cam0, cam1, t10) = zed_vga_cameras().unwrap();
     let path: Vec<Vector2<f64>> = (0..=40)
         .map(|k| Vector2::new(k as f64 - 5.0, 0.0))
@@ -459,45 +459,48 @@ fn the_refill_stops_at_max_features_and_fills_only_cells_with_room() {
         let (a, b) = (drive(0.05 * (k - 1) as f64), drive(0.05 * k as f64));
         (b.rotation.inverse() * a.rotation).to_rotation_matrix()
     };
-    // Uncapped, the scene fills the grid well past 100 features.
-    let mut free = FrontEnd::new(rig.clone(), FrontEndConfig::default()).unwrap();
-    let config = FrontEndConfig {
+    let defaults = FrontEndConfig::default();
+    let capped_config = FrontEndConfig {
         max_features: 100,
-        ..FrontEndConfig::default()
+        ..defaults
     };
-    let mut capped = FrontEnd::new(rig, config).unwrap();
-    let grid = GridSelector::new(w, h, config.grid, 1).unwrap();
-    for (k, (l, r)) in frames.iter().enumerate() {
-        let t = 0.05 * k as f64;
-        let rot = (k > 0).then(|| rotation(k));
-        free.process(t, l, r, rot.as_ref()).unwrap();
-        let before: Vec<u64> = capped.features().iter().map(|f| f.id).collect();
-        capped.process(t, l, r, rot.as_ref()).unwrap();
-        assert!(
-            capped.features().len() <= 100,
-            "frame {k}: {:?}",
-            capped.stats()
-        );
-        // Per cell: the tracked features, and the new ones.
-        let cells = (config.grid.rows * config.grid.cols) as usize;
-        let (mut old, mut new) = (vec![0u32; cells], vec![0u32; cells]);
-        for f in capped.features() {
-            let cell = grid.cell_of(f.px0.0 as u32, f.px0.1 as u32);
-            if before.contains(&f.id) {
-                old[cell] += 1;
-            } else {
-                new[cell] += 1;
+    let grid = GridSelector::new(w, h, defaults.grid, 1).unwrap();
+    let cells = (defaults.grid.rows * defaults.grid.cols) as usize;
+    let per_cell = defaults.grid.per_cell as usize;
+    for config in [defaults, capped_config] {
+        let mut front = FrontEnd::new(rig.clone(), config).unwrap();
+        let mut offered = 0;
+        for (k, (l, r)) in frames.iter().enumerate() {
+            let rot = (k > 0).then(|| rotation(k));
+            let before: Vec<u64> = front.features().iter().map(|f| f.id).collect();
+            front.process(0.05 * k as f64, l, r, rot.as_ref()).unwrap();
+            let stats = front.stats();
+            // The survivors per cell, as the refill saw them.
+            let mut old = vec![0usize; cells];
+            for f in front.features().iter().filter(|f| before.contains(&f.id)) {
+                old[grid.cell_of(f.px0.0 as u32, f.px0.1 as u32)] += 1;
             }
-        }
-        for c in 0..cells {
+            let free: usize = old.iter().map(|&n| per_cell.saturating_sub(n)).sum();
+            let survivors: usize = old.iter().sum();
+            let below_cap = config.max_features.saturating_sub(survivors);
             assert!(
-                new[c] == 0 || old[c] + new[c] <= config.grid.per_cell,
-                "frame {k}, cell {c}: {} tracked, {} new",
-                old[c],
-                new[c]
+                stats.candidates <= 3 * free.min(below_cap),
+                "frame {k}: {} candidates for {free} free places, {below_cap} below the cap",
+                stats.candidates
             );
+            assert!(
+                front.features().len() <= config.max_features,
+                "frame {k}: {stats:?}"
+            );
+            assert!(stats.added <= stats.candidates, "{stats:?}");
+            offered += stats.candidates;
+        }
+        assert!(offered > 0);
+        let n = front.features().len();
+        if config.max_features == 100 {
+            assert!(n > 80, "capped: {n}");
+        } else {
+            assert!(n > 130, "uncapped: {n}");
         }
     }
-    assert!(free.features().len() > 130, "{:?}", free.stats());
-    assert!(capped.features().len() > 80, "{:?}", capped.stats());
 }

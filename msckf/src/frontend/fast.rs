@@ -92,7 +92,8 @@ impl Default for FastConfig {
 }
 
 /// A FAST detector for images of one size; all buffers are allocated by [`FastDetector::new`] and
-/// reused, so [`FastDetector::detect`] allocates nothing.
+/// reused, so [`FastDetector::detect`] allocates nothing, and [`FastDetector::detect_in`] nothing
+/// either once its span buffer has grown to the most regions covering one row (64 reserved).
 #[derive(Debug, Clone)]
 pub struct FastDetector {
     width: u32,
@@ -169,7 +170,8 @@ impl FastDetector {
     /// with the same scores and in the same (row-major) order, found by scanning only the
     /// regions. With suppression each region is scored with a one-pixel margin, so a corner on
     /// its edge is compared with the same neighbours as in a whole-image detection. Regions may
-    /// overlap or reach beyond the image (they are clipped); an empty list finds nothing.
+    /// overlap or reach beyond the image (they are clipped); an inverted or empty rectangle
+    /// covers nothing, and an empty list finds nothing.
     /// [`FastDetector::scores`] then holds the scores of the scanned pixels only.
     ///
     /// A front end that only needs corners in the grid cells with room for a feature scans

@@ -804,15 +804,6 @@ fn sample_reference(
     if inv == IDENTITY {
         // Constant bilinear weights: rows converted once, then blended.
         let (x0, y0, wt) = bilinear(centre.0 - half, centre.1 - half);
-        let n = win + 1;
-        let mut rows = [[[0.0f32; MAX_ROW]; 3]; 2];
-        let load = |row: &mut [[f32; MAX_ROW]; 3], y: isize| {
-            let a = level.index(x0, y);
-            widen(&px[a..a + n], &mut row[0][..n]);
-            widen_scaled(&gxs[a..a + n], &mut row[1][..n], g);
-            widen_scaled(&gys[a..a + n], &mut row[2][..n], g);
-        };
-        load(&mut rows[0], y0);
         let (lw, lh) = ((level.width - 1) as f32, (level.height - 1) as f32);
         let (x_lo, y_lo) = (centre.0 - half, centre.1 - half);
         let span = (win - 1) as f32;
@@ -828,21 +819,15 @@ fn sample_reference(
                 }
             }
         }
-        for r in 0..win {
-            let (top, bottom) = (r % 2, (r + 1) % 2);
-            load(&mut rows[bottom], y0 + r as isize + 1);
-            let k = r * win;
-            for (ch, out) in [&mut patch.i, &mut patch.gx, &mut patch.gy]
-                .into_iter()
-                .enumerate()
-            {
-                blend(
-                    wt,
-                    &rows[top][ch][..n],
-                    &rows[bottom][ch][..n],
-                    &mut out[k..k + win],
-                );
-            }
+        // As in `sample_target`: the common windows with their row length fixed.
+        let fixed = match win {
+            11 => sample_reference_rows::<11, 12>(patch, level, (x0, y0), wt, g),
+            15 => sample_reference_rows::<15, 16>(patch, level, (x0, y0), wt, g),
+            21 => sample_reference_rows::<21, 22>(patch, level, (x0, y0), wt, g),
+            _ => false,
+        };
+        if !fixed {
+            sample_reference_general(patch, level, (x0, y0), wt, g, win);
         }
         return true;
     }
@@ -877,6 +862,85 @@ fn sample_reference(
             patch.gx[k] = (inv[0] * gx + inv[2] * gy) * g;
             patch.gy[k] = (inv[1] * gx + inv[3] * gy) * g;
         }
+    }
+    true
+}
+
+/// [`sample_reference`]'s rows on its constant-weight path for any window `win`.
+fn sample_reference_general(
+    patch: &mut Patch,
+    level: &Padded,
+    (x0, y0): (isize, isize),
+    wt: [f32; 4],
+    g: f32,
+    win: usize,
+) {
+    let (px, gxs, gys) = (&level.pixels, &level.gx, &level.gy);
+    let n = win + 1;
+    let mut rows = [[[0.0f32; MAX_ROW]; 3]; 2];
+    let load = |row: &mut [[f32; MAX_ROW]; 3], y: isize| {
+        let a = level.index(x0, y);
+        widen(&px[a..a + n], &mut row[0][..n]);
+        widen_scaled(&gxs[a..a + n], &mut row[1][..n], g);
+        widen_scaled(&gys[a..a + n], &mut row[2][..n], g);
+    };
+    load(&mut rows[0], y0);
+    for r in 0..win {
+        let (top, bottom) = (r % 2, (r + 1) % 2);
+        load(&mut rows[bottom], y0 + r as isize + 1);
+        let k = r * win;
+        for (ch, out) in [&mut patch.i, &mut patch.gx, &mut patch.gy]
+            .into_iter()
+            .enumerate()
+        {
+            blend(
+                wt,
+                &rows[top][ch][..n],
+                &rows[bottom][ch][..n],
+                &mut out[k..k + win],
+            );
+        }
+    }
+}
+
+/// [`sample_reference`]'s rows on its constant-weight path for a window of `W` (`N = W + 1`
+/// samples per row): intensities and the gradients scaled by `g`, blended as by [`blend`];
+/// `true`.
+fn sample_reference_rows<const W: usize, const N: usize>(
+    patch: &mut Patch,
+    level: &Padded,
+    (x0, y0): (isize, isize),
+    [w00, w01, w10, w11]: [f32; 4],
+    g: f32,
+) -> bool {
+    let row = |y: isize| -> [[f32; N]; 3] {
+        let a = level.index(x0, y);
+        let (p, gx, gy) = (
+            &level.pixels[a..a + N],
+            &level.gx[a..a + N],
+            &level.gy[a..a + N],
+        );
+        [
+            std::array::from_fn(|c| f32::from(p[c])),
+            std::array::from_fn(|c| f32::from(gx[c]) * g),
+            std::array::from_fn(|c| f32::from(gy[c]) * g),
+        ]
+    };
+    let mut top = row(y0);
+    for r in 0..W {
+        let bottom = row(y0 + r as isize + 1);
+        let k = r * W;
+        for (ch, out) in [&mut patch.i, &mut patch.gx, &mut patch.gy]
+            .into_iter()
+            .enumerate()
+        {
+            let (t, b) = (&top[ch], &bottom[ch]);
+            let out = &mut out[k..k + W];
+            for c in 0..W {
+                out[c] = w00 * t[c] + w01 * t[c + 1] + w10 * b[c] + w11 * b[c + 1];
+            }
+        }
+        top = bottom;
     }
     true
 }
@@ -916,6 +980,30 @@ fn sample_target(patch: &mut Patch, level: &Padded, (x, y): (f32, f32), win: u32
             }
         }
     }
+    let wt = [w00, w01, w10, w11];
+    // The common windows (the front end's 15, the tracker's default 21, and 11) with the row
+    // length known to the compiler: the row loops unroll without bounds checks, with the same
+    // arithmetic as the general loop below, so the samples are the same bit for bit.
+    let fixed = match win {
+        11 => sample_target_rows::<11, 12>(&mut patch.j, level, (x0, y0), wt),
+        15 => sample_target_rows::<15, 16>(&mut patch.j, level, (x0, y0), wt),
+        21 => sample_target_rows::<21, 22>(&mut patch.j, level, (x0, y0), wt),
+        _ => false,
+    };
+    if !fixed {
+        sample_target_general(&mut patch.j, level, (x0, y0), wt, win);
+    }
+    crosses
+}
+
+/// [`sample_target`]'s rows for any window `win`.
+fn sample_target_general(
+    j: &mut [f32],
+    level: &Padded,
+    (x0, y0): (isize, isize),
+    wt: [f32; 4],
+    win: usize,
+) {
     let px = &level.pixels;
     let n = win + 1;
     let mut rows = [[0.0f32; MAX_ROW]; 2];
@@ -926,13 +1014,36 @@ fn sample_target(patch: &mut Patch, level: &Padded, (x, y): (f32, f32), win: u32
         let a = level.index(x0, y0 + r as isize + 1);
         widen(&px[a..a + n], &mut rows[bottom][..n]);
         blend(
-            [w00, w01, w10, w11],
+            wt,
             &rows[top][..n],
             &rows[bottom][..n],
-            &mut patch.j[r * win..(r + 1) * win],
+            &mut j[r * win..(r + 1) * win],
         );
     }
-    crosses
+}
+
+/// [`sample_target`]'s rows for a window of `W` (`N = W + 1` samples per row); `true`.
+fn sample_target_rows<const W: usize, const N: usize>(
+    j: &mut [f32],
+    level: &Padded,
+    (x0, y0): (isize, isize),
+    [w00, w01, w10, w11]: [f32; 4],
+) -> bool {
+    let px = &level.pixels;
+    let row = |y: isize| -> [f32; N] {
+        let a = level.index(x0, y);
+        let src = &px[a..a + N];
+        std::array::from_fn(|c| f32::from(src[c]))
+    };
+    let mut top = row(y0);
+    for (r, out) in j.chunks_exact_mut(W).take(W).enumerate() {
+        let bottom = row(y0 + r as isize + 1);
+        for c in 0..W {
+            out[c] = w00 * top[c] + w01 * top[c + 1] + w10 * bottom[c] + w11 * bottom[c + 1];
+        }
+        top = bottom;
+    }
+    true
 }
 
 /// Longest window row plus its bilinear neighbour.
@@ -1186,4 +1297,74 @@ pub fn predict_from_rotation<C: CameraModel>(
             Err(_) => Prediction::at(x, y),
         }
     }));
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The fixed-width samplers give the general ones' samples bit for bit, at integer and
+    /// fractional positions, inside the image and over its border.
+    #[test]
+    fn fixed_width_sampling_equals_the_general_loop() {
+        let (w, h) = (97u32, 71u32);
+        let img = GrayImage::from_fn(w, h, |x, y| {
+            image::Luma([((x * 37 + y * 91 + x * y * 7) % 251) as u8])
+        });
+        let mut pyramid = FlowPyramid::new(w, h, 2).unwrap_or_else(|e| panic!("{e}"));
+        pyramid.build(&img).unwrap_or_else(|e| panic!("{e}"));
+        for win in [11usize, 15, 21] {
+            let config = KltConfig {
+                window: win as u32,
+                ..KltConfig::default()
+            };
+            let mut fixed = KltTracker::new(config).unwrap_or_else(|e| panic!("{e}"));
+            let mut general = fixed.clone();
+            for level in &pyramid.padded {
+                for &(x, y) in &[(3.0f32, 4.0f32), (20.25, 17.6), (-5.3, 2.9), (40.7, 33.1)] {
+                    let (x0, y0, wt) = bilinear(x, y);
+                    sample_target(&mut fixed.patch, level, (x, y), win as u32);
+                    sample_target_general(&mut general.patch.j, level, (x0, y0), wt, win);
+                    assert!(
+                        fixed
+                            .patch
+                            .j
+                            .iter()
+                            .zip(&general.patch.j)
+                            .all(|(a, b)| a.to_bits() == b.to_bits())
+                    );
+                    let half = (win / 2) as f32;
+                    let centre = (x + half, y + half);
+                    let (x0, y0, wt) = bilinear(centre.0 - half, centre.1 - half);
+                    assert!(sample_reference(
+                        &mut fixed.patch,
+                        level,
+                        centre,
+                        IDENTITY,
+                        win as u32
+                    ));
+                    sample_reference_general(
+                        &mut general.patch,
+                        level,
+                        (x0, y0),
+                        wt,
+                        1.0 / 32.0,
+                        win,
+                    );
+                    for (a, b) in [
+                        (&fixed.patch.i, &general.patch.i),
+                        (&fixed.patch.gx, &general.patch.gx),
+                        (&fixed.patch.gy, &general.patch.gy),
+                    ] {
+                        assert!(
+                            a[..win * win]
+                                .iter()
+                                .zip(&b[..win * win])
+                                .all(|(p, q)| p.to_bits() == q.to_bits())
+                        );
+                    }
+                }
+            }
+        }
+    }
 }

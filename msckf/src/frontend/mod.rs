@@ -72,9 +72,10 @@ pub struct FrontEndConfig {
     /// which tracking collapsed (the first; after an outage or a blank frame: fewer than a
     /// quarter of the previous frame's features survive) is not limited.
     pub max_new_per_frame: usize,
-    /// New features are added only while the front end tracks fewer than this many: in a rich
-    /// scene the grid's cells overfill as features move (tracked features are never dropped),
-    /// and the cost of a frame grows with its features. (OpenVINS's `num_pts`, per camera.)
+    /// New features are added only while the front end tracks fewer than this many (0: none
+    /// is ever added): in a rich scene the grid's cells overfill as features move (tracked
+    /// features are never dropped), and the cost of a frame grows with its features. Tracked
+    /// features are never dropped for it. (OpenVINS's `num_pts`, per camera.)
     pub max_features: usize,
     /// Stereo epipolar and depth checks.
     pub stereo: StereoConfig,
@@ -366,6 +367,10 @@ pub struct FrameStats {
     pub lost_stereo: usize,
     /// Rejected by the temporal RANSAC.
     pub lost_ransac: usize,
+    /// New corners offered to the stereo match: at most three per free place of a grid cell
+    /// and per feature below `max_features`, and at most `max_new_per_frame` unless tracking
+    /// collapsed.
+    pub candidates: usize,
     /// New features added.
     pub added: usize,
     /// Features after the frame.
@@ -453,7 +458,9 @@ impl<C0: CameraModel, C1: CameraModel> FrontEnd<C0, C1> {
         let (f0, f1) = (focal(&rig.cam0), focal(&rig.cam1));
         let fast = FastDetector::new(w, h)?;
         let candidates = (w.saturating_sub(6) as usize) * (h.saturating_sub(6) as usize);
-        let cells = (config.grid.rows * config.grid.cols) as usize;
+        let candidate_grid = GridSelector::new(w, h, config.grid, candidates.max(1))?;
+        // In range: the selector accepted the grid (no more cells than pixels).
+        let cells = config.grid.rows as usize * config.grid.cols as usize;
         Ok(Self {
             config,
             prev0: pyramid.clone(),
@@ -466,7 +473,7 @@ impl<C0: CameraModel, C1: CameraModel> FrontEnd<C0, C1> {
             ransac0: ransac(f0)?,
             ransac1: ransac(f1)?,
             fast,
-            candidate_grid: GridSelector::new(w, h, config.grid, candidates.max(1))?,
+            candidate_grid,
             cell_counts: vec![0; cells],
             cell_room: vec![0; cells],
             rooms: Vec::with_capacity(cells),
@@ -740,7 +747,11 @@ impl<C0: CameraModel, C1: CameraModel> FrontEnd<C0, C1> {
         } else {
             self.config.max_new_per_frame
         };
-        let limit = per_frame.min(self.config.max_features.saturating_sub(self.features.len()));
+        // Near `max_features`, no more candidates than `CANDIDATES_PER_SLOT` per feature still
+        // to add (the cap itself is applied as they are added).
+        let room = self.config.max_features.saturating_sub(self.features.len());
+        let limit = per_frame.min(room.saturating_mul(CANDIDATES_PER_SLOT as usize));
+        self.stats.candidates = selected.len().min(limit);
         self.points.clear();
         self.points.extend(
             selected
@@ -766,7 +777,10 @@ impl<C0: CameraModel, C1: CameraModel> FrontEnd<C0, C1> {
                 self.failed.push((p, 0));
             }
             let Some(cell) = self.cell(p) else { continue };
-            if m.is_matched() && self.cell_counts[cell] < self.config.grid.per_cell {
+            if m.is_matched()
+                && self.cell_counts[cell] < self.config.grid.per_cell
+                && self.features.len() < self.config.max_features
+            {
                 self.cell_counts[cell] += 1;
                 self.features.push(Feature {
                     id: self.next_id,
