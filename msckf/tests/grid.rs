@@ -187,6 +187,7 @@ proptest! {
         min_distance in 0u32..15,
         raw in proptest::collection::vec((0u16..130, 0u16..100, any::<u8>()), 0..200),
         tracked in proptest::collection::vec((-10.0f32..130.0, -10.0f32..100.0), 0..20),
+        rooms in proptest::collection::vec(0u32..7, 36),
     ) {
         let cfg = GridConfig { rows: rows.min(h), cols: cols.min(w), per_cell, min_distance };
         // A detector gives at most one corner per pixel.
@@ -204,43 +205,24 @@ proptest! {
         row_major.sort_by_key(|c| (c.y, c.x));
         let ours = grid.select(&row_major, &tracked).unwrap().to_vec();
         prop_assert_eq!(ours, reference(w, h, &cfg, &row_major, &tracked));
-    }
-}
-
-proptest! {
-    #![proptest_config(ProptestConfig { cases: 128, ..ProptestConfig::default() })]
-
-    /// Any room per cell: the brute-force reference with that room; with the room `select`
-    /// derives from the tracked features, the same as `select`.
-    #[test]
-    fn selection_with_room_equals_the_reference(
-        w in 1u32..120, h in 1u32..90, rows in 1u32..6, cols in 1u32..6, per_cell in 1u32..5,
-        min_distance in 0u32..15,
-        raw in proptest::collection::vec((0u16..130, 0u16..100, any::<u8>()), 0..200),
-        tracked in proptest::collection::vec((-10.0f32..130.0, -10.0f32..100.0), 0..20),
-        rooms in proptest::collection::vec(0u32..7, 36),
-    ) {
-        let cfg = GridConfig { rows: rows.min(h), cols: cols.min(w), per_cell, min_distance };
+        // Any room per cell: the reference with that room; with the room `select` derives
+        // from the tracked features, the same as `select`.
         let cells = (cfg.rows * cfg.cols) as usize;
-        let mut candidates: Vec<Corner> = raw
-            .iter()
-            .take((w * h) as usize)
-            .map(|&(x, y, score)| Corner { x, y, score })
-            .collect();
-        candidates.sort_by_key(|c| (c.y, c.x));
-        candidates.dedup_by_key(|c| (c.y, c.x));
-        let mut grid = GridSelector::new(w, h, cfg, candidates.len()).unwrap();
         let room = &rooms[..cells];
-        let ours = grid.select_with_room(&candidates, &tracked, room).unwrap().to_vec();
-        prop_assert_eq!(ours, reference_with_room(w, h, &cfg, &candidates, &tracked, room));
+        let ours = grid.select_with_room(&row_major, &tracked, room).unwrap().to_vec();
+        prop_assert_eq!(ours, reference_with_room(w, h, &cfg, &row_major, &tracked, room));
         let mut derived = vec![per_cell; cells];
         for (x, y) in tracked_pixels(w, h, &tracked) {
             let k = grid.cell_of(x as u32, y as u32);
             derived[k] = derived[k].saturating_sub(1);
         }
-        let with_room = grid.select_with_room(&candidates, &tracked, &derived).unwrap().to_vec();
-        prop_assert_eq!(with_room, grid.select(&candidates, &tracked).unwrap().to_vec());
+        let with_room = grid.select_with_room(&row_major, &tracked, &derived).unwrap().to_vec();
+        prop_assert_eq!(with_room, grid.select(&row_major, &tracked).unwrap().to_vec());
     }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 128, ..ProptestConfig::default() })]
 
     /// A cell's bounds hold exactly the pixels `cell_of` puts in it, and the cells tile the
     /// image.

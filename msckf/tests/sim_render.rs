@@ -375,26 +375,15 @@ fn front_end_tracks_of_a_rendered_aisle_reproject() {
 /// from frame 0 in both images, where a few tracks survive.
 #[test]
 fn a_frame_whose_tracking_collapsed_refills_at_once() {
-    let (cam0, cam1, t10) = zed_vga_cameras().unwrap();
-    let path: Vec<Vector2<f64>> = (0..=40)
-        .map(|k| Vector2::new(k as f64 - 5.0, 0.0))
-        .collect();
-    let scene = Scene::around_path(&path, &CorridorConfig::default(), 5).unwrap();
-    let mut renderer = StereoRenderer::new(cam0, cam1, t10, RenderConfig::default()).unwrap();
-    let rig = StereoRig::new(cam0, cam1, t10).unwrap();
+    let (scene, mut renderer, rig) = aisle();
     let limit = 10;
     let config = FrontEndConfig {
         max_new_per_frame: limit,
         ..FrontEndConfig::default()
     };
     let mut front = FrontEnd::new(rig, config).unwrap();
-    let render = |renderer: &mut StereoRenderer<_, _>, t: f64, k: u64| {
-        let (mut l, mut r) = renderer.new_images();
-        renderer
-            .render(&scene, &drive(t), k, &mut l, &mut r)
-            .unwrap();
-        (l, r)
-    };
+    let render =
+        |renderer: &mut StereoRenderer<Zed, Zed>, t: f64, k: u64| render_at(&scene, renderer, t, k);
     let (l0, r0) = render(&mut renderer, 0.0, 0);
     front.process(0.0, &l0, &r0, None).unwrap();
     let first = front.stats();
@@ -437,21 +426,10 @@ fn a_frame_whose_tracking_collapsed_refills_at_once() {
 /// and per feature below `max_features`, and stops at `max_features`.
 #[test]
 fn the_refill_offers_three_candidates_per_free_place_and_stops_at_max_features() {
-    let (cam0, cam1, t10) = zed_vga_cameras().unwrap();
-    let path: Vec<Vector2<f64>> = (0..=40)
-        .map(|k| Vector2::new(k as f64 - 5.0, 0.0))
-        .collect();
-    let scene = Scene::around_path(&path, &CorridorConfig::default(), 5).unwrap();
-    let mut renderer = StereoRenderer::new(cam0, cam1, t10, RenderConfig::default()).unwrap();
-    let rig = StereoRig::new(cam0, cam1, t10).unwrap();
-    let (w, h) = cam0.resolution();
-    let render = |renderer: &mut StereoRenderer<_, _>, t: f64, k: u64| {
-        let (mut l, mut r) = renderer.new_images();
-        renderer
-            .render(&scene, &drive(t), k, &mut l, &mut r)
-            .unwrap();
-        (l, r)
-    };
+    let (scene, mut renderer, rig) = aisle();
+    let (w, h) = rig.cam0.resolution();
+    let render =
+        |renderer: &mut StereoRenderer<Zed, Zed>, t: f64, k: u64| render_at(&scene, renderer, t, k);
     let frames: Vec<_> = (0..6)
         .map(|k| render(&mut renderer, 0.05 * k as f64, k))
         .collect();
@@ -503,4 +481,33 @@ fn the_refill_offers_three_candidates_per_free_place_and_stops_at_max_features()
             assert!(n > 130, "uncapped: {n}");
         }
     }
+}
+
+/// The ZED rig, its renderer and a 45 m aisle of the corridor scene, for the refill tests.
+fn aisle() -> (Scene, StereoRenderer<Zed, Zed>, StereoRig<Zed, Zed>) {
+    let (cam0, cam1, t10) = zed_vga_cameras().unwrap();
+    let path: Vec<Vector2<f64>> = (0..=40)
+        .map(|k| Vector2::new(k as f64 - 5.0, 0.0))
+        .collect();
+    let scene = Scene::around_path(&path, &CorridorConfig::default(), 5).unwrap();
+    let renderer = StereoRenderer::new(cam0, cam1, t10, RenderConfig::default()).unwrap();
+    let rig = StereoRig::new(cam0, cam1, t10).unwrap();
+    (scene, renderer, rig)
+}
+
+/// The ZED camera model.
+type Zed = msckf::PinholeCamera<msckf::RadialTangential>;
+
+/// Frame `k` of the test's drive at time `t`, left and right.
+fn render_at(
+    scene: &Scene,
+    renderer: &mut StereoRenderer<Zed, Zed>,
+    t: f64,
+    k: u64,
+) -> (GrayImage, GrayImage) {
+    let (mut l, mut r) = renderer.new_images();
+    renderer
+        .render(scene, &drive(t), k, &mut l, &mut r)
+        .unwrap();
+    (l, r)
 }
