@@ -163,7 +163,7 @@ impl FastDetector {
             x1: self.width,
             y1: self.height,
         }];
-        self.detect_regions(image, config, &whole, false)
+        self.detect_in(image, config, &whole)
     }
 
     /// The corners [`FastDetector::detect`] finds in `image` that lie in one of `regions`,
@@ -184,17 +184,6 @@ impl FastDetector {
         image: &GrayImage,
         config: &FastConfig,
         regions: &[Region],
-    ) -> Result<&[Corner], ImageError> {
-        self.detect_regions(image, config, regions, true)
-    }
-
-    /// The detection over `regions`; `clip` drops the corners scored in a region's margin.
-    fn detect_regions(
-        &mut self,
-        image: &GrayImage,
-        config: &FastConfig,
-        regions: &[Region],
-        clip: bool,
     ) -> Result<&[Corner], ImageError> {
         if image.dimensions() != (self.width, self.height) {
             return Err(ImageError::SizeMismatch {
@@ -242,7 +231,7 @@ impl FastDetector {
                     && s > same[2]
             });
         }
-        if clip && margin > 0 {
+        if margin > 0 {
             // The corners of each row (contiguous, row-major) against that row's regions.
             let mut row = usize::MAX;
             self.corners.retain(|c| {

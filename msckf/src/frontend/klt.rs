@@ -820,14 +820,11 @@ fn sample_reference(
             }
         }
         // As in `sample_target`: the common windows with their row length fixed.
-        let fixed = match win {
+        match win {
             11 => sample_reference_rows::<11, 12>(patch, level, (x0, y0), wt, g),
             15 => sample_reference_rows::<15, 16>(patch, level, (x0, y0), wt, g),
             21 => sample_reference_rows::<21, 22>(patch, level, (x0, y0), wt, g),
-            _ => false,
-        };
-        if !fixed {
-            sample_reference_general(patch, level, (x0, y0), wt, g, win);
+            _ => sample_reference_general(patch, level, (x0, y0), wt, g, win),
         }
         return true;
     }
@@ -904,26 +901,20 @@ fn sample_reference_general(
 }
 
 /// [`sample_reference`]'s rows on its constant-weight path for a window of `W` (`N = W + 1`
-/// samples per row): intensities and the gradients scaled by `g`, blended as by [`blend`];
-/// `true`.
+/// samples per row): intensities and the gradients scaled by `g`.
 fn sample_reference_rows<const W: usize, const N: usize>(
     patch: &mut Patch,
     level: &Padded,
     (x0, y0): (isize, isize),
-    [w00, w01, w10, w11]: [f32; 4],
+    wt: [f32; 4],
     g: f32,
-) -> bool {
+) {
     let row = |y: isize| -> [[f32; N]; 3] {
         let a = level.index(x0, y);
-        let (p, gx, gy) = (
-            &level.pixels[a..a + N],
-            &level.gx[a..a + N],
-            &level.gy[a..a + N],
-        );
         [
-            std::array::from_fn(|c| f32::from(p[c])),
-            std::array::from_fn(|c| f32::from(gx[c]) * g),
-            std::array::from_fn(|c| f32::from(gy[c]) * g),
+            widened(&level.pixels[a..a + N]),
+            widened_scaled(&level.gx[a..a + N], g),
+            widened_scaled(&level.gy[a..a + N], g),
         ]
     };
     let mut top = row(y0);
@@ -934,15 +925,10 @@ fn sample_reference_rows<const W: usize, const N: usize>(
             .into_iter()
             .enumerate()
         {
-            let (t, b) = (&top[ch], &bottom[ch]);
-            let out = &mut out[k..k + W];
-            for c in 0..W {
-                out[c] = w00 * t[c] + w01 * t[c + 1] + w10 * b[c] + w11 * b[c + 1];
-            }
+            blend_fixed::<W, N>(wt, &top[ch], &bottom[ch], &mut out[k..k + W]);
         }
         top = bottom;
     }
-    true
 }
 
 /// Reflect-101 index (`… 2 1 | 0 1 2 … n−1 | n−2 …`), clamped for indices more than one image
@@ -984,14 +970,11 @@ fn sample_target(patch: &mut Patch, level: &Padded, (x, y): (f32, f32), win: u32
     // The common windows (the front end's 15, the tracker's default 21, and 11) with the row
     // length known to the compiler: the row loops unroll without bounds checks, with the same
     // arithmetic as the general loop below, so the samples are the same bit for bit.
-    let fixed = match win {
+    match win {
         11 => sample_target_rows::<11, 12>(&mut patch.j, level, (x0, y0), wt),
         15 => sample_target_rows::<15, 16>(&mut patch.j, level, (x0, y0), wt),
         21 => sample_target_rows::<21, 22>(&mut patch.j, level, (x0, y0), wt),
-        _ => false,
-    };
-    if !fixed {
-        sample_target_general(&mut patch.j, level, (x0, y0), wt, win);
+        _ => sample_target_general(&mut patch.j, level, (x0, y0), wt, win),
     }
     crosses
 }
@@ -1022,28 +1005,54 @@ fn sample_target_general(
     }
 }
 
-/// [`sample_target`]'s rows for a window of `W` (`N = W + 1` samples per row); `true`.
+/// [`sample_target`]'s rows for a window of `W` (`N = W + 1` samples per row).
 fn sample_target_rows<const W: usize, const N: usize>(
     j: &mut [f32],
     level: &Padded,
     (x0, y0): (isize, isize),
-    [w00, w01, w10, w11]: [f32; 4],
-) -> bool {
-    let px = &level.pixels;
+    wt: [f32; 4],
+) {
     let row = |y: isize| -> [f32; N] {
         let a = level.index(x0, y);
-        let src = &px[a..a + N];
-        std::array::from_fn(|c| f32::from(src[c]))
+        widened(&level.pixels[a..a + N])
     };
     let mut top = row(y0);
     for (r, out) in j.chunks_exact_mut(W).take(W).enumerate() {
         let bottom = row(y0 + r as isize + 1);
-        for c in 0..W {
-            out[c] = w00 * top[c] + w01 * top[c + 1] + w10 * bottom[c] + w11 * bottom[c + 1];
-        }
+        blend_fixed::<W, N>(wt, &top, &bottom, out);
         top = bottom;
     }
-    true
+}
+
+/// [`widen`] for rows of a compile-time length: the first `N` entries of `src` as `f32`.
+#[inline(always)]
+fn widened<const N: usize>(src: &[u8]) -> [f32; N] {
+    std::array::from_fn(|c| f32::from(src[c]))
+}
+
+/// [`widen_scaled`] for rows of a compile-time length: `scale · src[c]` for `c < N`.
+#[inline(always)]
+fn widened_scaled<const N: usize>(src: &[i16], scale: f32) -> [f32; N] {
+    let src = &src[..N];
+    let mut out = [0.0; N];
+    for c in 0..N {
+        out[c] = f32::from(src[c]) * scale;
+    }
+    out
+}
+
+/// [`blend`] for rows of a compile-time length: `out[c] = w00 t[c] + w01 t[c+1] + w10 b[c] +
+/// w11 b[c+1]` for `c < W` (`N = W + 1`).
+#[inline(always)]
+fn blend_fixed<const W: usize, const N: usize>(
+    [w00, w01, w10, w11]: [f32; 4],
+    t: &[f32; N],
+    b: &[f32; N],
+    out: &mut [f32],
+) {
+    for c in 0..W {
+        out[c] = w00 * t[c] + w01 * t[c + 1] + w10 * b[c] + w11 * b[c + 1];
+    }
 }
 
 /// Longest window row plus its bilinear neighbour.

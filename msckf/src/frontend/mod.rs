@@ -751,7 +751,6 @@ impl<C0: CameraModel, C1: CameraModel> FrontEnd<C0, C1> {
         // to add (the cap itself is applied as they are added).
         let room = self.config.max_features.saturating_sub(self.features.len());
         let limit = per_frame.min(room.saturating_mul(CANDIDATES_PER_SLOT as usize));
-        self.stats.candidates = selected.len().min(limit);
         self.points.clear();
         self.points.extend(
             selected
@@ -759,6 +758,7 @@ impl<C0: CameraModel, C1: CameraModel> FrontEnd<C0, C1> {
                 .take(limit)
                 .map(|c| (f32::from(c.x), f32::from(c.y))),
         );
+        self.stats.candidates = self.points.len();
         self.matcher.match_points(
             &self.rig,
             &mut self.stereo_tracker,
