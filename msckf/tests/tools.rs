@@ -625,3 +625,55 @@ fn render_euroc_makes_a_semi_real_window_consistent_with_its_files() {
     );
     assert!(status.success() && !stderr.contains("panicked"), "{stderr}");
 }
+
+/// `fast_corners --region`: the whole-image corners inside the rectangles (here two
+/// overlapping ones and one reaching past the image), and a malformed rectangle refused with
+/// exit 2 naming it.
+#[test]
+fn fast_corners_in_regions_are_the_whole_image_corners_inside_them() {
+    let Some(bin) = tool("fast_corners") else {
+        return;
+    };
+    let camera = root().join("tests/data/other/camera.png");
+    let camera = camera.to_str().unwrap();
+    let rows = |out: &str| -> Vec<(u32, u32, String)> {
+        out.lines()
+            .skip(1)
+            .map(|l| {
+                let v: Vec<&str> = l.split(',').collect();
+                (v[0].parse().unwrap(), v[1].parse().unwrap(), l.to_string())
+            })
+            .collect()
+    };
+    let whole = rows(&succeeded(&run(&bin, &[camera, "-t", "20"])));
+    let rects = [
+        (40, 30, 200, 160),
+        (150, 100, 260, 300),
+        (400, 420, 900, 900),
+    ];
+    let mut args = vec![camera.to_string(), "-t".into(), "20".into()];
+    for (x0, y0, x1, y1) in rects {
+        args.extend(["--region".to_string(), format!("{x0},{y0},{x1},{y1}")]);
+    }
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let got: Vec<String> = rows(&succeeded(&run(&bin, &args)))
+        .into_iter()
+        .map(|r| r.2)
+        .collect();
+    let expected: Vec<String> = whole
+        .into_iter()
+        .filter(|&(x, y, _)| {
+            rects
+                .iter()
+                .any(|&(x0, y0, x1, y1)| x0 <= x && x < x1 && y0 <= y && y < y1)
+        })
+        .map(|r| r.2)
+        .collect();
+    assert!(expected.len() > 50, "{}", expected.len());
+    assert_eq!(got, expected);
+    for bad in ["1,2,3", "5,5,5,9", "a,0,4,4"] {
+        let out = run(&bin, &[camera, "-t", "20", "--region", bad]);
+        assert_eq!(out.status.code(), Some(2), "{bad}");
+        assert!(String::from_utf8_lossy(&out.stderr).contains(bad), "{bad}");
+    }
+}
