@@ -49,7 +49,7 @@ struct Args {
     /// end does) instead of carrying the forward motion back (the symmetric check).
     #[arg(long)]
     fb_from_origin: bool,
-    /// Coarsest pyramid level of the backward track (default: --max-level).
+    /// Coarsest pyramid level of the backward track (default, and at most: --max-level).
     #[arg(long)]
     fb_max_level: Option<usize>,
     /// Turn photometric (gain and bias) compensation off.

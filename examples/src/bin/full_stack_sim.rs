@@ -45,9 +45,9 @@ struct Args {
     /// Stop after this many simulated seconds (default: when the car has stopped at the end).
     #[arg(long, value_name = "SECONDS")]
     duration: Option<f64>,
-    /// How the camera is simulated. `features` is the default because `images` does not meet
-    /// the 90 s goal for the default course on a 2-core machine (about 91 s: 15 ms to render
-    /// and 10 ms to track each stereo pair).
+    /// How the camera is simulated. `features` is the default, the quick demo (about 10 s);
+    /// `images` takes about a minute for the default course on a 2-core machine (56–65 s:
+    /// 11–13 ms to render and 6 ms to track each stereo pair).
     #[arg(long, value_enum, default_value_t = Vision::Features)]
     vision: Vision,
     /// Camera dark from T0 for DT seconds. Repeatable.
