@@ -72,7 +72,34 @@ fn front_end_keys_set_every_tracker() {
         (c.klt.forward_backward, c.stereo_refine_klt.forward_backward),
         (None, None)
     );
-    assert_eq!((c.klt.max_level, c.stereo_refine_klt.max_level), (2, 1));
+    let levels = |c: &FrontEndConfig| {
+        (
+            c.klt.max_level,
+            c.stereo_klt.max_level,
+            c.stereo_refine_klt.max_level,
+        )
+    };
+    // `max_level` sets the temporal and new-stereo trackers; the default seeded stereo
+    // tracker searches level 0 only.
+    assert_eq!(levels(&c), (2, 2, 0));
+    assert_eq!(levels(&FrontEndConfig::default()), (2, 3, 0));
+    let one =
+        FrontEndConfig::from_yaml_str("max_level: 4\ntemporal_max_level: 1\nrefine_max_level: 2")
+            .unwrap();
+    assert_eq!(
+        levels(&one),
+        (1, 4, 2),
+        "the specific keys override max_level"
+    );
+    let stereo = FrontEndConfig::from_yaml_str("stereo_max_level: 5").unwrap();
+    assert_eq!(levels(&stereo), (2, 5, 0));
+    for key in ["temporal_max_level", "stereo_max_level", "refine_max_level"] {
+        let err = FrontEndConfig::from_yaml_str(&format!("{key}: 9"))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains(key) && err.contains("got 9"), "{err}");
+        assert!(FrontEndConfig::from_yaml_str(&format!("{key}: -1")).is_err());
+    }
     let off = FrontEndConfig::from_yaml_str("forward_backward: false").unwrap();
     assert_eq!(off.klt.forward_backward, None);
     let px = FrontEndConfig::from_yaml_str("forward_backward: 0.5").unwrap();

@@ -10,7 +10,10 @@
 frontend:
   fast_threshold: 10        # FAST intensity threshold, 0..=255
   window: 15                # KLT window, px (odd, ≤ 63)
-  max_level: 3              # KLT pyramid levels above the image (≤ 8)
+  temporal_max_level: 2     # coarsest KLT pyramid level of the temporal track (≤ 8)
+  stereo_max_level: 3       # ... of new features' stereo match, from infinite depth
+  refine_max_level: 0       # ... of tracked features' stereo match, from their last match
+                            # (max_level: N sets temporal and stereo both)
   forward_backward: 0.25    # forward–backward check, px (null or false: off)
   backward_start: origin    # backward track from the start point (or symmetric: Kalal's)
   backward_max_level: 0     # backward track's coarsest level

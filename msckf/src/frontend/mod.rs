@@ -45,6 +45,21 @@ const FAILED_MEMORY: u32 = 8;
 /// The default [`FrontEndConfig::max_features`].
 const MAX_FEATURES: usize = 230;
 
+/// The temporal tracker's default coarsest level ([`FrontEndConfig::klt`]): with the gyro
+/// prediction, what is left of a feature's motion is the parallax of the translation, 2 px in
+/// the median and under 9 px for 99 % of the tracks at 20 Hz on the EuRoC and car runs, which
+/// levels 0–2 cover (a 15 px window spans 60 px at level 2). Level 3 as well costs 11 % more
+/// front-end work for no accuracy measurable over the runs' scatter except on a repeated
+/// texture (`temporal_max_level: 3` there); levels 0–1 alone lock onto the wrong period of
+/// one (`docs/benchmarks.md`).
+const TEMPORAL_MAX_LEVEL: usize = 2;
+
+/// The seeded stereo tracker's default coarsest level ([`FrontEndConfig::stereo_refine_klt`]):
+/// its seed is the previous match moved by the left image's motion, within a pixel or two, so
+/// the finest level suffices; a feature whose seeded match fails is matched again from
+/// infinite depth over the stereo tracker's four levels.
+const REFINE_MAX_LEVEL: usize = 0;
+
 /// New corners tried per free place in a grid cell (the stereo match fails for many).
 const CANDIDATES_PER_SLOT: u32 = 3;
 
@@ -91,15 +106,17 @@ pub struct FrontEndConfig {
 }
 
 impl Default for FrontEndConfig {
-    /// msckf_vio's 15 × 15 window, levels 0–3 and at most 10 iterations per level (a track
-    /// that has not converged by then is almost always a failure, and failures would otherwise
-    /// cost the full 30) for the temporal and new-stereo tracks;
+    /// msckf_vio's 15 × 15 window and at most 10 iterations per level (a track that has not
+    /// converged by then is almost always a failure, and failures would otherwise cost the full
+    /// 30) for the temporal and new-stereo tracks, over levels 0–2 for the temporal track (its
+    /// gyro prediction leaves only the translation's parallax to find) and 0–3 for the new
+    /// stereo matches (seeded at infinite depth, so a near feature's whole disparity);
     /// every tracker's forward–backward check started at the origin, at level 0 only, with a
     /// 0.25 px threshold ([`BackwardStart::Origin`]: fewer false tracks than the symmetric check
     /// at 1 px except on a repeated pattern, for 40 % fewer iterations, `docs/benchmarks.md`);
     /// the plain retry of a rejected track for the temporal tracks only;
-    /// levels 0–1 for the seeded stereo track (its seed is within a pixel or two; it keeps the
-    /// backward check, and the epipolar check and RANSAC follow); at most 60 new corners per
+    /// level 0 only for the seeded stereo track (its seed is within a pixel or two; it keeps
+    /// the backward check, and the epipolar check and RANSAC follow); at most 60 new corners per
     /// frame; FAST
     /// threshold 10 (msckf_vio's); a 1 px RANSAC threshold; the other stages' defaults.
     fn default() -> Self {
@@ -112,7 +129,10 @@ impl Default for FrontEndConfig {
             ..KltConfig::default()
         };
         Self {
-            klt,
+            klt: KltConfig {
+                max_level: TEMPORAL_MAX_LEVEL,
+                ..klt
+            },
             // Between the cameras the backward check rejects most of what fails (slanted
             // surfaces deform the window), and a second try rarely helps.
             stereo_klt: KltConfig {
@@ -120,7 +140,7 @@ impl Default for FrontEndConfig {
                 ..klt
             },
             stereo_refine_klt: KltConfig {
-                max_level: 1,
+                max_level: REFINE_MAX_LEVEL,
                 retry_plain: false,
                 ..klt
             },
@@ -140,13 +160,16 @@ impl Default for FrontEndConfig {
 
 impl FrontEndConfig {
     /// Reads a configuration from YAML: a map with any of `fast_threshold`, `window`,
-    /// `max_level`, `forward_backward` (px, or `null`/`false` for off), `backward_start`
-    /// (`origin` or `symmetric`, [`BackwardStart`]), `backward_max_level`, `max_new_per_frame`, `max_features`,
-    /// `grid_rows`, `grid_cols`, `grid_per_cell`, `grid_min_distance`, `ransac_threshold_px`,
-    /// `max_epipolar_px`, `min_depth`, `max_depth`; the rest keep their defaults. `max_level`
-    /// applies to the temporal and the new-feature stereo tracker (the seeded stereo tracker
-    /// keeps two levels); `window`, `forward_backward`, `backward_start` and
-    /// `backward_max_level` to all three.
+    /// `max_level`, `temporal_max_level`, `stereo_max_level`, `refine_max_level`,
+    /// `forward_backward` (px, or `null`/`false` for off), `backward_start` (`origin` or
+    /// `symmetric`, [`BackwardStart`]), `backward_max_level`, `max_new_per_frame`,
+    /// `max_features`, `grid_rows`, `grid_cols`, `grid_per_cell`, `grid_min_distance`,
+    /// `ransac_threshold_px`, `max_epipolar_px`, `min_depth`, `max_depth`; the rest keep their
+    /// defaults. `max_level` sets the coarsest level of the temporal and the new-feature stereo
+    /// tracker both; `temporal_max_level`, `stereo_max_level` and `refine_max_level` set one
+    /// tracker's each ([`FrontEndConfig::klt`], [`FrontEndConfig::stereo_klt`],
+    /// [`FrontEndConfig::stereo_refine_klt`]) and take precedence over `max_level`; `window`,
+    /// `forward_backward`, `backward_start` and `backward_max_level` apply to all three.
     ///
     /// # Errors
     /// [`FrontEndError::Yaml`] for malformed YAML, unknown keys or wrongly typed or
@@ -179,6 +202,9 @@ struct FrontEndFile {
     fast_threshold: Option<u8>,
     window: Option<u32>,
     max_level: Option<usize>,
+    temporal_max_level: Option<usize>,
+    stereo_max_level: Option<usize>,
+    refine_max_level: Option<usize>,
     /// Missing: the default; `null` or `false`: off; a number: the threshold, px.
     #[serde(deserialize_with = "present")]
     forward_backward: Option<Option<ForwardBackward>>,
@@ -249,6 +275,20 @@ impl FrontEndFile {
             let l = limit("max_level", l as u64, 8)? as usize;
             c.klt.max_level = l;
             c.stereo_klt.max_level = l;
+        }
+        let levels = [
+            ("temporal_max_level", self.temporal_max_level, &mut c.klt),
+            ("stereo_max_level", self.stereo_max_level, &mut c.stereo_klt),
+            (
+                "refine_max_level",
+                self.refine_max_level,
+                &mut c.stereo_refine_klt,
+            ),
+        ];
+        for (key, l, klt) in levels {
+            if let Some(l) = l {
+                klt.max_level = limit(key, l as u64, 8)? as usize;
+            }
         }
         if let Some(fb) = self.forward_backward {
             let fb = match fb {
