@@ -800,7 +800,6 @@ fn sample_reference(
     if !fits {
         return false;
     }
-    let (px, gxs, gys, stride) = (&level.pixels, &level.gx, &level.gy, level.stride);
     if inv == IDENTITY {
         // Constant bilinear weights: rows converted once, then blended.
         let (x0, y0, wt) = bilinear(centre.0 - half, centre.1 - half);
@@ -828,15 +827,57 @@ fn sample_reference(
         }
         return true;
     }
+    sample_reference_warped(patch, level, centre, inv, g, win);
+    true
+}
+
+/// [`sample_reference`]'s warped path: sample `(c, r)` at `centre + A⁻¹ v`, bilinear, one row
+/// at a time. The coordinates, weights and masks of a row are computed as arrays (loops the
+/// compiler vectorises) and only the four taps of each sample are gathered one by one; the
+/// arithmetic is that of the sample-by-sample loop, so the samples are the same bit for bit.
+fn sample_reference_warped(
+    patch: &mut Patch,
+    level: &Padded,
+    centre: (f32, f32),
+    inv: [f32; 4],
+    g: f32,
+    win: usize,
+) {
+    let (px, gxs, gys, stride) = (&level.pixels, &level.gx, &level.gy, level.stride);
+    let (lw, lh) = ((level.width - 1) as f32, (level.height - 1) as f32);
+    let half = (win / 2) as f32;
+    let n = win.min(MAX_ROW);
+    let mut vx = [0.0f32; MAX_ROW];
+    for (c, v) in vx.iter_mut().enumerate() {
+        *v = c as f32 - half;
+    }
+    let (mut sx, mut sy) = ([0.0f32; MAX_ROW], [0.0f32; MAX_ROW]);
+    let (mut ax, mut ay) = ([0.0f32; MAX_ROW], [0.0f32; MAX_ROW]);
+    let (mut fx, mut fy) = ([0.0f32; MAX_ROW], [0.0f32; MAX_ROW]);
     for r in 0..win {
         let vy = r as f32 - half;
-        for c in 0..win {
-            let vx = c as f32 - half;
-            let (x0, y0, wt) = bilinear(
-                centre.0 + inv[0] * vx + inv[1] * vy,
-                centre.1 + inv[2] * vx + inv[3] * vy,
-            );
-            let a = level.index(x0, y0);
+        for c in 0..n {
+            sx[c] = centre.0 + inv[0] * vx[c] + inv[1] * vy;
+            sy[c] = centre.1 + inv[2] * vx[c] + inv[3] * vy;
+            fx[c] = floor(sx[c]);
+            fy[c] = floor(sy[c]);
+            ax[c] = sx[c] - fx[c];
+            ay[c] = sy[c] - fy[c];
+        }
+        let k0 = r * win;
+        for c in 0..n {
+            let inside = sx[c] >= 0.0 && sy[c] >= 0.0 && sx[c] <= lw && sy[c] <= lh;
+            patch.m[k0 + c] = f32::from(u8::from(inside));
+        }
+        for c in 0..n {
+            let (ax, ay) = (ax[c], ay[c]);
+            let wt = [
+                (1.0 - ax) * (1.0 - ay),
+                ax * (1.0 - ay),
+                (1.0 - ax) * ay,
+                ax * ay,
+            ];
+            let a = level.index(fx[c] as isize, fy[c] as isize);
             let taps = [a, a + 1, a + stride, a + stride + 1];
             let (mut i, mut gx, mut gy) = (0.0f32, 0.0f32, 0.0f32);
             for (t, k) in taps.into_iter().enumerate() {
@@ -844,23 +885,13 @@ fn sample_reference(
                 gx += wt[t] * f32::from(gxs[k]);
                 gy += wt[t] * f32::from(gys[k]);
             }
-            let k = r * win + c;
-            let (sx, sy) = (
-                centre.0 + inv[0] * vx + inv[1] * vy,
-                centre.1 + inv[2] * vx + inv[3] * vy,
-            );
-            let inside = sx >= 0.0
-                && sy >= 0.0
-                && sx <= (level.width - 1) as f32
-                && sy <= (level.height - 1) as f32;
-            patch.m[k] = f32::from(u8::from(inside));
+            let k = k0 + c;
             patch.i[k] = i;
             // ∇_v I(centre + A⁻¹ v) = A⁻ᵀ ∇I
             patch.gx[k] = (inv[0] * gx + inv[2] * gy) * g;
             patch.gy[k] = (inv[1] * gx + inv[3] * gy) * g;
         }
     }
-    true
 }
 
 /// [`sample_reference`]'s rows on its constant-weight path for any window `win`.
@@ -1314,6 +1345,77 @@ mod tests {
 
     /// The fixed-width samplers give the general ones' samples bit for bit, at integer and
     /// fractional positions, inside the image and over its border.
+    #[test]
+    fn warped_sampling_equals_the_sample_by_sample_formula() {
+        // The warped reference window, row arrays and gathered taps, against each sample
+        // computed on its own as `docs/msckf-frontend.md` §6 writes it: bit for bit.
+        let (w, h) = (97u32, 71u32);
+        let img = GrayImage::from_fn(w, h, |x, y| {
+            image::Luma([((x * 37 + y * 91 + x * y * 7) % 251) as u8])
+        });
+        let mut pyramid = FlowPyramid::new(w, h, 2).unwrap_or_else(|e| panic!("{e}"));
+        pyramid.build(&img).unwrap_or_else(|e| panic!("{e}"));
+        let affines = [
+            [1.02f32, 0.03, -0.04, 0.99],
+            [0.9659, -0.2588, 0.2588, 0.9659],
+            [1.3, 0.2, 0.0, 0.8],
+        ];
+        let mut windows = 0;
+        for win in [7usize, 15, 21] {
+            let config = KltConfig {
+                window: win as u32,
+                ..KltConfig::default()
+            };
+            let mut tracker = KltTracker::new(config).unwrap_or_else(|e| panic!("{e}"));
+            for level in &pyramid.padded {
+                for &centre in &[(12.3f32, 14.8f32), (30.5, 20.25), (2.2, 3.7), (45.9, 30.1)] {
+                    for affine in affines {
+                        if !sample_reference(&mut tracker.patch, level, centre, affine, win as u32)
+                        {
+                            continue;
+                        }
+                        windows += 1;
+                        let inv = invert2(affine).unwrap_or(IDENTITY);
+                        let half = (win / 2) as f32;
+                        let (lw, lh) = ((level.width - 1) as f32, (level.height - 1) as f32);
+                        for r in 0..win {
+                            for c in 0..win {
+                                let (vx, vy) = (c as f32 - half, r as f32 - half);
+                                let sx = centre.0 + inv[0] * vx + inv[1] * vy;
+                                let sy = centre.1 + inv[2] * vx + inv[3] * vy;
+                                let (x0, y0, wt) = bilinear(sx, sy);
+                                let a = level.index(x0, y0);
+                                let taps = [a, a + 1, a + level.stride, a + level.stride + 1];
+                                let (mut i, mut gx, mut gy) = (0.0f32, 0.0f32, 0.0f32);
+                                for (t, k) in taps.into_iter().enumerate() {
+                                    i += wt[t] * f32::from(level.pixels[k]);
+                                    gx += wt[t] * f32::from(level.gx[k]);
+                                    gy += wt[t] * f32::from(level.gy[k]);
+                                }
+                                let inside = sx >= 0.0 && sy >= 0.0 && sx <= lw && sy <= lh;
+                                let g = 1.0 / 32.0;
+                                let expected = [
+                                    i,
+                                    (inv[0] * gx + inv[2] * gy) * g,
+                                    (inv[1] * gx + inv[3] * gy) * g,
+                                    f32::from(u8::from(inside)),
+                                ];
+                                let k = r * win + c;
+                                let p = &tracker.patch;
+                                let got = [p.i[k], p.gx[k], p.gy[k], p.m[k]];
+                                for (e, g) in expected.iter().zip(got) {
+                                    assert_eq!(e.to_bits(), g.to_bits(), "win {win} ({r}, {c})");
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        // Windows partly outside the image (the reflected border) are among them.
+        assert!(windows >= 60, "{windows} windows sampled");
+    }
+
     #[test]
     fn fixed_width_sampling_equals_the_general_loop() {
         let (w, h) = (97u32, 71u32);
