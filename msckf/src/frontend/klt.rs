@@ -1343,18 +1343,23 @@ pub fn predict_from_rotation<C: CameraModel>(
 mod tests {
     use super::*;
 
-    /// The fixed-width samplers give the general ones' samples bit for bit, at integer and
-    /// fractional positions, inside the image and over its border.
-    #[test]
-    fn warped_sampling_equals_the_sample_by_sample_formula() {
-        // The warped reference window, row arrays and gathered taps, against each sample
-        // computed on its own as `docs/msckf-frontend.md` §6 writes it: bit for bit.
+    /// A two-level pyramid of a 97 × 71 pattern with no repeat at window scale.
+    fn pattern_pyramid() -> FlowPyramid {
         let (w, h) = (97u32, 71u32);
         let img = GrayImage::from_fn(w, h, |x, y| {
             image::Luma([((x * 37 + y * 91 + x * y * 7) % 251) as u8])
         });
         let mut pyramid = FlowPyramid::new(w, h, 2).unwrap_or_else(|e| panic!("{e}"));
         pyramid.build(&img).unwrap_or_else(|e| panic!("{e}"));
+        pyramid
+    }
+
+    /// The warped reference window (row arrays, taps gathered per sample) equals each sample
+    /// computed on its own as `docs/msckf-frontend.md` §6 writes it, bit for bit, under
+    /// rotation, scale and shear, inside the image and over its border.
+    #[test]
+    fn warped_sampling_equals_the_sample_by_sample_formula() {
+        let pyramid = pattern_pyramid();
         let affines = [
             [1.02f32, 0.03, -0.04, 0.99],
             [0.9659, -0.2588, 0.2588, 0.9659],
@@ -1416,14 +1421,11 @@ mod tests {
         assert!(windows >= 60, "{windows} windows sampled");
     }
 
+    /// The fixed-width samplers give the general ones' samples bit for bit, at integer and
+    /// fractional positions, inside the image and over its border.
     #[test]
     fn fixed_width_sampling_equals_the_general_loop() {
-        let (w, h) = (97u32, 71u32);
-        let img = GrayImage::from_fn(w, h, |x, y| {
-            image::Luma([((x * 37 + y * 91 + x * y * 7) % 251) as u8])
-        });
-        let mut pyramid = FlowPyramid::new(w, h, 2).unwrap_or_else(|e| panic!("{e}"));
-        pyramid.build(&img).unwrap_or_else(|e| panic!("{e}"));
+        let pyramid = pattern_pyramid();
         for win in [11usize, 15, 21] {
             let config = KltConfig {
                 window: win as u32,
